@@ -1,0 +1,1 @@
+"""Everything that produces episodes: the MuJoCo world, the privileged expert, prompts, recording."""

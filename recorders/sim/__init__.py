@@ -1,0 +1,51 @@
+"""The MuJoCo object-navigation world: room specs, the robot, the env and its vector form.
+
+Gymnasium ids (registered on import): ``lcla/ObjectNav-RoomA-v0``, ``lcla/ObjectNav-RoomB-v0``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first mujoco import
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+import gymnasium as gym  # noqa: E402
+
+from .config import CAMERA_HEIGHT_OFFSETS, LIGHT_LEVELS, RENDER_PRESETS, EnvConfig, RewardConfig  # noqa: E402
+from .env import ObjectNavEnv, observation_dim, safe_goal  # noqa: E402
+from .room_spec import RoomSpec, RoomSpecError, available_rooms, load_room  # noqa: E402
+
+ENV_IDS = {"room_a": "lcla/ObjectNav-RoomA-v0", "room_b": "lcla/ObjectNav-RoomB-v0"}
+
+
+def _register() -> None:
+    for room, env_id in ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="recorders.sim.env:ObjectNavEnv", kwargs={"room": room},
+                         disable_env_checker=True)
+
+
+_register()
+
+
+def make_env(room: str = "room_a", **kwargs) -> ObjectNavEnv:
+    """One env for a room name or spec path; keyword arguments are ``EnvConfig`` fields."""
+    return ObjectNavEnv(room=room, **kwargs)
+
+
+def make_vec_env(room: str = "room_a", num_envs: int = 16, vectorization_mode: str = "sync", **kwargs):
+    """A gymnasium vector env of ``num_envs`` copies (``"sync"`` or ``"async"`` subprocesses)."""
+    if vectorization_mode not in ("sync", "async"):
+        raise ValueError(f"vectorization_mode: expected 'sync' or 'async', found {vectorization_mode!r}")
+    env_fns = [lambda: ObjectNavEnv(room=room, **kwargs) for _ in range(num_envs)]
+    if vectorization_mode == "async":
+        return gym.vector.AsyncVectorEnv(env_fns, context="spawn")
+    return gym.vector.SyncVectorEnv(env_fns)
+
+
+__all__ = [
+    "CAMERA_HEIGHT_OFFSETS", "ENV_IDS", "LIGHT_LEVELS", "RENDER_PRESETS", "EnvConfig", "ObjectNavEnv",
+    "RewardConfig", "RoomSpec", "RoomSpecError", "available_rooms", "load_room", "make_env", "make_vec_env",
+    "observation_dim", "safe_goal",
+]

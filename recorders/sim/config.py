@@ -1,0 +1,127 @@
+"""Configuration of the object-navigation world. Every number from the paper carries a comment naming
+where it comes from (``App. X`` = the paper's appendix "PPO Teacher Training Configuration")."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+# Evaluation perturbations (paper Fig. "Illumination intensity perturbations" and "Camera height
+# perturbations"). Light levels scale every light and the ambient term by this factor.
+LIGHT_LEVELS: dict[str, float] = {
+    "very_low": 0.25,
+    "low": 0.5,
+    "default": 1.0,
+    "high": 1.6,
+    "very_high": 2.4,
+}
+CAMERA_HEIGHT_OFFSETS: tuple[float, ...] = (-0.2, 0.0, 0.2)  # metres, paper Fig. camera heights
+
+RENDER_PRESETS: dict[str, dict[str, int]] = {
+    "fast": {"shadowsize": 0, "offsamples": 0},  # CPU (llvmpipe): no shadow map, no MSAA
+    "full": {"shadowsize": 4096, "offsamples": 4},  # GPU
+}
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward weights and thresholds, App. "Reward Function"."""
+
+    progress_weight: float = 15.0  # lambda_prog
+    potential_weight: float = 2.0  # lambda_pot; r_pot = -lambda_pot * (1 - exp(-d/5)) * 5
+    potential_scale: float = 5.0  # the "/5" and "*5" in r_pot
+    facing_weight: float = 5.0  # lambda_face; r_face = lambda_face * (exp(<h,g>) - 1)
+    forward_weight: float = 0.5  # lambda_fwd; r_fwd = lambda_fwd * |v_xy| * max(0, <h,g>)
+    obstacle_weight: float = -3.0  # lambda_obs
+    obstacle_threshold: float = 0.5  # d_th (m)
+    obstacle_goal_exclusion: float = 1.5  # obstacles within this of the goal are ignored (m)
+    obstacle_robot_exclusion: float = 0.3  # obstacles within this of the robot are ignored (m)
+    boundary_weight: float = -10.0  # lambda_bnd
+    success_weight: float = 200.0  # lambda_succ
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything the env needs besides the room spec. Fields a user most often changes: ``room``,
+    ``image_size``, ``render_preset``, ``light_level``, ``camera_height_offset``,
+    ``domain_randomization``."""
+
+    room: str = "room_a"
+    # --- simulation, App. "Environment and Simulation Settings"
+    physics_dt: float = 1.0 / 60.0  # Delta t
+    decimation: int = 2  # control step = 2/60 s
+    substeps: int = 2  # MuJoCo steps per physics step (internal timestep physics_dt/substeps, for stability)
+    episode_seconds: float = 15.0  # episodes capped at 15 s
+    # --- actuation, App. "Robot actuation"
+    action_scale: float = 40.0  # rad/s per unit action
+    wheel_velocity_limit: float = 20.0  # rad/s
+    wheel_damping: float = 10.0  # velocity-actuator gain (Isaac's damping, zero stiffness)
+    # --- observation, App. "Observation Space"
+    num_obstacle_clusters: int = 50  # K
+    obstacle_max_distance: float = 5.0  # d_max (m)
+    occupancy_cell: float = 0.05  # m
+    obstacle_height: float = 0.5  # parts reaching below this height count as obstacles (m)
+    # --- goals and reset, App. "Goal Set and Reset Strategy"
+    goal_clearance: float = 0.3  # safe goal moves this far toward the room centre (m)
+    goal_margin: float = 0.2  # and is clamped to the bounds shrunk by this margin (m)
+    start_yaw_noise: float = 0.5  # rad, uniform +-
+    # --- termination, App. "Termination and Truncation"
+    success_distance: float = 1.5  # m
+    success_heading: float = math.pi / 6  # rad
+    collision_force_threshold: float = 1e-5  # N, "small threshold (1e-5 as configured)"
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    # Isaac Lab's reward manager multiplies every term by the control period (2/60 s); the weights
+    # above are the paper's, so keeping that convention keeps their balance and the returns' scale.
+    reward_scale_by_dt: bool = True
+    # --- robot geometry (Jetbot-like), used for SPL inflation
+    robot_radius: float = 0.12  # m, footprint radius
+    # --- sensors and rendering
+    image_size: tuple[int, int] = (224, 224)  # (height, width)
+    camera_height: float = 0.35  # m above the floor; room for the -0.2 m perturbation
+    camera_pitch_deg: float = 12.0  # tilted down
+    camera_fovy_deg: float = 75.0
+    render_preset: str = "fast"
+    # --- domain randomisation on reset, App. "Domain Randomization"
+    domain_randomization: bool = True
+    color_range: tuple[float, float] = (0.1, 0.9)  # diffuse colour U[0.1, 0.9]^3
+    randomize_materials: bool = False  # roughness U[0.2, 0.8], metallic U[0.0, 0.3]
+    roughness_range: tuple[float, float] = (0.2, 0.8)
+    metallic_range: tuple[float, float] = (0.0, 0.3)
+    randomize_lights: bool = False  # light intensity scale U[light_scale_range], optional in the paper
+    light_scale_range: tuple[float, float] = (0.6, 1.4)
+    # --- evaluation perturbations
+    light_level: str = "default"
+    camera_height_offset: float = 0.0
+
+    @property
+    def control_dt(self) -> float:
+        return self.physics_dt * self.decimation
+
+    @property
+    def max_episode_steps(self) -> int:
+        return int(round(self.episode_seconds / self.control_dt))
+
+    def with_overrides(self, **kwargs) -> EnvConfig:
+        return replace(self, **kwargs)
+
+    def validate(self) -> None:
+        if self.light_level not in LIGHT_LEVELS:
+            raise ValueError(
+                f"EnvConfig.light_level: unknown level {self.light_level!r}; expected one of {list(LIGHT_LEVELS)}"
+            )
+        if self.render_preset not in RENDER_PRESETS:
+            raise ValueError(
+                f"EnvConfig.render_preset: unknown preset {self.render_preset!r}; "
+                f"expected one of {list(RENDER_PRESETS)}"
+            )
+        if not -self.camera_height + 0.05 <= self.camera_height_offset <= 1.0:
+            raise ValueError(
+                f"EnvConfig.camera_height_offset: {self.camera_height_offset} puts the camera at "
+                f"{self.camera_height + self.camera_height_offset:.2f} m; expected a height in [0.05, "
+                f"{self.camera_height + 1.0:.2f}] m"
+            )
+        for name in ("physics_dt", "episode_seconds", "action_scale", "obstacle_max_distance", "occupancy_cell"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"EnvConfig.{name}: expected a positive number, found {getattr(self, name)}")
+        if self.decimation < 1 or self.substeps < 1 or self.num_obstacle_clusters < 1:
+            raise ValueError("EnvConfig.decimation, substeps and num_obstacle_clusters must be >= 1")

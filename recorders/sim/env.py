@@ -1,0 +1,373 @@
+"""The object-navigation environment: a Jetbot-like robot drives to a language-named object."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from .config import LIGHT_LEVELS, EnvConfig
+from .mjcf import (
+    EGO_CAMERA,
+    LEFT_WHEEL_JOINT,
+    OBSTACLE,
+    RIGHT_WHEEL_JOINT,
+    ROBOT_BODY,
+    WHEEL_RADIUS,
+    build_room_xml,
+    object_geom_name,
+)
+from .occupancy import StaticMap, static_map
+from .room_spec import RoomSpec, load_room
+
+BASE_DIM = 9
+OBSTACLE_FEATURES = 3
+REWARD_TERMS = ("progress", "potential", "facing", "forward", "obstacle", "boundary", "success")
+
+
+def observation_dim(config: EnvConfig) -> int:
+    return BASE_DIM + OBSTACLE_FEATURES * config.num_obstacle_clusters
+
+
+def safe_goal(target: np.ndarray, spec: RoomSpec, config: EnvConfig) -> np.ndarray:
+    """Move ``target`` toward the room centre by ``goal_clearance`` and clamp it to the bounds shrunk by
+    ``goal_margin`` (App. "Room bounds and safe goal adjustment")."""
+    center = np.asarray(spec.center)
+    offset = center - target
+    norm = float(np.linalg.norm(offset))
+    moved = target + (offset / norm) * min(config.goal_clearance, norm) if norm > 0 else target.copy()
+    x0, y0, x1, y1 = spec.bounds
+    m = config.goal_margin
+    return np.clip(moved, [x0 + m, y0 + m], [x1 - m, y1 - m])
+
+
+class ObjectNavEnv(gym.Env):
+    """## Description
+    A differential-drive robot (two velocity-controlled wheels and a caster, Jetbot-like) starts at a
+    fixed pose in a room and must reach a goal object named by a language prompt. The privileged
+    observation is the paper's 159-d state; the egocentric RGB camera is ``render()``. Numbers follow
+    the paper's appendix "PPO Teacher Training Configuration" and live in ``EnvConfig``.
+
+    ## Action Space
+    ``Box(-1, 1, (2,))``: ``[a_L, a_R]``. Wheel velocity targets are ``action_scale * a`` (40 rad/s),
+    clamped to the actuator velocity limit (20 rad/s); velocity servo gain 10 (Isaac's damping).
+
+    ## Observation Space
+    ``Box(-inf, inf, (159,), float32)``, all in the robot body frame (x forward, y left):
+
+    | index | name | unit |
+    |---|---|---|
+    | 0, 1 | goal position g_x, g_y | m |
+    | 2, 3 | sin(beta), cos(beta), beta = bearing to the goal | - |
+    | 4, 5 | planar velocity v_x, v_y | m/s |
+    | 6 | yaw rate omega | rad/s |
+    | 7, 8 | wheel velocities qdot_L, qdot_R | rad/s |
+    | 9 + 3k .. 11 + 3k | obstacle cluster k: o_x / d_max, o_y / d_max, d / d_max | - |
+
+    K = 50 clusters (k-means over the room's 0.05 m occupancy map, fixed order), d_max = 5 m.
+
+    ## Rewards
+    ``r = 15 (d_{t-1} - d_t) - 2 (1 - exp(-d_t/5)) 5 + 5 (exp(<h,g>) - 1) + 0.5 |v_xy| max(0, <h,g>)
+    - 3 clip((0.5 - d_min)/0.5, 0, 1) - 10 [out of bounds] + 200 [success]``, each term multiplied by
+    the control period (2/60 s) as Isaac Lab's reward manager does (``reward_scale_by_dt``). d_min
+    ignores clusters within 1.5 m of the goal and within 0.3 m of the robot. Every term is reported in
+    ``info["reward_<term>"]``.
+
+    ## Starting State
+    The spec's fixed start, yaw facing the goal plus U(-0.5, 0.5) rad. The goal object is sampled
+    uniformly (or ``options["goal"]``); of its target points the one closest to the start is used,
+    moved 0.3 m toward the room centre and clamped to the bounds with a 0.2 m margin ("safe goal").
+    With ``domain_randomization`` every non-goal object gets a diffuse colour from U[0.1, 0.9]^3.
+
+    ## Episode End
+    Terminated on success (d < 1.5 m and |beta| < pi/6) or hard collision (contact force between a
+    robot geom and a wall/object above 1e-5 N). Truncated after 15 s (450 control steps) when neither
+    happened. The last ``info`` carries ``is_success``, ``collision``, ``timeout``, ``path_length``,
+    ``shortest_path_length`` (geodesic on the inflated occupancy grid) and ``spl``.
+
+    ## Arguments
+    ``room`` (name or spec path), ``config`` (an ``EnvConfig``), ``render_mode`` (``"rgb_array"``), any
+    ``EnvConfig`` field as a keyword (``light_level="low"``, ``camera_height_offset=0.2``, ...). Reset
+    options: ``goal``, ``variant``, ``light_level``, ``camera_height_offset``.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        room: str | None = None,
+        config: EnvConfig | None = None,
+        render_mode: str | None = "rgb_array",
+        **overrides: Any,
+    ):
+        config = config or EnvConfig()
+        if room is not None:
+            overrides["room"] = room
+        unknown = sorted(set(overrides) - set(EnvConfig.__dataclass_fields__))
+        if unknown:
+            raise TypeError(f"ObjectNavEnv: unknown config field(s) {unknown}")
+        config = config.with_overrides(**overrides)
+        config.validate()
+        self.config = config
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / config.control_dt))}
+        self.render_mode = render_mode
+        self.spec_room = load_room(config.room)
+        self.model = mujoco.MjModel.from_xml_string(build_room_xml(self.spec_room, config))
+        self.data = mujoco.MjData(self.model)
+        self.map: StaticMap = static_map(self.spec_room, config, self.model)
+        self._clusters = np.asarray(self.map.clusters, dtype=np.float64)
+        self._nstep = config.decimation * config.substeps
+
+        m = self.model
+        self._robot_body = m.body(ROBOT_BODY).id
+        self._wheel_qvel = np.array(
+            [m.jnt_dofadr[m.joint(LEFT_WHEEL_JOINT).id], m.jnt_dofadr[m.joint(RIGHT_WHEEL_JOINT).id]]
+        )
+        self._obstacle_geom = (m.geom_conaffinity & OBSTACLE) != 0
+        self._robot_geom = m.body_rootid[m.geom_bodyid] == self._robot_body
+        self._camera = m.camera(EGO_CAMERA).id
+        self._camera_pos0 = m.cam_pos[self._camera].copy()
+        self._light_diffuse0 = m.light_diffuse.copy()
+        self._light_specular0 = m.light_specular.copy()
+        self._headlight0 = (m.vis.headlight.ambient.copy(), m.vis.headlight.diffuse.copy())
+        self._geom_rgba0 = m.geom_rgba.copy()
+        self._mat_rgba0 = m.mat_rgba.copy()
+        self._mat_props0 = (m.mat_specular.copy(), m.mat_shininess.copy(), m.mat_reflectance.copy())
+        self._object_geoms: dict[str, np.ndarray] = {}
+        self._object_material: dict[str, int] = {}
+        for obj in self.spec_room.objects + self.spec_room.clutter:
+            self._object_geoms[obj.name] = np.array(
+                [m.geom(object_geom_name(obj, i)).id for i in range(len(obj.parts))]
+            )
+            self._object_material[obj.name] = m.material(f"mat_{obj.name}").id
+
+        dim = observation_dim(config)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._renderer: mujoco.Renderer | None = None
+        self._obs_buffer = np.zeros(dim, np.float32)
+        self.goal_name: str = self.spec_room.goal_names[0]
+        self.goal_variant = 0
+        self.goal_position = np.zeros(2)
+        self._light_level = config.light_level
+        self._camera_offset = config.camera_height_offset
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"goal", "variant", "light_level", "camera_height_offset"})
+        if unknown:
+            raise ValueError(f"ObjectNavEnv.reset: unknown option(s) {unknown}")
+        spec, cfg, rng = self.spec_room, self.config, self.np_random
+        goal = options.get("goal")
+        if goal is None:
+            goal = spec.goal_names[int(rng.integers(len(spec.goal_names)))]
+        obj = spec.object(goal)  # KeyError naming the spec file and the known goals
+        start = np.asarray(spec.start, dtype=np.float64)
+        targets = np.asarray(obj.targets, dtype=np.float64)
+        if options.get("variant") is not None:
+            variant = int(options["variant"])
+            if not 0 <= variant < len(targets):
+                raise ValueError(f"{spec.source}: goal {goal!r} has {len(targets)} variant(s); got variant={variant}")
+        else:
+            variant = int(np.argmin(np.linalg.norm(targets - start, axis=1)))
+        self.goal_name, self.goal_variant = goal, variant
+        self.goal_position = safe_goal(targets[variant], spec, cfg)
+
+        to_goal = self.goal_position - start
+        yaw = math.atan2(to_goal[1], to_goal[0]) + float(rng.uniform(-cfg.start_yaw_noise, cfg.start_yaw_noise))
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[0:3] = (start[0], start[1], WHEEL_RADIUS + 0.0005)
+        d.qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        self._apply_appearance(options)
+        mujoco.mj_forward(m, d)
+
+        self._steps = 0
+        self._path_length = 0.0
+        self._prev_xy = d.qpos[0:2].copy()
+        self._prev_distance = float(np.linalg.norm(self.goal_position - self._prev_xy))
+        self._shortest = self.map.shortest_path_to_region(self.goal_position, cfg.success_distance)
+        # Clusters near the goal never count toward the obstacle penalty; fixed for the episode.
+        self._penalized = (
+            np.linalg.norm(self._clusters - self.goal_position, axis=1) >= cfg.reward.obstacle_goal_exclusion
+        )
+        obs = self._observation()
+        info = {
+            "goal": goal,
+            "goal_variant": variant,
+            "goal_position": self.goal_position.copy(),
+            "goal_label": obj.label,
+            "shortest_path_length": self._shortest,
+            "light_level": self._light_level,
+            "camera_height_offset": self._camera_offset,
+        }
+        return obs, info
+
+    def step(self, action):
+        cfg, m, d = self.config, self.model, self.data
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
+        limit = cfg.wheel_velocity_limit
+        d.ctrl[0] = min(max(a[0] * cfg.action_scale, -limit), limit)
+        d.ctrl[1] = min(max(a[1] * cfg.action_scale, -limit), limit)
+        mujoco.mj_step(m, d, nstep=self._nstep)
+        self._steps += 1
+
+        xy = d.qpos[0:2]
+        self._path_length += math.hypot(xy[0] - self._prev_xy[0], xy[1] - self._prev_xy[1])
+        self._prev_xy[:] = xy
+        obs = self._observation()
+        distance, bearing = self._distance, self._bearing
+        collision = self._hard_collision()
+        success = distance < cfg.success_distance and abs(bearing) < cfg.success_heading
+        terms = self._reward_terms(distance, bearing, success)
+        reward = float(sum(terms.values()))
+        self._prev_distance = distance
+
+        terminated = bool(success or collision)
+        truncated = bool(not terminated and self._steps >= cfg.max_episode_steps)
+        info: dict[str, Any] = {f"reward_{k}": v for k, v in terms.items()}
+        info.update(distance_to_goal=distance, heading_error=bearing, goal=self.goal_name)
+        if terminated or truncated:
+            shortest = self._shortest
+            info.update(
+                is_success=bool(success),
+                collision=bool(collision and not success),
+                timeout=truncated,
+                path_length=self._path_length,
+                shortest_path_length=shortest,
+                spl=float(success) * shortest / max(self._path_length, shortest) if success else 0.0,
+                episode_steps=self._steps,
+            )
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        if self._renderer is None:
+            h, w = self.config.image_size
+            self._renderer = mujoco.Renderer(self.model, h, w)
+        self._renderer.update_scene(self.data, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ state and reward
+    def robot_pose(self) -> np.ndarray:
+        """(x, y, yaw) in the world frame."""
+        q = self.data.qpos
+        yaw = math.atan2(2 * (q[3] * q[6] + q[4] * q[5]), 1 - 2 * (q[5] ** 2 + q[6] ** 2))
+        return np.array([q[0], q[1], yaw])
+
+    def _observation(self) -> np.ndarray:
+        cfg, d = self.config, self.data
+        x, y, yaw = self.robot_pose()
+        c, s = math.cos(yaw), math.sin(yaw)
+        gx_w, gy_w = self.goal_position[0] - x, self.goal_position[1] - y
+        gx, gy = c * gx_w + s * gy_w, -s * gx_w + c * gy_w  # world -> body
+        bearing = math.atan2(gy, gx)
+        vx_w, vy_w = d.qvel[0], d.qvel[1]
+        obs = self._obs_buffer
+        obs[0:9] = (
+            gx, gy, math.sin(bearing), math.cos(bearing),
+            c * vx_w + s * vy_w, -s * vx_w + c * vy_w,
+            d.qvel[5],  # free joint angular velocity is in the body frame
+            d.qvel[self._wheel_qvel[0]], d.qvel[self._wheel_qvel[1]],
+        )
+        rel = self._clusters - (x, y)
+        dist = np.sqrt(np.einsum("ij,ij->i", rel, rel))
+        feats = obs[BASE_DIM:].reshape(-1, OBSTACLE_FEATURES)
+        inv = 1.0 / cfg.obstacle_max_distance
+        feats[:, 0] = (c * rel[:, 0] + s * rel[:, 1]) * inv
+        feats[:, 1] = (-s * rel[:, 0] + c * rel[:, 1]) * inv
+        feats[:, 2] = dist * inv
+        self._distance = math.hypot(gx, gy)
+        self._bearing = bearing
+        self._cluster_distance = dist
+        return obs.copy()
+
+    def _reward_terms(self, distance: float, bearing: float, success: bool) -> dict[str, float]:
+        r, d = self.config.reward, self.data
+        facing = math.cos(bearing)  # <h, g>
+        speed = math.hypot(d.qvel[0], d.qvel[1])
+        dist = self._cluster_distance
+        mask = self._penalized & (dist >= r.obstacle_robot_exclusion)
+        d_min = float(dist[mask].min()) if mask.any() else math.inf
+        x, y = d.qpos[0], d.qpos[1]
+        x0, y0, x1, y1 = self.spec_room.bounds
+        out_of_bounds = not (x0 <= x <= x1 and y0 <= y <= y1)
+        scale = self.config.control_dt if self.config.reward_scale_by_dt else 1.0
+        return {
+            "progress": scale * r.progress_weight * (self._prev_distance - distance),
+            "potential": scale * -r.potential_weight * (1.0 - math.exp(-distance / r.potential_scale)) * r.potential_scale,
+            "facing": scale * r.facing_weight * (math.exp(facing) - 1.0),
+            "forward": scale * r.forward_weight * speed * max(0.0, facing),
+            "obstacle": scale * r.obstacle_weight * min(max((r.obstacle_threshold - d_min) / r.obstacle_threshold, 0.0), 1.0),
+            "boundary": scale * r.boundary_weight * float(out_of_bounds),
+            "success": scale * r.success_weight * float(success),
+        }
+
+    def _hard_collision(self) -> bool:
+        d = self.data
+        if d.ncon == 0:
+            return False
+        geoms = d.contact.geom[: d.ncon]
+        candidates = np.nonzero(
+            (self._robot_geom[geoms[:, 0]] & self._obstacle_geom[geoms[:, 1]])
+            | (self._robot_geom[geoms[:, 1]] & self._obstacle_geom[geoms[:, 0]])
+        )[0]
+        if candidates.size == 0:
+            return False
+        force = np.zeros(6)
+        for i in candidates:
+            mujoco.mj_contactForce(self.model, d, int(i), force)
+            if np.linalg.norm(force[:3]) > self.config.collision_force_threshold:
+                return True
+        return False
+
+    # ------------------------------------------------------------------ appearance
+    def _apply_appearance(self, options: dict[str, Any]) -> None:
+        m, cfg, rng = self.model, self.config, self.np_random
+        level = options.get("light_level", cfg.light_level)
+        if level not in LIGHT_LEVELS:
+            raise ValueError(f"light_level: unknown level {level!r}; expected one of {list(LIGHT_LEVELS)}")
+        offset = float(options.get("camera_height_offset", cfg.camera_height_offset))
+        if offset != cfg.camera_height_offset:
+            cfg.with_overrides(camera_height_offset=offset).validate()
+        self._light_level, self._camera_offset = level, offset
+
+        m.geom_rgba[:] = self._geom_rgba0
+        m.mat_rgba[:] = self._mat_rgba0
+        m.mat_specular[:], m.mat_shininess[:], m.mat_reflectance[:] = (p.copy() for p in self._mat_props0)
+        if cfg.domain_randomization:
+            lo, hi = cfg.color_range
+            for name, geoms in self._object_geoms.items():
+                if name == self.goal_name:
+                    continue  # the goal keeps its appearance: the prompt names its colour
+                m.geom_rgba[geoms, :3] = rng.uniform(lo, hi, 3)
+                if cfg.randomize_materials:
+                    mat = self._object_material[name]
+                    roughness = rng.uniform(*cfg.roughness_range)
+                    metallic = rng.uniform(*cfg.metallic_range)
+                    m.mat_roughness[mat], m.mat_metallic[mat] = roughness, metallic
+                    # The classic OpenGL renderer reads specular/shininess/reflectance.
+                    m.mat_shininess[mat] = 1.0 - roughness
+                    m.mat_specular[mat] = 0.2 + 0.8 * metallic
+                    m.mat_reflectance[mat] = 0.5 * metallic
+
+        scale = LIGHT_LEVELS[level]
+        if cfg.randomize_lights:
+            scale *= float(rng.uniform(*cfg.light_scale_range))
+        m.light_diffuse[:] = self._light_diffuse0 * scale
+        m.light_specular[:] = self._light_specular0 * scale
+        m.vis.headlight.ambient[:] = self._headlight0[0] * scale
+        m.vis.headlight.diffuse[:] = self._headlight0[1] * scale
+        m.cam_pos[self._camera] = self._camera_pos0 + (0.0, 0.0, offset)
