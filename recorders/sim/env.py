@@ -305,12 +305,14 @@ class ObjectNavEnv(gym.Env):
         x0, y0, x1, y1 = self.spec_room.bounds
         out_of_bounds = not (x0 <= x <= x1 and y0 <= y <= y1)
         scale = self.config.control_dt if self.config.reward_scale_by_dt else 1.0
+        closeness = 1.0 - math.exp(-distance / r.potential_scale)
+        proximity = (r.obstacle_threshold - d_min) / r.obstacle_threshold
         return {
             "progress": scale * r.progress_weight * (self._prev_distance - distance),
-            "potential": scale * -r.potential_weight * (1.0 - math.exp(-distance / r.potential_scale)) * r.potential_scale,
+            "potential": scale * -r.potential_weight * closeness * r.potential_scale,
             "facing": scale * r.facing_weight * (math.exp(facing) - 1.0),
             "forward": scale * r.forward_weight * speed * max(0.0, facing),
-            "obstacle": scale * r.obstacle_weight * min(max((r.obstacle_threshold - d_min) / r.obstacle_threshold, 0.0), 1.0),
+            "obstacle": scale * r.obstacle_weight * min(max(proximity, 0.0), 1.0),
             "boundary": scale * r.boundary_weight * float(out_of_bounds),
             "success": scale * r.success_weight * float(success),
         }

@@ -67,7 +67,7 @@ def _key(spec: RoomSpec, config: EnvConfig) -> str:
         "k": config.num_obstacle_clusters,
         "height": config.obstacle_height,
         "radius": config.robot_radius,
-        "version": 1,
+        "version": 2,
     }
     return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:24]
 
@@ -130,7 +130,8 @@ def occupancy_grid(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> 
         elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
             inside = np.sum(local**2, axis=-1) <= size[0] ** 2
         else:
-            raise ValueError(f"{spec.source}: geom {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)!r} has a type "
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
+            raise ValueError(f"{spec.source}: geom {name!r} has a type "
                              f"the occupancy map does not handle ({kind})")
         occupied[np.ix_(rows, cols)] |= inside.any(axis=-1)
     return origin, occupied
@@ -160,21 +161,37 @@ def compute_static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel)
     h, w = occupied.shape
     index = np.arange(h * w).reshape(h, w)
     free = ~blocked
+
+    def window(dr: int, dc: int) -> tuple[slice, slice]:
+        """Rows/cols of cells whose neighbour at (dr, dc) lies on the grid; offset windows below."""
+        return slice(max(0, -dr), h - max(0, dr)), slice(max(0, -dc), w - max(0, dc))
+
+    def shifted(array: np.ndarray, base: tuple[int, int], dr: int, dc: int) -> np.ndarray:
+        rows, cols = window(*base)
+        return array[rows.start + dr : rows.stop + dr, cols.start + dc : cols.stop + dc]
+
+    # 16-connected grid: straight, diagonal and knight moves (a knight move needs both cells it
+    # crosses free). Straight lines come out within 2.7% of their length instead of 8% with 8 moves.
+    moves = {
+        (0, 1): [], (1, 0): [], (1, 1): [(0, 1), (1, 0)], (1, -1): [(0, -1), (1, 0)],
+        (1, 2): [(0, 1), (1, 1)], (2, 1): [(1, 0), (1, 1)], (2, -1): [(1, 0), (1, -1)], (1, -2): [(0, -1), (1, -1)],
+    }
     src, dst, weight = [], [], []
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        r0, r1 = max(0, -dr), h - max(0, dr)
-        c0, c1 = max(0, -dc), w - max(0, dc)
-        a = free[r0:r1, c0:c1]
-        b = free[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-        both = a & b
-        src.append(index[r0:r1, c0:c1][both])
-        dst.append(index[r0 + dr : r1 + dr, c0 + dc : c1 + dc][both])
-        weight.append(np.full(both.sum(), cell * np.hypot(dr, dc)))
+    for (dr, dc), crossed in moves.items():
+        rows, cols = window(dr, dc)
+        ok = free[rows, cols] & shifted(free, (dr, dc), dr, dc)
+        for cr, cc in crossed:
+            ok &= shifted(free, (dr, dc), cr, cc)
+        src.append(index[rows, cols][ok])
+        dst.append(shifted(index, (dr, dc), dr, dc)[ok])
+        weight.append(np.full(int(ok.sum()), cell * np.hypot(dr, dc)))
     graph = coo_matrix(
         (np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(h * w, h * w)
     ).tocsr()
     start_rc = (int(round((spec.start[1] - origin[1]) / cell)), int(round((spec.start[0] - origin[0]) / cell)))
     if blocked[start_rc]:
-        raise ValueError(f"{spec.source}: start {list(spec.start)} is inside an obstacle (inflated by the robot radius)")
+        raise ValueError(
+            f"{spec.source}: start {list(spec.start)} is inside an obstacle (inflated by the robot radius)"
+        )
     dist = dijkstra(graph, directed=False, indices=index[start_rc]).reshape(h, w)
     return StaticMap(origin=origin, cell=cell, occupied=occupied, clusters=centers, start_distance=dist)

@@ -259,7 +259,9 @@ class _Parser:
                 self.inside(t, f"{where}.targets[{i}]")
         return RoomObject(
             name=name,
-            category=self.string(self.get(raw, "category", where, "clutter" if not target else ...), f"{where}.category"),
+            category=self.string(
+                self.get(raw, "category", where, "clutter" if not target else ...), f"{where}.category"
+            ),
             color=self.string(self.get(raw, "color", where, "" if not target else ...) or "plain", f"{where}.color"),
             rgba=rgba,  # type: ignore[arg-type]
             pos=pos,  # type: ignore[arg-type]

@@ -1,0 +1,76 @@
+"""World benchmark: env steps/s and rendered frames/s next to raw MuJoCo on the same scene.
+
+Targets (issue "world"): >= 5,000 env steps/s per core without rendering; >= 300 frames/s at 224x224
+in the ``fast`` preset and >= 50% of the raw ``mj_step`` + ``Renderer`` limit. Prints medians of
+several repeats; asserts only that the numbers are measured (the machines are noisy).
+"""
+
+import statistics
+import time
+
+import mujoco
+import numpy as np
+
+from recorders.sim import make_env
+from recorders.sim.controllers import heading_controller
+from recorders.sim.mjcf import EGO_CAMERA
+
+REPEATS = 5
+
+
+def _median_rate(fn, n: int) -> float:
+    rates = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        fn(n)
+        rates.append(n / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def test_env_step_and_render_throughput():
+    env = make_env("room_a", render_preset="fast", image_size=(224, 224))
+    obs, _ = env.reset(seed=0)
+    state = {"obs": obs}
+
+    def env_steps(n):
+        for _ in range(n):
+            obs, _, term, trunc, _ = env.step(heading_controller(state["obs"]))
+            state["obs"] = obs
+            if term or trunc:
+                state["obs"], _ = env.reset()
+
+    def env_frames(n):
+        for _ in range(n):
+            env_steps(1)
+            env.render()
+
+    # Raw limit on the same compiled scene: the physics substeps of one control step, plus a render.
+    model, data = env.model, mujoco.MjData(env.model)
+    data.qpos[:] = env.data.qpos
+    nstep = env.config.decimation * env.config.substeps
+    renderer = mujoco.Renderer(model, 224, 224)
+    cam = model.camera(EGO_CAMERA).id
+
+    def raw_steps(n):
+        for _ in range(n):
+            mujoco.mj_step(model, data, nstep=nstep)
+
+    def raw_frames(n):
+        for _ in range(n):
+            mujoco.mj_step(model, data, nstep=nstep)
+            renderer.update_scene(data, camera=cam)
+            renderer.render()
+
+    env_frames(20)
+    raw_frames(20)
+    step_rate, raw_step_rate = _median_rate(env_steps, 2000), _median_rate(raw_steps, 2000)
+    frame_rate, raw_frame_rate = _median_rate(env_frames, 200), _median_rate(raw_frames, 200)
+    print(
+        f"\n[bench sim] env steps/s (no render): {step_rate:,.0f}  | raw mj_step x{nstep}: {raw_step_rate:,.0f}"
+        f"  ratio {step_rate / raw_step_rate:.2f}  (target >= 5,000)"
+        f"\n[bench sim] env frames/s 224x224 fast: {frame_rate:,.0f} | raw step+render: {raw_frame_rate:,.0f}"
+        f"  ratio {frame_rate / raw_frame_rate:.2f}  (targets >= 300 and >= 0.50)"
+    )
+    assert np.isfinite([step_rate, raw_step_rate, frame_rate, raw_frame_rate]).all()
+    renderer.close()
+    env.close()
