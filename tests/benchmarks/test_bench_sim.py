@@ -32,9 +32,14 @@ def test_env_step_and_render_throughput():
     obs, _ = env.reset(seed=0)
     state = {"obs": obs}
 
-    def env_steps(n):
+    trace: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (qpos, qvel, ctrl) before each step
+
+    def env_steps(n, record=False):
         for _ in range(n):
-            obs, _, term, trunc, _ = env.step(heading_controller(state["obs"]))
+            action = heading_controller(state["obs"])
+            if record:
+                trace.append((env.data.qpos.copy(), env.data.qvel.copy(), action * env.config.action_scale))
+            obs, _, term, trunc, _ = env.step(action)
             state["obs"] = obs
             if term or trunc:
                 state["obs"], _ = env.reset()
@@ -44,23 +49,32 @@ def test_env_step_and_render_throughput():
             env_steps(1)
             env.render()
 
-    # Raw limit on the same compiled scene: the physics substeps of one control step, plus a render.
+    # Raw limit on the same compiled scene and the same trajectory (render cost depends on the view):
+    # restore each recorded state, run the control step's physics substeps, render.
+    env_steps(2000, record=True)
     model, data = env.model, mujoco.MjData(env.model)
-    data.qpos[:] = env.data.qpos
     nstep = env.config.decimation * env.config.substeps
     renderer = mujoco.Renderer(model, 224, 224)
     cam = model.camera(EGO_CAMERA).id
 
-    def raw_steps(n):
-        for _ in range(n):
+    def raw(n, render):
+        for i in range(n):
+            qpos, qvel, ctrl = trace[i % len(trace)]
+            data.qpos[:], data.qvel[:] = qpos, qvel
+            data.ctrl[:] = np.clip(ctrl, -env.config.wheel_velocity_limit, env.config.wheel_velocity_limit)
             mujoco.mj_step(model, data, nstep=nstep)
+            if render:
+                renderer.update_scene(data, camera=cam)
+                renderer.render()
+
+    def raw_steps(n):
+        raw(n, render=False)
 
     def raw_frames(n):
-        for _ in range(n):
-            mujoco.mj_step(model, data, nstep=nstep)
-            renderer.update_scene(data, camera=cam)
-            renderer.render()
+        raw(n, render=True)
 
+    env.reset(seed=0)
+    state["obs"], _ = env.reset(seed=0)
     env_frames(20)
     raw_frames(20)
     step_rate, raw_step_rate = _median_rate(env_steps, 2000), _median_rate(raw_steps, 2000)
