@@ -314,3 +314,28 @@ def test_config_defaults_are_the_papers():
     assert (cfg.action_scale, cfg.wheel_velocity_limit, cfg.wheel_damping) == (40.0, 20.0, 10.0)
     assert (cfg.num_obstacle_clusters, cfg.obstacle_max_distance, cfg.occupancy_cell) == (50, 5.0, 0.05)
     assert (cfg.success_distance, cfg.success_heading) == (1.5, math.pi / 6)
+
+
+def test_optional_material_randomisation_spares_the_goal():
+    env = make_env("room_a", randomize_materials=True)
+    env.reset(seed=5, options={"goal": "red_chair"})
+    m = env.model
+    goal_mat, other_mat = env._object_material["red_chair"], env._object_material["blue_chair"]
+    lo, hi = env.config.roughness_range
+    assert lo <= m.mat_roughness[other_mat] <= hi
+    assert 0.0 <= m.mat_metallic[other_mat] <= env.config.metallic_range[1]
+    np.testing.assert_allclose(m.mat_shininess[goal_mat], env._mat_props0[1][goal_mat])
+
+
+def test_optional_light_randomisation_scales_the_lights():
+    fixed = make_env("room_a", randomize_lights=False)
+    fixed.reset(seed=0)
+    varied = make_env("room_a", randomize_lights=True)
+    scales = set()
+    for seed in range(3):
+        varied.reset(seed=seed)
+        scale = varied.model.light_diffuse[0, 0] / fixed.model.light_diffuse[0, 0]
+        lo, hi = varied.config.light_scale_range
+        assert lo <= scale <= hi
+        scales.add(round(float(scale), 6))
+    assert len(scales) == 3
