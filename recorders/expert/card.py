@@ -1,0 +1,87 @@
+"""The Markdown card beside an exported expert (``README.md``), filled from its ``config.json``.
+
+The hub-cards issue will generate cards for the Hub later; this one only states what is in the file,
+how it was made and how it scores."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from .checkpoint import CONFIG_NAME
+
+
+def _row(room: str, ev: dict[str, Any]) -> str:
+    o = ev["overall"]
+    return (f"| {room} | {ev['episodes_per_goal']} x {len(ev['per_goal'])} | {o['success_rate']:.3f} | "
+            f"{o['spl']:.3f} | {o['collision_rate']:.3f} | {o['timeout_rate']:.3f} |")
+
+
+def write_card(directory: Path, extra: str = "") -> Path:
+    config = json.loads((directory / CONFIG_NAME).read_text())
+    arch, training = config["architecture"], config.get("training", {})
+    evaluation = config.get("evaluation", {})
+    hp = training.get("config", {})
+    lines = [
+        f"# LCLA privileged expert: {config.get('env_config', {}).get('room', '?')}",
+        "",
+        "Stage 1 of LCLA: a PPO policy on the 159-d privileged state (goal in the body frame, velocities, "
+        "50 obstacle clusters). Its hidden activations are the latent targets of Stage 2.",
+        "",
+        f"- Actor: `{arch['obs_dim']} -> {' -> '.join(map(str, arch['hidden_dims']))} -> {arch['action_dim']}`, "
+        f"{arch['activation'].upper()}, input divided by the fixed `obs_scale`; "
+        f"{config['num_parameters']:,} parameters (critic not shipped).",
+        f"- Latent taps: {config['latent_taps']} (default {config['default_latent_tap']}); action = mean, "
+        "clipped to [-1, 1], times the env's action scale "
+        f"{config.get('action_scale')} rad/s.",
+        "- Files: `model.safetensors` (weights), `config.json` (architecture, obs layout, env config, "
+        "training command and config, evaluation). Load with `recorders.expert.load_expert(<this dir>)`.",
+        "",
+        "## How it was made",
+        "",
+        "```bash",
+        training.get("command", "?"),
+        *([f"# then evaluated and copied here with\n{config['export_command']}"]
+          if config.get("export_command") else []),
+        "```",
+        "",
+        f"- Commit: `{training.get('git_commit', '?')}`; {training.get('algorithm', 'PPO')}, "
+        f"{training.get('num_timesteps', '?'):,} PPO env steps at the exported checkpoint (best training "
+        f"evaluation of a {hp.get('total_timesteps', 0):,}-step run, every {hp.get('eval_every', 0):,} steps, "
+        f"{hp.get('eval_episodes_per_goal', '?')} episodes per goal), {hp.get('num_envs', '?')} envs, "
+        f"seed {hp.get('seed', '?')}, gamma {hp.get('gamma', '?')}.",
+        f"- Objective: the env's reward{' minus the facing maximum per step' if hp.get('subtract_max_facing') else ''}"
+        f"{', minus ' + str(hp.get('collision_penalty')) + ' on a collision' if hp.get('collision_penalty') else ''}"
+        " (training envs only; evaluation uses the paper's reward and terminations). Warm start: "
+        + (f"behaviour cloning of the geodesic planner, {hp['warm_start_episodes_per_goal']} episodes per goal."
+           if hp.get("warm_start_episodes_per_goal") else "none (PPO from scratch)."),
+        f"- Training wall time (to the exported checkpoint): {training.get('wall_seconds', 0) / 60:.1f} min "
+        "on 2 shared CPU cores (torch 1 thread).",
+        "",
+        "## Evaluation (deterministic actions, episode i of each goal uses seed 10000 + i)",
+        "",
+        "| room | episodes | SR | SPL | collision | timeout |",
+        "|---|---|---|---|---|---|",
+        *[_row(room, ev) for room, ev in evaluation.items()],
+        "",
+        "Room A is the training room (paper: SR 0.977, SPL 0.977, collisions 0.023); Room B is unseen.",
+        "",
+    ]
+    for room, ev in evaluation.items():
+        lines += [f"<details><summary>{room} per goal</summary>", "", "| goal | SR | SPL | collision |",
+                  "|---|---|---|---|"]
+        lines += [f"| {g} | {m['success_rate']:.3f} | {m['spl']:.3f} | {m['collision_rate']:.3f} |"
+                  for g, m in ev["per_goal"].items()]
+        lines += ["", "</details>", ""]
+    analysis = config.get("analysis")
+    if analysis:
+        lines += ["## Latent analysis (`lcla-expert-analysis`)", "",
+                  f"Rollout latents: {analysis['config']['rollout_episodes_per_goal']} episodes per goal in "
+                  f"{analysis['room']}. Paper: Lipschitz about 0.16 averaged over experts; SR 100% / 88% / 75.5% "
+                  "at sigma 1 / 2 / 3.", "", "```", f"# {analysis.get('command', '')}", analysis["table"], "```", ""]
+    if extra:
+        lines += [extra, ""]
+    path = directory / "README.md"
+    path.write_text("\n".join(lines))
+    return path

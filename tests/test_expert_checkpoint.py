@@ -1,0 +1,120 @@
+"""Expert checkpoints: safetensors + JSON, bit-identical round trips, clear errors on mismatches."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file, save_file
+
+from recorders.expert import (
+    CONFIG_NAME,
+    DEFAULT_CHECKPOINT,
+    WEIGHTS_NAME,
+    ExpertCheckpointError,
+    FrozenExpert,
+    load_expert,
+    save_expert,
+)
+
+
+@pytest.fixture
+def saved(tmp_path):
+    expert = FrozenExpert.random(seed=3)
+    save_expert(expert, tmp_path / "ckpt", {"env_config": {"room": "room_a"}, "training": {"command": "x"}})
+    return expert, tmp_path / "ckpt"
+
+
+def states(n=64):
+    return np.random.default_rng(0).normal(size=(n, 159)).astype(np.float32)
+
+
+def test_checkpoint_is_one_safetensors_and_one_json_file(saved):
+    _, path = saved
+    assert sorted(p.name for p in path.iterdir()) == sorted([WEIGHTS_NAME, CONFIG_NAME])
+    tensors = load_file(str(path / WEIGHTS_NAME))
+    assert "obs_scale" in tensors and tensors["hidden.0.0.weight"].shape == (512, 159)
+
+
+def test_config_records_layout_taps_scale_and_provenance(saved):
+    _, path = saved
+    config = json.loads((path / CONFIG_NAME).read_text())
+    assert config["architecture"] == {"obs_dim": 159, "action_dim": 2, "hidden_dims": [512, 256, 128],
+                                      "activation": "elu"}
+    assert config["latent_taps"] == [512, 256, 128] and config["default_latent_tap"] == 256
+    assert len(config["obs_layout"]) == 159 and config["obs_layout"][:2] == ["goal_x", "goal_y"]
+    assert config["action_scale"] == 40.0
+    assert config["env_config"] == {"room": "room_a"} and config["training"] == {"command": "x"}
+
+
+def test_round_trip_is_bit_identical_for_every_tap(saved):
+    expert, path = saved
+    loaded = load_expert(path)
+    s = states()
+    np.testing.assert_array_equal(loaded.act(s), expert.act(s))
+    for tap, z in expert.encode_all(s).items():
+        np.testing.assert_array_equal(loaded.encode(s, tap), z)
+    for name, tensor in expert.actor.state_dict().items():
+        assert torch.equal(loaded.actor.state_dict()[name], tensor), name
+
+
+def test_two_loads_are_bit_identical_and_frozen(saved):
+    _, path = saved
+    a, b = load_expert(path), load_expert(path)
+    np.testing.assert_array_equal(a.encode(states(), 256), b.encode(states(), 256))
+    assert not any(p.requires_grad for p in a.actor.parameters()) and not a.actor.training
+
+
+def test_a_checkpoint_with_another_obs_dim_is_refused_naming_file_and_field(tmp_path):
+    save_expert(FrozenExpert.random(seed=0, obs_dim=12), tmp_path)
+    with pytest.raises(ExpertCheckpointError, match=rf"{tmp_path / CONFIG_NAME}: field 'architecture.obs_dim' "
+                                                    r"is 12, expected 159"):
+        load_expert(tmp_path)
+    assert load_expert(tmp_path, obs_dim=12).obs_dim == 12
+
+
+def test_a_checkpoint_with_another_action_dim_is_refused(tmp_path):
+    save_expert(FrozenExpert.random(seed=0, action_dim=3), tmp_path)
+    with pytest.raises(ExpertCheckpointError, match=r"field 'architecture.action_dim' is 3, expected 2"):
+        load_expert(tmp_path)
+
+
+def test_requesting_a_tap_the_checkpoint_lacks_is_refused(saved):
+    _, path = saved
+    assert load_expert(path, tap=128).latent_taps == (512, 256, 128)
+    with pytest.raises(ExpertCheckpointError, match=r"field 'latent_taps' is \[512, 256, 128\]; requested tap 64"):
+        load_expert(path, tap=64)
+
+
+def test_weights_that_disagree_with_the_config_are_refused(saved):
+    _, path = saved
+    tensors = load_file(str(path / WEIGHTS_NAME))
+    tensors["head.weight"] = torch.zeros(3, 128)
+    save_file(tensors, str(path / WEIGHTS_NAME))
+    with pytest.raises(ExpertCheckpointError, match=rf"{path / WEIGHTS_NAME}: tensors do not match"):
+        load_expert(path)
+
+
+def test_a_config_missing_a_field_is_refused_naming_it(saved):
+    _, path = saved
+    config = json.loads((path / CONFIG_NAME).read_text())
+    del config["latent_taps"]
+    (path / CONFIG_NAME).write_text(json.dumps(config))
+    with pytest.raises(ExpertCheckpointError, match=r"missing field 'latent_taps'"):
+        load_expert(path)
+
+
+def test_a_missing_directory_raises_file_not_found_naming_the_path(tmp_path):
+    with pytest.raises(FileNotFoundError, match=str(tmp_path / "nope" / WEIGHTS_NAME)):
+        load_expert(tmp_path / "nope")
+
+
+def test_default_checkpoint_is_the_shipped_room_a_expert_directory():
+    assert DEFAULT_CHECKPOINT.parts[-3:] == ("expert", "checkpoints", "room_a")
+
+
+def test_shipped_checkpoint_has_no_pickles():
+    names = sorted(p.name for p in DEFAULT_CHECKPOINT.iterdir())
+    assert names == ["README.md", CONFIG_NAME, WEIGHTS_NAME]
+    for p in DEFAULT_CHECKPOINT.iterdir():
+        assert not p.read_bytes().startswith(b"\x80"), f"{p} looks like a pickle"

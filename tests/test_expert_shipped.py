@@ -1,0 +1,65 @@
+"""The shipped Room A expert: it exists, loads frozen, records how it was made, and reaches goals.
+
+Nothing here is skipped: a missing checkpoint is a failure, since the rest of the pipeline records
+with this expert by default.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from recorders.expert import CONFIG_NAME, DEFAULT_CHECKPOINT, WEIGHTS_NAME, load_expert
+from recorders.sim import make_env
+
+
+@pytest.fixture(scope="module")
+def expert():
+    return load_expert()
+
+
+def run_episode(expert, goal: str, seed: int, room: str = "room_a") -> dict:
+    env = make_env(room)
+    obs, _ = env.reset(seed=seed, options={"goal": goal})
+    while True:
+        obs, _, term, trunc, info = env.step(expert.act(obs))
+        if term or trunc:
+            env.close()
+            return info
+
+
+def test_shipped_checkpoint_files_exist():
+    for name in (WEIGHTS_NAME, CONFIG_NAME, "README.md"):
+        assert (DEFAULT_CHECKPOINT / name).is_file(), f"missing {DEFAULT_CHECKPOINT / name}"
+
+
+def test_shipped_expert_is_the_papers_actor_and_small(expert):
+    assert (expert.obs_dim, expert.action_dim, expert.latent_taps) == (159, 2, (512, 256, 128))
+    assert expert.num_parameters() < 500_000
+    assert not any(p.requires_grad for p in expert.actor.parameters())
+
+
+def test_shipped_config_records_command_commit_env_and_evaluation(expert):
+    config = json.loads((DEFAULT_CHECKPOINT / CONFIG_NAME).read_text())
+    assert config["training"]["command"].startswith("lcla-train-expert")
+    assert config["training"]["git_commit"]
+    assert config["env_config"]["room"] == "room_a"
+    room_a = config["evaluation"]["room_a"]
+    assert room_a["episodes_per_goal"] == 30
+    assert room_a["overall"]["success_rate"] >= 0.97
+    assert room_a["overall"]["collision_rate"] <= 0.03
+    assert "room_b" in config["evaluation"]
+
+
+@pytest.mark.parametrize("goal", ["black_tv", "brown_shelf", "white_desk"])
+def test_shipped_expert_reaches_the_goal_in_a_fixed_seed_episode(expert, goal):
+    # brown_shelf and white_desk are goals the obstacle-blind scripted controller crashes on.
+    info = run_episode(expert, goal, seed=0)
+    assert info["is_success"] and not info["collision"], info
+    assert info["spl"] > 0.8
+
+
+def test_shipped_expert_is_deterministic_across_loads(expert):
+    obs = make_env("room_a").reset(seed=0)[0]
+    again = load_expert()
+    np.testing.assert_array_equal(expert.encode_all(obs)[256], again.encode_all(obs)[256])

@@ -1,0 +1,218 @@
+"""A short PPO run end to end: logs, checkpoints, export, resume; and the evaluation code."""
+
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+from safetensors.torch import load_file
+
+from recorders.expert import load_expert
+from recorders.expert.evaluate import evaluate_policy, scripted_policy
+from recorders.expert.train import TrainConfig, train
+
+
+def small_config(out, **kw) -> TrainConfig:
+    base = dict(total_timesteps=2048, num_envs=4, n_steps=256, batch_size=256, n_epochs=2, eval_every=1024,
+                eval_episodes_per_goal=1, final_eval_episodes_per_goal=1, final_eval_rooms=("room_a",),
+                output_dir=out, progress_bar=False, seed=1, warm_start_episodes_per_goal=0)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ppo")
+    exported = out / "export"
+    train(small_config(out / "run", export_dir=exported))
+    return out / "run", exported
+
+
+@pytest.mark.slow
+def test_short_ppo_run_writes_a_loadable_expert_with_its_provenance(run):
+    out, exported = run
+    expert = load_expert(exported)
+    assert expert.act(np.zeros((2, 159), np.float32)).shape == (2, 2)
+    config = json.loads((exported / "config.json").read_text())
+    assert config["training"]["num_timesteps"] >= 1024
+    assert config["training"]["config"]["gamma"] == TrainConfig().gamma
+    assert config["env_config"]["room"] == "room_a" and config["env_config"]["action_scale"] == 40.0
+    assert set(config["evaluation"]) == {"room_a"}
+    assert "success_rate" in config["evaluation"]["room_a"]["overall"]
+    assert (exported / "README.md").read_text().startswith("# LCLA privileged expert: room_a")
+
+
+@pytest.mark.slow
+def test_short_ppo_run_logs_csv_with_eval_metrics_and_episodes(run):
+    out, _ = run
+    rows = list(csv.DictReader(open(out / "progress.csv")))
+    assert int(rows[-1]["time/total_timesteps"]) == 2048
+    assert any(row.get("eval/success_rate") not in (None, "") for row in rows)
+    assert (out / "monitor.csv").is_file()
+
+
+@pytest.mark.slow
+def test_training_checkpoints_are_pickle_free_and_match_the_exported_actor(run):
+    out, _ = run
+    latest = out / "checkpoints" / "latest"
+    assert sorted(p.name for p in latest.iterdir()) == ["optimizer.safetensors", "policy.safetensors",
+                                                       "trainer_state.json"]
+    policy = load_file(str(latest / "policy.safetensors"))
+    final = load_file(str(out / "expert_final" / "model.safetensors"))
+    assert np.array_equal(policy["action_net.weight"].numpy(), final["head.weight"].numpy())
+    assert np.array_equal(policy["mlp_extractor.policy_net.0.weight"].numpy(), final["hidden.0.0.weight"].numpy())
+
+
+@pytest.mark.slow
+def test_resume_continues_from_the_latest_checkpoint(run, tmp_path):
+    out, _ = run
+    resumed = tmp_path / "resumed"
+    shutil.copytree(out, resumed)
+    train(small_config(resumed, total_timesteps=3072, resume=True))
+    state = json.loads((resumed / "checkpoints" / "latest" / "trainer_state.json").read_text())
+    assert state["num_timesteps"] == 3072
+
+
+@pytest.mark.slow
+def test_the_same_seed_reproduces_the_same_weights(tmp_path):
+    for name in ("a", "b"):
+        train(small_config(tmp_path / name, total_timesteps=1024, n_epochs=1, eval_every=10**9))
+    a = load_file(str(tmp_path / "a" / "checkpoints" / "latest" / "policy.safetensors"))
+    b = load_file(str(tmp_path / "b" / "checkpoints" / "latest" / "policy.safetensors"))
+    assert sorted(a) == sorted(b)
+    for name, tensor in a.items():
+        assert np.array_equal(tensor.numpy(), b[name].numpy()), name
+
+
+def test_scripted_controller_reaches_open_goals_and_hits_furniture_on_blocked_ones():
+    result = evaluate_policy(scripted_policy, "room_a", episodes_per_goal=1, goals=["black_tv", "brown_shelf"])
+    assert result.per_goal["black_tv"]["success_rate"] == 1.0
+    assert result.per_goal["black_tv"]["spl"] > 0.95
+    assert result.per_goal["brown_shelf"]["collision_rate"] == 1.0
+    assert result.overall["episodes"] == 2
+
+
+def _discounted(rewards, gamma: float, start: int = 0) -> float:
+    return float(sum(r * gamma**k for k, r in enumerate(rewards[start:])))
+
+
+def _drive(goal: str, waypoints=(), hover_inside: float | None = None, wrap: bool = False):
+    """Heading controller through ``waypoints`` to the goal; with ``hover_inside`` stop (facing the goal)
+    once closer than that. Returns the per-step rewards, the step it stopped at, and the last info."""
+    from recorders.expert.train import TrainingReward, max_facing_reward
+    from recorders.sim import make_env
+
+    env = make_env("room_a")
+    if wrap:
+        cfg = TrainConfig()
+        env = TrainingReward(env, max_facing_reward(env.config), cfg.collision_penalty)
+    obs, _ = env.reset(seed=0, options={"goal": goal})
+    rewards, switch, todo = [], None, list(waypoints)
+    while True:
+        x, y, yaw = env.unwrapped.robot_pose()
+        if todo and np.hypot(todo[0][0] - x, todo[0][1] - y) < 0.3:
+            todo.pop(0)
+        if hover_inside is not None and switch is None and np.hypot(obs[0], obs[1]) < hover_inside:
+            switch = len(rewards)
+        if switch is not None:
+            action = np.zeros(2, np.float32)
+        elif todo:
+            beta = (np.arctan2(todo[0][1] - y, todo[0][0] - x) - yaw + np.pi) % (2 * np.pi) - np.pi
+            action = np.clip([0.5 - 0.8 * beta, 0.5 + 0.8 * beta], -1, 1)
+        else:
+            action = scripted_policy(obs[None])[0]
+        obs, reward, term, trunc, info = env.step(action)
+        rewards.append(reward)
+        if term or trunc:
+            return rewards, switch, info
+
+
+def test_paper_reward_at_gamma_099_pays_more_for_hovering_near_the_goal_than_succeeding():
+    succeed, _, info = _drive("black_tv")
+    hover, switch, info_h = _drive("black_tv", hover_inside=1.7)
+    assert info["is_success"] and info_h["timeout"] and switch is not None
+    tail = hover[-1] * 0.99 ** (len(hover) - switch) / (1 - 0.99)  # the truncation is bootstrapped
+    assert _discounted(succeed, 0.99, switch) < _discounted(hover, 0.99, switch) + tail
+
+
+def test_training_objective_pays_more_for_succeeding_than_hovering():
+    gamma = TrainConfig().gamma
+    succeed, _, _ = _drive("black_tv", wrap=True)
+    hover, switch, _ = _drive("black_tv", hover_inside=1.7, wrap=True)
+    tail = hover[-1] * gamma ** (len(hover) - switch) / (1 - gamma)
+    assert hover[-1] < 0
+    assert _discounted(succeed, gamma, switch) > _discounted(hover, gamma, switch) + tail
+
+
+def test_paper_reward_prefers_crashing_into_the_coffee_table_and_the_training_objective_a_detour():
+    crash, _, info_c = _drive("brown_shelf")
+    detour, _, info_d = _drive("brown_shelf", waypoints=[(3.5, 0.9)])
+    assert info_c["collision"] and info_d["is_success"] and not info_d["collision"]
+    for gamma in (0.95, 0.97):
+        assert _discounted(crash, gamma) > _discounted(detour, gamma)
+    crash_w, _, _ = _drive("brown_shelf", wrap=True)
+    detour_w, _, _ = _drive("brown_shelf", waypoints=[(3.5, 0.9)], wrap=True)
+    gamma = TrainConfig().gamma
+    assert _discounted(detour_w, gamma) > _discounted(crash_w, gamma)
+
+
+def test_training_reward_wrapper_charges_the_offset_every_step_and_the_penalty_on_collision():
+    from recorders.expert.train import TrainingReward, max_facing_reward
+    from recorders.sim import make_env
+
+    raw = make_env("room_a")
+    offset = max_facing_reward(raw.config)
+    assert offset == pytest.approx(5 * (np.e - 1) * 2 / 60)
+    wrapped = TrainingReward(make_env("room_a"), offset, 50.0)
+    obs_r, _ = raw.reset(seed=0, options={"goal": "brown_shelf"})  # the coffee table is in the way
+    wrapped.reset(seed=0, options={"goal": "brown_shelf"})
+    while True:
+        action = scripted_policy(obs_r[None])[0]
+        obs_r, r_raw, term, trunc, info = raw.step(action)
+        _, r_wrapped, *_, info_w = wrapped.step(action)
+        if term or trunc:
+            break
+        assert r_wrapped == pytest.approx(r_raw - offset)
+    assert info["collision"] and info_w["reward_collision_penalty"] == -50.0
+    assert r_wrapped == pytest.approx(r_raw - offset - 50.0)
+
+
+def test_geodesic_planner_detours_around_the_coffee_table():
+    from recorders.expert.planner import GeodesicPlanner
+    from recorders.sim import make_env
+
+    env = make_env("room_a")
+    planner = GeodesicPlanner(env)
+    env.reset(seed=0, options={"goal": "brown_shelf"})
+    while True:
+        *_, term, trunc, info = env.step(planner.action())
+        if term or trunc:
+            break
+    assert info["is_success"] and not info["collision"] and info["spl"] > 0.9
+
+
+@pytest.mark.slow
+def test_warm_start_fits_the_actor_to_the_planner_and_the_critic_to_returns(tmp_path):
+    import torch
+    from stable_baselines3 import PPO
+
+    from recorders.expert.planner import collect_demonstrations, warm_start
+    from recorders.expert.sb3_io import policy_kwargs
+    from recorders.expert.train import make_training_env, wrap_training_reward
+
+    cfg = small_config(tmp_path, num_envs=1)
+    demos = collect_demonstrations("room_a", 1, 0.0, 0, lambda env: wrap_training_reward(cfg, env), cfg.gamma)
+    assert demos["success_rate"] == 1.0 and len(demos["obs"]) == len(demos["actions"]) == len(demos["returns"])
+    venv = make_training_env(cfg)
+    model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs((64, 64), -1.0, True), seed=0, device="cpu")
+
+    def action_mse():
+        with torch.no_grad():
+            mean = model.policy.get_distribution(torch.as_tensor(demos["obs"])).distribution.mean
+        return float(((mean - torch.as_tensor(demos["actions"])) ** 2).mean())
+
+    before = action_mse()
+    logs = warm_start(model.policy, demos, epochs=8, seed=0)
+    venv.close()
+    assert action_mse() < 0.25 * before and logs["action_mse"] < 0.05
