@@ -1,0 +1,329 @@
+"""``lcla-browse``: log an lcla dataset to Rerun.
+
+For each selected episode: the egocentric camera and its augmented views (the stored
+``_aug<k>`` cameras of an augmented dataset, or views computed on the fly with ``lcla_data.augment``
+for a recorded one), a top-down map of the room (walls, objects with names, obstacle cluster
+centres, the goal and its success radius, the trajectory so far, the robot's heading), the prompt,
+the action and latent time series, and the episode's outcome. Timelines: ``frame`` (the dataset's
+global frame index) and ``time`` (seconds, ``frame / fps``).
+
+Images are logged as H.264 video assets, one per camera and episode, re-encoded in memory from the
+decoded frames with ``rr.VideoFrameReference`` per frame; that keeps a 150-frame episode with five
+cameras well under a megabyte (``--image_format jpeg`` logs JPEG frames instead, for viewers without
+H.264 support). The dataset is read with pyarrow and PyAV directly, without importing LeRobot, so
+browsing starts in about a second.
+
+Usage::
+
+    lcla-browse --root outputs/datasets/room_a_demo --episodes "[0]" --save ep0.rrd
+    lcla-browse --root outputs/datasets/room_a_demo_aug --spawn true
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import schema
+
+BROWSE_FEATURES = (schema.ACTION, schema.ROBOT_POSE, schema.GOAL_INDEX, schema.GOAL_POSITION, *schema.LATENT_KEYS)
+
+
+@dataclass
+class BrowseConfig:
+    """``lcla-browse`` settings. Most often changed: ``root``, ``episodes``, ``save`` / ``spawn`` / ``web``."""
+
+    root: Path = Path("outputs/datasets/room_a_expert")  # an lcla dataset (recorded or augmented)
+    episodes: list[int] | None = None  # default: all episodes
+    save: Path | None = None  # write an .rrd file
+    spawn: bool = False  # open a native viewer
+    web: bool = False  # serve Rerun's web viewer
+    camera: str = schema.DEFAULT_CAMERA
+    views: str = "auto"  # "auto": stored views if present, else computed; "stored" | "computed" | "none"
+    num_views: int = schema.NUM_AUGMENTED_VIEWS
+    seed: int = 0  # seed of computed views (same as lcla-augment's default)
+    image_format: str = "video"  # "video" (H.264 asset per episode) or "jpeg"
+    video_crf: int = 28  # H.264 quality of the logged videos (lower: better, larger)
+    jpeg_quality: int = 75
+
+
+# ---------------------------------------------------------------------------------------------- reading
+def _episodes_table(root: Path) -> list[dict[str, Any]]:
+    import pyarrow.parquet as pq
+
+    files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+    rows = [r for f in files for r in pq.read_table(f).to_pylist()]
+    return sorted(rows, key=lambda r: r["episode_index"])
+
+
+def _data(root: Path, info: dict[str, Any], columns: list[str], start: int, stop: int) -> dict[str, np.ndarray]:
+    import pyarrow.compute as pc
+    import pyarrow.dataset as pads
+
+    files = sorted(str(p) for p in (root / "data").glob("chunk-*/file-*.parquet"))
+    table = pads.dataset(files, format="parquet").to_table(
+        columns=columns, filter=(pc.field("index") >= start) & (pc.field("index") < stop))
+    table = table.sort_by("index")
+    return {c: np.stack(table.column(c).to_numpy(zero_copy_only=False)) for c in columns}
+
+
+def decode_frames(path: Path, from_timestamp: float, count: int, fps: int) -> np.ndarray:
+    """``count`` frames (N, H, W, 3) uint8 of ``path`` starting at ``from_timestamp`` seconds."""
+    import av
+
+    from .dataset import DatasetError
+
+    frames: list[np.ndarray] = []
+    tolerance = 0.5 / fps
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            container.seek(int(from_timestamp / stream.time_base), stream=stream, backward=True, any_frame=False)
+            for frame in container.decode(stream):
+                if frame.time is None or frame.time < from_timestamp - tolerance:
+                    continue
+                frames.append(frame.to_ndarray(format="rgb24"))
+                if len(frames) == count:
+                    break
+    except Exception as exc:
+        raise DatasetError(f"{path}: could not decode video ({type(exc).__name__}: {exc})") from exc
+    if len(frames) != count:
+        raise DatasetError(f"{path}: expected {count} frames from t={from_timestamp:.3f} s, decoded {len(frames)}")
+    return np.stack(frames)
+
+
+def encode_mp4(frames: np.ndarray, fps: int, crf: int = 28) -> bytes:
+    """H.264 (no B-frames) MP4 in memory, what Rerun's ``AssetVideo`` plays."""
+    import av
+
+    buffer = io.BytesIO()
+    with av.open(buffer, mode="w", format="mp4") as container:
+        stream = container.add_stream("libx264", rate=fps)
+        stream.height, stream.width = frames.shape[1:3]
+        stream.pix_fmt = "yuv420p"
+        stream.options = {"preset": "ultrafast", "crf": str(crf), "g": "30", "bf": "0"}
+        for image in frames:
+            for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    return buffer.getvalue()
+
+
+# ---------------------------------------------------------------------------------------------- logging
+def _rgb(rgba: list[float]) -> list[int]:
+    return [int(255 * c) for c in rgba[:3]]
+
+
+def _circle(x: float, y: float, r: float, n: int = 48) -> np.ndarray:
+    a = np.linspace(0, 2 * np.pi, n + 1)
+    return np.stack([x + r * np.cos(a), y + r * np.sin(a)], axis=1)
+
+
+def log_room(rr, room: dict[str, Any]) -> None:
+    """The static top-down map under ``map/``: x right, y up (world frame), metres."""
+    x0, y0, x1, y1 = room["bounds"]
+    rr.log("map/bounds", rr.LineStrips2D([[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]],
+                                         colors=[[120, 120, 120]], radii=0.01), static=True)
+    rr.log("map/walls", rr.LineStrips2D([[w["from"], w["to"]] for w in room["walls"]],
+                                        radii=[w["thickness"] / 2 for w in room["walls"]],
+                                        colors=[[60, 60, 60]]), static=True)
+    for group, color_of in (("objects", lambda o: _rgb(o["rgba"])), ("clutter", lambda o: [150, 150, 150])):
+        strips, colors, labels = [], [], []
+        for obj in room[group]:
+            for part in obj["footprint"]:
+                shape = part.get("polygon")
+                strip = np.asarray([*shape, shape[0]]) if shape else _circle(*part["circle"], n=24)
+                strips.append(strip)
+                colors.append(color_of(obj))
+                labels.append(None)
+            labels[-1] = obj["label"]  # one label per object
+        rr.log(f"map/{group}", rr.LineStrips2D(strips, colors=colors, radii=0.015,
+                                               labels=[lbl or "" for lbl in labels]), static=True)
+    rr.log("map/obstacle_clusters", rr.Points2D(room["obstacle_clusters"], radii=0.04, colors=[[230, 120, 30]]),
+           static=True)
+    rr.log("map/start", rr.Points2D([room["start"]], radii=0.08, colors=[[0, 160, 255]], labels=["start"]),
+           static=True)
+
+
+def _log_camera(rr, entity: str, episode: int, frames: np.ndarray, frame_index: np.ndarray, seconds: np.ndarray,
+                fps: int, cfg: BrowseConfig) -> None:
+    times = [rr.TimeColumn("frame", sequence=frame_index), rr.TimeColumn("time", duration=seconds)]
+    if cfg.image_format == "video":
+        # One asset per camera and episode, referenced by path: several episodes can share a camera entity.
+        asset_path = f"videos/{entity.split('/', 1)[1]}/episode_{episode:06d}"
+        asset = rr.AssetVideo(contents=encode_mp4(frames, fps, cfg.video_crf), media_type="video/mp4")
+        rr.log(asset_path, asset, static=True)
+        stamps = asset.read_frame_timestamps_nanos()
+        rr.send_columns(entity, indexes=times, columns=rr.VideoFrameReference.columns(
+            timestamp=stamps, video_reference=[asset_path] * len(stamps)))
+        return
+    for i, image in enumerate(frames):
+        rr.set_time("frame", sequence=int(frame_index[i]))
+        rr.set_time("time", duration=float(seconds[i]))
+        rr.log(entity, rr.Image(image).compress(jpeg_quality=cfg.jpeg_quality))
+
+
+def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], room: dict[str, Any],
+                prompts: dict[str, Any], cfg: BrowseConfig) -> None:
+    fps = int(info["fps"])
+    start, stop = int(episode["dataset_from_index"]), int(episode["dataset_to_index"])
+    columns = ["index", "task_index", *BROWSE_FEATURES]
+    if schema.EPISODE_OUTCOME in info["features"]:
+        columns += [schema.EPISODE_OUTCOME, schema.EPISODE_PATH_LENGTH, schema.EPISODE_SHORTEST_PATH,
+                    schema.EPISODE_SEED]
+    data = _data(root, info, columns, start, stop)
+    n = stop - start
+    if len(data["index"]) != n:
+        raise ValueError(f"{root / 'data'}: episode {episode['episode_index']} lists frames {start}..{stop - 1} "
+                         f"but the parquet files hold {len(data['index'])} of them")
+    frame_index = data["index"].astype(np.int64)
+    seconds = frame_index / fps
+    times = [rr.TimeColumn("frame", sequence=frame_index), rr.TimeColumn("time", duration=seconds)]
+    ep = int(episode["episode_index"])
+
+    # --- cameras
+    key = schema.image_key(cfg.camera)
+    cams: dict[str, np.ndarray] = {}
+
+    def frames_of(k: str) -> np.ndarray:
+        path = root / info["video_path"].format(video_key=k, chunk_index=episode[f"videos/{k}/chunk_index"],
+                                               file_index=episode[f"videos/{k}/file_index"])
+        return decode_frames(path, float(episode[f"videos/{k}/from_timestamp"]), n, fps)
+
+    cams[cfg.camera] = frames_of(key)
+    stored = [schema.augmented_key(v, cfg.camera) for v in range(cfg.num_views)
+              if schema.augmented_key(v, cfg.camera) in info["features"]]
+    mode = cfg.views if cfg.views != "auto" else ("stored" if stored else "computed")
+    if mode == "stored":
+        for v, k in enumerate(stored):
+            cams[f"{cfg.camera}_aug{v}"] = frames_of(k)
+    elif mode == "computed":
+        import torch
+
+        from .augment import augment_views
+
+        torch.set_num_threads(1)
+        views = augment_views(torch.from_numpy(cams[cfg.camera]).permute(0, 3, 1, 2).contiguous(),
+                              cfg.num_views, [cfg.seed, ep]).permute(0, 1, 3, 4, 2).numpy()
+        for v in range(cfg.num_views):
+            cams[f"{cfg.camera}_aug{v}"] = views[:, v]
+    for name, frames in cams.items():
+        _log_camera(rr, f"camera/{name}", ep, frames, frame_index, seconds, fps, cfg)
+
+    # --- time series
+    action = data[schema.ACTION].astype(np.float64)
+    for i, side in enumerate(("left", "right")):
+        rr.send_columns(f"action/{side}", indexes=times, columns=rr.Scalars.columns(scalars=action[:, i]))
+    for dim in schema.LATENT_DIMS:
+        z = data[schema.latent_key(dim)].astype(np.float64)
+        rr.send_columns(f"latent/norm/{dim}", indexes=times,
+                        columns=rr.Scalars.columns(scalars=np.linalg.norm(z, axis=1)))
+        for i in range(4):  # a few channels of each tap next to its norm
+            rr.send_columns(f"latent/z{dim}/{i}", indexes=times, columns=rr.Scalars.columns(scalars=z[:, i]))
+
+    # --- map: goal, success radius, trajectory so far, heading
+    goal = data[schema.GOAL_POSITION][0].astype(float)
+    goal_names = list(prompts.get("goals", {})) or [g["name"] for g in room["goals"]]
+    goal_name = goal_names[int(data[schema.GOAL_INDEX][0])]
+    task_table = _tasks(root)
+    prompt = task_table.get(int(data["task_index"][0]), "?")
+    rr.set_time("frame", sequence=int(frame_index[0]))
+    rr.set_time("time", duration=float(seconds[0]))
+    rr.log("map/goal", rr.Points2D([goal], radii=0.1, colors=[[0, 200, 0]], labels=[goal_name]))
+    rr.log("map/success_radius", rr.LineStrips2D([_circle(*goal, room["success_distance"])], colors=[[0, 200, 0]],
+                                                 radii=0.01))
+    rr.log("prompt", rr.TextDocument(f"episode {ep}: {prompt}\n\ngoal: {goal_name}"))
+    pose = data[schema.ROBOT_POSE].astype(float)
+    for i in range(n):
+        rr.set_time("frame", sequence=int(frame_index[i]))
+        rr.set_time("time", duration=float(seconds[i]))
+        rr.log("map/trajectory", rr.LineStrips2D([pose[: i + 1, :2]], colors=[[0, 120, 255]], radii=0.02))
+        heading = 0.3 * np.array([np.cos(pose[i, 2]), np.sin(pose[i, 2])])
+        rr.log("map/robot", rr.Arrows2D(origins=[pose[i, :2]], vectors=[heading], colors=[[0, 60, 200]]))
+    if schema.EPISODE_OUTCOME in data:
+        code = int(data[schema.EPISODE_OUTCOME][0])
+        outcome = schema.OUTCOMES[code] if 0 <= code < len(schema.OUTCOMES) else f"unknown ({code})"
+        rr.log("outcome", rr.TextLog(
+            f"episode {ep} ({goal_name}, seed {int(data[schema.EPISODE_SEED][0])}): {outcome}; path "
+            f"{float(data[schema.EPISODE_PATH_LENGTH][0]):.2f} m, geodesic "
+            f"{float(data[schema.EPISODE_SHORTEST_PATH][0]):.2f} m, {n} frames"))
+
+
+def _tasks(root: Path) -> dict[int, str]:
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(root / "meta" / "tasks.parquet").to_pandas()
+    return {int(i): str(t) for t, i in zip(table.index, table["task_index"], strict=True)}
+
+
+def browse(root: str | Path, episodes: list[int] | None = None, save: str | Path | None = None,
+           spawn: bool = False, web: bool = False, **options: Any) -> Path | None:
+    """Log ``episodes`` (default: all) of the dataset at ``root`` to Rerun; returns the ``.rrd`` path if saved.
+
+    ``options`` are other ``BrowseConfig`` fields (``views``, ``image_format``, ``num_views``, ...).
+    """
+    from .dataset import DatasetError, check_files, check_latent_widths, read_info, read_meta, require_features
+
+    cfg = BrowseConfig(root=Path(root), episodes=episodes, save=Path(save) if save else None, spawn=spawn,
+                       web=web, **options)
+    if cfg.image_format not in ("video", "jpeg"):
+        raise ValueError(f"image_format: expected 'video' or 'jpeg', found {cfg.image_format!r}")
+    if cfg.views not in ("auto", "stored", "computed", "none"):
+        raise ValueError(f"views: expected 'auto', 'stored', 'computed' or 'none', found {cfg.views!r}")
+    root = cfg.root
+    info = read_info(root)
+    require_features(root, info, [schema.image_key(cfg.camera), *BROWSE_FEATURES])
+    check_latent_widths(root, info)
+    check_files(root, info)
+    room = read_meta(root, schema.ROOM_META)
+    prompts = read_meta(root, schema.PROMPTS_META, required=False)
+    table = _episodes_table(root)
+    selected = list(range(len(table))) if cfg.episodes is None else list(cfg.episodes)
+    bad = [e for e in selected if not 0 <= e < len(table)]
+    if bad:
+        raise DatasetError(f"{root}: episode(s) {bad} out of range; the dataset has {len(table)} episodes")
+    if not (cfg.save or cfg.spawn or cfg.web):
+        raise ValueError("choose an output: --save x.rrd, --spawn true or --web true")
+
+    import rerun as rr
+
+    rr.init(f"lcla/{room.get('room', 'dataset')}", recording_id=f"{root.name}-{'-'.join(map(str, selected[:8]))}")
+    if cfg.spawn:
+        rr.spawn()
+    if cfg.web:
+        rr.serve_web_viewer(connect_to=rr.serve_grpc())
+    if cfg.save:
+        cfg.save.parent.mkdir(parents=True, exist_ok=True)
+        rr.save(cfg.save)
+    t0 = time.perf_counter()
+    log_room(rr, room)
+    for e in selected:
+        log_episode(rr, root, info, table[e], room, prompts, cfg)
+    rr.disconnect() if cfg.save and not (cfg.spawn or cfg.web) else None
+    print(f"logged {len(selected)} episode(s) of {root} in {time.perf_counter() - t0:.2f} s"
+          + (f" to {cfg.save} ({cfg.save.stat().st_size / 1e6:.2f} MB)" if cfg.save and cfg.save.exists() else ""))
+    return cfg.save
+
+
+def main(argv: list[str] | None = None) -> None:
+    import draccus
+
+    cfg = draccus.parse(config_class=BrowseConfig, args=argv)
+    options = {k: getattr(cfg, k) for k in ("camera", "views", "num_views", "seed", "image_format", "video_crf",
+                                            "jpeg_quality")}
+    try:
+        browse(cfg.root, cfg.episodes, cfg.save, cfg.spawn, cfg.web, **options)
+    except (FileNotFoundError, ValueError) as exc:  # DatasetError is a ValueError
+        raise SystemExit(f"lcla-browse: error: {exc}") from exc
+    if cfg.web:
+        input("serving the web viewer; press Enter to stop\n")
+
+
+if __name__ == "__main__":
+    main()

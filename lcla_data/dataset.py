@@ -1,0 +1,190 @@
+"""Opening and checking lcla datasets on local disk, and the lcla meta files.
+
+``open_dataset`` is the one way lcla commands read a dataset: it checks the root before LeRobot sees
+it (plain ``LeRobotDataset`` falls back to the Hugging Face Hub when a local file is missing; ours
+never does), names the file and what is wrong on any problem, and returns a ``LeRobotDataset``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from . import schema
+
+
+class DatasetError(ValueError):
+    """A dataset root is not a usable lcla/LeRobot dataset; the message names the file and the problem."""
+
+
+def quiet_media_logs() -> None:
+    """Silence FFmpeg's per-file encoder banners and ``datasets``' per-episode progress bars."""
+    import av
+    import datasets
+
+    av.logging.set_level(av.logging.ERROR)
+    datasets.disable_progress_bars()
+
+
+def _offline() -> None:
+    # A local root must never reach the Hub: make huggingface_hub refuse before lerobot is imported.
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+def read_info(root: Path) -> dict[str, Any]:
+    info_path = Path(root) / "meta" / "info.json"
+    if not Path(root).is_dir():
+        raise DatasetError(f"{root}: dataset root does not exist or is not a directory")
+    if not info_path.is_file():
+        raise DatasetError(f"{root}: not a LeRobot dataset (missing {info_path})")
+    try:
+        info = json.loads(info_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{info_path}: not valid JSON ({exc})") from exc
+    version = info.get("codebase_version")
+    if not isinstance(version, str) or not version.startswith("v3"):
+        raise DatasetError(f"{info_path}: field 'codebase_version' is {version!r}, expected a v3.x LeRobot dataset")
+    for field in ("features", "fps", "data_path", "total_episodes", "total_frames"):
+        if field not in info:
+            raise DatasetError(f"{info_path}: missing field {field!r}")
+    return info
+
+
+def require_features(root: Path, info: dict[str, Any], keys: tuple[str, ...] | list[str]) -> None:
+    """Raise naming ``meta/info.json`` and every missing feature key."""
+    missing = [k for k in keys if k not in info["features"]]
+    if missing:
+        raise DatasetError(
+            f"{Path(root) / 'meta' / 'info.json'}: missing feature(s) {missing}; this command needs {list(keys)}"
+        )
+
+
+def check_latent_widths(root: Path, info: dict[str, Any], widths: tuple[int, ...] = schema.LATENT_DIMS) -> None:
+    """Every stored latent has the width its key says (and the expert's taps)."""
+    for dim in widths:
+        key = schema.latent_key(dim)
+        ft = info["features"].get(key)
+        if ft is None:
+            raise DatasetError(f"{Path(root) / 'meta' / 'info.json'}: missing feature {key!r}")
+        if list(ft["shape"]) != [dim]:
+            raise DatasetError(
+                f"{Path(root) / 'meta' / 'info.json'}: feature {key!r} has shape {list(ft['shape'])}, "
+                f"expected [{dim}] (the expert's latent width)"
+            )
+
+
+def check_files(root: Path, info: dict[str, Any]) -> None:
+    """Every data parquet is readable and every video listed in the episodes meta exists and decodes."""
+    import pyarrow.parquet as pq
+
+    root = Path(root)
+    episodes_dir = root / "meta" / "episodes"
+    data_files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
+    if info["total_frames"] > 0 and not data_files:
+        raise DatasetError(f"{root / 'data'}: no data parquet files, but meta/info.json lists "
+                           f"{info['total_frames']} frames")
+    meta_files = sorted(episodes_dir.glob("chunk-*/file-*.parquet"))
+    if info["total_episodes"] > 0 and not meta_files:
+        raise DatasetError(f"{episodes_dir}: no episodes parquet files, but meta/info.json lists "
+                           f"{info['total_episodes']} episodes")
+    for path in [*data_files, *meta_files, root / "meta" / "tasks.parquet"]:
+        try:
+            pq.ParquetFile(path)
+        except Exception as exc:  # pyarrow raises several types for truncated or foreign files
+            raise DatasetError(f"{path}: not a readable parquet file ({type(exc).__name__}: {exc})") from exc
+    video_keys = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
+    if not video_keys or not meta_files:
+        return
+    import av
+    import pyarrow as pa
+
+    episodes = pa.concat_tables([pq.read_table(p) for p in meta_files], promote_options="default").to_pylist()
+    for key in video_keys:
+        expected: dict[Path, int] = {}
+        for ep in episodes:
+            path = root / info["video_path"].format(video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"],
+                                                   file_index=ep[f"videos/{key}/file_index"])
+            expected[path] = expected.get(path, 0) + int(ep["length"])
+        for path, frames in expected.items():
+            if not path.is_file():
+                raise DatasetError(f"{path}: missing video file of feature {key!r} (listed in {episodes_dir})")
+            try:  # demuxing reads every packet without decoding: catches truncated files cheaply
+                with av.open(str(path)) as container:
+                    if not container.streams.video:
+                        raise DatasetError(f"{path}: holds no video stream")
+                    packets = sum(1 for p in container.demux(container.streams.video[0]) if p.size > 0)
+            except DatasetError:
+                raise
+            except Exception as exc:
+                raise DatasetError(f"{path}: not a readable video file ({type(exc).__name__}: {exc})") from exc
+            if packets != frames:
+                raise DatasetError(f"{path}: holds {packets} video frames, expected {frames} (the episodes "
+                                   f"meta lists {frames} frames of {key!r} in this file); truncated or corrupt")
+
+
+def open_dataset(
+    root: str | Path,
+    require: tuple[str, ...] | list[str] = (),
+    episodes: list[int] | None = None,
+    latent_dims: tuple[int, ...] | None = None,
+    **kwargs: Any,
+):
+    """A read-only ``LeRobotDataset`` of the local dataset at ``root``, checked first (never the Hub).
+
+    ``require``: feature keys the caller needs; ``latent_dims``: latent widths the caller's expert has
+    (each must be stored with that width).
+    """
+    _offline()
+    root = Path(root)
+    info = read_info(root)
+    require_features(root, info, require)
+    if latent_dims is not None:
+        check_latent_widths(root, info, latent_dims)
+    check_files(root, info)
+    quiet_media_logs()
+    from lerobot.datasets import LeRobotDataset
+
+    repo_id = read_meta(root, schema.ROOM_META, required=False).get("repo_id", f"local/{root.name}")
+    if episodes is not None:
+        bad = [e for e in episodes if not 0 <= e < info["total_episodes"]]
+        if bad:
+            raise DatasetError(f"{root}: episode(s) {bad} out of range; the dataset has "
+                               f"{info['total_episodes']} episodes (0..{info['total_episodes'] - 1})")
+    try:
+        return LeRobotDataset(repo_id, root=root, episodes=episodes, **kwargs)
+    except Exception as exc:
+        raise DatasetError(f"{root}: LeRobot could not load the dataset ({type(exc).__name__}: {exc})") from exc
+
+
+def read_meta(root: str | Path, name: str, required: bool = True) -> dict[str, Any]:
+    """One lcla meta file (``schema.PROMPTS_META``, ``schema.ROOM_META``, ...) as a dict."""
+    path = Path(root) / name
+    if not path.is_file():
+        if required:
+            raise DatasetError(f"{path}: missing; is {root} an lcla dataset (written by lcla-record)?")
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{path}: not valid JSON ({exc})") from exc
+
+
+def write_meta(root: str | Path, name: str, payload: dict[str, Any]) -> Path:
+    """Write a meta file atomically (temp file + rename)."""
+    path = Path(root) / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=1))
+    os.replace(tmp, path)
+    return path
+
+
+def prompt_set(root: str | Path) -> dict[str, Any]:
+    """The room's prompt set stored with the dataset: ``{"room", "goals": {goal: {"label", "prompts"}}}``."""
+    return read_meta(root, schema.PROMPTS_META)
+
+
+def all_prompts(prompts: dict[str, Any]) -> set[str]:
+    return {p["text"] for goal in prompts["goals"].values() for p in goal["prompts"]}

@@ -1,0 +1,195 @@
+"""A crash-safe LeRobot dataset writer: every saved episode is committed, a SIGKILL loses only the
+episode being recorded, and ``resume`` rolls the shard back to its last commit and appends.
+
+LeRobot's writer keeps its parquet files open between episodes (a parquet footer is written only on
+close) and rewrites ``meta/info.json``, ``meta/stats.json`` and ``meta/tasks.parquet`` in place, so a
+process killed mid-run leaves unreadable files. ``ShardWriter`` uses LeRobot's own writer with two
+settings and one step added:
+
+* tiny file-size limits (``data_files_size_in_mb`` / ``video_files_size_in_mb``) make LeRobot start a
+  new data, video and episodes-meta file for every episode, so a committed file is never touched
+  again (videos are never re-concatenated);
+* after ``save_episode`` the writers are closed (footers written) and a commit is recorded in
+  ``<shard>.state/progress.json`` (written atomically): the list of committed files and a copy of the
+  three meta files LeRobot rewrites in place;
+* on resume, files not in the commit are deleted and the three meta files restored, then
+  ``LeRobotDataset.resume`` appends.
+
+The one-file-per-episode layout is compacted when shards are merged with LeRobot's
+``aggregate_datasets`` (``merge_shards``), which also is how shards from several processes or
+machines become one dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from .dataset import DatasetError, quiet_media_logs
+from .video import use_buffered_encoder
+
+ROTATE_EVERY_EPISODE_MB = 1e-6  # any positive size below one episode's makes LeRobot open new files
+REWRITTEN_META = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
+COMMITTED_DIRS = ("data", "meta", "videos")
+
+
+def _atomic_json(path: Path, payload: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=1))
+    os.replace(tmp, path)
+
+
+def state_dir(root: Path) -> Path:
+    return root.with_name(root.name + ".state")
+
+
+def read_progress(root: Path) -> dict[str, Any] | None:
+    path = state_dir(root) / "progress.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{path}: not valid JSON ({exc}); delete the shard to record it again") from exc
+
+
+def _dataset_files(root: Path) -> list[str]:
+    return sorted(
+        str(p.relative_to(root)) for d in COMMITTED_DIRS if (root / d).exists()
+        for p in (root / d).rglob("*") if p.is_file()
+    )
+
+
+def rollback(root: Path) -> dict[str, Any] | None:
+    """Bring ``root`` back to its last commit. Returns the progress record, or None (never committed:
+    the shard and its state are removed)."""
+    progress = read_progress(root)
+    if progress is None or progress["commit"] < 0:  # no episode committed: start the shard afresh
+        shutil.rmtree(root, ignore_errors=True)
+        if progress is None:
+            shutil.rmtree(state_dir(root), ignore_errors=True)
+        return progress
+    committed = set(progress["files"])
+    for path in sorted(root.rglob("*"), reverse=True):  # files first, then emptied directories
+        rel = str(path.relative_to(root))
+        if path.is_file() and rel not in committed:
+            path.unlink()
+        elif path.is_dir() and not any(path.iterdir()):
+            path.rmdir()
+    commit = state_dir(root) / f"commit-{progress['commit']}"
+    for rel in REWRITTEN_META:
+        if (commit / rel).is_file():
+            shutil.copy2(commit / rel, root / rel)
+    return progress
+
+
+class ShardWriter:
+    """Record episodes into one LeRobot dataset at ``root`` with a commit after each saved episode.
+
+    ``progress`` carries the caller's counters (``extra``) next to the committed episode and frame
+    counts; they are persisted with each commit and each ``note``.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        repo_id: str,
+        features: dict[str, dict[str, Any]],
+        fps: int,
+        resume: bool = False,
+        vcodec: str = "h264",
+        crf: int = 23,
+        gop: int = 10,
+        preset: str | int | None = "ultrafast",
+    ):
+        quiet_media_logs()
+        from lerobot.configs.video import RGBEncoderConfig
+        from lerobot.datasets import LeRobotDataset
+
+        self.root = Path(root)
+        encoder = RGBEncoderConfig(vcodec=vcodec, crf=crf, g=gop, preset=preset)
+        progress = rollback(self.root) if resume and (self.root.exists() or state_dir(self.root).exists()) else None
+        if progress is not None and progress["commit"] >= 0:
+            self.dataset = LeRobotDataset.resume(repo_id, root=self.root, rgb_encoder=encoder)
+            self.progress = progress
+        else:
+            if self.root.exists():
+                raise DatasetError(f"{self.root}: already exists; pass resume=True (--resume) to continue it "
+                                   "or remove it")
+            self.dataset = LeRobotDataset.create(
+                repo_id, fps=fps, features=features, root=self.root, use_videos=True,
+                rgb_encoder=encoder, metadata_buffer_size=1,
+                data_files_size_in_mb=ROTATE_EVERY_EPISODE_MB, video_files_size_in_mb=ROTATE_EVERY_EPISODE_MB,
+            )
+            state_dir(self.root).mkdir(parents=True, exist_ok=True)
+            self.progress = {"commit": -1, "episodes": 0, "frames": 0, "files": [],
+                             "extra": progress["extra"] if progress else {}}  # counters of discarded episodes
+        use_buffered_encoder(self.dataset, encoder)
+
+    @property
+    def extra(self) -> dict[str, Any]:
+        return self.progress["extra"]
+
+    def add_frame(self, frame: dict[str, Any]) -> None:
+        self.dataset.add_frame(frame)
+
+    def discard_episode(self) -> None:
+        """Drop the frames added since the last save (nothing on disk changes except the counters)."""
+        self.dataset.clear_episode_buffer()
+
+    def note(self) -> None:
+        """Persist ``extra`` without a new episode (e.g. after a discarded one)."""
+        _atomic_json(state_dir(self.root) / "progress.json", self.progress)
+
+    def save_episode(self, num_frames: int, episode_constants: dict[str, Any] | None = None) -> None:
+        """Save and commit the buffered episode; ``episode_constants`` replace those features' values
+        in every frame (values known only at the episode's end, e.g. its outcome)."""
+        ds = self.dataset
+        buffer = ds.writer.episode_buffer
+        if buffer["size"] != num_frames:
+            raise RuntimeError(f"{self.root}: episode buffer holds {buffer['size']} frames, expected {num_frames}")
+        for key, value in (episode_constants or {}).items():
+            buffer[key] = [value] * num_frames
+        ds.save_episode()
+        ds.writer.close_writer()  # parquet footers now, not at the end of the run
+        ds.meta._close_writer()
+        commit = self.progress["commit"] + 1
+        commit_dir = state_dir(self.root) / f"commit-{commit}"
+        for rel in REWRITTEN_META:
+            if (self.root / rel).is_file():
+                (commit_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(self.root / rel, commit_dir / rel)
+        self.progress.update(commit=commit, episodes=self.progress["episodes"] + 1,
+                             frames=self.progress["frames"] + num_frames, files=_dataset_files(self.root))
+        _atomic_json(state_dir(self.root) / "progress.json", self.progress)
+        shutil.rmtree(state_dir(self.root) / f"commit-{commit - 1}", ignore_errors=True)
+
+    def finalize(self) -> None:
+        self.dataset.finalize()
+
+
+MERGED_DATA_FILE_MB = 20  # LeRobot packs by re-reading and rewriting the growing file for every source
+# file (one per episode here), so the merge costs ~(file size / episode size) x the data. Measured:
+# 60 episodes (9k frames, 69 MB) merged in 19 s at 20 MB and 35 s at LeRobot's default 100 MB; a 52k
+# frame recording extrapolates to ~2 min at 20 MB versus ~6 min at 100 MB.
+
+
+def merge_shards(shards: list[Path], dst: Path, repo_id: str, data_files_size_in_mb: int = MERGED_DATA_FILE_MB) -> Path:
+    """Merge shard datasets into ``dst`` with LeRobot's ``aggregate_datasets`` (episodes renumbered
+    in shard order; files packed to ``data_files_size_in_mb`` and LeRobot's default video size).
+    ``dst`` must not exist."""
+    quiet_media_logs()
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    if dst.exists():
+        raise DatasetError(f"{dst}: merge destination already exists")
+    shards = [s for s in shards if (s / "meta" / "info.json").is_file()
+              and json.loads((s / "meta" / "info.json").read_text())["total_episodes"] > 0]
+    if not shards:
+        raise DatasetError(f"{dst}: no shard holds any episode; nothing to merge")
+    aggregate_datasets([f"{repo_id}-shard{i}" for i in range(len(shards))], repo_id, roots=shards, aggr_root=dst,
+                       data_files_size_in_mb=data_files_size_in_mb)
+    return dst

@@ -1,0 +1,146 @@
+"""A video encoder for LeRobot's ``DatasetWriter`` that keeps an episode's frames in memory and
+encodes them when the episode is saved.
+
+LeRobot's ``StreamingVideoEncoder`` encodes in a background thread and computes running image
+statistics on every frame; on a 2-core CPU that thread falls behind the simulator, and when its
+queue is full it *drops frames* (a dataset whose video is shorter than its parquet rows). This class
+has the same interface (``start_episode``, ``feed_frame``, ``finish_episode``, ``cancel_episode``,
+``close``), never drops a frame, encodes with PyAV straight from the numpy frames (no PIL round
+trip) with the codec options LeRobot would use, and computes the image statistics LeRobot stores
+(``RunningQuantileStats`` on downsampled frames) on a subsample of the episode's frames, as LeRobot's
+own ``compute_episode_stats`` does for image paths.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+STATS_FRAMES = 16  # frames per episode used for the image statistics (LeRobot samples a few dozen)
+
+
+class BufferedVideoEncoder:
+    def __init__(self, fps: int, rgb_encoder: Any, encoder_threads: int | None = None):
+        self.fps = fps
+        self.encoder = rgb_encoder
+        self.encoder_threads = encoder_threads
+        self._frames: dict[str, list[np.ndarray]] = {}
+        self._temp_dir: Path | None = None
+        self._episode_active = False
+
+    def start_episode(self, video_keys: list[str], temp_dir: Path, depth_video_keys: list[str] | None = None) -> None:
+        if depth_video_keys:
+            raise ValueError(f"BufferedVideoEncoder: depth videos are not supported (found {depth_video_keys})")
+        self._frames = {key: [] for key in video_keys}
+        self._temp_dir = Path(temp_dir)
+        self._episode_active = True
+
+    def feed_frame(self, video_key: str, image: np.ndarray) -> None:
+        if not self._episode_active:
+            raise RuntimeError("No active episode. Call start_episode() first.")
+        image = np.asarray(image)
+        if image.ndim == 3 and image.shape[0] in (1, 3) and image.shape[-1] not in (1, 3):
+            image = image.transpose(1, 2, 0)
+        if image.dtype != np.uint8:
+            image = (image * 255).astype(np.uint8)
+        self._frames[video_key].append(np.ascontiguousarray(image))
+
+    def _encode(self, frames: list[np.ndarray], path: Path) -> None:
+        import av
+
+        with av.open(str(path), "w") as container:
+            stream = container.add_stream(self.encoder.vcodec, self.fps,
+                                          options=self.encoder.get_codec_options(self.encoder_threads, as_strings=True))
+            stream.pix_fmt = self.encoder.pix_fmt
+            stream.height, stream.width = frames[0].shape[:2]
+            stream.time_base = Fraction(1, self.fps)
+            for i, image in enumerate(frames):
+                frame = av.VideoFrame.from_ndarray(image, format="rgb24")
+                frame.pts, frame.time_base = i, Fraction(1, self.fps)
+                for packet in stream.encode(frame):
+                    container.mux(packet)
+            for packet in stream.encode():
+                container.mux(packet)
+
+    @staticmethod
+    def _stats(frames: list[np.ndarray]) -> dict[str, np.ndarray] | None:
+        from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width
+
+        if len(frames) < 2:
+            return None
+        tracker = RunningQuantileStats()
+        for i in np.linspace(0, len(frames) - 1, min(STATS_FRAMES, len(frames))).round().astype(int):
+            chw = auto_downsample_height_width(frames[i].transpose(2, 0, 1))
+            tracker.update(chw.transpose(1, 2, 0).reshape(-1, chw.shape[0]))
+        return tracker.get_statistics()
+
+    def finish_episode(self) -> dict[str, tuple[Path, dict | None]]:
+        if not self._episode_active:
+            raise RuntimeError("No active episode to finish.")
+        results = {}
+        for key, frames in self._frames.items():
+            path = Path(tempfile.mkdtemp(dir=self._temp_dir)) / f"{key.replace('/', '_')}_buffered.mp4"
+            self._encode(frames, path)
+            results[key] = (path, self._stats(frames))
+        self._frames, self._episode_active = {}, False
+        return results
+
+    def cancel_episode(self) -> None:
+        self._frames, self._episode_active = {}, False
+
+    def close(self) -> None:
+        self.cancel_episode()
+
+
+def use_buffered_encoder(dataset: Any, rgb_encoder: Any) -> None:
+    """Give a write-mode ``LeRobotDataset`` a fresh ``DatasetWriter`` that encodes with
+    ``BufferedVideoEncoder`` (same metadata, same files, same format)."""
+    from lerobot.datasets.dataset_writer import DatasetWriter
+
+    skip_identity_embedding()
+    if dataset.writer is not None:
+        # Nothing was written through the writer being replaced; mark it finalized so that its
+        # __del__ does not finalize the metadata it shares with the new one.
+        dataset.writer._finalized = True
+    dataset.writer = DatasetWriter(
+        meta=dataset.meta, root=dataset.root, rgb_encoder=rgb_encoder, depth_encoder=None, encoder_threads=None,
+        batch_encoding_size=1, streaming_encoder=BufferedVideoEncoder(dataset.meta.fps, rgb_encoder),
+        initial_frames=dataset.meta.total_frames,
+    )
+
+
+def remove_temp_dirs(root: Path) -> None:
+    """Temporary encoder directories left in ``root`` by a killed process."""
+    for path in Path(root).glob("tmp*"):
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def skip_identity_embedding() -> None:
+    """Make LeRobot's writer skip ``embed_images`` when it would change nothing.
+
+    ``DatasetWriter._save_episode_data`` passes every episode through ``io_utils.embed_images``, a
+    row-by-row ``datasets.map`` (about 3 ms per frame here, a third of the writer's time) that only
+    rewrites features needing storage embedding (``datasets.Image`` and the like). Episodes of video
+    datasets have none, so the wrapper returns them unchanged; any other dataset goes through the
+    original function.
+    """
+    from datasets.features.features import require_storage_embed
+    from lerobot.datasets import dataset_writer
+
+    original = dataset_writer.embed_images
+    if getattr(original, "lcla_skips_identity", False):
+        return
+
+    def embed_images(dataset):
+        if not any(require_storage_embed(f) for f in dataset.features.values()):
+            return dataset
+        return original(dataset)
+
+    embed_images.lcla_skips_identity = True  # type: ignore[attr-defined]
+    dataset_writer.embed_images = embed_images

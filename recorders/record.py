@@ -1,0 +1,326 @@
+"""``lcla-record``: roll out the frozen expert and write a LeRobot v3.0 dataset.
+
+Per frame: the egocentric RGB image (video), the 159-d privileged state, the expert's latents at
+512/256/128, the expert's action, the robot pose, the goal (index, position, variant), episode
+metadata (seed, outcome, path lengths) and the episode's prompt as LeRobot's ``task``. Keys and
+shapes: ``lcla_data.schema``. The room's prompt set and layout go to ``meta/lcla_prompts.json`` and
+``meta/lcla_room.json``.
+
+Episode ``j`` of shard ``i`` (of ``N``) uses env seed ``seed + j * N + i`` and goal
+``goals[(j * N + i) % len(goals)]``: shards are seed-disjoint and goals are balanced. Shards record
+into ``<root>.partial/shard-XX`` (crash-safe, see ``lcla_data.shards``) and are merged into ``root``
+with LeRobot's ``aggregate_datasets`` when all are done. ``--resume`` continues a killed run.
+
+Usage::
+
+    lcla-record --preset demo --root outputs/datasets/room_a_demo
+    lcla-record --preset paper --num_workers 2 --root outputs/datasets/room_a_paper
+    lcla-record --preset demo --resume true     # after a crash or kill
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lcla_data import schema
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "demo": {"room": "room_a", "num_frames": 3000},  # minutes on a 2-core CPU
+    "paper": {"room": "room_a", "num_frames": 52_000},  # paper: 52k expert steps in Room A
+}
+# Fields that must match between a run and its --resume (a different value would mix two datasets).
+PLAN_FIELDS = ("room", "seed", "num_workers", "keep", "stochastic", "noise_std", "image_size", "camera",
+               "expert", "random_expert_seed", "episode_steps", "vcodec", "crf", "gop", "domain_randomization")
+
+
+@dataclass
+class RecordConfig:
+    """``lcla-record`` settings. Most often changed: ``preset``, ``root``, ``num_frames``,
+    ``num_workers``, ``resume``, ``keep``."""
+
+    root: Path = Path("outputs/datasets/room_a_expert")  # the dataset written (must not exist unless resume)
+    repo_id: str = "lcla/room_a_expert"  # the LeRobot repo id stored in meta (never contacted)
+    preset: str | None = None  # "demo" or "paper": fills room and num_frames when left unset
+    room: str | None = None  # room name or spec path (default room_a)
+    num_frames: int | None = None  # frames to keep in total (default 3000); the last episode may overshoot
+    expert: str | None = None  # expert checkpoint directory; default: the shipped Room A expert
+    random_expert_seed: int | None = None  # use FrozenExpert.random(seed) instead of a checkpoint (tests)
+    stochastic: bool = False  # add Gaussian exploration noise to the executed action (labels stay clean)
+    noise_std: float = 0.1  # std of that noise, in action units ([-1, 1] wheel commands)
+    keep: str = "success"  # "success": keep successful episodes only; "all": keep every episode
+    seed: int = 0  # base env seed
+    num_workers: int = 1  # parallel shard processes
+    resume: bool = False  # continue a killed run: keep committed episodes, drop the partial one
+    max_attempts: int | None = None  # per shard; default: 20 + 20x the episodes needed at ~150 frames each
+    image_size: tuple[int, int] = schema.DEFAULT_IMAGE_SIZE  # (height, width)
+    camera: str = schema.DEFAULT_CAMERA
+    render_preset: str = "fast"
+    episode_steps: int | None = None  # cap on control steps per episode; default: the env's 450 (15 s)
+    domain_randomization: bool = True  # non-goal object colours re-drawn every episode (paper App.)
+    vcodec: str = "h264"  # LeRobot video codec; h264 ultrafast keeps up with the simulator on CPU
+    crf: int = 23
+    gop: int = 10  # keyframe interval: random access decodes at most this many frames
+    progress: bool = True  # progress bar with frames/s and episodes kept/discarded
+    pipeline: bool = False  # simulate in a separate process ahead of the writer; pays off only with idle cores
+    extra: dict[str, Any] = field(default_factory=dict)  # free-form, stored in meta/lcla_room.json
+
+    def resolved(self) -> RecordConfig:
+        preset = PRESETS.get(self.preset or "", {})
+        if self.preset is not None and not preset:
+            raise ValueError(f"preset: expected one of {list(PRESETS)}, found {self.preset!r}")
+        out = RecordConfig(**{**asdict(self), "root": Path(self.root)})
+        out.room = self.room or preset.get("room", "room_a")
+        out.num_frames = self.num_frames or preset.get("num_frames", 3000)
+        out.image_size = tuple(self.image_size)  # type: ignore[assignment]
+        if self.keep not in ("success", "all"):
+            raise ValueError(f"keep: expected 'success' or 'all', found {self.keep!r}")
+        if self.num_workers < 1:
+            raise ValueError(f"num_workers: expected >= 1, found {self.num_workers}")
+        if out.num_frames < 1:
+            raise ValueError(f"num_frames: expected >= 1, found {out.num_frames}")
+        return out
+
+
+# ---------------------------------------------------------------------------------------------- meta
+def _footprints(obj) -> list[dict[str, Any]]:
+    """Top-down outlines of an object's parts in world coordinates: polygons (boxes) and circles."""
+    out = []
+    c, s = math.cos(obj.yaw), math.sin(obj.yaw)
+    for part in obj.parts:
+        px, py = obj.pos[0] + c * part.pos[0] - s * part.pos[1], obj.pos[1] + s * part.pos[0] + c * part.pos[1]
+        if part.type == "box":
+            yaw = obj.yaw + math.radians(part.euler_deg[2])
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            hx, hy = part.size[0], part.size[1]
+            corners = [(px + cy * dx - sy * dy, py + sy * dx + cy * dy)
+                       for dx, dy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
+            out.append({"polygon": [[round(x, 4), round(y, 4)] for x, y in corners]})
+        else:
+            out.append({"circle": [round(px, 4), round(py, 4), part.size[0]]})
+    return out
+
+
+def room_layout(env) -> dict[str, Any]:
+    """Everything ``lcla-browse`` draws on the top-down map, from the env's room spec."""
+    import numpy as np
+
+    from recorders.sim import safe_goal
+
+    spec, cfg = env.spec_room, env.config
+    goals = []
+    for index, obj in enumerate(spec.objects):
+        variants = [safe_goal(np.asarray(t, float), spec, cfg).round(4).tolist() for t in obj.targets]
+        goals.append({"index": index, "name": obj.name, "label": obj.label, "positions": variants})
+    return {
+        "room": spec.name, "source_digest": spec.digest, "bounds": list(spec.bounds), "start": list(spec.start),
+        "walls": [{"from": list(w.start), "to": list(w.end), "thickness": w.thickness} for w in spec.walls],
+        "objects": [{"name": o.name, "label": o.label, "rgba": list(o.rgba), "pos": list(o.pos),
+                     "footprint": _footprints(o)} for o in spec.objects],
+        "clutter": [{"name": o.name, "label": o.name.replace("_", " "), "rgba": list(o.rgba), "pos": list(o.pos),
+                     "footprint": _footprints(o)} for o in spec.clutter],
+        "obstacle_clusters": np.asarray(env.map.clusters).round(4).tolist(),
+        "goals": goals,
+        "success_distance": cfg.success_distance,
+        "fps": schema.FPS,
+    }
+
+
+def _plan(cfg: RecordConfig) -> dict[str, Any]:
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items() if k in PLAN_FIELDS}
+
+
+# ---------------------------------------------------------------------------------------------- shards
+def _expert_name(cfg: RecordConfig) -> str:
+    return f"random(seed={cfg.random_expert_seed})" if cfg.random_expert_seed is not None else (
+        cfg.expert or "the shipped Room A expert")
+
+
+def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames: int,
+                 report: Any = None) -> dict[str, Any]:
+    """Record shard ``shard`` into ``shard_root`` until it holds ``target_frames`` kept frames."""
+    from lcla_data.shards import ShardWriter
+    from recorders.rollout import episode_stream
+
+    writer = ShardWriter(shard_root, cfg.repo_id, schema.recording_features(tuple(cfg.image_size), cfg.camera),
+                         schema.FPS, resume=cfg.resume, vcodec=cfg.vcodec, crf=cfg.crf, gop=cfg.gop)
+    extra = writer.extra
+    extra.setdefault("attempts", 0)
+    extra.setdefault("discarded", 0)
+    needed_episodes = max(1, math.ceil(target_frames / 150))
+    max_attempts = cfg.max_attempts or 20 + 20 * needed_episodes
+    if writer.progress["frames"] < target_frames:
+        with contextlib.closing(episode_stream(cfg, shard, extra["attempts"], cfg.pipeline)) as episodes:
+            while writer.progress["frames"] < target_frames:
+                if extra["attempts"] >= max_attempts:
+                    raise RuntimeError(
+                        f"shard {shard}: {extra['attempts']} episodes attempted (max_attempts={max_attempts}) but "
+                        f"only {writer.progress['frames']} of {target_frames} frames kept with keep={cfg.keep!r}; "
+                        f"is the expert ({_expert_name(cfg)}) trained for {cfg.room}? Use --keep all or a "
+                        "better expert.")
+                episode = next(episodes)
+                if episode.attempt != extra["attempts"]:
+                    raise RuntimeError(f"shard {shard}: got episode attempt {episode.attempt}, "
+                                       f"expected {extra['attempts']}")
+                extra["attempts"] = episode.attempt + 1
+                if cfg.keep == "success" and episode.outcome != 0:
+                    extra["discarded"] += 1
+                    writer.note()
+                else:
+                    for i in range(episode.num_frames):
+                        writer.add_frame({**{k: v[i] for k, v in episode.frames.items()}, schema.TASK: episode.task})
+                    writer.save_episode(episode.num_frames)
+                if report is not None:
+                    report(shard, writer.progress)
+    writer.finalize()
+    return {"shard": shard, **{k: writer.progress[k] for k in ("episodes", "frames")}, **extra}
+
+
+def _shard_worker(cfg: RecordConfig, shard: int, shard_root: Path, target: int) -> None:
+    from recorders.rollout import exit_with_parent
+
+    exit_with_parent()
+    record_shard(cfg, shard, Path(shard_root), target)
+
+
+# ---------------------------------------------------------------------------------------------- driver
+def partial_dir(root: Path) -> Path:
+    return root.with_name(root.name + ".partial")
+
+
+def record_dataset(config: RecordConfig) -> Path:
+    """Record (or resume) the dataset ``config.root`` and return its path."""
+    cfg = config.resolved()
+    root, work = cfg.root, partial_dir(cfg.root)
+    if root.exists():
+        if cfg.resume and (root / "meta" / "info.json").is_file():
+            shutil.rmtree(work, ignore_errors=True)  # a kill between publishing root and cleaning up
+            print(f"{root}: already complete; nothing to resume")
+            return root
+        raise FileExistsError(f"{root}: already exists; choose another --root or remove it")
+    from recorders.rollout import load_expert_for
+
+    expert = load_expert_for(cfg)  # fail on a missing or mismatched expert before writing anything
+    if tuple(expert.latent_taps) != schema.LATENT_DIMS or expert.obs_dim != schema.STATE_DIM:
+        raise ValueError(f"expert {expert.config.get('source')}: latent taps {expert.latent_taps} and state width "
+                         f"{expert.obs_dim}; the dataset schema expects {schema.LATENT_DIMS} and {schema.STATE_DIM}")
+    plan = _plan(cfg)
+    plan_path = work / "plan.json"
+    if work.exists():
+        if not cfg.resume:
+            raise FileExistsError(f"{work}: an interrupted run is there; continue it with --resume true "
+                                  "(same settings) or remove it")
+        old = json.loads(plan_path.read_text()) if plan_path.is_file() else {}
+        diff = {k: (old.get(k), plan[k]) for k in plan if old.get(k) != plan[k]}
+        if diff:
+            raise ValueError(f"{plan_path}: --resume with different settings {{field: (recorded, now)}} = {diff}")
+    work.mkdir(parents=True, exist_ok=True)
+    plan_path.write_text(json.dumps(plan, indent=1))
+    merged = work / "merged"
+    shutil.rmtree(merged, ignore_errors=True)  # a merge interrupted by a kill is redone
+
+    n = cfg.num_workers
+    targets = [cfg.num_frames // n + (1 if i < cfg.num_frames % n else 0) for i in range(n)]
+    shard_roots = [work / f"shard-{i:02d}" for i in range(n)]
+    t0 = time.perf_counter()
+    results = _run_shards(cfg, shard_roots, targets)
+    elapsed = time.perf_counter() - t0
+
+    from lcla_data.dataset import open_dataset, write_meta
+    from lcla_data.shards import merge_shards
+    from recorders.prompts import room_prompt_set
+    from recorders.sim import make_env
+
+    merge_shards(shard_roots, merged, cfg.repo_id)
+    env = make_env(cfg.room, image_size=(16, 16))
+    write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
+    write_meta(merged, schema.ROOM_META, {
+        "format_version": schema.LCLA_FORMAT_VERSION, "repo_id": cfg.repo_id, **room_layout(env),
+        "camera": cfg.camera, "image_size": list(cfg.image_size), "latent_dims": list(schema.LATENT_DIMS),
+        "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
+        "expert": {k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
+        "recording": {**plan, "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
+                      "wall_seconds": round(elapsed, 2)},
+    })
+    open_dataset(merged)  # refuse to publish a dataset LeRobot cannot read
+    merged.rename(root)
+    shutil.rmtree(work)
+    return root
+
+
+def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) -> list[dict[str, Any]]:
+    from tqdm import tqdm
+
+    from lcla_data.shards import read_progress
+
+    bar = tqdm(total=sum(targets), unit="frame", desc=f"record {cfg.room}", disable=not cfg.progress,
+               dynamic_ncols=True)
+    seen = {i: 0 for i in range(len(shard_roots))}
+
+    def report(shard: int, progress: dict[str, Any]) -> None:
+        frames = sum(seen.values()) - seen[shard] + progress["frames"]
+        bar.update(frames - bar.n)
+        seen[shard] = progress["frames"]
+        attempts = sum(int((read_progress(r) or {}).get("extra", {}).get("attempts", 0)) if i != shard
+                       else progress["extra"]["attempts"] for i, r in enumerate(shard_roots))
+        kept = sum(int((read_progress(r) or {}).get("episodes", 0)) if i != shard else progress["episodes"]
+                   for i, r in enumerate(shard_roots))
+        bar.set_postfix(kept=kept, discarded=attempts - kept)
+
+    try:
+        if len(shard_roots) == 1:
+            return [record_shard(cfg, 0, shard_roots[0], targets[0], report)]
+        import multiprocessing as mp
+
+        # Plain processes, not a Pool: a shard worker starts its own rollout process (pipeline).
+        ctx = mp.get_context("spawn")
+        workers = [ctx.Process(target=_shard_worker, args=(cfg, i, r, t), name=f"lcla-shard-{i}")
+                   for i, (r, t) in enumerate(zip(shard_roots, targets, strict=True))]
+        for w in workers:
+            w.start()
+        try:
+            while any(w.is_alive() for w in workers):
+                time.sleep(0.5)
+                for i, r in enumerate(shard_roots):
+                    progress = read_progress(r)
+                    if progress is not None and progress["commit"] >= 0:
+                        report(i, progress)
+        finally:
+            for w in workers:
+                if w.is_alive():
+                    w.terminate()
+                w.join()
+        failed = [(i, w.exitcode) for i, w in enumerate(workers) if w.exitcode != 0]
+        if failed:
+            raise RuntimeError(f"shard worker(s) failed (shard, exit code): {failed}; see the traceback above, "
+                               "fix the cause and continue with --resume true")
+        results = []
+        for i, r in enumerate(shard_roots):
+            progress = read_progress(r) or {"episodes": 0, "frames": 0, "extra": {}}
+            results.append({"shard": i, "episodes": progress["episodes"], "frames": progress["frames"],
+                            **progress["extra"]})
+        return results
+    finally:
+        bar.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    import draccus
+
+    cfg = draccus.parse(config_class=RecordConfig, args=argv)
+    try:
+        root = record_dataset(cfg)
+    except (FileNotFoundError, FileExistsError, ValueError, RuntimeError) as exc:
+        raise SystemExit(f"lcla-record: error: {exc}") from exc
+    info = json.loads((root / "meta" / "info.json").read_text())
+    print(f"wrote {root}: {info['total_episodes']} episodes, {info['total_frames']} frames")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,201 @@
+"""Expert rollouts for ``lcla-record``: one episode as stacked arrays, simulated in the recording
+process or in a producer process that runs ahead of the LeRobot writer.
+
+MuJoCo's renderer holds the GIL and its EGL context is bound to one thread, so simulation and
+LeRobot's writer only overlap in separate processes. With ``pipeline=True`` a spawned producer
+simulates episodes ``first_attempt, first_attempt + 1, ...`` and hands them over a queue of two;
+the recorder decides what to keep. Episode content depends only on its attempt index (seed, goal and
+prompt are derived from it), so both modes write identical datasets.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+import traceback
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from lcla_data import schema
+
+QUEUE_EPISODES = 2  # episodes simulated ahead of the writer (memory: ~22 MB per 150 frames at 224x224)
+
+
+@dataclass
+class Episode:
+    attempt: int
+    seed: int
+    goal: str
+    task: str
+    outcome: int  # index into schema.OUTCOMES
+    path_length: float
+    shortest_path_length: float
+    frames: dict[str, np.ndarray]  # feature key -> (N, ...) arrays, images (N, H, W, 3) uint8
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.frames[schema.STATE])
+
+
+def load_expert_for(cfg: Any):
+    from recorders.expert import FrozenExpert, load_expert
+
+    if cfg.random_expert_seed is not None:
+        return FrozenExpert.random(seed=cfg.random_expert_seed)
+    return load_expert(cfg.expert)
+
+
+def _outcome(info: dict[str, Any]) -> int:
+    if info.get("is_success"):
+        return schema.OUTCOMES.index("success")
+    return schema.OUTCOMES.index("collision" if info.get("collision") else "timeout")
+
+
+class Roller:
+    """Simulates shard ``shard``'s episodes with the frozen expert (see ``recorders.record`` for seeds)."""
+
+    def __init__(self, cfg: Any, shard: int):
+        import torch
+
+        from recorders.prompts import room_prompt_set
+        from recorders.sim import make_env
+
+        torch.set_num_threads(1)  # batch-1 MLP per step: extra threads only contend with the simulator
+        self.cfg, self.shard = cfg, shard
+        self.expert = load_expert_for(cfg)
+        self.env = make_env(cfg.room, image_size=tuple(cfg.image_size), render_preset=cfg.render_preset,
+                            domain_randomization=cfg.domain_randomization,
+                            **({"episode_seconds": cfg.episode_steps / schema.FPS} if cfg.episode_steps else {}))
+        self.prompts = room_prompt_set(self.env.spec_room)
+        self.goals = self.env.spec_room.goal_names
+
+    def episode(self, attempt: int) -> Episode:
+        from recorders.prompts import sample_prompt
+
+        cfg, env, expert, tap = self.cfg, self.env, self.expert, schema.DEFAULT_LATENT_DIM
+        n_shards = cfg.num_workers
+        seed = cfg.seed + attempt * n_shards + self.shard
+        goal = self.goals[(attempt * n_shards + self.shard) % len(self.goals)]
+        rng = np.random.default_rng([cfg.seed, seed, 7])  # prompt choice and exploration noise
+        task = sample_prompt(self.prompts, goal, rng)
+        obs, info = env.reset(seed=seed, options={"goal": goal})
+        states, images, poses, actions = [], [], [], []
+        latents: dict[int, list[np.ndarray]] = {d: [] for d in schema.LATENT_DIMS}
+        while True:
+            state = np.asarray(obs, np.float32)
+            taps = expert.encode_all(state)
+            action = np.asarray(expert.act_from_latent(taps[tap], tap), np.float32)
+            states.append(state)
+            images.append(env.render())
+            poses.append(env.robot_pose())
+            actions.append(action)
+            for d in schema.LATENT_DIMS:
+                latents[d].append(taps[d])
+            if cfg.stochastic:  # executed action only; the stored label stays the expert's action
+                action = np.clip(action + rng.normal(0.0, cfg.noise_std, action.shape), -1.0, 1.0)
+            obs, _, terminated, truncated, step_info = env.step(action)
+            if terminated or truncated:
+                break
+        n = len(states)
+        frames = {
+            schema.image_key(cfg.camera): np.stack(images),
+            schema.STATE: np.stack(states),
+            schema.ACTION: np.stack(actions),
+            schema.ROBOT_POSE: np.asarray(poses, np.float32),
+            schema.GOAL_INDEX: np.full((n, 1), self.goals.index(goal), np.int64),
+            schema.GOAL_POSITION: np.tile(np.asarray(info["goal_position"], np.float32), (n, 1)),
+            schema.GOAL_VARIANT: np.full((n, 1), info["goal_variant"], np.int64),
+            schema.EPISODE_SEED: np.full((n, 1), seed, np.int64),
+            schema.EPISODE_OUTCOME: np.full((n, 1), _outcome(step_info), np.int64),
+            schema.EPISODE_PATH_LENGTH: np.full((n, 1), step_info["path_length"], np.float32),
+            schema.EPISODE_SHORTEST_PATH: np.full((n, 1), step_info["shortest_path_length"], np.float32),
+            **{schema.latent_key(d): np.asarray(latents[d], np.float32) for d in schema.LATENT_DIMS},
+        }
+        return Episode(attempt, seed, goal, task, _outcome(step_info), float(step_info["path_length"]),
+                       float(step_info["shortest_path_length"]), frames)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def exit_with_parent(interval_s: float = 0.5) -> None:
+    """In a spawned child: exit as soon as the parent process is gone (e.g. SIGKILLed), so no orphan keeps
+    writing into files a resumed run owns."""
+    import multiprocessing as mp
+
+    parent = mp.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        while parent.is_alive():
+            time.sleep(interval_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+
+
+def _produce(cfg: Any, shard: int, first_attempt: int, queue, stop) -> None:
+    exit_with_parent()
+    try:
+        roller = Roller(cfg, shard)
+        attempt = first_attempt
+        while not stop.is_set():
+            episode = roller.episode(attempt)
+            while not stop.is_set():
+                try:
+                    queue.put(("episode", episode), timeout=0.5)
+                    break
+                except Exception:  # queue.Full
+                    continue
+            attempt += 1
+    except BaseException:
+        queue.put(("error", traceback.format_exc()))
+
+
+def episode_stream(cfg: Any, shard: int, first_attempt: int, pipeline: bool = True) -> Iterator[Episode]:
+    """Episodes ``first_attempt, first_attempt + 1, ...`` of shard ``shard``; close it when done."""
+    if not pipeline:
+        roller = Roller(cfg, shard)
+        try:
+            attempt = first_attempt
+            while True:
+                yield roller.episode(attempt)
+                attempt += 1
+        finally:
+            roller.close()
+        return
+    import multiprocessing as mp
+    import queue as queue_module
+
+    ctx = mp.get_context("spawn")
+    episodes, stop = ctx.Queue(maxsize=QUEUE_EPISODES), ctx.Event()
+    producer = ctx.Process(target=_produce, args=(cfg, shard, first_attempt, episodes, stop),
+                           name=f"lcla-rollout-{shard}", daemon=True)
+    producer.start()
+    try:
+        while True:
+            try:
+                kind, payload = episodes.get(timeout=1.0)
+            except queue_module.Empty:
+                if not producer.is_alive():
+                    raise RuntimeError(
+                        f"rollout process of shard {shard} exited with code {producer.exitcode}") from None
+                continue
+            if kind == "error":
+                raise RuntimeError(f"rollout process of shard {shard} failed:\n{payload}")
+            yield payload
+    finally:
+        stop.set()
+        with contextlib.suppress(Exception):
+            while True:
+                episodes.get_nowait()
+        producer.join(timeout=5)
+        if producer.is_alive():
+            producer.terminate()
+            producer.join(timeout=5)

@@ -1,0 +1,58 @@
+"""Prompt sets: 8-9 prompts per goal in three families, spatial relations from the room spec."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from recorders.prompts import goal_prompts, room_prompt_set, sample_prompt, spatial_relation
+from recorders.sim import load_room
+
+
+@pytest.mark.parametrize("room", ["room_a", "room_b"])
+def test_every_goal_has_eight_or_nine_prompts_of_all_three_kinds(room):
+    spec = load_room(room)
+    prompts = room_prompt_set(spec)
+    assert set(prompts["goals"]) == set(spec.goal_names)
+    for goal, entry in prompts["goals"].items():
+        kinds = [p["kind"] for p in entry["prompts"]]
+        assert 8 <= len(kinds) <= 9
+        assert {"plain", "attribute", "spatial"} == set(kinds)
+        texts = [p["text"] for p in entry["prompts"]]
+        assert len(set(texts)) == len(texts), f"{goal}: duplicate prompts {texts}"
+        obj = spec.object(goal)
+        category = obj.category.replace("_", " ")
+        assert all(category in t for t in texts)
+        attribute = [p["text"] for p in entry["prompts"] if p["kind"] == "attribute"]
+        assert all(f"{obj.color} {category}" in t for t in attribute)
+
+
+def test_room_a_prompts_name_colour_and_neighbours():
+    texts = [p.text for p in goal_prompts(load_room("room_a"), "red_chair")]
+    assert "Navigate to the chair" in texts
+    assert "Go to the red chair" in texts
+    assert any(t.startswith("Go to the chair next to the ") for t in texts)
+
+
+def test_room_b_has_its_own_prompt_set():
+    a, b = room_prompt_set(load_room("room_a")), room_prompt_set(load_room("room_b"))
+    assert a["room"] == "room_a" and b["room"] == "room_b"
+    assert set(a["goals"]).isdisjoint(b["goals"])
+
+
+def test_spatial_relation_is_seen_from_the_viewer():
+    viewer, ref = (0.0, 0.0), (2.0, 0.0)  # looking along +x at the reference
+    assert spatial_relation((2.0, 1.0), ref, viewer) == "left of"
+    assert spatial_relation((2.0, -1.0), ref, viewer) == "right of"
+    assert spatial_relation((3.0, 0.1), ref, viewer) == "behind"
+    assert spatial_relation((1.0, 0.1), ref, viewer) == "in front of"
+
+
+def test_sample_prompt_is_seeded_and_from_the_goal():
+    prompts = room_prompt_set(load_room("room_a"))
+    texts = {p["text"] for p in prompts["goals"]["yellow_lamp"]["prompts"]}
+    draws = [sample_prompt(prompts, "yellow_lamp", np.random.default_rng(s)) for s in range(40)]
+    assert set(draws) <= texts and len(set(draws)) > 3
+    assert draws == [sample_prompt(prompts, "yellow_lamp", np.random.default_rng(s)) for s in range(40)]
+    with pytest.raises(KeyError, match="no prompts for goal 'sofa'"):
+        sample_prompt(prompts, "sofa", np.random.default_rng(0))

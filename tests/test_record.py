@@ -1,0 +1,179 @@
+"""``lcla-record`` writes LeRobot v3.0 datasets: readable by LeRobot, consistent with the expert,
+prompts from the room's set, resumable after SIGKILL, shardable."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_record_support import TINY, record_tiny, shared_dataset
+
+from lcla_data import schema
+
+
+def _columns(root: Path) -> dict[str, np.ndarray]:
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(sorted((root / "data").rglob("*.parquet")))
+    return {name: np.stack(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
+
+
+def test_recorded_dataset_loads_with_lerobot():
+    from lerobot.datasets import LeRobotDataset
+
+    root = shared_dataset()
+    ds = LeRobotDataset("lcla/test", root=root)
+    assert ds.num_episodes == 3 and len(ds) == 60
+    item = ds[45]
+    assert tuple(item[schema.image_key()].shape) == (3, 64, 64)
+    assert tuple(item[schema.STATE].shape) == (schema.STATE_DIM,)
+    for dim in schema.LATENT_DIMS:
+        assert tuple(item[schema.latent_key(dim)].shape) == (dim,)
+    assert item["episode_index"] == 2 and item["frame_index"] == 5
+
+
+def test_stored_latents_and_actions_match_the_expert():
+    from recorders.expert import FrozenExpert
+
+    expert = FrozenExpert.random(seed=TINY["random_expert_seed"])
+    cols = _columns(shared_dataset())
+    states = cols[schema.STATE].astype(np.float32)
+    for dim in schema.LATENT_DIMS:
+        stored = cols[schema.latent_key(dim)]
+        np.testing.assert_allclose(stored, expert.encode(states, dim), atol=1e-5)
+        np.testing.assert_allclose(cols[schema.ACTION], expert.act_from_latent(stored, dim), atol=1e-5)
+
+
+def test_every_task_is_in_the_room_prompt_set():
+    import pyarrow.parquet as pq
+
+    from lcla_data.dataset import all_prompts, prompt_set
+    from recorders.prompts import room_prompt_set
+    from recorders.sim import load_room
+
+    root = shared_dataset()
+    prompts = prompt_set(root)
+    assert prompts == json.loads(json.dumps(room_prompt_set(load_room("room_a"))))
+    assert all(len(goal["prompts"]) >= 8 for goal in prompts["goals"].values())
+    tasks = set(pq.read_table(root / "meta" / "tasks.parquet").to_pandas().index)
+    assert tasks and tasks <= all_prompts(prompts)
+    # each episode's task names its own goal's prompt
+    cols = _columns(root)
+    goal_names = list(prompts["goals"])
+    task_table = pq.read_table(root / "meta" / "tasks.parquet").to_pandas()
+    index_to_task = {int(i): t for t, i in zip(task_table.index, task_table["task_index"], strict=True)}
+    for goal_index, task_index in zip(cols[schema.GOAL_INDEX], cols["task_index"], strict=True):
+        goal_prompts = {p["text"] for p in prompts["goals"][goal_names[int(goal_index)]]["prompts"]}
+        assert index_to_task[int(task_index)] in goal_prompts
+
+
+def test_episode_metadata_is_stored_per_frame():
+    cols = _columns(shared_dataset())
+    episode = cols["episode_index"]
+    assert np.array_equal(np.unique(episode), [0, 1, 2])
+    for e in range(3):
+        rows = episode == e
+        assert set(cols[schema.EPISODE_SEED][rows].ravel()) == {e}  # seed = base seed + attempt
+        assert set(cols[schema.GOAL_INDEX][rows].ravel()) == {e}  # goals cycle in spec order
+        assert len(set(cols[schema.EPISODE_OUTCOME][rows].ravel())) == 1
+        assert cols[schema.EPISODE_OUTCOME][rows][0] in range(len(schema.OUTCOMES))
+        assert cols[schema.EPISODE_SHORTEST_PATH][rows][0] > 0
+    room = json.loads((shared_dataset() / schema.ROOM_META).read_text())
+    assert len(room["obstacle_clusters"]) == 50 and len(room["goals"]) == 18
+    assert room["success_distance"] == 1.5
+
+
+def test_record_refuses_an_existing_root_and_leaves_it_untouched(tmp_path):
+    root = tmp_path / "taken"
+    root.mkdir()
+    (root / "keep.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="already exists"):
+        record_tiny(root)
+    assert [p.name for p in root.iterdir()] == ["keep.txt"]
+    assert not (tmp_path / "taken.partial").exists()
+
+
+def _record_cli(root: Path, *extra: str) -> list[str]:
+    exe = Path(sys.executable).with_name("lcla-record")
+    args = [f"--root={root}", "--random_expert_seed=0", "--keep=all", "--image_size=[64,64]",
+            "--episode_steps=20", "--num_frames=200", "--progress=false", "--pipeline=true"]
+    return [str(exe), *args, *extra]
+
+
+def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
+    from lcla_data.dataset import open_dataset
+    from lcla_data.shards import read_progress
+
+    root = tmp_path / "killed"
+    shard = root.with_name("killed.partial") / "shard-00"
+    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(_record_cli(root), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            progress = read_progress(shard) if shard.exists() else None
+            if progress and progress["episodes"] >= 3:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the recorder committed no episode in 120 s")
+        time.sleep(0.3)  # land inside the next episode (20 frames take ~0.3-0.5 s here)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        proc.kill()
+    assert not root.exists()  # the dataset is published only when complete
+    committed = read_progress(shard)["episodes"]
+    assert 3 <= committed < 10
+
+    out = subprocess.run(_record_cli(root, "--resume=true"), env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    ds = open_dataset(root)
+    assert ds.num_episodes == 10 and len(ds) == 200
+    cols = _columns(root)
+    assert np.array_equal(np.sort(cols["index"]), np.arange(200))  # no duplicate or missing index
+    assert np.array_equal(cols["index"], np.arange(200))
+    seeds = [int(cols[schema.EPISODE_SEED][cols["episode_index"] == e][0]) for e in range(10)]
+    assert seeds == list(range(10))  # the partial episode was re-recorded once, nothing skipped
+    assert all((cols["episode_index"] == e).sum() == 20 for e in range(10))
+
+
+def test_pipelined_rollouts_write_the_same_data_as_in_process_ones(tmp_path):
+    root = record_tiny(tmp_path / "pipelined", num_frames=40, pipeline=True)
+    piped, inline = _columns(root), _columns(shared_dataset())
+    for key in (schema.STATE, schema.ACTION, schema.latent_key(128), schema.ROBOT_POSE, "task_index"):
+        np.testing.assert_array_equal(piped[key], inline[key][:40])
+
+
+def test_two_shards_record_seed_disjoint_and_merge(tmp_path):
+    from lcla_data.dataset import open_dataset
+
+    root = record_tiny(tmp_path / "sharded", num_workers=2, num_frames=80, pipeline=True)
+    ds = open_dataset(root)
+    assert ds.num_episodes == 4 and len(ds) == 80
+    cols = _columns(root)
+    assert np.array_equal(cols["index"], np.arange(80))
+    seeds = sorted(int(cols[schema.EPISODE_SEED][cols["episode_index"] == e][0]) for e in range(4))
+    assert seeds == [0, 1, 2, 3]  # shard 0: seeds 0, 2; shard 1: seeds 1, 3
+    assert not root.with_name("sharded.partial").exists()
+    ds[79]  # the last frame decodes from the merged video
+
+
+def test_an_expert_that_never_succeeds_stops_with_a_clear_error_and_resumes_its_counters(tmp_path):
+    from lcla_data.shards import read_progress
+
+    root = tmp_path / "hopeless"
+    with pytest.raises(RuntimeError, match=r"2 episodes attempted \(max_attempts=2\).*keep='success'"):
+        record_tiny(root, keep="success", max_attempts=2)
+    shard = root.with_name("hopeless.partial") / "shard-00"
+    assert read_progress(shard)["extra"] == {"attempts": 2, "discarded": 2}
+    with pytest.raises(RuntimeError, match="4 episodes attempted"):  # resumed: seeds 2, 3, not 0, 1 again
+        record_tiny(root, keep="success", max_attempts=4, resume=True)
+    assert not root.exists()
