@@ -21,6 +21,8 @@ class DatasetError(ValueError):
 
 def quiet_media_logs() -> None:
     """Silence FFmpeg's per-file encoder banners and ``datasets``' per-episode progress bars."""
+    # torchcodec (LeRobot's decoder) links FFmpeg itself and reads its log level from the environment.
+    os.environ.setdefault("TORCHCODEC_FFMPEG_LOG_LEVEL", "ERROR")
     import av
     import datasets
 

@@ -1,89 +1,129 @@
 """``lcla-demo``: the main job on the embedded defaults, small enough for a 2-core CPU.
 
-Drives the robot with a scripted controller in Room A (one episode per goal in a fixed order), prints
-episode statistics, and writes the egocentric frames as MP4 plus top-down PNGs of the paths for Room A
-and Room B under ``--output_dir``.
+1. record: the shipped Room A expert drives ``num_frames`` frames into a LeRobot v3.0 dataset,
+2. augment: four augmented views per frame (a second dataset),
+3. browse: one episode with its views, the top-down map and the latent series into a Rerun ``.rrd``,
+4. maps: top-down PNGs of Room A (with the recorded paths) and Room B.
+
+Everything goes under ``--output_dir`` (default ``outputs/demo``); a rerun replaces the demo's own
+outputs there and touches nothing else.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+
+DATASET, AUGMENTED, RECORDING = "room_a_expert", "room_a_expert_aug", "room_a_episode0.rrd"
 
 
 @dataclass
 class DemoConfig:
     output_dir: Path = Path("outputs/demo")  # everything the demo writes goes here
-    room: str = "room_a"
-    episodes: int = 6  # scripted episodes to drive (goals in spec order)
-    video_episodes: int = 2  # how many of them go into the MP4
+    num_frames: int = 3000  # frames to record (the `demo` preset of lcla-record)
+    image_size: tuple[int, int] = (224, 224)  # (height, width) of the egocentric camera
     seed: int = 0
+    browse_episodes: list[int] = field(default_factory=lambda: [0])  # episodes written to the .rrd
+    progress: bool = True
 
 
-def drive_scripted(room: str, episodes: int, seed: int, keep_frames: int = 0):
+def _size_mb(path: Path) -> float:
+    if path.is_file():
+        return path.stat().st_size / 1e6
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) / 1e6
+
+
+def recorded_paths(root: Path):
+    """Per-episode (T, 2) robot paths, goal positions and outcomes from a recorded dataset."""
     import numpy as np
+    import pyarrow.parquet as pq
 
-    from .sim import make_env
-    from .sim.controllers import heading_controller
+    from lcla_data import schema
 
-    env = make_env(room)
-    goals = env.spec_room.goal_names
-    rows, paths, goal_positions, frames = [], [], [], []
-    for ep in range(episodes):
-        obs, info = env.reset(seed=seed + ep, options={"goal": goals[ep % len(goals)]})
-        path = [env.robot_pose()[:2]]
-        ret = 0.0
-        while True:
-            if ep < keep_frames:
-                frames.append(env.render())
-            obs, reward, terminated, truncated, step_info = env.step(heading_controller(obs))
-            ret += reward
-            path.append(env.robot_pose()[:2])
-            if terminated or truncated:
-                break
-        outcome = "success" if step_info["is_success"] else "collision" if step_info["collision"] else "timeout"
-        rows.append({
-            "episode": ep, "goal": info["goal"], "outcome": outcome, "steps": step_info["episode_steps"],
-            "return": round(ret, 3), "path_length": round(step_info["path_length"], 3),
-            "shortest_path_length": round(step_info["shortest_path_length"], 3), "spl": round(step_info["spl"], 3),
-        })
-        paths.append(np.array(path))
-        goal_positions.append(env.goal_position.copy())
-    return env, rows, paths, goal_positions, frames
+    table = pq.read_table(sorted((root / "data").rglob("*.parquet")),
+                          columns=["episode_index", schema.ROBOT_POSE, schema.GOAL_POSITION, schema.EPISODE_OUTCOME])
+    episode = table.column("episode_index").to_numpy()
+    pose = np.stack(table.column(schema.ROBOT_POSE).to_numpy(zero_copy_only=False))
+    goal = np.stack(table.column(schema.GOAL_POSITION).to_numpy(zero_copy_only=False))
+    outcome = table.column(schema.EPISODE_OUTCOME).to_numpy()
+    paths, goals, outcomes = [], [], []
+    for ep in np.unique(episode):
+        rows = episode == ep
+        paths.append(pose[rows, :2])
+        goals.append(goal[rows][0])
+        outcomes.append(int(np.asarray(outcome[rows][0]).reshape(-1)[0]))
+    return paths, goals, outcomes
 
 
 def main(argv: list[str] | None = None) -> None:
     import draccus
 
     cfg = draccus.parse(config_class=DemoConfig, args=argv)
-    from .sim.topdown import save_top_down
-    from .video import write_mp4
-
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    env, rows, paths, goals, frames = drive_scripted(cfg.room, cfg.episodes, cfg.seed, cfg.video_episodes)
-    print(f"{'ep':>3} {'goal':<18} {'outcome':<10} {'steps':>5} {'return':>8} {'path':>6} {'geodesic':>8} {'SPL':>5}")
-    for r in rows:
-        print(f"{r['episode']:>3} {r['goal']:<18} {r['outcome']:<10} {r['steps']:>5} {r['return']:>8.2f} "
-              f"{r['path_length']:>6.2f} {r['shortest_path_length']:>8.2f} {r['spl']:>5.2f}")
-    sr = sum(r["outcome"] == "success" for r in rows) / len(rows)
-    print(f"scripted controller (no obstacle avoidance): success rate {sr:.0%}, "
-          f"mean SPL {sum(r['spl'] for r in rows) / len(rows):.3f}")
-    video = write_mp4(out / f"{cfg.room}_ego.mp4", frames, fps=env.metadata["render_fps"])
-    top = save_top_down(out / f"{cfg.room}_top_down.png", env.spec_room, env.map, paths, goals,
-                        env.config.success_distance)
-    (out / "episodes.json").write_text(json.dumps(rows, indent=2))
-    print(f"wrote {video} ({len(frames)} frames), {top}, {out / 'episodes.json'}")
-    from .sim import make_env
+    for name in (DATASET, AUGMENTED, f"{DATASET}.partial", RECORDING):
+        target = out / name
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
 
-    for room in ("room_a", "room_b"):
-        if room != cfg.room:
-            other = make_env(room)
-            print(f"wrote {save_top_down(out / f'{room}_top_down.png', other.spec_room, other.map)}")
-    print(f"demo finished in {time.perf_counter() - t0:.1f} s")
+    from lcla_data import schema
+    from lcla_data.augment import augment_dataset
+    from lcla_data.browse import browse
+    from recorders.record import RecordConfig, record_dataset
+    from recorders.sim import make_env
+    from recorders.sim.topdown import save_top_down
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    print(f"[demo 1/4] recording {cfg.num_frames} frames with the shipped Room A expert")
+    dataset = record_dataset(RecordConfig(
+        root=out / DATASET, repo_id="lcla/demo_room_a_expert", preset="demo", num_frames=cfg.num_frames,
+        seed=cfg.seed, image_size=tuple(cfg.image_size), progress=cfg.progress,
+    ))
+    timings["record"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    print(f"[demo 2/4] augmenting: {schema.NUM_AUGMENTED_VIEWS} views per frame")
+    augmented = augment_dataset(dataset, out / AUGMENTED, seed=cfg.seed, progress=cfg.progress)
+    timings["augment"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    print(f"[demo 3/4] browsing episodes {cfg.browse_episodes} into {out / RECORDING}")
+    recording = browse(augmented, episodes=cfg.browse_episodes, save=out / RECORDING)
+    timings["browse"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    paths, goals, outcomes = recorded_paths(dataset)
+    env_a = make_env("room_a")
+    map_a = save_top_down(out / "room_a_top_down.png", env_a.spec_room, env_a.map, paths, goals,
+                          env_a.config.success_distance)
+    env_b = make_env("room_b")
+    map_b = save_top_down(out / "room_b_top_down.png", env_b.spec_room, env_b.map)
+    timings["maps"] = time.perf_counter() - t0
+
+    frames = sum(len(p) for p in paths)
+    counts = {name: outcomes.count(i) for i, name in enumerate(schema.OUTCOMES)}
+    summary = {
+        "frames": frames,
+        "episodes": len(paths),
+        "outcomes": counts,
+        "dataset": str(dataset), "dataset_mb": round(_size_mb(dataset), 2),
+        "augmented": str(augmented), "augmented_mb": round(_size_mb(augmented), 2),
+        "recording": str(recording), "recording_mb": round(_size_mb(Path(recording)), 2),
+        "maps": [str(map_a), str(map_b)],
+        "seconds": {k: round(v, 1) for k, v in timings.items()},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"recorded {frames} frames in {len(paths)} episodes ({counts}) -> {dataset} ({summary['dataset_mb']} MB)")
+    print(f"augmented dataset -> {augmented} ({summary['augmented_mb']} MB)")
+    print(f"Rerun recording -> {recording} ({summary['recording_mb']} MB); open it with: rerun {recording}")
+    print(f"top-down maps -> {map_a}, {map_b}")
+    print("stage times (s): " + ", ".join(f"{k} {v:.1f}" for k, v in timings.items()))
 
 
 if __name__ == "__main__":

@@ -6,8 +6,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 
-# System packages MuJoCo needs for headless EGL rendering (Mesa's llvmpipe on a CPU machine).
-APT_PACKAGES="libegl1 libegl-mesa0 libgl1-mesa-dri libgl1"
+# System packages: MuJoCo's headless EGL rendering (Mesa's llvmpipe on a CPU machine), and FFmpeg's
+# shared libraries for torchcodec (LeRobot's video decoder; without them it falls back to PyAV) and
+# the ffmpeg binary Rerun's viewer uses to play H.264.
+APT_PACKAGES="libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 ffmpeg"
 missing=""
 for pkg in $APT_PACKAGES; do
   dpkg -s "$pkg" >/dev/null 2>&1 || missing="$missing $pkg"

@@ -63,7 +63,7 @@ def test_record_augment_browse_throughput(tmp_path):
     recorded = frames / record_s
     mb_per_1000 = _size_mb(root) / frames * 1000
     alternatives = {}
-    for name, options in (("pipeline (rollout process + writer)", {"pipeline": True}),
+    for name, options in (("in one process (no pipeline)", {"pipeline": False}),
                           ("two shard workers, merged", {"num_workers": 2})):
         t0 = time.perf_counter()
         record_dataset(RecordConfig(root=tmp_path / name.split()[0], num_frames=FRAMES // 2, random_expert_seed=0,

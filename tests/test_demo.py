@@ -1,0 +1,22 @@
+"""``lcla-demo`` records, augments, browses and draws maps; a second run replaces its own outputs."""
+
+import json
+
+from lcla_data import schema
+from recorders.demo import AUGMENTED, DATASET, RECORDING, main
+
+
+def test_demo_runs_end_to_end_and_reruns_in_place(tmp_path):
+    out = tmp_path / "demo"
+    args = ["--output_dir", str(out), "--num_frames", "40", "--image_size", "[64,64]", "--progress", "false"]
+    main(args)
+    first = json.loads((out / "summary.json").read_text())
+    assert first["frames"] >= 40 and first["outcomes"]["success"] == first["episodes"]
+    assert (out / RECORDING).stat().st_size > 0
+    assert (out / "room_a_top_down.png").exists() and (out / "room_b_top_down.png").exists()
+    info = json.loads((out / AUGMENTED / "meta" / "info.json").read_text())
+    assert all(schema.augmented_key(v) in info["features"] for v in range(schema.NUM_AUGMENTED_VIEWS))
+
+    main(args)  # the dataset roots already exist: the demo replaces them instead of failing
+    second = json.loads((out / "summary.json").read_text())
+    assert second["frames"] == first["frames"] and (out / DATASET / "meta" / "info.json").exists()
