@@ -101,6 +101,10 @@ def encode_mp4(frames: np.ndarray, fps: int, crf: int = 28) -> bytes:
     """H.264 (no B-frames) MP4 in memory, what Rerun's ``AssetVideo`` plays."""
     import av
 
+    from .dataset import quiet_media_logs
+
+    quiet_media_logs()
+
     buffer = io.BytesIO()
     with av.open(buffer, mode="w", format="mp4") as container:
         stream = container.add_stream("libx264", rate=fps)

@@ -20,13 +20,18 @@ class DatasetError(ValueError):
 
 
 def quiet_media_logs() -> None:
-    """Silence FFmpeg's per-file encoder banners and ``datasets``' per-episode progress bars."""
+    """Silence FFmpeg's per-file encoder banners and ``datasets``' per-episode progress bars.
+
+    LeRobot's video helpers call ``av.logging.restore_default_callback()`` after they encode, which
+    puts FFmpeg's own stderr logger (level INFO) back, so call this again before each encode."""
     # torchcodec (LeRobot's decoder) links FFmpeg itself and reads its log level from the environment.
     os.environ.setdefault("TORCHCODEC_FFMPEG_LOG_LEVEL", "ERROR")
     import av
     import datasets
 
     av.logging.set_level(av.logging.ERROR)
+    if hasattr(av.logging, "set_libav_level"):  # PyAV >= 14: FFmpeg's own threshold, kept by its default logger
+        av.logging.set_libav_level(av.logging.ERROR)
     datasets.disable_progress_bars()
 
 

@@ -53,6 +53,10 @@ class BufferedVideoEncoder:
     def _encode(self, frames: list[np.ndarray], path: Path) -> None:
         import av
 
+        from .dataset import quiet_media_logs
+
+        quiet_media_logs()
+
         with av.open(str(path), "w") as container:
             stream = container.add_stream(self.encoder.vcodec, self.fps,
                                           options=self.encoder.get_codec_options(self.encoder_threads, as_strings=True))
