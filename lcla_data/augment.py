@@ -20,13 +20,17 @@ Usage::
 
 from __future__ import annotations
 
+import logging
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from . import schema
+from .video import VideoConfig
+
+logger = logging.getLogger(__name__)
 
 LEROBOT_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
@@ -36,15 +40,13 @@ class AugmentConfig:
     """``lcla-augment`` settings. Most often changed: ``src``, ``dst``, ``seed``."""
 
     src: Path = Path("outputs/datasets/room_a_expert")  # a dataset written by lcla-record
-    dst: Path | None = None  # the augmented dataset (must not exist); default: <src>_aug
-    num_views: int = schema.NUM_AUGMENTED_VIEWS  # paper: four
-    seed: int = 0
-    camera: str = schema.DEFAULT_CAMERA
-    episodes: list[int] | None = None  # a subset of episodes (renumbered from 0); default: all
-    vcodec: str = "h264"
-    crf: int = 23
-    gop: int = 10
-    progress: bool = True
+    dst: Path | None = None  # the augmented dataset (must not exist); None: <src>_aug
+    num_views: int = schema.NUM_AUGMENTED_VIEWS  # augmented views per frame (paper: four)
+    seed: int = 0  # views are seeded per (seed, episode)
+    camera: str = schema.DEFAULT_CAMERA  # the camera to augment
+    episodes: list[int] | None = None  # a subset of episodes, renumbered from 0 (None: all)
+    video: VideoConfig = field(default_factory=VideoConfig)  # encoding of the camera and its views
+    progress: bool = True  # progress bar in views/s
 
 
 def make_augmentation(image_size: tuple[int, int]):
@@ -92,10 +94,8 @@ def augmented_features(features: dict[str, dict[str, Any]], camera: str, num_vie
     return out
 
 
-def augment_dataset(src: str | Path, dst: str | Path | None = None, num_views: int = schema.NUM_AUGMENTED_VIEWS,
-                    seed: int = 0, camera: str = schema.DEFAULT_CAMERA, episodes: list[int] | None = None,
-                    vcodec: str = "h264", crf: int = 23, gop: int = 10, progress: bool = True) -> Path:
-    """Write ``dst``: the episodes of ``src`` with ``num_views`` augmented camera keys. Returns ``dst``.
+def augment_dataset(cfg: AugmentConfig) -> Path:
+    """Write ``cfg.dst``: the episodes of ``cfg.src`` with ``cfg.num_views`` augmented camera keys. Returns it.
 
     ``src`` is only read; ``dst`` is assembled in ``<dst>.partial`` and renamed when complete.
     """
@@ -103,13 +103,13 @@ def augment_dataset(src: str | Path, dst: str | Path | None = None, num_views: i
     import torch
     from tqdm import tqdm
 
-    from .dataset import DatasetError, open_dataset, read_meta, write_meta
+    from .dataset import DatasetError, open_dataset, read_meta, read_tasks, write_meta
     from .video import use_buffered_encoder
 
     torch.set_num_threads(1)  # per-image kernels: extra threads only contend with the video encoders
 
-    src = Path(src)
-    dst = Path(dst) if dst is not None else src.with_name(src.name + "_aug")
+    src, camera, num_views, seed = Path(cfg.src), cfg.camera, cfg.num_views, cfg.seed
+    dst = Path(cfg.dst) if cfg.dst is not None else src.with_name(src.name + "_aug")
     if dst.exists():
         raise FileExistsError(f"{dst}: already exists; choose another --dst or remove it")
     key = schema.image_key(camera)
@@ -117,25 +117,24 @@ def augment_dataset(src: str | Path, dst: str | Path | None = None, num_views: i
     if source.meta.features[key]["dtype"] != "video":
         raise DatasetError(f"{src / 'meta' / 'info.json'}: feature {key!r} has dtype "
                            f"{source.meta.features[key]['dtype']!r}, expected 'video'")
-    from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets import LeRobotDataset
     from lerobot.datasets.video_utils import decode_video_frames
 
     work = dst.with_name(dst.name + ".partial")
     shutil.rmtree(work, ignore_errors=True)
     features = augmented_features(source.meta.features, camera, num_views)
-    encoder = RGBEncoderConfig(vcodec=vcodec, crf=crf, g=gop, preset="ultrafast")
+    encoder = cfg.video.rgb_encoder()
     out = LeRobotDataset.create(source.meta.repo_id + "_aug", fps=source.meta.fps, features=features, root=work,
                                 use_videos=True, rgb_encoder=encoder)
     use_buffered_encoder(out, encoder)
-    tasks = {int(i): t for t, i in zip(source.meta.tasks.index, source.meta.tasks["task_index"], strict=True)}
+    tasks = read_tasks(src)
     columns = [k for k in features if features[k]["dtype"] not in ("video", "image")]
     table = source.hf_dataset.with_format("numpy")
     image_size = tuple(source.meta.features[key]["shape"][:2])
     transform = make_augmentation(image_size)
-    selected = episodes if episodes is not None else list(range(source.meta.total_episodes))
+    selected = list(cfg.episodes) if cfg.episodes is not None else list(range(source.meta.total_episodes))
     total = sum(int(source.meta.episodes[e]["length"]) for e in selected)
-    bar = tqdm(total=total * num_views, unit="view", desc="augment", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=total * num_views, unit="view", desc="augment", disable=not cfg.progress, dynamic_ncols=True)
     t0 = time.perf_counter()
     try:
         for ep in selected:
@@ -179,16 +178,16 @@ def augment_dataset(src: str | Path, dst: str | Path | None = None, num_views: i
     return dst
 
 
-def main(argv: list[str] | None = None) -> None:
-    import draccus
+def _augment_command(cfg: AugmentConfig) -> Path:
+    dst = augment_dataset(cfg)
+    logger.info("wrote %s", dst)
+    return dst
 
-    cfg = draccus.parse(config_class=AugmentConfig, args=argv)
-    try:
-        dst = augment_dataset(cfg.src, cfg.dst, cfg.num_views, cfg.seed, cfg.camera, cfg.episodes, cfg.vcodec,
-                              cfg.crf, cfg.gop, cfg.progress)
-    except (FileNotFoundError, FileExistsError, ValueError) as exc:  # DatasetError is a ValueError
-        raise SystemExit(f"lcla-augment: error: {exc}") from exc
-    print(f"wrote {dst}")
+
+def main(argv: list[str] | None = None) -> None:
+    from .cli import run_cli
+
+    run_cli("augment", AugmentConfig, _augment_command, argv)
 
 
 if __name__ == "__main__":

@@ -22,16 +22,22 @@ Usage::
 from __future__ import annotations
 
 import io
+import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from . import schema
+from .video import VideoConfig
+
+logger = logging.getLogger(__name__)
 
 BROWSE_FEATURES = (schema.ACTION, schema.ROBOT_POSE, schema.GOAL_INDEX, schema.GOAL_POSITION, *schema.LATENT_KEYS)
+EPISODE_FEATURES = (schema.EPISODE_OUTCOME, schema.EPISODE_PATH_LENGTH, schema.EPISODE_SHORTEST_PATH,
+                    schema.EPISODE_SEED)
 
 
 @dataclass
@@ -39,39 +45,21 @@ class BrowseConfig:
     """``lcla-browse`` settings. Most often changed: ``root``, ``episodes``, ``save`` / ``spawn`` / ``web``."""
 
     root: Path = Path("outputs/datasets/room_a_expert")  # an lcla dataset (recorded or augmented)
-    episodes: list[int] | None = None  # default: all episodes
-    save: Path | None = None  # write an .rrd file
+    episodes: list[int] | None = None  # episodes to log (None: all)
+    save: Path | None = None  # write an .rrd file here
     spawn: bool = False  # open a native viewer
     web: bool = False  # serve Rerun's web viewer
-    camera: str = schema.DEFAULT_CAMERA
-    views: str = "auto"  # "auto": stored views if present, else computed; "stored" | "computed" | "none"
-    num_views: int = schema.NUM_AUGMENTED_VIEWS
-    seed: int = 0  # seed of computed views (same as lcla-augment's default)
-    image_format: str = "video"  # "video" (H.264 asset per episode) or "jpeg"
-    video_crf: int = 28  # H.264 quality of the logged videos (lower: better, larger)
-    jpeg_quality: int = 75
+    camera: str = schema.DEFAULT_CAMERA  # camera name in the dataset
+    views: Literal["auto", "stored", "computed", "none"] = "auto"  # augmented views; auto: stored, else computed
+    num_views: int = schema.NUM_AUGMENTED_VIEWS  # augmented views per frame
+    seed: int = 0  # seed of computed views (lcla-augment's default)
+    image_format: Literal["video", "jpeg"] = "video"  # video: one H.264 asset per camera and episode
+    # H.264 settings of the logged videos (Rerun plays H.264 only; bigger GOP than recordings: played in order)
+    video: VideoConfig = field(default_factory=lambda: VideoConfig(crf=28, gop=30))
+    jpeg_quality: int = 75  # JPEG quality with image_format=jpeg
 
 
 # ---------------------------------------------------------------------------------------------- reading
-def _episodes_table(root: Path) -> list[dict[str, Any]]:
-    import pyarrow.parquet as pq
-
-    files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
-    rows = [r for f in files for r in pq.read_table(f).to_pylist()]
-    return sorted(rows, key=lambda r: r["episode_index"])
-
-
-def _data(root: Path, info: dict[str, Any], columns: list[str], start: int, stop: int) -> dict[str, np.ndarray]:
-    import pyarrow.compute as pc
-    import pyarrow.dataset as pads
-
-    files = sorted(str(p) for p in (root / "data").glob("chunk-*/file-*.parquet"))
-    table = pads.dataset(files, format="parquet").to_table(
-        columns=columns, filter=(pc.field("index") >= start) & (pc.field("index") < stop))
-    table = table.sort_by("index")
-    return {c: np.stack(table.column(c).to_numpy(zero_copy_only=False)) for c in columns}
-
-
 def decode_frames(path: Path, from_timestamp: float, count: int, fps: int) -> np.ndarray:
     """``count`` frames (N, H, W, 3) uint8 of ``path`` starting at ``from_timestamp`` seconds."""
     import av
@@ -97,12 +85,15 @@ def decode_frames(path: Path, from_timestamp: float, count: int, fps: int) -> np
     return np.stack(frames)
 
 
-def encode_mp4(frames: np.ndarray, fps: int, crf: int = 28) -> bytes:
+def encode_mp4(frames: np.ndarray, fps: int, video: VideoConfig | None = None) -> bytes:
     """H.264 (no B-frames) MP4 in memory, what Rerun's ``AssetVideo`` plays."""
     import av
 
-    from .dataset import quiet_media_logs
+    from .dataset import DatasetError, quiet_media_logs
 
+    video = video or VideoConfig(crf=28, gop=30)
+    if video.vcodec != "h264":
+        raise DatasetError(f"video.vcodec: Rerun plays H.264 video assets; found {video.vcodec!r}, expected 'h264'")
     quiet_media_logs()
 
     buffer = io.BytesIO()
@@ -110,7 +101,7 @@ def encode_mp4(frames: np.ndarray, fps: int, crf: int = 28) -> bytes:
         stream = container.add_stream("libx264", rate=fps)
         stream.height, stream.width = frames.shape[1:3]
         stream.pix_fmt = "yuv420p"
-        stream.options = {"preset": "ultrafast", "crf": str(crf), "g": "30", "bf": "0"}
+        stream.options = {"preset": video.preset or "medium", "crf": str(video.crf), "g": str(video.gop), "bf": "0"}
         for image in frames:
             for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")):
                 container.mux(packet)
@@ -161,7 +152,7 @@ def _log_camera(rr, entity: str, episode: int, frames: np.ndarray, frame_index: 
     if cfg.image_format == "video":
         # One asset per camera and episode, referenced by path: several episodes can share a camera entity.
         asset_path = f"videos/{entity.split('/', 1)[1]}/episode_{episode:06d}"
-        asset = rr.AssetVideo(contents=encode_mp4(frames, fps, cfg.video_crf), media_type="video/mp4")
+        asset = rr.AssetVideo(contents=encode_mp4(frames, fps, cfg.video), media_type="video/mp4")
         rr.log(asset_path, asset, static=True)
         stamps = asset.read_frame_timestamps_nanos()
         rr.send_columns(entity, indexes=times, columns=rr.VideoFrameReference.columns(
@@ -173,40 +164,23 @@ def _log_camera(rr, entity: str, episode: int, frames: np.ndarray, frame_index: 
         rr.log(entity, rr.Image(image).compress(jpeg_quality=cfg.jpeg_quality))
 
 
-def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], room: dict[str, Any],
-                prompts: dict[str, Any], cfg: BrowseConfig) -> None:
-    fps = int(info["fps"])
-    start, stop = int(episode["dataset_from_index"]), int(episode["dataset_to_index"])
-    columns = ["index", "task_index", *BROWSE_FEATURES]
-    if schema.EPISODE_OUTCOME in info["features"]:
-        columns += [schema.EPISODE_OUTCOME, schema.EPISODE_PATH_LENGTH, schema.EPISODE_SHORTEST_PATH,
-                    schema.EPISODE_SEED]
-    data = _data(root, info, columns, start, stop)
-    n = stop - start
-    if len(data["index"]) != n:
-        raise ValueError(f"{root / 'data'}: episode {episode['episode_index']} lists frames {start}..{stop - 1} "
-                         f"but the parquet files hold {len(data['index'])} of them")
-    frame_index = data["index"].astype(np.int64)
-    seconds = frame_index / fps
-    times = [rr.TimeColumn("frame", sequence=frame_index), rr.TimeColumn("time", duration=seconds)]
-    ep = int(episode["episode_index"])
+def _episode_cameras(root: Path, info: dict[str, Any], episode: dict[str, Any], cfg: BrowseConfig) -> dict[
+        str, np.ndarray]:
+    """Camera name -> (N, H, W, 3) frames: the camera, then its stored or computed augmented views."""
+    from .dataset import video_file
 
-    # --- cameras
-    key = schema.image_key(cfg.camera)
-    cams: dict[str, np.ndarray] = {}
+    fps, n = int(info["fps"]), int(episode["length"])
 
-    def frames_of(k: str) -> np.ndarray:
-        path = root / info["video_path"].format(video_key=k, chunk_index=episode[f"videos/{k}/chunk_index"],
-                                               file_index=episode[f"videos/{k}/file_index"])
-        return decode_frames(path, float(episode[f"videos/{k}/from_timestamp"]), n, fps)
+    def frames_of(key: str) -> np.ndarray:
+        return decode_frames(video_file(root, info, episode, key), float(episode[f"videos/{key}/from_timestamp"]),
+                             n, fps)
 
-    cams[cfg.camera] = frames_of(key)
-    stored = [schema.augmented_key(v, cfg.camera) for v in range(cfg.num_views)
-              if schema.augmented_key(v, cfg.camera) in info["features"]]
+    cams = {cfg.camera: frames_of(schema.image_key(cfg.camera))}
+    stored = [k for k in (schema.augmented_key(v, cfg.camera) for v in range(cfg.num_views)) if k in info["features"]]
     mode = cfg.views if cfg.views != "auto" else ("stored" if stored else "computed")
     if mode == "stored":
-        for v, k in enumerate(stored):
-            cams[f"{cfg.camera}_aug{v}"] = frames_of(k)
+        for v, key in enumerate(stored):
+            cams[f"{cfg.camera}_aug{v}"] = frames_of(key)
     elif mode == "computed":
         import torch
 
@@ -214,13 +188,14 @@ def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], r
 
         torch.set_num_threads(1)
         views = augment_views(torch.from_numpy(cams[cfg.camera]).permute(0, 3, 1, 2).contiguous(),
-                              cfg.num_views, [cfg.seed, ep]).permute(0, 1, 3, 4, 2).numpy()
+                              cfg.num_views, [cfg.seed, int(episode["episode_index"])]).permute(0, 1, 3, 4, 2).numpy()
         for v in range(cfg.num_views):
             cams[f"{cfg.camera}_aug{v}"] = views[:, v]
-    for name, frames in cams.items():
-        _log_camera(rr, f"camera/{name}", ep, frames, frame_index, seconds, fps, cfg)
+    return cams
 
-    # --- time series
+
+def _log_series(rr, data: dict[str, np.ndarray], times: list) -> None:
+    """Wheel actions, and per latent tap its norm and a few channels."""
     action = data[schema.ACTION].astype(np.float64)
     for i, side in enumerate(("left", "right")):
         rr.send_columns(f"action/{side}", indexes=times, columns=rr.Scalars.columns(scalars=action[:, i]))
@@ -231,63 +206,89 @@ def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], r
         for i in range(4):  # a few channels of each tap next to its norm
             rr.send_columns(f"latent/z{dim}/{i}", indexes=times, columns=rr.Scalars.columns(scalars=z[:, i]))
 
-    # --- map: goal, success radius, trajectory so far, heading
-    goal = data[schema.GOAL_POSITION][0].astype(float)
-    goal_names = list(prompts.get("goals", {})) or [g["name"] for g in room["goals"]]
-    goal_name = goal_names[int(data[schema.GOAL_INDEX][0])]
-    task_table = _tasks(root)
-    prompt = task_table.get(int(data["task_index"][0]), "?")
-    rr.set_time("frame", sequence=int(frame_index[0]))
-    rr.set_time("time", duration=float(seconds[0]))
+
+def _set_time(rr, frame: int, seconds: float) -> None:
+    rr.set_time("frame", sequence=frame)
+    rr.set_time("time", duration=seconds)
+
+
+def _log_goal_and_prompt(rr, ep: int, goal_name: str, prompt: str, goal: np.ndarray, room: dict[str, Any]) -> None:
     rr.log("map/goal", rr.Points2D([goal], radii=0.1, colors=[[0, 200, 0]], labels=[goal_name]))
     rr.log("map/success_radius", rr.LineStrips2D([_circle(*goal, room["success_distance"])], colors=[[0, 200, 0]],
                                                  radii=0.01))
     rr.log("prompt", rr.TextDocument(f"episode {ep}: {prompt}\n\ngoal: {goal_name}"))
-    pose = data[schema.ROBOT_POSE].astype(float)
-    for i in range(n):
-        rr.set_time("frame", sequence=int(frame_index[i]))
-        rr.set_time("time", duration=float(seconds[i]))
+
+
+def _log_trajectory(rr, pose: np.ndarray, frame_index: np.ndarray, seconds: np.ndarray) -> None:
+    """The path so far and the robot's heading, per frame."""
+    for i in range(len(pose)):
+        _set_time(rr, int(frame_index[i]), float(seconds[i]))
         rr.log("map/trajectory", rr.LineStrips2D([pose[: i + 1, :2]], colors=[[0, 120, 255]], radii=0.02))
         heading = 0.3 * np.array([np.cos(pose[i, 2]), np.sin(pose[i, 2])])
         rr.log("map/robot", rr.Arrows2D(origins=[pose[i, :2]], vectors=[heading], colors=[[0, 60, 200]]))
+
+
+def _log_outcome(rr, ep: int, goal_name: str, data: dict[str, np.ndarray]) -> None:
+    code = int(data[schema.EPISODE_OUTCOME][0])
+    outcome = schema.OUTCOMES[code] if 0 <= code < len(schema.OUTCOMES) else f"unknown ({code})"
+    rr.log("outcome", rr.TextLog(
+        f"episode {ep} ({goal_name}, seed {int(data[schema.EPISODE_SEED][0])}): {outcome}; path "
+        f"{float(data[schema.EPISODE_PATH_LENGTH][0]):.2f} m, geodesic "
+        f"{float(data[schema.EPISODE_SHORTEST_PATH][0]):.2f} m, {len(data['index'])} frames"))
+
+
+def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], room: dict[str, Any],
+                prompts: dict[str, Any], tasks: dict[int, str], cfg: BrowseConfig) -> None:
+    """One episode: its cameras, action and latent series, goal, prompt, trajectory and outcome."""
+    from .dataset import read_frames
+
+    fps = int(info["fps"])
+    start, stop = int(episode["dataset_from_index"]), int(episode["dataset_to_index"])
+    columns = ["task_index", *BROWSE_FEATURES]
+    columns += [k for k in EPISODE_FEATURES if k in info["features"]]
+    data = read_frames(root, columns, start, stop)
+    ep = int(episode["episode_index"])
+    if len(data["index"]) != stop - start:
+        raise ValueError(f"{root / 'data'}: episode {ep} lists frames {start}..{stop - 1} "
+                         f"but the parquet files hold {len(data['index'])} of them")
+    frame_index = data["index"].astype(np.int64)
+    seconds = frame_index / fps
+    times = [rr.TimeColumn("frame", sequence=frame_index), rr.TimeColumn("time", duration=seconds)]
+    for name, frames in _episode_cameras(root, info, episode, cfg).items():
+        _log_camera(rr, f"camera/{name}", ep, frames, frame_index, seconds, fps, cfg)
+    _log_series(rr, data, times)
+    goal_names = list(prompts.get("goals", {})) or [g["name"] for g in room["goals"]]
+    goal_name = goal_names[int(data[schema.GOAL_INDEX][0])]
+    _set_time(rr, int(frame_index[0]), float(seconds[0]))
+    _log_goal_and_prompt(rr, ep, goal_name, tasks.get(int(data["task_index"][0]), "?"),
+                         data[schema.GOAL_POSITION][0].astype(float), room)
+    _log_trajectory(rr, data[schema.ROBOT_POSE].astype(float), frame_index, seconds)
     if schema.EPISODE_OUTCOME in data:
-        code = int(data[schema.EPISODE_OUTCOME][0])
-        outcome = schema.OUTCOMES[code] if 0 <= code < len(schema.OUTCOMES) else f"unknown ({code})"
-        rr.log("outcome", rr.TextLog(
-            f"episode {ep} ({goal_name}, seed {int(data[schema.EPISODE_SEED][0])}): {outcome}; path "
-            f"{float(data[schema.EPISODE_PATH_LENGTH][0]):.2f} m, geodesic "
-            f"{float(data[schema.EPISODE_SHORTEST_PATH][0]):.2f} m, {n} frames"))
+        _log_outcome(rr, ep, goal_name, data)
 
 
-def _tasks(root: Path) -> dict[int, str]:
-    import pyarrow.parquet as pq
+def browse(cfg: BrowseConfig) -> Path | None:
+    """Log ``cfg.episodes`` (default: all) of the dataset at ``cfg.root`` to Rerun; returns the ``.rrd`` path
+    if saved."""
+    from .dataset import (
+        DatasetError,
+        check_files,
+        check_latent_widths,
+        read_episodes,
+        read_info,
+        read_meta,
+        read_tasks,
+        require_features,
+    )
 
-    table = pq.read_table(root / "meta" / "tasks.parquet").to_pandas()
-    return {int(i): str(t) for t, i in zip(table.index, table["task_index"], strict=True)}
-
-
-def browse(root: str | Path, episodes: list[int] | None = None, save: str | Path | None = None,
-           spawn: bool = False, web: bool = False, **options: Any) -> Path | None:
-    """Log ``episodes`` (default: all) of the dataset at ``root`` to Rerun; returns the ``.rrd`` path if saved.
-
-    ``options`` are other ``BrowseConfig`` fields (``views``, ``image_format``, ``num_views``, ...).
-    """
-    from .dataset import DatasetError, check_files, check_latent_widths, read_info, read_meta, require_features
-
-    cfg = BrowseConfig(root=Path(root), episodes=episodes, save=Path(save) if save else None, spawn=spawn,
-                       web=web, **options)
-    if cfg.image_format not in ("video", "jpeg"):
-        raise ValueError(f"image_format: expected 'video' or 'jpeg', found {cfg.image_format!r}")
-    if cfg.views not in ("auto", "stored", "computed", "none"):
-        raise ValueError(f"views: expected 'auto', 'stored', 'computed' or 'none', found {cfg.views!r}")
-    root = cfg.root
+    root = Path(cfg.root)
     info = read_info(root)
     require_features(root, info, [schema.image_key(cfg.camera), *BROWSE_FEATURES])
     check_latent_widths(root, info)
     check_files(root, info)
     room = read_meta(root, schema.ROOM_META)
     prompts = read_meta(root, schema.PROMPTS_META, required=False)
-    table = _episodes_table(root)
+    table = read_episodes(root)
     selected = list(range(len(table))) if cfg.episodes is None else list(cfg.episodes)
     bad = [e for e in selected if not 0 <= e < len(table)]
     if bad:
@@ -302,31 +303,32 @@ def browse(root: str | Path, episodes: list[int] | None = None, save: str | Path
         rr.spawn()
     if cfg.web:
         rr.serve_web_viewer(connect_to=rr.serve_grpc())
-    if cfg.save:
-        cfg.save.parent.mkdir(parents=True, exist_ok=True)
-        rr.save(cfg.save)
+    save = Path(cfg.save) if cfg.save else None
+    if save:
+        save.parent.mkdir(parents=True, exist_ok=True)
+        rr.save(save)
     t0 = time.perf_counter()
     log_room(rr, room)
+    tasks = read_tasks(root)
     for e in selected:
-        log_episode(rr, root, info, table[e], room, prompts, cfg)
-    rr.disconnect() if cfg.save and not (cfg.spawn or cfg.web) else None
-    print(f"logged {len(selected)} episode(s) of {root} in {time.perf_counter() - t0:.2f} s"
-          + (f" to {cfg.save} ({cfg.save.stat().st_size / 1e6:.2f} MB)" if cfg.save and cfg.save.exists() else ""))
-    return cfg.save
+        log_episode(rr, root, info, table[e], room, prompts, tasks, cfg)
+    if save and not (cfg.spawn or cfg.web):
+        rr.disconnect()
+    logger.info("logged %d episode(s) of %s in %.2f s%s", len(selected), root, time.perf_counter() - t0,
+                f" to {save} ({save.stat().st_size / 1e6:.2f} MB)" if save and save.exists() else "")
+    return save
+
+
+def _browse_command(cfg: BrowseConfig) -> None:
+    browse(cfg)
+    if cfg.web:
+        input("serving the web viewer; press Enter to stop\n")
 
 
 def main(argv: list[str] | None = None) -> None:
-    import draccus
+    from .cli import run_cli
 
-    cfg = draccus.parse(config_class=BrowseConfig, args=argv)
-    options = {k: getattr(cfg, k) for k in ("camera", "views", "num_views", "seed", "image_format", "video_crf",
-                                            "jpeg_quality")}
-    try:
-        browse(cfg.root, cfg.episodes, cfg.save, cfg.spawn, cfg.web, **options)
-    except (FileNotFoundError, ValueError) as exc:  # DatasetError is a ValueError
-        raise SystemExit(f"lcla-browse: error: {exc}") from exc
-    if cfg.web:
-        input("serving the web viewer; press Enter to stop\n")
+    run_cli("browse", BrowseConfig, _browse_command, argv)
 
 
 if __name__ == "__main__":

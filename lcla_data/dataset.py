@@ -105,14 +105,12 @@ def check_files(root: Path, info: dict[str, Any]) -> None:
     if not video_keys or not meta_files:
         return
     import av
-    import pyarrow as pa
 
-    episodes = pa.concat_tables([pq.read_table(p) for p in meta_files], promote_options="default").to_pylist()
+    episodes = read_episodes(root)
     for key in video_keys:
         expected: dict[Path, int] = {}
         for ep in episodes:
-            path = root / info["video_path"].format(video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"],
-                                                   file_index=ep[f"videos/{key}/file_index"])
+            path = video_file(root, info, ep, key)
             expected[path] = expected.get(path, 0) + int(ep["length"])
         for path, frames in expected.items():
             if not path.is_file():
@@ -129,6 +127,52 @@ def check_files(root: Path, info: dict[str, Any]) -> None:
             if packets != frames:
                 raise DatasetError(f"{path}: holds {packets} video frames, expected {frames} (the episodes "
                                    f"meta lists {frames} frames of {key!r} in this file); truncated or corrupt")
+
+
+# ------------------------------------------------------------------------ reading without LeRobot
+# pyarrow only: ``lcla-browse`` and the demo start in about a second instead of importing LeRobot.
+def read_episodes(root: str | Path) -> list[dict[str, Any]]:
+    """The rows of ``meta/episodes`` (one dict per episode), ordered by ``episode_index``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    files = sorted((Path(root) / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+    if not files:
+        return []
+    rows = pa.concat_tables([pq.read_table(f) for f in files], promote_options="default").to_pylist()
+    return sorted(rows, key=lambda r: r["episode_index"])
+
+
+def read_tasks(root: str | Path) -> dict[int, str]:
+    """``task_index -> task`` (the prompt) from ``meta/tasks.parquet``."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(Path(root) / "meta" / "tasks.parquet").to_pandas()
+    return {int(i): str(t) for t, i in zip(table.index, table["task_index"], strict=True)}
+
+
+def read_frames(root: str | Path, columns: list[str], start: int = 0, stop: int | None = None) -> dict[str, Any]:
+    """Per-frame columns (``(N, ...)`` numpy arrays) of the frames with ``start <= index < stop``, in index order."""
+    import numpy as np
+    import pyarrow.compute as pc
+    import pyarrow.dataset as pads
+
+    files = sorted(str(p) for p in (Path(root) / "data").glob("chunk-*/file-*.parquet"))
+    if not files:
+        raise DatasetError(f"{Path(root) / 'data'}: no data parquet files")
+    wanted = list(dict.fromkeys(["index", *columns]))
+    where = pc.field("index") >= start
+    if stop is not None:
+        where = where & (pc.field("index") < stop)
+    table = pads.dataset(files, format="parquet").to_table(columns=wanted, filter=where).sort_by("index")
+    return {c: np.stack(table.column(c).to_numpy(zero_copy_only=False)) if len(table) else np.empty((0,))
+            for c in wanted}
+
+
+def video_file(root: str | Path, info: dict[str, Any], episode: dict[str, Any], key: str) -> Path:
+    """The video file holding camera ``key`` of ``episode`` (a row of ``read_episodes``)."""
+    return Path(root) / info["video_path"].format(video_key=key, chunk_index=episode[f"videos/{key}/chunk_index"],
+                                                  file_index=episode[f"videos/{key}/file_index"])
 
 
 def open_dataset(

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from .dataset import DatasetError, quiet_media_logs
-from .video import use_buffered_encoder
+from .video import VideoConfig, use_buffered_encoder
 
 ROTATE_EVERY_EPISODE_MB = 1e-6  # any positive size below one episode's makes LeRobot open new files
 REWRITTEN_META = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
@@ -100,17 +100,13 @@ class ShardWriter:
         features: dict[str, dict[str, Any]],
         fps: int,
         resume: bool = False,
-        vcodec: str = "h264",
-        crf: int = 23,
-        gop: int = 10,
-        preset: str | int | None = "ultrafast",
+        video: VideoConfig | None = None,
     ):
         quiet_media_logs()
-        from lerobot.configs.video import RGBEncoderConfig
         from lerobot.datasets import LeRobotDataset
 
         self.root = Path(root)
-        encoder = RGBEncoderConfig(vcodec=vcodec, crf=crf, g=gop, preset=preset)
+        encoder = (video or VideoConfig()).rgb_encoder()
         progress = rollback(self.root) if resume and (self.root.exists() or state_dir(self.root).exists()) else None
         if progress is not None and progress["commit"] >= 0:
             self.dataset = LeRobotDataset.resume(repo_id, root=self.root, rgb_encoder=encoder)
@@ -136,23 +132,16 @@ class ShardWriter:
     def add_frame(self, frame: dict[str, Any]) -> None:
         self.dataset.add_frame(frame)
 
-    def discard_episode(self) -> None:
-        """Drop the frames added since the last save (nothing on disk changes except the counters)."""
-        self.dataset.clear_episode_buffer()
-
     def note(self) -> None:
         """Persist ``extra`` without a new episode (e.g. after a discarded one)."""
         _atomic_json(state_dir(self.root) / "progress.json", self.progress)
 
-    def save_episode(self, num_frames: int, episode_constants: dict[str, Any] | None = None) -> None:
-        """Save and commit the buffered episode; ``episode_constants`` replace those features' values
-        in every frame (values known only at the episode's end, e.g. its outcome)."""
+    def save_episode(self, num_frames: int) -> None:
+        """Save and commit the buffered episode."""
         ds = self.dataset
         buffer = ds.writer.episode_buffer
         if buffer["size"] != num_frames:
             raise RuntimeError(f"{self.root}: episode buffer holds {buffer['size']} frames, expected {num_frames}")
-        for key, value in (episode_constants or {}).items():
-            buffer[key] = [value] * num_frames
         ds.save_episode()
         ds.writer.close_writer()  # parquet footers now, not at the end of the run
         ds.meta._close_writer()

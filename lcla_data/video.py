@@ -13,15 +13,32 @@ own ``compute_episode_stats`` does for image paths.
 
 from __future__ import annotations
 
-import shutil
 import tempfile
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 STATS_FRAMES = 16  # frames per episode used for the image statistics (LeRobot samples a few dozen)
+
+
+@dataclass
+class VideoConfig:
+    """How an lcla command encodes video (``--video.vcodec``, ``--video.crf``, ...): the one place the
+    codec defaults live. H.264 ultrafast keeps up with the simulator on a 2-core CPU."""
+
+    vcodec: Literal["h264", "hevc", "libsvtav1"] = "h264"  # codec (LeRobot's default is libsvtav1)
+    crf: int = 23  # quality: lower is better and larger
+    gop: int = 10  # keyframe interval: random access decodes at most this many frames
+    preset: str | None = "ultrafast"  # encoder speed preset (codec-specific; None: the codec's default)
+
+    def rgb_encoder(self) -> Any:
+        """LeRobot's ``RGBEncoderConfig`` with these settings (imports lerobot)."""
+        from lerobot.configs.video import RGBEncoderConfig
+
+        return RGBEncoderConfig(vcodec=self.vcodec, crf=self.crf, g=self.gop, preset=self.preset)
 
 
 class BufferedVideoEncoder:
@@ -116,13 +133,6 @@ def use_buffered_encoder(dataset: Any, rgb_encoder: Any) -> None:
         batch_encoding_size=1, streaming_encoder=BufferedVideoEncoder(dataset.meta.fps, rgb_encoder),
         initial_frames=dataset.meta.total_frames,
     )
-
-
-def remove_temp_dirs(root: Path) -> None:
-    """Temporary encoder directories left in ``root`` by a killed process."""
-    for path in Path(root).glob("tmp*"):
-        if path.is_dir():
-            shutil.rmtree(path, ignore_errors=True)
 
 
 def skip_identity_embedding() -> None:

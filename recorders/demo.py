@@ -12,22 +12,29 @@ outputs there and touches nothing else.
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+
+from recorders.sim.config import EnvConfig
+
+logger = logging.getLogger(__name__)
 
 DATASET, AUGMENTED, RECORDING = "room_a_expert", "room_a_expert_aug", "room_a_episode0.rrd"
 
 
 @dataclass
 class DemoConfig:
+    """``lcla-demo`` settings. Most often changed: ``output_dir``, ``num_frames``, ``env.image_size``."""
+
     output_dir: Path = Path("outputs/demo")  # everything the demo writes goes here
     num_frames: int = 3000  # frames to record (the `demo` preset of lcla-record)
-    image_size: tuple[int, int] = (224, 224)  # (height, width) of the egocentric camera
-    seed: int = 0
+    env: EnvConfig = field(default_factory=EnvConfig)  # the recording's world (room, camera image size, ...)
+    seed: int = 0  # base env seed of the recording and seed of the augmented views
     browse_episodes: list[int] = field(default_factory=lambda: [0])  # episodes written to the .rrd
-    progress: bool = True
+    progress: bool = True  # progress bars
 
 
 def _size_mb(path: Path) -> float:
@@ -39,29 +46,24 @@ def _size_mb(path: Path) -> float:
 def recorded_paths(root: Path):
     """Per-episode (T, 2) robot paths, goal positions and outcomes from a recorded dataset."""
     import numpy as np
-    import pyarrow.parquet as pq
 
     from lcla_data import schema
+    from lcla_data.dataset import read_frames
 
-    table = pq.read_table(sorted((root / "data").rglob("*.parquet")),
-                          columns=["episode_index", schema.ROBOT_POSE, schema.GOAL_POSITION, schema.EPISODE_OUTCOME])
-    episode = table.column("episode_index").to_numpy()
-    pose = np.stack(table.column(schema.ROBOT_POSE).to_numpy(zero_copy_only=False))
-    goal = np.stack(table.column(schema.GOAL_POSITION).to_numpy(zero_copy_only=False))
-    outcome = table.column(schema.EPISODE_OUTCOME).to_numpy()
+    data = read_frames(root, ["episode_index", schema.ROBOT_POSE, schema.GOAL_POSITION, schema.EPISODE_OUTCOME])
+    episode, pose, goal = data["episode_index"], data[schema.ROBOT_POSE], data[schema.GOAL_POSITION]
+    outcome = data[schema.EPISODE_OUTCOME].reshape(len(episode), -1)[:, 0]
     paths, goals, outcomes = [], [], []
     for ep in np.unique(episode):
         rows = episode == ep
         paths.append(pose[rows, :2])
         goals.append(goal[rows][0])
-        outcomes.append(int(np.asarray(outcome[rows][0]).reshape(-1)[0]))
+        outcomes.append(int(outcome[rows][0]))
     return paths, goals, outcomes
 
 
-def main(argv: list[str] | None = None) -> None:
-    import draccus
-
-    cfg = draccus.parse(config_class=DemoConfig, args=argv)
+def run_demo(cfg: DemoConfig) -> dict:
+    """Record, augment, browse and draw the maps under ``cfg.output_dir``; returns the summary."""
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     for name in (DATASET, AUGMENTED, f"{DATASET}.partial", RECORDING):
@@ -72,32 +74,33 @@ def main(argv: list[str] | None = None) -> None:
             target.unlink()
 
     from lcla_data import schema
-    from lcla_data.augment import augment_dataset
-    from lcla_data.browse import browse
+    from lcla_data.augment import AugmentConfig, augment_dataset
+    from lcla_data.browse import BrowseConfig, browse
     from recorders.record import RecordConfig, record_dataset
     from recorders.sim import make_env
     from recorders.sim.topdown import save_top_down
 
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    print(f"[demo 1/4] recording {cfg.num_frames} frames with the shipped Room A expert")
+    logger.info("[1/4] recording %d frames with the shipped Room A expert", cfg.num_frames)
     dataset = record_dataset(RecordConfig(
         root=out / DATASET, repo_id="lcla/demo_room_a_expert", preset="demo", num_frames=cfg.num_frames,
-        seed=cfg.seed, image_size=tuple(cfg.image_size), progress=cfg.progress,
+        seed=cfg.seed, env=replace(cfg.env, image_size=tuple(cfg.env.image_size)), progress=cfg.progress,
     ))
     timings["record"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    print(f"[demo 2/4] augmenting: {schema.NUM_AUGMENTED_VIEWS} views per frame")
-    augmented = augment_dataset(dataset, out / AUGMENTED, seed=cfg.seed, progress=cfg.progress)
+    logger.info("[2/4] augmenting: %d views per frame", schema.NUM_AUGMENTED_VIEWS)
+    augmented = augment_dataset(AugmentConfig(src=dataset, dst=out / AUGMENTED, seed=cfg.seed, progress=cfg.progress))
     timings["augment"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    print(f"[demo 3/4] browsing episodes {cfg.browse_episodes} into {out / RECORDING}")
-    recording = browse(augmented, episodes=cfg.browse_episodes, save=out / RECORDING)
+    logger.info("[3/4] browsing episodes %s into %s", cfg.browse_episodes, out / RECORDING)
+    recording = browse(BrowseConfig(root=augmented, episodes=list(cfg.browse_episodes), save=out / RECORDING))
     timings["browse"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    logger.info("[4/4] top-down maps")
     paths, goals, outcomes = recorded_paths(dataset)
     env_a = make_env("room_a")
     map_a = save_top_down(out / "room_a_top_down.png", env_a.spec_room, env_a.map, paths, goals,
@@ -119,11 +122,19 @@ def main(argv: list[str] | None = None) -> None:
         "seconds": {k: round(v, 1) for k, v in timings.items()},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"recorded {frames} frames in {len(paths)} episodes ({counts}) -> {dataset} ({summary['dataset_mb']} MB)")
-    print(f"augmented dataset -> {augmented} ({summary['augmented_mb']} MB)")
-    print(f"Rerun recording -> {recording} ({summary['recording_mb']} MB); open it with: rerun {recording}")
-    print(f"top-down maps -> {map_a}, {map_b}")
-    print("stage times (s): " + ", ".join(f"{k} {v:.1f}" for k, v in timings.items()))
+    logger.info("recorded %d frames in %d episodes (%s) -> %s (%s MB)", frames, len(paths), counts, dataset,
+                summary["dataset_mb"])
+    logger.info("augmented dataset -> %s (%s MB)", augmented, summary["augmented_mb"])
+    logger.info("Rerun recording -> %s (%s MB); open it with: rerun %s", recording, summary["recording_mb"], recording)
+    logger.info("top-down maps -> %s, %s", map_a, map_b)
+    logger.info("stage times (s): %s", ", ".join(f"{k} {v:.1f}" for k, v in timings.items()))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    from lcla_data.cli import run_cli
+
+    run_cli("demo", DemoConfig, run_demo, argv)
 
 
 if __name__ == "__main__":

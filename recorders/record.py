@@ -15,6 +15,7 @@ Usage::
 
     lcla-record --preset demo --root outputs/datasets/room_a_demo
     lcla-record --preset paper --num_workers 2 --root outputs/datasets/room_a_paper
+    lcla-record --env.room room_b --env.image_size "[128,128]" --video.crf 20 --root outputs/datasets/room_b
     lcla-record --preset demo --resume true     # after a crash or kill
 """
 
@@ -22,52 +23,53 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from lcla_data import schema
+from lcla_data.cli import CommandError
+from lcla_data.video import VideoConfig
+from recorders.sim.config import EnvConfig
 
-PRESETS: dict[str, dict[str, Any]] = {
-    "demo": {"room": "room_a", "num_frames": 3000},  # minutes on a 2-core CPU
-    "paper": {"room": "room_a", "num_frames": 52_000},  # paper: 52k expert steps in Room A
+logger = logging.getLogger(__name__)
+
+PRESETS: dict[str, int] = {  # frames to record when --num_frames is left unset
+    "demo": 3000,  # minutes on a 2-core CPU
+    "paper": 52_000,  # paper: 52k expert steps in Room A
 }
+DEFAULT_NUM_FRAMES = PRESETS["demo"]
 # Fields that must match between a run and its --resume (a different value would mix two datasets).
-PLAN_FIELDS = ("room", "seed", "num_workers", "keep", "stochastic", "noise_std", "image_size", "camera",
-               "expert", "random_expert_seed", "episode_steps", "vcodec", "crf", "gop", "domain_randomization")
+PLAN_FIELDS = ("env", "video", "seed", "num_workers", "keep", "stochastic", "noise_std", "camera", "expert",
+               "random_expert_seed")
 
 
 @dataclass
 class RecordConfig:
-    """``lcla-record`` settings. Most often changed: ``preset``, ``root``, ``num_frames``,
-    ``num_workers``, ``resume``, ``keep``."""
+    """``lcla-record`` settings. Most often changed: ``preset``, ``root``, ``num_frames``, ``num_workers``,
+    ``resume``, ``keep``, ``env.room``."""
 
     root: Path = Path("outputs/datasets/room_a_expert")  # the dataset written (must not exist unless resume)
     repo_id: str = "lcla/room_a_expert"  # the LeRobot repo id stored in meta (never contacted)
-    preset: str | None = None  # "demo" or "paper": fills room and num_frames when left unset
-    room: str | None = None  # room name or spec path (default room_a)
-    num_frames: int | None = None  # frames to keep in total (default 3000); the last episode may overshoot
-    expert: str | None = None  # expert checkpoint directory; default: the shipped Room A expert
+    preset: Literal["demo", "paper"] | None = None  # sets num_frames when unset: demo 3000, paper 52000
+    num_frames: int | None = None  # frames to keep in total (None: the preset's, else 3000); may overshoot
+    env: EnvConfig = field(default_factory=EnvConfig)  # the world (room, image size, episode length, ...)
+    video: VideoConfig = field(default_factory=VideoConfig)  # how the camera is encoded
+    camera: str = schema.DEFAULT_CAMERA  # camera name in the dataset's feature keys
+    expert: str | None = None  # expert checkpoint directory (None: the shipped Room A expert)
     random_expert_seed: int | None = None  # use FrozenExpert.random(seed) instead of a checkpoint (tests)
     stochastic: bool = False  # add Gaussian exploration noise to the executed action (labels stay clean)
     noise_std: float = 0.1  # std of that noise, in action units ([-1, 1] wheel commands)
-    keep: str = "success"  # "success": keep successful episodes only; "all": keep every episode
+    keep: Literal["success", "all"] = "success"  # keep successful episodes only, or every episode
     seed: int = 0  # base env seed
     num_workers: int = 1  # parallel shard processes
     resume: bool = False  # continue a killed run: keep committed episodes, drop the partial one
-    max_attempts: int | None = None  # per shard; default: 20 + 20x the episodes needed at ~150 frames each
-    image_size: tuple[int, int] = schema.DEFAULT_IMAGE_SIZE  # (height, width)
-    camera: str = schema.DEFAULT_CAMERA
-    render_preset: str = "fast"
-    episode_steps: int | None = None  # cap on control steps per episode; default: the env's 450 (15 s)
-    domain_randomization: bool = True  # non-goal object colours re-drawn every episode (paper App.)
-    vcodec: str = "h264"  # LeRobot video codec; h264 ultrafast keeps up with the simulator on CPU
-    crf: int = 23
-    gop: int = 10  # keyframe interval: random access decodes at most this many frames
+    max_attempts: int | None = None  # episodes per shard before giving up (None: 20 + 20 per 150 frames needed)
     progress: bool = True  # progress bar with frames/s and episodes kept/discarded
     # Simulate in a separate process ahead of LeRobot's writer (None: on when there are >= 2 cores per
     # worker). Measured on 2 cores, 3,000 frames end to end: 131 frames/s pipelined vs 106 in one process.
@@ -75,70 +77,27 @@ class RecordConfig:
     extra: dict[str, Any] = field(default_factory=dict)  # free-form, stored in meta/lcla_room.json
 
     def resolved(self) -> RecordConfig:
-        preset = PRESETS.get(self.preset or "", {})
-        if self.preset is not None and not preset:
+        """A copy with the preset applied and every field checked."""
+        if self.preset is not None and self.preset not in PRESETS:
             raise ValueError(f"preset: expected one of {list(PRESETS)}, found {self.preset!r}")
-        out = RecordConfig(**{**asdict(self), "root": Path(self.root)})
-        out.room = self.room or preset.get("room", "room_a")
-        out.num_frames = self.num_frames or preset.get("num_frames", 3000)
-        out.image_size = tuple(self.image_size)  # type: ignore[assignment]
+        num_frames = self.num_frames or PRESETS.get(self.preset or "", DEFAULT_NUM_FRAMES)
+        env = replace(self.env, image_size=tuple(self.env.image_size))
+        env.validate()
+        out = replace(self, root=Path(self.root), num_frames=num_frames, env=env)
         if self.keep not in ("success", "all"):
             raise ValueError(f"keep: expected 'success' or 'all', found {self.keep!r}")
         if self.num_workers < 1:
             raise ValueError(f"num_workers: expected >= 1, found {self.num_workers}")
-        if out.num_frames < 1:
-            raise ValueError(f"num_frames: expected >= 1, found {out.num_frames}")
+        if num_frames < 1:
+            raise ValueError(f"num_frames: expected >= 1, found {num_frames}")
         if out.pipeline is None:
             out.pipeline = (os.cpu_count() or 1) >= 2 * out.num_workers
         return out
 
 
-# ---------------------------------------------------------------------------------------------- meta
-def _footprints(obj) -> list[dict[str, Any]]:
-    """Top-down outlines of an object's parts in world coordinates: polygons (boxes) and circles."""
-    out = []
-    c, s = math.cos(obj.yaw), math.sin(obj.yaw)
-    for part in obj.parts:
-        px, py = obj.pos[0] + c * part.pos[0] - s * part.pos[1], obj.pos[1] + s * part.pos[0] + c * part.pos[1]
-        if part.type == "box":
-            yaw = obj.yaw + math.radians(part.euler_deg[2])
-            cy, sy = math.cos(yaw), math.sin(yaw)
-            hx, hy = part.size[0], part.size[1]
-            corners = [(px + cy * dx - sy * dy, py + sy * dx + cy * dy)
-                       for dx, dy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
-            out.append({"polygon": [[round(x, 4), round(y, 4)] for x, y in corners]})
-        else:
-            out.append({"circle": [round(px, 4), round(py, 4), part.size[0]]})
-    return out
-
-
-def room_layout(env) -> dict[str, Any]:
-    """Everything ``lcla-browse`` draws on the top-down map, from the env's room spec."""
-    import numpy as np
-
-    from recorders.sim import safe_goal
-
-    spec, cfg = env.spec_room, env.config
-    goals = []
-    for index, obj in enumerate(spec.objects):
-        variants = [safe_goal(np.asarray(t, float), spec, cfg).round(4).tolist() for t in obj.targets]
-        goals.append({"index": index, "name": obj.name, "label": obj.label, "positions": variants})
-    return {
-        "room": spec.name, "source_digest": spec.digest, "bounds": list(spec.bounds), "start": list(spec.start),
-        "walls": [{"from": list(w.start), "to": list(w.end), "thickness": w.thickness} for w in spec.walls],
-        "objects": [{"name": o.name, "label": o.label, "rgba": list(o.rgba), "pos": list(o.pos),
-                     "footprint": _footprints(o)} for o in spec.objects],
-        "clutter": [{"name": o.name, "label": o.name.replace("_", " "), "rgba": list(o.rgba), "pos": list(o.pos),
-                     "footprint": _footprints(o)} for o in spec.clutter],
-        "obstacle_clusters": np.asarray(env.map.clusters).round(4).tolist(),
-        "goals": goals,
-        "success_distance": cfg.success_distance,
-        "fps": schema.FPS,
-    }
-
-
 def _plan(cfg: RecordConfig) -> dict[str, Any]:
-    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items() if k in PLAN_FIELDS}
+    """The settings a --resume must repeat, as JSON values (tuples become lists)."""
+    return json.loads(json.dumps({k: v for k, v in asdict(cfg).items() if k in PLAN_FIELDS}, default=str))
 
 
 # ---------------------------------------------------------------------------------------------- shards
@@ -153,8 +112,8 @@ def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames:
     from lcla_data.shards import ShardWriter
     from recorders.rollout import episode_stream
 
-    writer = ShardWriter(shard_root, cfg.repo_id, schema.recording_features(tuple(cfg.image_size), cfg.camera),
-                         schema.FPS, resume=cfg.resume, vcodec=cfg.vcodec, crf=cfg.crf, gop=cfg.gop)
+    writer = ShardWriter(shard_root, cfg.repo_id, schema.recording_features(tuple(cfg.env.image_size), cfg.camera),
+                         schema.FPS, resume=cfg.resume, video=cfg.video)
     extra = writer.extra
     extra.setdefault("attempts", 0)
     extra.setdefault("discarded", 0)
@@ -164,10 +123,10 @@ def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames:
         with contextlib.closing(episode_stream(cfg, shard, extra["attempts"], cfg.pipeline)) as episodes:
             while writer.progress["frames"] < target_frames:
                 if extra["attempts"] >= max_attempts:
-                    raise RuntimeError(
+                    raise CommandError(
                         f"shard {shard}: {extra['attempts']} episodes attempted (max_attempts={max_attempts}) but "
                         f"only {writer.progress['frames']} of {target_frames} frames kept with keep={cfg.keep!r}; "
-                        f"is the expert ({_expert_name(cfg)}) trained for {cfg.room}? Use --keep all or a "
+                        f"is the expert ({_expert_name(cfg)}) trained for {cfg.env.room}? Use --keep all or a "
                         "better expert.")
                 episode = next(episodes)
                 if episode.attempt != extra["attempts"]:
@@ -206,7 +165,7 @@ def record_dataset(config: RecordConfig) -> Path:
     if root.exists():
         if cfg.resume and (root / "meta" / "info.json").is_file():
             shutil.rmtree(work, ignore_errors=True)  # a kill between publishing root and cleaning up
-            print(f"{root}: already complete; nothing to resume")
+            logger.info("%s: already complete; nothing to resume", root)
             return root
         raise FileExistsError(f"{root}: already exists; choose another --root or remove it")
     from recorders.rollout import load_expert_for
@@ -241,13 +200,14 @@ def record_dataset(config: RecordConfig) -> Path:
     from lcla_data.shards import merge_shards
     from recorders.prompts import room_prompt_set
     from recorders.sim import make_env
+    from recorders.sim.layout import room_layout
 
     merge_shards(shard_roots, merged, cfg.repo_id)
-    env = make_env(cfg.room, image_size=(16, 16))
+    env = make_env(replace(cfg.env, image_size=(16, 16)))  # geometry only: no frame is rendered
     write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
     write_meta(merged, schema.ROOM_META, {
         "format_version": schema.LCLA_FORMAT_VERSION, "repo_id": cfg.repo_id, **room_layout(env),
-        "camera": cfg.camera, "image_size": list(cfg.image_size), "latent_dims": list(schema.LATENT_DIMS),
+        "camera": cfg.camera, "image_size": list(cfg.env.image_size), "latent_dims": list(schema.LATENT_DIMS),
         "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
         "expert": {k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
         "recording": {**plan, "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
@@ -264,7 +224,7 @@ def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) 
 
     from lcla_data.shards import read_progress
 
-    bar = tqdm(total=sum(targets), unit="frame", desc=f"record {cfg.room}", disable=not cfg.progress,
+    bar = tqdm(total=sum(targets), unit="frame", desc=f"record {cfg.env.room}", disable=not cfg.progress,
                dynamic_ncols=True)
     seen = {i: 0 for i in range(len(shard_roots))}
 
@@ -303,7 +263,7 @@ def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) 
                 w.join()
         failed = [(i, w.exitcode) for i, w in enumerate(workers) if w.exitcode != 0]
         if failed:
-            raise RuntimeError(f"shard worker(s) failed (shard, exit code): {failed}; see the traceback above, "
+            raise CommandError(f"shard worker(s) failed (shard, exit code): {failed}; see the traceback above, "
                                "fix the cause and continue with --resume true")
         results = []
         for i, r in enumerate(shard_roots):
@@ -315,16 +275,17 @@ def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) 
         bar.close()
 
 
-def main(argv: list[str] | None = None) -> None:
-    import draccus
-
-    cfg = draccus.parse(config_class=RecordConfig, args=argv)
-    try:
-        root = record_dataset(cfg)
-    except (FileNotFoundError, FileExistsError, ValueError, RuntimeError) as exc:
-        raise SystemExit(f"lcla-record: error: {exc}") from exc
+def _record_command(cfg: RecordConfig) -> Path:
+    root = record_dataset(cfg)
     info = json.loads((root / "meta" / "info.json").read_text())
-    print(f"wrote {root}: {info['total_episodes']} episodes, {info['total_frames']} frames")
+    logger.info("wrote %s: %d episodes, %d frames", root, info["total_episodes"], info["total_frames"])
+    return root
+
+
+def main(argv: list[str] | None = None) -> None:
+    from lcla_data.cli import run_cli
+
+    run_cli("record", RecordConfig, _record_command, argv)
 
 
 if __name__ == "__main__":

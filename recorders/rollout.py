@@ -68,9 +68,7 @@ class Roller:
         torch.set_num_threads(1)  # batch-1 MLP per step: extra threads only contend with the simulator
         self.cfg, self.shard = cfg, shard
         self.expert = load_expert_for(cfg)
-        self.env = make_env(cfg.room, image_size=tuple(cfg.image_size), render_preset=cfg.render_preset,
-                            domain_randomization=cfg.domain_randomization,
-                            **({"episode_seconds": cfg.episode_steps / schema.FPS} if cfg.episode_steps else {}))
+        self.env = make_env(cfg.env)
         self.prompts = room_prompt_set(self.env.spec_room)
         self.goals = self.env.spec_room.goal_names
 

@@ -1,5 +1,51 @@
+"""Shared test set-up: headless rendering, no Hub, and the tiny recordings the record, augment and browse tests share.
+
+Every dataset is small: 64x64 images, a random frozen expert (no training needed), 20-step episodes.
+``shared_dataset`` records one dataset per test session (read-only for the tests that use it);
+``record_tiny(root, **overrides)`` records another with the same tiny settings.
+"""
+
+from __future__ import annotations
+
 import os
+from collections.abc import Callable
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+import pytest  # noqa: E402
+
+TINY_EXPERT_SEED = 0
+TINY_FRAMES = 60  # three 20-step episodes
+
+
+def tiny_record_config(root: Path, **overrides):
+    """``RecordConfig`` of a tiny recording (in-process rollouts: no producer start-up per recording)."""
+    from lcla_data import schema
+    from recorders.record import RecordConfig
+    from recorders.sim import EnvConfig
+
+    env = EnvConfig(image_size=(64, 64), episode_seconds=20 / schema.FPS)
+    fields = {"random_expert_seed": TINY_EXPERT_SEED, "keep": "all", "progress": False, "pipeline": False,
+              "num_frames": TINY_FRAMES, "env": env, **overrides}
+    return RecordConfig(root=root, **fields)
+
+
+def _record_tiny(root: Path, **overrides) -> Path:
+    from recorders.record import record_dataset
+
+    return record_dataset(tiny_record_config(root, **overrides))
+
+
+@pytest.fixture(scope="session")
+def record_tiny() -> Callable[..., Path]:
+    """``record_tiny(root, **RecordConfig overrides)`` records a tiny dataset at ``root``."""
+    return _record_tiny
+
+
+@pytest.fixture(scope="session")
+def shared_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three 20-frame episodes of Room A, recorded once per session (read-only)."""
+    return _record_tiny(tmp_path_factory.mktemp("lcla-shared") / "tiny")

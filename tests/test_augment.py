@@ -2,34 +2,28 @@
 
 from __future__ import annotations
 
-import atexit
-import functools
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from test_record_support import shared_dataset
 
 from lcla_data import schema
 
 
-@functools.cache
-def augmented() -> Path:
-    from lcla_data.augment import augment_dataset
+@pytest.fixture(scope="module")
+def augmented(shared_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from lcla_data.augment import AugmentConfig, augment_dataset
 
-    tmp = tempfile.mkdtemp(prefix="lcla-aug-")
-    atexit.register(shutil.rmtree, tmp, True)
-    return augment_dataset(shared_dataset(), Path(tmp) / "tiny_aug", progress=False)
+    return augment_dataset(AugmentConfig(src=shared_dataset, dst=tmp_path_factory.mktemp("lcla-aug") / "tiny_aug",
+                                         progress=False))
 
 
-def test_augmented_dataset_loads_with_lerobot_and_keeps_every_frame():
+def test_augmented_dataset_loads_with_lerobot_and_keeps_every_frame(shared_dataset, augmented):
     from lerobot.datasets import LeRobotDataset
 
-    src = LeRobotDataset("lcla/src", root=shared_dataset())
-    out = LeRobotDataset("lcla/aug", root=augmented())
+    src = LeRobotDataset("lcla/src", root=shared_dataset)
+    out = LeRobotDataset("lcla/aug", root=augmented)
     assert out.num_episodes == src.num_episodes and len(out) == len(src)
     keys = [schema.augmented_key(v) for v in range(4)]
     assert all(k in out.meta.video_keys for k in keys)
@@ -40,10 +34,10 @@ def test_augmented_dataset_loads_with_lerobot_and_keeps_every_frame():
         assert a["task"] == b["task"]
 
 
-def test_views_have_the_original_shape_and_differ_from_it_and_each_other():
+def test_views_have_the_original_shape_and_differ_from_it_and_each_other(augmented):
     from lerobot.datasets import LeRobotDataset
 
-    out = LeRobotDataset("lcla/aug", root=augmented())
+    out = LeRobotDataset("lcla/aug", root=augmented)
     item = out[33]
     original = item[schema.image_key()]
     views = [item[schema.augmented_key(v)] for v in range(4)]
@@ -63,8 +57,8 @@ def test_augment_views_are_reproducible_for_a_seed():
     assert not torch.equal(first, augment_views(frames, 4, [1, 5]))
 
 
-def test_augment_refuses_an_existing_destination():
-    from lcla_data.augment import augment_dataset
+def test_augment_refuses_an_existing_destination(shared_dataset, augmented):
+    from lcla_data.augment import AugmentConfig, augment_dataset
 
     with pytest.raises(FileExistsError, match="already exists"):
-        augment_dataset(shared_dataset(), augmented(), progress=False)
+        augment_dataset(AugmentConfig(src=shared_dataset, dst=augmented, progress=False))

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from test_record_support import shared_dataset
+
+from lcla_data.browse import BrowseConfig
 
 EXPECTED = {
     "/camera/ego", "/camera/ego_aug0", "/camera/ego_aug3", "/map/walls", "/map/objects", "/map/clutter",
@@ -18,10 +19,10 @@ def _store(path):
     return rrx.RrdReader(path).store()
 
 
-def test_browse_writes_an_rrd_with_every_panel(tmp_path):
+def test_browse_writes_an_rrd_with_every_panel(tmp_path, shared_dataset):
     from lcla_data.browse import browse
 
-    rrd = browse(shared_dataset(), episodes=[1, 2], save=tmp_path / "two.rrd")
+    rrd = browse(BrowseConfig(root=shared_dataset, episodes=[1, 2], save=tmp_path / "two.rrd"))
     store = _store(rrd)
     paths = set(store.schema().entity_paths())
     assert EXPECTED <= paths
@@ -32,19 +33,20 @@ def test_browse_writes_an_rrd_with_every_panel(tmp_path):
     assert all("'frame'" in x and "'time'" in x for x in lines)  # both timelines
 
 
-def test_browse_jpeg_mode_logs_images(tmp_path):
+def test_browse_jpeg_mode_logs_images(tmp_path, shared_dataset):
     from lcla_data.browse import browse
 
-    rrd = browse(shared_dataset(), episodes=[0], save=tmp_path / "jpeg.rrd", image_format="jpeg", views="none")
+    rrd = browse(BrowseConfig(root=shared_dataset, episodes=[0], save=tmp_path / "jpeg.rrd", image_format="jpeg",
+                              views="none"))
     summary = str(_store(rrd).summary())
     line = next(x for x in summary.splitlines() if x.startswith("/camera/ego "))
     assert "EncodedImage" in line and "rows=20" in line
 
 
-def test_browse_rejects_an_out_of_range_episode(tmp_path):
+def test_browse_rejects_an_out_of_range_episode(tmp_path, shared_dataset):
     from lcla_data.browse import browse
     from lcla_data.dataset import DatasetError
 
     with pytest.raises(DatasetError, match=r"episode\(s\) \[7\] out of range"):
-        browse(shared_dataset(), episodes=[7], save=tmp_path / "x.rrd")
+        browse(BrowseConfig(root=shared_dataset, episodes=[7], save=tmp_path / "x.rrd"))
     assert not (tmp_path / "x.rrd").exists()

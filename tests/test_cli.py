@@ -28,3 +28,60 @@ def test_console_script_answers_help(name):
     out = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "usage" in out.stdout.lower()
+
+
+REPO = PYPROJECT.parent
+
+
+def _module_cli(module: str, *args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=300, cwd=cwd)
+
+
+def test_run_cli_turns_an_expected_error_into_one_line_and_exit_code_1(capsys):
+    from dataclasses import dataclass
+
+    from lcla_data.cli import CommandError, run_cli
+
+    @dataclass
+    class Config:
+        path: Path = Path("nowhere")  # a file
+
+    def missing(cfg: Config) -> None:
+        raise FileNotFoundError(f"{cfg.path}: no such file")
+
+    with pytest.raises(SystemExit) as exc:
+        run_cli("probe", Config, missing, ["--path", "x.json"])
+    assert str(exc.value) == "lcla-probe: error: x.json: no such file"  # SystemExit(str) exits with code 1
+
+    def hopeless(cfg: Config) -> None:
+        raise CommandError("no episode succeeded")
+
+    with pytest.raises(SystemExit, match="^lcla-probe: error: no episode succeeded$"):
+        run_cli("probe", Config, hopeless, [])
+
+    def bug(cfg: Config) -> None:
+        raise KeyError("a bug keeps its traceback")
+
+    with pytest.raises(KeyError):
+        run_cli("probe", Config, bug, [])
+
+
+@pytest.mark.parametrize(("module", "args", "message"), [
+    ("recorders.record", ["--root", "{tmp}"], r"^lcla-record: error: .*: already exists; choose another --root"),
+    ("lcla_data.augment", ["--src", "{tmp}/none"], r"^lcla-augment: error: .*none: dataset root does not exist"),
+    ("lcla_data.browse", ["--root", "{tmp}", "--save", "{tmp}/x.rrd"], r"^lcla-browse: error: .*not a LeRobot"),
+])
+def test_every_cli_ends_a_bad_input_with_one_error_line(tmp_path, module, args, message):
+    import re
+
+    out = _module_cli(module, *[a.format(tmp=tmp_path) for a in args])
+    assert out.returncode == 1, out.stderr[-2000:]
+    last = out.stderr.strip().splitlines()[-1]
+    assert re.match(message, last), out.stderr[-2000:]
+    assert "Traceback" not in out.stderr
+
+
+def test_a_typo_in_a_choice_fails_at_parse_time_and_names_the_choices():
+    out = _module_cli("recorders.record", "--keep", "sucess")
+    assert out.returncode == 2
+    assert "invalid choice: 'sucess' (choose from 'success', 'all')" in out.stderr

@@ -8,7 +8,7 @@ from recorders.demo import AUGMENTED, DATASET, RECORDING, main
 
 def test_demo_runs_end_to_end_and_reruns_in_place(tmp_path):
     out = tmp_path / "demo"
-    args = ["--output_dir", str(out), "--num_frames", "40", "--image_size", "[64,64]", "--progress", "false"]
+    args = ["--output_dir", str(out), "--num_frames", "40", "--env.image_size", "[64,64]", "--progress", "false"]
     main(args)
     first = json.loads((out / "summary.json").read_text())
     assert first["frames"] >= 40 and first["outcomes"]["success"] == first["episodes"]

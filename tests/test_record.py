@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_record_support import TINY, record_tiny, shared_dataset
 
 from lcla_data import schema
 
@@ -25,10 +24,10 @@ def _columns(root: Path) -> dict[str, np.ndarray]:
     return {name: np.stack(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
 
 
-def test_recorded_dataset_loads_with_lerobot():
+def test_recorded_dataset_loads_with_lerobot(shared_dataset):
     from lerobot.datasets import LeRobotDataset
 
-    root = shared_dataset()
+    root = shared_dataset
     ds = LeRobotDataset("lcla/test", root=root)
     assert ds.num_episodes == 3 and len(ds) == 60
     item = ds[45]
@@ -39,11 +38,11 @@ def test_recorded_dataset_loads_with_lerobot():
     assert item["episode_index"] == 2 and item["frame_index"] == 5
 
 
-def test_stored_latents_and_actions_match_the_expert():
+def test_stored_latents_and_actions_match_the_expert(shared_dataset):
     from recorders.expert import FrozenExpert
 
-    expert = FrozenExpert.random(seed=TINY["random_expert_seed"])
-    cols = _columns(shared_dataset())
+    expert = FrozenExpert.random(seed=0)  # the tiny recordings' expert (conftest.TINY_EXPERT_SEED)
+    cols = _columns(shared_dataset)
     states = cols[schema.STATE].astype(np.float32)
     for dim in schema.LATENT_DIMS:
         stored = cols[schema.latent_key(dim)]
@@ -51,14 +50,14 @@ def test_stored_latents_and_actions_match_the_expert():
         np.testing.assert_allclose(cols[schema.ACTION], expert.act_from_latent(stored, dim), atol=1e-5)
 
 
-def test_every_task_is_in_the_room_prompt_set():
+def test_every_task_is_in_the_room_prompt_set(shared_dataset):
     import pyarrow.parquet as pq
 
     from lcla_data.dataset import all_prompts, prompt_set
     from recorders.prompts import room_prompt_set
     from recorders.sim import load_room
 
-    root = shared_dataset()
+    root = shared_dataset
     prompts = prompt_set(root)
     assert prompts == json.loads(json.dumps(room_prompt_set(load_room("room_a"))))
     assert all(len(goal["prompts"]) >= 8 for goal in prompts["goals"].values())
@@ -74,8 +73,8 @@ def test_every_task_is_in_the_room_prompt_set():
         assert index_to_task[int(task_index)] in goal_prompts
 
 
-def test_episode_metadata_is_stored_per_frame():
-    cols = _columns(shared_dataset())
+def test_episode_metadata_is_stored_per_frame(shared_dataset):
+    cols = _columns(shared_dataset)
     episode = cols["episode_index"]
     assert np.array_equal(np.unique(episode), [0, 1, 2])
     for e in range(3):
@@ -85,12 +84,12 @@ def test_episode_metadata_is_stored_per_frame():
         assert len(set(cols[schema.EPISODE_OUTCOME][rows].ravel())) == 1
         assert cols[schema.EPISODE_OUTCOME][rows][0] in range(len(schema.OUTCOMES))
         assert cols[schema.EPISODE_SHORTEST_PATH][rows][0] > 0
-    room = json.loads((shared_dataset() / schema.ROOM_META).read_text())
+    room = json.loads((shared_dataset / schema.ROOM_META).read_text())
     assert len(room["obstacle_clusters"]) == 50 and len(room["goals"]) == 18
     assert room["success_distance"] == 1.5
 
 
-def test_record_refuses_an_existing_root_and_leaves_it_untouched(tmp_path):
+def test_record_refuses_an_existing_root_and_leaves_it_untouched(tmp_path, record_tiny):
     root = tmp_path / "taken"
     root.mkdir()
     (root / "keep.txt").write_text("mine")
@@ -100,11 +99,13 @@ def test_record_refuses_an_existing_root_and_leaves_it_untouched(tmp_path):
     assert not (tmp_path / "taken.partial").exists()
 
 
+REPO = Path(__file__).resolve().parents[1]
+
+
 def _record_cli(root: Path, *extra: str) -> list[str]:
-    exe = Path(sys.executable).with_name("lcla-record")
-    args = [f"--root={root}", "--random_expert_seed=0", "--keep=all", "--image_size=[64,64]",
-            "--episode_steps=20", "--num_frames=200", "--progress=false", "--pipeline=true"]
-    return [str(exe), *args, *extra]
+    args = [f"--root={root}", "--random_expert_seed=0", "--keep=all", "--env.image_size=[64,64]",
+            f"--env.episode_seconds={20 / schema.FPS}", "--num_frames=200", "--progress=false", "--pipeline=true"]
+    return [sys.executable, "-m", "recorders.record", *args, *extra]
 
 
 def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
@@ -114,7 +115,7 @@ def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
     root = tmp_path / "killed"
     shard = root.with_name("killed.partial") / "shard-00"
     env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.Popen(_record_cli(root), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(_record_cli(root), env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 120
         while time.time() < deadline:
@@ -133,7 +134,8 @@ def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
     committed = read_progress(shard)["episodes"]
     assert 3 <= committed < 10
 
-    out = subprocess.run(_record_cli(root, "--resume=true"), env=env, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(_record_cli(root, "--resume=true"), env=env, cwd=REPO, capture_output=True, text=True,
+                         timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     ds = open_dataset(root)
     assert ds.num_episodes == 10 and len(ds) == 200
@@ -145,14 +147,14 @@ def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
     assert all((cols["episode_index"] == e).sum() == 20 for e in range(10))
 
 
-def test_pipelined_rollouts_write_the_same_data_as_in_process_ones(tmp_path):
+def test_pipelined_rollouts_write_the_same_data_as_in_process_ones(tmp_path, shared_dataset, record_tiny):
     root = record_tiny(tmp_path / "pipelined", num_frames=40, pipeline=True)
-    piped, inline = _columns(root), _columns(shared_dataset())
+    piped, inline = _columns(root), _columns(shared_dataset)
     for key in (schema.STATE, schema.ACTION, schema.latent_key(128), schema.ROBOT_POSE, "task_index"):
         np.testing.assert_array_equal(piped[key], inline[key][:40])
 
 
-def test_two_shards_record_seed_disjoint_and_merge(tmp_path):
+def test_two_shards_record_seed_disjoint_and_merge(tmp_path, record_tiny):
     from lcla_data.dataset import open_dataset
 
     root = record_tiny(tmp_path / "sharded", num_workers=2, num_frames=80, pipeline=True)
@@ -166,7 +168,7 @@ def test_two_shards_record_seed_disjoint_and_merge(tmp_path):
     ds[79]  # the last frame decodes from the merged video
 
 
-def test_an_expert_that_never_succeeds_stops_with_a_clear_error_and_resumes_its_counters(tmp_path):
+def test_an_expert_that_never_succeeds_stops_with_a_clear_error_and_resumes_its_counters(tmp_path, record_tiny):
     from lcla_data.shards import read_progress
 
     root = tmp_path / "hopeless"

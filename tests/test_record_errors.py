@@ -8,7 +8,6 @@ import shutil
 from pathlib import Path
 
 import pytest
-from test_record_support import shared_dataset
 
 from lcla_data import schema
 from lcla_data.dataset import DatasetError, open_dataset
@@ -20,9 +19,9 @@ def _digest(root: Path) -> dict[str, str]:
 
 
 @pytest.fixture
-def copy(tmp_path) -> Path:
+def copy(tmp_path, shared_dataset) -> Path:
     dst = tmp_path / "copy"
-    shutil.copytree(shared_dataset(), dst)
+    shutil.copytree(shared_dataset, dst)
     return dst
 
 
@@ -43,10 +42,10 @@ def test_a_missing_feature_is_named(copy):
     before = _digest(copy)
     with pytest.raises(DatasetError, match=r"info.json: missing feature\(s\) \['expert.latent_128'\]"):
         open_dataset(copy, require=schema.REQUIRED_FEATURES)
-    from lcla_data.browse import browse
+    from lcla_data.browse import BrowseConfig, browse
 
     with pytest.raises(DatasetError, match="expert.latent_128"):
-        browse(copy, save=copy.parent / "x.rrd")
+        browse(BrowseConfig(root=copy, save=copy.parent / "x.rrd"))
     assert _digest(copy) == before
 
 
@@ -65,10 +64,10 @@ def test_a_corrupt_parquet_file_is_named(copy):
     before = _digest(copy)
     with pytest.raises(DatasetError, match=rf"{data}: not a readable parquet file"):
         open_dataset(copy)
-    from lcla_data.augment import augment_dataset
+    from lcla_data.augment import AugmentConfig, augment_dataset
 
     with pytest.raises(DatasetError, match="not a readable parquet file"):
-        augment_dataset(copy, copy.parent / "aug", progress=False)
+        augment_dataset(AugmentConfig(src=copy, dst=copy.parent / "aug", progress=False))
     assert not (copy.parent / "aug").exists() and not (copy.parent / "aug.partial").exists()
     assert _digest(copy) == before
 

@@ -339,3 +339,17 @@ def test_optional_light_randomisation_scales_the_lights():
         assert lo <= scale <= hi
         scales.add(round(float(scale), 6))
     assert len(scales) == 3
+
+
+def test_mujoco_warnings_go_to_logging_not_to_a_log_file_in_the_working_directory(tmp_path, monkeypatch, caplog):
+    import mujoco
+
+    from recorders.sim import make_env
+
+    monkeypatch.chdir(tmp_path)
+    env = make_env("room_a", image_size=(16, 16))
+    env.data.qpos[0] = np.inf  # MuJoCo warns "Nan, Inf or huge value in QPOS" on the next step
+    with caplog.at_level("WARNING", logger="recorders.sim"):
+        mujoco.mj_step(env.model, env.data)
+    assert any("Nan, Inf or huge value" in r.getMessage() for r in caplog.records)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

@@ -10,11 +10,26 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first mujoco import
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
+import logging  # noqa: E402
+
 import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
 
 from .config import CAMERA_HEIGHT_OFFSETS, LIGHT_LEVELS, RENDER_PRESETS, EnvConfig, RewardConfig  # noqa: E402
 from .env import ObjectNavEnv, observation_dim, safe_goal  # noqa: E402
 from .room_spec import RoomSpec, RoomSpecError, available_rooms, load_room  # noqa: E402
+
+logger = logging.getLogger(__name__)
+
+
+def _log_mujoco_warning(message: str) -> None:
+    logger.warning("MuJoCo: %s", message.strip())
+
+
+# MuJoCo's default warning handler appends to MUJOCO_LOG.TXT in the current directory (a repository
+# checkout, usually); route its warnings (e.g. "Nan, Inf or huge value in QACC") to logging instead.
+if mujoco.get_mju_user_warning() is None:
+    mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 ENV_IDS = {"room_a": "lcla/ObjectNav-RoomA-v0", "room_b": "lcla/ObjectNav-RoomB-v0"}
 
@@ -29,8 +44,11 @@ def _register() -> None:
 _register()
 
 
-def make_env(room: str = "room_a", **kwargs) -> ObjectNavEnv:
-    """One env for a room name or spec path; keyword arguments are ``EnvConfig`` fields."""
+def make_env(room: str | EnvConfig = "room_a", **kwargs) -> ObjectNavEnv:
+    """One env for a room name or spec path, or for a whole ``EnvConfig``; keyword arguments are
+    ``EnvConfig`` fields that override it."""
+    if isinstance(room, EnvConfig):
+        return ObjectNavEnv(config=room, **kwargs)
     return ObjectNavEnv(room=room, **kwargs)
 
 

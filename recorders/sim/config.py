@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 # Evaluation perturbations (paper Fig. "Illumination intensity perturbations" and "Camera height
 # perturbations"). Light levels scale every light and the ambient term by this factor.
@@ -15,12 +16,14 @@ LIGHT_LEVELS: dict[str, float] = {
     "high": 1.6,
     "very_high": 2.4,
 }
+LightLevel = Literal["very_low", "low", "default", "high", "very_high"]  # the keys of LIGHT_LEVELS
 CAMERA_HEIGHT_OFFSETS: tuple[float, ...] = (-0.2, 0.0, 0.2)  # metres, paper Fig. camera heights
 
 RENDER_PRESETS: dict[str, dict[str, int]] = {
     "fast": {"shadowsize": 0, "offsamples": 0},  # CPU (llvmpipe): no shadow map, no MSAA
     "full": {"shadowsize": 4096, "offsamples": 4},  # GPU
 }
+RenderPreset = Literal["fast", "full"]  # the keys of RENDER_PRESETS
 
 
 @dataclass(frozen=True)
@@ -46,7 +49,7 @@ class EnvConfig:
     ``image_size``, ``render_preset``, ``light_level``, ``camera_height_offset``,
     ``domain_randomization``."""
 
-    room: str = "room_a"
+    room: str = "room_a"  # room name (recorders/sim/rooms) or path to a room spec TOML
     # --- simulation, App. "Environment and Simulation Settings"
     physics_dt: float = 1.0 / 60.0  # Delta t
     decimation: int = 2  # control step = 2/60 s
@@ -69,7 +72,7 @@ class EnvConfig:
     success_distance: float = 1.5  # m
     success_heading: float = math.pi / 6  # rad
     collision_force_threshold: float = 1e-5  # N, "small threshold (1e-5 as configured)"
-    reward: RewardConfig = field(default_factory=RewardConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)  # weights and thresholds of the reward terms
     # Isaac Lab's reward manager multiplies every term by the control period (2/60 s); the weights
     # above are the paper's, so keeping that convention keeps their balance and the returns' scale.
     reward_scale_by_dt: bool = True
@@ -79,19 +82,19 @@ class EnvConfig:
     image_size: tuple[int, int] = (224, 224)  # (height, width)
     camera_height: float = 0.35  # m above the floor; room for the -0.2 m perturbation
     camera_pitch_deg: float = 12.0  # tilted down
-    camera_fovy_deg: float = 75.0
-    render_preset: str = "fast"
+    camera_fovy_deg: float = 75.0  # vertical field of view (degrees)
+    render_preset: RenderPreset = "fast"  # fast: no shadows or MSAA (CPU); full: 4096 shadows, 4x MSAA (GPU)
     # --- domain randomisation on reset, App. "Domain Randomization"
-    domain_randomization: bool = True
+    domain_randomization: bool = True  # re-draw non-goal object colours on every reset
     color_range: tuple[float, float] = (0.1, 0.9)  # diffuse colour U[0.1, 0.9]^3
     randomize_materials: bool = False  # roughness U[0.2, 0.8], metallic U[0.0, 0.3]
-    roughness_range: tuple[float, float] = (0.2, 0.8)
-    metallic_range: tuple[float, float] = (0.0, 0.3)
+    roughness_range: tuple[float, float] = (0.2, 0.8)  # with randomize_materials
+    metallic_range: tuple[float, float] = (0.0, 0.3)  # with randomize_materials
     randomize_lights: bool = False  # light intensity scale U[light_scale_range], optional in the paper
-    light_scale_range: tuple[float, float] = (0.6, 1.4)
+    light_scale_range: tuple[float, float] = (0.6, 1.4)  # with randomize_lights
     # --- evaluation perturbations
-    light_level: str = "default"
-    camera_height_offset: float = 0.0
+    light_level: LightLevel = "default"  # scales every light: 0.25, 0.5, 1.0, 1.6, 2.4 (paper Fig. illumination)
+    camera_height_offset: float = 0.0  # m added to camera_height (paper Fig. camera heights: -0.2, 0, 0.2)
 
     @property
     def control_dt(self) -> float:

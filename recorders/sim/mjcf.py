@@ -32,16 +32,11 @@ WHEEL_TORQUE_LIMIT = 0.15  # N m per wheel: a small gear motor; unbounded kv * e
 
 ROBOT_BODY = "jetbot"
 EGO_CAMERA = "ego_camera"
-TOP_CAMERA = "top_down"
 LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT = "left_wheel_joint", "right_wheel_joint"
 
 
 def _f(values) -> str:
     return " ".join(f"{v:.6g}" for v in values)
-
-
-def _rgba(values) -> str:
-    return _f(values)
 
 
 def object_geom_name(obj: RoomObject, index: int) -> str:
@@ -53,7 +48,7 @@ def _part_geom(obj: RoomObject, index: int, part: Part) -> str:
     rgba = part.rgba or obj.rgba
     return (
         f'      <geom name="{object_geom_name(obj, index)}" class="{cls}" type="{part.type}" '
-        f'size="{_f(part.size)}" pos="{_f(part.pos)}" euler="{_f(part.euler_deg)}" rgba="{_rgba(rgba)}" '
+        f'size="{_f(part.size)}" pos="{_f(part.pos)}" euler="{_f(part.euler_deg)}" rgba="{_f(rgba)}" '
         f'material="mat_{obj.name}"/>'
     )
 
@@ -117,7 +112,7 @@ def build_room_xml(spec: RoomSpec, config: EnvConfig) -> str:
         for i, lt in enumerate(spec.lights)
     )
     materials = "\n".join(
-        f'    <material name="mat_{o.name}" rgba="{_rgba(o.rgba)}" specular="0.3" shininess="0.3"/>'
+        f'    <material name="mat_{o.name}" rgba="{_f(o.rgba)}" specular="0.3" shininess="0.3"/>'
         for o in spec.objects + spec.clutter
     )
     walls = "\n".join(_wall_geom(i, w) for i, w in enumerate(spec.walls))
@@ -177,7 +172,6 @@ def build_room_xml(spec: RoomSpec, config: EnvConfig) -> str:
     <geom name="floor" type="plane" size="{span:.6g} {span:.6g} 1" pos="{_f(spec.center)} 0" material="floor"
           contype="0" conaffinity="{FLOOR}"/>
 {lights}
-    <camera name="{TOP_CAMERA}" pos="{_f(spec.center)} 12" xyaxes="1 0 0 0 1 0" projection="orthographic" fovy="{span:.6g}"/>
 {walls}
 {objects}
 {clutter}

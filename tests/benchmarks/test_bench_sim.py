@@ -1,8 +1,8 @@
 """World benchmark: env steps/s and rendered frames/s next to raw MuJoCo on the same scene.
 
 Targets (issue "world"): >= 5,000 env steps/s per core without rendering; >= 300 frames/s at 224x224
-in the ``fast`` preset and >= 50% of the raw ``mj_step`` + ``Renderer`` limit. Prints medians of
-several repeats; asserts only that the numbers are measured (the machines are noisy).
+in the ``fast`` preset and >= 50% of the raw ``mj_step`` + ``Renderer`` limit. Medians of several
+repeats; the ratio to raw MuJoCo on the same trajectory is the target that fails (``reporting``).
 """
 
 import statistics
@@ -27,7 +27,7 @@ def _median_rate(fn, n: int) -> float:
     return statistics.median(rates)
 
 
-def test_env_step_and_render_throughput():
+def test_env_step_and_render_throughput(bench):
     env = make_env("room_a", render_preset="fast", image_size=(224, 224))
     obs, _ = env.reset(seed=0)
     state = {"obs": obs}
@@ -79,12 +79,10 @@ def test_env_step_and_render_throughput():
     raw_frames(20)
     step_rate, raw_step_rate = _median_rate(env_steps, 2000), _median_rate(raw_steps, 2000)
     frame_rate, raw_frame_rate = _median_rate(env_frames, 200), _median_rate(raw_frames, 200)
-    print(
-        f"\n[bench sim] env steps/s (no render): {step_rate:,.0f}  | raw mj_step x{nstep}: {raw_step_rate:,.0f}"
-        f"  ratio {step_rate / raw_step_rate:.2f}  (target >= 5,000)"
-        f"\n[bench sim] env frames/s 224x224 fast: {frame_rate:,.0f} | raw step+render: {raw_frame_rate:,.0f}"
-        f"  ratio {frame_rate / raw_frame_rate:.2f}  (targets >= 300 and >= 0.50)"
-    )
-    assert np.isfinite([step_rate, raw_step_rate, frame_rate, raw_frame_rate]).all()
     renderer.close()
     env.close()
+    bench.row("env steps/s (no render)", step_rate, "steps/s", baseline=raw_step_rate,
+              baseline_name=f"raw mj_step x{nstep}", target=">= 5,000 steps/s")
+    bench.row("env frames/s 224x224 fast", frame_rate, "frames/s", baseline=raw_frame_rate,
+              baseline_name="raw step+render", min_ratio=0.5, target=">= 300 frames/s")
+    bench.finish()
