@@ -108,6 +108,9 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
 
     torch.set_num_threads(1)  # per-image kernels: extra threads only contend with the video encoders
 
+    from .cli import check_choices
+
+    check_choices(cfg)
     src, camera, num_views, seed = Path(cfg.src), cfg.camera, cfg.num_views, cfg.seed
     dst = Path(cfg.dst) if cfg.dst is not None else src.with_name(src.name + "_aug")
     if dst.exists():

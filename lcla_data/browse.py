@@ -40,6 +40,10 @@ EPISODE_FEATURES = (schema.EPISODE_OUTCOME, schema.EPISODE_PATH_LENGTH, schema.E
                     schema.EPISODE_SEED)
 
 
+Views = Literal["auto", "stored", "computed", "none"]
+ImageFormat = Literal["video", "jpeg"]
+
+
 @dataclass
 class BrowseConfig:
     """``lcla-browse`` settings. Most often changed: ``root``, ``episodes``, ``save`` / ``spawn`` / ``web``."""
@@ -50,10 +54,10 @@ class BrowseConfig:
     spawn: bool = False  # open a native viewer
     web: bool = False  # serve Rerun's web viewer
     camera: str = schema.DEFAULT_CAMERA  # camera name in the dataset
-    views: Literal["auto", "stored", "computed", "none"] = "auto"  # augmented views; auto: stored, else computed
+    views: Views = "auto"  # augmented views; auto: stored, else computed
     num_views: int = schema.NUM_AUGMENTED_VIEWS  # augmented views per frame
     seed: int = 0  # seed of computed views (lcla-augment's default)
-    image_format: Literal["video", "jpeg"] = "video"  # video: one H.264 asset per camera and episode
+    image_format: ImageFormat = "video"  # video: one H.264 asset per camera and episode
     # H.264 settings of the logged videos (Rerun plays H.264 only; bigger GOP than recordings: played in order)
     video: VideoConfig = field(default_factory=lambda: VideoConfig(crf=28, gop=30))
     jpeg_quality: int = 75  # JPEG quality with image_format=jpeg
@@ -270,6 +274,7 @@ def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], r
 def browse(cfg: BrowseConfig) -> Path | None:
     """Log ``cfg.episodes`` (default: all) of the dataset at ``cfg.root`` to Rerun; returns the ``.rrd`` path
     if saved."""
+    from .cli import check_choices
     from .dataset import (
         DatasetError,
         check_files,
@@ -281,6 +286,7 @@ def browse(cfg: BrowseConfig) -> Path | None:
         require_features,
     )
 
+    check_choices(cfg)
     root = Path(cfg.root)
     info = read_info(root)
     require_features(root, info, [schema.image_key(cfg.camera), *BROWSE_FEATURES])

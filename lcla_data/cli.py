@@ -15,9 +15,11 @@ This module imports nothing heavy, so ``--help`` stays fast.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import sys
+import typing
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -45,11 +47,42 @@ def configure_logging(level: str | int | None = None) -> None:
         logger.propagate = False
 
 
-def parse_config[T](verb: str, config_class: type[T], argv: Sequence[str] | None = None) -> T:
-    """``draccus.parse`` with the program named ``lcla-<verb>`` (``--help``, ``--config_path``)."""
-    import draccus
+def _choices(hint: Any) -> tuple | None:
+    """The values a ``Literal[...]`` (or ``Literal[...] | None``) annotation allows; None for other types."""
+    if typing.get_origin(hint) is typing.Literal:
+        return typing.get_args(hint)
+    args = typing.get_args(hint)
+    literals = [a for a in args if typing.get_origin(a) is typing.Literal]
+    if literals and all(typing.get_origin(a) is typing.Literal or a is type(None) for a in args):
+        return tuple(v for a in literals for v in typing.get_args(a)) + ((None,) if type(None) in args else ())
+    return None
 
-    return draccus.parse(config_class=config_class, args=argv, prog=f"lcla-{verb}")
+
+def check_choices(cfg: Any, prefix: str = "") -> None:
+    """Raise a ``ValueError`` naming the field when a ``Literal``-typed field of the dataclass ``cfg`` (or
+    of a nested one) holds a value outside its choices: what draccus checks at parse time, for configs
+    built in Python."""
+    hints = typing.get_type_hints(type(cfg))
+    for f in dataclasses.fields(cfg):
+        value, allowed = getattr(cfg, f.name), _choices(hints.get(f.name))
+        if allowed is not None and value not in allowed:
+            raise ValueError(f"{prefix}{f.name}: expected one of {list(allowed)}, found {value!r}")
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            check_choices(value, f"{prefix}{f.name}.")
+
+
+def parse_config[T](verb: str, config_class: type[T], argv: Sequence[str] | None = None) -> T:
+    """``draccus.parse`` with the program named ``lcla-<verb>`` (``--help``, ``--config_path``). A value
+    draccus cannot decode (``--env.image_size x``, a bad ``--config_path``) exits like argparse does:
+    one line ``lcla-<verb>: error: ...`` and code 2."""
+    import draccus
+    from draccus.utils import DecodingError
+
+    try:
+        return draccus.parse(config_class=config_class, args=argv, prog=f"lcla-{verb}")
+    except (DecodingError, *EXPECTED_ERRORS) as exc:
+        sys.stderr.write(f"lcla-{verb}: error: {' '.join(str(exc).split())}\n")
+        raise SystemExit(2) from exc
 
 
 def run_cli[T](verb: str, config_class: type[T], command: Callable[[T], Any], argv: Sequence[str] | None = None,
@@ -61,7 +94,7 @@ def run_cli[T](verb: str, config_class: type[T], command: Callable[[T], Any], ar
     try:
         return command(cfg)
     except (*EXPECTED_ERRORS, CommandError, *expected) as exc:
-        message = str(exc).strip() or type(exc).__name__
+        message = " ".join(str(exc).split()) or type(exc).__name__  # one line, even for a multi-line message
         raise SystemExit(f"lcla-{verb}: error: {message}") from exc
     except KeyboardInterrupt:
         raise SystemExit(f"lcla-{verb}: interrupted") from None

@@ -24,12 +24,15 @@ import numpy as np
 STATS_FRAMES = 16  # frames per episode used for the image statistics (LeRobot samples a few dozen)
 
 
+Codec = Literal["h264", "hevc", "libsvtav1"]
+
+
 @dataclass
 class VideoConfig:
     """How an lcla command encodes video (``--video.vcodec``, ``--video.crf``, ...): the one place the
     codec defaults live. H.264 ultrafast keeps up with the simulator on a 2-core CPU."""
 
-    vcodec: Literal["h264", "hevc", "libsvtav1"] = "h264"  # codec (LeRobot's default is libsvtav1)
+    vcodec: Codec = "h264"  # codec (LeRobot's default is libsvtav1)
     crf: int = 23  # quality: lower is better and larger
     gop: int = 10  # keyframe interval: random access decodes at most this many frames
     preset: str | None = "ultrafast"  # encoder speed preset (codec-specific; None: the codec's default)

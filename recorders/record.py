@@ -33,12 +33,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 from lcla_data import schema
-from lcla_data.cli import CommandError
+from lcla_data.cli import CommandError, check_choices
 from lcla_data.video import VideoConfig
 from recorders.sim.config import EnvConfig
 
 logger = logging.getLogger(__name__)
 
+Preset = Literal["demo", "paper"]  # choices are named aliases: draccus reads no help beside a quoted annotation
+Keep = Literal["success", "all"]
 PRESETS: dict[str, int] = {  # frames to record when --num_frames is left unset
     "demo": 3000,  # minutes on a 2-core CPU
     "paper": 52_000,  # paper: 52k expert steps in Room A
@@ -56,7 +58,7 @@ class RecordConfig:
 
     root: Path = Path("outputs/datasets/room_a_expert")  # the dataset written (must not exist unless resume)
     repo_id: str = "lcla/room_a_expert"  # the LeRobot repo id stored in meta (never contacted)
-    preset: Literal["demo", "paper"] | None = None  # sets num_frames when unset: demo 3000, paper 52000
+    preset: Preset | None = None  # sets num_frames when unset: demo 3000, paper 52000
     num_frames: int | None = None  # frames to keep in total (None: the preset's, else 3000); may overshoot
     env: EnvConfig = field(default_factory=EnvConfig)  # the world (room, image size, episode length, ...)
     video: VideoConfig = field(default_factory=VideoConfig)  # how the camera is encoded
@@ -65,7 +67,7 @@ class RecordConfig:
     random_expert_seed: int | None = None  # use FrozenExpert.random(seed) instead of a checkpoint (tests)
     stochastic: bool = False  # add Gaussian exploration noise to the executed action (labels stay clean)
     noise_std: float = 0.1  # std of that noise, in action units ([-1, 1] wheel commands)
-    keep: Literal["success", "all"] = "success"  # keep successful episodes only, or every episode
+    keep: Keep = "success"  # keep successful episodes only, or every episode
     seed: int = 0  # base env seed
     num_workers: int = 1  # parallel shard processes
     resume: bool = False  # continue a killed run: keep committed episodes, drop the partial one
@@ -78,14 +80,11 @@ class RecordConfig:
 
     def resolved(self) -> RecordConfig:
         """A copy with the preset applied and every field checked."""
-        if self.preset is not None and self.preset not in PRESETS:
-            raise ValueError(f"preset: expected one of {list(PRESETS)}, found {self.preset!r}")
+        check_choices(self)
         num_frames = self.num_frames or PRESETS.get(self.preset or "", DEFAULT_NUM_FRAMES)
         env = replace(self.env, image_size=tuple(self.env.image_size))
         env.validate()
         out = replace(self, root=Path(self.root), num_frames=num_frames, env=env)
-        if self.keep not in ("success", "all"):
-            raise ValueError(f"keep: expected 'success' or 'all', found {self.keep!r}")
         if self.num_workers < 1:
             raise ValueError(f"num_workers: expected >= 1, found {self.num_workers}")
         if num_frames < 1:

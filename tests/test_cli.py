@@ -70,6 +70,11 @@ def test_run_cli_turns_an_expected_error_into_one_line_and_exit_code_1(capsys):
     ("recorders.record", ["--root", "{tmp}"], r"^lcla-record: error: .*: already exists; choose another --root"),
     ("lcla_data.augment", ["--src", "{tmp}/none"], r"^lcla-augment: error: .*none: dataset root does not exist"),
     ("lcla_data.browse", ["--root", "{tmp}", "--save", "{tmp}/x.rrd"], r"^lcla-browse: error: .*not a LeRobot"),
+    ("recorders.expert.evaluate", ["--checkpoint", "{tmp}"], r"^lcla-expert-eval: error: .*"),
+    ("recorders.expert.analysis", ["--checkpoint", "{tmp}", "--output", "{tmp}/a.json"],
+     r"^lcla-expert-analysis: error: .*"),
+    ("recorders.expert.train", ["--export_only", "true", "--output_dir", "{tmp}"],
+     r"^lcla-train-expert: error: .*export_dir"),
 ])
 def test_every_cli_ends_a_bad_input_with_one_error_line(tmp_path, module, args, message):
     import re
@@ -85,3 +90,42 @@ def test_a_typo_in_a_choice_fails_at_parse_time_and_names_the_choices():
     out = _module_cli("recorders.record", "--keep", "sucess")
     assert out.returncode == 2
     assert "invalid choice: 'sucess' (choose from 'success', 'all')" in out.stderr
+    out = _module_cli("recorders.expert.train", "--export", "bset")
+    assert out.returncode == 2 and "choose from 'best', 'final'" in out.stderr
+
+
+def test_configs_nest_the_env_and_video_settings_the_way_lerobot_does():
+    from lcla_data.cli import parse_config
+    from recorders.expert.train import TrainConfig
+    from recorders.record import RecordConfig, _plan
+
+    cfg = parse_config("record", RecordConfig, ["--env.room", "room_b", "--env.image_size", "[64,64]",
+                                                "--env.reward.success_weight", "100", "--video.crf", "30"])
+    assert (cfg.env.room, tuple(cfg.env.image_size), cfg.env.reward.success_weight) == ("room_b", (64, 64), 100.0)
+    assert cfg.video.crf == 30 and cfg.video.gop == 10
+    plan = _plan(cfg.resolved())
+    assert plan["env"]["room"] == "room_b" and plan["video"]["crf"] == 30  # a --resume must repeat both
+    train = parse_config("train-expert", TrainConfig, ["--env.room", "room_b", "--env.light_level", "low"])
+    assert (train.env.room, train.env.light_level) == ("room_b", "low")
+
+
+def test_configs_built_in_python_have_their_choices_checked_too():
+    from recorders.record import RecordConfig
+    from recorders.sim import EnvConfig
+
+    with pytest.raises(ValueError, match=r"^keep: expected one of \['success', 'all'\], found 'al'$"):
+        RecordConfig(keep="al").resolved()
+    with pytest.raises(ValueError, match=r"^env\.render_preset: expected one of \['fast', 'full'\], found 'ful'$"):
+        RecordConfig(env=EnvConfig(render_preset="ful")).resolved()
+
+
+def test_every_config_field_has_a_one_line_help():
+    import re
+
+    for module in sorted({s.split(":")[0] for s in SCRIPTS.values()}):
+        out = _module_cli(module, "--help")
+        assert out.returncode == 0, out.stderr
+        options = out.stdout.split("\n\n", 2)[-1]  # after usage and argparse's own options
+        entries = re.split(r"\n  (?=--)", options)
+        missing = [e.split()[0] for e in entries if e.strip().startswith("--") and len(e.split()) < 3]
+        assert not missing, f"{module}: fields without help: {missing}"

@@ -11,6 +11,7 @@ from safetensors.torch import load_file
 from recorders.expert import load_expert
 from recorders.expert.evaluate import evaluate_policy, scripted_policy
 from recorders.expert.train import TrainConfig, train
+from recorders.sim.controllers import steer, wrap_angle
 
 
 def small_config(out, **kw) -> TrainConfig:
@@ -118,8 +119,7 @@ def _drive(goal: str, waypoints=(), hover_inside: float | None = None, wrap: boo
         if switch is not None:
             action = np.zeros(2, np.float32)
         elif todo:
-            beta = (np.arctan2(todo[0][1] - y, todo[0][0] - x) - yaw + np.pi) % (2 * np.pi) - np.pi
-            action = np.clip([0.5 - 0.8 * beta, 0.5 + 0.8 * beta], -1, 1)
+            action = steer(wrap_angle(np.arctan2(todo[0][1] - y, todo[0][0] - x) - yaw))
         else:
             action = scripted_policy(obs[None])[0]
         obs, reward, term, trunc, info = env.step(action)

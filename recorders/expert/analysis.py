@@ -13,17 +13,22 @@
 from __future__ import annotations
 
 import json
+import logging
 import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
-import draccus
 import numpy as np
 
+from recorders.sim.config import EnvConfig
+
 from .evaluate import evaluate_policy
+from .spec import PAPER_LIPSCHITZ_MEAN, PAPER_NOISE_SUCCESS_RATE
+
+logger = logging.getLogger(__name__)
 
 if TYPE_CHECKING:  # torch loads inside the functions, so `--help` does not import it
     from .network import FrozenExpert
@@ -31,22 +36,24 @@ if TYPE_CHECKING:  # torch loads inside the functions, so `--help` does not impo
 
 @dataclass
 class AnalysisConfig:
-    """Most likely to change: ``checkpoint``, ``room``, ``episodes_per_goal``, ``output``."""
+    """``lcla-expert-analysis`` settings. Most likely to change: ``checkpoint``, ``env.room``,
+    ``episodes_per_goal``, ``output``."""
 
     checkpoint: Path | None = None  # expert directory (None: the shipped Room A expert)
-    room: str = "room_a"
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # rollouts' room
     rollout_episodes_per_goal: int = 3  # rollouts whose states give the latents for the Lipschitz estimate
     lipschitz_pairs: int = 20_000  # random latent pairs per tap
     jacobian_samples: int = 512  # latents at which the head's Jacobian is evaluated
-    noise_tap: int = 256  # tap receiving the noise (paper: d_z = 256)
-    noise_sigmas: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0)
+    noise_tap: Literal[512, 256, 128] = 256  # tap receiving the noise (paper: d_z = 256)
+    noise_sigmas: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0)  # std of the latent noise, one evaluation each
     episodes_per_goal: int = 10  # noisy-latent evaluation episodes per goal (paper: 30)
-    seed: int = 0
-    output: Path = Path("outputs/expert/analysis.json")
+    seed: int = 0  # seeds the latent pairs, the Jacobian samples and the noise
+    output: Path = Path("outputs/expert/analysis.json")  # the report (JSON)
     update_card: bool = False  # also store the report in the checkpoint's config.json and rewrite its README.md
 
 
-def rollout_states(expert: FrozenExpert, room: str, episodes_per_goal: int, seed: int = 20_000) -> np.ndarray:
+def rollout_states(expert: FrozenExpert, env: EnvConfig | str, episodes_per_goal: int,
+                   seed: int = 20_000) -> np.ndarray:
     """States visited by the deterministic expert (every step of every episode), ``(T, obs_dim)``."""
     states: list[np.ndarray] = []
 
@@ -54,7 +61,7 @@ def rollout_states(expert: FrozenExpert, room: str, episodes_per_goal: int, seed
         states.append(obs.copy())
         return expert.act(obs)
 
-    evaluate_policy(recording_policy, room, episodes_per_goal, seed=seed)
+    evaluate_policy(recording_policy, env, episodes_per_goal, seed=seed)
     return np.concatenate(states, axis=0)
 
 
@@ -100,21 +107,21 @@ def run_analysis(cfg: AnalysisConfig) -> dict[str, Any]:
     rng = np.random.default_rng(cfg.seed)
     expert = load_expert(cfg.checkpoint, tap=cfg.noise_tap)
     t0 = time.time()
-    states = rollout_states(expert, cfg.room, cfg.rollout_episodes_per_goal)
+    states = rollout_states(expert, cfg.env, cfg.rollout_episodes_per_goal)
     lip = {str(tap): lipschitz(expert, states, tap, cfg.lipschitz_pairs, cfg.jacobian_samples, rng)
            for tap in expert.latent_taps}
     noise = {}
     for sigma in cfg.noise_sigmas:
         policy = noisy_latent_policy(expert, cfg.noise_tap, sigma, np.random.default_rng(cfg.seed + 1))
-        result = evaluate_policy(policy, cfg.room, cfg.episodes_per_goal, seed=10_000)
+        result = evaluate_policy(policy, cfg.env, cfg.episodes_per_goal, seed=10_000)
         noise[str(sigma)] = {k: result.overall[k] for k in ("success_rate", "spl", "collision_rate")}
     return {
         "command": shlex.join(["lcla-expert-analysis", *sys.argv[1:]]),
-        "checkpoint": expert.config.get("source"), "room": cfg.room, "config": json.loads(
+        "checkpoint": expert.config.get("source"), "room": cfg.env.room, "config": json.loads(
             json.dumps(asdict(cfg), default=str)),
         "lipschitz": lip, "latent_noise": {"tap": cfg.noise_tap, "episodes_per_goal": cfg.episodes_per_goal,
                                            "by_sigma": noise},
-        "paper": {"lipschitz_mean_over_experts": 0.16, "noise_success_rate": {"1": 1.0, "2": 0.88, "3": 0.755}},
+        "paper": {"lipschitz_mean_over_experts": PAPER_LIPSCHITZ_MEAN, "noise_success_rate": PAPER_NOISE_SUCCESS_RATE},
         "seconds": round(time.time() - t0, 1),
     }
 
@@ -137,23 +144,30 @@ def format_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    cfg = draccus.parse(config_class=AnalysisConfig, args=argv)
+def analyse(cfg: AnalysisConfig) -> dict[str, Any]:
+    """Run the analysis, write ``cfg.output`` and, with ``update_card``, store it with the checkpoint."""
+    from .checkpoint import CONFIG_NAME, DEFAULT_CHECKPOINT
+
+    directory = Path(cfg.checkpoint) if cfg.checkpoint is not None else DEFAULT_CHECKPOINT
     report = run_analysis(cfg)
     cfg.output.parent.mkdir(parents=True, exist_ok=True)
     cfg.output.write_text(json.dumps(report, indent=2) + "\n")
-    print(format_table(report))
-    print(f"[analysis] wrote {cfg.output}")
+    logger.info("%s\nwrote %s", format_table(report), cfg.output)
     if cfg.update_card:
         from .card import write_card
-        from .checkpoint import CONFIG_NAME, DEFAULT_CHECKPOINT
 
-        directory = Path(cfg.checkpoint) if cfg.checkpoint is not None else DEFAULT_CHECKPOINT
         config = json.loads((directory / CONFIG_NAME).read_text())
         config["analysis"] = {**report, "table": format_table(report)}
         (directory / CONFIG_NAME).write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
         write_card(directory)
-        print(f"[analysis] updated {directory / CONFIG_NAME} and its README.md")
+        logger.info("updated %s and its README.md", directory / CONFIG_NAME)
+    return report
+
+
+def main(argv: list[str] | None = None) -> None:
+    from lcla_data.cli import run_cli
+
+    run_cli("expert-analysis", AnalysisConfig, analyse, argv)
 
 
 if __name__ == "__main__":

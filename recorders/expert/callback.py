@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
@@ -13,7 +14,7 @@ from .checkpoint import actor_from_sb3_policy, save_expert
 from .evaluate import evaluate_policy
 from .network import FrozenExpert
 from .sb3_io import save_training_state
-from .train import TrainConfig, _config_dict, _expert_config
+from .train_config import TrainConfig, config_dict, expert_config
 
 
 class TrainingCallback(BaseCallback):
@@ -50,8 +51,8 @@ class TrainingCallback(BaseCallback):
         """Evaluate the current actor, log it, save ``latest``; and ``best`` when ``candidate`` and better."""
         cfg = self.cfg
         expert = FrozenExpert(actor_from_sb3_policy(self.model.policy))
-        result = evaluate_policy(expert.act, cfg.room, cfg.eval_episodes_per_goal, seed=12_345,
-                                 env_overrides=cfg.env_overrides)
+        result = evaluate_policy(expert.act, replace(cfg.env, domain_randomization=False), cfg.eval_episodes_per_goal,
+                                 seed=12_345)
         metrics = {k: result.overall[k] for k in ("success_rate", "spl", "collision_rate", "timeout_rate")}
         for k, v in metrics.items():
             self.logger.record(f"eval/{k}", v)
@@ -60,13 +61,14 @@ class TrainingCallback(BaseCallback):
             self.bar.write(f"[eval @ {self.model.num_timesteps}] SR {metrics['success_rate']:.3f} "
                            f"SPL {metrics['spl']:.3f} coll {metrics['collision_rate']:.3f}")
         ckpt = cfg.output_dir / "checkpoints"
-        extra = {"config": _config_dict(cfg), "eval": metrics, "wall_seconds": time.time() - self.started,
+        extra = {"config": config_dict(cfg), "eval": metrics, "wall_seconds": time.time() - self.started,
                  "best": self.best}
         key = (metrics["success_rate"], metrics["spl"])
         if candidate and (not self.best or key >= (self.best["success_rate"], self.best["spl"])):
             self.best.clear()
             self.best.update(metrics, num_timesteps=int(self.model.num_timesteps))
             save_training_state(self.model, ckpt / "best", extra)
-            save_expert(expert, cfg.output_dir / "expert_best", _expert_config(cfg, self, metrics))
+            save_expert(expert, cfg.output_dir / "expert_best",
+                        expert_config(cfg, self.model.num_timesteps, time.time() - self.started, metrics))
         save_training_state(self.model, ckpt / "latest", extra)
         return metrics

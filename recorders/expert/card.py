@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .checkpoint import CONFIG_NAME
+from .spec import CONFIG_NAME, PAPER_LIPSCHITZ_MEAN, PAPER_NOISE_SUCCESS_RATE, PAPER_ROOM_A
 
 
 def _row(room: str, ev: dict[str, Any]) -> str:
@@ -18,7 +18,8 @@ def _row(room: str, ev: dict[str, Any]) -> str:
             f"{o['spl']:.3f} | {o['collision_rate']:.3f} | {o['timeout_rate']:.3f} |")
 
 
-def write_card(directory: Path, extra: str = "") -> Path:
+def write_card(directory: Path) -> Path:
+    """Write ``directory/README.md`` from ``directory/config.json``; returns its path."""
     config = json.loads((directory / CONFIG_NAME).read_text())
     arch, training = config["architecture"], config.get("training", {})
     evaluation = config.get("evaluation", {})
@@ -65,7 +66,8 @@ def write_card(directory: Path, extra: str = "") -> Path:
         "|---|---|---|---|---|---|",
         *[_row(room, ev) for room, ev in evaluation.items()],
         "",
-        "Room A is the training room (paper: SR 0.977, SPL 0.977, collisions 0.023); Room B is unseen.",
+        f"Room A is the training room (paper: SR {PAPER_ROOM_A['success_rate']}, SPL {PAPER_ROOM_A['spl']}, "
+        f"collisions {PAPER_ROOM_A['collision_rate']}); Room B is unseen.",
         "",
     ]
     for room, ev in evaluation.items():
@@ -76,12 +78,12 @@ def write_card(directory: Path, extra: str = "") -> Path:
         lines += ["", "</details>", ""]
     analysis = config.get("analysis")
     if analysis:
+        noise = PAPER_NOISE_SUCCESS_RATE
         lines += ["## Latent analysis (`lcla-expert-analysis`)", "",
                   f"Rollout latents: {analysis['config']['rollout_episodes_per_goal']} episodes per goal in "
-                  f"{analysis['room']}. Paper: Lipschitz about 0.16 averaged over experts; SR 100% / 88% / 75.5% "
-                  "at sigma 1 / 2 / 3.", "", "```", f"# {analysis.get('command', '')}", analysis["table"], "```", ""]
-    if extra:
-        lines += [extra, ""]
+                  f"{analysis['room']}. Paper: Lipschitz about {PAPER_LIPSCHITZ_MEAN} averaged over experts; SR "
+                  f"{' / '.join(f'{v * 100:g}%' for v in noise.values())} at sigma {' / '.join(noise)}.", "",
+                  "```", f"# {analysis.get('command', '')}", analysis["table"], "```", ""]
     path = directory / "README.md"
     path.write_text("\n".join(lines))
     return path

@@ -3,19 +3,25 @@
 SR, SPL and collision rate per goal and overall, N deterministic episodes per goal. Episodes of all
 goals run in lockstep over a list of envs so the policy is called once per step on a batch.
 
-    python -m recorders.expert.evaluate --checkpoint recorders/expert/checkpoints/room_a --room room_b
+    lcla-expert-eval --checkpoint recorders/expert/checkpoints/room_a --env.room room_b
+    python -m recorders.expert.evaluate --scripted true --episodes_per_goal 5
 """
 
 from __future__ import annotations
 
-import argparse
 import json
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from recorders.sim.config import EnvConfig
+from recorders.sim.controllers import goal_seeking_policy
+
+logger = logging.getLogger(__name__)
 
 PolicyFn = Callable[[np.ndarray], np.ndarray]
 
@@ -48,34 +54,37 @@ def _summarise(episodes: list[dict[str, float]]) -> dict[str, float]:
             "timeout_rate": mean("timeout"), "mean_steps": mean("episode_steps"), "episodes": len(episodes)}
 
 
-def scripted_policy(obs: np.ndarray) -> np.ndarray:
-    """The goal-seeking baseline: turn toward the goal and drive (ignores obstacles)."""
-    beta = np.arctan2(obs[:, 2], obs[:, 3])
-    return np.clip(np.stack([0.5 - 0.8 * beta, 0.5 + 0.8 * beta], axis=1), -1.0, 1.0)
+scripted_policy = goal_seeking_policy  # the obstacle-blind baseline: turn toward the goal and drive
+
+
+def eval_env_config(env: EnvConfig | str) -> EnvConfig:
+    """An ``EnvConfig`` as given, or for a room name the default one without colour randomisation."""
+    return EnvConfig(room=env, domain_randomization=False) if isinstance(env, str) else env
 
 
 def evaluate_policy(
     policy: PolicyFn,
-    room: str = "room_a",
+    env: EnvConfig | str = "room_a",
     episodes_per_goal: int = 30,
     seed: int = 10_000,
     goals: list[str] | None = None,
     max_parallel: int = 64,
-    env_overrides: dict[str, Any] | None = None,
     progress: bool = False,
 ) -> EvalResult:
-    """Run ``episodes_per_goal`` episodes for each goal; episode i of goal g uses seed ``seed + i``.
+    """Run ``episodes_per_goal`` episodes for each goal in ``env`` (a config, or a room name); episode i of
+    goal g uses seed ``seed + i``.
 
     ``policy`` maps a float32 batch ``(N, obs_dim)`` to actions ``(N, 2)``. Seeds only move the start
     yaw noise (the start pose and goal point are fixed by the room spec), so results are reproducible.
     """
     from recorders.sim import make_env
 
-    overrides = {"domain_randomization": False, **(env_overrides or {})}
-    probe = make_env(room, **overrides)
+    env_config = eval_env_config(env)
+    room = env_config.room
+    probe = make_env(env_config)
     goals = list(goals or probe.spec_room.goal_names)
     jobs = [(g, i) for g in goals for i in range(episodes_per_goal)]
-    envs = [probe] + [make_env(room, **overrides) for _ in range(min(max_parallel, len(jobs)) - 1)]
+    envs = [probe] + [make_env(env_config) for _ in range(min(max_parallel, len(jobs)) - 1)]
     results: dict[str, list[dict[str, float]]] = {g: [] for g in goals}
     bar = None
     if progress:
@@ -126,31 +135,40 @@ def evaluate_policy(
     return out
 
 
-def evaluate_expert(expert: Any, room: str = "room_a", episodes_per_goal: int = 30, **kwargs: Any) -> EvalResult:
-    """``evaluate_policy`` with a ``FrozenExpert``'s deterministic ``act``."""
-    return evaluate_policy(expert.act, room=room, episodes_per_goal=episodes_per_goal, **kwargs)
+@dataclass
+class EvalConfig:
+    """``lcla-expert-eval`` settings. Most often changed: ``checkpoint``, ``env.room``, ``episodes_per_goal``."""
+
+    checkpoint: Path | None = None  # expert directory (None: the shipped Room A expert)
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # the room and its settings
+    episodes_per_goal: int = 30  # deterministic episodes per goal (paper: 30)
+    seed: int = 10_000  # episode i of every goal uses seed + i
+    scripted: bool = False  # evaluate the obstacle-blind goal-seeking baseline instead of an expert
+    output: Path | None = None  # also write the result as JSON here
+    progress: bool = True  # progress bar over episodes
 
 
-def main(argv: list[str] | None = None) -> None:
+def run_eval(cfg: EvalConfig) -> EvalResult:
+    """Evaluate the expert (or the scripted baseline) per ``cfg``, log the table, write the JSON."""
     import torch
 
     from .checkpoint import load_expert
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", default=None, help="expert directory (default: the shipped Room A expert)")
-    parser.add_argument("--room", default="room_a")
-    parser.add_argument("--episodes-per-goal", type=int, default=30)
-    parser.add_argument("--seed", type=int, default=10_000)
-    parser.add_argument("--scripted", action="store_true", help="evaluate the scripted goal-seeking baseline")
-    parser.add_argument("--output", type=Path, default=None, help="write the result as JSON here")
-    args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    policy = scripted_policy if args.scripted else load_expert(args.checkpoint).act
-    result = evaluate_policy(policy, args.room, args.episodes_per_goal, args.seed, progress=True)
-    print(result.table())
-    if args.output:
-        args.output.parent.mkdir(parents=True, exist_ok=True)
-        args.output.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    policy = scripted_policy if cfg.scripted else load_expert(cfg.checkpoint).act
+    result = evaluate_policy(policy, cfg.env, cfg.episodes_per_goal, cfg.seed, progress=cfg.progress)
+    logger.info("%s, %d episodes per goal\n%s", cfg.env.room, cfg.episodes_per_goal, result.table())
+    if cfg.output:
+        cfg.output.parent.mkdir(parents=True, exist_ok=True)
+        cfg.output.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        logger.info("wrote %s", cfg.output)
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    from lcla_data.cli import run_cli
+
+    run_cli("expert-eval", EvalConfig, run_eval, argv)
 
 
 if __name__ == "__main__":

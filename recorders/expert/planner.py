@@ -8,41 +8,32 @@ training-objective returns of the same episodes).
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any
 
 import numpy as np
 import torch
-from scipy import ndimage
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from tqdm import tqdm
 
-MOVES = ((0, 1), (1, 0), (1, 1), (1, -1))  # 8-connected (with their mirrors, undirected)
+from recorders.sim.config import EnvConfig
+from recorders.sim.controllers import steer, wrap_angle
+from recorders.sim.occupancy import grid_graph, inflate
+
+logger = logging.getLogger(__name__)
 
 
 class GeodesicPlanner:
-    """Steers toward the lowest-geodesic-distance free cell ``lookahead`` metres around the robot."""
+    """Steers toward the lowest-geodesic-distance free cell ``lookahead`` metres around the robot, on the
+    static map's grid graph (``recorders.sim.occupancy``) inflated by the robot radius plus ``clearance``."""
 
     def __init__(self, env: Any, clearance: float = 0.22, lookahead: float = 0.45):
         env = env.unwrapped
         self.env, self.map = env, env.map
         cell = self.map.cell
-        radius = int(math.ceil((env.config.robot_radius + clearance) / cell))
-        yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
-        self.free = ~ndimage.binary_dilation(self.map.occupied, structure=(xx**2 + yy**2) <= radius**2)
-        h, w = self.free.shape
-        index = np.arange(h * w).reshape(h, w)
-        src, dst, wts = [], [], []
-        for dr, dc in MOVES:
-            a = self.free[max(0, -dr):h - max(0, dr), max(0, -dc):w - max(0, dc)]
-            b = self.free[max(0, dr):h - max(0, -dr) or None, max(0, dc):w - max(0, -dc) or None]
-            ok = a & b
-            src.append(index[max(0, -dr):h - max(0, dr), max(0, -dc):w - max(0, dc)][ok])
-            dst.append(index[max(0, dr):h - max(0, -dr) or None, max(0, dc):w - max(0, -dc) or None][ok])
-            wts.append(np.full(int(ok.sum()), cell * math.hypot(dr, dc)))
-        self.graph = coo_matrix((np.concatenate(wts), (np.concatenate(src), np.concatenate(dst))),
-                                shape=(h * w, h * w)).tocsr()
+        self.free = ~inflate(self.map.occupied, env.config.robot_radius + clearance, cell)
+        self.graph = grid_graph(self.free, cell)
         self.xs, self.ys = self.map.cell_centers()
         ring = int(round(lookahead / cell))
         ry, rx = np.mgrid[-ring:ring + 1, -ring:ring + 1]
@@ -77,20 +68,17 @@ class GeodesicPlanner:
             if np.isfinite(values).any():
                 best = cand[int(np.argmin(values))]
                 target = np.array([self.xs[best[1]], self.ys[best[0]]])
-        beta = (math.atan2(target[1] - y, target[0] - x) - yaw + math.pi) % (2 * math.pi) - math.pi
-        forward = 0.5 * max(0.0, math.cos(beta)) ** 2
-        return np.clip([forward - 0.8 * beta, forward + 0.8 * beta], -1.0, 1.0).astype(np.float32)
+        return steer(wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw), slow_turns=2.0)
 
 
-def collect_demonstrations(room: str, episodes_per_goal: int, action_noise: float, seed: int,
-                           reward_fn: Any, gamma: float, env_overrides: dict | None = None,
-                           clearance: float = 0.22) -> dict[str, np.ndarray]:
+def collect_demonstrations(env_config: EnvConfig | str, episodes_per_goal: int, action_noise: float, seed: int,
+                           reward_fn: Any, gamma: float, clearance: float = 0.22) -> dict[str, np.ndarray]:
     """Planner episodes for every goal; the executed action gets N(0, action_noise) (DART-style), the
     recorded label is the clean planner action. Also returns the discounted returns of ``reward_fn``'s
     reward (truncated episodes are not bootstrapped; the planner times out rarely)."""
     from recorders.sim import make_env
 
-    env = reward_fn(make_env(room, **(env_overrides or {})))
+    env = reward_fn(make_env(env_config))
     planner = GeodesicPlanner(env, clearance=clearance)
     rng = np.random.default_rng(seed)
     obs_list, act_list, ret_list = [], [], []
@@ -115,7 +103,7 @@ def collect_demonstrations(room: str, episodes_per_goal: int, action_noise: floa
             ret = rwd + gamma * ret
             returns.append(ret)
         ret_list.extend(reversed(returns))
-    print(f"[planner] {episodes} episodes, success {successes / episodes:.3f}, {len(obs_list)} samples")
+    logger.info("planner: %d episodes, success %.3f, %d samples", episodes, successes / episodes, len(obs_list))
     return {"obs": np.asarray(obs_list, np.float32), "actions": np.asarray(act_list, np.float32),
             "returns": np.asarray(ret_list, np.float32), "success_rate": np.float32(successes / episodes)}
 
@@ -147,5 +135,5 @@ def warm_start(policy: Any, demos: dict[str, np.ndarray], epochs: int, seed: int
             tot_a += loss_a.item() * len(idx)
             tot_v += loss_v.item() * len(idx)
         logs = {"epoch": epoch, "action_mse": tot_a / n, "value_mse": tot_v / n}
-    print(f"[warm start] {logs}")
+    logger.info("warm start: %s", logs)
     return logs

@@ -7,16 +7,20 @@ from pathlib import Path
 
 import numpy as np
 
-LATENT_TAPS: tuple[int, ...] = (512, 256, 128)  # paper: d_z in {512, 256, 128}
-HIDDEN_DIMS: tuple[int, ...] = LATENT_TAPS  # the actor's hidden widths, in order
-OBS_DIM = 159  # 9 base + 50 x 3 obstacle clusters, paper App. "Observation Space"
-ACTION_DIM = 2  # [a_L, a_R]
-ACTIVATION = "elu"
+from lcla_data import schema
 
-OBS_LAYOUT: tuple[str, ...] = (
-    "goal_x", "goal_y", "sin_bearing", "cos_bearing", "vel_x", "vel_y", "yaw_rate",
-    "wheel_vel_left", "wheel_vel_right",
-) + tuple(f"obstacle_{k}_{f}" for k in range(50) for f in ("x", "y", "dist"))
+# The dataset schema is the single source of truth for the state layout and the latent taps.
+LATENT_TAPS: tuple[int, ...] = schema.LATENT_DIMS  # paper: d_z in {512, 256, 128}
+HIDDEN_DIMS: tuple[int, ...] = LATENT_TAPS  # the actor's hidden widths, in order
+OBS_DIM = schema.STATE_DIM  # 9 base + 50 x 3 obstacle clusters, paper App. "Observation Space"
+ACTION_DIM = schema.ACTION_DIM  # [a_L, a_R]
+ACTIVATION = "elu"
+OBS_LAYOUT: tuple[str, ...] = schema.STATE_NAMES
+
+# The paper's reference numbers for the expert, quoted by lcla-expert-analysis and the card.
+PAPER_ROOM_A = {"success_rate": 0.977, "spl": 0.977, "collision_rate": 0.023}  # PPO teacher, Room A
+PAPER_LIPSCHITZ_MEAN = 0.16  # empirical Lipschitz constant of the heads, averaged over experts
+PAPER_NOISE_SUCCESS_RATE = {"1": 1.0, "2": 0.88, "3": 0.755}  # SR with N(0, sigma^2 I) on z_256, by sigma
 
 
 def default_obs_scale(obs_dim: int = OBS_DIM) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, get_args
 
 # Evaluation perturbations (paper Fig. "Illumination intensity perturbations" and "Camera height
 # perturbations"). Light levels scale every light and the ambient term by this factor.
@@ -24,6 +24,7 @@ RENDER_PRESETS: dict[str, dict[str, int]] = {
     "full": {"shadowsize": 4096, "offsamples": 4},  # GPU
 }
 RenderPreset = Literal["fast", "full"]  # the keys of RENDER_PRESETS
+assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
 
 
 @dataclass(frozen=True)
@@ -108,15 +109,9 @@ class EnvConfig:
         return replace(self, **kwargs)
 
     def validate(self) -> None:
-        if self.light_level not in LIGHT_LEVELS:
-            raise ValueError(
-                f"EnvConfig.light_level: unknown level {self.light_level!r}; expected one of {list(LIGHT_LEVELS)}"
-            )
-        if self.render_preset not in RENDER_PRESETS:
-            raise ValueError(
-                f"EnvConfig.render_preset: unknown preset {self.render_preset!r}; "
-                f"expected one of {list(RENDER_PRESETS)}"
-            )
+        from lcla_data.cli import check_choices
+
+        check_choices(self, "EnvConfig.")  # light_level, render_preset
         if not -self.camera_height + 0.05 <= self.camera_height_offset <= 1.0:
             raise ValueError(
                 f"EnvConfig.camera_height_offset: {self.camera_height_offset} puts the camera at "

@@ -137,9 +137,54 @@ def occupancy_grid(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> 
     return origin, occupied
 
 
-def compute_static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> StaticMap:
+def inflate(occupied: np.ndarray, radius: float, cell: float) -> np.ndarray:
+    """``occupied`` dilated by a disk of ``radius`` metres (cells a robot of that radius cannot centre on)."""
     from scipy import ndimage
+
+    r = int(np.ceil(radius / cell))
+    yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+    return ndimage.binary_dilation(occupied, structure=(xx**2 + yy**2) <= r**2)
+
+
+# 16-connected grid: straight, diagonal and knight moves (a knight move needs both cells it crosses
+# free). Straight lines come out within 2.7% of their length instead of 8% with 8 moves.
+GRID_MOVES: dict[tuple[int, int], list[tuple[int, int]]] = {
+    (0, 1): [], (1, 0): [], (1, 1): [(0, 1), (1, 0)], (1, -1): [(0, -1), (1, 0)],
+    (1, 2): [(0, 1), (1, 1)], (2, 1): [(1, 0), (1, 1)], (2, -1): [(1, 0), (1, -1)], (1, -2): [(0, -1), (1, -1)],
+}
+
+
+def grid_graph(free: np.ndarray, cell: float):
+    """The undirected grid graph over the ``free`` cells (``(H, W)`` bool; node ``row * W + col``) with
+    ``GRID_MOVES`` edges weighted by their length in metres, as a scipy CSR matrix for ``dijkstra``."""
     from scipy.sparse import coo_matrix
+
+    h, w = free.shape
+    index = np.arange(h * w).reshape(h, w)
+
+    def window(dr: int, dc: int) -> tuple[slice, slice]:
+        """Rows/cols of cells whose neighbour at (dr, dc) lies on the grid; offset windows below."""
+        return slice(max(0, -dr), h - max(0, dr)), slice(max(0, -dc), w - max(0, dc))
+
+    def shifted(array: np.ndarray, base: tuple[int, int], dr: int, dc: int) -> np.ndarray:
+        rows, cols = window(*base)
+        return array[rows.start + dr : rows.stop + dr, cols.start + dc : cols.stop + dc]
+
+    src, dst, weight = [], [], []
+    for (dr, dc), crossed in GRID_MOVES.items():
+        rows, cols = window(dr, dc)
+        ok = free[rows, cols] & shifted(free, (dr, dc), dr, dc)
+        for cr, cc in crossed:
+            ok &= shifted(free, (dr, dc), cr, cc)
+        src.append(index[rows, cols][ok])
+        dst.append(shifted(index, (dr, dc), dr, dc)[ok])
+        weight.append(np.full(int(ok.sum()), cell * np.hypot(dr, dc)))
+    return coo_matrix(
+        (np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(h * w, h * w)
+    ).tocsr()
+
+
+def compute_static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> StaticMap:
     from scipy.sparse.csgraph import dijkstra
     from sklearn.cluster import KMeans
 
@@ -155,39 +200,10 @@ def compute_static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel)
     centers = centers[np.lexsort((centers[:, 1].round(4), centers[:, 0].round(4)))]
 
     # Geodesic distance field from the start over free space inflated by the robot radius.
-    radius_cells = int(np.ceil(config.robot_radius / cell))
-    yy, xx = np.mgrid[-radius_cells : radius_cells + 1, -radius_cells : radius_cells + 1]
-    blocked = ndimage.binary_dilation(occupied, structure=(xx**2 + yy**2) <= radius_cells**2)
+    blocked = inflate(occupied, config.robot_radius, cell)
+    graph = grid_graph(~blocked, cell)
     h, w = occupied.shape
     index = np.arange(h * w).reshape(h, w)
-    free = ~blocked
-
-    def window(dr: int, dc: int) -> tuple[slice, slice]:
-        """Rows/cols of cells whose neighbour at (dr, dc) lies on the grid; offset windows below."""
-        return slice(max(0, -dr), h - max(0, dr)), slice(max(0, -dc), w - max(0, dc))
-
-    def shifted(array: np.ndarray, base: tuple[int, int], dr: int, dc: int) -> np.ndarray:
-        rows, cols = window(*base)
-        return array[rows.start + dr : rows.stop + dr, cols.start + dc : cols.stop + dc]
-
-    # 16-connected grid: straight, diagonal and knight moves (a knight move needs both cells it
-    # crosses free). Straight lines come out within 2.7% of their length instead of 8% with 8 moves.
-    moves = {
-        (0, 1): [], (1, 0): [], (1, 1): [(0, 1), (1, 0)], (1, -1): [(0, -1), (1, 0)],
-        (1, 2): [(0, 1), (1, 1)], (2, 1): [(1, 0), (1, 1)], (2, -1): [(1, 0), (1, -1)], (1, -2): [(0, -1), (1, -1)],
-    }
-    src, dst, weight = [], [], []
-    for (dr, dc), crossed in moves.items():
-        rows, cols = window(dr, dc)
-        ok = free[rows, cols] & shifted(free, (dr, dc), dr, dc)
-        for cr, cc in crossed:
-            ok &= shifted(free, (dr, dc), cr, cc)
-        src.append(index[rows, cols][ok])
-        dst.append(shifted(index, (dr, dc), dr, dc)[ok])
-        weight.append(np.full(int(ok.sum()), cell * np.hypot(dr, dc)))
-    graph = coo_matrix(
-        (np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(h * w, h * w)
-    ).tocsr()
     start_rc = (int(round((spec.start[1] - origin[1]) / cell)), int(round((spec.start[0] - origin[0]) / cell)))
     if blocked[start_rc]:
         raise ValueError(

@@ -2,8 +2,8 @@
 
 Paper: 5.00 ms per step on an RTX 4090 with Isaac Sim running (policy + simulation). Baselines in the
 same run: a raw env step (no policy) for latency, and stepping the same 16 envs with random actions
-(no policy, no learning) for PPO throughput. Medians of several repeats; asserts only that the numbers
-were measured (the machines are noisy and shared).
+(no policy, no learning) for PPO throughput. Medians of several repeats; the ratio targets fail the
+benchmark (``reporting``), absolute numbers are informational.
 """
 
 import statistics
@@ -29,7 +29,7 @@ def _median_seconds(fn, n: int) -> float:
     return statistics.median(times)
 
 
-def test_expert_act_latency_next_to_a_raw_env_step():
+def test_expert_act_latency_next_to_a_raw_env_step(bench):
     torch.set_num_threads(1)
     expert = FrozenExpert.random(seed=0)
     env = make_env("room_a")
@@ -46,16 +46,16 @@ def test_expert_act_latency_next_to_a_raw_env_step():
             env.reset()
 
     t_env = _median_seconds(env_step, 300)
-    print(f"\n[bench expert] act batch 1:   {t1 * 1e3:.3f} ms  ({t1 / t_env:.2f} x one env step "
-          f"{t_env * 1e3:.3f} ms; paper 5.00 ms per step incl. Isaac Sim on an RTX 4090)")
-    print(f"[bench expert] act batch 256: {t256 * 1e3:.3f} ms  ({t256 / 256 * 1e6:.1f} us per state, "
-          f"{t256 / t1:.1f} x batch 1)")
-    print(f"[bench expert] control step (env + act batch 1): {(t_env + t1) * 1e3:.3f} ms "
-          f"({(t_env + t1) / 5e-3:.3f} x the paper's 5.00 ms)")
-    assert t1 > 0 and t256 > 0 and t_env > 0
+    bench.row("act latency, batch 1", t1 * 1e3, "ms", baseline=t_env * 1e3, baseline_name="one env step",
+              max_ratio=2.0)  # the expert costs at most two env steps (measured: about 1x)
+    bench.row("act latency per state, batch 256", t256 / 256 * 1e3, "ms", baseline=t1 * 1e3,
+              baseline_name="batch 1", max_ratio=0.25)
+    bench.row("control step (env + act batch 1)", (t_env + t1) * 1e3, "ms", target="<= 5.00 ms")
+    bench.note("paper: 5.00 ms per control step (Isaac Sim + policy on an RTX 4090)")
+    bench.finish()
 
 
-def test_ppo_training_throughput_next_to_bare_env_stepping(tmp_path):
+def test_ppo_training_throughput_next_to_bare_env_stepping(tmp_path, bench):
     from stable_baselines3 import PPO
 
     from recorders.expert.sb3_io import policy_kwargs
@@ -79,6 +79,7 @@ def test_ppo_training_throughput_next_to_bare_env_stepping(tmp_path):
     model.learn(total_timesteps=total)
     ppo = total / (time.perf_counter() - t0)
     venv.close()
-    print(f"\n[bench expert] PPO training: {ppo:,.0f} env steps/s with {cfg.num_envs} envs, "
-          f"n_epochs {cfg.n_epochs} ({ppo / bare:.2f} x bare stepping of the same envs: {bare:,.0f} steps/s)")
-    assert ppo > 0 and bare > 0
+    bench.row("PPO training", ppo, "env steps/s", baseline=bare, baseline_name=f"bare stepping, {cfg.num_envs} envs",
+              min_ratio=0.3, target=">= 3,000 env steps/s")
+    bench.note(f"n_steps {cfg.n_steps}, batch {cfg.batch_size}, n_epochs {cfg.n_epochs}, {total} PPO steps")
+    bench.finish()

@@ -3,7 +3,8 @@ writer, merge) and augmented views/s at 224x224, each next to the raw step+rende
 the same run; plus the browse time and .rrd size of a 150-frame episode and the on-disk size.
 
 Targets (issue "recording"): >= 150 recorded frames/s and >= 50% of the raw limit; browse <= 5 s and
-<= 5 MB for 150 frames. Prints the numbers; asserts only that they were measured (shared machines).
+<= 5 MB for 150 frames. The ratios to the raw limit fail the benchmark (``reporting``); absolute
+numbers are informational (shared machines).
 """
 
 from __future__ import annotations
@@ -41,65 +42,69 @@ def _size_mb(root: Path) -> float:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file()) / 1e6
 
 
-def test_record_augment_browse_throughput(tmp_path):
+def test_record_augment_browse_throughput(tmp_path, bench):
+    import json
+
     import lerobot.datasets  # noqa: F401  (import cost is not recording cost)
     import torch
 
     from lcla_data import schema
-    from lcla_data.augment import augment_dataset, augment_views
-    from lcla_data.browse import browse
+    from lcla_data.augment import AugmentConfig, augment_dataset, augment_views
+    from lcla_data.browse import BrowseConfig, browse
     from recorders.record import RecordConfig, record_dataset
+    from recorders.sim import EnvConfig
 
     torch.set_num_threads(1)
-    raw = _raw_step_render_rate()
+    env = EnvConfig(image_size=SIZE, render_preset="fast", episode_seconds=150 / schema.FPS)
 
-    t0 = time.perf_counter()
-    root = record_dataset(RecordConfig(root=tmp_path / "bench", num_frames=FRAMES, random_expert_seed=0,
-                                       keep="all", episode_steps=150, image_size=SIZE, progress=False))
-    record_s = time.perf_counter() - t0
-    import json
-
-    frames = json.loads((root / "meta" / "info.json").read_text())["total_frames"]
-    recorded = frames / record_s
-    mb_per_1000 = _size_mb(root) / frames * 1000
-    alternatives = {}
-    for name, options in (("in one process (no pipeline)", {"pipeline": False}),
-                          ("two shard workers, merged", {"num_workers": 2})):
+    def record(root: Path, frames: int, **options) -> float:
         t0 = time.perf_counter()
-        record_dataset(RecordConfig(root=tmp_path / name.split()[0], num_frames=FRAMES // 2, random_expert_seed=0,
-                                    keep="all", episode_steps=150, image_size=SIZE, progress=False, **options))
-        alternatives[name] = FRAMES // 2 / (time.perf_counter() - t0)
+        record_dataset(RecordConfig(root=root, num_frames=frames, random_expert_seed=0, keep="all", env=env,
+                                    progress=False, **options))
+        return frames / (time.perf_counter() - t0)
+
+    raw = _raw_step_render_rate()
+    recorded = record(tmp_path / "bench", FRAMES)
+    root = tmp_path / "bench"
+    frames = json.loads((root / "meta" / "info.json").read_text())["total_frames"]
+    one_process = record(tmp_path / "in_process", FRAMES // 2, pipeline=False)
+    two_shards = record(tmp_path / "two_shards", FRAMES // 2, num_workers=2)
     raw_after = _raw_step_render_rate()
+    raw_limit = (raw + raw_after) / 2
 
     images = torch.randint(0, 255, (40, 3, *SIZE), dtype=torch.uint8)
     t0 = time.perf_counter()
     augment_views(images, 4, 0)
     views_kernel = 160 / (time.perf_counter() - t0)
     t0 = time.perf_counter()
-    aug = augment_dataset(root, tmp_path / "bench_aug", progress=False)
+    aug = augment_dataset(AugmentConfig(src=root, dst=tmp_path / "bench_aug", progress=False))
     views_end_to_end = 4 * frames / (time.perf_counter() - t0)
 
     t0 = time.perf_counter()
-    rrd = browse(aug, episodes=[0], save=tmp_path / "aug_ep0.rrd")
+    rrd = browse(BrowseConfig(root=aug, episodes=[0], save=tmp_path / "aug_ep0.rrd"))
     browse_stored_s, browse_stored_mb = time.perf_counter() - t0, rrd.stat().st_size / 1e6
     t0 = time.perf_counter()
-    rrd = browse(root, episodes=[0], save=tmp_path / "ep0.rrd")
+    rrd = browse(BrowseConfig(root=root, episodes=[0], save=tmp_path / "ep0.rrd"))
     browse_computed_s, browse_computed_mb = time.perf_counter() - t0, rrd.stat().st_size / 1e6
     recording = json.loads((root / schema.ROOM_META).read_text())["recording"]
-    ep0, steady = recording["shards"][0], frames / recording["wall_seconds"]
+    steady = frames / recording["wall_seconds"]
 
-    raw_limit = (raw + raw_after) / 2
-    print(f"\n[record] raw step+render limit (224x224, fast): {raw:.0f} / {raw_after:.0f} frames/s (before/after)")
-    print(f"[record] recorded end to end: {recorded:.0f} frames/s ({frames} frames in {record_s:.1f} s) = "
-          f"{recorded / raw_limit:.0%} of the raw limit; target >= 150 frames/s and >= 50%")
-    print(f"[record] of which recording the shard (before merge and the final load check): {steady:.0f} frames/s = "
-          f"{steady / raw_limit:.0%} of the raw limit")
-    for name, rate in alternatives.items():
-        print(f"[record] {name}: {rate:.0f} frames/s ({FRAMES // 2} frames incl. process start-up) = "
-              f"{rate / raw_limit:.0%} of the one-process raw limit")
-    print(f"[record] on disk: {mb_per_1000:.2f} MB per 1,000 frames (video + parquet + meta); shard info {ep0}")
-    print(f"[augment] views/s: {views_kernel:.0f} (transforms only), {views_end_to_end:.0f} end to end "
-          f"(decode, 4 views, 5-camera encode, write) = {views_end_to_end / raw_limit:.2f}x the raw frame limit")
-    print(f"[browse] 150-frame episode, stored views: {browse_stored_s:.2f} s, {browse_stored_mb:.2f} MB; "
-          f"computed views: {browse_computed_s:.2f} s, {browse_computed_mb:.2f} MB (target <= 5 s, <= 5 MB)")
-    assert recorded > 0 and views_end_to_end > 0 and frames >= FRAMES
+    limit = f"raw step+render, {raw:.0f}/{raw_after:.0f} before/after"
+    # Ratio floors sit below what a quiet machine gives (end to end 0.45x, one process 0.40x) so that a
+    # regression fails and load from other users does not; the recording issue's targets are the info.
+    bench.row("recorded end to end", recorded, "frames/s", baseline=raw_limit, baseline_name=limit, min_ratio=0.25,
+              target=">= 150 frames/s and >= 0.5x")
+    bench.row("recording the shard (before merge)", steady, "frames/s", baseline=raw_limit, baseline_name=limit)
+    bench.row("in one process (no pipeline)", one_process, "frames/s", baseline=raw_limit, baseline_name=limit,
+              min_ratio=0.3)
+    bench.row("two shard workers, merged", two_shards, "frames/s", baseline=raw_limit, baseline_name=limit)
+    bench.row("augmented views end to end", views_end_to_end, "views/s", baseline=views_kernel,
+              baseline_name="transforms only", min_ratio=0.3)
+    bench.row("browse 150 frames, stored views", browse_stored_s, "s", target="<= 5 s")
+    bench.row("browse 150 frames, computed views", browse_computed_s, "s", target="<= 5 s")
+    bench.row(".rrd of 150 frames, stored views", browse_stored_mb, "MB", target="<= 5 MB")
+    bench.row(".rrd of 150 frames, computed views", browse_computed_mb, "MB", target="<= 5 MB")
+    bench.row("dataset on disk", _size_mb(root) / frames * 1000, "MB per 1,000 frames")
+    bench.note(f"{frames} frames at {SIZE[0]}x{SIZE[1]}; shard 0: {recording['shards'][0]}")
+    assert frames >= FRAMES
+    bench.finish()
