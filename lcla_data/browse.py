@@ -40,6 +40,11 @@ EPISODE_FEATURES = (schema.EPISODE_OUTCOME, schema.EPISODE_PATH_LENGTH, schema.E
                     schema.EPISODE_SEED)
 
 
+def rerun_video() -> VideoConfig:
+    """H.264 for Rerun's video assets: a bigger GOP and CRF than recordings (played in order, previews)."""
+    return VideoConfig(crf=28, gop=30)
+
+
 Views = Literal["auto", "stored", "computed", "none"]
 ImageFormat = Literal["video", "jpeg"]
 
@@ -58,8 +63,7 @@ class BrowseConfig:
     num_views: int = schema.NUM_AUGMENTED_VIEWS  # augmented views per frame
     seed: int = 0  # seed of computed views (lcla-augment's default)
     image_format: ImageFormat = "video"  # video: one H.264 asset per camera and episode
-    # H.264 settings of the logged videos (Rerun plays H.264 only; bigger GOP than recordings: played in order)
-    video: VideoConfig = field(default_factory=lambda: VideoConfig(crf=28, gop=30))
+    video: VideoConfig = field(default_factory=rerun_video)  # the logged videos' H.264 settings (Rerun plays H.264)
     jpeg_quality: int = 75  # JPEG quality with image_format=jpeg
 
 
@@ -95,7 +99,7 @@ def encode_mp4(frames: np.ndarray, fps: int, video: VideoConfig | None = None) -
 
     from .dataset import DatasetError, quiet_media_logs
 
-    video = video or VideoConfig(crf=28, gop=30)
+    video = video or rerun_video()
     if video.vcodec != "h264":
         raise DatasetError(f"video.vcodec: Rerun plays H.264 video assets; found {video.vcodec!r}, expected 'h264'")
     quiet_media_logs()
