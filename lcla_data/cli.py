@@ -40,7 +40,7 @@ def configure_logging(level: str | int | None = None) -> None:
     level = level or os.environ.get(LOG_LEVEL_ENV, "INFO")
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter(LOG_FORMAT, datefmt="%H:%M:%S"))
-    for name in ("lcla_data", "recorders", "models", "hub_cards"):
+    for name in ("lcla_data", "recorders", "models", "hub_cards", "__main__"):  # __main__: python -m <module>
         logger = logging.getLogger(name)
         logger.handlers = [handler]
         logger.setLevel(level)

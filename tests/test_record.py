@@ -137,6 +137,7 @@ def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
     out = subprocess.run(_record_cli(root, "--resume=true"), env=env, cwd=REPO, capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
+    assert f"wrote {root}: 10 episodes, 200 frames" in out.stderr  # the CLI's log reaches stderr
     ds = open_dataset(root)
     assert ds.num_episodes == 10 and len(ds) == 200
     cols = _columns(root)
