@@ -150,6 +150,9 @@ def open_dataset(
     if latent_dims is not None:
         check_latent_widths(root, info, latent_dims)
     check_files(root, info)
+    from .integrity import check_pointers
+
+    check_pointers(root)  # LeRobot's loader ignores a wrong meta/episodes pointer; its edit tools do not
     quiet_media_logs()
     from lerobot.datasets import LeRobotDataset
 

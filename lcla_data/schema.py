@@ -30,6 +30,12 @@ NUM_AUGMENTED_VIEWS = 4  # paper: four augmented views per frame
 
 # --- feature keys
 STATE = "observation.environment_state"
+# The robot's proprioception, what a real robot measures about itself (LeRobot's name for it); the
+# privileged 159-d vector above is the simulator's state. Units: m/s, rad/s, rad/s, rad/s; all in the
+# body frame (x forward). Stock LeRobot policies (ACT, diffusion, VQ-BeT) read this key.
+ROBOT_STATE = "observation.state"
+ROBOT_STATE_NAMES: tuple[str, ...] = ("linear_velocity", "angular_velocity", "left_wheel_velocity",
+                                      "right_wheel_velocity")
 ACTION = "action"
 ROBOT_POSE = "robot.pose"
 GOAL_INDEX = "goal.index"
@@ -87,6 +93,7 @@ def recording_features(
     features: dict[str, dict[str, Any]] = {
         image_key(camera): image_feature(image_size),
         STATE: _vector(state_dim),
+        ROBOT_STATE: _vector(len(ROBOT_STATE_NAMES), list(ROBOT_STATE_NAMES)),
         ACTION: _vector(ACTION_DIM, ["left_wheel", "right_wheel"]),
         ROBOT_POSE: _vector(3, ["x", "y", "yaw"]),
         GOAL_INDEX: _vector(1, None, "int64"),

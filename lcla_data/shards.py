@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from .dataset import DatasetError, quiet_media_logs
+from .integrity import check_pointers, repair_pointers
 from .video import use_buffered_encoder
 
 ROTATE_EVERY_EPISODE_MB = 1e-6  # any positive size below one episode's makes LeRobot open new files
@@ -169,6 +170,7 @@ class ShardWriter:
 
     def finalize(self) -> None:
         self.dataset.finalize()
+        check_pointers(self.root)
 
 
 MERGED_DATA_FILE_MB = 20  # LeRobot packs by re-reading and rewriting the growing file for every source
@@ -179,8 +181,9 @@ MERGED_DATA_FILE_MB = 20  # LeRobot packs by re-reading and rewriting the growin
 
 def merge_shards(shards: list[Path], dst: Path, repo_id: str, data_files_size_in_mb: int = MERGED_DATA_FILE_MB) -> Path:
     """Merge shard datasets into ``dst`` with LeRobot's ``aggregate_datasets`` (episodes renumbered
-    in shard order; files packed to ``data_files_size_in_mb`` and LeRobot's default video size).
-    ``dst`` must not exist."""
+    in shard order; files packed to ``data_files_size_in_mb`` and LeRobot's default video size), then
+    set and check the ``meta/episodes`` pointer columns (``lcla_data.integrity``). ``dst`` must not
+    exist; a failed merge removes it."""
     quiet_media_logs()
     from lerobot.datasets.aggregate import aggregate_datasets
 
@@ -190,6 +193,12 @@ def merge_shards(shards: list[Path], dst: Path, repo_id: str, data_files_size_in
               and json.loads((s / "meta" / "info.json").read_text())["total_episodes"] > 0]
     if not shards:
         raise DatasetError(f"{dst}: no shard holds any episode; nothing to merge")
-    aggregate_datasets([f"{repo_id}-shard{i}" for i in range(len(shards))], repo_id, roots=shards, aggr_root=dst,
-                       data_files_size_in_mb=data_files_size_in_mb)
+    try:
+        aggregate_datasets([f"{repo_id}-shard{i}" for i in range(len(shards))], repo_id, roots=shards,
+                           aggr_root=dst, data_files_size_in_mb=data_files_size_in_mb)
+        # LeRobot packs the shards' one-per-episode episodes files but keeps their old file_index.
+        repair_pointers(dst)
+    except BaseException:
+        shutil.rmtree(dst, ignore_errors=True)  # no partial merge left behind
+        raise
     return dst

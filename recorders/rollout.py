@@ -84,13 +84,14 @@ class Roller:
         rng = np.random.default_rng([cfg.seed, seed, 7])  # prompt choice and exploration noise
         task = sample_prompt(self.prompts, goal, rng)
         obs, info = env.reset(seed=seed, options={"goal": goal})
-        states, images, poses, actions = [], [], [], []
+        states, proprioception, images, poses, actions = [], [], [], [], []
         latents: dict[int, list[np.ndarray]] = {d: [] for d in schema.LATENT_DIMS}
         while True:
             state = np.asarray(obs, np.float32)
             taps = expert.encode_all(state)
             action = np.asarray(expert.act_from_latent(taps[tap], tap), np.float32)
             states.append(state)
+            proprioception.append(env.proprioception())
             images.append(env.render())
             poses.append(env.robot_pose())
             actions.append(action)
@@ -105,6 +106,7 @@ class Roller:
         frames = {
             schema.image_key(cfg.camera): np.stack(images),
             schema.STATE: np.stack(states),
+            schema.ROBOT_STATE: np.stack(proprioception),
             schema.ACTION: np.stack(actions),
             schema.ROBOT_POSE: np.asarray(poses, np.float32),
             schema.GOAL_INDEX: np.full((n, 1), self.goals.index(goal), np.int64),

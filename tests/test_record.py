@@ -34,6 +34,8 @@ def test_recorded_dataset_loads_with_lerobot():
     item = ds[45]
     assert tuple(item[schema.image_key()].shape) == (3, 64, 64)
     assert tuple(item[schema.STATE].shape) == (schema.STATE_DIM,)
+    assert tuple(item[schema.ROBOT_STATE].shape) == (len(schema.ROBOT_STATE_NAMES),)
+    assert ds.meta.features[schema.ROBOT_STATE]["names"] == list(schema.ROBOT_STATE_NAMES)
     for dim in schema.LATENT_DIMS:
         assert tuple(item[schema.latent_key(dim)].shape) == (dim,)
     assert item["episode_index"] == 2 and item["frame_index"] == 5
@@ -49,6 +51,12 @@ def test_stored_latents_and_actions_match_the_expert():
         stored = cols[schema.latent_key(dim)]
         np.testing.assert_allclose(stored, expert.encode(states, dim), atol=1e-5)
         np.testing.assert_allclose(cols[schema.ACTION], expert.act_from_latent(stored, dim), atol=1e-5)
+
+
+def test_recorded_proprioception_is_the_state_s_velocity_entries():
+    cols = _columns(shared_dataset())
+    np.testing.assert_array_equal(cols[schema.ROBOT_STATE], cols[schema.STATE][:, [4, 6, 7, 8]])
+    assert np.abs(cols[schema.ROBOT_STATE]).max() > 0  # the robot moved
 
 
 def test_every_task_is_in_the_room_prompt_set():

@@ -50,6 +50,21 @@ def test_velocity_is_rotated_into_the_body_frame(env):
     np.testing.assert_allclose(obs[4:6], [0.4, 0.0], atol=1e-6)
 
 
+def test_proprioception_is_the_robots_own_velocities_in_info_and_by_method(env):
+    from lcla_data.schema import ROBOT_STATE, ROBOT_STATE_NAMES
+
+    obs, info = env.reset(seed=0)
+    assert info[ROBOT_STATE].shape == (len(ROBOT_STATE_NAMES),) and info[ROBOT_STATE].dtype == np.float32
+    for _ in range(12):
+        obs, _, _, _, info = env.step(np.array([0.45, 0.1], np.float32))
+    np.testing.assert_array_equal(info[ROBOT_STATE], env.proprioception())
+    np.testing.assert_array_equal(info[ROBOT_STATE], obs[[4, 6, 7, 8]])  # v_x, omega, qdot_L, qdot_R
+    linear, yaw_rate, left, right = info[ROBOT_STATE]
+    assert left > right > 0 and linear > 0  # left wheel driven faster, both forward
+    assert yaw_rate < 0  # so the robot turns right (clockwise yaw rate)
+    assert env.observation_space.shape == obs.shape == (159,)  # the privileged observation is unchanged
+
+
 def test_obstacle_features_are_body_frame_and_normalised_by_dmax(env):
     env.reset(seed=0)
     x, y, yaw = 1.0, -0.6, 0.7

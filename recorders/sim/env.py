@@ -9,6 +9,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from lcla_data.schema import ROBOT_STATE, ROBOT_STATE_NAMES
+
 from .config import LIGHT_LEVELS, EnvConfig
 from .mjcf import (
     EGO_CAMERA,
@@ -25,6 +27,9 @@ from .room_spec import RoomSpec, load_room
 
 BASE_DIM = 9
 OBSTACLE_FEATURES = 3
+# Where each proprioceptive quantity (``lcla_data.schema.ROBOT_STATE_NAMES``) sits in the observation.
+PROPRIOCEPTION_INDEX = {"linear_velocity": 4, "angular_velocity": 6, "left_wheel_velocity": 7,
+                        "right_wheel_velocity": 8}
 REWARD_TERMS = ("progress", "potential", "facing", "forward", "obstacle", "boundary", "success")
 
 
@@ -68,6 +73,13 @@ class ObjectNavEnv(gym.Env):
     | 9 + 3k .. 11 + 3k | obstacle cluster k: o_x / d_max, o_y / d_max, d / d_max | - |
 
     K = 50 clusters (k-means over the room's 0.05 m occupancy map, fixed order), d_max = 5 m.
+
+    The observation stays this privileged vector (the expert and gymnasium's env checker rely on it).
+    Policies that want the robot's proprioception only (LeRobot's ``observation.state``: what a real
+    robot measures about itself) read ``info["observation.state"]``, returned by ``reset`` and every
+    ``step``, or call ``proprioception()``: ``float32 (4,)`` =
+    ``[v_x (m/s), omega (rad/s), qdot_L (rad/s), qdot_R (rad/s)]`` (indices 4, 6, 7, 8 above), named
+    in ``lcla_data.schema.ROBOT_STATE_NAMES``.
 
     ## Rewards
     ``r = 15 (d_{t-1} - d_t) - 2 (1 - exp(-d_t/5)) 5 + 5 (exp(<h,g>) - 1) + 0.5 |v_xy| max(0, <h,g>)
@@ -152,6 +164,7 @@ class ObjectNavEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._renderer: mujoco.Renderer | None = None
         self._obs_buffer = np.zeros(dim, np.float32)
+        self._proprioception_index = np.array([PROPRIOCEPTION_INDEX[name] for name in ROBOT_STATE_NAMES])
         self.goal_name: str = self.spec_room.goal_names[0]
         self.goal_variant = 0
         self.goal_position = np.zeros(2)
@@ -208,6 +221,7 @@ class ObjectNavEnv(gym.Env):
             "shortest_path_length": self._shortest,
             "light_level": self._light_level,
             "camera_height_offset": self._camera_offset,
+            ROBOT_STATE: self.proprioception(),
         }
         return obs, info
 
@@ -235,6 +249,7 @@ class ObjectNavEnv(gym.Env):
         truncated = bool(not terminated and self._steps >= cfg.max_episode_steps)
         info: dict[str, Any] = {f"reward_{k}": v for k, v in terms.items()}
         info.update(distance_to_goal=distance, heading_error=bearing, goal=self.goal_name)
+        info[ROBOT_STATE] = self.proprioception()
         if terminated or truncated:
             shortest = self._shortest
             info.update(
@@ -266,6 +281,11 @@ class ObjectNavEnv(gym.Env):
         q = self.data.qpos
         yaw = math.atan2(2 * (q[3] * q[6] + q[4] * q[5]), 1 - 2 * (q[5] ** 2 + q[6] ** 2))
         return np.array([q[0], q[1], yaw])
+
+    def proprioception(self) -> np.ndarray:
+        """The robot's own measurements at the latest observation, ``float32 (4,)`` in
+        ``ROBOT_STATE_NAMES`` order (see the Observation Space section)."""
+        return self._obs_buffer[self._proprioception_index].copy()
 
     def _observation(self) -> np.ndarray:
         cfg, d = self.config, self.data
