@@ -121,7 +121,8 @@ def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
 
     root = tmp_path / "killed"
     shard = root.with_name("killed.partial") / "shard-00"
-    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+    # The console script imports this checkout's code, not whichever copy the venv installed.
+    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "PYTHONPATH": str(Path(__file__).parents[1])}
     proc = subprocess.Popen(_record_cli(root), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 120
