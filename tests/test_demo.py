@@ -3,6 +3,7 @@
 import json
 
 from lcla_data import schema
+from lcla_data.integrity import pointer_problems
 from recorders.demo import AUGMENTED, DATASET, RECORDING, main
 
 
@@ -16,6 +17,8 @@ def test_demo_runs_end_to_end_and_reruns_in_place(tmp_path):
     assert (out / "room_a_top_down.png").exists() and (out / "room_b_top_down.png").exists()
     info = json.loads((out / AUGMENTED / "meta" / "info.json").read_text())
     assert all(schema.augmented_key(v) in info["features"] for v in range(schema.NUM_AUGMENTED_VIEWS))
+    assert schema.ROBOT_STATE in info["features"]
+    assert pointer_problems(out / DATASET) == [] and pointer_problems(out / AUGMENTED) == []
 
     main(args)  # the dataset roots already exist: the demo replaces them instead of failing
     second = json.loads((out / "summary.json").read_text())
