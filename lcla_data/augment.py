@@ -165,16 +165,20 @@ def augment_dataset(src: str | Path, dst: str | Path | None = None, num_views: i
         raise
     finally:
         bar.close()
-    for name in (schema.PROMPTS_META, schema.ROOM_META):
-        payload = read_meta(src, name, required=False)
-        if payload:
-            write_meta(work, name, payload)
-    write_meta(work, schema.AUGMENT_META, {
-        "source": str(src), "num_views": num_views, "seed": seed, "camera": camera,
-        "view_keys": [schema.augmented_key(v, camera) for v in range(num_views)],
-        "episodes": selected, "transform": repr(transform), "wall_seconds": round(time.perf_counter() - t0, 2),
-    })
-    open_dataset(work)
+    try:
+        for name in (schema.PROMPTS_META, schema.ROOM_META):
+            payload = read_meta(src, name, required=False)
+            if payload:
+                write_meta(work, name, payload)
+        write_meta(work, schema.AUGMENT_META, {
+            "source": str(src), "num_views": num_views, "seed": seed, "camera": camera,
+            "view_keys": [schema.augmented_key(v, camera) for v in range(num_views)],
+            "episodes": selected, "transform": repr(transform), "wall_seconds": round(time.perf_counter() - t0, 2),
+        })
+        open_dataset(work)  # files, meta/episodes pointers (lcla_data.integrity) and LeRobot's loader
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)  # no partial output left behind
+        raise
     work.rename(dst)
     return dst
 

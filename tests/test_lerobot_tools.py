@@ -138,3 +138,15 @@ def test_lerobot_dataset_tools_on_a_shard_with_several_episodes_files(shard, tmp
     stats = json.loads((tmp_path / "deleted" / "meta" / "stats.json").read_text())
     np.testing.assert_allclose(stats[schema.ROBOT_STATE]["mean"], _state_mean(tmp_path / "deleted"), rtol=1e-5,
                                atol=1e-6)
+
+
+def test_a_failed_shard_merge_leaves_no_output(shard, tmp_path):
+    import shutil
+
+    from lcla_data.shards import merge_shards
+
+    broken = Path(shutil.copytree(shard, tmp_path / "broken"))
+    next((broken / "videos").rglob("file-001.mp4")).unlink()  # episode 1's video
+    with pytest.raises(Exception, match="file-001.mp4"):
+        merge_shards([broken], tmp_path / "merged", "local/merged")
+    assert not (tmp_path / "merged").exists()
