@@ -230,7 +230,19 @@ class DatasetCommandConfig:
     root: Path = Path("outputs/datasets/room_a_expert")  # the LeRobot dataset to check or repair in place
 
 
-COMMANDS = ("check", "repair")
+def _check_command(cfg: DatasetCommandConfig) -> None:
+    check_pointers(cfg.root)
+    info = read_info(cfg.root)
+    logger.info("%s: ok, every meta/episodes pointer resolves (%d episodes, %d frames)", cfg.root,
+                info["total_episodes"], info["total_frames"])
+
+
+def _repair_command(cfg: DatasetCommandConfig) -> None:
+    rewritten = repair_pointers(cfg.root)
+    logger.info("%s: repaired, %d episodes file(s) rewritten; every pointer resolves", cfg.root, rewritten)
+
+
+COMMANDS = {"check": _check_command, "repair": _repair_command}
 USAGE = f"""usage: lcla-dataset {{{",".join(COMMANDS)}}} [--root PATH]
 
   check   verify that every pointer column in meta/episodes resolves and the frame ranges agree
@@ -240,29 +252,17 @@ Run `lcla-dataset <command> --help` for the command's options."""
 
 
 def main(argv: list[str] | None = None) -> None:
-    import draccus
+    from .cli import run_cli
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in ("-h", "--help"):
+    if argv[:1] in (["-h"], ["--help"]):
         print(USAGE)
         return
     if not argv or argv[0] not in COMMANDS:
         found = repr(argv[0]) if argv else "nothing"
         raise SystemExit(f"lcla-dataset: error: expected a command, one of {list(COMMANDS)}, found {found}")
     command = argv.pop(0)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    cfg = draccus.parse(config_class=DatasetCommandConfig, args=argv, prog=f"lcla-dataset {command}")
-    try:
-        if command == "check":
-            check_pointers(cfg.root)
-            info = read_info(cfg.root)
-            print(f"{cfg.root}: ok, every meta/episodes pointer resolves ({info['total_episodes']} episodes, "
-                  f"{info['total_frames']} frames)")
-        else:
-            rewritten = repair_pointers(cfg.root)
-            print(f"{cfg.root}: repaired, {rewritten} episodes file(s) rewritten; every pointer resolves")
-    except (DatasetError, OSError) as exc:
-        raise SystemExit(f"lcla-dataset: error: {exc}") from exc
+    run_cli("dataset", DatasetCommandConfig, COMMANDS[command], argv)
 
 
 if __name__ == "__main__":

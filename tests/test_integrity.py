@@ -11,7 +11,6 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from test_record_support import shared_dataset
 
 from lcla_data.dataset import DatasetError
 from lcla_data.integrity import check_pointers, episodes_files, pointer_problems, repair_pointers
@@ -24,8 +23,8 @@ def _set_column(path: Path, column: str, values: list) -> None:
 
 
 @pytest.fixture
-def copy(tmp_path) -> Path:
-    return Path(shutil.copytree(shared_dataset(), tmp_path / "copy"))
+def copy(shared_dataset, tmp_path) -> Path:
+    return Path(shutil.copytree(shared_dataset, tmp_path / "copy"))
 
 
 def _with_lerobots_merge_defect(root: Path) -> Path:
@@ -35,8 +34,8 @@ def _with_lerobots_merge_defect(root: Path) -> Path:
     return path
 
 
-def test_a_fresh_recording_has_one_episodes_file_and_every_pointer_resolves():
-    root = shared_dataset()
+def test_a_fresh_recording_has_one_episodes_file_and_every_pointer_resolves(shared_dataset):
+    root = shared_dataset
     assert [(c, f) for _, c, f in episodes_files(root)] == [(0, 0)]
     assert pointer_problems(root) == []
 
@@ -113,7 +112,7 @@ def test_cli_check_fails_in_one_line_and_repair_fixes(copy):
     assert out.stderr.strip().startswith("lcla-dataset: error: ") and len(out.stderr.strip().splitlines()) == 1
     assert _cli("repair", "--root", str(copy)).returncode == 0
     out = _cli("check", "--root", str(copy))
-    assert out.returncode == 0 and "ok" in out.stdout and "3 episodes, 60 frames" in out.stdout
+    assert out.returncode == 0 and "ok, every meta/episodes pointer resolves (3 episodes, 60 frames)" in out.stderr
 
 
 def test_cli_rejects_an_unknown_command_and_a_missing_root(tmp_path):

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_augment import augmented
 
 from lcla_data import schema
 
@@ -28,8 +27,8 @@ def _run(tmp: Path, *cmd: str) -> str:
 
 
 @pytest.mark.slow
-def test_lerobot_train_act_two_steps_on_ego_and_observation_state(tmp_path):
-    root = augmented()
+def test_lerobot_train_act_two_steps_on_ego_and_observation_state(augmented, tmp_path):
+    root = augmented
     ego, state = schema.image_key(), schema.ROBOT_STATE
     # Only these two inputs: without the list ACT would take every camera (the four ego_aug views as
     # four extra cameras) and the privileged observation.environment_state too.
@@ -49,11 +48,11 @@ def test_lerobot_train_act_two_steps_on_ego_and_observation_state(tmp_path):
     assert (model / "model.safetensors").stat().st_size > 0
 
 
-def test_lerobot_dataset_viz_shows_observation_state(tmp_path):
+def test_lerobot_dataset_viz_shows_observation_state(augmented, tmp_path):
     import pyarrow.parquet as pq
     import rerun.experimental as rrx
 
-    root = augmented()
+    root = augmented
     _run(tmp_path, BIN / "lerobot-dataset-viz", "--repo-id", "local/tiny_aug", "--root", root, "--episode-index",
          "1", "--save", "1", "--output-dir", tmp_path / "viz", "--num-workers", "0")
     (rrd,) = (tmp_path / "viz").glob("*.rrd")

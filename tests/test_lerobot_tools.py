@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_record_support import TINY, shared_dataset
 
 from lcla_data import schema
 from lcla_data.integrity import episodes_files, pointer_problems
@@ -59,8 +58,8 @@ def _state_mean(root: Path) -> np.ndarray:
     return np.stack(table.column(schema.ROBOT_STATE).to_numpy(zero_copy_only=False)).mean(0)
 
 
-def test_lerobot_edit_dataset_cli_on_a_recording(tmp_path):
-    src = shared_dataset()
+def test_lerobot_edit_dataset_cli_on_a_recording(shared_dataset, tmp_path):
+    src = shared_dataset
     seeds = [0, 1, 2]
     _assert_consistent(src, seeds)
 
@@ -96,11 +95,12 @@ def test_lerobot_edit_dataset_cli_on_a_recording(tmp_path):
 @pytest.fixture(scope="module")
 def shard(tmp_path_factory) -> Path:
     """Three 20-frame episodes recorded by one shard writer, not merged."""
-    from recorders.record import RecordConfig, record_shard
+    from conftest import TINY_FRAMES, tiny_record_config
+
+    from recorders.record import record_shard
 
     tmp = tmp_path_factory.mktemp("shard")
-    cfg = RecordConfig(root=tmp / "unused", **{**TINY, "num_frames": 60}).resolved()
-    record_shard(cfg, 0, tmp / "shard-00", 60)
+    record_shard(tiny_record_config(tmp / "unused").resolved(), 0, tmp / "shard-00", TINY_FRAMES)
     return tmp / "shard-00"
 
 
