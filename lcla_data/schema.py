@@ -41,8 +41,8 @@ STATE = "observation.environment_state"
 # privileged 159-d vector above is the simulator's state. Units: m/s, rad/s, rad/s, rad/s; all in the
 # body frame (x forward). Stock LeRobot policies (ACT, diffusion, VQ-BeT) read this key.
 ROBOT_STATE = "observation.state"
-ROBOT_STATE_NAMES: tuple[str, ...] = ("linear_velocity", "angular_velocity", "left_wheel_velocity",
-                                      "right_wheel_velocity")
+# Named as in STATE_NAMES: each is that entry of the privileged state (``robot_state_indices``).
+ROBOT_STATE_NAMES: tuple[str, ...] = ("vel_x", "yaw_rate", "wheel_vel_left", "wheel_vel_right")
 ACTION = "action"
 ROBOT_POSE = "robot.pose"
 GOAL_INDEX = "goal.index"
@@ -62,6 +62,11 @@ PROMPTS_META = "meta/lcla_prompts.json"
 ROOM_META = "meta/lcla_room.json"
 AUGMENT_META = "meta/lcla_augment.json"
 LCLA_FORMAT_VERSION = 1
+
+
+def robot_state_indices() -> list[int]:
+    """Where each ``observation.state`` entry sits in ``observation.environment_state``."""
+    return [STATE_NAMES.index(name) for name in ROBOT_STATE_NAMES]
 
 
 def image_key(camera: str = DEFAULT_CAMERA) -> str:

@@ -9,7 +9,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from lcla_data.schema import ROBOT_STATE, ROBOT_STATE_NAMES
+from lcla_data.schema import ROBOT_STATE, robot_state_indices
 
 from .config import LIGHT_LEVELS, EnvConfig
 from .mjcf import (
@@ -27,9 +27,6 @@ from .room_spec import RoomSpec, load_room
 
 BASE_DIM = 9
 OBSTACLE_FEATURES = 3
-# Where each proprioceptive quantity (``lcla_data.schema.ROBOT_STATE_NAMES``) sits in the observation.
-PROPRIOCEPTION_INDEX = {"linear_velocity": 4, "angular_velocity": 6, "left_wheel_velocity": 7,
-                        "right_wheel_velocity": 8}
 REWARD_TERMS = ("progress", "potential", "facing", "forward", "obstacle", "boundary", "success")
 
 
@@ -79,7 +76,8 @@ class ObjectNavEnv(gym.Env):
     robot measures about itself) read ``info["observation.state"]``, returned by ``reset`` and every
     ``step``, or call ``proprioception()``: ``float32 (4,)`` =
     ``[v_x (m/s), omega (rad/s), qdot_L (rad/s), qdot_R (rad/s)]`` (indices 4, 6, 7, 8 above), named
-    in ``lcla_data.schema.ROBOT_STATE_NAMES``.
+    in ``lcla_data.schema.ROBOT_STATE_NAMES`` (``vel_x``, ``yaw_rate``, ``wheel_vel_left``,
+    ``wheel_vel_right``).
 
     ## Rewards
     ``r = 15 (d_{t-1} - d_t) - 2 (1 - exp(-d_t/5)) 5 + 5 (exp(<h,g>) - 1) + 0.5 |v_xy| max(0, <h,g>)
@@ -164,7 +162,7 @@ class ObjectNavEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._renderer: mujoco.Renderer | None = None
         self._obs_buffer = np.zeros(dim, np.float32)
-        self._proprioception_index = np.array([PROPRIOCEPTION_INDEX[name] for name in ROBOT_STATE_NAMES])
+        self._proprioception_index = np.array(robot_state_indices())
         self.goal_name: str = self.spec_room.goal_names[0]
         self.goal_variant = 0
         self.goal_position = np.zeros(2)
