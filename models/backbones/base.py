@@ -23,6 +23,10 @@ from dataclasses import dataclass
 import torch
 
 
+class BackboneError(ValueError):
+    """A backbone cannot be loaded or used; the message names the id, path or field and what was expected."""
+
+
 @dataclass(frozen=True)
 class BackboneDims:
     """Widths a policy needs to build its layers before seeing any data."""
@@ -34,7 +38,9 @@ class BackboneDims:
 
 
 class Backbone(torch.nn.Module):
-    """Abstract frozen backbone; families subclass it (``models/backbones/families.py``)."""
+    """Abstract frozen backbone; families subclass it (``models/backbones/families.py``).
+
+    ``load_backbone`` (``models/backbones/loading.py``) is the one way to get one."""
 
     family: str = "abstract"
     name_or_path: str = ""

@@ -1,0 +1,116 @@
+"""Tiny random-weight backbones of every family, written as real checkpoints (for tests and smoke runs).
+
+``save_tiny_backbone(directory, family)`` builds a tiny ``transformers`` config of the family, trains a
+small tokenizer with the ``tokenizers`` library on a few prompt strings (wrapped as a
+``PreTrainedTokenizerFast`` with the family's special tokens), and ``save_pretrained``s model (safetensors),
+image processor and tokenizer. ``load_backbone(directory)`` then takes exactly the code path a downloaded
+checkpoint takes. The weights are random: the features mean nothing, only their shapes and plumbing do.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from .base import BackboneError
+
+FAMILY_NAMES = ("siglip", "siglip2", "clip")
+
+# A few navigation prompts for the tokenizer's vocabulary; lowercase letters and digits are in the
+# alphabet too, so any lowercase prompt tokenises (into pieces) without unknown tokens.
+DEFAULT_PROMPTS: tuple[str, ...] = (
+    "go to the red armchair", "find the tall shelf on the left", "navigate to the plant",
+    "move to the blue sofa next to the table", "walk to the lamp on the right", "reach the green chair",
+)
+
+# Special tokens as each family's own tokenizer names them: (pad, eos, bos or None, unk).
+_SPECIALS = {
+    "siglip": ("</s>", "</s>", None, "<unk>"),  # SigLIP's sentencepiece: pads with </s>, appends </s>
+    "siglip2": ("<pad>", "<eos>", "<bos>", "<unk>"),  # Gemma: <bos> first, <eos> last
+    "clip": ("<|endoftext|>", "<|endoftext|>", "<|startoftext|>", "<|endoftext|>"),
+}
+
+
+def train_tokenizer(family: str, prompts: tuple[str, ...] | list[str], vocab_size: int = 256,
+                    max_length: int = 16) -> Any:
+    """A BPE tokenizer trained on ``prompts`` with ``family``'s special tokens, as a ``PreTrainedTokenizerFast``."""
+    from tokenizers import Tokenizer, decoders, models, normalizers, pre_tokenizers, processors, trainers
+    from transformers import PreTrainedTokenizerFast
+
+    pad, eos, bos, unk = _SPECIALS[family]
+    specials = list(dict.fromkeys([pad, unk, eos] + ([bos] if bos else [])))
+    tokenizer = Tokenizer(models.BPE(unk_token=unk))
+    tokenizer.normalizer = normalizers.Lowercase()
+    tokenizer.pre_tokenizer = pre_tokenizers.Metaspace()
+    tokenizer.decoder = decoders.Metaspace()
+    trainer = trainers.BpeTrainer(vocab_size=vocab_size, special_tokens=specials, show_progress=False,
+                                  initial_alphabet=list("abcdefghijklmnopqrstuvwxyz0123456789\u2581"))
+    tokenizer.train_from_iterator(list(prompts), trainer)
+    single = (f"{bos} " if bos else "") + f"$A {eos}"
+    tokenizer.post_processor = processors.TemplateProcessing(
+        single=single, special_tokens=[(t, tokenizer.token_to_id(t)) for t in dict.fromkeys([eos] + ([bos] if bos
+                                                                                                     else []))])
+    return PreTrainedTokenizerFast(tokenizer_object=tokenizer, pad_token=pad, eos_token=eos, bos_token=bos,
+                                   unk_token=unk, model_max_length=max_length)
+
+
+def tiny_config(family: str, vocab_size: int, special_ids: dict[str, int | None], image_size: int = 32,
+                patch_size: int = 8, hidden_size: int = 32, num_layers: int = 2, num_heads: int = 2,
+                max_length: int = 16) -> Any:
+    """A tiny ``transformers`` config of ``family`` (text and vision towers of the same width)."""
+    from transformers import CLIPConfig, SiglipConfig
+    from transformers.models.siglip2 import Siglip2Config
+
+    tower = {"hidden_size": hidden_size, "intermediate_size": 2 * hidden_size, "num_hidden_layers": num_layers,
+             "num_attention_heads": num_heads}
+    text = {**tower, "vocab_size": vocab_size, "max_position_embeddings": max_length, **special_ids}
+    if family == "siglip":
+        return SiglipConfig(text_config=text, vision_config={**tower, "image_size": image_size,
+                                                            "patch_size": patch_size})
+    if family == "siglip2":
+        return Siglip2Config(text_config=text, vision_config={**tower, "patch_size": patch_size,
+                                                             "num_patches": (image_size // patch_size) ** 2})
+    return CLIPConfig(text_config=text, vision_config={**tower, "image_size": image_size, "patch_size": patch_size},
+                      projection_dim=hidden_size)
+
+
+def tiny_image_processor(family: str, image_size: int = 32, patch_size: int = 8) -> Any:
+    from transformers import CLIPImageProcessor, SiglipImageProcessor
+    from transformers.models.siglip2 import Siglip2ImageProcessor
+
+    if family == "siglip":
+        return SiglipImageProcessor(size={"height": image_size, "width": image_size})
+    if family == "siglip2":
+        return Siglip2ImageProcessor(patch_size=patch_size, max_num_patches=(image_size // patch_size) ** 2)
+    return CLIPImageProcessor(size={"shortest_edge": image_size}, crop_size={"height": image_size,
+                                                                             "width": image_size})
+
+
+def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", image_size: int = 32,
+                       patch_size: int = 8, hidden_size: int = 32, num_layers: int = 2, num_heads: int = 2,
+                       max_length: int = 16, prompts: tuple[str, ...] | list[str] = DEFAULT_PROMPTS,
+                       seed: int = 0) -> Path:
+    """Write a tiny random ``family`` backbone (model, image processor, tokenizer) to ``directory``; return it.
+
+    ``family`` is a ``model_type``: ``siglip`` (SigLIP / SigLIP2 fixed resolution), ``siglip2`` (NaFlex)
+    or ``clip``. Same arguments and seed give the same weights."""
+    import torch
+    from transformers import AutoModel
+
+    if family not in FAMILY_NAMES:
+        raise BackboneError(f"family: unknown backbone family {family!r}, expected one of {list(FAMILY_NAMES)}")
+    if image_size % patch_size:
+        raise BackboneError(f"image_size: {image_size} is not a multiple of patch_size {patch_size}")
+    directory = Path(directory)
+    tokenizer = train_tokenizer(family, prompts, max_length=max_length)
+    special_ids = {f"{role}_token_id": tokenizer.convert_tokens_to_ids(tok) if tok else None
+                   for role, tok in zip(("pad", "eos", "bos"), _SPECIALS[family][:3], strict=True)}
+    config = tiny_config(family, len(tokenizer), special_ids, image_size, patch_size, hidden_size, num_layers,
+                         num_heads, max_length)
+    torch.manual_seed(seed)
+    model = AutoModel.from_config(config)
+    model.save_pretrained(directory)
+    tiny_image_processor(family, image_size, patch_size).save_pretrained(directory)
+    tokenizer.save_pretrained(directory)
+    return directory

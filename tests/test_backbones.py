@@ -1,0 +1,229 @@
+"""Backbones: tiny checkpoints of every family saved with save_pretrained and loaded back by path."""
+
+import shutil
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from models.backbones import BackboneError, load_backbone, save_tiny_backbone
+
+FAMILIES = ("siglip", "siglip2", "clip")
+PROMPTS = ["go to the red armchair", "find the tall shelf on the left", "navigate to the plant"]
+
+
+@pytest.fixture(scope="module")
+def tiny_dirs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("backbones")
+    return {family: save_tiny_backbone(root / family, family) for family in FAMILIES}
+
+
+@pytest.fixture(scope="module")
+def backbones(tiny_dirs):
+    return {family: load_backbone(path) for family, path in tiny_dirs.items()}
+
+
+def native_images(batch: int = 2, size: int = 32, seed: int = 0) -> torch.Tensor:
+    """uint8 HWC images at the tiny backbones' own resolution (no resize: only the pixel format differs)."""
+    rng = np.random.default_rng(seed)
+    return torch.from_numpy(rng.integers(0, 256, (batch, size, size, 3), dtype=np.uint8))
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_loaded_backbone_is_frozen(backbones, family):
+    backbone = backbones[family]
+    assert backbone.family == family
+    assert not backbone.model.training
+    assert not any(p.requires_grad for p in backbone.parameters())
+    backbone.train()  # a parent module's train() leaves a frozen backbone in eval mode
+    assert not backbone.training and not backbone.model.training
+    patches, pooled = backbone.encode_images(native_images())
+    text, text_pooled = backbone.encode_text(PROMPTS)
+    assert not any(t.requires_grad for t in (patches, pooled, text, text_pooled))
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_output_shapes_match_dims(backbones, family):
+    backbone = backbones[family]
+    dims = backbone.dims
+    patches, pooled = backbone.encode_images(torch.rand(3, 3, 64, 48))
+    text, text_pooled = backbone.encode_text(PROMPTS[:2])
+    assert patches.shape == (3, dims.num_patches, dims.image_dim)
+    assert pooled.shape == (3, dims.embed_dim)
+    assert text.shape == (2, dims.text_dim)
+    assert text_pooled.shape == (2, dims.embed_dim)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_text_T_is_pooled_state_before_projection_and_pooled_is_get_text_features(backbones, family):
+    backbone = backbones[family]
+    model = backbone.model
+    tokens = backbone.tokenize(PROMPTS)
+    text, text_pooled = backbone.encode_text(PROMPTS)
+    with torch.no_grad():
+        hidden = model.text_model(**tokens)
+        features = model.get_text_features(**tokens).pooler_output
+        if family == "clip":
+            expected_T, projection = hidden.pooler_output, model.text_projection  # EOS state
+        else:
+            expected_T, projection = hidden.last_hidden_state[:, -1, :], model.text_model.head  # last token
+        torch.testing.assert_close(text, expected_T)
+        torch.testing.assert_close(text_pooled, features)
+        torch.testing.assert_close(text_pooled, projection(text))
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_patches_are_vision_last_hidden_state_and_pooled_is_get_image_features(backbones, family):
+    backbone = backbones[family]
+    model = backbone.model
+    images = native_images(3)
+    pixels = backbone.preprocess_images(images)
+    patches, pooled = backbone.encode_images(images)
+    with torch.no_grad():
+        hidden = model.vision_model(**pixels).last_hidden_state
+        features = model.get_image_features(**pixels).pooler_output
+        if family == "clip":
+            assert hidden.shape[1] == patches.shape[1] + 1  # CLS at index 0 is left out of the patches
+            hidden = hidden[:, 1:]
+        torch.testing.assert_close(patches, hidden)
+        torch.testing.assert_close(pooled, features)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_float_chw_and_uint8_hwc_images_give_the_same_features(backbones, family):
+    backbone = backbones[family]
+    uint8_hwc = native_images()
+    float_chw = uint8_hwc.permute(0, 3, 1, 2).float() / 255.0
+    from_env, _ = backbone.encode_images(uint8_hwc.numpy())
+    from_lerobot, _ = backbone.encode_images(float_chw)
+    single, _ = backbone.encode_images(uint8_hwc[0])
+    torch.testing.assert_close(from_lerobot, from_env, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(single[0], from_env[0], atol=1e-4, rtol=1e-4)
+
+
+def test_float_input_is_not_rescaled_twice(backbones):
+    backbone = backbones["siglip"]
+    pixels = backbone.preprocess_images(torch.rand(2, 3, 32, 32))["pixel_values"]
+    # SigLIP normalises [0, 1] to [-1, 1]; a second 1/255 would squeeze everything to about -1.
+    assert pixels.min() < -0.9 and pixels.max() > 0.9
+
+
+def test_float_images_outside_unit_range_are_refused(backbones):
+    with pytest.raises(BackboneError, match=r"images: float images must be in \[0, 1\].*found max 255"):
+        backbones["siglip"].encode_images(torch.full((1, 3, 32, 32), 255.0))
+
+
+def test_images_with_wrong_channel_count_are_refused(backbones):
+    with pytest.raises(BackboneError, match=r"images: expected 3 colour channels.*\(1, 4, 32, 32\)"):
+        backbones["siglip"].encode_images(torch.rand(1, 4, 32, 32))
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_a_prompt_encodes_the_same_alone_or_in_a_batch(backbones, family):
+    backbone = backbones[family]
+    batch, _ = backbone.encode_text(PROMPTS)
+    alone, _ = backbone.encode_text(PROMPTS[1:2])
+    torch.testing.assert_close(alone[0], batch[1], atol=1e-5, rtol=1e-5)
+
+
+def test_weights_hash_is_stable_across_loads_and_changes_with_the_weights(tiny_dirs, backbones, tmp_path):
+    again = load_backbone(tiny_dirs["siglip"])
+    assert again.weights_hash() == backbones["siglip"].weights_hash()
+    assert len(again.weights_hash()) == 64
+    other = load_backbone(save_tiny_backbone(tmp_path / "other", "siglip", seed=1))
+    assert other.weights_hash() != again.weights_hash()
+
+
+def test_family_is_checked_against_the_config(tiny_dirs):
+    with pytest.raises(BackboneError, match=r"config.json: model_type is 'siglip', expected 'clip'"):
+        load_backbone(tiny_dirs["siglip"], family="clip")
+    with pytest.raises(BackboneError, match=r"family: unknown backbone family 'vit'"):
+        load_backbone(tiny_dirs["siglip"], family="vit")
+    with pytest.raises(BackboneError, match=r"family: unknown backbone family 'vit'"):
+        save_tiny_backbone("/nonexistent", "vit")
+
+
+def test_unsupported_model_type_names_the_config(tiny_dirs, tmp_path):
+    directory = shutil.copytree(tiny_dirs["siglip"], tmp_path / "bert")
+    config = (directory / "config.json").read_text().replace('"model_type": "siglip"', '"model_type": "bert"', 1)
+    (directory / "config.json").write_text(config)
+    with pytest.raises(BackboneError) as err:
+        load_backbone(directory)
+    message = str(err.value)
+    assert "\n" not in message
+    assert f"{directory / 'config.json'}: field 'model_type' is 'bert'" in message
+    assert "['clip', 'siglip', 'siglip2']" in message
+
+
+@pytest.mark.parametrize("missing, expected", [
+    (("config.json",), "missing config.json"),
+    (("tokenizer.json", "tokenizer_config.json"), "missing tokenizer"),
+    (("preprocessor_config.json",), "missing image processor config"),
+    (("model.safetensors",), "no \\*.safetensors weights"),
+])
+def test_incomplete_directory_names_the_path_and_the_missing_part(tiny_dirs, tmp_path, missing, expected):
+    directory = shutil.copytree(tiny_dirs["clip"], tmp_path / "partial")
+    for name in missing:
+        (directory / name).unlink()
+    with pytest.raises(BackboneError, match=f"^{directory}: {expected}") as err:
+        load_backbone(directory)
+    assert "\n" not in str(err.value)
+
+
+def test_missing_directory_and_file_paths_are_named(tmp_path):
+    with pytest.raises(BackboneError, match=f"^{tmp_path / 'nope'}: no such directory"):
+        load_backbone(tmp_path / "nope")
+    (tmp_path / "weights.bin").write_bytes(b"")
+    with pytest.raises(BackboneError, match="weights.bin: is a file; expected a backbone directory"):
+        load_backbone(tmp_path / "weights.bin")
+
+
+@pytest.fixture
+def no_network(monkeypatch):
+    attempts = []
+
+    def refuse(self, address, *args):
+        attempts.append(address)
+        raise OSError(f"network blocked by the test: connect to {address}")
+
+    monkeypatch.setattr(socket.socket, "connect", refuse)
+    monkeypatch.setattr(socket.socket, "connect_ex", refuse)
+    return attempts
+
+
+def test_offline_missing_id_fails_fast_with_a_hint_and_no_network(no_network, monkeypatch, tmp_path):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    monkeypatch.delenv("HF_HUB_CACHE", raising=False)
+    with pytest.raises(BackboneError) as err:
+        load_backbone("google/siglip2-base-patch16-224")
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith("google/siglip2-base-patch16-224: not on disk and HF_HUB_OFFLINE=1")
+    assert "local snapshot directory" in message and "HF_HOME" in message
+    assert no_network == []
+
+
+def test_offline_id_loads_from_the_hf_home_cache(no_network, monkeypatch, tmp_path, tiny_dirs, backbones):
+    """A Hub id found in HF_HOME's cache (the layout huggingface_hub writes) loads offline, same weights."""
+    revision = "0" * 40
+    repo = tmp_path / "hf" / "hub" / "models--google--siglip2-base-patch16-224"
+    shutil.copytree(tiny_dirs["siglip"], repo / "snapshots" / revision)
+    (repo / "refs").mkdir()
+    (repo / "refs" / "main").write_text(revision)
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    monkeypatch.delenv("HF_HUB_CACHE", raising=False)
+    backbone = load_backbone("google/siglip2-base-patch16-224")
+    assert backbone.name_or_path == "google/siglip2-base-patch16-224"
+    assert backbone.weights_hash() == backbones["siglip"].weights_hash()
+    assert no_network == []
+
+
+def test_package_import_is_light():
+    code = ("import sys, models.backbones as b; heavy = [m for m in ('torch', 'transformers', 'lerobot') "
+            "if m in sys.modules]; assert not heavy, heavy; assert callable(b.load_backbone)")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
