@@ -11,14 +11,19 @@ import torch
 
 from models.backbones import BackboneError, load_backbone, save_tiny_backbone
 
-FAMILIES = ("siglip", "siglip2", "clip")
+# variant -> (family, tokenizer format): SigLIP is checked with both its sentencepiece tokenizer (SigLIP)
+# and a fast BPE one (SigLIP2 fixed resolution's Gemma tokenizer is a fast tokenizer too).
+VARIANTS = {"siglip": ("siglip", "bpe"), "siglip-sentencepiece": ("siglip", "sentencepiece"),
+            "siglip2": ("siglip2", "bpe"), "clip": ("clip", "bpe")}
+FAMILIES = tuple(VARIANTS)
 PROMPTS = ["go to the red armchair", "find the tall shelf on the left", "navigate to the plant"]
 
 
 @pytest.fixture(scope="module")
 def tiny_dirs(tmp_path_factory):
     root = tmp_path_factory.mktemp("backbones")
-    return {family: save_tiny_backbone(root / family, family) for family in FAMILIES}
+    return {variant: save_tiny_backbone(root / variant, family, tokenizer=tokenizer)
+            for variant, (family, tokenizer) in VARIANTS.items()}
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +40,7 @@ def native_images(batch: int = 2, size: int = 32, seed: int = 0) -> torch.Tensor
 @pytest.mark.parametrize("family", FAMILIES)
 def test_loaded_backbone_is_frozen(backbones, family):
     backbone = backbones[family]
-    assert backbone.family == family
+    assert backbone.family == VARIANTS[family][0]
     assert not backbone.model.training
     assert not any(p.requires_grad for p in backbone.parameters())
     backbone.train()  # a parent module's train() leaves a frozen backbone in eval mode
@@ -66,7 +71,7 @@ def test_text_T_is_pooled_state_before_projection_and_pooled_is_get_text_feature
     with torch.no_grad():
         hidden = model.text_model(**tokens)
         features = model.get_text_features(**tokens).pooler_output
-        if family == "clip":
+        if backbone.family == "clip":
             expected_T, projection = hidden.pooler_output, model.text_projection  # EOS state
         else:
             expected_T, projection = hidden.last_hidden_state[:, -1, :], model.text_model.head  # last token
@@ -85,7 +90,7 @@ def test_patches_are_vision_last_hidden_state_and_pooled_is_get_image_features(b
     with torch.no_grad():
         hidden = model.vision_model(**pixels).last_hidden_state
         features = model.get_image_features(**pixels).pooler_output
-        if family == "clip":
+        if backbone.family == "clip":
             assert hidden.shape[1] == patches.shape[1] + 1  # CLS at index 0 is left out of the patches
             hidden = hidden[:, 1:]
         torch.testing.assert_close(patches, hidden)
@@ -102,6 +107,13 @@ def test_float_chw_and_uint8_hwc_images_give_the_same_features(backbones, family
     single, _ = backbone.encode_images(uint8_hwc[0])
     torch.testing.assert_close(from_lerobot, from_env, atol=1e-4, rtol=1e-4)
     torch.testing.assert_close(single[0], from_env[0], atol=1e-4, rtol=1e-4)
+
+
+def test_siglip_sentencepiece_checkpoint_loads_with_siglip_tokenizer(backbones, tiny_dirs):
+    assert (tiny_dirs["siglip-sentencepiece"] / "spiece.model").is_file()
+    assert type(backbones["siglip-sentencepiece"].tokenizer).__name__ == "SiglipTokenizer"
+    tokens = backbones["siglip-sentencepiece"].tokenize(PROMPTS)["input_ids"]
+    assert tokens.shape == (3, 16)  # SigLIP pads every prompt to max_position_embeddings
 
 
 def test_float_input_is_not_rescaled_twice(backbones):
@@ -144,6 +156,8 @@ def test_family_is_checked_against_the_config(tiny_dirs):
         load_backbone(tiny_dirs["siglip"], family="vit")
     with pytest.raises(BackboneError, match=r"family: unknown backbone family 'vit'"):
         save_tiny_backbone("/nonexistent", "vit")
+    with pytest.raises(BackboneError, match=r"tokenizer: expected 'bpe' .* found 'sentencepiece' for family 'clip'"):
+        save_tiny_backbone("/nonexistent", "clip", tokenizer="sentencepiece")
 
 
 def test_unsupported_model_type_names_the_config(tiny_dirs, tmp_path):

@@ -55,6 +55,26 @@ def train_tokenizer(family: str, prompts: tuple[str, ...] | list[str], vocab_siz
                                    unk_token=unk, model_max_length=max_length)
 
 
+def train_sentencepiece_tokenizer(prompts: tuple[str, ...] | list[str], vocab_size: int = 128,
+                                  max_length: int = 16) -> Any:
+    """SigLIP's own tokenizer format (a sentencepiece unigram ``spiece.model``, ``SiglipTokenizer``) on ``prompts``."""
+    import io
+    import tempfile
+
+    import sentencepiece
+    from transformers import SiglipTokenizer
+
+    model = io.BytesIO()
+    sentencepiece.SentencePieceTrainer.train(
+        sentence_iterator=iter(prompts), model_writer=model, vocab_size=vocab_size, model_type="unigram",
+        pad_id=0, eos_id=1, unk_id=2, bos_id=-1, pad_piece="<pad>", eos_piece="</s>", unk_piece="<unk>",
+        hard_vocab_limit=False, minloglevel=2)
+    with tempfile.TemporaryDirectory() as tmp:
+        vocab_file = Path(tmp) / "spiece.model"
+        vocab_file.write_bytes(model.getvalue())
+        return SiglipTokenizer(vocab_file=str(vocab_file), model_max_length=max_length)
+
+
 def tiny_config(family: str, vocab_size: int, special_ids: dict[str, int | None], image_size: int = 32,
                 patch_size: int = 8, hidden_size: int = 32, num_layers: int = 2, num_heads: int = 2,
                 max_length: int = 16) -> Any:
@@ -90,11 +110,14 @@ def tiny_image_processor(family: str, image_size: int = 32, patch_size: int = 8)
 def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", image_size: int = 32,
                        patch_size: int = 8, hidden_size: int = 32, num_layers: int = 2, num_heads: int = 2,
                        max_length: int = 16, prompts: tuple[str, ...] | list[str] = DEFAULT_PROMPTS,
-                       seed: int = 0) -> Path:
+                       seed: int = 0, tokenizer: str = "bpe") -> Path:
     """Write a tiny random ``family`` backbone (model, image processor, tokenizer) to ``directory``; return it.
 
     ``family`` is a ``model_type``: ``siglip`` (SigLIP / SigLIP2 fixed resolution), ``siglip2`` (NaFlex)
-    or ``clip``. Same arguments and seed give the same weights."""
+    or ``clip``. ``tokenizer``: ``bpe`` (a ``tokenizers`` BPE saved as ``PreTrainedTokenizerFast``, the
+    format of SigLIP2's Gemma and CLIP's tokenizers and of ``lcla-tiny``) or, for ``siglip`` only,
+    ``sentencepiece`` (SigLIP's ``spiece.model`` read by ``SiglipTokenizer``). Same arguments and seed give
+    the same weights."""
     import torch
     from transformers import AutoModel
 
@@ -102,15 +125,21 @@ def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", ima
         raise BackboneError(f"family: unknown backbone family {family!r}, expected one of {list(FAMILY_NAMES)}")
     if image_size % patch_size:
         raise BackboneError(f"image_size: {image_size} is not a multiple of patch_size {patch_size}")
+    if tokenizer not in ("bpe", "sentencepiece") or tokenizer == "sentencepiece" and family != "siglip":
+        raise BackboneError(f"tokenizer: expected 'bpe' (any family) or 'sentencepiece' (siglip only), found "
+                            f"{tokenizer!r} for family {family!r}")
     directory = Path(directory)
-    tokenizer = train_tokenizer(family, prompts, max_length=max_length)
-    special_ids = {f"{role}_token_id": tokenizer.convert_tokens_to_ids(tok) if tok else None
+    if tokenizer == "sentencepiece":
+        text_tokenizer = train_sentencepiece_tokenizer(prompts, max_length=max_length)
+    else:
+        text_tokenizer = train_tokenizer(family, prompts, max_length=max_length)
+    special_ids = {f"{role}_token_id": text_tokenizer.convert_tokens_to_ids(tok) if tok else None
                    for role, tok in zip(("pad", "eos", "bos"), _SPECIALS[family][:3], strict=True)}
-    config = tiny_config(family, len(tokenizer), special_ids, image_size, patch_size, hidden_size, num_layers,
+    config = tiny_config(family, len(text_tokenizer), special_ids, image_size, patch_size, hidden_size, num_layers,
                          num_heads, max_length)
     torch.manual_seed(seed)
     model = AutoModel.from_config(config)
     model.save_pretrained(directory)
     tiny_image_processor(family, image_size, patch_size).save_pretrained(directory)
-    tokenizer.save_pretrained(directory)
+    text_tokenizer.save_pretrained(directory)
     return directory
