@@ -1,0 +1,219 @@
+"""Embedding cache on a tiny recording: features equal the backbone's, built once, resumed, checked."""
+
+import json
+import logging
+import shutil
+from collections import namedtuple
+
+import numpy as np
+import pytest
+import torch
+
+from lcla_data import schema
+from lcla_data.dataset import open_dataset
+from models.backbones import cache as cache_module
+from models.backbones import load_backbone, save_tiny_backbone
+from models.backbones.cache import CacheError, EmbeddingCache, dataset_prompts
+
+CAMERA = schema.image_key()
+
+
+@pytest.fixture(scope="module")
+def dataset_root(request):
+    """The session's tiny Room A recording (read-only): the conftest fixture where there is one."""
+    try:
+        return request.getfixturevalue("shared_dataset")
+    except pytest.FixtureLookupError:
+        from test_record_support import shared_dataset
+
+        return shared_dataset()
+
+
+@pytest.fixture(scope="module")
+def backbone(tmp_path_factory):
+    return load_backbone(save_tiny_backbone(tmp_path_factory.mktemp("bb") / "siglip", "siglip"))
+
+
+@pytest.fixture(scope="module")
+def built(dataset_root, backbone, tmp_path_factory):
+    directory = tmp_path_factory.mktemp("cache") / "ego"
+    return EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, batch_size=16,
+                                        progress=False)
+
+
+class Spy:
+    """Counts the frames / prompts a backbone method is called with, then calls it."""
+
+    def __init__(self, monkeypatch, backbone, name, fail_on_call=None):
+        self.calls, self.items, self.method, self.fail_on_call = 0, 0, getattr(backbone, name), fail_on_call
+        monkeypatch.setattr(backbone, name, self)
+
+    def __call__(self, batch):
+        self.calls += 1
+        if self.fail_on_call is not None and self.calls == self.fail_on_call:
+            raise KeyboardInterrupt("interrupted by the test")
+        self.items += len(batch)
+        return self.method(batch)
+
+
+def snapshot(directory):
+    return {p.name: p.read_bytes() for p in sorted(directory.iterdir())}
+
+
+def copy_dataset(dataset_root, destination):
+    """A writable copy of the tiny dataset whose content differs (a meta file gains a field)."""
+    copy = shutil.copytree(dataset_root, destination)
+    room = json.loads((copy / schema.ROOM_META).read_text())
+    (copy / schema.ROOM_META).write_text(json.dumps({**room, "note": "changed by the test"}))
+    return copy
+
+
+def test_cached_rows_equal_the_backbone_on_lerobot_frames(built, dataset_root, backbone):
+    dataset = open_dataset(dataset_root)
+    assert built.cached and len(built) == dataset.meta.total_frames
+    assert built.patches.dtype == np.float16 and built.patches.shape[1:] == (backbone.dims.num_patches,
+                                                                             backbone.dims.image_dim)
+    indices = [0, 21, len(dataset) - 1]
+    images = torch.stack([dataset[i][CAMERA] for i in indices])  # LeRobot's float CHW in [0, 1]
+    expected_patches, expected_pooled = backbone.encode_images(images)
+    patches, pooled = built.image_features(torch.tensor(indices))
+    assert patches.dtype == torch.float32 and patches.shape == expected_patches.shape
+    torch.testing.assert_close(patches, expected_patches, atol=2e-2, rtol=1e-2)
+    torch.testing.assert_close(pooled, expected_pooled, atol=2e-2, rtol=1e-2)
+    assert (patches[0] - patches[2]).abs().max() > 0.1  # frames differ, so the rows are the right ones
+    reversed_patches, _ = built.image_features(torch.tensor(indices[::-1]))
+    torch.testing.assert_close(reversed_patches, patches.flip(0))
+
+
+def test_header_records_dataset_camera_and_backbone(built, dataset_root, backbone):
+    header = json.loads((built.directory / "header.json").read_text())
+    assert header["dataset"]["root"] == str(dataset_root.resolve())
+    assert header["camera_key"] == CAMERA
+    assert header["backbone"]["weights_hash"] == backbone.weights_hash()
+    assert header["frames_done"] == header["dataset"]["total_frames"] == len(built)
+    expected_bytes = len(built) * (backbone.dims.num_patches * backbone.dims.image_dim) * 2
+    assert (built.directory / "patches.f16").stat().st_size == expected_bytes
+
+
+def test_dataset_prompts_are_encoded_with_the_cache_and_each_new_prompt_once(built, dataset_root, backbone,
+                                                                              monkeypatch):
+    spy = Spy(monkeypatch, backbone, "encode_text")
+    tasks = dataset_prompts(dataset_root)
+    text, pooled = built.text_features(tasks[:2])
+    assert spy.calls == 0  # stored when the cache was built
+    prompts = ["go to the purple lamp", tasks[0], "go to the purple lamp"]
+    first = built.text_features(prompts)
+    second = built.text_features(prompts)
+    assert spy.items == 1  # one distinct new prompt, encoded once
+    monkeypatch.undo()
+    expected_text, expected_pooled = backbone.encode_text(prompts)
+    torch.testing.assert_close(first[0], expected_text)
+    torch.testing.assert_close(second[1], expected_pooled)
+    torch.testing.assert_close(text, backbone.encode_text(tasks[:2])[0])
+
+
+def test_reopening_a_complete_cache_encodes_nothing(built, dataset_root, backbone, monkeypatch):
+    images, texts = Spy(monkeypatch, backbone, "encode_images"), Spy(monkeypatch, backbone, "encode_text")
+    before = snapshot(built.directory)
+    again = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=built.directory, progress=False)
+    assert images.calls == 0 and texts.calls == 0
+    np.testing.assert_array_equal(again.patches, built.patches)
+    assert snapshot(built.directory) == before
+
+
+def test_an_interrupted_build_resumes_where_it_stopped(built, dataset_root, backbone, monkeypatch, tmp_path):
+    directory = tmp_path / "partial"
+    Spy(monkeypatch, backbone, "encode_images", fail_on_call=3)
+    with pytest.raises(KeyboardInterrupt):
+        EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, batch_size=8,
+                                     progress=False)
+    assert json.loads((directory / "header.json").read_text())["frames_done"] == 16
+    monkeypatch.undo()
+    spy = Spy(monkeypatch, backbone, "encode_images")
+    resumed = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, batch_size=8,
+                                           progress=False)
+    assert spy.items == len(built) - 16
+    np.testing.assert_allclose(resumed.patches, built.patches, atol=2e-3)
+    np.testing.assert_allclose(resumed.pooled, built.pooled, atol=2e-3)
+
+
+def test_a_stale_cache_is_rebuilt(dataset_root, backbone, monkeypatch, tmp_path, caplog):
+    root = shutil.copytree(dataset_root, tmp_path / "data")
+    directory = tmp_path / "cache"
+    EmbeddingCache.build_or_open(root, CAMERA, backbone, directory=directory, progress=False)
+    copy_dataset(root, tmp_path / "changed")
+    shutil.rmtree(root)
+    (tmp_path / "changed").rename(root)  # the same root now holds different content
+    spy = Spy(monkeypatch, backbone, "encode_images")
+    with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
+        rebuilt = EmbeddingCache.build_or_open(root, CAMERA, backbone, directory=directory, progress=False)
+    assert "stale embedding cache" in caplog.text
+    assert spy.items == len(rebuilt)
+    assert rebuilt.header["dataset"]["fingerprint"] == cache_module.dataset_fingerprint(root)
+
+
+def test_a_cache_of_another_dataset_is_refused_and_left_unchanged(built, dataset_root, backbone, tmp_path):
+    other = copy_dataset(dataset_root, tmp_path / "other")
+    before = snapshot(built.directory)
+    with pytest.raises(CacheError) as err:
+        EmbeddingCache.build_or_open(other, CAMERA, backbone, directory=built.directory, progress=False)
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith(f"{built.directory / 'header.json'}: built for dataset {dataset_root.resolve()}")
+    assert f"expected {other.resolve()}" in message
+    assert snapshot(built.directory) == before
+
+
+def test_a_cache_of_another_backbone_is_refused_and_left_unchanged(built, dataset_root, tmp_path):
+    other = load_backbone(save_tiny_backbone(tmp_path / "other", "siglip", seed=1))
+    before = snapshot(built.directory)
+    with pytest.raises(CacheError, match=r"header.json: built for backbone .* expected .*other"):
+        EmbeddingCache.build_or_open(dataset_root, CAMERA, other, directory=built.directory, progress=False)
+    assert snapshot(built.directory) == before
+
+
+def test_a_truncated_cache_file_is_an_error_naming_it(built, dataset_root, backbone, tmp_path):
+    directory = shutil.copytree(built.directory, tmp_path / "truncated")
+    size = (directory / "pooled.f16").stat().st_size
+    with (directory / "pooled.f16").open("r+b") as f:
+        f.truncate(size - 10)
+    before = snapshot(directory)
+    with pytest.raises(CacheError) as err:
+        EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, progress=False)
+    assert str(err.value).startswith(f"{directory / 'pooled.f16'}: holds {size - 10} bytes, expected {size} bytes")
+    assert "\n" not in str(err.value)
+    assert snapshot(directory) == before
+
+
+def test_a_corrupt_header_is_an_error_naming_it(dataset_root, backbone, tmp_path):
+    (tmp_path / "header.json").write_text("{not json")
+    with pytest.raises(CacheError, match=f"^{tmp_path / 'header.json'}: not valid JSON"):
+        EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=tmp_path, progress=False)
+
+
+def test_size_is_logged_and_a_cache_too_big_computes_features_on_the_fly(dataset_root, backbone, tmp_path, caplog):
+    directory = tmp_path / "small"
+    with caplog.at_level(logging.INFO, logger=cache_module.__name__):
+        cache = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, max_bytes=1000,
+                                             progress=False)
+    assert "float16 = " in caplog.text and "computing features on the fly" in caplog.text
+    assert not cache.cached and not (directory / "header.json").exists()
+    images = torch.rand(2, 3, 64, 64)
+    patches, pooled = cache.image_features(torch.tensor([0, 1]), images)
+    torch.testing.assert_close(patches, backbone.encode_images(images)[0])
+    with pytest.raises(CacheError, match="on the fly .* pass the batch's images"):
+        cache.image_features(torch.tensor([0]))
+
+
+def test_a_disk_without_room_falls_back_to_on_the_fly(dataset_root, backbone, tmp_path, monkeypatch, caplog):
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(cache_module.shutil, "disk_usage", lambda path: usage(10**6, 10**6 - 100, 100))
+    with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
+        cache = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=tmp_path / "full",
+                                             progress=False)
+    assert not cache.cached and "only 95 B may be used" in caplog.text
+
+
+def test_out_of_range_index_is_an_error(built):
+    with pytest.raises(CacheError, match=f"frame index {len(built)} out of range"):
+        built.image_features(torch.tensor([0, len(built)]))
