@@ -121,6 +121,13 @@ def test_reopening_a_complete_cache_encodes_nothing(built, dataset_root, backbon
     assert snapshot(built.directory) == before
 
 
+def test_an_open_dataset_finds_the_same_cache(built, dataset_root, backbone, monkeypatch):
+    spy = Spy(monkeypatch, backbone, "encode_images")
+    again = EmbeddingCache.build_or_open(open_dataset(dataset_root), CAMERA, backbone, directory=built.directory,
+                                         progress=False)
+    assert spy.calls == 0 and len(again) == len(built)
+
+
 def test_an_interrupted_build_resumes_where_it_stopped(built, dataset_root, backbone, monkeypatch, tmp_path):
     directory = tmp_path / "partial"
     Spy(monkeypatch, backbone, "encode_images", fail_on_call=3)

@@ -222,10 +222,11 @@ class EmbeddingCache:
 
     # --- building
     @classmethod
-    def build_or_open(cls, dataset_root: str | Path, camera_key: str, backbone: Any,
+    def build_or_open(cls, dataset: str | Path | Any, camera_key: str, backbone: Any,
                       directory: str | Path | None = None, batch_size: int = 32, max_bytes: int | None = None,
                       progress: bool = True) -> EmbeddingCache:
-        """The cache of ``camera_key``'s frames of the dataset at ``dataset_root`` under ``backbone``.
+        """The cache of ``camera_key``'s frames of ``dataset`` (a root, or a ``LeRobotDataset`` already open on all
+        its episodes) under ``backbone``.
 
         Opens a complete cache, resumes a partial one, rebuilds a stale one, or builds it (``batch_size``
         frames per backbone call). ``directory``: where the cache lives (default under
@@ -233,7 +234,10 @@ class EmbeddingCache:
         the returned cache computes features on the fly."""
         from lcla_data.dataset import DatasetError, open_dataset, read_info, require_features
 
-        root = Path(dataset_root).resolve()
+        if isinstance(dataset, str | os.PathLike):
+            root, opened = Path(dataset).resolve(), None
+        else:  # reused only when open on every episode: the build reads frames by global index
+            root, opened = Path(dataset.root).resolve(), dataset if dataset.episodes is None else None
         info = read_info(root)
         require_features(root, info, [camera_key])
         if info["features"][camera_key]["dtype"] != "video":
@@ -272,9 +276,9 @@ class EmbeddingCache:
             logger.warning("embedding cache would take %s but only %s may be used at %s: computing features on "
                            "the fly instead", _human(size), _human(limit), directory)
             return cls(backbone)
-        dataset = open_dataset(root, require=[camera_key])
-        cache = cls._build(dataset, directory, header, backbone, batch_size, progress)
-        return cache
+        if opened is None:
+            opened = open_dataset(root, require=[camera_key])
+        return cls._build(opened, directory, header, backbone, batch_size, progress)
 
     @staticmethod
     def _header(root: Path, fingerprint: str, total_frames: int, camera_key: str, backbone: Any) -> dict[str, Any]:
@@ -332,10 +336,9 @@ class EmbeddingCache:
     @classmethod
     def _build(cls, dataset: Any, directory: Path, header: dict[str, Any], backbone: Any, batch_size: int,
                progress: bool) -> EmbeddingCache:
-        from lerobot.datasets.video_utils import decode_video_frames
-        from tqdm import tqdm
+        from concurrent.futures import ThreadPoolExecutor
 
-        from lcla_data.dataset import DatasetError
+        from tqdm import tqdm
 
         directory.mkdir(parents=True, exist_ok=True)
         fresh = header["frames_done"] == 0
@@ -345,44 +348,69 @@ class EmbeddingCache:
         writer.directory, writer.header = directory, header
         patches, pooled = (writer._map(name, "w+" if fresh else "r+") for name in ARRAYS)
         _write_json(directory / HEADER, header)
-        camera_key = header["camera_key"]
-        root = Path(header["dataset"]["root"])
-        table = dataset.hf_dataset.with_format("numpy")
-        done, total = header["frames_done"], header["dataset"]["total_frames"]
-        bar = tqdm(total=total, initial=done, unit="frame", desc="embedding cache", disable=not progress,
-                   dynamic_ncols=True)
-        try:
-            for ep in range(dataset.meta.total_episodes):
-                meta = dataset.meta.episodes[ep]
-                start, stop = int(meta["dataset_from_index"]), int(meta["dataset_to_index"])
-                if stop <= done:
-                    continue
-                video = root / dataset.meta.get_video_file_path(ep, camera_key)
-                offset = float(meta[f"videos/{camera_key}/from_timestamp"])
-                for first in range(max(start, done), stop, batch_size):
-                    last = min(first + batch_size, stop)
-                    stamps = [offset + float(t) for t in table[first:last]["timestamp"]]
-                    try:
-                        frames = decode_video_frames(video, stamps, dataset.tolerance_s, backend="pyav",
-                                                     return_uint8=True)
-                    except Exception as exc:
-                        raise DatasetError(f"{video}: could not decode frames {first}..{last - 1} of episode {ep} "
-                                           f"({type(exc).__name__}: {exc})") from exc
-                    image_patches, image_pooled = backbone.encode_images(frames)
-                    patches[first:last] = image_patches.float().cpu().numpy()
-                    pooled[first:last] = image_pooled.float().cpu().numpy()
-                    patches.flush()
-                    pooled.flush()
-                    header["frames_done"] = done = last  # only after the rows are on disk: a resume starts here
-                    _write_json(directory / HEADER, header)
-                    bar.update(last - first)
-        finally:
-            bar.close()
-            del patches, pooled
+        total = header["dataset"]["total_frames"]
+        spans = _frame_spans(dataset, header["frames_done"])
+        bar = tqdm(total=total, initial=header["frames_done"], unit="frame", desc="embedding cache",
+                   disable=not progress, dynamic_ncols=True)
+        # One thread decodes the next span while the backbone encodes this one (both release the GIL).
+        with ThreadPoolExecutor(max_workers=1) as decoder:
+            pending = decoder.submit(_decode_span, dataset, header["camera_key"], spans[0]) if spans else None
+            try:
+                for k, (first, _) in enumerate(spans):
+                    frames = pending.result()
+                    pending = decoder.submit(_decode_span, dataset, header["camera_key"], spans[k + 1]) \
+                        if k + 1 < len(spans) else None
+                    for start in range(0, len(frames), batch_size):
+                        image_patches, image_pooled = backbone.encode_images(frames[start:start + batch_size])
+                        rows = slice(first + start, first + start + len(image_patches))
+                        patches[rows] = image_patches.float().cpu().numpy()
+                        pooled[rows] = image_pooled.float().cpu().numpy()
+                        patches.flush()
+                        pooled.flush()
+                        header["frames_done"] = rows.stop  # only once the rows are on disk: a resume starts here
+                        _write_json(directory / HEADER, header)
+                        bar.update(len(image_patches))
+            finally:
+                if pending is not None:
+                    pending.cancel()
+                bar.close()
+                del patches, pooled
         cache = cls(backbone, directory, header)
-        cache._ensure_text(root)
+        cache._ensure_text(Path(header["dataset"]["root"]))
         logger.info("%s: embedding cache of %d frames built", directory, total)
         return cache
+
+
+SPAN = 256  # frames decoded at once (one episode, or a piece of a long one)
+
+
+def _frame_spans(dataset: Any, done: int) -> list[tuple[int, int]]:
+    """[first, stop) global frame ranges from ``done`` on, within one episode and at most ``SPAN`` long."""
+    spans = []
+    for ep in range(dataset.meta.total_episodes):
+        meta = dataset.meta.episodes[ep]
+        start, stop = max(int(meta["dataset_from_index"]), done), int(meta["dataset_to_index"])
+        spans += [(first, min(first + SPAN, stop)) for first in range(start, stop, SPAN)]
+    return spans
+
+
+def _decode_span(dataset: Any, camera_key: str, span: tuple[int, int]) -> Any:
+    """uint8 (B, 3, H, W) frames ``span`` of ``camera_key``, decoded by LeRobot's video decoder."""
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    from lcla_data.dataset import DatasetError
+
+    first, stop = span
+    rows = dataset.hf_dataset.with_format("numpy")[first:stop]
+    ep = int(rows["episode_index"][0])
+    video = Path(dataset.root) / dataset.meta.get_video_file_path(ep, camera_key)
+    offset = float(dataset.meta.episodes[ep][f"videos/{camera_key}/from_timestamp"])
+    stamps = [offset + float(t) for t in rows["timestamp"]]
+    try:
+        return decode_video_frames(video, stamps, dataset.tolerance_s, backend="pyav", return_uint8=True)
+    except Exception as exc:
+        raise DatasetError(f"{video}: could not decode frames {first}..{stop - 1} of episode {ep} "
+                           f"({type(exc).__name__}: {exc})") from exc
 
 
 def dataset_prompts(root: str | Path) -> list[str]:
