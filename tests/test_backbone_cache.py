@@ -221,6 +221,16 @@ def test_a_disk_without_room_falls_back_to_on_the_fly(dataset_root, backbone, tm
     assert not cache.cached and "only 95 B may be used" in caplog.text
 
 
+def test_a_cache_sent_to_a_worker_reopens_its_memmaps(built):
+    state = built.__getstate__()  # what pickling for a DataLoader worker sends
+    assert state["patches"] is None and state["pooled"] is None
+    clone = EmbeddingCache.__new__(EmbeddingCache)
+    clone.__setstate__(state)
+    patches, pooled = clone.rows([5, 3])
+    np.testing.assert_array_equal(patches, np.asarray(built.patches[[5, 3]]))
+    np.testing.assert_array_equal(pooled, np.asarray(built.pooled[[5, 3]]))
+
+
 def test_out_of_range_index_is_an_error(built):
     with pytest.raises(CacheError, match=f"frame index {len(built)} out of range"):
         built.image_features(torch.tensor([0, len(built)]))

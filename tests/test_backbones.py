@@ -11,10 +11,10 @@ import torch
 
 from models.backbones import BackboneError, load_backbone, save_tiny_backbone
 
-# variant -> (family, tokenizer format): SigLIP is checked with both its sentencepiece tokenizer (SigLIP)
-# and a fast BPE one (SigLIP2 fixed resolution's Gemma tokenizer is a fast tokenizer too).
+# variant -> (family, tokenizer format): model_type siglip is checked with SigLIP's sentencepiece
+# tokenizer, a fast BPE one, and Gemma's special tokens (SigLIP2 fixed resolution).
 VARIANTS = {"siglip": ("siglip", "bpe"), "siglip-sentencepiece": ("siglip", "sentencepiece"),
-            "siglip2": ("siglip2", "bpe"), "clip": ("clip", "bpe")}
+            "siglip2-fixed": ("siglip", "gemma"), "siglip2": ("siglip2", "bpe"), "clip": ("clip", "bpe")}
 FAMILIES = tuple(VARIANTS)
 PROMPTS = ["go to the red armchair", "find the tall shelf on the left", "navigate to the plant"]
 
@@ -116,6 +116,13 @@ def test_siglip_sentencepiece_checkpoint_loads_with_siglip_tokenizer(backbones, 
     assert tokens.shape == (3, 16)  # SigLIP pads every prompt to max_position_embeddings
 
 
+def test_siglip2_fixed_resolution_tokens_start_with_bos_and_end_with_eos(backbones):
+    backbone = backbones["siglip2-fixed"]
+    tokens = backbone.tokenize(PROMPTS[:1])
+    ids = tokens["input_ids"][0][tokens["attention_mask"][0].bool()].tolist()
+    assert ids[0] == backbone.tokenizer.bos_token_id and ids[-1] == backbone.tokenizer.eos_token_id
+
+
 def test_float_input_is_not_rescaled_twice(backbones):
     backbone = backbones["siglip"]
     pixels = backbone.preprocess_images(torch.rand(2, 3, 32, 32))["pixel_values"]
@@ -156,7 +163,7 @@ def test_family_is_checked_against_the_config(tiny_dirs):
         load_backbone(tiny_dirs["siglip"], family="vit")
     with pytest.raises(BackboneError, match=r"family: unknown backbone family 'vit'"):
         save_tiny_backbone("/nonexistent", "vit")
-    with pytest.raises(BackboneError, match=r"tokenizer: expected 'bpe' .* found 'sentencepiece' for family 'clip'"):
+    with pytest.raises(BackboneError, match=r"tokenizer: expected 'bpe' .*found 'sentencepiece' for family 'clip'"):
         save_tiny_backbone("/nonexistent", "clip", tokenizer="sentencepiece")
 
 

@@ -13,7 +13,9 @@ disk instead of running the vision tower again::
 * ``image_features(index, images)``: rows ``index`` (LeRobot's global frame ``index`` column) of the cache,
   as float tensors on the backbone's device. When the cache would not fit on disk, ``cache.cached`` is
   False and the same call runs the backbone on ``images`` (batched on-the-fly features), so a training
-  loop is written once. ``cache.patches[i]`` / ``cache.pooled[i]`` are the raw fp16 memmap rows.
+  loop is written once. ``cache.patches[i]`` / ``cache.pooled[i]`` are the raw fp16 memmap rows and
+  ``cache.rows(index)`` gathers them as numpy arrays; sent to a DataLoader worker, a cache reopens its
+  memmaps there instead of copying them.
 * ``text_features(prompts)``: each distinct prompt is encoded once per backbone and kept (the dataset's
   tasks and prompt set are encoded when the cache is opened and stored next to the image features).
 
@@ -139,17 +141,33 @@ class EmbeddingCache:
                 raise CacheError("image_features: this cache computes features on the fly (it did not fit on "
                                  "disk); pass the batch's images")
             return self.backbone.encode_images(images)
-        rows = torch.as_tensor(index).reshape(-1).cpu().numpy().astype(np.int64)
+        patches, pooled = self.rows(torch.as_tensor(index).reshape(-1).cpu().numpy())
+        device, dtype = self.backbone.device, self.backbone.dtype
+        return torch.from_numpy(patches).to(device, dtype), torch.from_numpy(pooled).to(device, dtype)
+
+    def rows(self, index: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The fp16 (patches, pooled) rows of frames ``index`` as numpy arrays (for DataLoader workers)."""
+        if not self.cached:
+            raise CacheError("rows: this cache computes features on the fly (it did not fit on disk)")
+        rows = np.asarray(index, dtype=np.int64).reshape(-1)
         bad = rows[(rows < 0) | (rows >= len(self))]
         if bad.size:
             raise CacheError(f"{self.directory}: frame index {int(bad[0])} out of range; the cache holds frames "
                              f"0..{len(self) - 1}")
         order = np.argsort(rows)  # sorted reads are sequential on disk
-        patches, pooled = np.empty((len(rows), *self.patches.shape[1:]), np.float16), np.empty(
-            (len(rows), self.pooled.shape[1]), np.float16)
+        patches = np.empty((len(rows), *self.patches.shape[1:]), np.float16)
+        pooled = np.empty((len(rows), self.pooled.shape[1]), np.float16)
         patches[order], pooled[order] = self.patches[rows[order]], self.pooled[rows[order]]
-        device, dtype = self.backbone.device, self.backbone.dtype
-        return (torch.from_numpy(patches).to(device, dtype), torch.from_numpy(pooled).to(device, dtype))
+        return patches, pooled
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Sent to a DataLoader worker: the memmaps are reopened there, never copied through a pipe.
+        return {**self.__dict__, "patches": None, "pooled": None}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if self.header is not None and self.directory is not None:
+            self.patches, self.pooled = (self._map(name, "r") for name in ARRAYS)
 
     def text_features(self, prompts: list[str]) -> tuple[Any, Any]:
         """(T (B, D_txt), pooled (B, D)) of ``prompts``, each distinct prompt encoded once and kept."""

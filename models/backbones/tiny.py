@@ -24,7 +24,8 @@ DEFAULT_PROMPTS: tuple[str, ...] = (
     "move to the blue sofa next to the table", "walk to the lamp on the right", "reach the green chair",
 )
 
-# Special tokens as each family's own tokenizer names them: (pad, eos, bos or None, unk).
+# Special tokens as each family's own tokenizer names them: (pad, eos, bos or None, unk); SigLIP2 fixed
+# resolution (model_type siglip) uses SigLIP2's Gemma tokens.
 _SPECIALS = {
     "siglip": ("</s>", "</s>", None, "<unk>"),  # SigLIP's sentencepiece: pads with </s>, appends </s>
     "siglip2": ("<pad>", "<eos>", "<bos>", "<unk>"),  # Gemma: <bos> first, <eos> last
@@ -32,13 +33,13 @@ _SPECIALS = {
 }
 
 
-def train_tokenizer(family: str, prompts: tuple[str, ...] | list[str], vocab_size: int = 256,
-                    max_length: int = 16) -> Any:
-    """A BPE tokenizer trained on ``prompts`` with ``family``'s special tokens, as a ``PreTrainedTokenizerFast``."""
+def train_tokenizer(specials: tuple[str, str, str | None, str], prompts: tuple[str, ...] | list[str],
+                    vocab_size: int = 256, max_length: int = 16) -> Any:
+    """A BPE tokenizer trained on ``prompts`` as a ``PreTrainedTokenizerFast``; ``specials``: (pad, eos, bos, unk)."""
     from tokenizers import Tokenizer, decoders, models, normalizers, pre_tokenizers, processors, trainers
     from transformers import PreTrainedTokenizerFast
 
-    pad, eos, bos, unk = _SPECIALS[family]
+    pad, eos, bos, unk = specials
     specials = list(dict.fromkeys([pad, unk, eos] + ([bos] if bos else [])))
     tokenizer = Tokenizer(models.BPE(unk_token=unk))
     tokenizer.normalizer = normalizers.Lowercase()
@@ -114,8 +115,9 @@ def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", ima
     """Write a tiny random ``family`` backbone (model, image processor, tokenizer) to ``directory``; return it.
 
     ``family`` is a ``model_type``: ``siglip`` (SigLIP / SigLIP2 fixed resolution), ``siglip2`` (NaFlex)
-    or ``clip``. ``tokenizer``: ``bpe`` (a ``tokenizers`` BPE saved as ``PreTrainedTokenizerFast``, the
-    format of SigLIP2's Gemma and CLIP's tokenizers and of ``lcla-tiny``) or, for ``siglip`` only,
+    or ``clip``. ``tokenizer``: ``bpe`` (a ``tokenizers`` BPE saved as ``PreTrainedTokenizerFast`` with the
+    family's special tokens, the format of CLIP's tokenizer and of ``lcla-tiny``); for ``siglip`` only,
+    ``gemma`` (the same with Gemma's ``<bos>``/``<eos>``/``<pad>``, as SigLIP2 fixed resolution ships) or
     ``sentencepiece`` (SigLIP's ``spiece.model`` read by ``SiglipTokenizer``). Same arguments and seed give
     the same weights."""
     import torch
@@ -125,16 +127,17 @@ def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", ima
         raise BackboneError(f"family: unknown backbone family {family!r}, expected one of {list(FAMILY_NAMES)}")
     if image_size % patch_size:
         raise BackboneError(f"image_size: {image_size} is not a multiple of patch_size {patch_size}")
-    if tokenizer not in ("bpe", "sentencepiece") or tokenizer == "sentencepiece" and family != "siglip":
-        raise BackboneError(f"tokenizer: expected 'bpe' (any family) or 'sentencepiece' (siglip only), found "
-                            f"{tokenizer!r} for family {family!r}")
+    if tokenizer not in ("bpe", "gemma", "sentencepiece") or tokenizer != "bpe" and family != "siglip":
+        raise BackboneError(f"tokenizer: expected 'bpe' (any family), 'gemma' or 'sentencepiece' (siglip only), "
+                            f"found {tokenizer!r} for family {family!r}")
     directory = Path(directory)
+    specials = _SPECIALS["siglip2" if tokenizer == "gemma" else family]
     if tokenizer == "sentencepiece":
         text_tokenizer = train_sentencepiece_tokenizer(prompts, max_length=max_length)
     else:
-        text_tokenizer = train_tokenizer(family, prompts, max_length=max_length)
+        text_tokenizer = train_tokenizer(specials, prompts, max_length=max_length)
     special_ids = {f"{role}_token_id": text_tokenizer.convert_tokens_to_ids(tok) if tok else None
-                   for role, tok in zip(("pad", "eos", "bos"), _SPECIALS[family][:3], strict=True)}
+                   for role, tok in zip(("pad", "eos", "bos"), specials[:3], strict=True)}
     config = tiny_config(family, len(text_tokenizer), special_ids, image_size, patch_size, hidden_size, num_layers,
                          num_heads, max_length)
     torch.manual_seed(seed)
