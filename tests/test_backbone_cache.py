@@ -19,14 +19,9 @@ CAMERA = schema.image_key()
 
 
 @pytest.fixture(scope="module")
-def dataset_root(request):
-    """The session's tiny Room A recording (read-only): the conftest fixture where there is one."""
-    try:
-        return request.getfixturevalue("shared_dataset")
-    except pytest.FixtureLookupError:
-        from test_record_support import shared_dataset
-
-        return shared_dataset()
+def dataset_root(shared_dataset):
+    """The session's tiny Room A recording (read-only)."""
+    return shared_dataset
 
 
 @pytest.fixture(scope="module")

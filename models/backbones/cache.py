@@ -356,6 +356,7 @@ class EmbeddingCache:
                progress: bool) -> EmbeddingCache:
         from concurrent.futures import ThreadPoolExecutor
 
+        import torch
         from tqdm import tqdm
 
         directory.mkdir(parents=True, exist_ok=True)
@@ -371,23 +372,27 @@ class EmbeddingCache:
         bar = tqdm(total=total, initial=header["frames_done"], unit="frame", desc="embedding cache",
                    disable=not progress, dynamic_ncols=True)
         # One thread decodes the next span while the backbone encodes this one (both release the GIL).
+        # Spans are contiguous global frame ranges, so batches run across episode boundaries.
         with ThreadPoolExecutor(max_workers=1) as decoder:
             pending = decoder.submit(_decode_span, dataset, header["camera_key"], spans[0]) if spans else None
+            queued, first = None, header["frames_done"]  # decoded frames not yet encoded, from global row first
             try:
-                for k, (first, _) in enumerate(spans):
+                for k in range(len(spans)):
                     frames = pending.result()
                     pending = decoder.submit(_decode_span, dataset, header["camera_key"], spans[k + 1]) \
                         if k + 1 < len(spans) else None
-                    for start in range(0, len(frames), batch_size):
-                        image_patches, image_pooled = backbone.encode_images(frames[start:start + batch_size])
-                        rows = slice(first + start, first + start + len(image_patches))
+                    queued = frames if queued is None else torch.cat([queued, frames])
+                    while len(queued) >= batch_size or (pending is None and len(queued)):
+                        batch, queued = queued[:batch_size], queued[batch_size:]
+                        image_patches, image_pooled = backbone.encode_images(batch)
+                        rows = slice(first, first + len(batch))
                         patches[rows] = image_patches.float().cpu().numpy()
                         pooled[rows] = image_pooled.float().cpu().numpy()
                         patches.flush()
                         pooled.flush()
-                        header["frames_done"] = rows.stop  # only once the rows are on disk: a resume starts here
+                        header["frames_done"] = first = rows.stop  # only once the rows are on disk: resume here
                         _write_json(directory / HEADER, header)
-                        bar.update(len(image_patches))
+                        bar.update(len(batch))
             finally:
                 if pending is not None:
                     pending.cancel()
@@ -433,12 +438,8 @@ def _decode_span(dataset: Any, camera_key: str, span: tuple[int, int]) -> Any:
 
 def dataset_prompts(root: str | Path) -> list[str]:
     """Every prompt of a dataset: its LeRobot tasks (``meta/tasks.parquet``) and its lcla prompt set."""
-    import pyarrow.parquet as pq
-
     from lcla_data import schema
-    from lcla_data.dataset import all_prompts, read_meta
+    from lcla_data.dataset import all_prompts, read_meta, read_tasks
 
-    root = Path(root)
-    tasks = pq.read_table(root / "meta" / "tasks.parquet").to_pandas().index
     prompt_set = read_meta(root, schema.PROMPTS_META, required=False)
-    return sorted({str(t) for t in tasks} | (all_prompts(prompt_set) if prompt_set.get("goals") else set()))
+    return sorted(set(read_tasks(root).values()) | (all_prompts(prompt_set) if prompt_set.get("goals") else set()))

@@ -19,7 +19,7 @@ import pytest
 import torch
 
 from lcla_data import schema
-from lcla_data.dataset import open_dataset
+from lcla_data.dataset import open_dataset, read_tasks
 from models.backbones import EmbeddingCache, load_backbone, save_tiny_backbone
 
 REPEATS = 3
@@ -30,12 +30,8 @@ LATENT = schema.latent_key(schema.DEFAULT_LATENT_DIM)
 
 
 @pytest.fixture(scope="module")
-def recording(request, tmp_path_factory):
-    try:
-        record = request.getfixturevalue("record_tiny")  # the conftest fixture, where there is one
-    except pytest.FixtureLookupError:
-        from test_record_support import record_tiny as record
-    return record(tmp_path_factory.mktemp("bench-cache") / "data", num_frames=NUM_FRAMES)
+def recording(record_tiny, tmp_path_factory):
+    return record_tiny(tmp_path_factory.mktemp("bench-cache") / "data", num_frames=NUM_FRAMES)
 
 
 class AdapterHead(torch.nn.Module):
@@ -94,32 +90,7 @@ def _paired_rates(run, items: int, baseline, baseline_items: int) -> tuple[float
     return statistics.median(rates[0]), statistics.median(rates[1])
 
 
-def _report(name: str, rows: list[dict], notes: list[str]) -> None:
-    """Print ``measure | value | baseline | ratio | target | verdict``, write outputs/bench/<name>.json, assert."""
-    import json
-    from pathlib import Path
-
-    cells = [("measure", "value", "baseline", "ratio", "target", "verdict")]
-    for r in rows:
-        ratio = r["value"] / r["baseline"] if r.get("baseline") else None
-        r["ratio"] = ratio
-        r["verdict"] = "-" if r.get("min_ratio") is None else ("pass" if ratio and ratio >= r["min_ratio"] else "FAIL")
-        cells.append((r["measure"], f"{r['value']:,.1f} {r['unit']}",
-                      "" if r.get("baseline") is None else f"{r['baseline']:,.1f} {r['unit']} ({r['baseline_name']})",
-                      "" if ratio is None else f"{ratio:.2f}x",
-                      "" if r.get("min_ratio") is None else f">= {r['min_ratio']:g}x", r["verdict"]))
-    widths = [max(len(c[i]) for c in cells) for i in range(6)]
-    lines = [" | ".join(c[i].ljust(widths[i]) for i in range(6)).rstrip() for c in cells]
-    lines.insert(1, "-|-".join("-" * w for w in widths))
-    print("\n" + "\n".join([f"[bench] {name}", *lines, *(f"  {n}" for n in notes)]))
-    out = Path(__file__).resolve().parents[2] / "outputs" / "bench"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"{name}.json").write_text(json.dumps({"name": name, "rows": rows, "notes": notes}, indent=1) + "\n")
-    failed = [r["measure"] for r in rows if r["verdict"] == "FAIL"]
-    assert not failed, f"{name}: ratio target missed for {failed}"
-
-
-def test_embedding_cache_throughput(recording, tmp_path):
+def test_embedding_cache_throughput(recording, tmp_path, bench):
     torch.manual_seed(0)
     torch.set_num_threads(1)  # the shared 2-core machines; the build's decoder thread takes the other core
     backbone = load_backbone(save_tiny_backbone(tmp_path / "backbone", "siglip", image_size=64, patch_size=8,
@@ -151,7 +122,7 @@ def test_embedding_cache_throughput(recording, tmp_path):
     # --- training steps: the same head and optimiser, features from the cache or from the backbone
     dims = backbone.dims
     table = dataset.hf_dataset.with_format("torch")
-    tasks = {int(i): str(t) for t, i in zip(dataset.meta.tasks.index, dataset.meta.tasks["task_index"], strict=True)}
+    tasks = read_tasks(recording)
     head = AdapterHead(dims.image_dim, dims.text_dim, dims.embed_dim)
     optimiser = torch.optim.AdamW(head.parameters(), lr=1e-3)
     order = np.random.default_rng(0).permutation(total)
@@ -191,17 +162,15 @@ def test_embedding_cache_throughput(recording, tmp_path):
     cache_rate, fly_rate = _paired_rates(from_cache(cache_batches), cache_batches * BATCH, on_the_fly(fly_batches),
                                          fly_batches * BATCH)
 
-    rows = [
-        {"measure": "cache build", "value": build_rate, "unit": "images/s", "baseline": raw_rate,
-         "baseline_name": "backbone on decoded frames", "min_ratio": 0.5},
-        {"measure": "training from cache", "value": cache_rate, "unit": "samples/s", "baseline": fly_rate,
-         "baseline_name": "on the fly", "min_ratio": 5.0},
-        {"measure": "peak RSS, cache build (and backbone alone)", "value": build_memory.megabytes, "unit": "MB"},
-        {"measure": "peak RSS, one pass of training from cache", "value": cache_memory.megabytes, "unit": "MB",
-         "baseline": fly_memory.megabytes, "baseline_name": "on the fly"},
-    ]
-    notes = [f"{total} frames of 64x64, batch {BATCH}, backbone {dims}, medians of {REPEATS} repeats",
-             f"cache on disk: {cache_bytes / 1e6:.2f} MB ({cache_bytes / total / 1e3:.1f} KB a frame; SigLIP2 base "
-             f"would take 196 x 768 x 2 B = 301 KB a frame)",
-             f"torch threads: {torch.get_num_threads()}"]
-    _report("cache", rows, notes)
+    bench.row("cache build", build_rate, "images/s", baseline=raw_rate, baseline_name="backbone on decoded frames",
+              min_ratio=0.5)
+    bench.row("training from cache", cache_rate, "samples/s", baseline=fly_rate, baseline_name="on the fly",
+              min_ratio=5.0)
+    bench.row("peak RSS, cache build (and backbone alone)", build_memory.megabytes, "MB")
+    bench.row("peak RSS, one pass of training from cache", cache_memory.megabytes, "MB",
+              baseline=fly_memory.megabytes, baseline_name="on the fly")
+    bench.note(f"{total} frames of 64x64, batch {BATCH}, backbone {dims}, medians of {REPEATS} interleaved repeats, "
+               f"torch threads {torch.get_num_threads()}")
+    bench.note(f"cache on disk: {cache_bytes / 1e6:.2f} MB ({cache_bytes / total / 1e3:.1f} KB a frame; SigLIP2 base "
+               f"would take 196 x 768 x 2 B = 301 KB a frame)")
+    bench.finish()
