@@ -42,12 +42,32 @@ def test_loaded_backbone_is_frozen(backbones, family):
     backbone = backbones[family]
     assert backbone.family == VARIANTS[family][0]
     assert not backbone.model.training
-    assert not any(p.requires_grad for p in backbone.parameters())
+    assert not any(p.requires_grad for p in backbone.model.parameters())
     backbone.train()  # a parent module's train() leaves a frozen backbone in eval mode
     assert not backbone.training and not backbone.model.training
     patches, pooled = backbone.encode_images(native_images())
     text, text_pooled = backbone.encode_text(PROMPTS)
     assert not any(t.requires_grad for t in (patches, pooled, text, text_pooled))
+
+
+def test_a_policy_holding_a_backbone_never_saves_or_optimises_its_weights(tiny_dirs):
+    class Policy(torch.nn.Module):
+        def __init__(self, backbone):
+            super().__init__()
+            self.backbone = backbone
+            self.head = torch.nn.Linear(backbone.dims.embed_dim, 2)
+
+    backbone = load_backbone(tiny_dirs["siglip"])
+    policy = Policy(backbone)
+    assert set(policy.state_dict()) == {"head.weight", "head.bias"}
+    assert [p.shape for p in policy.parameters()] == [p.shape for p in policy.head.parameters()]
+    policy.train()
+    assert not backbone.model.training
+    policy.to(torch.float64)  # .to() of the holder reaches the backbone's hidden model
+    assert backbone.dtype == torch.float64
+    patches, pooled = backbone.encode_images(native_images(1))
+    assert patches.dtype == torch.float64
+    policy.load_state_dict(policy.state_dict())  # strict: nothing of the backbone expected
 
 
 @pytest.mark.parametrize("family", FAMILIES)

@@ -13,7 +13,10 @@ Images arrive as LeRobot gives them (float CHW in [0, 1], shape (B, 3, H, W)) or
 
 A backbone is frozen: eval mode, ``requires_grad=False`` on every parameter, and ``encode_*`` run under
 ``torch.no_grad``. It is never saved inside a policy checkpoint: a checkpoint records ``name_or_path``
-and ``weights_hash`` and refuses a different backbone on load.
+and ``weights_hash`` and refuses a different backbone on load. The families keep their ``transformers``
+model outside the module tree (``backbone.model``), so a policy that holds a backbone as an attribute
+gets none of its weights in ``state_dict()`` or ``parameters()``, while ``policy.to(device)`` still
+moves it.
 """
 
 from __future__ import annotations

@@ -74,7 +74,9 @@ class HFBackbone(Backbone):
         if type(model).__name__ not in self.model_class_names:
             raise BackboneError(f"{name_or_path}: family {self.family!r} expects a model of class "
                                 f"{' or '.join(self.model_class_names)}, found {type(model).__name__}")
-        self.model = model
+        # Outside the module tree (not a registered submodule): a policy holding this backbone never puts its
+        # weights in its state_dict (checkpoints), parameters() (optimizers) or train(); _apply still moves it.
+        object.__setattr__(self, "model", model)
         self.image_processor = image_processor
         self.tokenizer = tokenizer
         self.name_or_path = str(name_or_path)
@@ -86,7 +88,13 @@ class HFBackbone(Backbone):
     # --- frozen
     def train(self, mode: bool = True) -> HFBackbone:
         """Stays in eval mode whatever a parent module asks (a frozen backbone has no training mode)."""
+        self.model.eval()
         return super().train(False)
+
+    def _apply(self, fn: Any, recurse: bool = True) -> HFBackbone:
+        # .to(device) / .to(dtype) / .cuda() of this backbone or of a policy holding it reach the hidden model
+        self.model._apply(fn, recurse)
+        return super()._apply(fn, recurse)
 
     @property
     def device(self) -> torch.device:
