@@ -216,6 +216,16 @@ def test_a_disk_without_room_falls_back_to_on_the_fly(dataset_root, backbone, tm
     assert not cache.cached and "only 95 B may be used" in caplog.text
 
 
+def test_the_default_directory_is_keyed_by_dataset_camera_and_backbone(built, dataset_root, backbone, tmp_path,
+                                                                       monkeypatch):
+    monkeypatch.setenv("LCLA_CACHE", str(tmp_path))
+    cache = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, progress=False)
+    relative = cache.directory.relative_to(tmp_path)
+    assert relative.parts[0].startswith(f"{dataset_root.name}-") and relative.parts[1] == CAMERA
+    assert relative.parts[2] == f"siglip-{backbone.fingerprint()[:16]}"
+    np.testing.assert_array_equal(cache.patches, built.patches)
+
+
 def test_a_cache_sent_to_a_worker_reopens_its_memmaps(built):
     state = built.__getstate__()  # what pickling for a DataLoader worker sends
     assert state["patches"] is None and state["pooled"] is None

@@ -129,6 +129,16 @@ def test_float_chw_and_uint8_hwc_images_give_the_same_features(backbones, family
     torch.testing.assert_close(single[0], from_env[0], atol=1e-4, rtol=1e-4)
 
 
+def test_naflex_pads_a_non_square_image_with_zero_tokens(backbones):
+    backbone = backbones["siglip2"]
+    pixels = backbone.preprocess_images(torch.rand(1, 3, 64, 32))  # aspect 2:1 -> fewer than max_num_patches
+    valid = int(pixels["pixel_attention_mask"][0].sum())
+    assert 0 < valid < backbone.dims.num_patches
+    patches, _ = backbone.encode_images(torch.rand(1, 3, 64, 32))
+    assert patches.shape[1] == backbone.dims.num_patches
+    assert patches[0, valid:].abs().max() == 0 and patches[0, :valid].abs().amax(-1).min() > 0
+
+
 def test_siglip_sentencepiece_checkpoint_loads_with_siglip_tokenizer(backbones, tiny_dirs):
     assert (tiny_dirs["siglip-sentencepiece"] / "spiece.model").is_file()
     assert type(backbones["siglip-sentencepiece"].tokenizer).__name__ == "SiglipTokenizer"
@@ -212,6 +222,16 @@ def test_incomplete_directory_names_the_path_and_the_missing_part(tiny_dirs, tmp
     with pytest.raises(BackboneError, match=f"^{directory}: {expected}") as err:
         load_backbone(directory)
     assert "\n" not in str(err.value)
+
+
+def test_a_name_shipped_in_the_checkpoints_folder_loads_by_name(tiny_dirs, backbones, tmp_path, monkeypatch):
+    from models.backbones import loading
+
+    shutil.copytree(tiny_dirs["siglip"], tmp_path / "lcla-tiny")
+    monkeypatch.setattr(loading, "EMBEDDED_DIR", tmp_path)
+    backbone = load_backbone("lcla-tiny")
+    assert backbone.name_or_path == "lcla-tiny"
+    assert backbone.weights_hash() == backbones["siglip"].weights_hash()
 
 
 def test_missing_directory_and_file_paths_are_named(tmp_path):
