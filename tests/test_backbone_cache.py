@@ -139,6 +139,19 @@ def test_an_interrupted_build_resumes_where_it_stopped(built, dataset_root, back
     np.testing.assert_allclose(resumed.pooled, built.pooled, atol=2e-3)
 
 
+def test_two_builders_at_once_build_the_cache_once(built, dataset_root, backbone, monkeypatch, tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    spy = Spy(monkeypatch, backbone, "encode_images")
+    directory = tmp_path / "shared"
+    with ThreadPoolExecutor(2) as pool:  # flock excludes separate opens of the lock file, threads included
+        caches = list(pool.map(lambda _: EmbeddingCache.build_or_open(
+            dataset_root, CAMERA, backbone, directory=directory, batch_size=16, progress=False), range(2)))
+    assert spy.items == len(built)
+    for cache in caches:
+        np.testing.assert_allclose(cache.patches, built.patches, atol=2e-3)
+
+
 def test_a_stale_cache_is_rebuilt(dataset_root, backbone, monkeypatch, tmp_path, caplog):
     root = shutil.copytree(dataset_root, tmp_path / "data")
     directory = tmp_path / "cache"

@@ -40,11 +40,13 @@ logged too and the returned cache computes features on the fly.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import os
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +91,25 @@ def _write_json(path: Path, payload: dict[str, Any]) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(payload, indent=1))
     os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def _build_lock(directory: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on ``<directory>/.lock`` (none where the directory cannot be written)."""
+    import fcntl
+
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        handle = (directory / ".lock").open("a")
+    except OSError:
+        yield
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _free_bytes(directory: Path) -> int:
@@ -250,7 +271,7 @@ class EmbeddingCache:
         frames per backbone call). ``directory``: where the cache lives (default under
         ``default_cache_root()``). ``max_bytes``: the most disk it may take; beyond it (or the free space)
         the returned cache computes features on the fly."""
-        from lcla_data.dataset import DatasetError, open_dataset, read_info, require_features
+        from lcla_data.dataset import DatasetError, read_info, require_features
 
         if isinstance(dataset, str | os.PathLike):
             root, opened = Path(dataset).resolve(), None
@@ -266,6 +287,15 @@ class EmbeddingCache:
             directory = (default_cache_root() / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:8]}"
                          / camera_key / f"{backbone.family}-{backbone_fp[:16]}")
         directory = Path(directory)
+        with _build_lock(directory):  # several processes (accelerate ranks) asking at once: one builds
+            return cls._build_or_open(root, opened, camera_key, backbone, directory, info, batch_size, max_bytes,
+                                      progress)
+
+    @classmethod
+    def _build_or_open(cls, root: Path, opened: Any, camera_key: str, backbone: Any, directory: Path,
+                       info: dict[str, Any], batch_size: int, max_bytes: int | None, progress: bool) -> EmbeddingCache:
+        from lcla_data.dataset import open_dataset
+
         wanted = cls._header(root, dataset_fingerprint(root), int(info["total_frames"]), camera_key, backbone)
         existing = cls._read_header(directory)
         if existing is not None and cls._check(directory, existing, wanted) == "stale":
@@ -296,7 +326,7 @@ class EmbeddingCache:
             return cls(backbone)
         if opened is None:
             opened = open_dataset(root, require=[camera_key])
-        return cls._build(opened, directory, header, backbone, batch_size, progress)
+        return cls._build(opened, root, directory, header, backbone, batch_size, progress)
 
     @staticmethod
     def _header(root: Path, fingerprint: str, total_frames: int, camera_key: str, backbone: Any) -> dict[str, Any]:
@@ -352,8 +382,8 @@ class EmbeddingCache:
                          f"expected {wd['root']} (fingerprint {wd['fingerprint'][:12]})")
 
     @classmethod
-    def _build(cls, dataset: Any, directory: Path, header: dict[str, Any], backbone: Any, batch_size: int,
-               progress: bool) -> EmbeddingCache:
+    def _build(cls, dataset: Any, root: Path, directory: Path, header: dict[str, Any], backbone: Any,
+               batch_size: int, progress: bool) -> EmbeddingCache:
         from concurrent.futures import ThreadPoolExecutor
 
         import torch
@@ -399,7 +429,7 @@ class EmbeddingCache:
                 bar.close()
                 del patches, pooled
         cache = cls(backbone, directory, header)
-        cache._ensure_text(Path(header["dataset"]["root"]))
+        cache._ensure_text(root)
         logger.info("%s: embedding cache of %d frames built", directory, total)
         return cache
 
