@@ -268,6 +268,26 @@ def test_offline_missing_id_fails_fast_with_a_hint_and_no_network(no_network, mo
     assert no_network == []
 
 
+def test_online_without_network_is_one_line_with_the_same_hint(no_network, monkeypatch, tmp_path):
+    from huggingface_hub import constants
+
+    def no_dns(*args, **kwargs):
+        no_network.append(args[:2])
+        raise socket.gaierror(-2, "Name or service not known (blocked by the test)")
+
+    monkeypatch.setattr(socket, "getaddrinfo", no_dns)
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
+    monkeypatch.setenv("HF_HUB_OFFLINE", "0")
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    monkeypatch.delenv("HF_HUB_CACHE", raising=False)
+    with pytest.raises(BackboneError) as err:
+        load_backbone("google/siglip-base-patch16-224")
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith("google/siglip-base-patch16-224: could not download it from the Hugging Face Hub")
+    assert message.endswith("pass the path of a local snapshot directory, or set HF_HOME to a cache that holds it")
+
+
 def test_offline_id_loads_from_the_hf_home_cache(no_network, monkeypatch, tmp_path, tiny_dirs, backbones):
     """A Hub id found in HF_HOME's cache (the layout huggingface_hub writes) loads offline, same weights."""
     revision = "0" * 40

@@ -28,6 +28,12 @@ TOKENIZER_FILES = ("tokenizer.json", "tokenizer_config.json", "spiece.model")
 HUB_PATTERNS = ["*.json", "*.safetensors", "*.model", "*.txt"]
 
 
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    """``exc`` as ``Type: message`` on one line (huggingface_hub's messages span several)."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text[:limit]}{'...' if len(text) > limit else ''}"
+
+
 def _offline() -> bool:
     from huggingface_hub import constants
 
@@ -71,18 +77,18 @@ def resolve_snapshot(name_or_path: str | os.PathLike) -> Path:
         return Path(snapshot_download(name, allow_patterns=HUB_PATTERNS, local_files_only=offline,
                                       cache_dir=hub_cache_dir()))
     except HFValidationError as exc:
-        raise BackboneError(f"{name}: neither a directory nor a valid Hugging Face id ({exc})") from exc
+        raise BackboneError(f"{name}: neither a directory nor a valid Hugging Face id ({_one_line(exc)})") from exc
     except LocalEntryNotFoundError as exc:
         if offline:
             raise BackboneError(
                 f"{name}: not on disk and HF_HUB_OFFLINE=1 forbids downloading it; pass the path of a local "
                 f"snapshot directory (config.json, *.safetensors, tokenizer and preprocessor files) instead of the "
                 f"id, or set HF_HOME to a cache that holds it (looked in {hub_cache_dir()})") from exc
-        raise BackboneError(f"{name}: could not download it from the Hugging Face Hub ({exc}); pass the path of "
-                            f"a local snapshot directory, or set HF_HOME to a cache that holds it") from exc
+        raise BackboneError(f"{name}: could not download it from the Hugging Face Hub ({_one_line(exc)}); pass the "
+                            f"path of a local snapshot directory, or set HF_HOME to a cache that holds it") from exc
     except OSError as exc:  # network and HTTP errors of huggingface_hub derive from OSError
-        raise BackboneError(f"{name}: could not download it from the Hugging Face Hub ({type(exc).__name__}: "
-                            f"{exc}); pass the path of a local snapshot directory instead") from exc
+        raise BackboneError(f"{name}: could not download it from the Hugging Face Hub ({_one_line(exc)}); pass the "
+                            f"path of a local snapshot directory instead") from exc
 
 
 def read_model_type(directory: Path) -> str:
@@ -147,18 +153,16 @@ def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, de
     try:
         model = AutoModel.from_pretrained(directory, dtype=torch_dtype, use_safetensors=True, **common)
     except (OSError, ValueError) as exc:
-        raise BackboneError(f"{directory}: transformers could not load the model ({type(exc).__name__}: "
-                            f"{str(exc).splitlines()[0]})") from exc
+        raise BackboneError(f"{directory}: transformers could not load the model ({_one_line(exc)})") from exc
     try:
         image_processor = AutoImageProcessor.from_pretrained(directory, **common)
     except (OSError, ValueError) as exc:
-        raise BackboneError(f"{directory}: transformers could not load the image processor "
-                            f"({type(exc).__name__}: {str(exc).splitlines()[0]})") from exc
+        raise BackboneError(f"{directory}: transformers could not load the image processor ({_one_line(exc)})") \
+            from exc
     try:
         tokenizer = AutoTokenizer.from_pretrained(directory, **common)
     except (OSError, ValueError, ImportError) as exc:
-        raise BackboneError(f"{directory}: transformers could not load the tokenizer "
-                            f"({type(exc).__name__}: {str(exc).splitlines()[0]})") from exc
+        raise BackboneError(f"{directory}: transformers could not load the tokenizer ({_one_line(exc)})") from exc
     backbone = FAMILIES[model_type](model, image_processor, tokenizer, name_or_path=str(name_or_path))
     backbone.to(device)
     logger.info("backbone %s (%s, %s): %s", name_or_path, model_type, directory, backbone.dims)
