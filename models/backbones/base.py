@@ -58,3 +58,18 @@ class Backbone(torch.nn.Module):
     def weights_hash(self) -> str:
         """A stable hex digest of the weights (policy checkpoints record it and refuse a mismatch)."""
         raise NotImplementedError
+
+    def fingerprint(self) -> str:
+        """A hex digest of everything that decides the features: weights, model and preprocessing configs
+        (the embedding cache is keyed by it)."""
+        raise NotImplementedError
+
+    @property
+    def device(self) -> torch.device:
+        """Where ``encode_*`` run and return their tensors."""
+        raise NotImplementedError
+
+    @property
+    def dtype(self) -> torch.dtype:
+        """The dtype of the weights and of the returned features."""
+        raise NotImplementedError

@@ -48,9 +48,14 @@ import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import torch
+
+    from .base import Backbone
 
 logger = logging.getLogger(__name__)
 
@@ -133,7 +138,7 @@ class EmbeddingCache:
     Build or open one with ``EmbeddingCache.build_or_open``; ``cached`` is False when features are computed
     on the fly instead (the cache would not fit on disk)."""
 
-    def __init__(self, backbone: Any, directory: Path | None = None, header: dict[str, Any] | None = None) -> None:
+    def __init__(self, backbone: Backbone, directory: Path | None = None, header: dict[str, Any] | None = None) -> None:
         self.backbone = backbone
         self.directory = directory
         self.header = header
@@ -152,7 +157,7 @@ class EmbeddingCache:
         return 0 if self.patches is None else len(self.patches)
 
     # --- reading
-    def image_features(self, index: Any, images: Any = None) -> tuple[Any, Any]:
+    def image_features(self, index: Any, images: Any = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(patches (B, N, D_img), pooled (B, D)) of frames ``index`` (global frame indices), float, on the
         backbone's device; computed from ``images`` when ``cached`` is False."""
         import torch
@@ -190,11 +195,13 @@ class EmbeddingCache:
         if self.header is not None and self.directory is not None:
             self.patches, self.pooled = (self._map(name, "r") for name in ARRAYS)
 
-    def text_features(self, prompts: list[str]) -> tuple[Any, Any]:
+    def text_features(self, prompts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         """(T (B, D_txt), pooled (B, D)) of ``prompts``, each distinct prompt encoded once and kept."""
         import torch
 
         prompts = [prompts] if isinstance(prompts, str) else list(prompts)
+        if not prompts:
+            raise CacheError("text_features: expected at least one prompt, found an empty list")
         self._encode_prompts([p for p in dict.fromkeys(prompts) if p not in self._text])
         device = self.backbone.device
         return (torch.stack([self._text[p][0] for p in prompts]).to(device),
@@ -261,7 +268,7 @@ class EmbeddingCache:
 
     # --- building
     @classmethod
-    def build_or_open(cls, dataset: str | Path | Any, camera_key: str, backbone: Any,
+    def build_or_open(cls, dataset: str | Path | Any, camera_key: str, backbone: Backbone,
                       directory: str | Path | None = None, batch_size: int = 32, max_bytes: int | None = None,
                       progress: bool = True) -> EmbeddingCache:
         """The cache of ``camera_key``'s frames of ``dataset`` (a root, or a ``LeRobotDataset`` already open on all

@@ -14,9 +14,14 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from .base import BackboneError
+
+if TYPE_CHECKING:
+    import torch
+
+    from .base import Backbone
 
 logger = logging.getLogger(__name__)
 
@@ -125,8 +130,8 @@ def check_directory(directory: Path) -> str:
     return model_type
 
 
-def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, device: Any = "cpu",
-                  dtype: Any = "float32") -> Any:
+def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, device: str | torch.device = "cpu",
+                  dtype: str | torch.dtype = "float32") -> Backbone:
     """A frozen ``Backbone`` from a Hugging Face id or a local ``save_pretrained`` directory.
 
     ``family`` (``siglip``, ``siglip2``, ``clip``), when given, must match the directory's ``model_type``;
