@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from lcla_data import schema
-from lcla_data.dataset import open_dataset
+from lcla_data.dataset import DatasetError, open_dataset
 from models.backbones import cache as cache_module
 from models.backbones import load_backbone, save_tiny_backbone
 from models.backbones.cache import CacheError, EmbeddingCache, dataset_prompts
@@ -247,6 +247,15 @@ def test_a_cache_sent_to_a_worker_reopens_its_memmaps(built):
     patches, pooled = clone.rows([5, 3])
     np.testing.assert_array_equal(patches, np.asarray(built.patches[[5, 3]]))
     np.testing.assert_array_equal(pooled, np.asarray(built.pooled[[5, 3]]))
+
+
+def test_bad_arguments_are_one_line_errors(dataset_root, backbone, tmp_path):
+    with pytest.raises(CacheError, match="batch_size: expected a positive integer, found 0"):
+        EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=tmp_path, batch_size=0)
+    with pytest.raises(DatasetError, match=r"missing feature\(s\) \['observation.images.top'\]"):
+        EmbeddingCache.build_or_open(dataset_root, "observation.images.top", backbone, directory=tmp_path)
+    with pytest.raises(CacheError, match="text_features: expected at least one prompt"):
+        EmbeddingCache(backbone).text_features([])
 
 
 def test_out_of_range_index_is_an_error(built):

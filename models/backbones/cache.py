@@ -280,6 +280,10 @@ class EmbeddingCache:
         the returned cache computes features on the fly."""
         from lcla_data.dataset import DatasetError, read_info, require_features
 
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise CacheError(f"batch_size: expected a positive integer, found {batch_size!r}")
+        if max_bytes is not None and max_bytes < 0:
+            raise CacheError(f"max_bytes: expected a non-negative number of bytes or None, found {max_bytes!r}")
         if isinstance(dataset, str | os.PathLike):
             root, opened = Path(dataset).resolve(), None
         else:  # reused only when open on every episode: the build reads frames by global index
