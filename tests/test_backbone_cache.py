@@ -222,7 +222,7 @@ def test_size_is_logged_and_a_cache_too_big_computes_features_on_the_fly(dataset
 
 def test_a_disk_without_room_falls_back_to_on_the_fly(dataset_root, backbone, tmp_path, monkeypatch, caplog):
     usage = namedtuple("usage", "total used free")
-    monkeypatch.setattr(cache_module.shutil, "disk_usage", lambda path: usage(10**6, 10**6 - 100, 100))
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**6, 10**6 - 100, 100))
     with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
         cache = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=tmp_path / "full",
                                              progress=False)

@@ -255,10 +255,16 @@ def no_network(monkeypatch):
     return attempts
 
 
-def test_offline_missing_id_fails_fast_with_a_hint_and_no_network(no_network, monkeypatch, tmp_path):
+@pytest.fixture
+def hf_home(monkeypatch, tmp_path):
+    """An empty Hugging Face home for this test, offline unless the test says otherwise."""
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
     monkeypatch.delenv("HF_HUB_CACHE", raising=False)
+    return tmp_path / "hf"
+
+
+def test_offline_missing_id_fails_fast_with_a_hint_and_no_network(no_network, hf_home):
     with pytest.raises(BackboneError) as err:
         load_backbone("google/siglip2-base-patch16-224")
     message = str(err.value)
@@ -268,7 +274,7 @@ def test_offline_missing_id_fails_fast_with_a_hint_and_no_network(no_network, mo
     assert no_network == []
 
 
-def test_online_without_network_is_one_line_with_the_same_hint(no_network, monkeypatch, tmp_path):
+def test_online_without_network_is_one_line_with_the_same_hint(no_network, hf_home, monkeypatch):
     from huggingface_hub import constants
 
     def no_dns(*args, **kwargs):
@@ -278,8 +284,6 @@ def test_online_without_network_is_one_line_with_the_same_hint(no_network, monke
     monkeypatch.setattr(socket, "getaddrinfo", no_dns)
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
     monkeypatch.setenv("HF_HUB_OFFLINE", "0")
-    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
-    monkeypatch.delenv("HF_HUB_CACHE", raising=False)
     with pytest.raises(BackboneError) as err:
         load_backbone("google/siglip-base-patch16-224")
     message = str(err.value)
@@ -288,16 +292,13 @@ def test_online_without_network_is_one_line_with_the_same_hint(no_network, monke
     assert message.endswith("pass the path of a local snapshot directory, or set HF_HOME to a cache that holds it")
 
 
-def test_offline_id_loads_from_the_hf_home_cache(no_network, monkeypatch, tmp_path, tiny_dirs, backbones):
+def test_offline_id_loads_from_the_hf_home_cache(no_network, hf_home, tiny_dirs, backbones):
     """A Hub id found in HF_HOME's cache (the layout huggingface_hub writes) loads offline, same weights."""
     revision = "0" * 40
-    repo = tmp_path / "hf" / "hub" / "models--google--siglip2-base-patch16-224"
+    repo = hf_home / "hub" / "models--google--siglip2-base-patch16-224"
     shutil.copytree(tiny_dirs["siglip"], repo / "snapshots" / revision)
     (repo / "refs").mkdir()
     (repo / "refs" / "main").write_text(revision)
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
-    monkeypatch.delenv("HF_HUB_CACHE", raising=False)
     backbone = load_backbone("google/siglip2-base-patch16-224")
     assert backbone.name_or_path == "google/siglip2-base-patch16-224"
     assert backbone.weights_hash() == backbones["siglip"].weights_hash()

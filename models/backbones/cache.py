@@ -24,7 +24,7 @@ On disk, one directory per (dataset, camera key, backbone), by default
 fingerprint>``: ``header.json`` (what the cache was built from, array shapes, frames done), ``patches.f16``
 and ``pooled.f16`` (raw float16 arrays, ``numpy.memmap``; no pickle) and ``text.safetensors``.
 The dataset fingerprint covers ``meta/`` and ``data/`` file contents and the video files' names and sizes;
-the backbone fingerprint its config, image processor config and weights hash.
+the backbone fingerprint its config, image processor config and weights hash (files: ``cache_format.py``).
 
 Opening checks the header against the dataset, camera and backbone asked for:
 
@@ -40,17 +40,31 @@ logged too and the returned cache computes features on the fly.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import logging
 import os
-import shutil
-from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from .cache_format import (
+    ARRAYS,
+    HEADER,
+    TEXT_FILE,
+    CacheError,
+    build_lock,
+    check_header,
+    dataset_fingerprint,
+    default_cache_root,
+    free_bytes,
+    human,
+    make_header,
+    open_array,
+    read_header,
+    write_json,
+)
 
 if TYPE_CHECKING:
     import torch
@@ -59,77 +73,8 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-FORMAT = "lcla-embedding-cache"
-VERSION = 1
-HEADER = "header.json"
-ARRAYS = {"patches": "patches.f16", "pooled": "pooled.f16"}
-TEXT_FILE = "text.safetensors"
 DISK_HEADROOM = 0.95  # use at most this fraction of the free space
 TEXT_BATCH = 256
-
-
-class CacheError(ValueError):
-    """A cache directory is not the cache asked for; the message names the file and what was expected."""
-
-
-def default_cache_root() -> Path:
-    return Path(os.environ.get("LCLA_CACHE") or Path.home() / ".cache" / "lcla" / "embeddings").expanduser()
-
-
-def dataset_fingerprint(root: str | Path) -> str:
-    """SHA-256 of a LeRobot dataset's ``meta/`` and ``data/`` file contents and its video files' names and sizes."""
-    root = Path(root)
-    digest = hashlib.sha256()
-    for path in sorted([*root.glob("meta/**/*"), *root.glob("data/**/*")]):
-        if path.is_file():
-            digest.update(f"{path.relative_to(root).as_posix()}\n".encode())
-            with path.open("rb") as f:
-                for block in iter(lambda: f.read(1 << 20), b""):
-                    digest.update(block)
-    for path in sorted(root.glob("videos/**/*")):
-        if path.is_file():  # re-encoding a video changes its size; hashing gigabytes of video would not pay
-            digest.update(f"{path.relative_to(root).as_posix()}:{path.stat().st_size}\n".encode())
-    return digest.hexdigest()
-
-
-def _write_json(path: Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=1))
-    os.replace(tmp, path)
-
-
-@contextlib.contextmanager
-def _build_lock(directory: Path) -> Iterator[None]:
-    """An exclusive ``flock`` on ``<directory>/.lock`` (none where the directory cannot be written)."""
-    import fcntl
-
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-        handle = (directory / ".lock").open("a")
-    except OSError:
-        yield
-        return
-    with handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-
-
-def _free_bytes(directory: Path) -> int:
-    existing = directory
-    while not existing.exists():
-        existing = existing.parent
-    return shutil.disk_usage(existing).free
-
-
-def _human(num_bytes: float) -> str:
-    for unit in ("B", "KB", "MB", "GB", "TB"):
-        if num_bytes < 1000 or unit == "TB":
-            return f"{num_bytes:.1f} {unit}" if unit != "B" else f"{int(num_bytes)} B"
-        num_bytes /= 1000
-    return f"{num_bytes:.1f} TB"
 
 
 class EmbeddingCache:
@@ -146,7 +91,7 @@ class EmbeddingCache:
         self.pooled: np.memmap | None = None
         self._text: dict[str, tuple[Any, Any]] = {}
         if header is not None and directory is not None:
-            self.patches, self.pooled = (self._map(name, "r") for name in ARRAYS)
+            self.patches, self.pooled = (open_array(self.directory, self.header, name, "r") for name in ARRAYS)
             self._load_text()
 
     @property
@@ -193,7 +138,7 @@ class EmbeddingCache:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         if self.header is not None and self.directory is not None:
-            self.patches, self.pooled = (self._map(name, "r") for name in ARRAYS)
+            self.patches, self.pooled = (open_array(self.directory, self.header, name, "r") for name in ARRAYS)
 
     def text_features(self, prompts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         """(T (B, D_txt), pooled (B, D)) of ``prompts``, each distinct prompt encoded once and kept."""
@@ -253,19 +198,6 @@ class EmbeddingCache:
         self._text.update({p: (text[i], pooled[i]) for i, p in enumerate(prompts)})
 
     # --- files
-    def _map(self, name: str, mode: str) -> np.memmap:
-        spec = self.header["arrays"][name]
-        path = self.directory / spec["file"]
-        shape = tuple(spec["shape"])
-        if mode != "w+":
-            expected = int(np.prod(shape)) * np.dtype(np.float16).itemsize
-            found = path.stat().st_size if path.is_file() else None
-            if found != expected:
-                raise CacheError(f"{path}: holds {'no file' if found is None else f'{found} bytes'}, expected "
-                                 f"{expected} bytes ({shape} float16, as {self.directory / HEADER} lists); "
-                                 f"truncated or corrupt: delete {self.directory} to rebuild")
-        return np.memmap(path, dtype=np.float16, mode=mode, shape=shape)
-
     # --- building
     @classmethod
     def build_or_open(cls, dataset: str | Path | Any, camera_key: str, backbone: Backbone,
@@ -298,7 +230,7 @@ class EmbeddingCache:
             directory = (default_cache_root() / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:8]}"
                          / camera_key / f"{backbone.family}-{backbone_fp[:16]}")
         directory = Path(directory)
-        with _build_lock(directory):  # several processes (accelerate ranks) asking at once: one builds
+        with build_lock(directory):  # several processes (accelerate ranks) asking at once: one builds
             return cls._build_or_open(root, opened, camera_key, backbone, directory, info, batch_size, max_bytes,
                                       progress)
 
@@ -307,9 +239,9 @@ class EmbeddingCache:
                        info: dict[str, Any], batch_size: int, max_bytes: int | None, progress: bool) -> EmbeddingCache:
         from lcla_data.dataset import open_dataset
 
-        wanted = cls._header(root, dataset_fingerprint(root), int(info["total_frames"]), camera_key, backbone)
-        existing = cls._read_header(directory)
-        if existing is not None and cls._check(directory, existing, wanted) == "stale":
+        wanted = make_header(root, dataset_fingerprint(root), int(info["total_frames"]), camera_key, backbone)
+        existing = read_header(directory)
+        if existing is not None and check_header(directory, existing, wanted) == "stale":
             logger.warning("%s: stale embedding cache (the dataset at %s changed since it was built); rebuilding",
                            directory, root)
             existing = None
@@ -325,72 +257,19 @@ class EmbeddingCache:
         else:
             header = wanted
         size = sum(int(np.prod(a["shape"])) * 2 for a in header["arrays"].values())
-        limit = min(_free_bytes(directory) * DISK_HEADROOM, max_bytes if max_bytes is not None else float("inf"))
+        limit = min(free_bytes(directory) * DISK_HEADROOM, max_bytes if max_bytes is not None else float("inf"))
         needed = size if existing is None else 0  # a partial cache already holds its full-size files
         frames, num_patches, image_dim = header["arrays"]["patches"]["shape"]
         logger.info("embedding cache for %s [%s] under %s: %d frames x (%d x %d + %d) float16 = %s at %s", root,
                     camera_key, backbone.name_or_path, frames, num_patches, image_dim,
-                    header["arrays"]["pooled"]["shape"][1], _human(size), directory)
+                    header["arrays"]["pooled"]["shape"][1], human(size), directory)
         if needed > limit:
             logger.warning("embedding cache would take %s but only %s may be used at %s: computing features on "
-                           "the fly instead", _human(size), _human(limit), directory)
+                           "the fly instead", human(size), human(limit), directory)
             return cls(backbone)
         if opened is None:
             opened = open_dataset(root, require=[camera_key])
         return cls._build(opened, root, directory, header, backbone, batch_size, progress)
-
-    @staticmethod
-    def _header(root: Path, fingerprint: str, total_frames: int, camera_key: str, backbone: Any) -> dict[str, Any]:
-        dims = backbone.dims
-        return {
-            "format": FORMAT, "version": VERSION,
-            "dataset": {"root": str(root), "fingerprint": fingerprint, "total_frames": total_frames},
-            "camera_key": camera_key,
-            "backbone": {"name_or_path": backbone.name_or_path, "family": backbone.family,
-                         "fingerprint": backbone.fingerprint(), "weights_hash": backbone.weights_hash()},
-            "arrays": {
-                "patches": {"file": ARRAYS["patches"], "dtype": "float16",
-                            "shape": [total_frames, dims.num_patches, dims.image_dim]},
-                "pooled": {"file": ARRAYS["pooled"], "dtype": "float16", "shape": [total_frames, dims.embed_dim]},
-            },
-            "frames_done": 0,
-        }
-
-    @staticmethod
-    def _read_header(directory: Path) -> dict[str, Any] | None:
-        path = directory / HEADER
-        if not path.is_file():
-            return None
-        try:
-            header = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise CacheError(f"{path}: not valid JSON ({exc}); expected an lcla embedding cache header") from exc
-        if not isinstance(header, dict) or header.get("format") != FORMAT or header.get("version") != VERSION:
-            found = header.get("format") if isinstance(header, dict) else type(header).__name__
-            raise CacheError(f"{path}: format is {found!r}, expected {FORMAT!r} version {VERSION}")
-        return header
-
-    @staticmethod
-    def _check(directory: Path, found: dict[str, Any], wanted: dict[str, Any]) -> str:
-        """``ok`` or ``stale``; raise for a cache of another dataset, camera or backbone."""
-        path = directory / HEADER
-        if found.get("camera_key") != wanted["camera_key"]:
-            raise CacheError(f"{path}: built for camera key {found.get('camera_key')!r}, expected "
-                             f"{wanted['camera_key']!r}")
-        fb, wb = found.get("backbone", {}), wanted["backbone"]
-        if fb.get("fingerprint") != wb["fingerprint"]:
-            raise CacheError(f"{path}: built for backbone {fb.get('name_or_path')!r} (fingerprint "
-                             f"{str(fb.get('fingerprint'))[:12]}), expected {wb['name_or_path']!r} (fingerprint "
-                             f"{wb['fingerprint'][:12]})")
-        fd, wd = found.get("dataset", {}), wanted["dataset"]
-        if fd.get("fingerprint") == wd["fingerprint"]:
-            if found.get("arrays") != wanted["arrays"]:
-                raise CacheError(f"{path}: arrays {found.get('arrays')}, expected {wanted['arrays']}")
-            return "ok"
-        if fd.get("root") == wd["root"]:
-            return "stale"
-        raise CacheError(f"{path}: built for dataset {fd.get('root')} (fingerprint {str(fd.get('fingerprint'))[:12]}), "
-                         f"expected {wd['root']} (fingerprint {wd['fingerprint'][:12]})")
 
     @classmethod
     def _build(cls, dataset: Any, root: Path, directory: Path, header: dict[str, Any], backbone: Any,
@@ -404,10 +283,8 @@ class EmbeddingCache:
         fresh = header["frames_done"] == 0
         if fresh:  # the header comes last: files without a header are never taken for a cache
             (directory / HEADER).unlink(missing_ok=True)
-        writer = cls(backbone)
-        writer.directory, writer.header = directory, header
-        patches, pooled = (writer._map(name, "w+" if fresh else "r+") for name in ARRAYS)
-        _write_json(directory / HEADER, header)
+        patches, pooled = (open_array(directory, header, name, "w+" if fresh else "r+") for name in ARRAYS)
+        write_json(directory / HEADER, header)
         total = header["dataset"]["total_frames"]
         spans = _frame_spans(dataset, header["frames_done"])
         bar = tqdm(total=total, initial=header["frames_done"], unit="frame", desc="embedding cache",
@@ -432,7 +309,7 @@ class EmbeddingCache:
                         patches.flush()
                         pooled.flush()
                         header["frames_done"] = first = rows.stop  # only once the rows are on disk: resume here
-                        _write_json(directory / HEADER, header)
+                        write_json(directory / HEADER, header)
                         bar.update(len(batch))
             finally:
                 if pending is not None:
