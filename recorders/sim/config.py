@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 # Evaluation perturbations (paper Fig. "Illumination intensity perturbations" and "Camera height
 # perturbations"). Light levels scale every light and the ambient term by this factor.
@@ -65,6 +66,13 @@ class EnvConfig:
     goal_clearance: float = 0.3  # safe goal moves this far toward the room centre (m)
     goal_margin: float = 0.2  # and is clamped to the bounds shrunk by this margin (m)
     start_yaw_noise: float = 0.5  # rad, uniform +-
+    # --- start pose (docs/world.md "Start poses"): "fixed" is the appendix (the spec's start), "random" the
+    # paper's main text ("the agent is placed at a random pose"); the shipped expert v1 knows only "fixed".
+    start: Literal["fixed", "random"] = "fixed"
+    start_yaw: Literal["toward_goal", "uniform"] = "toward_goal"  # toward the goal +- start_yaw_noise, or U(-pi, pi)
+    start_clearance: float = 0.25  # m, random start: least distance from the robot's centre to any obstacle
+    start_min_goal_distance: float = 2.0  # m, random start: least geodesic distance to the success region
+    start_max_tries: int = 2000  # random start: candidate positions before giving up with an error
     # --- termination, App. "Termination and Truncation"
     success_distance: float = 1.5  # m
     success_heading: float = math.pi / 6  # rad
@@ -123,5 +131,15 @@ class EnvConfig:
         for name in ("physics_dt", "episode_seconds", "action_scale", "obstacle_max_distance", "occupancy_cell"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"EnvConfig.{name}: expected a positive number, found {getattr(self, name)}")
+        if self.start not in ("fixed", "random"):
+            raise ValueError(f"EnvConfig.start: expected 'fixed' or 'random', found {self.start!r}")
+        if self.start_yaw not in ("toward_goal", "uniform"):
+            raise ValueError(f"EnvConfig.start_yaw: expected 'toward_goal' or 'uniform', found {self.start_yaw!r}")
+        if self.start_clearance < self.robot_radius:
+            raise ValueError(f"EnvConfig.start_clearance: {self.start_clearance} m is less than the robot radius "
+                             f"{self.robot_radius} m; expected >= robot_radius")
+        if self.start_min_goal_distance < 0 or self.start_max_tries < 1:
+            raise ValueError("EnvConfig.start_min_goal_distance must be >= 0 and start_max_tries >= 1, found "
+                             f"{self.start_min_goal_distance} and {self.start_max_tries}")
         if self.decimation < 1 or self.substeps < 1 or self.num_obstacle_clusters < 1:
             raise ValueError("EnvConfig.decimation, substeps and num_obstacle_clusters must be >= 1")

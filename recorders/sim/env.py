@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 
 from .config import LIGHT_LEVELS, EnvConfig
+from .geodesic import VisibilityGraph, visibility_graph
 from .mjcf import (
     EGO_CAMERA,
     LEFT_WHEEL_JOINT,
@@ -22,6 +23,7 @@ from .mjcf import (
 )
 from .occupancy import StaticMap, static_map
 from .room_spec import RoomSpec, load_room
+from .start_pose import closest_variant, random_start, start_yaw
 
 BASE_DIM = 9
 OBSTACLE_FEATURES = 3
@@ -46,8 +48,8 @@ def safe_goal(target: np.ndarray, spec: RoomSpec, config: EnvConfig) -> np.ndarr
 
 class ObjectNavEnv(gym.Env):
     """## Description
-    A differential-drive robot (two velocity-controlled wheels and a caster, Jetbot-like) starts at a
-    fixed pose in a room and must reach a goal object named by a language prompt. The privileged
+    A differential-drive robot (two velocity-controlled wheels and a caster, Jetbot-like) starts at the
+    room's fixed pose or a random one and must reach a goal object named by a language prompt. The privileged
     observation is the paper's 159-d state; the egocentric RGB camera is ``render()``. Numbers follow
     the paper's appendix "PPO Teacher Training Configuration" and live in ``EnvConfig``.
 
@@ -77,24 +79,39 @@ class ObjectNavEnv(gym.Env):
     ``info["reward_<term>"]``.
 
     ## Starting State
-    The spec's fixed start, yaw facing the goal plus U(-0.5, 0.5) rad. The goal object is sampled
-    uniformly (or ``options["goal"]``); of its target points the one closest to the start is used,
-    moved 0.3 m toward the room centre and clamped to the bounds with a 0.2 m margin ("safe goal").
-    With ``domain_randomization`` every non-goal object gets a diffuse colour from U[0.1, 0.9]^3.
+    The goal object is sampled uniformly (or ``options["goal"]``). Two start modes (``start`` field or
+    ``options["start"]``):
+
+    * ``"fixed"`` (default; the appendix): the spec's start position.
+    * ``"random"`` (the paper's main text): a position drawn uniformly inside the bounds and kept when the
+      robot's centre is at least ``start_clearance`` (0.25 m) from every obstacle footprint and its exact
+      geodesic distance to the success region is finite (reachable) and at least
+      ``start_min_goal_distance`` (2 m); an error after ``start_max_tries`` candidates.
+
+    Of the goal's target points the one closest to the start is used (or ``options["variant"]``), moved
+    0.3 m toward the room centre and clamped to the bounds with a 0.2 m margin ("safe goal"). Yaw
+    (``start_yaw``): ``"toward_goal"`` faces the safe goal plus U(-0.5, 0.5) rad (``start_yaw_noise``),
+    ``"uniform"`` is U(-pi, pi). Everything is drawn from the env's seeded generator: the same seed gives
+    the same start. With ``domain_randomization`` every non-goal object gets a diffuse colour from
+    U[0.1, 0.9]^3.
 
     ## Episode End
     Terminated on success (d < 1.5 m and |beta| < pi/6) or hard collision (contact force between a
     robot geom and a wall/object above 1e-5 N). Truncated after 15 s (450 control steps) when neither
     happened. The last ``info`` carries ``is_success``, ``collision``, ``timeout``, ``path_length``,
-    ``shortest_path_length`` (geodesic on the inflated occupancy grid) and ``spl``.
+    ``shortest_path_length`` (the exact any-angle geodesic from the start to the success disc around
+    the goal, over the obstacles inflated by the 0.12 m robot radius, ``geodesic.py``) and ``spl``.
 
     ## Arguments
     ``room`` (name or spec path), ``config`` (an ``EnvConfig``), ``render_mode`` (``"rgb_array"``), any
     ``EnvConfig`` field as a keyword (``light_level="low"``, ``camera_height_offset=0.2``, ...). Reset
-    options: ``goal``, ``variant``, ``light_level``, ``camera_height_offset``.
+    options: ``goal``, ``variant``, ``start``, ``light_level``, ``camera_height_offset``. ``room`` may be
+    ``"procedural:<seed>"``, a room from the seeded generator (``procedural.py``).
 
     ## Version History
     * v0: initial release.
+    * v0 (unchanged dynamics): start modes, procedural rooms, exact geodesic SPL (the 16-connected grid's L
+      was up to 3% long).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -121,6 +138,9 @@ class ObjectNavEnv(gym.Env):
         self.model = mujoco.MjModel.from_xml_string(build_room_xml(self.spec_room, config))
         self.data = mujoco.MjData(self.model)
         self.map: StaticMap = static_map(self.spec_room, config, self.model)
+        # Exact geodesics (SPL's L, random-start reachability) over the robot-inflated obstacles.
+        self.geodesic: VisibilityGraph = visibility_graph(self.spec_room, self.model, config.robot_radius,
+                                                          config.obstacle_height)
         self._clusters = np.asarray(self.map.clusters, dtype=np.float64)
         self._nstep = config.decimation * config.substeps
 
@@ -155,6 +175,7 @@ class ObjectNavEnv(gym.Env):
         self.goal_name: str = self.spec_room.goal_names[0]
         self.goal_variant = 0
         self.goal_position = np.zeros(2)
+        self.start_position = np.asarray(self.spec_room.start, dtype=np.float64)
         self._light_level = config.light_level
         self._camera_offset = config.camera_height_offset
 
@@ -162,27 +183,36 @@ class ObjectNavEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = sorted(set(options) - {"goal", "variant", "light_level", "camera_height_offset"})
+        unknown = sorted(set(options) - {"goal", "variant", "light_level", "camera_height_offset", "start"})
         if unknown:
             raise ValueError(f"ObjectNavEnv.reset: unknown option(s) {unknown}")
         spec, cfg, rng = self.spec_room, self.config, self.np_random
+        start_mode = options.get("start", cfg.start)
+        if start_mode not in ("fixed", "random"):
+            raise ValueError(
+                f"ObjectNavEnv.reset: options['start']: expected 'fixed' or 'random', found {start_mode!r}"
+            )
         goal = options.get("goal")
         if goal is None:
             goal = spec.goal_names[int(rng.integers(len(spec.goal_names)))]
         obj = spec.object(goal)  # KeyError naming the spec file and the known goals
-        start = np.asarray(spec.start, dtype=np.float64)
         targets = np.asarray(obj.targets, dtype=np.float64)
-        if options.get("variant") is not None:
-            variant = int(options["variant"])
+        variant = options.get("variant")
+        if variant is not None:
+            variant = int(variant)
             if not 0 <= variant < len(targets):
                 raise ValueError(f"{spec.source}: goal {goal!r} has {len(targets)} variant(s); got variant={variant}")
+        self._shortest = None
+        if start_mode == "random":
+            pose = random_start(rng, spec, goal, self.geodesic, cfg, lambda t: safe_goal(t, spec, cfg), variant)
+            start, variant, self._shortest = pose.position, pose.variant, pose.shortest_path_length
         else:
-            variant = int(np.argmin(np.linalg.norm(targets - start, axis=1)))
+            start = np.asarray(spec.start, dtype=np.float64)
+            variant = closest_variant(targets, start) if variant is None else variant
         self.goal_name, self.goal_variant = goal, variant
         self.goal_position = safe_goal(targets[variant], spec, cfg)
-
-        to_goal = self.goal_position - start
-        yaw = math.atan2(to_goal[1], to_goal[0]) + float(rng.uniform(-cfg.start_yaw_noise, cfg.start_yaw_noise))
+        self.start_position = start.copy()
+        yaw = start_yaw(rng, start, self.goal_position, cfg)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[0:3] = (start[0], start[1], WHEEL_RADIUS + 0.0005)
@@ -194,7 +224,8 @@ class ObjectNavEnv(gym.Env):
         self._path_length = 0.0
         self._prev_xy = d.qpos[0:2].copy()
         self._prev_distance = float(np.linalg.norm(self.goal_position - self._prev_xy))
-        self._shortest = self.map.shortest_path_to_region(self.goal_position, cfg.success_distance)
+        if self._shortest is None:
+            self._shortest = self.geodesic.distance(start, self.goal_position, cfg.success_distance)
         # Clusters near the goal never count toward the obstacle penalty; fixed for the episode.
         self._penalized = (
             np.linalg.norm(self._clusters - self.goal_position, axis=1) >= cfg.reward.obstacle_goal_exclusion
@@ -205,6 +236,8 @@ class ObjectNavEnv(gym.Env):
             "goal_variant": variant,
             "goal_position": self.goal_position.copy(),
             "goal_label": obj.label,
+            "start": start_mode,
+            "start_position": start.copy(),
             "shortest_path_length": self._shortest,
             "light_level": self._light_level,
             "camera_height_offset": self._camera_offset,

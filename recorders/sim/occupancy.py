@@ -56,7 +56,8 @@ class StaticMap:
         return float(values.min()) if values.size else float("inf")
 
 
-def _cache_dir() -> Path:
+def cache_dir() -> Path:
+    """Where per-room derived geometry is cached: ``$LCLA_CACHE_DIR/static_maps`` (``~/.cache/lcla``)."""
     return Path(os.environ.get("LCLA_CACHE_DIR", Path.home() / ".cache" / "lcla")) / "static_maps"
 
 
@@ -79,7 +80,7 @@ def static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> Stat
     key = _key(spec, config)
     if key in _MEMORY:
         return _MEMORY[key]
-    path = _cache_dir() / f"{spec.name}-{key}.npz"
+    path = cache_dir() / f"{spec.name}-{key}.npz"
     result = None
     if path.exists():
         try:

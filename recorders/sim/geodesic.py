@@ -1,0 +1,348 @@
+"""Exact shortest paths for a disc robot: an any-angle visibility graph over the robot-inflated obstacles.
+
+The one geodesic of the project: SPL's ``L`` (the env's ``shortest_path_length``), random-start
+reachability, procedural-room validation and the warm-start planner all use it.
+
+* Obstacles: every static obstacle geom of the *compiled* MuJoCo model (walls, targets, clutter) that
+  reaches below ``obstacle_height``, as its exact footprint (box corners, cylinder and sphere discs), so
+  MuJoCo stays the source of truth as in ``occupancy.py``. Shapely unions them and buffers the union
+  by the inflation radius (the robot radius; the planner adds a clearance): the free space of the
+  robot's centre is the room minus that buffer, and its round corners are arcs approximated by chords
+  of ``ARC_SEGMENTS`` per quarter circle (sagitta < 1 mm at 0.12 m).
+* Graph: the reflex corners of free space are the only places a shortest path bends. Nodes are those
+  corners, edges the pairs that see each other (``shapely.covers`` of the free polygon) and are tangent
+  at both ends, weighted by Euclidean length; ``scipy.sparse.csgraph.dijkstra`` does the search.
+* Target: the success region, free space within ``radius`` of the goal. Each node's last leg is the
+  straight segment to its nearest point of the region (per connected piece of it) when that segment is
+  free. One multi-source Dijkstra per goal gives every node's distance to the region; a query from a
+  start is then ``min(direct leg, |s - v| + D(v) over visible nodes v)``.
+
+Built graphs are cached in memory per room fingerprint (``RoomSpec.digest``), inflation and obstacle
+height; per-goal distance fields per goal and radius.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from .mjcf import OBSTACLE
+from .occupancy import cache_dir
+from .room_spec import RoomSpec
+
+ARC_SEGMENTS = 8  # chords per quarter circle for inflated corners and cylinder footprints
+DOMAIN_MARGIN = 0.5  # m beyond the bounds (the occupancy grid's margin), so the walls close the room
+_EPS = 1e-9  # csgraph drops zero-weight edges; sources in the region start at this cost
+
+
+def obstacle_footprints(model: mujoco.MjModel, obstacle_height: float, source: str = "model") -> list:
+    """Shapely footprints (world xy) of the static obstacle geoms whose volume reaches below
+    ``obstacle_height`` (the occupancy map's rule)."""
+    import shapely
+
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    shapes = []
+    for g in np.nonzero((model.geom_conaffinity & OBSTACLE) != 0)[0]:
+        center, rot, size = data.geom_xpos[g], data.geom_xmat[g].reshape(3, 3), model.geom_size[g]
+        kind = model.geom_type[g]
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            corners = center + (signs * size) @ rot.T
+            if corners[:, 2].min() > obstacle_height:
+                continue
+            shapes.append(shapely.MultiPoint(corners[:, :2]).convex_hull)
+        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            axis = rot[:, 2]
+            ends = np.stack([center + axis * size[1], center - axis * size[1]])
+            if ends[:, 2].min() - size[0] * math.hypot(axis[0], axis[1]) > obstacle_height:
+                continue
+            discs = [shapely.Point(e[:2]).buffer(size[0], quad_segs=ARC_SEGMENTS) for e in ends]
+            shapes.append(shapely.union_all(discs).convex_hull)
+        elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            below = max(0.0, center[2] - obstacle_height)  # the highest slice that counts is at obstacle_height
+            if below >= size[0]:
+                continue
+            shapes.append(shapely.Point(center[:2]).buffer(math.sqrt(size[0] ** 2 - below**2), quad_segs=ARC_SEGMENTS))
+        else:
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
+            raise ValueError(f"{source}: geom {name!r} has a type the geodesic does not handle ({kind})")
+    return shapes
+
+
+@dataclass
+class VisibilityGraph:
+    """Free space of the robot's centre and its reflex-corner visibility graph."""
+
+    free: object  # shapely (Multi)Polygon, prepared: where the robot's centre may be
+    obstacles: object  # shapely geometry: the union of the un-inflated footprints
+    nodes: np.ndarray  # (N, 2) reflex corners of free space
+    prev: np.ndarray  # (N, 2) each node's neighbour before it on its ring
+    next: np.ndarray  # (N, 2) and after it
+    graph: object  # scipy.sparse csr (N, N), symmetric Euclidean edge lengths
+    _fields: dict = field(default_factory=dict, repr=False)
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def build(cls, obstacles: list, bounds: tuple[float, float, float, float], inflation: float) -> VisibilityGraph:
+        import shapely
+        from shapely.geometry.polygon import orient
+
+        x0, y0, x1, y1 = bounds
+        domain = shapely.box(x0 - DOMAIN_MARGIN, y0 - DOMAIN_MARGIN, x1 + DOMAIN_MARGIN, y1 + DOMAIN_MARGIN)
+        union = shapely.union_all(obstacles) if obstacles else shapely.GeometryCollection()
+        free = domain.difference(union.buffer(inflation, quad_segs=ARC_SEGMENTS)) if obstacles else domain
+        free = shapely.make_valid(free)
+        polygons = [g for g in getattr(free, "geoms", [free]) if isinstance(g, shapely.Polygon) and not g.is_empty]
+        free = shapely.MultiPolygon(polygons) if len(polygons) != 1 else polygons[0]
+        nodes, prev, nxt = [], [], []
+        for poly in polygons:
+            poly = orient(poly, 1.0)  # exterior CCW, holes CW: free space on the left of every ring
+            for ring in (poly.exterior, *poly.interiors):
+                pts = np.asarray(ring.coords)[:-1]
+                a, b = np.roll(pts, 1, axis=0), np.roll(pts, -1, axis=0)
+                turn = _cross(pts - a, b - pts)
+                reflex = turn < -1e-12  # a right turn with free space on the left: an obstacle corner
+                nodes.append(pts[reflex])
+                prev.append(a[reflex])
+                nxt.append(b[reflex])
+        nodes_arr = np.concatenate(nodes) if nodes else np.zeros((0, 2))
+        prev_arr = np.concatenate(prev) if prev else np.zeros((0, 2))
+        next_arr = np.concatenate(nxt) if nxt else np.zeros((0, 2))
+        shapely.prepare(free)
+        graph = _edges(free, nodes_arr, prev_arr, next_arr)
+        return cls(free=free, obstacles=union, nodes=nodes_arr, prev=prev_arr, next=next_arr, graph=graph)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Plain arrays for an ``.npz`` cache (geometries as WKB bytes, no pickle)."""
+        import shapely
+
+        coo = self.graph.tocoo()
+        return {"free_wkb": np.frombuffer(shapely.to_wkb(self.free), np.uint8),
+                "obstacles_wkb": np.frombuffer(shapely.to_wkb(self.obstacles), np.uint8),
+                "nodes": self.nodes, "prev": self.prev, "next": self.next,
+                "edge_row": coo.row, "edge_col": coo.col, "edge_length": coo.data}
+
+    @classmethod
+    def from_arrays(cls, z) -> VisibilityGraph:
+        import shapely
+        from scipy.sparse import coo_matrix
+
+        free = shapely.from_wkb(z["free_wkb"].tobytes())
+        shapely.prepare(free)
+        n = len(z["nodes"])
+        graph = coo_matrix((z["edge_length"], (z["edge_row"], z["edge_col"])), shape=(n, n)).tocsr()
+        return cls(free=free, obstacles=shapely.from_wkb(z["obstacles_wkb"].tobytes()), nodes=z["nodes"],
+                   prev=z["prev"], next=z["next"], graph=graph)
+
+    # ---------------------------------------------------------------- queries
+    def is_free(self, points: np.ndarray) -> np.ndarray:
+        import shapely
+
+        points = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        return shapely.covers(self.free, shapely.points(points))
+
+    def clearance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each point to the nearest un-inflated obstacle footprint, metres."""
+        import shapely
+
+        return shapely.distance(self.obstacles, shapely.points(np.atleast_2d(np.asarray(points, np.float64))))
+
+    def _visible(self, origin: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        import shapely
+
+        if len(targets) == 0:
+            return np.zeros(0, bool)
+        lines = shapely.linestrings(np.stack([np.broadcast_to(origin, targets.shape), targets], axis=1))
+        return shapely.covers(self.free, lines)
+
+    def _goal_field(self, goal: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, object, np.ndarray]:
+        """Per node: distance to the region, predecessor toward it (-1: the last leg), region pieces,
+        last-leg end points."""
+        import shapely
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        key = (round(float(goal[0]), 6), round(float(goal[1]), 6), round(float(radius), 6))
+        if key in self._fields:
+            return self._fields[key]
+        disc = shapely.Point(goal).buffer(radius, quad_segs=64)
+        region = self.free.intersection(disc)
+        pieces = [g for g in getattr(region, "geoms", [region]) if not g.is_empty]
+        shapely.prepare(region)
+        n = len(self.nodes)
+        leg, end = self._last_leg(self.nodes, pieces, tangent=True)
+        # A super source (index n) joined to every node by its last leg; Dijkstra from it.
+        finite = np.nonzero(np.isfinite(leg))[0]
+        coo = self.graph.tocoo()
+        full = coo_matrix(
+            (np.concatenate([coo.data, np.maximum(leg[finite], _EPS)]),
+             (np.concatenate([coo.row, np.full(len(finite), n)]), np.concatenate([coo.col, finite]))),
+            shape=(n + 1, n + 1),
+        ).tocsr()
+        dist, pred = dijkstra(full, directed=False, indices=n, return_predecessors=True)
+        dist = np.where(dist[:n] <= _EPS * 2, 0.0, dist[:n])
+        self._fields[key] = (dist, pred[:n], pieces, end)
+        return self._fields[key]
+
+    def _last_leg(self, points: np.ndarray, pieces: list, tangent: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """For each point, the length of a free straight segment to the nearest point of some region piece;
+        with ``tangent`` the points are the nodes, and a leg must leave a node tangentially."""
+        import shapely
+
+        leg = np.full(len(points), np.inf)
+        end = np.full((len(points), 2), np.nan)
+        if not len(points):
+            return leg, end
+        pts = shapely.points(points)
+        for piece in pieces:
+            nearest = _nearest_points(pts, piece)
+            length = np.linalg.norm(nearest - points, axis=1)
+            inside = length < 1e-12
+            check = ~inside & (length < leg)
+            if tangent:
+                d = nearest - points
+                check &= _cross(d, self.prev - points) * _cross(d, self.next - points) >= -1e-12
+            ok = inside.copy()
+            ok[check] = shapely.covers(self.free, shapely.linestrings(np.stack([points, nearest], axis=1)[check]))
+            better = ok & (length < leg)
+            leg[better], end[better] = length[better], nearest[better]
+        return leg, end
+
+    def distance(self, start: np.ndarray, goal: np.ndarray, radius: float) -> float:
+        """Shortest free path length from ``start`` to within ``radius`` of ``goal`` (inf if unreachable).
+        A start inside the inflated obstacles is first moved to its nearest free point (that step counts)."""
+        return self.path(start, goal, radius)[1]
+
+    def path(self, start: np.ndarray, goal: np.ndarray, radius: float) -> tuple[np.ndarray, float]:
+        """The shortest path as an (M, 2) polyline from ``start`` to the region, and its length."""
+        import shapely
+
+        start = np.asarray(start, dtype=np.float64)
+        goal = np.asarray(goal, dtype=np.float64)
+        dist, pred, pieces, end = self._goal_field(goal, radius)
+        prefix = [start]
+        extra = 0.0
+        if not self.is_free(start)[0]:
+            boundary = shapely.shortest_line(shapely.Point(start), self.free)
+            if boundary is None or boundary.is_empty:
+                return np.asarray(prefix), math.inf
+            snapped = np.asarray(boundary.coords[-1])
+            extra = float(np.linalg.norm(snapped - start))
+            start = snapped
+            prefix.append(start)
+        direct, direct_end = self._last_leg(start[None], pieces)
+        best, via = float(direct[0]), -1
+        if len(self.nodes):
+            reach = np.isfinite(dist)
+            gaps = np.linalg.norm(self.nodes - start, axis=1)
+            # Only nodes that could beat the direct leg, and whose segment is tangent at the node.
+            cand = np.nonzero(reach & (gaps + dist < best) & self._tangent_at_nodes(start))[0]
+            order = cand[np.argsort(gaps[cand] + dist[cand])]
+            for chunk in range(0, len(order), 32):  # the best candidate is usually among the first few
+                block = order[chunk:chunk + 32]
+                visible = self._visible(start, self.nodes[block])
+                if visible.any():
+                    first = block[int(np.argmax(visible))]
+                    best, via = float(gaps[first] + dist[first]), int(first)
+                    break
+        if not math.isfinite(best):
+            return np.asarray(prefix), math.inf
+        points = list(prefix)
+        if via < 0:
+            points.append(direct_end[0])
+        else:
+            node = via
+            while node >= 0 and node < len(self.nodes):
+                points.append(self.nodes[node])
+                parent = pred[node]
+                if parent == len(self.nodes) or parent < 0:
+                    points.append(end[node])
+                    break
+                node = parent
+        return np.asarray(points), best + extra
+
+    def _tangent_at_nodes(self, origin: np.ndarray) -> np.ndarray:
+        """Nodes v for which the segment origin->v is tangent at v (both ring neighbours on one side)."""
+        d = self.nodes - origin
+        side_a = _cross(d, self.prev - self.nodes)
+        side_b = _cross(d, self.next - self.nodes)
+        return side_a * side_b >= -1e-12
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _nearest_points(points, geometry) -> np.ndarray:
+    import shapely
+
+    lines = shapely.shortest_line(points, geometry)
+    coords = shapely.get_coordinates(lines).reshape(-1, 2, 2)
+    return coords[:, 1]
+
+
+def _edges(free, nodes: np.ndarray, prev: np.ndarray, nxt: np.ndarray):
+    """Symmetric csr of bitangent, mutually visible node pairs."""
+    import shapely
+    from scipy.sparse import coo_matrix
+
+    n = len(nodes)
+    if n < 2:
+        return coo_matrix((n, n)).tocsr()
+    i, j = np.triu_indices(n, k=1)
+    d = nodes[j] - nodes[i]
+    # Tangent at i: prev_i and next_i on one side of the line; tangent at j likewise.
+    ok = _cross(d, prev[i] - nodes[i]) * _cross(d, nxt[i] - nodes[i]) >= -1e-12
+    ok &= _cross(d, prev[j] - nodes[j]) * _cross(d, nxt[j] - nodes[j]) >= -1e-12
+    length = np.linalg.norm(d, axis=1)
+    ok &= length > 1e-12
+    i, j, length = i[ok], j[ok], length[ok]
+    lines = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
+    visible = shapely.covers(free, lines)
+    i, j, length = i[visible], j[visible], length[visible]
+    graph = coo_matrix((np.concatenate([length, length]), (np.concatenate([i, j]), np.concatenate([j, i]))),
+                       shape=(n, n))
+    return graph.tocsr()
+
+
+_MEMORY: dict[str, VisibilityGraph] = {}
+
+
+def _key(spec: RoomSpec, inflation: float, obstacle_height: float) -> str:
+    fields = {"digest": spec.digest, "inflation": round(inflation, 6), "height": round(obstacle_height, 6),
+              "arc_segments": ARC_SEGMENTS, "version": 1}
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def visibility_graph(
+    spec: RoomSpec, model: mujoco.MjModel, inflation: float, obstacle_height: float
+) -> VisibilityGraph:
+    """The room's graph for this inflation, cached in memory and on disk per room fingerprint (the spec's
+    digest), next to the occupancy maps (``$LCLA_CACHE_DIR``)."""
+    key = _key(spec, inflation, obstacle_height)
+    if key in _MEMORY:
+        return _MEMORY[key]
+    path = cache_dir() / f"{spec.name}-geodesic-{key}.npz"
+    result = None
+    if path.exists():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                result = VisibilityGraph.from_arrays(z)
+        except (OSError, ValueError, KeyError):
+            result = None  # a corrupt cache entry is rebuilt and overwritten
+    if result is None:
+        result = VisibilityGraph.build(obstacle_footprints(model, obstacle_height, spec.source), spec.bounds, inflation)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as tmp:
+            np.savez(tmp, **result.to_arrays())
+        os.replace(tmp.name, path)  # atomic: concurrent workers never read half a file
+    _MEMORY[key] = result
+    return result

@@ -1,0 +1,97 @@
+"""Start modes: the appendix's fixed start and seeded random collision-free, reachable starts."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from recorders.sim import make_env
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env("room_a", start="random")
+
+
+def robot_obstacle_contacts(env) -> int:
+    mujoco.mj_forward(env.model, env.data)
+    geoms = env.data.contact.geom[: env.data.ncon]
+    robot, obstacle = env._robot_geom, env._obstacle_geom
+    return int(np.sum((robot[geoms[:, 0]] & obstacle[geoms[:, 1]]) | (robot[geoms[:, 1]] & obstacle[geoms[:, 0]])))
+
+
+def test_fixed_start_is_the_default_and_uses_the_spec_start():
+    env = make_env("room_a")
+    _, info = env.reset(seed=3)
+    assert info["start"] == "fixed"
+    np.testing.assert_allclose(env.robot_pose()[:2], env.spec_room.start, atol=1e-9)
+
+
+def test_random_starts_are_collision_free_clear_and_reachable(env):
+    cfg = env.config
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        xy = env.robot_pose()[:2]
+        assert info["start"] == "random"
+        assert env.geodesic.clearance(xy)[0] >= cfg.start_clearance - 1e-9
+        assert robot_obstacle_contacts(env) == 0
+        x0, y0, x1, y1 = env.spec_room.bounds
+        assert x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1
+        assert math.isfinite(info["shortest_path_length"])
+        assert info["shortest_path_length"] >= cfg.start_min_goal_distance
+        # The yaw faces the goal within the noise.
+        to_goal = env.goal_position - xy
+        error = (math.atan2(to_goal[1], to_goal[0]) - env.robot_pose()[2] + math.pi) % (2 * math.pi) - math.pi
+        assert abs(error) <= cfg.start_yaw_noise + 1e-6
+
+
+def test_random_start_is_seeded(env):
+    first = env.reset(seed=11)[1]["start_position"], env.robot_pose()
+    second = env.reset(seed=11)[1]["start_position"], env.robot_pose()
+    other = env.reset(seed=12)[1]["start_position"]
+    np.testing.assert_array_equal(first[0], second[0])
+    np.testing.assert_array_equal(first[1], second[1])
+    assert not np.allclose(first[0], other)
+
+
+def test_random_starts_spread_over_the_room(env):
+    starts = np.array([env.reset(seed=s, options={"goal": "white_bed"})[1]["start_position"] for s in range(20)])
+    assert starts[:, 0].std() > 1.0 and starts[:, 1].std() > 0.8  # Room A is 10.75 x 7.14 m
+
+
+def test_reset_option_overrides_the_config_start_mode():
+    fixed_env = make_env("room_b")
+    _, info = fixed_env.reset(seed=0, options={"start": "random"})
+    assert info["start"] == "random" and not np.allclose(info["start_position"], fixed_env.spec_room.start)
+    _, info = fixed_env.reset(seed=0, options={"start": "fixed"})
+    np.testing.assert_allclose(info["start_position"], fixed_env.spec_room.start)
+    with pytest.raises(ValueError, match=r"options\['start'\].*'fixed' or 'random'.*'anywhere'"):
+        fixed_env.reset(seed=0, options={"start": "anywhere"})
+
+
+def test_uniform_yaw_covers_all_headings():
+    env = make_env("room_b", start="random", start_yaw="uniform")
+    yaws = []
+    for seed in range(30):
+        env.reset(seed=seed)
+        yaws.append(env.robot_pose()[2])
+    yaws = np.array(yaws)
+    assert yaws.min() < -2.0 and yaws.max() > 2.0
+
+
+def test_impossible_start_constraints_fail_with_a_message():
+    env = make_env("room_b", start="random", start_min_goal_distance=50.0, start_max_tries=64)
+    message = r"room_b\.toml: no random start for goal .*EnvConfig\.start_min_goal_distance"
+    with pytest.raises(RuntimeError, match=message):
+        env.reset(seed=0)
+
+
+def test_start_clearance_below_the_robot_radius_is_rejected():
+    with pytest.raises(ValueError, match=r"EnvConfig\.start_clearance: 0\.05 m is less than the robot radius"):
+        make_env("room_a", start_clearance=0.05)
+
+
+def test_random_start_env_passes_the_gymnasium_checker():
+    check_env(make_env("room_b", start="random"), skip_render_check=True)
