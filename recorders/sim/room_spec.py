@@ -123,7 +123,12 @@ def available_rooms() -> tuple[str, ...]:
 
 
 def load_room(room: str | Path) -> RoomSpec:
-    """Load a room by name (``"room_a"``, ``"room_b"``) or by path to a TOML spec."""
+    """Load a room by name (``"room_a"``, ``"room_b"``), by path to a TOML spec, or generate one:
+    ``"procedural:<seed>"`` (``procedural.py``)."""
+    if isinstance(room, str) and room.startswith("procedural:"):
+        from .procedural import parse_procedural, procedural_room
+
+        return procedural_room(parse_procedural(room))
     path = Path(room)
     if path.suffix != ".toml":
         path = ROOMS_DIR / f"{room}.toml"
