@@ -176,6 +176,7 @@ class ObjectNavEnv(gym.Env):
         self.goal_variant = 0
         self.goal_position = np.zeros(2)
         self.start_position = np.asarray(self.spec_room.start, dtype=np.float64)
+        self._fixed_shortest: dict[tuple[str, int], float] = {}
         self._light_level = config.light_level
         self._camera_offset = config.camera_height_offset
 
@@ -224,8 +225,11 @@ class ObjectNavEnv(gym.Env):
         self._path_length = 0.0
         self._prev_xy = d.qpos[0:2].copy()
         self._prev_distance = float(np.linalg.norm(self.goal_position - self._prev_xy))
-        if self._shortest is None:
-            self._shortest = self.geodesic.distance(start, self.goal_position, cfg.success_distance)
+        if self._shortest is None:  # the fixed start: one geodesic per goal variant, memoised
+            key = (goal, variant)
+            if key not in self._fixed_shortest:
+                self._fixed_shortest[key] = self.geodesic.distance(start, self.goal_position, cfg.success_distance)
+            self._shortest = self._fixed_shortest[key]
         # Clusters near the goal never count toward the obstacle penalty; fixed for the episode.
         self._penalized = (
             np.linalg.norm(self._clusters - self.goal_position, axis=1) >= cfg.reward.obstacle_goal_exclusion

@@ -36,6 +36,8 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
 
     import mujoco
 
+    from lcla_data.cli import CommandError
+
     from .catalogue import load_catalogue
     from .config import EnvConfig
     from .mjcf import build_room_xml
@@ -55,7 +57,7 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
     toml_path.write_text(text, encoding="utf-8")
     loaded = load_room(toml_path)
     if dataclasses.replace(loaded, source=spec.source) != spec:
-        raise RuntimeError(f"{toml_path}: the written spec does not load back as the generated room")
+        raise CommandError(f"{toml_path}: the written spec does not load back as the generated room")
     log.info("wrote %s (%d targets, %d clutter, %d walls)", toml_path, len(spec.objects), len(spec.clutter),
              len(spec.walls))
     png_path = None
@@ -69,17 +71,11 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import draccus
+    from lcla_data.cli import run_cli
 
-    cfg = draccus.parse(config_class=RoomCliConfig, args=argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
     from .procedural import RoomGenerationError
-    from .room_spec import RoomSpecError
 
-    try:
-        write_room(cfg)
-    except (RoomGenerationError, RoomSpecError, OSError, RuntimeError, ValueError) as exc:
-        raise SystemExit(f"lcla-room: error: {exc}") from exc
+    run_cli("room", RoomCliConfig, write_room, argv, expected=(RoomGenerationError,))
 
 
 if __name__ == "__main__":
