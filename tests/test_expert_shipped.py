@@ -57,6 +57,8 @@ def test_shipped_expert_reaches_the_goal_in_a_fixed_seed_episode(expert, goal):
     info = run_episode(expert, goal, seed=0)
     assert info["is_success"] and not info["collision"], info
     assert info["spl"] > 0.8
+    # The exact geodesic is a true lower bound: no driven path is shorter than L by more than 1 cm.
+    assert info["path_length"] >= info["shortest_path_length"] - 0.01
 
 
 def test_shipped_expert_is_deterministic_across_loads(expert):

@@ -190,6 +190,23 @@ def test_geodesic_planner_detours_around_the_coffee_table():
         if term or trunc:
             break
     assert info["is_success"] and not info["collision"] and info["spl"] > 0.9
+    assert info["path_length"] >= info["shortest_path_length"] - 0.01  # L is exact: never beaten
+
+
+def test_geodesic_planner_succeeds_from_random_starts_in_room_b():
+    from recorders.expert.planner import GeodesicPlanner
+    from recorders.sim import make_env
+
+    env = make_env("room_b", start="random")
+    planner = GeodesicPlanner(env)
+    for goal in ("white_fridge", "silver_sink", "black_piano"):
+        env.reset(seed=5, options={"goal": goal})
+        while True:
+            *_, term, trunc, info = env.step(planner.action())
+            if term or trunc:
+                break
+        assert info["is_success"] and not info["collision"], goal
+        assert info["path_length"] >= info["shortest_path_length"] - 0.01
 
 
 @pytest.mark.slow

@@ -79,10 +79,10 @@ def test_a_region_behind_a_closed_wall_is_unreachable(tmp_path):
     assert math.isinf(graph.distance(np.array([-2.0, -1.0]), np.array([0.0, 3.0]), 0.3))
 
 
-def test_exact_geodesic_is_never_longer_than_the_grid_one_in_room_a():
+def test_env_reports_the_exact_geodesic_from_its_start():
     env = make_env("room_a")
-    for goal in env.spec_room.goal_names[:6]:
+    for goal in env.spec_room.goal_names[:4]:
         _, info = env.reset(seed=0, options={"goal": goal})
-        grid = env.map.shortest_path_to_region(env.goal_position, env.config.success_distance)
-        exact = info["shortest_path_length"]
-        assert 0.9 * grid <= exact <= grid + 0.01, goal  # the 16-connected grid is at most ~3% long
+        expected = env.geodesic.distance(np.asarray(env.spec_room.start), env.goal_position, 1.5)
+        assert info["shortest_path_length"] == expected
+        assert np.linalg.norm(env.goal_position - env.spec_room.start) - 1.5 <= expected  # never below the line

@@ -128,12 +128,17 @@ def test_shipped_specs_all_load():
         assert spec.goal_names and spec.digest
 
 
-def test_geodesic_in_open_space_is_close_to_the_straight_line(tmp_path):
+def test_geodesic_in_open_space_is_the_straight_line(tmp_path):
     env = make_env(str(write(tmp_path, SPEC)), num_obstacle_clusters=5)
-    static = env.map
     goal = np.array([-1.0, 1.2])  # open floor: the straight line from the start is free
     expected = np.linalg.norm(goal - np.array(env.spec_room.start)) - 0.5
-    assert static.shortest_path_to_region(goal, 0.5) == pytest.approx(expected, abs=0.05 + 0.027 * expected)
+    assert env.geodesic.distance(np.array(env.spec_room.start), goal, 0.5) == pytest.approx(expected, abs=0.01)
+
+
+def test_a_start_inside_an_obstacle_is_rejected(tmp_path):
+    with pytest.raises(ValueError, match=r"room_c\.toml: start \[1\.5, 1\.5\] is inside an obstacle"):
+        make_env(str(write(tmp_path, SPEC.replace("start = [0.0, 0.0]", "start = [1.5, 1.5]"))),
+                 num_obstacle_clusters=5)
 
 
 def test_static_map_cache_round_trips_through_disk(tmp_path, monkeypatch):
@@ -147,4 +152,4 @@ def test_static_map_cache_round_trips_through_disk(tmp_path, monkeypatch):
     monkeypatch.setattr(occupancy, "_MEMORY", {})
     second = make_env("room_b").map
     np.testing.assert_array_equal(first.clusters, second.clusters)
-    np.testing.assert_array_equal(first.start_distance, second.start_distance)
+    np.testing.assert_array_equal(first.occupied, second.occupied)

@@ -1,7 +1,7 @@
-"""A geodesic planner on the room's occupancy grid, used only to warm-start PPO (behaviour cloning).
+"""A geodesic planner on the room's exact shortest paths, used only to warm-start PPO (behaviour cloning).
 
 The planner is privileged beyond the expert's observation (it reads the robot's world pose and the
-occupancy map); PPO then fine-tunes the cloned actor on the 159-d state alone. ``warm_start`` fills
+room's obstacle geometry); PPO then fine-tunes the cloned actor on the 159-d state alone. ``warm_start`` fills
 an SB3 PPO policy's actor (MSE to the planner's actions) and critic (regression on the discounted
 training-objective returns of the same episodes).
 """
@@ -14,61 +14,55 @@ from typing import Any
 
 import numpy as np
 import torch
-from scipy.sparse.csgraph import dijkstra
 from tqdm import tqdm
 
 from recorders.sim.config import EnvConfig
 from recorders.sim.controllers import steer, wrap_angle
-from recorders.sim.occupancy import grid_graph, inflate
 
 logger = logging.getLogger(__name__)
 
 
 class GeodesicPlanner:
-    """Steers toward the lowest-geodesic-distance free cell ``lookahead`` metres around the robot, on the
-    static map's grid graph (``recorders.sim.occupancy``) inflated by the robot radius plus ``clearance``."""
+    """Pure pursuit on the exact shortest path (``recorders.sim.geodesic``, the same geodesic as SPL's L)
+    over the obstacles inflated by the robot radius plus ``clearance``: steers toward the point
+    ``lookahead`` metres along the path to a disc 0.35 m inside the success radius."""
 
     def __init__(self, env: Any, clearance: float = 0.22, lookahead: float = 0.45):
-        env = env.unwrapped
-        self.env, self.map = env, env.map
-        cell = self.map.cell
-        self.free = ~inflate(self.map.occupied, env.config.robot_radius + clearance, cell)
-        self.graph = grid_graph(self.free, cell)
-        self.xs, self.ys = self.map.cell_centers()
-        ring = int(round(lookahead / cell))
-        ry, rx = np.mgrid[-ring:ring + 1, -ring:ring + 1]
-        keep = (rx**2 + ry**2 <= ring**2) & (rx**2 + ry**2 >= (ring // 2) ** 2)
-        self.offsets = np.stack([ry[keep], rx[keep]], axis=1)
-        self._fields: dict[tuple[float, float], np.ndarray] = {}
+        from recorders.sim.geodesic import visibility_graph
 
-    def field(self, goal: np.ndarray) -> np.ndarray:
-        key = (round(float(goal[0]), 3), round(float(goal[1]), 3))
-        if key not in self._fields:
-            inside = ((self.xs[None, :] - goal[0]) ** 2 + (self.ys[:, None] - goal[1]) ** 2
-                      < (self.env.config.success_distance - 0.35) ** 2) & self.free
-            sources = np.flatnonzero(inside)
-            dist = dijkstra(self.graph, directed=False, indices=sources, min_only=True)
-            self._fields[key] = dist.reshape(self.free.shape)
-        return self._fields[key]
+        env = env.unwrapped
+        self.env, self.lookahead = env, lookahead
+        cfg = env.config
+        self.graph = visibility_graph(env.spec_room, env.model, cfg.robot_radius + clearance, cfg.obstacle_height)
+
+    def target(self) -> np.ndarray:
+        """The pursuit point: ``lookahead`` metres along the shortest path (the goal once close to it)."""
+        env = self.env
+        x, y, _ = env.robot_pose()
+        goal = env.goal_position
+        if np.hypot(goal[0] - x, goal[1] - y) <= env.config.success_distance - 0.3:
+            return goal
+        path, length = self.graph.path(np.array([x, y]), goal, env.config.success_distance - 0.35)
+        if not math.isfinite(length) or len(path) < 2:
+            return goal
+        return point_along(path, self.lookahead)
 
     def action(self) -> np.ndarray:
-        env = self.env
-        x, y, yaw = env.robot_pose()
-        goal = env.goal_position
-        field = self.field(goal)
-        r = int(round((y - self.map.origin[1]) / self.map.cell))
-        c = int(round((x - self.map.origin[0]) / self.map.cell))
-        target = goal
-        if np.hypot(goal[0] - x, goal[1] - y) > env.config.success_distance - 0.3:
-            cand = self.offsets + (r, c)
-            h, w = field.shape
-            ok = (cand[:, 0] >= 0) & (cand[:, 0] < h) & (cand[:, 1] >= 0) & (cand[:, 1] < w)
-            cand = cand[ok]
-            values = field[cand[:, 0], cand[:, 1]]
-            if np.isfinite(values).any():
-                best = cand[int(np.argmin(values))]
-                target = np.array([self.xs[best[1]], self.ys[best[0]]])
+        x, y, yaw = self.env.robot_pose()
+        target = self.target()
         return steer(wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw), slow_turns=2.0)
+
+
+def point_along(path: np.ndarray, distance: float) -> np.ndarray:
+    """The point ``distance`` metres along the polyline ``path`` (its end if it is shorter)."""
+    seg = np.diff(path, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    cumulative = np.cumsum(lengths)
+    i = int(np.searchsorted(cumulative, distance))
+    if i >= len(seg):
+        return path[-1]
+    before = cumulative[i] - lengths[i]
+    return path[i] + seg[i] * ((distance - before) / max(lengths[i], 1e-12))
 
 
 def collect_demonstrations(env_config: EnvConfig | str, episodes_per_goal: int, action_noise: float, seed: int,

@@ -141,6 +141,9 @@ class ObjectNavEnv(gym.Env):
         # Exact geodesics (SPL's L, random-start reachability) over the robot-inflated obstacles.
         self.geodesic: VisibilityGraph = visibility_graph(self.spec_room, self.model, config.robot_radius,
                                                           config.obstacle_height)
+        if not self.geodesic.is_free(self.spec_room.start)[0]:
+            raise ValueError(f"{self.spec_room.source}: start {list(self.spec_room.start)} is inside an obstacle "
+                             f"(inflated by the robot radius {config.robot_radius} m); expected free floor")
         self._clusters = np.asarray(self.map.clusters, dtype=np.float64)
         self._nstep = config.decimation * config.substeps
 

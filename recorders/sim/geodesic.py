@@ -37,7 +37,7 @@ from .mjcf import OBSTACLE
 from .occupancy import cache_dir
 from .room_spec import RoomSpec
 
-ARC_SEGMENTS = 8  # chords per quarter circle for inflated corners and cylinder footprints
+ARC_SEGMENTS = 8  # chords per quarter circle (inflated corners, cylinder footprints): sagitta 0.6 mm at 0.12 m
 DOMAIN_MARGIN = 0.5  # m beyond the bounds (the occupancy grid's margin), so the walls close the room
 _EPS = 1e-9  # csgraph drops zero-weight edges; sources in the region start at this cost
 

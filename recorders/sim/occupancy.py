@@ -1,5 +1,5 @@
-"""Static-scene geometry derived once per room: the 2D occupancy map, the K obstacle clusters and the
-geodesic distance field used for SPL.
+"""Static-scene geometry derived once per room: the 2D occupancy map and the K obstacle clusters. (Shortest
+paths for SPL, random starts and the planner are exact, over obstacle polygons: ``geodesic.py``.)
 
 * Occupancy (App. "Obstacle clustering"): a grid of ``occupancy_cell`` metres over the bounds plus a
   margin (so the walls are inside it). A cell is occupied when a vertical MuJoCo ray from
@@ -7,8 +7,6 @@ geodesic distance field used for SPL.
   source of truth, so rotated or compound parts need no special cases.
 * Clusters: scikit-learn's ``KMeans`` (fixed seed) over the occupied cell centres, sorted by (x, y) so
   the order is stable across platforms and label permutations.
-* Geodesics: the occupancy inflated by the robot radius (``scipy.ndimage``), an 8-connected grid graph
-  and ``scipy.sparse.csgraph.dijkstra`` from the start cell.
 
 Results are cached in memory and on disk (``$LCLA_CACHE_DIR`` or ``~/.cache/lcla``) keyed by the
 spec's digest and the config fields that affect them, as ``.npz`` files read with
@@ -40,20 +38,6 @@ class StaticMap:
     cell: float
     occupied: np.ndarray  # (H, W) bool, row = y index, col = x index
     clusters: np.ndarray  # (K, 2) obstacle cluster centres, world frame
-    start_distance: np.ndarray  # (H, W) geodesic distance from the start (inf where unreachable)
-
-    def cell_centers(self) -> tuple[np.ndarray, np.ndarray]:
-        h, w = self.occupied.shape
-        xs = self.origin[0] + self.cell * np.arange(w)
-        ys = self.origin[1] + self.cell * np.arange(h)
-        return xs, ys
-
-    def shortest_path_to_region(self, center: np.ndarray, radius: float) -> float:
-        """Geodesic length from the start to the nearest free cell within ``radius`` of ``center``."""
-        xs, ys = self.cell_centers()
-        inside = (xs[None, :] - center[0]) ** 2 + (ys[:, None] - center[1]) ** 2 < radius**2
-        values = self.start_distance[inside]
-        return float(values.min()) if values.size else float("inf")
 
 
 def cache_dir() -> Path:
@@ -68,7 +52,7 @@ def _key(spec: RoomSpec, config: EnvConfig) -> str:
         "k": config.num_obstacle_clusters,
         "height": config.obstacle_height,
         "radius": config.robot_radius,
-        "version": 2,
+        "version": 3,
     }
     return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:24]
 
@@ -85,7 +69,7 @@ def static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> Stat
     if path.exists():
         try:
             with np.load(path, allow_pickle=False) as z:
-                result = StaticMap(z["origin"], float(z["cell"]), z["occupied"], z["clusters"], z["start_distance"])
+                result = StaticMap(z["origin"], float(z["cell"]), z["occupied"], z["clusters"])
         except (OSError, ValueError, KeyError):
             result = None  # a corrupt cache entry is recomputed and overwritten
     if result is None:
@@ -93,7 +77,7 @@ def static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> Stat
         path.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as tmp:
             np.savez(tmp, origin=result.origin, cell=result.cell, occupied=result.occupied,
-                     clusters=result.clusters, start_distance=result.start_distance)
+                     clusters=result.clusters)
         os.replace(tmp.name, path)  # atomic: concurrent workers never read half a file
     _MEMORY[key] = result
     return result
@@ -138,55 +122,7 @@ def occupancy_grid(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> 
     return origin, occupied
 
 
-def inflate(occupied: np.ndarray, radius: float, cell: float) -> np.ndarray:
-    """``occupied`` dilated by a disk of ``radius`` metres (cells a robot of that radius cannot centre on)."""
-    from scipy import ndimage
-
-    r = int(np.ceil(radius / cell))
-    yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
-    return ndimage.binary_dilation(occupied, structure=(xx**2 + yy**2) <= r**2)
-
-
-# 16-connected grid: straight, diagonal and knight moves (a knight move needs both cells it crosses
-# free). Straight lines come out within 2.7% of their length instead of 8% with 8 moves.
-GRID_MOVES: dict[tuple[int, int], list[tuple[int, int]]] = {
-    (0, 1): [], (1, 0): [], (1, 1): [(0, 1), (1, 0)], (1, -1): [(0, -1), (1, 0)],
-    (1, 2): [(0, 1), (1, 1)], (2, 1): [(1, 0), (1, 1)], (2, -1): [(1, 0), (1, -1)], (1, -2): [(0, -1), (1, -1)],
-}
-
-
-def grid_graph(free: np.ndarray, cell: float):
-    """The undirected grid graph over the ``free`` cells (``(H, W)`` bool; node ``row * W + col``) with
-    ``GRID_MOVES`` edges weighted by their length in metres, as a scipy CSR matrix for ``dijkstra``."""
-    from scipy.sparse import coo_matrix
-
-    h, w = free.shape
-    index = np.arange(h * w).reshape(h, w)
-
-    def window(dr: int, dc: int) -> tuple[slice, slice]:
-        """Rows/cols of cells whose neighbour at (dr, dc) lies on the grid; offset windows below."""
-        return slice(max(0, -dr), h - max(0, dr)), slice(max(0, -dc), w - max(0, dc))
-
-    def shifted(array: np.ndarray, base: tuple[int, int], dr: int, dc: int) -> np.ndarray:
-        rows, cols = window(*base)
-        return array[rows.start + dr : rows.stop + dr, cols.start + dc : cols.stop + dc]
-
-    src, dst, weight = [], [], []
-    for (dr, dc), crossed in GRID_MOVES.items():
-        rows, cols = window(dr, dc)
-        ok = free[rows, cols] & shifted(free, (dr, dc), dr, dc)
-        for cr, cc in crossed:
-            ok &= shifted(free, (dr, dc), cr, cc)
-        src.append(index[rows, cols][ok])
-        dst.append(shifted(index, (dr, dc), dr, dc)[ok])
-        weight.append(np.full(int(ok.sum()), cell * np.hypot(dr, dc)))
-    return coo_matrix(
-        (np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(h * w, h * w)
-    ).tocsr()
-
-
 def compute_static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> StaticMap:
-    from scipy.sparse.csgraph import dijkstra
     from sklearn.cluster import KMeans
 
     origin, occupied = occupancy_grid(spec, config, model)
@@ -200,15 +136,4 @@ def compute_static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel)
     centers = km.cluster_centers_
     centers = centers[np.lexsort((centers[:, 1].round(4), centers[:, 0].round(4)))]
 
-    # Geodesic distance field from the start over free space inflated by the robot radius.
-    blocked = inflate(occupied, config.robot_radius, cell)
-    graph = grid_graph(~blocked, cell)
-    h, w = occupied.shape
-    index = np.arange(h * w).reshape(h, w)
-    start_rc = (int(round((spec.start[1] - origin[1]) / cell)), int(round((spec.start[0] - origin[0]) / cell)))
-    if blocked[start_rc]:
-        raise ValueError(
-            f"{spec.source}: start {list(spec.start)} is inside an obstacle (inflated by the robot radius)"
-        )
-    dist = dijkstra(graph, directed=False, indices=index[start_rc]).reshape(h, w)
-    return StaticMap(origin=origin, cell=cell, occupied=occupied, clusters=centers, start_distance=dist)
+    return StaticMap(origin=origin, cell=cell, occupied=occupied, clusters=centers)
