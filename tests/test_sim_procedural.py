@@ -164,3 +164,23 @@ def test_lcla_room_writes_a_loadable_spec_and_its_png(tmp_path):
     with pytest.raises(SystemExit, match=r"^lcla-room: error: procedural:9: no valid room"):
         room_main(["--seed=9", f"--output={tmp_path}", "--generator.targets_range=[60, 60]",
                    "--generator.max_attempts=2"])
+
+
+def test_a_procedural_room_env_passes_the_gymnasium_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(make_env("procedural:2", start="random"), skip_render_check=True)
+
+
+def test_recording_on_a_procedural_room_with_random_starts(tmp_path, record_tiny, rooms):
+    import json
+
+    from lcla_data import schema
+    from recorders.sim import EnvConfig
+
+    env = EnvConfig(room="procedural:2", start="random", image_size=(64, 64), episode_seconds=20 / schema.FPS)
+    root = record_tiny(tmp_path / "procedural", env=env, num_frames=20)  # one episode
+    room = json.loads((root / schema.ROOM_META).read_text())
+    prompts = json.loads((root / schema.PROMPTS_META).read_text())
+    assert room["room"] == "procedural_2" and room["source_digest"] == rooms[2].digest
+    assert set(prompts["goals"]) == set(rooms[2].goal_names)
