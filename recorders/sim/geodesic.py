@@ -23,18 +23,14 @@ height; per-goal distance fields per goal and radius.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 from .mjcf import OBSTACLE
-from .occupancy import cache_dir
+from .occupancy import cache_dir, cache_key, cached_arrays
 from .room_spec import RoomSpec
 
 ARC_SEGMENTS = 8  # chords per quarter circle (inflated corners, cylinder footprints): sagitta 0.6 mm at 0.12 m
@@ -314,12 +310,7 @@ def _edges(free, nodes: np.ndarray, prev: np.ndarray, nxt: np.ndarray):
 
 
 _MEMORY: dict[str, VisibilityGraph] = {}
-
-
-def _key(spec: RoomSpec, inflation: float, obstacle_height: float) -> str:
-    fields = {"digest": spec.digest, "inflation": round(inflation, 6), "height": round(obstacle_height, 6),
-              "arc_segments": ARC_SEGMENTS, "version": 1}
-    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:24]
+GRAPH_KEYS = ("free_wkb", "obstacles_wkb", "nodes", "prev", "next", "edge_row", "edge_col", "edge_length")
 
 
 def visibility_graph(
@@ -327,22 +318,13 @@ def visibility_graph(
 ) -> VisibilityGraph:
     """The room's graph for this inflation, cached in memory and on disk per room fingerprint (the spec's
     digest), next to the occupancy maps (``$LCLA_CACHE_DIR``)."""
-    key = _key(spec, inflation, obstacle_height)
-    if key in _MEMORY:
-        return _MEMORY[key]
-    path = cache_dir() / f"{spec.name}-geodesic-{key}.npz"
-    result = None
-    if path.exists():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                result = VisibilityGraph.from_arrays(z)
-        except (OSError, ValueError, KeyError):
-            result = None  # a corrupt cache entry is rebuilt and overwritten
-    if result is None:
-        result = VisibilityGraph.build(obstacle_footprints(model, obstacle_height, spec.source), spec.bounds, inflation)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as tmp:
-            np.savez(tmp, **result.to_arrays())
-        os.replace(tmp.name, path)  # atomic: concurrent workers never read half a file
-    _MEMORY[key] = result
-    return result
+    key = cache_key({"digest": spec.digest, "inflation": round(inflation, 6), "height": round(obstacle_height, 6),
+                     "arc_segments": ARC_SEGMENTS, "version": 1})
+    if key not in _MEMORY:
+        def compute() -> dict[str, np.ndarray]:
+            footprints = obstacle_footprints(model, obstacle_height, spec.source)
+            return VisibilityGraph.build(footprints, spec.bounds, inflation).to_arrays()
+
+        z = cached_arrays(cache_dir() / f"{spec.name}-geodesic-{key}.npz", GRAPH_KEYS, compute)
+        _MEMORY[key] = VisibilityGraph.from_arrays(z)
+    return _MEMORY[key]

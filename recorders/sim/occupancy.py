@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,42 +46,44 @@ def cache_dir() -> Path:
     return Path(os.environ.get("LCLA_CACHE_DIR", Path.home() / ".cache" / "lcla")) / "static_maps"
 
 
-def _key(spec: RoomSpec, config: EnvConfig) -> str:
-    fields = {
-        "digest": spec.digest,
-        "cell": config.occupancy_cell,
-        "k": config.num_obstacle_clusters,
-        "height": config.obstacle_height,
-        "radius": config.robot_radius,
-        "version": 3,
-    }
+def cache_key(fields: dict) -> str:
+    """A short stable hash of the fields that decide a cached result (the room's digest among them)."""
     return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:24]
 
 
-_MEMORY: dict[str, StaticMap] = {}
-
-
-def static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> StaticMap:
-    key = _key(spec, config)
-    if key in _MEMORY:
-        return _MEMORY[key]
-    path = cache_dir() / f"{spec.name}-{key}.npz"
-    result = None
+def cached_arrays(path: Path, keys: tuple[str, ...], compute: Callable[[], dict[str, np.ndarray]]) -> dict:
+    """The arrays ``keys`` from the ``.npz`` at ``path`` (read with ``allow_pickle=False``), or ``compute()``
+    written there atomically when the file is missing or unreadable (concurrent workers never read half
+    a file)."""
     if path.exists():
         try:
             with np.load(path, allow_pickle=False) as z:
-                result = StaticMap(z["origin"], float(z["cell"]), z["occupied"], z["clusters"])
+                return {k: z[k] for k in keys}
         except (OSError, ValueError, KeyError):
-            result = None  # a corrupt cache entry is recomputed and overwritten
-    if result is None:
-        result = compute_static_map(spec, config, model)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as tmp:
-            np.savez(tmp, origin=result.origin, cell=result.cell, occupied=result.occupied,
-                     clusters=result.clusters)
-        os.replace(tmp.name, path)  # atomic: concurrent workers never read half a file
-    _MEMORY[key] = result
-    return result
+            pass  # a corrupt cache entry is recomputed and overwritten
+    arrays = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as tmp:
+        np.savez(tmp, **arrays)
+    os.replace(tmp.name, path)
+    return arrays
+
+
+_MEMORY: dict[str, StaticMap] = {}
+MAP_KEYS = ("origin", "cell", "occupied", "clusters")
+
+
+def static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> StaticMap:
+    key = cache_key({"digest": spec.digest, "cell": config.occupancy_cell, "k": config.num_obstacle_clusters,
+                     "height": config.obstacle_height, "version": 3})
+    if key not in _MEMORY:
+        def compute() -> dict[str, np.ndarray]:
+            m = compute_static_map(spec, config, model)
+            return {"origin": m.origin, "cell": np.asarray(m.cell), "occupied": m.occupied, "clusters": m.clusters}
+
+        z = cached_arrays(cache_dir() / f"{spec.name}-{key}.npz", MAP_KEYS, compute)
+        _MEMORY[key] = StaticMap(z["origin"], float(z["cell"]), z["occupied"], z["clusters"])
+    return _MEMORY[key]
 
 
 def occupancy_grid(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
