@@ -70,19 +70,17 @@ def _r(value: float, digits: int = 4) -> float:
     return round(float(value), digits)
 
 
-def _footprint_extent(parts: tuple[Part, ...]) -> tuple[float, float, float, float]:
-    """Local (x_min, x_max, y_min, y_max) of the parts' footprints; rotated parts by their bounding radius."""
-    xs, ys = [], []
-    for p in parts:
-        if any(p.euler_deg):
-            hx = hy = float(np.linalg.norm(p.size if p.type == "box" else (p.size[0], p.size[-1])))
-        elif p.type == "box":
-            hx, hy = p.size[0], p.size[1]
-        else:
-            hx = hy = p.size[0]
-        xs += [p.pos[0] - hx, p.pos[0] + hx]
-        ys += [p.pos[1] - hy, p.pos[1] + hy]
-    return min(xs), max(xs), min(ys), max(ys)
+def _local_footprint(parts: tuple[Part, ...]):
+    """The parts' top-down outline in the object frame (``layout.footprints``, as ``lcla-browse`` draws it)."""
+    import shapely
+
+    from .layout import footprints
+
+    probe = RoomObject(name="probe", category="probe", color="plain", rgba=(0, 0, 0, 1), pos=(0.0, 0.0), yaw=0.0,
+                       parts=parts)
+    shapes = [shapely.Polygon(f["polygon"]) if "polygon" in f else shapely.Point(f["circle"][:2]).buffer(f["circle"][2])
+              for f in footprints(probe)]
+    return shapely.union_all(shapes).envelope  # its bounding box: furniture is placed by its extent
 
 
 def _jitter_parts(parts: tuple[Part, ...], scale: np.ndarray) -> tuple[Part, ...]:
@@ -156,7 +154,6 @@ class _Layout:
         return all(shapely.distance(shape, other) >= self.gen.object_gap for other in self.blocked)
 
     def place(self, name: str, category: Category, target: bool) -> RoomObject | None:
-        import shapely
         from shapely import affinity
 
         rng, cat = self.rng, self.cat
@@ -165,8 +162,8 @@ class _Layout:
         parts = _jitter_parts(template, scale)
         color_name = category.colors[int(rng.integers(len(category.colors)))]
         rgb = np.clip(np.asarray(cat.colors[color_name]) + rng.uniform(-cat.color_jitter, cat.color_jitter, 3), 0, 1)
-        lx0, lx1, ly0, ly1 = _footprint_extent(parts)
-        local = shapely.box(lx0, ly0, lx1, ly1)
+        local = _local_footprint(parts)
+        ly1 = local.bounds[3]
         collide = any(p.collide for p in parts)
         x0, y0, x1, y1 = self.bounds
         for _ in range(self.gen.place_tries):
