@@ -24,6 +24,8 @@ RENDER_PRESETS: dict[str, dict[str, int]] = {
     "full": {"shadowsize": 4096, "offsamples": 4},  # GPU
 }
 RenderPreset = Literal["fast", "full"]  # the keys of RENDER_PRESETS
+StartMode = Literal["fixed", "random"]  # EnvConfig.start and the reset option "start"
+StartYaw = Literal["toward_goal", "uniform"]
 assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
 
 
@@ -46,11 +48,11 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Everything the env needs besides the room spec. Fields a user most often changes: ``room``,
+    """Everything the env needs besides the room spec. Fields a user most often changes: ``room``, ``start``,
     ``image_size``, ``render_preset``, ``light_level``, ``camera_height_offset``,
     ``domain_randomization``."""
 
-    room: str = "room_a"  # room name (recorders/sim/rooms) or path to a room spec TOML
+    room: str = "room_a"  # room name (recorders/sim/rooms), path to a room spec TOML, or procedural:<seed>
     # --- simulation, App. "Environment and Simulation Settings"
     physics_dt: float = 1.0 / 60.0  # Delta t
     decimation: int = 2  # control step = 2/60 s
@@ -69,10 +71,9 @@ class EnvConfig:
     goal_clearance: float = 0.3  # safe goal moves this far toward the room centre (m)
     goal_margin: float = 0.2  # and is clamped to the bounds shrunk by this margin (m)
     start_yaw_noise: float = 0.5  # rad, uniform +-
-    # --- start pose (docs/world.md "Start poses"): "fixed" is the appendix (the spec's start), "random" the
-    # paper's main text ("the agent is placed at a random pose"); the shipped expert v1 knows only "fixed".
-    start: Literal["fixed", "random"] = "fixed"
-    start_yaw: Literal["toward_goal", "uniform"] = "toward_goal"  # toward the goal +- start_yaw_noise, or U(-pi, pi)
+    # --- start pose (docs/world.md "Start poses"); the shipped expert v1 knows only "fixed"
+    start: StartMode = "fixed"  # fixed: the spec start (App.); random: clear, reachable (paper "Experimental Setup")
+    start_yaw: StartYaw = "toward_goal"  # toward the goal +- start_yaw_noise, or U(-pi, pi)
     start_clearance: float = 0.25  # m, random start: least distance from the robot's centre to any obstacle
     start_min_goal_distance: float = 2.0  # m, random start: least geodesic distance to the success region
     start_max_tries: int = 2000  # random start: candidate positions before giving up with an error
@@ -118,7 +119,7 @@ class EnvConfig:
     def validate(self) -> None:
         from lcla_data.cli import check_choices
 
-        check_choices(self, "EnvConfig.")  # light_level, render_preset
+        check_choices(self, "EnvConfig.")  # light_level, render_preset, start, start_yaw
         if not -self.camera_height + 0.05 <= self.camera_height_offset <= 1.0:
             raise ValueError(
                 f"EnvConfig.camera_height_offset: {self.camera_height_offset} puts the camera at "
@@ -128,10 +129,6 @@ class EnvConfig:
         for name in ("physics_dt", "episode_seconds", "action_scale", "obstacle_max_distance", "occupancy_cell"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"EnvConfig.{name}: expected a positive number, found {getattr(self, name)}")
-        if self.start not in ("fixed", "random"):
-            raise ValueError(f"EnvConfig.start: expected 'fixed' or 'random', found {self.start!r}")
-        if self.start_yaw not in ("toward_goal", "uniform"):
-            raise ValueError(f"EnvConfig.start_yaw: expected 'toward_goal' or 'uniform', found {self.start_yaw!r}")
         if self.start_clearance < self.robot_radius:
             raise ValueError(f"EnvConfig.start_clearance: {self.start_clearance} m is less than the robot radius "
                              f"{self.robot_radius} m; expected >= robot_radius")
