@@ -65,3 +65,21 @@ def test_shipped_expert_is_deterministic_across_loads(expert):
     obs = make_env("room_a").reset(seed=0)[0]
     again = load_expert()
     np.testing.assert_array_equal(expert.encode_all(obs)[256], again.encode_all(obs)[256])
+
+
+@pytest.mark.parametrize("room", ["room_a", "room_b"])
+def test_no_successful_episode_is_shorter_than_the_exact_geodesic(expert, room):
+    # Issue 8: with the 16-connected grid's L, half the successful episodes drove less than "shortest".
+    env = make_env(room)
+    gaps = []
+    goals = env.spec_room.goal_names[::3]  # a third of the goals keeps this fast (the full measure: docs/world.md)
+    for goal in goals:
+        obs, _ = env.reset(seed=7, options={"goal": goal})
+        while True:
+            obs, _, term, trunc, info = env.step(expert.act(obs))
+            if term or trunc:
+                break
+        if info["is_success"]:
+            gaps.append(info["path_length"] - info["shortest_path_length"])
+    assert len(gaps) >= len(goals) // 2
+    assert min(gaps) >= -0.01, min(gaps)
