@@ -63,10 +63,10 @@ def test_an_env_on_a_procedural_room_reaches_every_goal(seed, rooms):
 def test_a_generated_room_round_trips_through_toml(tmp_path, rooms):
     spec = rooms[7]
     path = tmp_path / "room.toml"
-    path.write_text(room_to_toml(spec, header="a comment"))
+    path.write_text(room_to_toml(spec))
     loaded = load_room(path)
     assert dataclasses.replace(loaded, source=spec.source) == spec
-    assert loaded.digest != "" and load_room(path).digest == loaded.digest
+    assert loaded.digest == spec.digest  # the same fingerprint: the same cached occupancy, clusters, geodesics
 
 
 def test_room_b_is_never_opened_by_the_generator():
@@ -158,6 +158,7 @@ def test_lcla_room_writes_a_loadable_spec_and_its_png(tmp_path):
     room_main(["--seed=9", f"--output={tmp_path}"])
     spec = load_room(tmp_path / "procedural_9.toml")
     assert dataclasses.replace(spec, source="procedural:9") == generate_room(9)
+    assert spec.digest == generate_room(9).digest
     from PIL import Image
 
     assert Image.open(tmp_path / "procedural_9_top_down.png").size[0] > 300

@@ -51,12 +51,9 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
     spec = generate_room(cfg.seed, cfg.generator, catalogue)
     cfg.output.mkdir(parents=True, exist_ok=True)
     toml_path = cfg.output / f"{spec.name}.toml"
-    header = (f"{spec.description}\nWritten by lcla-room --seed={cfg.seed}; a room spec like rooms/room_a.toml.\n"
-              "Units: metres; yaw in degrees.")
-    text = room_to_toml(spec, header=header)
-    toml_path.write_text(text, encoding="utf-8")
+    toml_path.write_text(room_to_toml(spec), encoding="utf-8")
     loaded = load_room(toml_path)
-    if dataclasses.replace(loaded, source=spec.source) != spec:
+    if dataclasses.replace(loaded, source=spec.source) != spec or loaded.digest != spec.digest:
         raise CommandError(f"{toml_path}: the written spec does not load back as the generated room")
     log.info("wrote %s (%d targets, %d clutter, %d walls)", toml_path, len(spec.objects), len(spec.clutter),
              len(spec.walls))

@@ -52,9 +52,9 @@ def room_to_dict(spec: RoomSpec) -> dict:
     }
 
 
-def room_to_toml(spec: RoomSpec, header: str = "") -> str:
-    """TOML text of ``spec``; ``header`` lines become leading comments."""
+def room_to_toml(spec: RoomSpec) -> str:
+    """TOML text of ``spec``. No comments: a procedural room's digest is the hash of exactly this text, so
+    the file ``lcla-room`` writes loads back with the same digest (and the same cache entries)."""
     import tomli_w
 
-    comments = "".join(f"# {line}\n" for line in header.splitlines())
-    return comments + tomli_w.dumps(room_to_dict(spec))
+    return tomli_w.dumps(room_to_dict(spec))
