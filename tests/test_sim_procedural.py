@@ -69,21 +69,30 @@ def test_a_generated_room_round_trips_through_toml(tmp_path, rooms):
     assert loaded.digest == spec.digest  # the same fingerprint: the same cached occupancy, clusters, geodesics
 
 
+GENERATE_AND_LIST_OPENED_FILES = """
+import json, sys
+opened = []
+sys.addaudithook(lambda event, args: opened.append(str(args[0])) if event == "open" else None)
+from recorders.sim.procedural import generate_room
+del opened[:]  # imports done: from here on only what generating a room opens
+generate_room(101)
+print(json.dumps([path for path in opened if path.endswith(".toml")]))
+"""
+
+
 def test_room_b_is_never_opened_by_the_generator():
-    opened: list[str] = []
-    recording = [True]
+    import json
+    import subprocess
+    from pathlib import Path
 
-    def hook(event, args):
-        if recording[0] and event == "open" and isinstance(args[0], str | bytes):
-            opened.append(str(args[0]))
-
-    sys.addaudithook(hook)  # audit hooks cannot be removed; this one stops recording below
-    try:
-        generate_room(101, catalogue=load_catalogue())
-    finally:
-        recording[0] = False
+    # A fresh interpreter with an audit hook on every file open (no memoised room, no leaked hook).
+    repo = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", GENERATE_AND_LIST_OPENED_FILES], capture_output=True, text=True,
+                         cwd=repo, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    opened = json.loads(out.stdout.strip().splitlines()[-1])
     assert any(path.endswith("catalogue.toml") for path in opened)  # the hook does see the generator's reads
-    assert not [path for path in opened if path.endswith(("room_a.toml", "room_b.toml"))]
+    assert not [path for path in opened if path.endswith(("room_a.toml", "room_b.toml"))], opened
 
 
 def test_room_b_categories_are_in_the_catalogue_with_their_own_shapes_and_colours(rooms):
