@@ -77,11 +77,18 @@ class ExpertActor(nn.Module):
             h = layer(h)
         return h
 
-    def act_from_latent(self, z: torch.Tensor, latent_dim: int) -> torch.Tensor:
+    def head_logits(self, z: torch.Tensor, latent_dim: int) -> torch.Tensor:
+        """The action head's output before the ``[-1, 1]`` clamp (the paper's "action logits").
+
+        Differentiable in ``z`` (no clamp, so no gradient dies where the clamp would saturate); the
+        adapters' action-consistency loss compares these."""
         h = z
         for layer in self.hidden[self.tap_index(latent_dim) + 1:]:
             h = layer(h)
-        return self.head(h).clamp(-1.0, 1.0)
+        return self.head(h)
+
+    def act_from_latent(self, z: torch.Tensor, latent_dim: int) -> torch.Tensor:
+        return self.head_logits(z, latent_dim).clamp(-1.0, 1.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.act_from_latent(self.encode(obs, self.hidden_dims[-1]), self.hidden_dims[-1])

@@ -1,0 +1,90 @@
+"""The frozen parts a policy runs on but never trains or saves: the VLM backbone and the expert head.
+
+A policy checkpoint stores only adapter weights. Its config records what it was trained against (the
+backbone's ``name_or_path`` and ``weights_hash``, the expert checkpoint's weights hash and d_z); on load
+``check_identity`` compares them with what was actually loaded and refuses a mismatch in one line.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import torch
+from torch import nn
+
+if TYPE_CHECKING:
+    from models.backbones.base import Backbone
+    from recorders.expert.network import FrozenExpert
+
+
+class PolicyCheckpointError(ValueError):
+    """A policy config or checkpoint does not match the backbone, expert or data it is used with."""
+
+
+def tensors_hash(module: nn.Module) -> str:
+    """sha256 over a module's state_dict (names, dtypes, shapes, bytes), in name order."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(module.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        digest.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
+        digest.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return digest.hexdigest()
+
+
+def freeze(module: nn.Module) -> nn.Module:
+    module.eval()
+    for p in module.parameters():
+        p.requires_grad_(False)
+    return module
+
+
+class ExpertHead(nn.Module):
+    """The frozen expert's action head from tap ``latent_dim``: ``z -> logits`` and ``z -> action``.
+
+    ``logits`` is the head before the ``[-1, 1]`` clamp (differentiable in z: the action-consistency
+    loss); ``act`` is the deployed action, clamped as the env applies it.
+    """
+
+    def __init__(self, expert: FrozenExpert, latent_dim: int):
+        super().__init__()
+        if latent_dim not in expert.latent_taps:
+            raise PolicyCheckpointError(
+                f"policy.latent_dim: {latent_dim} is not a latent tap of the expert {expert.config.get('source')!r} "
+                f"(taps {list(expert.latent_taps)})"
+            )
+        self.actor = freeze(expert.actor)
+        self.latent_dim = latent_dim
+        self.source = str(expert.config.get("source", "?"))
+
+    def logits(self, z: torch.Tensor) -> torch.Tensor:
+        return self.actor.head_logits(z, self.latent_dim)
+
+    def act(self, z: torch.Tensor) -> torch.Tensor:
+        return self.actor.act_from_latent(z, self.latent_dim)
+
+    def weights_hash(self) -> str:
+        return tensors_hash(self.actor)
+
+
+def load_frozen_expert(path: str | Path | None, latent_dim: int) -> ExpertHead:
+    """The expert checkpoint at ``path`` (``None``: the shipped Room A expert) as a frozen head."""
+    from recorders.expert import load_expert
+
+    return ExpertHead(load_expert(path), latent_dim)
+
+
+def load_frozen_backbone(name_or_path: str) -> Backbone:
+    from models.backbones import load_backbone
+
+    return freeze(load_backbone(name_or_path))
+
+
+def check_identity(field: str, recorded: str, found: str, what: str) -> None:
+    """Refuse a checkpoint whose recorded ``field`` differs from what was loaded ("" = not yet recorded)."""
+    if recorded and recorded != found:
+        raise PolicyCheckpointError(
+            f"policy.{field}: the checkpoint was trained against {what} {recorded[:16]}..., "
+            f"but the one loaded has {found[:16]}...; load the matching {what.split()[0]} or retrain"
+        )

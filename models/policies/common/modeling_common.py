@@ -1,0 +1,171 @@
+"""What the three lcla policies share: frozen parts kept out of the state_dict, view folding, deployment.
+
+A subclass builds its adapter from the backbone's dims (``build_adapter``), maps backbone features to
+outputs (``predict``: ``z_hat`` for LCLAA/PELA, ``action_logits`` for LCBC; LCLAA and LCBC also give
+``alpha``) and scores them (``compute_loss``). Everything else lives here.
+
+The backbone and the expert head are attributes the ``nn.Module`` machinery does not see: they are not
+in ``state_dict`` (so ``save_pretrained`` writes adapter weights only), not in ``parameters()`` (so
+no optimizer or DDP wrapper touches them), yet ``.to(device)`` moves them (``_apply``).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import torch
+from lerobot.policies.pretrained import PreTrainedPolicy
+from torch import nn
+
+from .configuration_common import LCLACommonConfig
+from .frozen import (
+    ExpertHead,
+    PolicyCheckpointError,
+    check_identity,
+    load_frozen_backbone,
+    load_frozen_expert,
+    tensors_hash,
+)
+from .views import fold_views, task_list
+
+logger = logging.getLogger(__name__)
+
+
+def mlp(widths: list[int], dropout: float = 0.0) -> nn.Sequential:
+    """Linear layers through ``widths`` with GELU (and dropout) between them, none after the last."""
+    layers: list[nn.Module] = []
+    for i in range(len(widths) - 1):
+        layers.append(nn.Linear(widths[i], widths[i + 1]))
+        if i < len(widths) - 2:
+            layers += [nn.GELU(), nn.Dropout(dropout)] if dropout else [nn.GELU()]
+    return nn.Sequential(*layers)
+
+
+class LCLACommonPolicy(PreTrainedPolicy):
+    config_class = LCLACommonConfig
+    name = "lcla_common"
+    uses_expert = True  # LCBC predicts actions itself and never loads the expert
+
+    def __init__(
+        self,
+        config: LCLACommonConfig,
+        dataset_stats: dict | None = None,
+        dataset_meta: Any | None = None,
+        backbone: nn.Module | None = None,
+        expert: ExpertHead | None = None,
+        **kwargs: Any,
+    ):
+        super().__init__(config)
+        config.validate_features()
+        backbone = backbone if backbone is not None else load_frozen_backbone(config.backbone)
+        backbone_hash = backbone.weights_hash()
+        check_identity("backbone_hash", config.backbone_hash, backbone_hash, f"backbone {config.backbone!r}")
+        config.backbone_hash = backbone_hash
+        if self.uses_expert:
+            expert = expert if expert is not None else load_frozen_expert(config.expert_path, config.latent_dim)
+            if expert.latent_dim != config.latent_dim:
+                raise PolicyCheckpointError(
+                    f"policy.latent_dim: {config.latent_dim}, but the expert head given is tap {expert.latent_dim}"
+                )
+            expert_hash = expert.weights_hash()
+            check_identity("expert_hash", config.expert_hash, expert_hash, f"expert {expert.source!r}")
+            config.expert_hash = expert_hash
+        else:
+            expert = None
+        # Plain attributes, not submodules: see the module docstring.
+        object.__setattr__(self, "backbone", backbone)
+        object.__setattr__(self, "expert", expert)
+        self._text_memo: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+        self.last_alpha: torch.Tensor | None = None
+        self.build_adapter(backbone.dims)
+
+    # ------------------------------------------------------------------ subclass interface
+    def build_adapter(self, dims: Any) -> None:
+        raise NotImplementedError
+
+    def predict(self, features: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def compute_loss(
+        self, outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor], sample_ids: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        raise NotImplementedError
+
+    def target_keys(self) -> list[str]:
+        raise NotImplementedError
+
+    def action_from_outputs(self, outputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.expert.act(outputs["z_hat"])
+
+    # ------------------------------------------------------------------ frozen parts
+    def _apply(self, fn, recurse: bool = True):  # noqa: ANN001 (torch's signature)
+        super()._apply(fn, recurse)
+        if "backbone" in self.__dict__:
+            self.backbone._apply(fn, recurse)
+            if self.expert is not None:
+                self.expert._apply(fn, recurse)
+            self._text_memo.clear()
+        return self
+
+    def adapter_hash(self) -> str:
+        return tensors_hash(self)
+
+    def num_adapter_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    # ------------------------------------------------------------------ features
+    def encode_text(self, tasks: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(T, pooled text) for each task; the small prompt set is encoded once per distinct string."""
+        new = sorted({t for t in tasks if t not in self._text_memo})
+        if new:
+            with torch.no_grad():
+                text, pooled = self.backbone.encode_text(new)
+            for i, t in enumerate(new):
+                self._text_memo[t] = (text[i], pooled[i])
+        text = torch.stack([self._text_memo[t][0] for t in tasks])
+        pooled = torch.stack([self._text_memo[t][1] for t in tasks])
+        return text, pooled
+
+    def encode(self, images: torch.Tensor, tasks: list[str]) -> dict[str, torch.Tensor]:
+        with torch.no_grad():
+            patches, image_pooled = self.backbone.encode_images(images)
+        text, text_pooled = self.encode_text(tasks)
+        return {"patches": patches, "image_pooled": image_pooled, "text": text, "text_pooled": text_pooled}
+
+    # ------------------------------------------------------------------ lerobot's interface
+    def get_optim_params(self) -> list[nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self) -> None:
+        self.last_alpha = None
+
+    def forward(self, batch: dict[str, Any], reduction: str = "mean") -> tuple[torch.Tensor, dict[str, float]]:
+        """Loss over every view in ``config.train_views`` present in ``batch``, each an independent sample."""
+        if reduction != "mean":
+            raise ValueError(f"reduction: only 'mean' is supported, found {reduction!r}")
+        missing = [k for k in self.target_keys() if k not in batch]
+        if missing:
+            raise KeyError(f"batch: missing target feature(s) {missing} (policy.latent_dim={self.config.latent_dim})")
+        views = [k for k in self.config.train_views if k in batch] or [self.config.camera]
+        images, targets, tasks, sample_ids = fold_views(batch, views, self.target_keys())
+        outputs = self.predict(self.encode(images, tasks))
+        loss, terms = self.compute_loss(outputs, targets, sample_ids)
+        logs = {name: float(value.detach()) for name, value in terms.items()}
+        logs["views"] = float(len(views))
+        return loss, logs
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Any], **kwargs: Any) -> torch.Tensor:
+        """(B, 1, 2): one action per observation (the policies are reactive, no chunking)."""
+        images = batch[self.config.camera]
+        if images.ndim == 3:
+            images = images.unsqueeze(0)
+        outputs = self.predict(self.encode(images, task_list(batch, images.shape[0])))
+        self.last_alpha = outputs.get("alpha")
+        return self.action_from_outputs(outputs).unsqueeze(1)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Any], **kwargs: Any) -> torch.Tensor:
+        """(B, 2) wheel commands in [-1, 1] from ``batch[config.camera]`` and ``batch['task']``."""
+        return self.predict_action_chunk(batch)[:, 0]
