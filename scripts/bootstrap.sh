@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Creates or updates .venv with Python 3.12 and installs lcla into it.
-# Idempotent: a stamp file records the hash of pyproject.toml, so a second run with nothing changed
+# Idempotent: a stamp file records the hash of both pyproject.toml files, so a second run with nothing changed
 # returns in well under a second.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -44,10 +44,12 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip
 fi
 
-want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+# The stamp covers both pyprojects: lcla's and the LeRobot plugin shim's (lerobot_policy_lcla/, which
+# lets `lerobot-train --policy.type=lclaa` and `lerobot-eval` find lcla's policies with no extra flag).
+want=$(cat pyproject.toml lerobot_policy_lcla/pyproject.toml | sha256sum | cut -d' ' -f1)
 have=$(cat "$VENV/.stamp-install" 2>/dev/null || true)
 if [ "$want" != "$have" ]; then
-  echo "[bootstrap] installing lcla and its dependencies into $VENV (first time: a few minutes)"
-  "$VENV/bin/python" -m pip install -q -e '.[test,dev]'
+  echo "[bootstrap] installing lcla, its dependencies and the LeRobot plugin shim into $VENV (first time: a few minutes)"
+  "$VENV/bin/python" -m pip install -q -e '.[test,dev]' -e ./lerobot_policy_lcla
   echo "$want" > "$VENV/.stamp-install"
 fi

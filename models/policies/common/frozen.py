@@ -43,7 +43,11 @@ def freeze(module: nn.Module) -> nn.Module:
 class ExpertHead(nn.Module):
     """The frozen expert's action head from tap ``latent_dim``: ``z -> logits`` and ``z -> action``.
 
-    ``logits`` is the head before the ``[-1, 1]`` clamp (differentiable in z: the action-consistency
+    ``encode`` is the expert's own latent for a privileged state (the target when a batch carries the
+    state but not the recorded latent: lerobot's processor pipeline keeps only ``observation.*``,
+    ``action`` and a few metadata keys, so ``expert.latent_*`` does not reach ``forward`` under
+    ``lerobot-train``; the recorded latents equal ``encode(state)``, see DESIGN.md). ``logits`` is
+    the head before the ``[-1, 1]`` clamp (differentiable in z: the action-consistency
     loss); ``act`` is the deployed action, clamped as the env applies it.
     """
 
@@ -57,6 +61,11 @@ class ExpertHead(nn.Module):
         self.actor = freeze(expert.actor)
         self.latent_dim = latent_dim
         self.source = str(expert.config.get("source", "?"))
+
+    @torch.no_grad()
+    def encode(self, state: torch.Tensor) -> torch.Tensor:
+        """z = the expert's latent at this tap for privileged state ``state`` (the alignment target)."""
+        return self.actor.encode(state, self.latent_dim)
 
     def logits(self, z: torch.Tensor) -> torch.Tensor:
         return self.actor.head_logits(z, self.latent_dim)

@@ -18,6 +18,8 @@ import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import nn
 
+from lcla_data import schema
+
 from .configuration_common import LCLACommonConfig
 from .frozen import (
     ExpertHead,
@@ -95,6 +97,19 @@ class LCLACommonPolicy(PreTrainedPolicy):
     def target_keys(self) -> list[str]:
         raise NotImplementedError
 
+    def with_targets(self, batch: dict[str, Any]) -> dict[str, Any]:
+        """``batch`` with every target key; a missing expert latent is computed from the privileged state."""
+        missing = [k for k in self.target_keys() if k not in batch]
+        if not missing:
+            return batch
+        if self.expert is not None and missing == [self.config.latent_key] and schema.STATE in batch:
+            return {**batch, self.config.latent_key: self.expert.encode(batch[schema.STATE])}
+        raise KeyError(
+            f"batch: missing target feature(s) {missing}"
+            + (f" and {schema.STATE!r} to compute it from" if self.expert is not None else "")
+            + f"; found {sorted(batch)}"
+        )
+
     def action_from_outputs(self, outputs: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.expert.act(outputs["z_hat"])
 
@@ -144,9 +159,7 @@ class LCLACommonPolicy(PreTrainedPolicy):
         """Loss over every view in ``config.train_views`` present in ``batch``, each an independent sample."""
         if reduction != "mean":
             raise ValueError(f"reduction: only 'mean' is supported, found {reduction!r}")
-        missing = [k for k in self.target_keys() if k not in batch]
-        if missing:
-            raise KeyError(f"batch: missing target feature(s) {missing} (policy.latent_dim={self.config.latent_dim})")
+        batch = self.with_targets(batch)
         views = [k for k in self.config.train_views if k in batch] or [self.config.camera]
         images, targets, tasks, sample_ids = fold_views(batch, views, self.target_keys())
         outputs = self.predict(self.encode(images, tasks))
