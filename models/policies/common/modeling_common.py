@@ -129,6 +129,29 @@ class LCLACommonPolicy(PreTrainedPolicy):
     def num_adapter_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
 
+    @classmethod
+    def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):  # noqa: ANN001, ANN206
+        """lerobot's loader (strict), after a one-line refusal of weights that do not fit the config."""
+        from safetensors import safe_open
+
+        with safe_open(model_file, "pt") as f:
+            found = {k: tuple(f.get_slice(k).get_shape()) for k in f.keys()}  # noqa: SIM118 (no items())
+        expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+        if found != expected:
+            raise PolicyCheckpointError(model.describe_mismatch(model_file, found, expected))
+        return super()._load_as_safetensor(model, model_file, map_location, True)
+
+    def describe_mismatch(self, model_file: str, found: dict, expected: dict) -> str:
+        c = self.config
+        for key in expected.keys() & found.keys():
+            if found[key] != expected[key] and expected[key][0] == c.latent_dim and found[key][0] in schema.LATENT_DIMS:
+                return (f"policy.latent_dim: the checkpoint {model_file} predicts latents of width {found[key][0]}, "
+                        f"not {c.latent_dim}; load it with its own latent_dim or train one for d_z={c.latent_dim}")
+        differing = sorted(k for k in expected.keys() | found.keys() if found.get(k) != expected.get(k))
+        key = differing[0]
+        return (f"{model_file}: tensor {key!r} has shape {found.get(key)}, the {c.type} config expects "
+                f"{expected.get(key)} ({len(differing)} tensor(s) differ); config.json and weights disagree")
+
     # ------------------------------------------------------------------ features
     def encode_text(self, tasks: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         """(T, pooled text) for each task; the small prompt set is encoded once per distinct string."""
