@@ -198,3 +198,19 @@ def test_a_latent_width_that_is_not_an_expert_tap_is_refused():
 
     with pytest.raises(ValueError, match=r"policy\.latent_dim: expected one of \(512, 256, 128\), found 64"):
         LCLAAConfig(device="cpu", latent_dim=64)
+
+
+@pytest.mark.parametrize("policy_type", POLICY_TYPES)
+def test_cached_features_in_the_batch_give_the_same_loss_and_actions_as_images(backbone_dir, frame_batch,
+                                                                               policy_type):
+    from models.policies.common.views import TEXT_KEY, TEXT_POOLED_KEY, patches_key, pooled_key
+
+    policy = build(policy_type, backbone_dir).eval()
+    cached = {k: v for k, v in frame_batch.items() if not k.startswith("observation.images.")}
+    for key in policy.config.train_views:
+        patches, pooled = policy.backbone.encode_images(frame_batch[key])
+        cached[patches_key(key)], cached[pooled_key(key)] = patches, pooled
+    cached[TEXT_KEY], cached[TEXT_POOLED_KEY] = policy.backbone.encode_text(frame_batch["task"])
+    with torch.no_grad():
+        torch.testing.assert_close(policy.forward(cached)[0], policy.forward(frame_batch)[0])
+        torch.testing.assert_close(policy.select_action(cached), policy.select_action(frame_batch))

@@ -29,7 +29,7 @@ from .frozen import (
     load_frozen_expert,
     tensors_hash,
 )
-from .views import fold_views, task_list
+from .views import TEXT_KEY, TEXT_POOLED_KEY, fold_views, patches_key, pooled_key, present_views, task_list
 
 logger = logging.getLogger(__name__)
 
@@ -166,9 +166,25 @@ class LCLACommonPolicy(PreTrainedPolicy):
         return text, pooled
 
     def encode(self, images: torch.Tensor, tasks: list[str]) -> dict[str, torch.Tensor]:
+        """Backbone features of ``images`` and ``tasks``: patches, image_pooled, text, text_pooled."""
         with torch.no_grad():
             patches, image_pooled = self.backbone.encode_images(images)
         text, text_pooled = self.encode_text(tasks)
+        return {"patches": patches, "image_pooled": image_pooled, "text": text, "text_pooled": text_pooled}
+
+    def batch_features(self, batch: dict[str, Any], image_key: str) -> dict[str, torch.Tensor]:
+        """Features of one view of ``batch``: its cached features where the batch carries them (see
+        ``views``), else the backbone's on its images; the same for the task's text."""
+        if patches_key(image_key) in batch:
+            patches, image_pooled = batch[patches_key(image_key)], batch[pooled_key(image_key)]
+        else:
+            images = batch[image_key]
+            with torch.no_grad():
+                patches, image_pooled = self.backbone.encode_images(images.unsqueeze(0) if images.ndim == 3 else images)
+        if TEXT_KEY in batch:
+            text, text_pooled = batch[TEXT_KEY], batch[TEXT_POOLED_KEY]
+        else:
+            text, text_pooled = self.encode_text(task_list(batch, patches.shape[0]))
         return {"patches": patches, "image_pooled": image_pooled, "text": text, "text_pooled": text_pooled}
 
     # ------------------------------------------------------------------ lerobot's interface
@@ -183,10 +199,10 @@ class LCLACommonPolicy(PreTrainedPolicy):
         if reduction != "mean":
             raise ValueError(f"reduction: only 'mean' is supported, found {reduction!r}")
         batch = self.with_targets(batch)
-        views = [k for k in self.config.train_views if k in batch] or [self.config.camera]
-        images, targets, tasks, sample_ids = fold_views(batch, views, self.target_keys())
-        outputs = self.predict(self.encode(images, tasks))
-        loss, terms = self.compute_loss(outputs, targets, sample_ids)
+        views = present_views(batch, self.config.train_views) or [self.config.camera]
+        targets = {k: batch[k] for k in self.target_keys()}
+        features, targets, sample_ids = fold_views([self.batch_features(batch, k) for k in views], targets)
+        loss, terms = self.compute_loss(self.predict(features), targets, sample_ids)
         logs = {name: float(value.detach()) for name, value in terms.items()}
         logs["views"] = float(len(views))
         return loss, logs
@@ -194,10 +210,7 @@ class LCLACommonPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Any], **kwargs: Any) -> torch.Tensor:
         """(B, 1, 2): one action per observation (the policies are reactive, no chunking)."""
-        images = batch[self.config.camera]
-        if images.ndim == 3:
-            images = images.unsqueeze(0)
-        outputs = self.predict(self.encode(images, task_list(batch, images.shape[0])))
+        outputs = self.predict(self.batch_features(batch, self.config.camera))
         self.last_alpha = outputs.get("alpha")
         return self.action_from_outputs(outputs).unsqueeze(1)
 

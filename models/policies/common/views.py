@@ -2,7 +2,11 @@
 
 LeRobot sees ``observation.images.ego`` and ``observation.images.ego_aug0..3`` as five cameras of one
 frame; to the adapters they are five independent samples with the same targets. ``fold_views`` stacks
-them along the batch axis and repeats every per-frame target and the task to match.
+the views' features along the batch axis (view-major) and repeats every per-frame target to match.
+
+A batch may carry a view's backbone features instead of (or beside) its images, as the embedding cache
+gives them: ``<image key>.patches`` (B, N, D_img) and ``<image key>.pooled`` (B, D); and the task's text
+features as ``task.text`` (B, D_txt) and ``task.text_pooled`` (B, D). Those are used as they are.
 """
 
 from __future__ import annotations
@@ -11,26 +15,35 @@ from collections.abc import Sequence
 
 import torch
 
+PATCHES_SUFFIX, POOLED_SUFFIX = ".patches", ".pooled"
+TEXT_KEY, TEXT_POOLED_KEY = "task.text", "task.text_pooled"
+
+
+def patches_key(image_key: str) -> str:
+    return image_key + PATCHES_SUFFIX
+
+
+def pooled_key(image_key: str) -> str:
+    return image_key + POOLED_SUFFIX
+
+
+def present_views(batch: dict, image_keys: Sequence[str]) -> list[str]:
+    """The keys of ``image_keys`` whose images or cached features are in ``batch``, in order."""
+    return [k for k in image_keys if k in batch or patches_key(k) in batch]
+
 
 def fold_views(
-    batch: dict, image_keys: Sequence[str], repeat_keys: Sequence[str], task_key: str = "task"
-) -> tuple[torch.Tensor, dict[str, torch.Tensor], list[str], torch.Tensor]:
-    """Returns ``(images (V*B, 3, H, W), {key: target repeated V times}, tasks (V*B), sample_ids (V*B))``.
-
-    Views are stacked view-major (all frames of view 0, then view 1, ...); ``sample_ids[k]`` is the frame
-    row sample ``k`` came from. Keys in ``image_keys`` missing from the batch are skipped; at least one
-    must be present.
-    """
-    present = [k for k in image_keys if k in batch]
-    if not present:
-        raise KeyError(f"batch: none of the camera keys {list(image_keys)} is present; found {sorted(batch)}")
-    images = torch.cat([batch[k] for k in present], dim=0)
-    views = len(present)
-    n = batch[present[0]].shape[0]
-    targets = {k: batch[k].repeat(views, *([1] * (batch[k].ndim - 1))) for k in repeat_keys}
-    tasks = list(task_list(batch, n, task_key)) * views
-    sample_ids = torch.arange(n, device=images.device).repeat(views)
-    return images, targets, tasks, sample_ids
+    per_view: list[dict[str, torch.Tensor]], targets: dict[str, torch.Tensor]
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], torch.Tensor]:
+    """``per_view``: one feature dict per view, all of batch size B. Returns the features stacked view-major
+    (V*B rows), each target repeated V times, and ``sample_ids`` (V*B,): the frame row of every sample."""
+    if not per_view:
+        raise ValueError("fold_views: no view to fold")
+    views, n = len(per_view), next(iter(per_view[0].values())).shape[0]
+    features = {name: torch.cat([f[name] for f in per_view], dim=0) for name in per_view[0]}
+    repeated = {k: v.repeat(views, *([1] * (v.ndim - 1))) for k, v in targets.items()}
+    sample_ids = torch.arange(n, device=features[next(iter(features))].device).repeat(views)
+    return features, repeated, sample_ids
 
 
 def task_list(batch: dict, n: int, task_key: str = "task") -> list[str]:
