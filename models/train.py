@@ -1,0 +1,460 @@
+"""``lcla-train``: train an LCLAA, PELA or LCBC policy on a recorded (augmented) lcla dataset.
+
+    lcla-train --policy.type=lclaa --dataset.root=outputs/datasets/room_a_expert_aug --output_dir=outputs/train/lclaa
+
+Built on lerobot's parts: ``make_policy`` from the dataset's metadata, the policy's processor pipeline,
+``LeRobotDataset`` (episodes split into train and held-out validation), lerobot's optimizer/scheduler
+presets (AdamW, cosine with warm-up) and training-state files, and ``accelerate`` (mixed precision on a
+GPU, several GPUs under ``accelerate launch``). The frozen backbone's features come from the embedding
+cache (``models.backbones.EmbeddingCache``, one per camera view) when ``--cache=true`` and it fits on
+disk; otherwise they are computed on the fly from the decoded frames.
+
+Every ``--policy.<field>`` flag goes to the chosen policy's config (``LCLAAConfig``, ``PELAConfig``,
+``LCBCConfig``: ``--policy.latent_dim``, ``--policy.backbone``, ``--policy.hidden_dim``, ...).
+
+Writes under ``--output_dir``: ``checkpoints/<step>/pretrained_model`` (policy, processors, this config)
+and ``training_state`` after every epoch (``checkpoints/last`` points at the newest), ``train_log.csv``,
+``val_log.csv``, TensorBoard events in ``tensorboard/`` and ``loss_curve.png``. ``--resume=true``
+continues from ``checkpoints/last``.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from lcla_data import schema
+
+logger = logging.getLogger("models.train")  # not __name__: `python -m models.train` runs it as __main__
+
+POLICY_TYPES = ("lclaa", "pela", "lcbc")  # models.policies.POLICY_TYPES (kept here: that import is heavy)
+
+
+@dataclass
+class TrainDatasetConfig:
+    root: Path = Path("outputs/datasets/room_a_expert_aug")  # an lcla dataset (lcla-record, then lcla-augment)
+    val_fraction: float = 0.1  # share of episodes held out for validation (at least one episode)
+    split_seed: int = 0  # seed of the episode shuffle that picks the validation episodes
+
+
+@dataclass
+class PolicyChoice:
+    # Which policy; every other --policy.<field> is a field of that policy's config (see its docstring).
+    type: Literal["lclaa", "pela", "lcbc"] = "lclaa"
+
+
+@dataclass
+class TrainConfig:
+    dataset: TrainDatasetConfig = field(default_factory=TrainDatasetConfig)
+    policy: PolicyChoice = field(default_factory=PolicyChoice)
+    output_dir: Path = Path("outputs/train/lclaa")  # checkpoints, logs and the loss curve (must be new unless resume)
+    epochs: int = 10  # passes over the training episodes (paper: 10)
+    steps: int | None = None  # stop after this many optimizer steps (smoke runs); default: all epochs
+    batch_size: int = 64  # frames per step (each brings its views: 5 samples per frame on augmented data)
+    num_workers: int = 2  # DataLoader worker processes
+    cache: bool = True  # read backbone features from the embedding cache (built on first use) when it fits
+    cache_dir: Path | None = None  # where caches live; default $LCLA_CACHE or ~/.cache/lcla/embeddings
+    mixed_precision: Literal["auto", "no", "fp16", "bf16"] = "auto"  # auto: bf16 on a CUDA GPU, none on CPU
+    log_every: int = 10  # steps between train_log.csv rows (and TensorBoard points)
+    seed: int = 0  # torch, numpy and Python seeds (and the DataLoader shuffle)
+    resume: bool = False  # continue from output_dir/checkpoints/last
+    progress: bool = True  # tqdm progress bar
+
+
+class TrainError(ValueError):
+    """An expected failure of lcla-train (bad dataset split, existing output, nothing to resume)."""
+
+
+# ---------------------------------------------------------------------------------------------- argv
+def split_policy_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(train args with ``--policy.type`` kept, the other ``--policy.<field>`` args as ``--<field>``)."""
+    train_args, policy_args = [], []
+    for arg in argv:
+        if arg.startswith("--policy.") and not arg.startswith("--policy.type"):
+            policy_args.append("--" + arg[len("--policy."):])
+        else:
+            train_args.append(arg)
+    return train_args, policy_args
+
+
+def make_policy_config(policy_type: str, policy_args: list[str], device: str) -> Any:
+    import draccus
+    from lerobot.configs import PreTrainedConfig
+
+    import models.policies  # noqa: F401  (registers the policy types)
+
+    config_class = PreTrainedConfig.get_choice_class(policy_type)
+    try:
+        config = draccus.parse(config_class=config_class, args=[*policy_args, f"--device={device}"],
+                               prog=f"lcla-train --policy.type={policy_type}")
+    except SystemExit as exc:  # draccus printed which flag is wrong
+        raise TrainError(f"--policy.*: not valid for policy type {policy_type!r}: {policy_args}") from exc
+    except draccus.utils.ParsingError as exc:  # a config check failed: its ValueError names the field
+        cause = exc.__cause__
+        raise TrainError(str(cause) if isinstance(cause, ValueError) else f"--policy.*: {exc}") from exc
+    return config
+
+
+# ---------------------------------------------------------------------------------------------- data
+def split_episodes(total: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """(train, validation) episode indices; validation is at least one episode, training at least one."""
+    import numpy as np
+
+    if total < 2:
+        raise TrainError(f"dataset.root: {total} episode(s); training needs at least 2 (one held out for validation)")
+    if not 0.0 < val_fraction < 1.0:
+        raise TrainError(f"dataset.val_fraction: expected a value in (0, 1), found {val_fraction}")
+    order = np.random.default_rng(seed).permutation(total)
+    num_val = min(total - 1, max(1, round(val_fraction * total)))
+    return sorted(int(e) for e in order[num_val:]), sorted(int(e) for e in order[:num_val])
+
+
+class CachedFrames:
+    """A map-style dataset of a LeRobotDataset's non-video columns, for training on cached features."""
+
+    def __init__(self, dataset: Any, keys: list[str]):
+        self.columns = dataset.hf_dataset.select_columns(["index", "task_index", *keys]).with_format("torch")
+        self.tasks = {int(i): str(t) for t, i in zip(dataset.meta.tasks.index, dataset.meta.tasks["task_index"],
+                                                      strict=True)}
+
+    def __len__(self) -> int:
+        return len(self.columns)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        item = dict(self.columns[i])
+        item["task"] = self.tasks[int(item["task_index"])]
+        return item
+
+
+class Features:
+    """Adds the cached features of each view to a preprocessed batch (``models.policies.common.views`` keys)."""
+
+    def __init__(self, caches: dict[str, Any]):
+        self.caches = caches
+
+    def __call__(self, batch: dict[str, Any], index: Any) -> dict[str, Any]:
+        from models.policies.common.views import TEXT_KEY, TEXT_POOLED_KEY, patches_key, pooled_key
+
+        for key, cache in self.caches.items():
+            batch[patches_key(key)], batch[pooled_key(key)] = cache.image_features(index)
+        if self.caches:
+            batch[TEXT_KEY], batch[TEXT_POOLED_KEY] = next(iter(self.caches.values())).text_features(batch["task"])
+        return batch
+
+
+def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, Any]:
+    """One embedding cache per view, or {} (on-the-fly features) when off, unavailable or too large."""
+    if not cfg.cache:
+        return {}
+    try:
+        from models.backbones import EmbeddingCache
+    except (ImportError, AttributeError):
+        logger.warning("the embedding cache (models.backbones.EmbeddingCache) is not available: computing features "
+                       "on the fly")
+        return {}
+    caches = {}
+    for key in views:
+        directory = None if cfg.cache_dir is None else cfg.cache_dir / key / policy.backbone.fingerprint()[:16]
+        cache = EmbeddingCache.build_or_open(cfg.dataset.root, key, policy.backbone, directory=directory,
+                                             progress=cfg.progress)
+        if not cache.cached:
+            return {}
+        caches[key] = cache
+    return caches
+
+
+def make_loader(dataset: Any, cfg: TrainConfig, shuffle: bool, generator: Any = None) -> Any:
+    import torch
+
+    if cfg.num_workers > 0:  # torchcodec decoders opened in this process must not be inherited (DESIGN.md)
+        from lerobot.datasets import video_utils
+
+        getattr(video_utils, "_default_decoder_cache", {}).clear()
+    return torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, shuffle=shuffle, drop_last=False,
+                                       num_workers=cfg.num_workers, generator=generator,
+                                       persistent_workers=cfg.num_workers > 0)
+
+
+# ---------------------------------------------------------------------------------------------- loop
+def prepare_batch(raw: dict[str, Any], preprocessor: Any, features: Features, keep: list[str]) -> dict[str, Any]:
+    """lerobot's preprocessor, then the recorded targets it drops (``expert.latent_*``) and cached features."""
+    batch = preprocessor(dict(raw))
+    device = next((v.device for v in batch.values() if hasattr(v, "device")), None)
+    for key in keep:
+        if key in raw:
+            batch[key] = raw[key].to(device)
+    return features(batch, raw.get("index"))
+
+
+def validate(policy: Any, loader: Any, preprocessor: Any, features: Features, keep: list[str]) -> dict[str, float]:
+    """Means over the held-out frames (the camera view only): the policy's loss; latent MSE and cosine and
+    the action MSE through the frozen head (LCLAA, PELA) or the action MSE (LCBC)."""
+    import torch
+    import torch.nn.functional as F
+
+    camera = policy.config.camera
+    sums: dict[str, float] = {}
+    count = 0
+    was_training = policy.training
+    policy.eval()
+    with torch.no_grad():
+        for raw in loader:
+            batch = policy.with_targets(prepare_batch(raw, preprocessor, features, keep))
+            outputs = policy.predict(policy.batch_features(batch, camera))
+            n = batch[schema.ACTION].shape[0]
+            targets = {k: batch[k] for k in policy.target_keys()}
+            loss, _ = policy.compute_loss(outputs, targets, torch.arange(n, device=batch[schema.ACTION].device))
+            metrics = {"loss": float(loss)}
+            if "z_hat" in outputs:
+                z_hat, z = outputs["z_hat"], batch[policy.config.latent_key]
+                metrics["latent_mse"] = float(F.mse_loss(z_hat, z))
+                metrics["latent_cosine"] = float(F.cosine_similarity(z_hat, z, dim=-1).mean())
+            metrics["action_mse"] = float(F.mse_loss(policy.action_from_outputs(outputs), batch[schema.ACTION]))
+            for k, v in metrics.items():
+                sums[k] = sums.get(k, 0.0) + v * n
+            count += n
+    policy.train(was_training)
+    return {k: v / max(count, 1) for k, v in sums.items()}
+
+
+class RunLog:
+    """train_log.csv, val_log.csv (appended on resume), TensorBoard events and the loss-curve PNG."""
+
+    def __init__(self, output_dir: Path):
+        self.dir = output_dir
+        self.writer = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(output_dir / "tensorboard"))
+        except ImportError:
+            logger.warning("tensorboard is not installed: no TensorBoard events (CSV logs and PNG still written)")
+
+    def _append(self, name: str, row: dict[str, Any]) -> None:
+        import csv
+
+        path = self.dir / name
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+
+    def train(self, step: int, epoch: int, lr: float, loss: float, terms: dict[str, float]) -> None:
+        self._append("train_log.csv", {"step": step, "epoch": epoch, "lr": lr, "loss": loss, **terms})
+        if self.writer is not None:
+            self.writer.add_scalar("train/loss", loss, step)
+            self.writer.add_scalar("train/lr", lr, step)
+            for k, v in terms.items():
+                self.writer.add_scalar(f"train/{k}", v, step)
+
+    def val(self, step: int, epoch: int, metrics: dict[str, float]) -> None:
+        self._append("val_log.csv", {"step": step, "epoch": epoch, **metrics})
+        if self.writer is not None:
+            for k, v in metrics.items():
+                self.writer.add_scalar(f"val/{k}", v, step)
+            self.writer.flush()
+        self.plot()
+
+    def plot(self) -> None:
+        import csv
+
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        def read(name: str) -> list[dict[str, str]]:
+            path = self.dir / name
+            return list(csv.DictReader(path.open())) if path.exists() else []
+
+        train, val = read("train_log.csv"), read("val_log.csv")
+        fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+        if train:
+            ax.plot([int(r["step"]) for r in train], [float(r["loss"]) for r in train], label="train loss")
+        if val:
+            ax.plot([int(r["step"]) for r in val], [float(r["loss"]) for r in val], "o-", label="validation loss")
+        ax.set_xlabel("step")
+        ax.set_ylabel("loss")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(self.dir / "loss_curve.png")
+        plt.close(fig)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def save_checkpoint(cfg: TrainConfig, step: int, policy: Any, preprocessor: Any, postprocessor: Any,
+                    optimizer: Any, scheduler: Any, val_metrics: dict[str, float]) -> Path:
+    import json
+
+    import draccus
+    from lerobot.common.train_utils import save_training_state, update_last_checkpoint
+
+    directory = cfg.output_dir / "checkpoints" / f"{step:06d}"
+    pretrained = directory / "pretrained_model"
+    policy.save_pretrained(pretrained)
+    preprocessor.save_pretrained(pretrained)
+    postprocessor.save_pretrained(pretrained)
+    (pretrained / "lcla_train_config.json").write_text(json.dumps(
+        {"train": draccus.encode(cfg), "validation": val_metrics}, indent=2, default=str) + "\n")
+    save_training_state(directory, step, optimizer, scheduler)
+    update_last_checkpoint(directory)
+    return directory
+
+
+def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, float]:
+    """Train; returns the last validation metrics."""
+    import torch
+    from accelerate import Accelerator
+    from accelerate.utils import set_seed
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from tqdm import tqdm
+
+    from lcla_data.dataset import open_dataset, read_info
+
+    if cfg.epochs < 1 or cfg.batch_size < 1 or (cfg.steps is not None and cfg.steps < 1):
+        raise TrainError(f"epochs, batch_size and steps must be >= 1; found {cfg.epochs}, {cfg.batch_size}, "
+                         f"{cfg.steps}")
+    last = cfg.output_dir / "checkpoints" / "last"
+    if cfg.resume and not last.exists():
+        raise TrainError(f"output_dir: nothing to resume, {last} does not exist")
+    if not cfg.resume and cfg.output_dir.exists() and any(cfg.output_dir.iterdir()):
+        raise TrainError(f"output_dir: {cfg.output_dir} exists and is not empty; pass --resume=true to continue "
+                         "it or choose another --output_dir")
+
+    mixed = cfg.mixed_precision
+    if mixed == "auto":
+        mixed = "bf16" if torch.cuda.is_available() else "no"
+    accelerator = Accelerator(mixed_precision=mixed)
+    set_seed(cfg.seed)
+    is_main = accelerator.is_main_process
+
+    policy_cfg = make_policy_config(cfg.policy.type, policy_args or [], accelerator.device.type)
+    if cfg.resume:
+        from lerobot.configs import PreTrainedConfig
+
+        policy_cfg = PreTrainedConfig.from_pretrained(last / "pretrained_model")
+        policy_cfg.pretrained_path = last / "pretrained_model"
+        policy_cfg.device = accelerator.device.type
+    info = read_info(cfg.dataset.root)
+    needs = [policy_cfg.camera, schema.ACTION, schema.STATE]
+    if cfg.policy.type != "lcbc":
+        needs.append(policy_cfg.latent_key)
+    train_eps, val_eps = split_episodes(int(info["total_episodes"]), cfg.dataset.val_fraction, cfg.dataset.split_seed)
+    train_ds = open_dataset(cfg.dataset.root, require=needs, episodes=train_eps)
+    val_ds = open_dataset(cfg.dataset.root, require=needs, episodes=val_eps)
+
+    policy = make_policy(policy_cfg, ds_meta=train_ds.meta)
+    policy.train()
+    preprocessor, postprocessor = make_pre_post_processors(policy_cfg, dataset_stats=train_ds.meta.stats)
+    views = [k for k in policy_cfg.train_views if k in train_ds.meta.camera_keys] or [policy_cfg.camera]
+    keep = [k for k in (policy_cfg.latent_key, schema.ACTION, schema.STATE) if k in info["features"]]
+    with accelerator.main_process_first():  # the main process builds the caches, the others open them
+        caches = build_caches(cfg, policy, views)
+    features = Features(caches)
+    if caches:
+        train_data, val_data = CachedFrames(train_ds, keep), CachedFrames(val_ds, keep)
+        logger.info("features from the embedding cache: %s", ", ".join(str(c.directory) for c in caches.values()))
+    else:
+        train_data, val_data = train_ds, val_ds
+        logger.info("features computed on the fly by %s", policy_cfg.backbone)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    train_loader = make_loader(train_data, cfg, shuffle=True, generator=generator)
+    val_loader = make_loader(val_data, cfg, shuffle=False)
+
+    steps_per_epoch = len(train_loader)
+    total_steps = cfg.epochs * steps_per_epoch if cfg.steps is None else min(cfg.steps, cfg.epochs * steps_per_epoch)
+    optimizer = policy_cfg.get_optimizer_preset().build(policy.get_optim_params())
+    scheduler_cfg = policy_cfg.get_scheduler_preset()
+    scheduler_cfg.num_warmup_steps = min(scheduler_cfg.num_warmup_steps, max(1, total_steps // 10))
+    scheduler = scheduler_cfg.build(optimizer, total_steps)
+    grad_clip = policy_cfg.get_optimizer_preset().grad_clip_norm
+
+    step = 0
+    if cfg.resume:
+        from lerobot.common.train_utils import load_training_state
+
+        step, optimizer, scheduler = load_training_state(last.resolve(), optimizer, scheduler)
+        logger.info("resuming %s at step %d", last.resolve(), step)
+    policy, optimizer, train_loader, scheduler = accelerator.prepare(policy, optimizer, train_loader, scheduler)
+    model = accelerator.unwrap_model(policy)
+
+    cfg.output_dir.mkdir(parents=True, exist_ok=True)
+    log = RunLog(cfg.output_dir) if is_main else None
+    if is_main:
+        logger.info("%s: %d adapter parameters (backbone %s and expert frozen, not trained, not saved); %d train / "
+                    "%d validation episodes, %d frames x %d view(s); %d steps of batch %d; mixed precision %s",
+                    cfg.policy.type, model.num_adapter_parameters(), policy_cfg.backbone, len(train_eps),
+                    len(val_eps), len(train_ds), len(views), total_steps, cfg.batch_size, mixed)
+    bar = tqdm(total=total_steps, initial=step, desc=f"lcla-train {cfg.policy.type}", unit="step",
+               disable=not (cfg.progress and is_main))
+    metrics: dict[str, float] = {}
+    epoch = step // max(steps_per_epoch, 1)
+    try:
+        while step < total_steps:
+            for raw in train_loader:
+                batch = prepare_batch(raw, preprocessor, features, keep)
+                with accelerator.autocast():
+                    loss, terms = policy(batch)
+                accelerator.backward(loss)
+                if grad_clip > 0:
+                    accelerator.clip_grad_norm_(policy.parameters(), grad_clip)
+                optimizer.step()
+                optimizer.zero_grad()
+                scheduler.step()
+                step += 1
+                bar.update(1)
+                bar.set_postfix(loss=f"{loss.item():.4f}")
+                if log is not None and (step % cfg.log_every == 0 or step == total_steps):
+                    log.train(step, epoch, scheduler.get_last_lr()[0], loss.item(), terms)
+                if step >= total_steps:
+                    break
+            epoch += 1
+            if is_main:
+                metrics = validate(model, val_loader, preprocessor, features, keep)
+                log.val(step, epoch, metrics)
+                directory = save_checkpoint(cfg, step, model, preprocessor, postprocessor, optimizer, scheduler,
+                                            metrics)
+                logger.info("epoch %d (step %d): validation %s; checkpoint %s", epoch, step,
+                            ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()), directory)
+            accelerator.wait_for_everyone()
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+    return metrics
+
+
+def configure_logging() -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S"))
+    for name in ("lcla_data", "recorders", "models"):
+        logging.getLogger(name).handlers = [handler]
+        logging.getLogger(name).setLevel(logging.INFO)
+        logging.getLogger(name).propagate = False
+
+
+def main(argv: list[str] | None = None) -> None:
+    import draccus
+
+    train_args, policy_args = split_policy_args(list(sys.argv[1:] if argv is None else argv))
+    cfg = draccus.parse(config_class=TrainConfig, args=train_args, prog="lcla-train")
+    configure_logging()
+    try:
+        train(cfg, policy_args)
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"lcla-train: error: {str(exc).strip() or type(exc).__name__}") from exc
+    except KeyboardInterrupt:
+        raise SystemExit("lcla-train: interrupted (checkpoints of finished epochs are kept; --resume=true)") from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+"""``lcla-train``: a short run on a tiny recording lowers the validation loss, writes its logs and
+checkpoints, resumes, and ends bad input with one line."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+from conftest import tiny_policy_flags
+
+
+def run(argv):
+    from models.train import main
+
+    main([str(a) for a in argv])
+
+
+def train_args(policy_type, backbone_dir, dataset, out, *extra):
+    return [f"--policy.type={policy_type}", f"--policy.backbone={backbone_dir}", *tiny_policy_flags(policy_type),
+            f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=16", "--num_workers=0",
+            "--log_every=1", "--progress=false", "--cache=false", "--policy.optimizer_lr=1e-3", *extra]
+
+
+def rows(path):
+    return list(csv.DictReader(path.open()))
+
+
+@pytest.fixture(scope="module")
+def trained(backbone_dir, policy_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("lcla-train") / "lclaa"
+    run(train_args("lclaa", backbone_dir, policy_dataset, out, "--epochs=3"))
+    return out
+
+
+@pytest.mark.slow
+def test_a_short_run_lowers_the_validation_loss_and_writes_logs_and_checkpoints(trained):
+    val = rows(trained / "val_log.csv")
+    assert [int(r["epoch"]) for r in val] == [1, 2, 3]
+    assert float(val[-1]["loss"]) < float(val[0]["loss"])
+    assert {"latent_mse", "latent_cosine", "action_mse"} <= set(val[0])
+    train = rows(trained / "train_log.csv")
+    assert {"contrastive", "latent_mse", "action_consistency"} <= set(train[0])
+    assert (trained / "loss_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert any((trained / "tensorboard").iterdir())
+    last = (trained / "checkpoints" / "last").resolve()
+    assert last.name == f"{int(val[-1]['step']):06d}"
+    record = json.loads((last / "pretrained_model" / "lcla_train_config.json").read_text())
+    assert record["validation"]["loss"] == pytest.approx(float(val[-1]["loss"]))
+
+
+@pytest.mark.slow
+def test_the_checkpoint_loads_and_acts(trained, frame_batch):
+    from lerobot.policies.factory import get_policy_class
+
+    policy = get_policy_class("lclaa").from_pretrained(trained / "checkpoints" / "last" / "pretrained_model")
+    assert policy.select_action(frame_batch).shape == (frame_batch["action"].shape[0], 2)
+
+
+@pytest.mark.slow
+def test_resume_continues_from_the_last_checkpoint(trained, backbone_dir, policy_dataset, tmp_path):
+    import shutil
+
+    out = tmp_path / "resumed"
+    shutil.copytree(trained, out, symlinks=True)
+    before = rows(out / "val_log.csv")
+    run(train_args("lclaa", backbone_dir, policy_dataset, out, "--epochs=4", "--resume=true"))
+    after = rows(out / "val_log.csv")
+    assert after[:3] == before and int(after[3]["epoch"]) == 4
+    steps_per_epoch = int(before[0]["step"])
+    assert int(after[3]["step"]) == 4 * steps_per_epoch
+
+
+def test_a_missing_dataset_ends_with_one_line(backbone_dir, tmp_path, capsys):
+    with pytest.raises(SystemExit, match=r"^lcla-train: error: .*nope.*does not exist") as err:
+        run(train_args("pela", backbone_dir, tmp_path / "nope", tmp_path / "out", "--epochs=1"))
+    assert "\n" not in str(err.value)
+
+
+def test_an_existing_output_dir_is_refused_unless_resuming(backbone_dir, policy_dataset, tmp_path):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "something").write_text("x")
+    with pytest.raises(SystemExit, match=r"^lcla-train: error: output_dir: .* exists and is not empty"):
+        run(train_args("pela", backbone_dir, policy_dataset, tmp_path / "out", "--epochs=1"))
+    with pytest.raises(SystemExit, match=r"^lcla-train: error: output_dir: nothing to resume"):
+        run(train_args("pela", backbone_dir, policy_dataset, tmp_path / "new", "--resume=true"))
+
+
+def test_a_latent_width_that_is_no_expert_tap_ends_with_one_line(backbone_dir, policy_dataset, tmp_path):
+    with pytest.raises(SystemExit, match=r"^lcla-train: error: policy\.latent_dim: expected one of"):
+        run(train_args("lclaa", backbone_dir, policy_dataset, tmp_path / "out", "--policy.latent_dim=64"))
