@@ -433,27 +433,11 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     return metrics
 
 
-def configure_logging() -> None:
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S"))
-    for name in ("lcla_data", "recorders", "models"):
-        logging.getLogger(name).handlers = [handler]
-        logging.getLogger(name).setLevel(logging.INFO)
-        logging.getLogger(name).propagate = False
-
-
 def main(argv: list[str] | None = None) -> None:
-    import draccus
+    from lcla_data.cli import run_cli
 
     train_args, policy_args = split_policy_args(list(sys.argv[1:] if argv is None else argv))
-    cfg = draccus.parse(config_class=TrainConfig, args=train_args, prog="lcla-train")
-    configure_logging()
-    try:
-        train(cfg, policy_args)
-    except (OSError, ValueError) as exc:
-        raise SystemExit(f"lcla-train: error: {str(exc).strip() or type(exc).__name__}") from exc
-    except KeyboardInterrupt:
-        raise SystemExit("lcla-train: interrupted (checkpoints of finished epochs are kept; --resume=true)") from None
+    run_cli("train", TrainConfig, lambda cfg: train(cfg, policy_args), train_args)
 
 
 if __name__ == "__main__":

@@ -3,12 +3,9 @@ augmented dataset with the shipped expert's real latents (64x64 frames, 4 episod
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the recording helpers
 
 FAMILIES = ("siglip", "siglip2", "clip")
 # Adapter widths small enough for 2 busy CPU cores; the defaults are the paper's (benchmarks use them).
@@ -51,15 +48,13 @@ def backbone_dir(backbone_dirs) -> Path:
 
 
 @pytest.fixture(scope="session")
-def policy_dataset(tmp_path_factory) -> Path:
+def policy_dataset(tmp_path_factory, record_tiny) -> Path:
     """An augmented recording (ego + ego_aug0..3) of the shipped Room A expert: 4 episodes, 80 frames."""
-    from test_record_support import record_tiny
-
-    from lcla_data.augment import augment_dataset
+    from lcla_data.augment import AugmentConfig, augment_dataset
 
     root = tmp_path_factory.mktemp("policy-data")
     src = record_tiny(root / "rec", random_expert_seed=None, num_frames=80)
-    return augment_dataset(src, root / "rec_aug", progress=False)
+    return augment_dataset(AugmentConfig(src=src, dst=root / "rec_aug", progress=False))
 
 
 @pytest.fixture(scope="session")

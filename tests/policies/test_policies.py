@@ -103,9 +103,12 @@ def test_info_nce_treats_other_views_of_the_same_frame_as_neither_positive_nor_n
 
 def test_action_consistency_has_gradient_where_the_clamp_saturates(backbone_dir):
     policy = build("lclaa", backbone_dir)
-    z = torch.randn(4, 256) * 50  # far out: the clamped actions are all +-1
-    assert policy.expert.act(z).abs().eq(1.0).all()
-    z_hat = (z + torch.randn(4, 256)).requires_grad_(True)
+    gen = torch.Generator().manual_seed(0)
+    z = torch.randn(256, 256, generator=gen) * 50  # far out: many rows saturate the clamp on both wheels
+    z_hat = z + torch.randn(z.shape, generator=gen)
+    saturated = policy.expert.act(z).abs().eq(1.0).all(dim=1) & policy.expert.act(z_hat).abs().eq(1.0).all(dim=1)
+    assert saturated.sum() >= 4  # the clamped actions of these rows carry no gradient at all
+    z, z_hat = z[saturated], z_hat[saturated].requires_grad_(True)
     loss = torch.nn.functional.mse_loss(policy.expert.logits(z_hat), policy.expert.logits(z))
     loss.backward()
     assert z_hat.grad.abs().sum() > 0

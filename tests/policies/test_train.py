@@ -89,3 +89,15 @@ def test_an_existing_output_dir_is_refused_unless_resuming(backbone_dir, policy_
 def test_a_latent_width_that_is_no_expert_tap_ends_with_one_line(backbone_dir, policy_dataset, tmp_path):
     with pytest.raises(SystemExit, match=r"^lcla-train: error: policy\.latent_dim: expected one of"):
         run(train_args("lclaa", backbone_dir, policy_dataset, tmp_path / "out", "--policy.latent_dim=64"))
+
+
+@pytest.mark.slow
+def test_training_on_cached_features_matches_training_on_decoded_frames(trained, backbone_dir, policy_dataset,
+                                                                        tmp_path):
+    out = tmp_path / "cached"
+    args = [a for a in train_args("lclaa", backbone_dir, policy_dataset, out, "--epochs=3") if a != "--cache=false"]
+    run([*args, f"--cache_dir={tmp_path / 'cache'}"])
+    assert len(list((tmp_path / "cache").iterdir())) == 5  # one cache per camera view
+    for cached, decoded in zip(rows(out / "val_log.csv"), rows(trained / "val_log.csv"), strict=True):
+        for key in ("loss", "latent_mse", "action_mse"):  # the cache stores float16 features
+            assert float(cached[key]) == pytest.approx(float(decoded[key]), rel=1e-3)
