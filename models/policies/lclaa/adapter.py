@@ -33,17 +33,23 @@ class PatchContext(nn.Module):
 
 
 class LanguageScore(nn.Module):
-    """alpha = softmax(g([x_i ; T Ws + bs]) / tau) over the N patches."""
+    """alpha = softmax(g([x_i ; T Ws + bs]) / tau) over the N patches.
+
+    g's first layer acts on the concatenation [x_i ; T~], i.e. W [x_i ; T~] = Wx x_i + Wt T~: the text half
+    is computed once per sample instead of once per patch (same function and parameter count, ~1/4 fewer
+    multiply-adds for the adapter at SigLIP2-base dims)."""
 
     def __init__(self, text_dim: int, hidden_dim: int, score_hidden_dim: int, temperature: float, gumbel: bool):
         super().__init__()
         self.text_proj = nn.Linear(text_dim, hidden_dim)  # Ws, bs -> T~
-        self.g = nn.Sequential(nn.Linear(2 * hidden_dim, score_hidden_dim), nn.GELU(), nn.Linear(score_hidden_dim, 1))
+        self.g_patch = nn.Linear(hidden_dim, score_hidden_dim)  # g, first layer, x_i half (with its bias)
+        self.g_text = nn.Linear(hidden_dim, score_hidden_dim, bias=False)  # g, first layer, T~ half
+        self.g_out = nn.Sequential(nn.GELU(), nn.Linear(score_hidden_dim, 1))  # g, the rest
         self.temperature, self.gumbel = temperature, gumbel
 
     def forward(self, x: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
-        t_tilde = self.text_proj(text).unsqueeze(1).expand(-1, x.shape[1], -1)  # T~ per patch
-        s = self.g(torch.cat([x, t_tilde], dim=-1)).squeeze(-1)  # s: (B, N)
+        t_tilde = self.text_proj(text)  # T~
+        s = self.g_out(self.g_patch(x) + self.g_text(t_tilde).unsqueeze(1)).squeeze(-1)  # s = g([x_i ; T~]): (B, N)
         if self.gumbel and self.training:
             s = s - torch.log(-torch.log(torch.rand_like(s).clamp_min(1e-9)).clamp_min(1e-9))  # + Gumbel(0, 1)
         return F.softmax(s / self.temperature, dim=-1)  # alpha: (B, N)
