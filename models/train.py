@@ -21,6 +21,7 @@ continues from ``checkpoints/last``.
 from __future__ import annotations
 
 import logging
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -337,16 +338,19 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     set_seed(cfg.seed)
     is_main = accelerator.is_main_process
 
-    policy_cfg = make_policy_config(cfg.policy.type, policy_args or [], accelerator.device.type)
-    if cfg.resume:
+    if cfg.resume:  # the checkpoint's own config (and type); --policy.<field> flags override it
         from lerobot.configs import PreTrainedConfig
 
-        policy_cfg = PreTrainedConfig.from_pretrained(last / "pretrained_model")
+        import models.policies  # noqa: F401  (registers the policy types)
+
+        policy_cfg = PreTrainedConfig.from_pretrained(
+            last / "pretrained_model", cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"])
         policy_cfg.pretrained_path = last / "pretrained_model"
-        policy_cfg.device = accelerator.device.type
+    else:
+        policy_cfg = make_policy_config(cfg.policy.type, policy_args or [], accelerator.device.type)
     info = read_info(cfg.dataset.root)
     needs = [policy_cfg.camera, schema.ACTION, schema.STATE]
-    if cfg.policy.type != "lcbc":
+    if policy_cfg.type != "lcbc":
         needs.append(policy_cfg.latent_key)
     train_eps, val_eps = split_episodes(int(info["total_episodes"]), cfg.dataset.val_fraction, cfg.dataset.split_seed)
     train_ds = open_dataset(cfg.dataset.root, require=needs, episodes=train_eps)
@@ -370,7 +374,7 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     train_loader = make_loader(train_data, cfg, shuffle=True, generator=generator)
     val_loader = make_loader(val_data, cfg, shuffle=False)
 
-    steps_per_epoch = len(train_loader)
+    steps_per_epoch = math.ceil(len(train_loader) / accelerator.num_processes)  # each process gets its share
     total_steps = cfg.epochs * steps_per_epoch if cfg.steps is None else min(cfg.steps, cfg.epochs * steps_per_epoch)
     optimizer = policy_cfg.get_optimizer_preset().build(policy.get_optim_params())
     scheduler_cfg = policy_cfg.get_scheduler_preset()
@@ -392,9 +396,9 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     if is_main:
         logger.info("%s: %d adapter parameters (backbone %s and expert frozen, not trained, not saved); %d train / "
                     "%d validation episodes, %d frames x %d view(s); %d steps of batch %d; mixed precision %s",
-                    cfg.policy.type, model.num_adapter_parameters(), policy_cfg.backbone, len(train_eps),
+                    policy_cfg.type, model.num_adapter_parameters(), policy_cfg.backbone, len(train_eps),
                     len(val_eps), len(train_ds), len(views), total_steps, cfg.batch_size, mixed)
-    bar = tqdm(total=total_steps, initial=step, desc=f"lcla-train {cfg.policy.type}", unit="step",
+    bar = tqdm(total=total_steps, initial=step, desc=f"lcla-train {policy_cfg.type}", unit="step",
                disable=not (cfg.progress and is_main))
     metrics: dict[str, float] = {}
     epoch = step // max(steps_per_epoch, 1)

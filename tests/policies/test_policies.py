@@ -29,7 +29,7 @@ def test_outputs_have_the_documented_shapes_for_each_backbone_family(backbone_di
     assert policy.select_action(frame_batch).shape == (n, 2)
     chunk = policy.predict_action_chunk(frame_batch)
     assert chunk.shape == (n, 1, 2) and chunk.abs().max() <= 1.0
-    features = policy.encode(frame_batch[schema.image_key()], frame_batch["task"])
+    features = policy.batch_features(frame_batch, schema.image_key())
     outputs = policy.predict(features)
     dims = policy.backbone.dims
     if policy_type == "lcbc":
@@ -217,3 +217,31 @@ def test_cached_features_in_the_batch_give_the_same_loss_and_actions_as_images(b
     with torch.no_grad():
         torch.testing.assert_close(policy.forward(cached)[0], policy.forward(frame_batch)[0])
         torch.testing.assert_close(policy.select_action(cached), policy.select_action(frame_batch))
+
+
+def test_gumbel_noise_perturbs_alpha_in_training_only_and_attend_patches_is_an_ablation_switch():
+    from models.policies.lclaa.adapter import LCLAAAdapter
+
+    torch.manual_seed(0)
+    patches, text = torch.randn(2, 16, 24), torch.randn(2, 20)
+    noisy = LCLAAAdapter(24, 20, 256, hidden_dim=32, num_heads=2, num_queries=2, num_blocks=1, score_hidden_dim=32,
+                         gumbel_noise=True)
+    noisy.train()
+    assert not torch.allclose(noisy(patches, text)[1], noisy(patches, text)[1])
+    noisy.eval()
+    torch.testing.assert_close(noisy(patches, text)[1], noisy(patches, text)[1])
+    over_patches = LCLAAAdapter(24, 20, 256, hidden_dim=32, num_heads=2, num_queries=2, num_blocks=1,
+                                score_hidden_dim=32, attend="patches").eval()
+    z_hat, alpha = over_patches(patches, text)
+    assert z_hat.shape == (2, 256) and alpha.shape == (2, 16)
+
+
+def test_lcbc_loss_is_the_action_mse_of_its_own_head(backbone_dir, frame_batch):
+    policy = build("lcbc", backbone_dir).eval()
+    assert policy.expert is None  # no expert at deployment or in training
+    camera_only = {k: v for k, v in frame_batch.items() if "_aug" not in k}
+    with torch.no_grad():
+        loss, logs = policy.forward(camera_only)
+        logits = policy.predict(policy.batch_features(camera_only, schema.image_key()))["action_logits"]
+    torch.testing.assert_close(loss, ((logits - frame_batch["action"]) ** 2).mean())
+    assert logs["views"] == 1

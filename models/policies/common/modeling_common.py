@@ -81,6 +81,8 @@ class LCLACommonPolicy(PreTrainedPolicy):
         self._text_memo: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
         self.last_alpha: torch.Tensor | None = None
         self.build_adapter(backbone.dims)
+        logger.info("%s: %d adapter parameters over frozen backbone %s%s", self.name, self.num_adapter_parameters(),
+                    config.backbone, "" if expert is None else f" and expert {expert.source} (d_z={expert.latent_dim})")
 
     # ------------------------------------------------------------------ subclass interface
     def build_adapter(self, dims: Any) -> None:
@@ -164,13 +166,6 @@ class LCLACommonPolicy(PreTrainedPolicy):
         text = torch.stack([self._text_memo[t][0] for t in tasks])
         pooled = torch.stack([self._text_memo[t][1] for t in tasks])
         return text, pooled
-
-    def encode(self, images: torch.Tensor, tasks: list[str]) -> dict[str, torch.Tensor]:
-        """Backbone features of ``images`` and ``tasks``: patches, image_pooled, text, text_pooled."""
-        with torch.no_grad():
-            patches, image_pooled = self.backbone.encode_images(images)
-        text, text_pooled = self.encode_text(tasks)
-        return {"patches": patches, "image_pooled": image_pooled, "text": text, "text_pooled": text_pooled}
 
     def batch_features(self, batch: dict[str, Any], image_key: str) -> dict[str, torch.Tensor]:
         """Features of one view of ``batch``: its cached features where the batch carries them (see
