@@ -41,10 +41,14 @@ class TrainDatasetConfig:
     split_seed: int = 0  # seed of the episode shuffle that picks the validation episodes
 
 
+PolicyType = Literal["lclaa", "pela", "lcbc"]  # named aliases: draccus reads no help beside a quoted annotation
+MixedPrecision = Literal["auto", "no", "fp16", "bf16"]
+
+
 @dataclass
 class PolicyChoice:
     # Which policy; every other --policy.<field> is a field of that policy's config (see its docstring).
-    type: Literal["lclaa", "pela", "lcbc"] = "lclaa"
+    type: PolicyType = "lclaa"
 
 
 @dataclass
@@ -58,7 +62,7 @@ class TrainConfig:
     num_workers: int = 2  # DataLoader worker processes
     cache: bool = True  # read backbone features from the embedding cache (built on first use) when it fits
     cache_dir: Path | None = None  # where caches live; default $LCLA_CACHE or ~/.cache/lcla/embeddings
-    mixed_precision: Literal["auto", "no", "fp16", "bf16"] = "auto"  # auto: bf16 on a CUDA GPU, none on CPU
+    mixed_precision: MixedPrecision = "auto"  # auto: bf16 on a CUDA GPU, none on CPU
     log_every: int = 10  # steps between train_log.csv rows (and TensorBoard points)
     seed: int = 0  # torch, numpy and Python seeds (and the DataLoader shuffle)
     resume: bool = False  # continue from output_dir/checkpoints/last

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -21,7 +22,7 @@ TINY_EXPERT_SEED = 0
 TINY_FRAMES = 60  # three 20-step episodes
 
 
-def tiny_record_config(root: Path, **overrides):
+def _tiny_record_config(root: Path, **overrides):
     """``RecordConfig`` of a tiny recording (in-process rollouts: no producer start-up per recording)."""
     from lcla_data import schema
     from recorders.record import RecordConfig
@@ -36,7 +37,14 @@ def tiny_record_config(root: Path, **overrides):
 def _record_tiny(root: Path, **overrides) -> Path:
     from recorders.record import record_dataset
 
-    return record_dataset(tiny_record_config(root, **overrides))
+    return record_dataset(_tiny_record_config(root, **overrides))
+
+
+@pytest.fixture(scope="session")
+def tiny_record_config() -> Callable[..., Any]:
+    """``tiny_record_config(root, **overrides)``: the ``RecordConfig`` ``record_tiny`` records with. Take
+    helpers as fixtures: ``from conftest import ...`` finds whichever conftest pytest loaded last."""
+    return _tiny_record_config
 
 
 @pytest.fixture(scope="session")

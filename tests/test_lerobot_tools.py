@@ -93,14 +93,13 @@ def test_lerobot_edit_dataset_cli_on_a_recording(shared_dataset, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def shard(tmp_path_factory) -> Path:
+def shard(tmp_path_factory, tiny_record_config) -> Path:
     """Three 20-frame episodes recorded by one shard writer, not merged."""
-    from conftest import TINY_FRAMES, tiny_record_config
-
     from recorders.record import record_shard
 
     tmp = tmp_path_factory.mktemp("shard")
-    record_shard(tiny_record_config(tmp / "unused").resolved(), 0, tmp / "shard-00", TINY_FRAMES)
+    cfg = tiny_record_config(tmp / "unused").resolved()
+    record_shard(cfg, 0, tmp / "shard-00", cfg.num_frames)
     return tmp / "shard-00"
 
 
