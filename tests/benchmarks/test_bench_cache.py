@@ -10,6 +10,7 @@ backbone alone on frames already in memory (the build adds decoding and writing)
 from __future__ import annotations
 
 import os
+import resource
 import statistics
 import threading
 import time
@@ -166,9 +167,10 @@ def test_embedding_cache_throughput(recording, tmp_path, bench):
               min_ratio=0.5)
     bench.row("training from cache", cache_rate, "samples/s", baseline=fly_rate, baseline_name="on the fly",
               min_ratio=5.0)
-    bench.row("peak RSS, cache build (and backbone alone)", build_memory.megabytes, "MB")
-    bench.row("peak RSS, one pass of training from cache", cache_memory.megabytes, "MB",
-              baseline=fly_memory.megabytes, baseline_name="on the fly")
+    bench.row("peak RSS above start, cache builds", build_memory.megabytes, "MB")
+    bench.row("peak RSS above start, a pass of training from cache", cache_memory.megabytes, "MB")
+    bench.row("peak RSS above start, a pass on the fly", fly_memory.megabytes, "MB")
+    bench.row("process peak RSS", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3, "MB")
     bench.note(f"{total} frames of 64x64, batch {BATCH}, backbone {dims}, medians of {REPEATS} interleaved repeats, "
                f"torch threads {torch.get_num_threads()}")
     bench.note(f"cache on disk: {cache_bytes / 1e6:.2f} MB ({cache_bytes / total / 1e3:.1f} KB a frame; SigLIP2 base "
