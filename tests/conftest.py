@@ -49,3 +49,12 @@ def record_tiny() -> Callable[..., Path]:
 def shared_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Three 20-frame episodes of Room A, recorded once per session (read-only)."""
     return _record_tiny(tmp_path_factory.mktemp("lcla-shared") / "tiny")
+
+
+@pytest.fixture(scope="session")
+def augmented(shared_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``shared_dataset`` with four augmented views per frame, made once per session (read-only)."""
+    from lcla_data.augment import AugmentConfig, augment_dataset
+
+    return augment_dataset(AugmentConfig(src=shared_dataset, dst=tmp_path_factory.mktemp("lcla-aug") / "tiny_aug",
+                                         progress=False))
