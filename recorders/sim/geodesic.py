@@ -242,8 +242,11 @@ class VisibilityGraph:
             # Only nodes that could beat the direct leg, and whose segment is tangent at the node.
             cand = np.nonzero(reach & (gaps + dist < best) & self._tangent_at_nodes(start))[0]
             order = cand[np.argsort(gaps[cand] + dist[cand])]
-            for chunk in range(0, len(order), 32):  # the best candidate is usually among the first few
-                block = order[chunk:chunk + 32]
+            # Best first: the optimum is the first visible candidate, usually among the first few.
+            for lo, hi in ((0, 8), (8, 64), (64, len(order))):
+                block = order[lo:hi]
+                if not len(block):
+                    break
                 visible = self._visible(start, self.nodes[block])
                 if visible.any():
                     first = block[int(np.argmax(visible))]
