@@ -84,7 +84,7 @@ def test_uniform_yaw_covers_all_headings():
 def test_impossible_start_constraints_fail_with_a_message():
     env = make_env("room_b", start="random", start_min_goal_distance=50.0, start_max_tries=64)
     message = r"room_b\.toml: no random start for goal .*EnvConfig\.start_min_goal_distance"
-    with pytest.raises(RuntimeError, match=message):
+    with pytest.raises(ValueError, match=message):
         env.reset(seed=0)
 
 

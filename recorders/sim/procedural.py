@@ -36,7 +36,7 @@ WALL_OFFSET = 0.1
 WALL_HEIGHT = 2.5
 
 
-class RoomGenerationError(RuntimeError):
+class RoomGenerationError(ValueError):
     """No valid room came out of the allowed attempts."""
 
 

@@ -70,9 +70,7 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
 def main(argv: list[str] | None = None) -> None:
     from lcla_data.cli import run_cli
 
-    from .procedural import RoomGenerationError
-
-    run_cli("room", RoomCliConfig, write_room, argv, expected=(RoomGenerationError,))
+    run_cli("room", RoomCliConfig, write_room, argv)  # RoomGenerationError and RoomSpecError are ValueErrors
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from .room_spec import RoomSpec
 BATCH = 64  # candidates drawn per round (the clearance test is vectorised)
 
 
-class StartPoseError(RuntimeError):
+class StartPoseError(ValueError):
     """No random start satisfies the clearance and distance constraints for a goal."""
 
 
