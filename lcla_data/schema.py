@@ -37,6 +37,12 @@ NUM_AUGMENTED_VIEWS = 4  # paper: four augmented views per frame
 
 # --- feature keys
 STATE = "observation.environment_state"
+# The robot's proprioception, what a real robot measures about itself (LeRobot's name for it); the
+# privileged 159-d vector above is the simulator's state. Units: m/s, rad/s, rad/s, rad/s; all in the
+# body frame (x forward). Stock LeRobot policies (ACT, diffusion, VQ-BeT) read this key.
+ROBOT_STATE = "observation.state"
+# Named as in STATE_NAMES: each is that entry of the privileged state (``robot_state_indices``).
+ROBOT_STATE_NAMES: tuple[str, ...] = ("vel_x", "yaw_rate", "wheel_vel_left", "wheel_vel_right")
 ACTION = "action"
 ROBOT_POSE = "robot.pose"
 GOAL_INDEX = "goal.index"
@@ -56,6 +62,11 @@ PROMPTS_META = "meta/lcla_prompts.json"
 ROOM_META = "meta/lcla_room.json"
 AUGMENT_META = "meta/lcla_augment.json"
 LCLA_FORMAT_VERSION = 1
+
+
+def robot_state_indices() -> list[int]:
+    """Where each ``observation.state`` entry sits in ``observation.environment_state``."""
+    return [STATE_NAMES.index(name) for name in ROBOT_STATE_NAMES]
 
 
 def image_key(camera: str = DEFAULT_CAMERA) -> str:
@@ -94,6 +105,7 @@ def recording_features(
     features: dict[str, dict[str, Any]] = {
         image_key(camera): image_feature(image_size),
         STATE: _vector(state_dim),
+        ROBOT_STATE: _vector(len(ROBOT_STATE_NAMES), list(ROBOT_STATE_NAMES)),
         ACTION: _vector(ACTION_DIM, ["left_wheel", "right_wheel"]),
         ROBOT_POSE: _vector(3, ["x", "y", "yaw"]),
         GOAL_INDEX: _vector(1, None, "int64"),

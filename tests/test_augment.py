@@ -2,21 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 
 from lcla_data import schema
-
-
-@pytest.fixture(scope="module")
-def augmented(shared_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from lcla_data.augment import AugmentConfig, augment_dataset
-
-    return augment_dataset(AugmentConfig(src=shared_dataset, dst=tmp_path_factory.mktemp("lcla-aug") / "tiny_aug",
-                                         progress=False))
 
 
 def test_augmented_dataset_loads_with_lerobot_and_keeps_every_frame(shared_dataset, augmented):

@@ -13,7 +13,10 @@ Images arrive as LeRobot gives them (float CHW in [0, 1], shape (B, 3, H, W)) or
 
 A backbone is frozen: eval mode, ``requires_grad=False`` on every parameter, and ``encode_*`` run under
 ``torch.no_grad``. It is never saved inside a policy checkpoint: a checkpoint records ``name_or_path``
-and ``weights_hash`` and refuses a different backbone on load.
+and ``weights_hash`` and refuses a different backbone on load. The families keep their ``transformers``
+model outside the module tree (``backbone.model``), so a policy that holds a backbone as an attribute
+gets none of its weights in ``state_dict()`` or ``parameters()``, while ``policy.to(device)`` still
+moves it.
 """
 
 from __future__ import annotations
@@ -21,6 +24,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+
+
+class BackboneError(ValueError):
+    """A backbone cannot be loaded or used; the message names the id, path or field and what was expected."""
 
 
 @dataclass(frozen=True)
@@ -34,7 +41,9 @@ class BackboneDims:
 
 
 class Backbone(torch.nn.Module):
-    """Abstract frozen backbone; families subclass it (``models/backbones/families.py``)."""
+    """Abstract frozen backbone; families subclass it (``models/backbones/families.py``).
+
+    ``load_backbone`` (``models/backbones/loading.py``) is the one way to get one."""
 
     family: str = "abstract"
     name_or_path: str = ""
@@ -48,4 +57,19 @@ class Backbone(torch.nn.Module):
 
     def weights_hash(self) -> str:
         """A stable hex digest of the weights (policy checkpoints record it and refuse a mismatch)."""
+        raise NotImplementedError
+
+    def fingerprint(self) -> str:
+        """A hex digest of everything that decides the features: weights, model and preprocessing configs
+        (the embedding cache is keyed by it)."""
+        raise NotImplementedError
+
+    @property
+    def device(self) -> torch.device:
+        """Where ``encode_*`` run and return their tensors."""
+        raise NotImplementedError
+
+    @property
+    def dtype(self) -> torch.dtype:
+        """The dtype of the weights and of the returned features."""
         raise NotImplementedError
