@@ -194,3 +194,13 @@ def test_recording_on_a_procedural_room_with_random_starts(tmp_path, record_tiny
     prompts = json.loads((root / schema.PROMPTS_META).read_text())
     assert room["room"] == "procedural_2" and room["source_digest"] == rooms[2].digest
     assert set(prompts["goals"]) == set(rooms[2].goal_names)
+
+
+def test_a_room_with_an_unreachable_target_is_redrawn_and_then_rejected():
+    # A 0.2 m opening is closed to the 0.24 m robot: targets far behind the partition (their 1.5 m success
+    # disc does not reach across it) fail validation.
+    closed = RoomGenConfig(width_range=(10.5, 11.0), min_zone_width=4.5, partitions_range=(1, 1),
+                           opening_range=(0.2, 0.2), max_attempts=3)
+    with pytest.raises(RoomGenerationError, match=r"procedural:6: no valid room in 3 attempts \(.*unreachable from "
+                                                  r"the start"):
+        generate_room(6, closed)
