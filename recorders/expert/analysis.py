@@ -154,7 +154,7 @@ def analyse(cfg: AnalysisConfig) -> dict[str, Any]:
     cfg.output.write_text(json.dumps(report, indent=2) + "\n")
     logger.info("%s\nwrote %s", format_table(report), cfg.output)
     if cfg.update_card:
-        from .card import write_card
+        from hub_cards.expert import write_card
 
         config = json.loads((directory / CONFIG_NAME).read_text())
         config["analysis"] = {**report, "table": format_table(report)}

@@ -137,7 +137,8 @@ def train(cfg: TrainConfig) -> Path:
 
 def export(cfg: TrainConfig, source: Path, target: Path) -> None:
     """Evaluate ``source`` with ``final_eval_episodes_per_goal`` per goal and copy it + a card to ``target``."""
-    from .card import write_card
+    from hub_cards.expert import write_card
+
     from .checkpoint import CONFIG_NAME, WEIGHTS_NAME, load_expert
 
     expert = load_expert(source)

@@ -1,15 +1,16 @@
-"""The Markdown card beside an exported expert (``README.md``), filled from its ``config.json``.
-
-The hub-cards issue will generate cards for the Hub later; this one only states what is in the file,
-how it was made and how it scores."""
+"""The model card of an expert checkpoint (``README.md`` beside it), filled from its ``config.json``:
+what is in the files, how it was made, how it scores (also as ``model-index`` metadata)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
-from .spec import CONFIG_NAME, PAPER_LIPSCHITZ_MEAN, PAPER_NOISE_SUCCESS_RATE, PAPER_ROOM_A
+from recorders.expert.spec import CONFIG_NAME, PAPER_LIPSCHITZ_MEAN, PAPER_NOISE_SUCCESS_RATE, PAPER_ROOM_A
+
+from .common import CARD_NAME, LICENSE, read_json
+
+METRICS = (("success_rate", "Success rate"), ("spl", "SPL"), ("collision_rate", "Collision rate"))
 
 
 def _row(room: str, ev: dict[str, Any]) -> str:
@@ -18,9 +19,39 @@ def _row(room: str, ev: dict[str, Any]) -> str:
             f"{o['spl']:.3f} | {o['collision_rate']:.3f} | {o['timeout_rate']:.3f} |")
 
 
+def eval_results(evaluation: dict[str, Any]) -> list:
+    """``{room: {"overall": {metric: value}}}`` as ``huggingface_hub.EvalResult`` rows (``model-index``)."""
+    from huggingface_hub import EvalResult
+
+    return [EvalResult(task_type="robotics", task_name="Object navigation", dataset_type=f"lcla/{room}",
+                       dataset_name=f"lcla {room}", metric_type=key, metric_name=name,
+                       metric_value=float(ev["overall"][key]))
+            for room, ev in evaluation.items() for key, name in METRICS if key in ev.get("overall", {})]
+
+
+def expert_card(directory: str | Path):
+    """The ``ModelCard`` of the expert checkpoint ``directory``."""
+    from huggingface_hub import ModelCard, ModelCardData
+
+    directory = Path(directory)
+    config = read_json(directory / CONFIG_NAME, "expert checkpoint config (lcla-train-expert --export_dir)")
+    room = config.get("env_config", {}).get("room", "?")
+    evaluation = config.get("evaluation", {})
+    data = ModelCardData(license=LICENSE, library_name="lcla", pipeline_tag="robotics",
+                         tags=["lcla", "ppo", "privileged-expert", "mujoco", "vision-language-navigation"],
+                         model_name=f"lcla-expert-{room}",
+                         eval_results=eval_results(evaluation) or None)
+    return ModelCard(f"---\n{data.to_yaml()}\n---\n\n{_body(directory, config)}")
+
+
 def write_card(directory: Path) -> Path:
-    """Write ``directory/README.md`` from ``directory/config.json``; returns its path."""
-    config = json.loads((directory / CONFIG_NAME).read_text())
+    """Write ``directory/README.md`` (the expert's card); returns its path."""
+    path = Path(directory) / CARD_NAME
+    expert_card(directory).save(path)
+    return path
+
+
+def _body(directory: Path, config: dict[str, Any]) -> str:
     arch, training = config["architecture"], config.get("training", {})
     evaluation = config.get("evaluation", {})
     hp = training.get("config", {})
@@ -84,6 +115,4 @@ def write_card(directory: Path) -> Path:
                   f"{analysis['room']}. Paper: Lipschitz about {PAPER_LIPSCHITZ_MEAN} averaged over experts; SR "
                   f"{' / '.join(f'{v * 100:g}%' for v in noise.values())} at sigma {' / '.join(noise)}.", "",
                   "```", f"# {analysis.get('command', '')}", analysis["table"], "```", ""]
-    path = directory / "README.md"
-    path.write_text("\n".join(lines))
-    return path
+    return "\n".join(lines)

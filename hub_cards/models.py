@@ -1,0 +1,143 @@
+"""Model cards of a backbone checkpoint (``lcla-tiny`` or any ``save_pretrained`` VLM directory) and of a
+trained lcla policy (``lcla-train``'s ``pretrained_model``), filled from their ``config.json``s, the
+safetensors headers, ``lcla_train_config.json`` and, for a policy, an ``lcla-eval`` results JSON."""
+
+from __future__ import annotations
+
+import json
+import logging
+import struct
+from pathlib import Path
+from typing import Any
+
+from .common import HOMEPAGE, LICENSE, PAPER, fmt, read_json, table, template
+
+logger = logging.getLogger(__name__)
+
+TINY_NAME = "lcla-tiny"
+EVAL_METRICS = (("success_rate", "Success rate"), ("spl", "SPL"), ("collision_rate", "Collision rate"))
+
+
+def safetensors_parameters(path: Path) -> int:
+    """Number of parameters in a safetensors file, from its header (no tensor is read)."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: missing; expected the checkpoint's safetensors weights")
+    with path.open("rb") as f:
+        (size,) = struct.unpack("<Q", f.read(8))
+        header = json.loads(f.read(size))
+    total = 0
+    for name, entry in header.items():
+        if name != "__metadata__":
+            n = 1
+            for dim in entry["shape"]:
+                n *= dim
+            total += n
+    return total
+
+
+# ---------------------------------------------------------------------------------------------- backbone
+def backbone_card(directory: str | Path):
+    """The ``ModelCard`` of the backbone checkpoint ``directory`` (``config.json`` + ``model.safetensors``)."""
+    from huggingface_hub import ModelCard, ModelCardData
+
+    directory = Path(directory)
+    config = read_json(directory / "config.json", "backbone's transformers config.json")
+    vision, text = config.get("vision_config", {}), config.get("text_config", {})
+    extra = {p.name: json.loads(p.read_text()) for p in sorted(directory.glob("lcla_*.json"))}
+    name = directory.name
+    is_tiny = name.startswith(TINY_NAME)
+    data = ModelCardData(license=LICENSE, library_name="transformers", pipeline_tag="zero-shot-image-classification",
+                         tags=["lcla", config.get("model_type", "?"), "vision-language", "mujoco"], model_name=name)
+    values = {
+        "name": name, "is_tiny": is_tiny, "model_type": config.get("model_type", "?"),
+        "architectures": ", ".join(config.get("architectures", [])),
+        "parameters": f"{safetensors_parameters(directory / 'model.safetensors'):,}",
+        "vision_table": table(["field", "value"], [[k, vision[k]] for k in (
+            "hidden_size", "num_hidden_layers", "num_attention_heads", "image_size", "patch_size") if k in vision]),
+        "text_table": table(["field", "value"], [[k, text[k]] for k in (
+            "hidden_size", "num_hidden_layers", "num_attention_heads", "vocab_size", "max_position_embeddings")
+            if k in text]),
+        "extra": {k: json.dumps(v, indent=2, default=str) for k, v in extra.items()},
+        "license": LICENSE, "paper": PAPER, "url": HOMEPAGE, "path": name if is_tiny else str(directory),
+    }
+    return ModelCard.from_template(data, template_str=template("backbone_card.md"), **values)
+
+
+# ---------------------------------------------------------------------------------------------- policy
+def pretrained_dir(path: str | Path) -> Path:
+    """``path`` itself when it holds a policy ``config.json``; else an ``lcla-train`` output dir's last checkpoint."""
+    path = Path(path)
+    for candidate in (path, path / "pretrained_model", path / "checkpoints" / "last" / "pretrained_model"):
+        if (candidate / "config.json").is_file():
+            return candidate
+    raise FileNotFoundError(f"{path}: no policy config.json here, in pretrained_model/ or in "
+                            "checkpoints/last/pretrained_model/; expected an lcla-train output")
+
+
+def eval_rows(results: dict[str, Any], policy_type: str, path: Path) -> dict[str, dict[str, Any]]:
+    """``{protocol: row}`` of this policy in an ``lcla-eval`` main-suite ``results.json`` (matched by its
+    source path, else by its type)."""
+    if "protocols" not in results:
+        raise ValueError(f"eval_json: expected lcla-eval's results.json with a 'protocols' field, found keys "
+                         f"{sorted(results)}")
+    out = {}
+    for protocol, rows in results["protocols"].items():
+        match = [r for r in rows.values() if isinstance(r, dict) and r.get("source")
+                 and Path(str(r["source"])).resolve() in (path.resolve(), *path.resolve().parents)]
+        row = match[0] if match else rows.get(policy_type)
+        if row is not None:
+            out[protocol] = row
+    if not out:
+        raise ValueError(f"eval_json: no row for policy {policy_type!r} ({path}) in protocols "
+                         f"{list(results['protocols'])}")
+    return out
+
+
+def policy_card(path: str | Path, eval_json: str | Path | None = None):
+    """The ``ModelCard`` of a trained lcla policy; with ``eval_json`` its ``lcla-eval`` table as ``model-index``."""
+    from huggingface_hub import EvalResult, ModelCard, ModelCardData
+
+    directory = pretrained_dir(path)
+    config = read_json(directory / "config.json", "policy config (lcla-train's pretrained_model/config.json)")
+    policy_type = config.get("type")
+    if policy_type not in ("lclaa", "pela", "lcbc"):
+        raise ValueError(f"{directory / 'config.json'}: type: expected one of ['lclaa', 'pela', 'lcbc'], "
+                         f"found {policy_type!r}")
+    train_path = directory / "lcla_train_config.json"
+    train = read_json(train_path, "lcla-train settings") if train_path.is_file() else {}
+    rows: dict[str, dict[str, Any]] = {}
+    eval_results: list = []
+    if eval_json is not None:
+        rows = eval_rows(read_json(Path(eval_json), "lcla-eval results.json"), policy_type, directory)
+        for protocol, row in rows.items():
+            for room in ("room_a", "room_b"):
+                summary = row.get(room) or {}
+                eval_results += [EvalResult(task_type="robotics", task_name=f"Object navigation ({protocol} start)",
+                                            dataset_type=f"lcla/{room}", dataset_name=f"lcla {room}",
+                                            metric_type=key, metric_name=name, metric_value=float(summary[key]))
+                                 for key, name in EVAL_METRICS if key in summary]
+    skip = {"type", "backbone", "latent_dim", "expert_path", "expert_hash", "backbone_hash",
+            "input_features", "output_features", "normalization_mapping"}
+    data = ModelCardData(license=LICENSE, library_name="lerobot", pipeline_tag="robotics",
+                         tags=["lcla", "LeRobot", policy_type, "vision-language-navigation", "mujoco"],
+                         model_name=f"lcla-{policy_type}", eval_results=eval_results or None)
+    train_cfg = train.get("train", {})
+    eval_table = table(["protocol", "room", "SR", "SPL", "collision", "inference ms (total)"], [
+        [protocol, room, fmt(row[room].get("success_rate")), fmt(row[room].get("spl")),
+         fmt(row[room].get("collision_rate")), fmt(row.get("inference_ms", {}).get("total", "--"), 2)]
+        for protocol, row in rows.items() for room in ("room_a", "room_b") if row.get(room)]) if rows else ""
+    inference = {p: r.get("inference_ms") for p, r in rows.items() if r.get("inference_ms")}
+    values = {
+        "type": policy_type, "backbone": config.get("backbone"), "backbone_hash": config.get("backbone_hash"),
+        "latent_dim": config.get("latent_dim"), "expert_path": config.get("expert_path") or "the shipped Room A expert",
+        "expert_hash": config.get("expert_hash"),
+        "parameters": f"{safetensors_parameters(directory / 'model.safetensors'):,}",
+        "config_table": table(["field", "value"], [[k, f"`{json.dumps(v)}`"] for k, v in config.items()
+                                                    if k not in skip]),
+        "train_json": json.dumps(train_cfg, indent=2, default=str) if train_cfg else "",
+        "dataset_root": train_cfg.get("dataset", {}).get("root", "?") if train_cfg else "?",
+        "validation": train.get("validation", {}), "eval_table": eval_table,
+        "inference": json.dumps(inference, indent=2) if inference else "",
+        "eval_json": str(eval_json) if eval_json else "", "license": LICENSE, "paper": PAPER, "url": HOMEPAGE,
+    }
+    return ModelCard.from_template(data, template_str=template("policy_card.md"), **values)

@@ -1,0 +1,44 @@
+"""Pushing an artefact folder to the Hugging Face Hub: one check and one push for ``lcla-record``,
+``lcla-train`` and ``lcla-card`` (``--push_to_hub true``).
+
+``check_can_push`` runs before a command does any work, so an offline machine (``HF_HUB_OFFLINE=1``, the
+Makefile's default) fails in one line instead of after an hour of recording. ``push_folder`` uploads
+with the user's token (``huggingface-cli login`` or ``$HF_TOKEN``)."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+from typing import Literal
+
+logger = logging.getLogger(__name__)
+
+RepoType = Literal["dataset", "model"]
+
+
+def check_can_push(repo_id: str | None) -> None:
+    """Raise ``CommandError`` (one line) when a push could not happen: offline, or no repo id."""
+    from lcla_data.cli import CommandError
+
+    if not repo_id:
+        raise CommandError("push_to_hub: no Hub repo id given; pass --hub_repo_id <user>/<name>")
+    if os.environ.get("HF_HUB_OFFLINE", "0").strip().lower() not in ("", "0", "false", "no", "off"):
+        raise CommandError(f"push_to_hub: HF_HUB_OFFLINE={os.environ['HF_HUB_OFFLINE']} (offline), cannot push to "
+                           f"{repo_id}; unset it (the Makefile sets it) or drop --push_to_hub")
+
+
+def push_folder(folder: Path, repo_id: str, repo_type: RepoType, message: str,
+                allow_patterns: list[str] | None = None) -> str:
+    """Create ``repo_id`` if needed and upload ``folder`` (only ``allow_patterns`` when given); returns the
+    commit URL."""
+    from huggingface_hub import HfApi
+
+    check_can_push(repo_id)
+    api = HfApi()
+    api.create_repo(repo_id, repo_type=repo_type, exist_ok=True)
+    info = api.upload_folder(folder_path=str(folder), repo_id=repo_id, repo_type=repo_type, commit_message=message,
+                              allow_patterns=allow_patterns)
+    logger.info("pushed %s to https://huggingface.co/%s%s", folder, "datasets/" if repo_type == "dataset" else "",
+                repo_id)
+    return str(info)
