@@ -67,6 +67,8 @@ class TrainConfig:
     seed: int = 0  # torch, numpy and Python seeds (and the DataLoader shuffle)
     resume: bool = False  # continue from output_dir/checkpoints/last
     progress: bool = True  # tqdm progress bar
+    push_to_hub: bool = False  # upload the last checkpoint's pretrained_model (and its card) to hub_repo_id
+    hub_repo_id: str | None = None  # the Hub model repo for --push_to_hub, <user>/<name>
 
 
 class TrainError(ValueError):
@@ -324,7 +326,10 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     from tqdm import tqdm
 
     from lcla_data.dataset import open_dataset, read_info
+    from lcla_data.hub import check_can_push
 
+    if cfg.push_to_hub:
+        check_can_push(cfg.hub_repo_id)  # before any work: offline fails in one line, not after training
     if cfg.epochs < 1 or cfg.batch_size < 1 or (cfg.steps is not None and cfg.steps < 1):
         raise TrainError(f"epochs, batch_size and steps must be >= 1; found {cfg.epochs}, {cfg.batch_size}, "
                          f"{cfg.steps}")
@@ -438,7 +443,19 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
         bar.close()
         if log is not None:
             log.close()
+    if cfg.push_to_hub and is_main:
+        push_policy(cfg)
     return metrics
+
+
+def push_policy(cfg: TrainConfig) -> None:
+    """Write the card of the last checkpoint and upload its ``pretrained_model`` to ``cfg.hub_repo_id``."""
+    from hub_cards.models import policy_card
+    from lcla_data.hub import push_folder
+
+    pretrained = cfg.output_dir / "checkpoints" / "last" / "pretrained_model"
+    policy_card(pretrained).save(pretrained / "README.md")
+    push_folder(pretrained, cfg.hub_repo_id, "model", "lcla-train")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -77,6 +77,7 @@ class RecordConfig:
     # worker). Measured on 2 cores, 3,000 frames end to end: 131 frames/s pipelined vs 106 in one process.
     pipeline: bool | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # free-form, stored in meta/lcla_room.json
+    push_to_hub: bool = False  # upload the finished dataset (and its card) to the Hub as repo_id (needs a token)
 
     def resolved(self) -> RecordConfig:
         """A copy with the preset applied and every field checked."""
@@ -275,9 +276,18 @@ def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) 
 
 
 def _record_command(cfg: RecordConfig) -> Path:
+    from lcla_data.hub import check_can_push, push_folder
+
+    if cfg.push_to_hub:
+        check_can_push(cfg.repo_id)  # before any work: offline fails in one line, not after the recording
     root = record_dataset(cfg)
     info = json.loads((root / "meta" / "info.json").read_text())
     logger.info("wrote %s: %d episodes, %d frames", root, info["total_episodes"], info["total_frames"])
+    if cfg.push_to_hub:
+        from hub_cards.dataset import dataset_card
+
+        dataset_card(root, cfg.repo_id).save(root / "README.md")
+        push_folder(root, cfg.repo_id, "dataset", "lcla-record")
     return root
 
 

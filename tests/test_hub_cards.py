@@ -1,0 +1,154 @@
+"""``hub_cards``: cards filled from the artefacts validate with huggingface_hub's card classes, carry the
+artefacts' numbers, the shipped cards are current, and ``--push_to_hub`` fails at once offline."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lcla_data import schema
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED_BACKBONES = REPO / "models" / "backbones" / "checkpoints"
+
+
+@pytest.fixture(scope="module")
+def card(shared_dataset):
+    from huggingface_hub import DatasetCard
+
+    from hub_cards.dataset import dataset_card
+
+    return DatasetCard(dataset_card(shared_dataset).content)  # parsed back: the YAML must load as card data
+
+
+def test_dataset_card_metadata_is_lerobots_layout(card):
+    data = card.data.to_dict()
+    assert data["license"] == "apache-2.0" and data["task_categories"] == ["robotics"]
+    assert "LeRobot" in data["tags"] and "room_a" in data["tags"]
+    assert data["configs"] == [{"config_name": "default", "data_files": "data/*/*.parquet"}]
+
+
+def test_dataset_card_carries_the_numbers_of_its_meta(card, shared_dataset):
+    from lcla_data.dataset import read_info, read_meta
+
+    info = read_info(shared_dataset)
+    text = card.text
+    assert f"{info['total_episodes']} / {info['total_frames']} / {info['fps']}" in text
+    for key, feature in info["features"].items():
+        assert f"| `{key}` | {feature['dtype']} | {'x'.join(map(str, feature['shape']))} |" in text
+    prompts = read_meta(shared_dataset, schema.PROMPTS_META)
+    for goal, spec in prompts["goals"].items():
+        for p in spec["prompts"]:
+            assert f"| {goal} | {p['kind']} | {p['text']} |" in text
+    stats = json.loads((shared_dataset / "meta" / "stats.json").read_text())
+    assert ", ".join(f"{v:.3f}" for v in stats["action"]["mean"]) in text
+    assert f"start mode `{read_meta(shared_dataset, schema.ROOM_META)['recording']['env']['start']}`" in text
+
+
+def test_dataset_card_names_the_hash_a_policy_records_for_its_expert(card):
+    from conftest import TINY_EXPERT_SEED
+
+    from models.policies.common.frozen import ExpertHead
+    from recorders.expert import FrozenExpert
+
+    assert ExpertHead(FrozenExpert.random(seed=TINY_EXPERT_SEED), 256).weights_hash() in card.text
+
+
+def test_dataset_cards_record_command_parses_back_to_the_recorded_settings(card, shared_dataset):
+    from lcla_data.cli import parse_config
+    from lcla_data.dataset import read_meta
+    from recorders.record import PLAN_FIELDS, RecordConfig, _plan
+
+    command = card.text.split("```bash\n", 1)[1].split("\n```", 1)[0]
+    argv = shlex.split(command)
+    assert argv[0] == "lcla-record"
+    recorded = read_meta(shared_dataset, schema.ROOM_META)["recording"]
+    cfg = parse_config("record", RecordConfig, argv[1:])
+    assert _plan(cfg) == {k: recorded[k] for k in PLAN_FIELDS}
+    assert cfg.num_frames == recorded["num_frames"]
+
+
+def test_shipped_cards_are_current():
+    """Regenerate every shipped card; a stale one fails (run ``lcla-card expert`` / ``lcla-card backbone``)."""
+    from hub_cards.expert import expert_card
+    from hub_cards.models import backbone_card
+    from recorders.expert import DEFAULT_CHECKPOINT
+
+    shipped = [(Path(DEFAULT_CHECKPOINT), expert_card)]
+    shipped += [(d, backbone_card) for d in sorted(SHIPPED_BACKBONES.glob("*")) if (d / "config.json").is_file()]
+    for directory, make in shipped:
+        assert (directory / "README.md").read_text() == make(directory).content, \
+            f"{directory}/README.md is stale: regenerate it with lcla-card"
+
+
+def test_expert_card_model_index_holds_its_evaluation():
+    from huggingface_hub import ModelCard
+
+    from hub_cards.expert import expert_card
+    from recorders.expert import DEFAULT_CHECKPOINT
+
+    config = json.loads((Path(DEFAULT_CHECKPOINT) / "config.json").read_text())
+    parsed = ModelCard(expert_card(DEFAULT_CHECKPOINT).content)
+    found = {(r.dataset_type, r.metric_type): r.metric_value for r in parsed.data.eval_results}
+    for room, ev in config["evaluation"].items():
+        for metric in ("success_rate", "spl", "collision_rate"):
+            assert found[(f"lcla/{room}", metric)] == pytest.approx(ev["overall"][metric])
+    assert f"{config['num_parameters']:,} parameters" in parsed.text
+
+
+def test_backbone_card_counts_the_weights_and_warns_for_lcla_tiny(tmp_path):
+    from huggingface_hub import ModelCard
+    from safetensors.torch import load_file
+
+    from hub_cards.models import backbone_card
+    from models.backbones import save_tiny_backbone
+
+    directory = save_tiny_backbone(tmp_path / "lcla-tiny")
+    parsed = ModelCard(backbone_card(directory).content)
+    count = sum(t.numel() for t in load_file(directory / "model.safetensors").values())
+    assert f"{count:,} parameters" in parsed.text
+    assert "not a web-scale VLM" in parsed.text and parsed.data.model_name == "lcla-tiny"
+    other = save_tiny_backbone(tmp_path / "siglip-small")
+    assert "not a web-scale VLM" not in backbone_card(other).content
+
+
+def run_cli(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", *argv], cwd=REPO, capture_output=True, text=True, timeout=120,
+                          env={**__import__("os").environ, "HF_HUB_OFFLINE": "1"})
+
+
+@pytest.mark.parametrize(("module", "verb", "args"), [
+    ("hub_cards.cli", "card dataset", ["dataset", "--hub_repo_id=me/data"]),
+    ("recorders.record", "record", ["--repo_id=me/data"]),
+    ("models.train", "train", ["--hub_repo_id=me/policy"]),
+])
+def test_push_to_hub_offline_fails_in_one_line_before_any_work(module, verb, args, tmp_path):
+    out = tmp_path / "out"
+    where = {"hub_cards.cli": [f"--root={tmp_path / 'missing'}"], "recorders.record": [f"--root={out}"],
+             "models.train": [f"--output_dir={out}", f"--dataset.root={tmp_path / 'missing'}"]}[module]
+    result = run_cli(module, *args, *where, "--push_to_hub=true")
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines()[-1].startswith(f"lcla-{verb}: error: push_to_hub: HF_HUB_OFFLINE=1")
+    assert not out.exists()  # nothing was recorded or trained (and the missing dataset was never read)
+
+
+def test_lcla_card_writes_the_card_beside_the_dataset_copy(shared_dataset, tmp_path):
+    import shutil
+
+    root = tmp_path / "copy"
+    shutil.copytree(shared_dataset, root)
+    result = run_cli("hub_cards.cli", "dataset", f"--root={root}")
+    assert result.returncode == 0, result.stderr
+    assert (root / "README.md").read_text().startswith("---\n")
+
+
+def test_lcla_card_without_a_kind_ends_with_one_line():
+    result = run_cli("hub_cards.cli", "--root=x")
+    assert result.returncode == 1
+    assert result.stderr.strip() == "lcla-card: error: expected a kind, one of ['dataset', 'expert', 'backbone', " \
+                                    "'policy'], first; found '--root=x'"
