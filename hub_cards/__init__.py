@@ -6,6 +6,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .dataset import dataset_card
+from .expert import expert_card
+from .models import backbone_card, policy_card
+
+__all__ = ["backbone_card", "dataset_card", "expert_card", "policy_card", "write_cards"]
+
 
 def write_cards(datasets: list[str | Path] = (), policies: list[str | Path] = (), eval_json: str | Path | None = None,
                 experts: list[str | Path] = (), backbones: list[str | Path] = ()) -> list[Path]:

@@ -62,6 +62,7 @@ class PolicyCardConfig(HubConfig):
 
 CONFIGS = {"dataset": DatasetCardConfig, "expert": ExpertCardConfig, "backbone": BackboneCardConfig,
            "policy": PolicyCardConfig}
+CLI_REFERENCE_ARGS = [[kind] for kind in CONFIGS]  # docs/cli.md renders each kind's --help
 
 
 def card_for(cfg: HubConfig):

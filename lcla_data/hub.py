@@ -17,15 +17,24 @@ logger = logging.getLogger(__name__)
 RepoType = Literal["dataset", "model"]
 
 
+def hub_offline() -> bool:
+    """Whether the Hub is off limits (``HF_HUB_OFFLINE`` / ``TRANSFORMERS_OFFLINE``, also as set after import)."""
+    from huggingface_hub import constants
+
+    env = os.environ.get("HF_HUB_OFFLINE") or os.environ.get("TRANSFORMERS_OFFLINE") or ""
+    return constants.HF_HUB_OFFLINE or env.strip().upper() in {"1", "ON", "YES", "TRUE"}
+
+
 def check_can_push(repo_id: str | None) -> None:
     """Raise ``CommandError`` (one line) when a push could not happen: offline, or no repo id."""
     from lcla_data.cli import CommandError
 
     if not repo_id:
         raise CommandError("push_to_hub: no Hub repo id given; pass --hub_repo_id <user>/<name>")
-    if os.environ.get("HF_HUB_OFFLINE", "0").strip().lower() not in ("", "0", "false", "no", "off"):
-        raise CommandError(f"push_to_hub: HF_HUB_OFFLINE={os.environ['HF_HUB_OFFLINE']} (offline), cannot push to "
-                           f"{repo_id}; unset it (the Makefile sets it) or drop --push_to_hub")
+    if hub_offline():
+        value = os.environ.get("HF_HUB_OFFLINE", "1")
+        raise CommandError(f"push_to_hub: HF_HUB_OFFLINE={value} (offline), cannot push to {repo_id}; unset it "
+                           "(the Makefile sets it) or drop --push_to_hub")
 
 
 def push_folder(folder: Path, repo_id: str, repo_type: RepoType, message: str,

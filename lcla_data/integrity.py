@@ -251,6 +251,9 @@ USAGE = f"""usage: lcla-dataset {{{",".join(COMMANDS)}}} [--root PATH]
 Run `lcla-dataset <command> --help` for the command's options."""
 
 
+CLI_REFERENCE_ARGS = [[]] + [[command] for command in COMMANDS]  # docs/cli.md: the usage, then each command
+
+
 def main(argv: list[str] | None = None) -> None:
     from .cli import run_cli
 

@@ -39,13 +39,6 @@ def _one_line(exc: BaseException, limit: int = 300) -> str:
     return f"{type(exc).__name__}: {text[:limit]}{'...' if len(text) > limit else ''}"
 
 
-def _offline() -> bool:
-    from huggingface_hub import constants
-
-    env = os.environ.get("HF_HUB_OFFLINE") or os.environ.get("TRANSFORMERS_OFFLINE") or ""
-    return constants.HF_HUB_OFFLINE or env.strip().upper() in {"1", "ON", "YES", "TRUE"}
-
-
 def hub_cache_dir() -> Path:
     """The Hugging Face hub cache as the environment names it now (``HF_HUB_CACHE``, else ``HF_HOME/hub``)."""
     if os.environ.get("HF_HUB_CACHE"):
@@ -77,7 +70,9 @@ def resolve_snapshot(name_or_path: str | os.PathLike) -> Path:
     from huggingface_hub import snapshot_download
     from huggingface_hub.errors import HFValidationError, LocalEntryNotFoundError
 
-    offline = _offline()
+    from lcla_data.hub import hub_offline
+
+    offline = hub_offline()
     try:
         return Path(snapshot_download(name, allow_patterns=HUB_PATTERNS, local_files_only=offline,
                                       cache_dir=hub_cache_dir()))
