@@ -40,7 +40,17 @@ def shell_blocks(path: Path) -> list[tuple[int, str, str, list[str]]]:
             match = MARKER.match(lines[j].strip()) if j >= 0 else None
             end = next(k for k in range(i + 1, len(lines)) if lines[k].strip() == "```")
             body = "\n".join(lines[i + 1:end]).replace("\\\n", " ")
-            commands = [c for c in body.splitlines() if c.strip() and not c.strip().startswith("#")]
+            commands, pending = [], ""
+            for text in body.splitlines():  # a quoted argument may span lines: join until the quotes close
+                pending = f"{pending}\n{text}" if pending else text
+                try:
+                    shlex.split(pending, comments=True)
+                except ValueError:
+                    continue
+                if pending.strip() and not pending.strip().startswith("#"):
+                    commands.append(pending)
+                pending = ""
+            assert not pending, f"{path}:{i + 1}: unclosed quote in a shell block"
             blocks.append((i + 1, match.group(1) if match else "", (match.group(2) or "") if match else "", commands))
             i = end
         i += 1
