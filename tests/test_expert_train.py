@@ -41,7 +41,8 @@ def test_short_ppo_run_writes_a_loadable_expert_with_its_provenance(run):
     assert config["env_config"]["room"] == "room_a" and config["env_config"]["action_scale"] == 40.0
     assert set(config["evaluation"]) == {"room_a"}
     assert "success_rate" in config["evaluation"]["room_a"]["overall"]
-    assert (exported / "README.md").read_text().startswith("# LCLA privileged expert: room_a")
+    card = (exported / "README.md").read_text()  # the Hub card: YAML metadata, then the text
+    assert card.startswith("---\n") and "\n# LCLA privileged expert: room_a\n" in card
 
 
 @pytest.mark.slow

@@ -152,3 +152,21 @@ def test_lcla_card_without_a_kind_ends_with_one_line():
     assert result.returncode == 1
     assert result.stderr.strip() == "lcla-card: error: expected a kind, one of ['dataset', 'expert', 'backbone', " \
                                     "'policy'], first; found '--root=x'"
+
+
+def test_augmented_dataset_card_names_its_views_and_source(augmented):
+    import shutil
+
+    from huggingface_hub import DatasetCard
+
+    from hub_cards import write_cards
+    from lcla_data.dataset import read_meta
+
+    root = augmented.parent / "aug_copy"
+    shutil.copytree(augmented, root, dirs_exist_ok=True)
+    (path,) = write_cards(datasets=[root])
+    text = DatasetCard.load(path).text
+    meta = read_meta(root, schema.AUGMENT_META)
+    assert f"{meta['num_views']} augmented views per frame" in text and str(meta["source"]) in text
+    for key in meta["view_keys"]:
+        assert f"| `{key}` | video |" in text
