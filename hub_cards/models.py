@@ -15,6 +15,7 @@ from .common import HOMEPAGE, LICENSE, PAPER, fmt, read_json, table, template
 logger = logging.getLogger(__name__)
 
 TINY_NAME = "lcla-tiny"
+PRETRAIN_SUMMARY = "training_summary.json"  # what lcla-pretrain-backbone writes beside the weights
 EVAL_METRICS = (("success_rate", "Success rate"), ("spl", "SPL"), ("collision_rate", "Collision rate"))
 
 
@@ -44,6 +45,8 @@ def backbone_card(directory: str | Path):
     config = read_json(directory / "config.json", "backbone's transformers config.json")
     vision, text = config.get("vision_config", {}), config.get("text_config", {})
     extra = {p.name: json.loads(p.read_text()) for p in sorted(directory.glob("lcla_*.json"))}
+    summary_path = directory / PRETRAIN_SUMMARY
+    summary = read_json(summary_path, "lcla-pretrain-backbone summary") if summary_path.is_file() else {}
     name = directory.name
     is_tiny = name.startswith(TINY_NAME)
     data = ModelCardData(license=LICENSE, library_name="transformers", pipeline_tag="zero-shot-image-classification",
@@ -58,6 +61,9 @@ def backbone_card(directory: str | Path):
             "hidden_size", "num_hidden_layers", "num_attention_heads", "vocab_size", "max_position_embeddings")
             if k in text]),
         "extra": {k: json.dumps(v, indent=2, default=str) for k, v in extra.items()},
+        "pretrain_table": table(["field", "value"], [[k, fmt(v, 4)] for k, v in summary.items()
+                                                     if not isinstance(v, dict | list)]) if summary else "",
+        "pretrain_config": json.dumps(summary.get("config", {}), indent=2) if summary.get("config") else "",
         "license": LICENSE, "paper": PAPER, "url": HOMEPAGE, "path": name if is_tiny else str(directory),
     }
     return ModelCard.from_template(data, template_str=template("backbone_card.md"), **values)

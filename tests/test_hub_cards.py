@@ -84,6 +84,10 @@ def test_shipped_cards_are_current():
     for directory, make in shipped:
         assert (directory / "README.md").read_text() == make(directory).content, \
             f"{directory}/README.md is stale: regenerate it with lcla-card"
+        summary = directory / "training_summary.json"
+        if summary.is_file():  # a pretrained backbone's card carries its pretraining numbers
+            steps = json.loads(summary.read_text())["steps"]
+            assert f"| steps | {steps} |" in (directory / "README.md").read_text()
 
 
 def test_expert_card_model_index_holds_its_evaluation():
