@@ -6,32 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-FAMILIES = ("siglip", "siglip2", "clip")
-# Adapter widths small enough for 2 busy CPU cores; the defaults are the paper's (benchmarks use them).
-TINY_LCLAA = {"hidden_dim": 32, "num_heads": 2, "num_queries": 2, "num_blocks": 1, "score_hidden_dim": 32}
-TINY = {"lclaa": TINY_LCLAA, "lcbc": {**TINY_LCLAA, "encoder_dim": 32, "head_hidden_dim": 16},
-        "pela": {"hidden_dims": [64, 64]}}
-POLICY_TYPES = ("lclaa", "pela", "lcbc")
-
-
-def tiny_policy_config(policy_type: str, backbone: Path | str, **overrides):
-    """A registered lcla config with tiny widths, on CPU."""
-    from lerobot.configs import PreTrainedConfig
-
-    import models.policies  # noqa: F401  (registers the types)
-
-    cls = PreTrainedConfig.get_choice_class(policy_type)
-    return cls(backbone=str(backbone), device="cpu", **{**TINY[policy_type], **overrides})
-
-
-def tiny_policy_flags(policy_type: str) -> list[str]:
-    """The same tiny widths as ``--policy.*`` flags for lerobot-train / lcla-train."""
-    flags = []
-    for key, value in TINY[policy_type].items():
-        flags.append(f"--policy.{key}=[{','.join(map(str, value))}]" if isinstance(value, list)
-                     else f"--policy.{key}={value}")
-    return flags
+from policy_helpers import FAMILIES
 
 
 @pytest.fixture(scope="session")

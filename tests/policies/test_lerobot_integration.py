@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import POLICY_TYPES, tiny_policy_config, tiny_policy_flags
+from policy_helpers import POLICY_TYPES, tiny_policy_config, tiny_policy_flags
 
 from lcla_data import schema
 

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import FAMILIES, POLICY_TYPES, tiny_policy_config
+from policy_helpers import FAMILIES, POLICY_TYPES, tiny_policy_config
 
 from lcla_data import schema
 

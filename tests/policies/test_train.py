@@ -7,7 +7,7 @@ import csv
 import json
 
 import pytest
-from conftest import tiny_policy_flags
+from policy_helpers import tiny_policy_flags
 
 
 def run(argv):
