@@ -50,13 +50,13 @@ def test_dataset_card_carries_the_numbers_of_its_meta(card, shared_dataset):
     assert f"start mode `{read_meta(shared_dataset, schema.ROOM_META)['recording']['env']['start']}`" in text
 
 
-def test_dataset_card_names_the_hash_a_policy_records_for_its_expert(card):
-    from conftest import TINY_EXPERT_SEED
-
+def test_dataset_card_names_the_hash_a_policy_records_for_its_expert(card, shared_dataset):
+    from lcla_data.dataset import read_meta
     from models.policies.common.frozen import ExpertHead
     from recorders.expert import FrozenExpert
 
-    assert ExpertHead(FrozenExpert.random(seed=TINY_EXPERT_SEED), 256).weights_hash() in card.text
+    seed = read_meta(shared_dataset, schema.ROOM_META)["recording"]["random_expert_seed"]
+    assert ExpertHead(FrozenExpert.random(seed=seed), 256).weights_hash() in card.text
 
 
 def test_dataset_cards_record_command_parses_back_to_the_recorded_settings(card, shared_dataset):

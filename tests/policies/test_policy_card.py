@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import tiny_policy_flags
+from policy_helpers import tiny_policy_flags
 
 
 @pytest.fixture(scope="module")
