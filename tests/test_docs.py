@@ -108,7 +108,8 @@ def test_shell_block_runs_offline(path, line, kind, payload, commands, scratch):
     if missing:
         pytest.skip(f"needs {missing} (not in this checkout yet)")
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl",
-           "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]), "LCLA_LOG_LEVEL": "WARNING"}
+           "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]), "LCLA_LOG_LEVEL": "WARNING",
+           "LCLA_CACHE": str(scratch(path) / "embedding_cache")}  # lcla-train's cache stays in the scratch dir
     for command in commands:
         argv = argv_of(command, extra)
         result = subprocess.run(argv, cwd=scratch(path), env=env, capture_output=True, text=True, timeout=TIMEOUT_S)
