@@ -30,14 +30,13 @@ def read_json(path: Path, what: str) -> dict[str, Any]:
 
 
 def expert_hash(source: str | None, random_seed: int | None = None) -> str:
-    """sha256 of the expert actor's tensors: the same ``expert_hash`` a policy checkpoint records."""
+    """sha256 of the expert actor's tensors (the ``expert_hash`` a policy checkpoint records), for a recording
+    made before datasets stored it: loads the expert named in the recording's settings."""
     from types import SimpleNamespace
 
-    from models.policies.common.frozen import tensors_hash
     from recorders.rollout import load_expert_for
 
-    expert = load_expert_for(SimpleNamespace(random_expert_seed=random_seed, expert=source))
-    return tensors_hash(expert.actor)
+    return load_expert_for(SimpleNamespace(random_expert_seed=random_seed, expert=source)).weights_hash()
 
 
 def table(header: list[str], rows: list[list[Any]]) -> str:

@@ -112,7 +112,7 @@ def dataset_card(root: str | Path, repo_id: str | None = None):
         "image_size": room.get("image_size"), "latent_dims": room.get("latent_dims"),
         "action_tap": room.get("action_tap"), "outcomes": outcomes, "augment": augment,
         "expert_source": expert.get("source", "?"),
-        "expert_hash": expert_hash(source, recording.get("random_expert_seed")),
+        "expert_hash": expert.get("weights_hash") or expert_hash(source, recording.get("random_expert_seed")),
         "expert_architecture": expert.get("architecture", {}),
         "features_table": table(["key", "dtype", "shape", "meaning"], features),
         "goals_table": table(["index", "goal", "label", "prompts"], goals),

@@ -103,6 +103,19 @@ class ExpertActor(nn.Module):
 ArrayLike = np.ndarray | torch.Tensor
 
 
+def tensors_hash(module: nn.Module) -> str:
+    """sha256 over a module's state_dict (names, dtypes, shapes, bytes), in name order: the identity of
+    an expert that datasets, policy checkpoints and cards record."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for name, tensor in sorted(module.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        digest.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
+        digest.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return digest.hexdigest()
+
+
 class FrozenExpert:
     """A trained actor with no trainable parameters, in eval mode, taking numpy or torch input.
 
@@ -151,6 +164,10 @@ class FrozenExpert:
     @property
     def device(self) -> torch.device:
         return self.actor.obs_scale.device
+
+    def weights_hash(self) -> str:
+        """``tensors_hash`` of the actor (what a policy checkpoint's ``expert_hash`` holds)."""
+        return tensors_hash(self.actor)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.actor.parameters())
