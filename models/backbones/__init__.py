@@ -18,7 +18,7 @@ from typing import Any
 _EXPORTS = {
     "Backbone": "base", "BackboneDims": "base", "BackboneError": "base",
     "FAMILIES": "families", "HFBackbone": "families",
-    "load_backbone": "loading", "resolve_snapshot": "loading",
+    "load_backbone": "loading", "resolve_snapshot": "loading", "tokenizer_step_settings": "loading",
     "save_tiny_backbone": "tiny",
     "EmbeddingCache": "cache", "CacheError": "cache",
 }

@@ -68,6 +68,7 @@ class HFBackbone(Backbone):
     """A frozen ``transformers`` dual encoder with its image processor and tokenizer (one family subclasses it)."""
 
     model_class_names: tuple[str, ...] = ()  # the ``transformers`` classes this family wraps
+    text_padding: str = "max_length"  # the tokenizer's padding strategy for this family ("max_length"/"longest")
 
     def __init__(self, model: Any, image_processor: Any, tokenizer: Any, name_or_path: str) -> None:
         super().__init__()
@@ -129,12 +130,20 @@ class HFBackbone(Backbone):
             raise BackboneError(f"texts: expected a list of strings, found {type(texts).__name__}")
         tokens = self.tokenizer(list(texts), return_tensors="pt", truncation=True,
                                 max_length=self.model.config.text_config.max_position_embeddings,
-                                **self._padding())
+                                padding=self.text_padding)
         return {k: v.to(self.device) for k, v in tokens.items() if k in ("input_ids", "attention_mask")}
 
     def encode_text(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         with torch.no_grad():
             return self._encode_tokens(self.tokenize(texts))
+
+    def encode_tokens(self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None = None
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+        tokens = {"input_ids": input_ids.to(self.device, torch.long)}
+        if attention_mask is not None:
+            tokens["attention_mask"] = attention_mask.to(self.device, torch.long)
+        with torch.no_grad():
+            return self._encode_tokens(tokens)
 
     # --- identity
     def weights_hash(self) -> str:
@@ -163,9 +172,6 @@ class HFBackbone(Backbone):
     def _dims(self) -> BackboneDims:
         raise NotImplementedError
 
-    def _padding(self) -> dict[str, Any]:
-        raise NotImplementedError
-
     def _encode_pixels(self, pixels: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
 
@@ -187,8 +193,7 @@ class SiglipBackbone(HFBackbone):
         return BackboneDims(image_dim=vision.hidden_size, num_patches=(vision.image_size // vision.patch_size) ** 2,
                             text_dim=text.hidden_size, embed_dim=text.projection_size)
 
-    def _padding(self) -> dict[str, Any]:
-        return {"padding": "max_length"}  # the pooled token is the last position: trained with full padding
+    text_padding = "max_length"  # the pooled token is the last position: trained with full padding
 
     def _encode_pixels(self, pixels: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.model.vision_model(pixel_values=pixels["pixel_values"])
@@ -233,8 +238,7 @@ class ClipBackbone(HFBackbone):
         return BackboneDims(image_dim=vision.hidden_size, num_patches=(vision.image_size // vision.patch_size) ** 2,
                             text_dim=config.text_config.hidden_size, embed_dim=config.projection_dim)
 
-    def _padding(self) -> dict[str, Any]:
-        return {"padding": True}  # causal text tower pooled at EOS: padding after it changes nothing
+    text_padding = "longest"  # causal text tower pooled at EOS: padding after it changes nothing
 
     def _encode_pixels(self, pixels: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.model.vision_model(pixel_values=pixels["pixel_values"])

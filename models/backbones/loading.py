@@ -14,7 +14,7 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from .base import BackboneError
 
@@ -128,6 +128,22 @@ def check_directory(directory: Path) -> str:
         raise BackboneError(f"{directory}: no *.safetensors weights; expected model.safetensors (or shards); "
                             f"pickled weights (*.bin) are never loaded")
     return model_type
+
+
+def tokenizer_step_settings(name_or_path: str | os.PathLike) -> dict[str, Any]:
+    """Arguments of lerobot's ``TokenizerProcessorStep`` that tokenize exactly as the backbone's
+    ``encode_text`` does: the snapshot directory (its tokenizer), ``max_length`` (the text tower's
+    positions), the family's ``padding`` and the tokenizer's ``padding_side``. Reads configs, no weights."""
+    from transformers import AutoConfig, AutoTokenizer
+
+    from .families import FAMILIES
+
+    directory = resolve_snapshot(name_or_path)
+    model_type = check_directory(directory)
+    config = AutoConfig.from_pretrained(directory, trust_remote_code=False)
+    tokenizer = AutoTokenizer.from_pretrained(directory, trust_remote_code=False)
+    return {"tokenizer_name": str(directory), "max_length": int(config.text_config.max_position_embeddings),
+            "padding": FAMILIES[model_type].text_padding, "padding_side": str(tokenizer.padding_side)}
 
 
 def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, device: str | torch.device = "cpu",

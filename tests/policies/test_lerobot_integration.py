@@ -84,3 +84,32 @@ def test_lerobot_eval_loading_path_acts_on_a_real_observation(backbone_dir, poli
         direct = trained.eval().select_action({schema.image_key(): frame_batch[schema.image_key()][:1],
                                                "task": frame_batch["task"][:1]})
     torch.testing.assert_close(action, direct)
+
+
+@pytest.mark.parametrize("family", ["siglip", "clip"])
+def test_the_task_reaches_the_policy_through_lerobots_tokenizer_step(backbone_dirs, policy_dataset, frame_batch,
+                                                                       family):
+    """The pre-processor holds lerobot's ``TokenizerProcessorStep`` loaded by path from the backbone's
+    snapshot; the tokens it writes give the same T and the same actions as the backbone's own tokenizer."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from lerobot.processor import TokenizerProcessorStep
+    from lerobot.utils.constants import OBS_LANGUAGE_TOKENS
+
+    meta = LeRobotDatasetMetadata("local/policy", root=policy_dataset)
+    policy = make_policy(tiny_policy_config("lclaa", backbone_dirs[family]), ds_meta=meta).eval()
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=meta.stats)
+    steps = [s for s in pre.steps if isinstance(s, TokenizerProcessorStep)]
+    assert len(steps) == 1 and Path(steps[0].tokenizer_name) == Path(backbone_dirs[family])
+
+    batch = pre({schema.image_key(): frame_batch[schema.image_key()][:3], "task": frame_batch["task"][:3]})
+    assert batch[OBS_LANGUAGE_TOKENS].shape[0] == 3
+    from_tokens = policy.batch_features(batch, schema.image_key())["text"]
+    policy._text_memo.clear()
+    from_strings = policy.encode_text(frame_batch["task"][:3])[0]
+    torch.testing.assert_close(from_tokens, from_strings)
+    with torch.no_grad():
+        direct = policy.select_action({schema.image_key(): frame_batch[schema.image_key()][:3],
+                                       "task": frame_batch["task"][:3]})
+        policy._text_memo.clear()
+        torch.testing.assert_close(policy.select_action(batch), direct)

@@ -16,6 +16,7 @@ from typing import Any
 
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
 from torch import nn
 
 from lcla_data import schema
@@ -78,7 +79,7 @@ class LCLACommonPolicy(PreTrainedPolicy):
         # Plain attributes, not submodules: see the module docstring.
         object.__setattr__(self, "backbone", backbone)
         object.__setattr__(self, "expert", expert)
-        self._text_memo: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._text_memo: dict[Any, tuple[torch.Tensor, torch.Tensor]] = {}  # prompt or token row -> (T, pooled)
         self.last_alpha: torch.Tensor | None = None
         self.build_adapter(backbone.dims)
         logger.info("%s: %d adapter parameters over frozen backbone %s%s", self.name, self.num_adapter_parameters(),
@@ -167,6 +168,22 @@ class LCLACommonPolicy(PreTrainedPolicy):
         pooled = torch.stack([self._text_memo[t][1] for t in tasks])
         return text, pooled
 
+    def encode_tokens(self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None) -> tuple[torch.Tensor,
+                                                                                                   torch.Tensor]:
+        """(T, pooled text) from the tokens lerobot's ``TokenizerProcessorStep`` wrote; each distinct token
+        row (one per prompt of the small prompt set) is encoded once."""
+        mask = torch.ones_like(input_ids) if attention_mask is None else attention_mask
+        keys = [(tuple(ids.tolist()), tuple(m.tolist())) for ids, m in zip(input_ids, mask, strict=True)]
+        new = sorted({k for k in keys if k not in self._text_memo})
+        if new:
+            ids = torch.tensor([k[0] for k in new], dtype=torch.long)
+            masks = torch.tensor([k[1] for k in new], dtype=torch.long)
+            text, pooled = self.backbone.encode_tokens(ids, masks)
+            for i, k in enumerate(new):
+                self._text_memo[k] = (text[i], pooled[i])
+        return (torch.stack([self._text_memo[k][0] for k in keys]),
+                torch.stack([self._text_memo[k][1] for k in keys]))
+
     def batch_features(self, batch: dict[str, Any], image_key: str) -> dict[str, torch.Tensor]:
         """Features of one view of ``batch``: its cached features where the batch carries them (see
         ``views``), else the backbone's on its images; the same for the task's text."""
@@ -178,6 +195,8 @@ class LCLACommonPolicy(PreTrainedPolicy):
                 patches, image_pooled = self.backbone.encode_images(images.unsqueeze(0) if images.ndim == 3 else images)
         if TEXT_KEY in batch:
             text, text_pooled = batch[TEXT_KEY], batch[TEXT_POOLED_KEY]
+        elif OBS_LANGUAGE_TOKENS in batch:  # the pipeline's TokenizerProcessorStep tokenized the task
+            text, text_pooled = self.encode_tokens(batch[OBS_LANGUAGE_TOKENS], batch.get(OBS_LANGUAGE_ATTENTION_MASK))
         else:
             text, text_pooled = self.encode_text(task_list(batch, patches.shape[0]))
         return {"patches": patches, "image_pooled": image_pooled, "text": text, "text_pooled": text_pooled}

@@ -1,7 +1,9 @@
 """The processor pipelines every lcla policy uses: lerobot's default scaffold (rename, batch, device,
-normalise; unnormalise, to CPU) with identity normalisation. The task string rides through it in the
-transition's complementary data and reaches ``forward``/``select_action`` as ``batch["task"]``; the
-backbone's own tokenizer turns it into T inside ``Backbone.encode_text``.
+normalise; unnormalise, to CPU) with identity normalisation, plus lerobot's own ``TokenizerProcessorStep``
+loaded by path from the policy's backbone snapshot. The step reads the frame's ``task`` (the prompt) and
+writes ``observation.language.tokens`` / ``.attention_mask``; the policy encodes those tokens with the
+frozen text tower (``Backbone.encode_tokens``). The settings (``max_length``, padding) are the backbone's
+own, so the tokens equal what ``Backbone.encode_text`` makes from the same string.
 """
 
 from __future__ import annotations
@@ -10,7 +12,8 @@ from typing import Any
 
 import torch
 from lerobot.configs import PreTrainedConfig
-from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
+from lerobot.processor import PolicyAction, PolicyProcessorPipeline, TokenizerProcessorStep
+from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
 
 # (pre-processor, post-processor), as every lerobot ``make_<type>_pre_post_processors`` returns them.
 Processors = tuple[
@@ -21,4 +24,11 @@ Processors = tuple[
 def make_lcla_pre_post_processors(
     config: PreTrainedConfig, dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None
 ) -> Processors:
-    return make_default_pre_post_processors(config, dataset_stats, normalizer_device=config.device)
+    from models.backbones import tokenizer_step_settings
+
+    s = make_default_policy_processor_steps(config, dataset_stats, normalizer_device=config.device)
+    tokenize = TokenizerProcessorStep(**tokenizer_step_settings(config.backbone))
+    return make_policy_processor_pipelines(
+        input_steps=[s.rename_observations, s.add_batch_dim, tokenize, s.to_device, s.normalize],
+        output_steps=[s.unnormalize, s.to_cpu],
+    )
