@@ -1,0 +1,399 @@
+"""``lcla-pretrain-backbone``: pretrain ``lcla-tiny``, a small SigLIP, on captioned frames of procedural rooms.
+
+Steps: build (or resume) the corpus (``corpus.py``: Room A and Room B never in it), train a BPE tokenizer
+with ``tokenizers`` on its captions, on ``recorders.prompts``' templates for every corpus room and on the
+catalogue's category and colour words (saved as a ``PreTrainedTokenizerFast``), then train a
+``SiglipModel`` from its config with SigLIP's sigmoid image-text loss (Zhai et al. 2023):
+``L = -1/B sum_ij log sigmoid(z_ij (t x_i . y_j + b))`` with ``z_ij = +1`` when caption j describes image
+i (here: the same caption text) and ``-1`` otherwise, ``t = exp(t')`` and ``b`` learnt from SigLIP's
+initial values (t' = log 10, b = -10). The last ``val_rooms`` rooms of the corpus are held out for the
+validation loss.
+
+Outputs: ``output_dir`` a ``save_pretrained`` directory (``model.safetensors``, ``config.json``,
+image processor, tokenizer, ``training_summary.json``) that ``load_backbone`` reads; ``run_dir``
+``train_log.csv``, TensorBoard events (``tensorboard/``), ``loss_curve.png`` and the resumable checkpoint
+(``checkpoint/``: model and AdamW state as safetensors, step and RNG state as JSON; never pickle).
+Running the same command again resumes from the checkpoint and appends to the logs.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .corpus import CorpusConfig, build_corpus, corpus_texts, load_corpus
+
+logger = logging.getLogger(__name__)
+
+CHECKPOINT = "checkpoint"
+LOG_CSV = "train_log.csv"
+LOG_FIELDS = ("step", "epoch", "samples", "loss", "val_loss", "lr", "samples_per_s", "elapsed_s")
+
+
+@dataclass
+class TinyModelConfig:
+    """The SigLIP architecture of ``lcla-tiny`` (``transformers.SiglipConfig``): both towers one width."""
+
+    image_size: int = 112  # px, model input side (the corpus's image_size)
+    patch_size: int = 16  # px: (112 / 16)^2 = 49 patch tokens
+    hidden_size: int = 128  # width of both towers and of the pooled embeddings
+    intermediate_size: int = 512  # MLP width
+    num_heads: int = 2  # attention heads per layer
+    vision_layers: int = 4  # vision transformer layers
+    text_layers: int = 3  # text transformer layers
+    max_length: int = 32  # text tokens (SigLIP pads every text to this; its pooled token is the last)
+    vocab_size: int = 1024  # BPE vocabulary of the trained tokenizer
+
+
+@dataclass
+class PretrainConfig:
+    """``lcla-pretrain-backbone`` settings. Most often changed: ``steps``, ``corpus.rooms``, ``output_dir``."""
+
+    corpus: CorpusConfig = field(default_factory=CorpusConfig)  # the captioned frames: --corpus.rooms, ...
+    model: TinyModelConfig = field(default_factory=TinyModelConfig)  # the architecture: --model.hidden_size, ...
+    output_dir: Path = Path("outputs/lcla_tiny/model")  # the save_pretrained directory written at the end
+    run_dir: Path = Path("outputs/lcla_tiny/run")  # logs, loss curve and the resumable checkpoint
+    steps: int = 1500  # optimiser steps in all (a resumed run continues up to this)
+    batch_size: int = 32  # image-caption pairs per step
+    lr: float = 1e-3  # AdamW peak learning rate
+    weight_decay: float = 0.05  # AdamW weight decay
+    warmup_steps: int = 50  # linear warm-up, then cosine decay to 0.05 * lr
+    val_rooms: int = 2  # last corpus rooms held out for the validation loss
+    log_every: int = 20  # steps between log rows
+    save_every: int = 100  # steps between checkpoints
+    threads: int = 1  # torch CPU threads (1: on a loaded machine more threads only contend)
+    seed: int = 0  # initial weights and batch order
+
+
+def build_tokenizer(texts: list[str], cfg: TinyModelConfig) -> Any:
+    """The BPE tokenizer (SigLIP's special tokens) trained on ``texts`` as a ``PreTrainedTokenizerFast``."""
+    from .tiny import _SPECIALS, train_tokenizer
+
+    return train_tokenizer(_SPECIALS["siglip"], texts, vocab_size=cfg.vocab_size, max_length=cfg.max_length)
+
+
+def tokenizer_texts(records: list[dict[str, Any]], seeds: list[int]) -> list[str]:
+    """Captions, the prompt set of every corpus room, and the catalogue's category and colour words."""
+    from recorders.prompts import room_prompt_set
+    from recorders.sim.catalogue import load_catalogue
+    from recorders.sim.procedural import procedural_room
+
+    texts = corpus_texts(records)
+    for seed in seeds:
+        for goal in room_prompt_set(procedural_room(seed))["goals"].values():
+            texts += [p["text"] for p in goal["prompts"]]
+    catalogue = load_catalogue()
+    words = [c.name.replace("_", " ") for c in catalogue.categories + catalogue.clutter]
+    colors = sorted({color for c in catalogue.categories for color in c.colors})
+    texts += words + colors + [f"{color} {word}" for color in colors for word in words]
+    return texts
+
+
+def tiny_siglip_config(cfg: TinyModelConfig, tokenizer: Any) -> Any:
+    from transformers import SiglipConfig
+
+    tower = {"hidden_size": cfg.hidden_size, "intermediate_size": cfg.intermediate_size,
+             "num_attention_heads": cfg.num_heads}
+    pad = tokenizer.convert_tokens_to_ids(tokenizer.pad_token)
+    eos = tokenizer.convert_tokens_to_ids(tokenizer.eos_token)
+    text = {**tower, "num_hidden_layers": cfg.text_layers, "vocab_size": len(tokenizer),
+            "max_position_embeddings": cfg.max_length, "pad_token_id": pad, "eos_token_id": eos, "bos_token_id": None,
+            "projection_size": cfg.hidden_size}
+    vision = {**tower, "num_hidden_layers": cfg.vision_layers, "image_size": cfg.image_size,
+              "patch_size": cfg.patch_size}
+    return SiglipConfig(text_config=text, vision_config=vision)
+
+
+def new_model(cfg: TinyModelConfig, tokenizer: Any, seed: int) -> Any:
+    """A freshly initialised ``SiglipModel`` with SigLIP's initial temperature and bias."""
+    import torch
+    from transformers import SiglipModel
+
+    torch.manual_seed(seed)
+    model = SiglipModel(tiny_siglip_config(cfg, tokenizer))
+    with torch.no_grad():
+        model.logit_scale.fill_(math.log(10.0))
+        model.logit_bias.fill_(-10.0)
+    return model
+
+
+def image_processor(cfg: TinyModelConfig) -> Any:
+    from transformers import SiglipImageProcessor
+
+    return SiglipImageProcessor(size={"height": cfg.image_size, "width": cfg.image_size})
+
+
+def sigmoid_loss(model: Any, pixel_values: Any, input_ids: Any, attention_mask: Any, same: Any) -> Any:
+    """SigLIP's pairwise sigmoid loss; ``same[i, j]``: caption j is a positive for image i."""
+    import torch.nn.functional as F
+
+    out = model(input_ids=input_ids, attention_mask=attention_mask, pixel_values=pixel_values)
+    logits = out.logits_per_image  # (B images, B texts): t x.y + b
+    signs = same.float() * 2 - 1
+    return -F.logsigmoid(signs * logits).sum() / logits.shape[0]
+
+
+def to_pixels(images: Any) -> Any:
+    """uint8 (B, H, W, 3) frames of the corpus as SigLIP's input: (B, 3, H, W), (x / 255 - 0.5) / 0.5."""
+    return images.permute(0, 3, 1, 2).float().div(127.5).sub(1.0)
+
+
+class CaptionBank:
+    """Every caption tokenised once; per frame the ids of its captions."""
+
+    def __init__(self, records: list[dict[str, Any]], tokenizer: Any, max_length: int):
+        import torch
+
+        texts = sorted({c for r in records for c in r["captions"]})
+        index = {t: i for i, t in enumerate(texts)}
+        tokens = tokenizer(texts, padding="max_length", truncation=True, max_length=max_length, return_tensors="pt")
+        self.input_ids, self.attention_mask = tokens["input_ids"], tokens["attention_mask"]
+        self.per_frame = [torch.tensor([index[c] for c in r["captions"]]) for r in records]
+
+    def draw(self, frames: np.ndarray, rng: np.random.Generator) -> Any:
+        import torch
+
+        ids = torch.stack([self.per_frame[f][int(rng.integers(len(self.per_frame[f])))] for f in frames])
+        return ids, self.input_ids[ids], self.attention_mask[ids]
+
+
+def _lr(step: int, cfg: PretrainConfig) -> float:
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+    return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+# --- checkpoint: safetensors for tensors, JSON for the rest
+def save_checkpoint(directory: Path, model: Any, optimizer: Any, state: dict[str, Any]) -> None:
+    from safetensors.torch import save_file
+
+    tmp = directory.with_name(directory.name + ".tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, tmp / "model.safetensors")
+    tensors, scalars = {}, {}
+    for pid, entry in optimizer.state_dict()["state"].items():
+        for key, value in entry.items():
+            if hasattr(value, "shape") and value.ndim > 0:
+                tensors[f"{pid}.{key}"] = value.contiguous()
+            else:
+                scalars[f"{pid}.{key}"] = float(value)
+    save_file(tensors, tmp / "optimizer.safetensors")
+    (tmp / "state.json").write_text(json.dumps({**state, "optimizer_scalars": scalars}))
+    if directory.exists():
+        old = directory.with_name(directory.name + ".old")
+        os.replace(directory, old)
+        os.replace(tmp, directory)
+        for f in old.iterdir():
+            f.unlink()
+        old.rmdir()
+    else:
+        os.replace(tmp, directory)
+
+
+def load_checkpoint(directory: Path, model: Any, optimizer: Any) -> dict[str, Any]:
+    import torch
+    from safetensors.torch import load_file
+
+    model.load_state_dict(load_file(directory / "model.safetensors"))
+    state = json.loads((directory / "state.json").read_text())
+    tensors = load_file(directory / "optimizer.safetensors")
+    saved = optimizer.state_dict()
+    entries: dict[int, dict[str, Any]] = {}
+    for key, value in tensors.items():
+        pid, name = key.split(".", 1)
+        entries.setdefault(int(pid), {})[name] = value
+    for key, value in state.pop("optimizer_scalars").items():
+        pid, name = key.split(".", 1)
+        entries.setdefault(int(pid), {})[name] = torch.tensor(value)
+    saved["state"] = entries
+    optimizer.load_state_dict(saved)
+    return state
+
+
+def plot_losses(csv_path: Path, png_path: Path) -> None:
+    """The loss curve (train and validation per step) of ``csv_path`` as a PNG."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(csv_path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    steps = [int(r["step"]) for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+    ax.plot(steps, [float(r["loss"]) for r in rows], label="train")
+    val = [(int(r["step"]), float(r["val_loss"])) for r in rows if r["val_loss"]]
+    if val:
+        ax.plot(*zip(*val, strict=True), label="validation (held-out rooms)")
+    ax.set_xlabel("step")
+    ax.set_ylabel("sigmoid loss")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png_path)
+    plt.close(fig)
+
+
+def pretrain(cfg: PretrainConfig) -> Path:
+    """Build the corpus, train tokenizer and model (resuming ``run_dir``), write ``output_dir``; return it."""
+    import csv
+
+    import torch
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+    from transformers import AutoTokenizer
+
+    from lcla_data.cli import check_choices
+
+    check_choices(cfg)
+    if cfg.corpus.image_size != cfg.model.image_size:
+        raise ValueError(f"corpus.image_size: {cfg.corpus.image_size} differs from model.image_size "
+                         f"{cfg.model.image_size}; expected the same side")
+    if not 0 <= cfg.val_rooms < cfg.corpus.rooms:
+        raise ValueError(f"val_rooms: expected 0 .. {cfg.corpus.rooms - 1} (corpus.rooms - 1), found {cfg.val_rooms}")
+    torch.set_num_threads(cfg.threads)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    build_corpus(cfg.corpus)
+    seeds = [cfg.corpus.first_seed + i for i in range(cfg.corpus.rooms)]
+    images, records = load_corpus(cfg.corpus.root, seeds)
+    held = {f"procedural:{s}" for s in seeds[len(seeds) - cfg.val_rooms:]}
+    train_idx = np.array([i for i, r in enumerate(records) if r["room"] not in held])
+    val_idx = np.array([i for i, r in enumerate(records) if r["room"] in held])
+    logger.info("corpus: %d frames (%d train, %d held out in %d rooms)", len(records), len(train_idx), len(val_idx),
+                cfg.val_rooms)
+
+    tokenizer_dir = run_dir / "tokenizer"
+    if not (tokenizer_dir / "tokenizer.json").is_file():
+        build_tokenizer(tokenizer_texts(records, seeds), cfg.model).save_pretrained(tokenizer_dir)
+    tokenizer = AutoTokenizer.from_pretrained(tokenizer_dir, local_files_only=True)
+    bank = CaptionBank(records, tokenizer, cfg.model.max_length)
+    pixels_all = torch.from_numpy(images)
+
+    model = new_model(cfg.model, tokenizer, cfg.seed)
+    decay = [p for n, p in model.named_parameters() if p.ndim > 1]
+    no_decay = [p for n, p in model.named_parameters() if p.ndim <= 1]
+    optimizer = torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
+                                   {"params": no_decay, "weight_decay": 0.0}], lr=cfg.lr)
+    state = {"step": 0, "samples": 0, "elapsed_s": 0.0, "rng": cfg.seed}
+    checkpoint = run_dir / CHECKPOINT
+    if (checkpoint / "state.json").is_file():
+        state = load_checkpoint(checkpoint, model, optimizer)
+        logger.info("resumed %s at step %d", checkpoint, state["step"])
+    n_params = sum(p.numel() for p in model.parameters())
+    logger.info("lcla-tiny: %.2f M parameters, %d^2 input, %d patches", n_params / 1e6, cfg.model.image_size,
+                (cfg.model.image_size // cfg.model.patch_size) ** 2)
+
+    rng = np.random.default_rng([cfg.seed, state["step"]])
+    val_rng = np.random.default_rng(cfg.seed)
+    val_frames = val_rng.choice(val_idx, size=min(len(val_idx), 4 * cfg.batch_size), replace=False) \
+        if len(val_idx) else np.array([], int)
+    val_caps = bank.draw(val_frames, val_rng) if len(val_frames) else None
+
+    def val_loss() -> float:
+        if val_caps is None:
+            return float("nan")
+        model.eval()
+        losses = []
+        with torch.no_grad():
+            for start in range(0, len(val_frames), cfg.batch_size):
+                sl = slice(start, start + cfg.batch_size)
+                ids = val_caps[0][sl]
+                losses.append(float(sigmoid_loss(model, to_pixels(pixels_all[val_frames[sl]]), val_caps[1][sl],
+                                                 val_caps[2][sl], ids[:, None] == ids[None, :])))
+        model.train()
+        return float(np.mean(losses))
+
+    csv_path = run_dir / LOG_CSV
+    new_csv = not csv_path.is_file() or state["step"] == 0
+    csv_file = open(csv_path, "w" if new_csv else "a", newline="")
+    writer = csv.DictWriter(csv_file, fieldnames=LOG_FIELDS)
+    if new_csv:
+        writer.writeheader()
+    tb = SummaryWriter(str(run_dir / "tensorboard"), purge_step=state["step"] or None)
+    model.train()
+    bar = tqdm(total=cfg.steps, initial=state["step"], desc="pretrain lcla-tiny", unit="step")
+    window: list[float] = []
+    tick, tick_samples = time.perf_counter(), 0
+    try:
+        while state["step"] < cfg.steps:
+            step = state["step"]
+            for group in optimizer.param_groups:
+                group["lr"] = _lr(step, cfg)
+            frames = rng.choice(train_idx, size=cfg.batch_size, replace=False)
+            ids, input_ids, attention_mask = bank.draw(frames, rng)
+            loss = sigmoid_loss(model, to_pixels(pixels_all[frames]), input_ids, attention_mask,
+                                ids[:, None] == ids[None, :])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            optimizer.step()
+            state["step"] += 1
+            state["samples"] += cfg.batch_size
+            tick_samples += cfg.batch_size
+            window.append(loss.item())
+            bar.update(1)
+            bar.set_postfix(loss=f"{window[-1]:.3f}")
+            last = state["step"] == cfg.steps
+            if state["step"] % cfg.log_every == 0 or last:
+                now = time.perf_counter()
+                state["elapsed_s"] += now - tick
+                validation = val_loss() if state["step"] % cfg.save_every == 0 or last else None
+                row = {"step": state["step"], "epoch": round(state["samples"] / len(train_idx), 3),
+                       "samples": state["samples"], "loss": round(float(np.mean(window)), 5),
+                       "val_loss": "" if validation is None else round(validation, 5), "lr": f"{_lr(step, cfg):.3g}",
+                       "samples_per_s": round(tick_samples / (now - tick), 1), "elapsed_s": round(state["elapsed_s"])}
+                writer.writerow(row)
+                csv_file.flush()
+                tb.add_scalar("loss/train", row["loss"], state["step"])
+                if validation is not None:
+                    tb.add_scalar("loss/validation", validation, state["step"])
+                tb.add_scalar("samples_per_s", row["samples_per_s"], state["step"])
+                window, tick, tick_samples = [], time.perf_counter(), 0
+            if state["step"] % cfg.save_every == 0 or last:
+                save_checkpoint(checkpoint, model, optimizer, state)
+                plot_losses(csv_path, run_dir / "loss_curve.png")
+    finally:
+        bar.close()
+        csv_file.close()
+        tb.close()
+
+    out = Path(cfg.output_dir)
+    model.save_pretrained(out)
+    image_processor(cfg.model).save_pretrained(out)
+    tokenizer.save_pretrained(out)
+    import csv as csv_module
+
+    with open(csv_path, newline="") as f:
+        rows = list(csv_module.DictReader(f))
+    vals = [float(r["val_loss"]) for r in rows if r["val_loss"]]
+    summary = {"parameters": n_params, "steps": state["step"], "samples": state["samples"],
+               "train_frames": len(train_idx), "val_frames": len(val_idx), "final_train_loss": float(rows[-1]["loss"]),
+               "first_train_loss": float(rows[0]["loss"]), "final_val_loss": vals[-1] if vals else None,
+               "train_seconds": round(state["elapsed_s"]), "config": json.loads(json.dumps(asdict(cfg), default=str))}
+    (out / "training_summary.json").write_text(json.dumps(summary, indent=1))
+    logger.info("wrote %s (%d steps, train loss %.4f, validation loss %s)", out, state["step"],
+                summary["final_train_loss"], summary["final_val_loss"])
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    from lcla_data.cli import run_cli
+
+    run_cli("pretrain-backbone", PretrainConfig, pretrain, argv)
+
+
+if __name__ == "__main__":
+    main()
