@@ -156,7 +156,6 @@ def test_pretrain_cli_rejects_a_size_mismatch_in_one_line(tmp_path):
     assert out.stderr.strip().splitlines()[-1].startswith("lcla-pretrain-backbone: error: corpus.image_size: 64")
 
 
-@pytest.mark.skipif(not SHIPPED.is_dir(), reason="lcla-tiny is not shipped in this checkout")
 def test_the_shipped_lcla_tiny_loads_by_name_and_by_path():
     from models.backbones import load_backbone
 

@@ -7,6 +7,8 @@ transformers) on first use, so CLIs that import it keep ``--help`` fast.
   (``loading.py``); ``Backbone``, ``BackboneDims``, ``BackboneError`` (``base.py``);
   ``FAMILIES`` (``families.py``, which also documents which tensor is ``T`` per family).
 * ``save_tiny_backbone(directory, family)`` (``tiny.py``): tiny random checkpoints for tests.
+* ``lcla-tiny``, the shipped default (``checkpoints/lcla-tiny``, docs/lcla_tiny.md): its corpus
+  (``corpus.py``, ``views.py``), ``lcla-pretrain-backbone`` (``pretrain.py``), ``lcla-backbone-probe`` (``probe.py``).
 * ``EmbeddingCache`` (``cache.py``): memory-mapped fp16 image features and per-prompt text features.
 """
 

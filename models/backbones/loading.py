@@ -1,7 +1,7 @@
 """``load_backbone``: a frozen backbone from a Hugging Face id or a local ``save_pretrained`` directory.
 
 One path for every source: the name is resolved to a local snapshot directory (a directory given as a
-path, a checkpoint shipped in ``models/backbones/checkpoints/<name>`` such as the future ``lcla-tiny``,
+path, a checkpoint shipped in ``models/backbones/checkpoints/<name>`` such as ``lcla-tiny``,
 or the Hugging Face cache under ``HF_HOME`` for a Hub id), the directory is checked, and the model,
 image processor and tokenizer are loaded from it with ``transformers``' Auto classes
 (``local_files_only``, safetensors only, never ``trust_remote_code``). With ``HF_HUB_OFFLINE=1`` a Hub id

@@ -35,7 +35,7 @@ class ProbeConfig:
     frames_per_goal: int = 6  # accepted frames per goal, room and light
     template: str = "Go to the {label}"  # the text each goal label is ranked as ({label}: "red chair")
     image_size: int = 224  # px, render side (the env's default; the backbone's processor resizes)
-    min_fraction: float = 0.01  # least share of the frame the goal covers
+    min_fraction: float = 0.02  # least share of the frame the goal covers
     centre_band: float = 0.12  # the goal's mean column lies within +- this of the middle (fraction of width)
     distance_min: float = 1.0  # m, from the goal's centre
     distance_max: float = 4.0  # m
