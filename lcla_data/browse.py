@@ -57,7 +57,9 @@ class BrowseConfig:
     episodes: list[int] | None = None  # episodes to log (None: all)
     save: Path | None = None  # write an .rrd file here
     spawn: bool = False  # open a native viewer
-    web: bool = False  # serve Rerun's web viewer
+    web: bool = False  # serve Rerun's web viewer (the recording is saved first, to --save or a temp file)
+    web_host: str = "127.0.0.1"  # interface the web viewer and its gRPC server listen on (0.0.0.0: all)
+    web_port: int = 9090  # HTTP port of the web viewer (its gRPC server takes the next one)
     camera: str = schema.DEFAULT_CAMERA  # camera name in the dataset
     views: Views = "auto"  # augmented views; auto: stored, else computed
     num_views: int = schema.NUM_AUGMENTED_VIEWS  # augmented views per frame
@@ -154,7 +156,7 @@ def log_room(rr, room: dict[str, Any]) -> None:
            static=True)
 
 
-def _log_camera(rr, entity: str, episode: int, frames: np.ndarray, frame_index: np.ndarray, seconds: np.ndarray,
+def log_camera(rr, entity: str, episode: int, frames: np.ndarray, frame_index: np.ndarray, seconds: np.ndarray,
                 fps: int, cfg: BrowseConfig) -> None:
     times = [rr.TimeColumn("frame", sequence=frame_index), rr.TimeColumn("time", duration=seconds)]
     if cfg.image_format == "video":
@@ -215,22 +217,22 @@ def _log_series(rr, data: dict[str, np.ndarray], times: list) -> None:
             rr.send_columns(f"latent/z{dim}/{i}", indexes=times, columns=rr.Scalars.columns(scalars=z[:, i]))
 
 
-def _set_time(rr, frame: int, seconds: float) -> None:
+def set_time(rr, frame: int, seconds: float) -> None:
     rr.set_time("frame", sequence=frame)
     rr.set_time("time", duration=seconds)
 
 
-def _log_goal_and_prompt(rr, ep: int, goal_name: str, prompt: str, goal: np.ndarray, room: dict[str, Any]) -> None:
+def log_goal_and_prompt(rr, ep: int, goal_name: str, prompt: str, goal: np.ndarray, room: dict[str, Any]) -> None:
     rr.log("map/goal", rr.Points2D([goal], radii=0.1, colors=[[0, 200, 0]], labels=[goal_name]))
     rr.log("map/success_radius", rr.LineStrips2D([_circle(*goal, room["success_distance"])], colors=[[0, 200, 0]],
                                                  radii=0.01))
     rr.log("prompt", rr.TextDocument(f"episode {ep}: {prompt}\n\ngoal: {goal_name}"))
 
 
-def _log_trajectory(rr, pose: np.ndarray, frame_index: np.ndarray, seconds: np.ndarray) -> None:
+def log_trajectory(rr, pose: np.ndarray, frame_index: np.ndarray, seconds: np.ndarray) -> None:
     """The path so far and the robot's heading, per frame."""
     for i in range(len(pose)):
-        _set_time(rr, int(frame_index[i]), float(seconds[i]))
+        set_time(rr, int(frame_index[i]), float(seconds[i]))
         rr.log("map/trajectory", rr.LineStrips2D([pose[: i + 1, :2]], colors=[[0, 120, 255]], radii=0.02))
         heading = 0.3 * np.array([np.cos(pose[i, 2]), np.sin(pose[i, 2])])
         rr.log("map/robot", rr.Arrows2D(origins=[pose[i, :2]], vectors=[heading], colors=[[0, 60, 200]]))
@@ -263,16 +265,43 @@ def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], r
     seconds = frame_index / fps
     times = [rr.TimeColumn("frame", sequence=frame_index), rr.TimeColumn("time", duration=seconds)]
     for name, frames in _episode_cameras(root, info, episode, cfg).items():
-        _log_camera(rr, f"camera/{name}", ep, frames, frame_index, seconds, fps, cfg)
+        log_camera(rr, f"camera/{name}", ep, frames, frame_index, seconds, fps, cfg)
     _log_series(rr, data, times)
     goal_names = list(prompts.get("goals", {})) or [g["name"] for g in room["goals"]]
     goal_name = goal_names[int(data[schema.GOAL_INDEX][0])]
-    _set_time(rr, int(frame_index[0]), float(seconds[0]))
-    _log_goal_and_prompt(rr, ep, goal_name, tasks.get(int(data["task_index"][0]), "?"),
+    set_time(rr, int(frame_index[0]), float(seconds[0]))
+    log_goal_and_prompt(rr, ep, goal_name, tasks.get(int(data["task_index"][0]), "?"),
                          data[schema.GOAL_POSITION][0].astype(float), room)
-    _log_trajectory(rr, data[schema.ROBOT_POSE].astype(float), frame_index, seconds)
+    log_trajectory(rr, data[schema.ROBOT_POSE].astype(float), frame_index, seconds)
     if schema.EPISODE_OUTCOME in data:
         _log_outcome(rr, ep, goal_name, data)
+
+
+def blueprint(camera: str = schema.DEFAULT_CAMERA, views: list[str] | None = None, evaluation: bool = False) -> Any:
+    """The layout every lcla recording is sent with: the camera large with its augmented views beside it
+    (in eval, LCLAA's attention over the camera), the top-down map large, actions in one plot, latent norms
+    (in eval also ||z_hat - z||) in one plot, the prompt and the outcome as text."""
+    import rerun.blueprint as rrb
+
+    views = list(views or [])
+    main = rrb.Spatial2DView(name=f"camera {camera}", origin=f"camera/{camera}")
+    side = [rrb.Spatial2DView(name=v, origin=f"camera/{v}") for v in views]
+    if evaluation:
+        side.insert(0, rrb.Spatial2DView(name="attention (alpha)", origin="attention"))
+    cameras = rrb.Horizontal(main, rrb.Vertical(*side), column_shares=[3, 1]) if side else main
+    plots = [rrb.TimeSeriesView(name="actions", origin="action"),
+             rrb.TimeSeriesView(name="latent norms" + (" and ||z_hat - z||" if evaluation else ""), origin="latent",
+                                contents=["+ latent/norm/**", "+ latent/error/**"])]
+    text = rrb.Horizontal(rrb.TextDocumentView(name="prompt", origin="prompt"),
+                          rrb.TextLogView(name="outcome", origin="outcome"))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(cameras, rrb.Spatial2DView(name="map", origin="map"), row_shares=[1, 1]),
+            rrb.Vertical(*plots, text, row_shares=[2, 2, 1]),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
 
 
 def browse(cfg: BrowseConfig) -> Path | None:
@@ -311,28 +340,54 @@ def browse(cfg: BrowseConfig) -> Path | None:
     rr.init(f"lcla/{room.get('room', 'dataset')}", recording_id=f"{root.name}-{'-'.join(map(str, selected[:8]))}")
     if cfg.spawn:
         rr.spawn()
-    if cfg.web:
-        rr.serve_web_viewer(connect_to=rr.serve_grpc())
     save = Path(cfg.save) if cfg.save else None
+    if cfg.web and save is None:
+        import tempfile
+
+        save = Path(tempfile.mkdtemp(prefix="lcla-browse-")) / "browse.rrd"
     if save:
         save.parent.mkdir(parents=True, exist_ok=True)
         rr.save(save)
     t0 = time.perf_counter()
+    stored = [k for k in (schema.augmented_key(v, cfg.camera) for v in range(cfg.num_views)) if k in info["features"]]
+    views = [] if cfg.views == "none" or (cfg.views == "stored" and not stored) else [
+        f"{cfg.camera}_aug{v}" for v in range(len(stored) if stored and cfg.views != "computed" else cfg.num_views)]
+    rr.send_blueprint(blueprint(cfg.camera, views))
     log_room(rr, room)
     tasks = read_tasks(root)
     for e in selected:
         log_episode(rr, root, info, table[e], room, prompts, tasks, cfg)
-    if save and not (cfg.spawn or cfg.web):
+    if save and not cfg.spawn:
         rr.disconnect()
     logger.info("logged %d episode(s) of %s in %.2f s%s", len(selected), root, time.perf_counter() - t0,
                 f" to {save} ({save.stat().st_size / 1e6:.2f} MB)" if save and save.exists() else "")
     return save
 
 
-def _browse_command(cfg: BrowseConfig) -> None:
-    browse(cfg)
-    if cfg.web:
+def serve_web(rrd: Path | list[Path], host: str = "127.0.0.1", port: int = 9090) -> None:
+    """Serve ``rrd`` (one file or several) in Rerun's web viewer on ``host`` (HTTP ``port``, gRPC ``port + 1``)
+    until Enter."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "rerun", "--serve-web", "--bind", host, "--web-viewer-port", str(port),
+               "--port", str(port + 1), *map(str, rrd if isinstance(rrd, list) else [rrd])]
+    # Its own process group: ``python -m rerun`` starts the viewer binary as a child, stopped with it.
+    process = subprocess.Popen(command, start_new_session=True)
+    try:
+        logger.info("web viewer: http://%s:%d (serving %s)", host, port, rrd)
         input("serving the web viewer; press Enter to stop\n")
+    finally:
+        os.killpg(process.pid, signal.SIGTERM)
+        process.wait(timeout=10)
+
+
+def _browse_command(cfg: BrowseConfig) -> None:
+    path = browse(cfg)
+    if cfg.web and path is not None:
+        serve_web(path, cfg.web_host, cfg.web_port)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from recorders.metrics import episode_record, summarise
 from recorders.sim.config import EnvConfig
 from recorders.sim.controllers import goal_seeking_policy
 
@@ -45,13 +46,6 @@ class EvalResult:
             lines.append(f"{name:<22} {m['success_rate']:6.3f} {m['spl']:6.3f} {m['collision_rate']:6.3f} "
                          f"{m['timeout_rate']:7.3f}")
         return "\n".join(lines)
-
-
-def _summarise(episodes: list[dict[str, float]]) -> dict[str, float]:
-    def mean(key: str) -> float:
-        return float(np.mean([e[key] for e in episodes])) if episodes else float("nan")
-    return {"success_rate": mean("is_success"), "spl": mean("spl"), "collision_rate": mean("collision"),
-            "timeout_rate": mean("timeout"), "mean_steps": mean("episode_steps"), "episodes": len(episodes)}
 
 
 scripted_policy = goal_seeking_policy  # the obstacle-blind baseline: turn toward the goal and drive
@@ -114,8 +108,7 @@ def evaluate_policy(
             o, _, term, trunc, info = envs[k].step(actions[row])
             obs[k] = o
             if term or trunc:
-                results[goal].append({key: float(info[key]) for key in
-                                      ("is_success", "spl", "collision", "timeout", "episode_steps")})
+                results[goal].append(episode_record(info))
                 freed.append(k)
                 if bar is not None:
                     bar.update(1)
@@ -130,8 +123,8 @@ def evaluate_policy(
     for env in envs:
         env.close()
     out = EvalResult(room=room, episodes_per_goal=episodes_per_goal, seed=seed)
-    out.per_goal = {g: _summarise(eps) for g, eps in results.items()}
-    out.overall = _summarise([e for eps in results.values() for e in eps])
+    out.per_goal = {g: summarise(eps) for g, eps in results.items()}
+    out.overall = summarise([e for eps in results.values() for e in eps])
     return out
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from lcla_data.schema import ROBOT_STATE, robot_state_indices
 
+from ..metrics import spl
 from .config import LIGHT_LEVELS, EnvConfig
 from .geodesic import VisibilityGraph, visibility_graph
 from .mjcf import (
@@ -296,7 +297,7 @@ class ObjectNavEnv(gym.Env):
                 timeout=truncated,
                 path_length=self._path_length,
                 shortest_path_length=shortest,
-                spl=float(success) * shortest / max(self._path_length, shortest) if success else 0.0,
+                spl=spl(success, shortest, self._path_length),
                 episode_steps=self._steps,
             )
         return obs, reward, terminated, truncated, info

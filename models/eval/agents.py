@@ -1,0 +1,172 @@
+"""What ``lcla-eval`` drives the envs with: a trained lcla policy (lclaa, pela, lcbc) or the privileged expert.
+
+``PolicyAgent`` runs a policy's own deployment path split into its three timed stages: one batched
+backbone call on the rendered images (``backbone``), the adapter (``adapter``: ``policy.predict``) and the
+action head (``head``: the frozen expert head for LCLAA / PELA, the clamp of LCBC's own MLP output,
+whose MLP is counted inside ``predict``). Per-step milliseconds are the stage's time per call, one call
+per env step of the batch. ``analyse`` gives, per row, LCLAA's patch weights alpha and the latent error
+||z_hat - z|| against the expert's z of the privileged state (analysis only: the action never sees it).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .runner import Observation
+
+logger = logging.getLogger(__name__)
+
+STAGES = ("backbone", "adapter", "head")
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A ``pretrained_model`` directory as given, its parent, or an ``lcla-train`` output directory (its last
+    checkpoint)."""
+    path = Path(path)
+    if (path / "config.json").is_file():
+        return path
+    for candidate in (path / "pretrained_model", path / "checkpoints" / "last" / "pretrained_model"):
+        if candidate.is_dir():
+            return candidate
+    return path
+
+
+class StageTimer:
+    """Accumulated seconds per stage and the number of calls (batched steps) and rows (env steps)."""
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+        self.calls = 0
+        self.rows = 0
+
+    def per_call_ms(self) -> dict[str, float]:
+        n = max(self.calls, 1)
+        out = {k: 1e3 * v / n for k, v in self.seconds.items()}
+        out["total"] = sum(out.values())
+        return out
+
+
+class StateAgent:
+    """A policy on the privileged 159-d state: the expert (the paper's upper bound), or any
+    ``(N, 159) -> (N, 2)`` function (the noise suite's expert with a perturbed latent)."""
+
+    uses_images = False
+
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray], name: str, parameters: int = 0):
+        self.fn, self.name, self.parameters = fn, name, parameters
+        self.timer = StageTimer()
+
+    @classmethod
+    def expert(cls, checkpoint: str | Path | None = None) -> StateAgent:
+        from recorders.expert import load_expert
+
+        expert = load_expert(checkpoint)
+        agent = cls(expert.act, "expert", sum(p.numel() for p in expert.actor.parameters()))
+        agent.model = expert
+        return agent
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs: Observation) -> np.ndarray:
+        t0 = time.perf_counter()
+        action = self.fn(obs.states)
+        self.timer.seconds["head"] += time.perf_counter() - t0
+        self.timer.calls += 1
+        self.timer.rows += len(obs.states)
+        return action
+
+    def analyse(self, obs: Observation) -> list[dict[str, np.ndarray]]:
+        return [{} for _ in obs.prompts]
+
+    def parameter_counts(self) -> dict[str, int]:
+        return {"adapter": self.parameters, "backbone": 0, "total": self.parameters}
+
+
+class PolicyAgent:
+    """A trained lcla policy from its ``pretrained_model`` directory (or an already built policy)."""
+
+    uses_images = True
+
+    def __init__(self, policy: Any, name: str | None = None):
+        import torch
+
+        self.policy = policy.eval()
+        self.name = name or policy.name
+        self.timer = StageTimer()
+        self._last: dict[str, Any] = {}
+        self._torch = torch
+
+    @classmethod
+    def from_pretrained(cls, path: str | Path, device: str = "cpu", backbone: str | None = None) -> PolicyAgent:
+        """Load the checkpoint at ``path`` with lerobot's loader; ``backbone`` overrides the recorded one."""
+        import json
+
+        import models.policies  # noqa: F401  (registers the policy types)
+        from lcla_data.cli import CommandError
+
+        path = resolve_checkpoint(path)
+        config_file = path / "config.json"
+        if not config_file.is_file():
+            raise CommandError(f"{path}: no config.json; expected a policy checkpoint (.../pretrained_model)")
+        policy_type = json.loads(config_file.read_text()).get("type")
+        if policy_type not in ("lclaa", "pela", "lcbc"):
+            raise CommandError(f"{config_file}: policy type {policy_type!r}; expected one of lclaa, pela, lcbc")
+        from lerobot.policies.factory import get_policy_class
+
+        overrides = [f"--device={device}"] + ([f"--backbone={backbone}"] if backbone else [])
+        policy = get_policy_class(policy_type).from_pretrained(path, cli_overrides=overrides)
+        return cls(policy.to(device))
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, obs: Observation) -> np.ndarray:
+        torch, policy = self._torch, self.policy
+        with torch.no_grad():
+            t0 = time.perf_counter()
+            images = torch.from_numpy(obs.images)
+            patches, image_pooled = policy.backbone.encode_images(images)
+            text, text_pooled = policy.encode_text(obs.prompts)
+            t1 = time.perf_counter()
+            outputs = policy.predict({"patches": patches, "image_pooled": image_pooled, "text": text,
+                                      "text_pooled": text_pooled})
+            t2 = time.perf_counter()
+            action = policy.action_from_outputs(outputs)
+            t3 = time.perf_counter()
+        timer = self.timer
+        timer.seconds["backbone"] += t1 - t0
+        timer.seconds["adapter"] += t2 - t1
+        timer.seconds["head"] += t3 - t2
+        timer.calls += 1
+        timer.rows += len(obs.prompts)
+        policy.last_alpha = outputs.get("alpha")
+        self._last = outputs
+        return action.float().cpu().numpy()
+
+    def analyse(self, obs: Observation) -> list[dict[str, np.ndarray]]:
+        """Per row: ``alpha`` (N patch weights) and ``latent_error`` ||z_hat - z|| where the policy has them."""
+        torch, policy, out = self._torch, self.policy, self._last
+        rows: list[dict[str, np.ndarray]] = [{} for _ in obs.prompts]
+        if out.get("alpha") is not None:
+            alpha = out["alpha"].float().cpu().numpy()
+            for i, row in enumerate(rows):
+                row["alpha"] = alpha[i]
+        if "z_hat" in out and policy.expert is not None:
+            with torch.no_grad():
+                z = policy.expert.encode(torch.from_numpy(obs.states).to(out["z_hat"].device))
+            error = torch.linalg.vector_norm(out["z_hat"].float() - z.float(), dim=-1).cpu().numpy()
+            for i, row in enumerate(rows):
+                row["latent_error"] = np.float32(error[i])
+        return rows
+
+    def parameter_counts(self) -> dict[str, int]:
+        adapter = self.policy.num_adapter_parameters()
+        backbone = sum(p.numel() for p in self.policy.backbone.model.parameters())
+        return {"adapter": adapter, "backbone": backbone, "total": adapter + backbone}

@@ -1,0 +1,153 @@
+"""The episode runner: N envs stepping together, one batched policy call (one backbone call) per step.
+
+``run_episodes(agent, jobs, env_config, num_envs)`` plays every ``EpisodeJob`` (goal, seed, prompt)
+and returns one record per job, in job order. ``num_envs=1`` is the one-env loop; with N envs the
+active episodes' observations are stacked and the agent is called once on the batch. Each episode
+resets its env with its own seed (``mj_resetData`` plus a reseeded generator), so an episode's
+outcome depends on its job only, not on N or on which env plays it.
+
+Agents (``agents.py``) see ``Observation``: the rendered camera images (B, H, W, 3) uint8, the prompts,
+and the privileged states (B, 159). Image policies never read the states; the runner hands them to the
+agent's ``analyse`` hook only (LCLAA's ||z_hat - z||, for analysis).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from recorders.metrics import episode_record
+from recorders.sim.config import EnvConfig
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One evaluation episode: goal, env seed (start pose and yaw noise) and the prompt the policy reads."""
+
+    goal: str
+    seed: int
+    prompt: str
+    index: int = 0  # the episode's number within its goal
+
+
+@dataclass
+class Observation:
+    images: np.ndarray | None  # (B, H, W, 3) uint8 ego camera, None for state agents
+    prompts: list[str]
+    states: np.ndarray  # (B, 159) privileged state: state agents act on it, image agents never read it
+
+
+@dataclass
+class StepTrace:
+    """What the runner keeps of every step of an episode when asked to (``trace=True``)."""
+
+    goal_position: np.ndarray | None = None  # the safe goal (x, y) the episode drives to
+    pose: list[np.ndarray] = field(default_factory=list)  # (x, y, yaw)
+    action: list[np.ndarray] = field(default_factory=list)
+    image: list[np.ndarray] = field(default_factory=list)
+    extras: list[dict[str, np.ndarray]] = field(default_factory=list)  # agent analysis: alpha, latent error
+
+
+class Agent(Protocol):
+    name: str
+    uses_images: bool
+
+    def reset(self) -> None: ...
+
+    def act(self, obs: Observation) -> np.ndarray: ...  # (B, 2) actions in [-1, 1]
+
+    def analyse(self, obs: Observation) -> list[dict[str, np.ndarray]]: ...  # per row, after act
+
+
+def run_episodes(
+    agent: Agent,
+    jobs: Sequence[EpisodeJob],
+    env_config: EnvConfig,
+    num_envs: int = 8,
+    trace: Callable[[EpisodeJob], bool] | None = None,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    """Play every job with ``num_envs`` envs in lockstep; one record per job, in job order.
+
+    A record holds the job (goal, seed, prompt, index), the metric fields of ``recorders.metrics`` and,
+    for jobs where ``trace(job)`` is true, a ``StepTrace`` under ``"trace"``."""
+    from recorders.sim import make_env
+
+    if num_envs < 1:
+        raise ValueError(f"num_envs: expected >= 1, found {num_envs}")
+    jobs = list(jobs)
+    envs = [make_env(env_config) for _ in range(max(1, min(num_envs, len(jobs))))]
+    records: list[dict[str, Any] | None] = [None] * len(jobs)
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc=f"eval {agent.name} {env_config.room}", unit="ep",
+                   mininterval=0.5 if sys.stderr.isatty() else 30)
+    queue = list(range(len(jobs)))[::-1]
+    # Per env slot: the job index it plays, its latest state, image and trace.
+    slot_job: list[int | None] = [None] * len(envs)
+    states = np.zeros((len(envs), envs[0].observation_space.shape[0]), np.float32)
+    images: list[np.ndarray | None] = [None] * len(envs)
+    traces: list[StepTrace | None] = [None] * len(envs)
+    agent.reset()
+
+    def launch(k: int) -> None:
+        j = queue.pop()
+        job = jobs[j]
+        states[k], _ = envs[k].reset(seed=job.seed, options={"goal": job.goal})
+        slot_job[k] = j
+        images[k] = envs[k].render() if agent.uses_images else None
+        traces[k] = StepTrace(envs[k].goal_position.copy()) if trace is not None and trace(job) else None
+
+    try:
+        for k in range(len(envs)):
+            if queue:
+                launch(k)
+        while any(j is not None for j in slot_job):
+            active = [k for k, j in enumerate(slot_job) if j is not None]
+            obs = Observation(
+                images=np.stack([images[k] for k in active]) if agent.uses_images else None,
+                prompts=[jobs[slot_job[k]].prompt for k in active],
+                states=states[active].copy(),
+            )
+            actions = np.asarray(agent.act(obs), np.float32).reshape(len(active), 2)
+            extras = agent.analyse(obs) if any(traces[k] is not None for k in active) else None
+            for row, k in enumerate(active):
+                env, tr = envs[k], traces[k]
+                if tr is not None:
+                    tr.pose.append(env.robot_pose())
+                    tr.action.append(actions[row].copy())
+                    if obs.images is not None:
+                        tr.image.append(obs.images[row])
+                    tr.extras.append(extras[row] if extras else {})
+                state, _, terminated, truncated, info = env.step(actions[row])
+                states[k] = state
+                if terminated or truncated:
+                    job = jobs[slot_job[k]]
+                    record: dict[str, Any] = {"goal": job.goal, "index": job.index, "seed": job.seed,
+                                              "prompt": job.prompt, **episode_record(info)}
+                    if tr is not None:
+                        record["trace"] = tr
+                    records[slot_job[k]] = record
+                    slot_job[k] = None
+                    if bar is not None:
+                        bar.update(1)
+                    if queue:
+                        launch(k)
+                elif agent.uses_images:
+                    images[k] = env.render()
+    finally:
+        if bar is not None:
+            bar.close()
+        for env in envs:
+            env.close()
+    return [r for r in records if r is not None]

@@ -1,0 +1,94 @@
+"""Markdown tables laid out like the paper's, ours first and the paper's numbers (``recorders.expert.spec``)
+in a second block beside them."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from recorders.expert.spec import PAPER_LATENT_DIM_ROOM_B, PAPER_MAIN_TABLE, PAPER_ROBUSTNESS_ROOM_B
+
+MAIN_ROWS = ("expert", "lcbc", "pela", "lclaa")  # the paper's row order (Privileged PPO, LCBC, PELA, LCLA)
+ROOMS = ("room_a", "room_b")
+
+
+def _pct(x: float | None) -> str:
+    return "--" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}"
+
+
+def _num(x: float | None, digits: int = 3) -> str:
+    return "--" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _main_block(title: str, rows: list[tuple[str, dict[str, Any]]]) -> list[str]:
+    lines = [f"**{title}**", "",
+             "| Method | A SR (%) | A SPL | A Coll. (%) | B SR (%) | B SPL | B Coll. (%) | Params (M) "
+             "| Inference (ms) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for label, row in rows:
+        cells = [label]
+        for room in ROOMS:
+            m = row.get(room)
+            cells += ([_pct(m["success_rate"]), _num(m["spl"]), _pct(m["collision_rate"])] if m else ["--"] * 3)
+        cells += [row.get("params", "--"), row.get("inference", "--")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def main_table(results: dict[str, dict[str, Any]], protocol: str) -> str:
+    """``results``: method key (expert, lcbc, pela, lclaa, or another) -> {room: summary, "params": counts,
+    "inference_ms": stage ms}. Ours, then the paper's main table."""
+    ours = []
+    for key in [*[k for k in MAIN_ROWS if k in results], *[k for k in results if k not in MAIN_ROWS]]:
+        r = results[key]
+        params, ms = r.get("params", {}), r.get("inference_ms", {})
+        label = PAPER_MAIN_TABLE.get(key, {}).get("label", key)
+        ours.append((label, {
+            **{room: r.get(room) for room in ROOMS},
+            "params": f"{params.get('adapter', 0) / 1e6:.2f} ({params.get('total', 0) / 1e6:.2f} with backbone)",
+            "inference": (f"{ms['total']:.2f} (bb {ms['backbone']:.2f} / ad {ms['adapter']:.2f} / "
+                          f"hd {ms['head']:.2f})" if ms else "--"),
+        }))
+    paper = [(p["label"], {"room_a": p["room_a"], "room_b": p["room_b"], "params": f"{p['params_m']}",
+                           "inference": f"{p['inference_ms']:.2f}"})
+             for k, p in PAPER_MAIN_TABLE.items()]
+    lines = _main_block(f"Ours (protocol {protocol}; inference ms per batched step, CPU)", ours)
+    lines += [""] + _main_block("Paper (RTX 4090, IsaacSim running)", paper)
+    return "\n".join(lines) + "\n"
+
+
+def latent_dim_table(results: dict[int, dict[str, float]], protocol: str) -> str:
+    """``results``: d_z -> Room B summary of the LCLAA checkpoint trained at that width."""
+    lines = [f"**LCLAA by latent width, Room B (protocol {protocol})**", "",
+             "| d_z | SR (%) | SPL | paper SR (%) | paper SPL |", "|---|---|---|---|---|"]
+    for dz in sorted(set(results) | set(PAPER_LATENT_DIM_ROOM_B)):
+        ours, paper = results.get(dz), PAPER_LATENT_DIM_ROOM_B.get(dz)
+        lines.append(f"| {dz} | {_pct(ours['success_rate']) if ours else '--'} | "
+                     f"{_num(ours['spl']) if ours else '--'} | {_pct(paper['success_rate']) if paper else '--'} | "
+                     f"{_num(paper['spl']) if paper else '--'} |")
+    return "\n".join(lines) + "\n"
+
+
+def robustness_table(results: dict[str, dict[str, dict[str, float]]], protocol: str) -> str:
+    """``results``: backbone name -> condition (``default``, light levels, ``camera_-0.2``, ``camera_+0.2``)
+    -> Room B summary. Each backbone's row pairs ours with the paper's where it reports that backbone."""
+    lines = [f"**LCLA in Room B by backbone and condition (protocol {protocol})**", "",
+             "| Backbone | Condition | SR (%) | SPL | paper SR (%) | paper SPL |", "|---|---|---|---|---|---|"]
+    for backbone, conditions in results.items():
+        paper = PAPER_ROBUSTNESS_ROOM_B.get(backbone, {})
+        for condition, m in conditions.items():
+            ref = paper.get(condition)
+            lines.append(f"| {backbone} | {condition} | {_pct(m['success_rate'])} | {_num(m['spl'])} | "
+                         f"{_pct(ref[0]) if ref else '--'} | {_num(ref[1]) if ref else '--'} |")
+    return "\n".join(lines) + "\n"
+
+
+def noise_table(results: dict[float, dict[str, float]], room: str, paper: dict[str, float]) -> str:
+    """``results``: sigma -> summary of the expert with N(0, sigma^2 I) added to its latent."""
+    lines = [f"**Expert under latent noise, {room}**", "", "| sigma | SR (%) | SPL | Coll. (%) | paper SR (%) |",
+             "|---|---|---|---|---|"]
+    for sigma, m in sorted(results.items()):
+        ref = paper.get(str(int(sigma))) if sigma > 0 else None
+        lines.append(f"| {sigma:g} | {_pct(m['success_rate'])} | {_num(m['spl'])} | {_pct(m['collision_rate'])} | "
+                     f"{_pct(ref) if ref is not None else '--'} |")
+    return "\n".join(lines) + "\n"
