@@ -31,6 +31,13 @@ def test_browse_writes_an_rrd_with_every_panel(tmp_path, shared_dataset):
     lines = [x for x in summary.splitlines() if x.startswith("/action/left ")]
     assert sum(int(x.split("rows=")[1].split()[0]) for x in lines) == 40  # 2 episodes x 20 frames
     assert all("'frame'" in x and "'time'" in x for x in lines)  # both timelines
+    from rrd_helpers import blueprint_views
+
+    views = blueprint_views(rrd)  # the layout sent with the recording: camera large, views beside it, map large
+    assert views["camera ego"] == ("2D", "camera/ego") and views["map"] == ("2D", "map")
+    assert {f"ego_aug{v}" for v in range(4)} <= set(views) and views["actions"] == ("TimeSeries", "action")
+    assert views["latent norms"] == ("TimeSeries", "latent")
+    assert views["prompt"][0] == "TextDocument" and views["outcome"][0] == "TextLog"
 
 
 def test_browse_jpeg_mode_logs_images(tmp_path, shared_dataset):

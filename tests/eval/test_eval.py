@@ -1,0 +1,82 @@
+"""``lcla-eval`` end to end on tiny checkpoints: files, batched vs one-env outcomes, the Rerun recording."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from eval_helpers import POLICY_TYPES, short_env
+from rrd_helpers import blueprint_views
+
+GOALS = ["green_sofa", "black_tv"]
+
+
+def _eval(tmp_path, policies, **overrides):
+    from models.eval.evaluate import LclaEvalConfig, run_eval
+
+    fields = {"policies": [str(p) for p in policies], "episodes_per_goal": 1, "goals": GOALS, "env": short_env(12),
+              "output_dir": tmp_path, "progress": False, "rooms": ["room_a"], **overrides}
+    return run_eval(LclaEvalConfig(**fields))
+
+
+@pytest.mark.parametrize("policy_type", [*POLICY_TYPES, "expert"])
+def test_two_episode_evaluation_writes_valid_files(tmp_path, policy_checkpoints, policy_type):
+    path = "expert" if policy_type == "expert" else policy_checkpoints[policy_type]
+    results = _eval(tmp_path, [path])
+    lines = [json.loads(x) for x in (tmp_path / "main" / "episodes.jsonl").read_text().splitlines()]
+    assert len(lines) == 2 and {x["goal"] for x in lines} == set(GOALS)
+    for x in lines:
+        assert x["policy"] == policy_type and x["room"] == "room_a" and x["protocol"] == "paper"
+        assert x["is_success"] + x["collision"] + x["timeout"] == 1.0 and 0 <= x["spl"] <= 1
+        assert x["prompt"] and 1 <= x["episode_steps"] <= 12
+    on_disk = json.loads((tmp_path / "main" / "results.json").read_text())
+    assert on_disk == json.loads(json.dumps(results))
+    row = on_disk["protocols"]["paper"][policy_type]
+    assert row["room_a"]["episodes"] == 2
+    assert row["params"]["adapter"] > 0 and row["params"]["total"] >= row["params"]["adapter"]
+    assert (row["params"]["backbone"] > 0) == (policy_type != "expert")
+    ms = row["inference_ms"]
+    assert ms["total"] == pytest.approx(ms["backbone"] + ms["adapter"] + ms["head"]) and ms["total"] > 0
+    table = (tmp_path / "main" / "table.md").read_text()
+    assert "**Ours" in table and "**Paper" in table and "| LCLA | 90.4 | 0.903 | 9.6 | 80.5 |" in table
+
+
+def test_batched_and_one_env_outcomes_agree(tmp_path, policy_checkpoints):
+    from models.eval.agents import PolicyAgent
+    from models.eval.evaluate import evaluate_agent
+
+    agent = PolicyAgent.from_pretrained(policy_checkpoints["lclaa"])
+    env = short_env(15)
+    one = evaluate_agent(agent, env, 2, 10_000, num_envs=1, goals=GOALS)["records"]
+    batched = evaluate_agent(agent, env, 2, 10_000, num_envs=4, goals=GOALS)["records"]
+    assert [(r["goal"], r["seed"], r["prompt"]) for r in one] == [(r["goal"], r["seed"], r["prompt"]) for r in batched]
+    for a, b in zip(one, batched, strict=True):
+        assert (a["is_success"], a["collision"], a["timeout"], a["episode_steps"]) == (
+            b["is_success"], b["collision"], b["timeout"], b["episode_steps"])
+        assert a["path_length"] == pytest.approx(b["path_length"], abs=1e-4)
+
+
+def test_rerun_recording_has_attention_latent_error_and_the_blueprint(tmp_path, policy_checkpoints):
+    import rerun.experimental as rrx
+
+    results = _eval(tmp_path, [policy_checkpoints["lclaa"]], rerun=True, rerun_episodes=1, goals=GOALS[:1])
+    (path,) = results["recordings"]
+    reader = rrx.RrdReader(path)
+    paths = set(reader.store().schema().entity_paths())
+    assert {"/camera/ego", "/attention/ego", "/latent/error/lclaa", "/action/left", "/map/trajectory", "/map/goal",
+            "/prompt", "/outcome", "/map/walls"} <= paths
+    summary = str(reader.store().summary())
+    line = next(x for x in summary.splitlines() if x.startswith("/latent/error/lclaa "))
+    assert "rows=12" in line  # one latent error per step of the 12-step episode
+    views = blueprint_views(path)
+    assert views["camera ego"] == ("2D", "camera/ego") and views["attention (alpha)"] == ("2D", "attention")
+    assert views["map"] == ("2D", "map") and views["actions"] == ("TimeSeries", "action")
+    assert views["latent norms and ||z_hat - z||"][0] == "TimeSeries"
+    assert views["prompt"][0] == "TextDocument" and views["outcome"][0] == "TextLog"
+
+
+def test_bad_protocol_and_goal_are_one_line_errors(tmp_path):
+    with pytest.raises(ValueError, match="protocols: expected entries of"):
+        _eval(tmp_path, ["expert"], protocols=["paper", "sideways"])
+    with pytest.raises(ValueError, match="goals: \\['nope'\\] are not goals of room_a"):
+        _eval(tmp_path, ["expert"], goals=["nope"])
