@@ -64,6 +64,8 @@ class LeRobotNavEnv(gym.Env):
         from recorders.prompts import sample_prompt
 
         super().reset(seed=seed)
+        # lerobot-eval passes its own bookkeeping options (``lerobot_new_rollout``); the world takes its own.
+        options = {k: v for k, v in (options or {}).items() if not k.startswith("lerobot_")}
         state, info = self.env.reset(seed=seed, options=options)
         rng = np.random.default_rng(seed)
         self.task_description = self.task = sample_prompt(self.prompts, info["goal"], rng)

@@ -21,7 +21,7 @@ def policy_checkpoints(tmp_path_factory, eval_backbone) -> dict[str, Path]:
     """``{type: pretrained_model dir}``: untrained tiny policies over the tiny backbone (what lcla-train saves)."""
     import torch
     from lerobot.configs import PreTrainedConfig
-    from lerobot.policies.factory import get_policy_class
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
     import models.policies  # noqa: F401  (registers the types)
 
@@ -34,4 +34,6 @@ def policy_checkpoints(tmp_path_factory, eval_backbone) -> dict[str, Path]:
         policy = get_policy_class(policy_type)(config)
         out[policy_type] = root / policy_type / "pretrained_model"
         policy.save_pretrained(out[policy_type])
+        for processor in make_pre_post_processors(config):  # as lcla-train saves them (lerobot-eval loads them)
+            processor.save_pretrained(out[policy_type])
     return out

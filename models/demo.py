@@ -1,0 +1,168 @@
+"""``lcla-demo``: the whole pipeline on the embedded defaults, small enough for 2 CPU cores (``make demo``).
+
+1. record + augment (``recorders.demo``: the shipped expert drives ``num_frames`` frames, four augmented
+   views per frame, one browsed episode and the top-down maps),
+2. backbone: the shipped ``lcla-tiny`` when it is on disk, else a tiny *untrained* SigLIP built with
+   ``models.backbones.tiny`` (logged as such: its results show the plumbing, not the paper's numbers),
+3. train LCLAA, PELA and LCBC on the augmented recording (``lcla-train``, cached embeddings),
+4. evaluate them and the privileged expert in Room A and Room B (``lcla-eval``, the main suite) with an
+   ``.rrd`` of a few episodes with LCLAA's attention, and print the main table beside the paper's.
+
+Each stage's time is logged and written to ``output_dir/summary.json``. ``--preset=paper`` runs the paper's
+scale (52k frames, 10 epochs, 30 episodes per goal, both protocols); README.md states its expected time.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from recorders.sim.config import EnvConfig
+
+logger = logging.getLogger(__name__)
+
+Preset = Literal["demo", "paper"]
+POLICY_TYPES = ("lclaa", "pela", "lcbc")
+# preset -> (frames, epochs, episodes per goal, protocols, camera image size)
+PRESETS = {
+    "demo": (3000, 3, 2, ["paper"], (128, 128)),
+    "paper": (52000, 10, 30, ["paper", "random"], (224, 224)),
+}
+
+
+@dataclass
+class PipelineConfig:
+    """``lcla-demo`` settings. Most often changed: ``output_dir``, ``preset``, ``backbone``."""
+
+    output_dir: Path = Path("outputs/demo")  # everything the demo writes goes here (a rerun replaces it)
+    preset: Preset = "demo"  # demo: minutes on 2 CPU cores; paper: the paper's scale
+    num_frames: int | None = None  # frames to record (None: the preset's)
+    epochs: int | None = None  # training epochs per policy (None: the preset's)
+    steps: int | None = None  # cap optimizer steps per policy (smoke runs)
+    episodes_per_goal: int | None = None  # evaluation episodes per goal (None: the preset's)
+    protocols: list[str] | None = None  # evaluation protocols (None: the preset's)
+    image_size: tuple[int, int] | None = None  # camera (height, width) (None: the preset's)
+    backbone: str | None = None  # backbone id or directory (None: lcla-tiny if shipped, else a tiny untrained one)
+    policies: list[str] = field(default_factory=lambda: list(POLICY_TYPES))  # policies to train and evaluate
+    num_envs: int = 8  # evaluation envs stepping together
+    rerun_episodes: int = 2  # evaluation episodes per policy and room in the .rrd
+    batch_size: int = 64  # training frames per step
+    device: str = "cpu"  # torch device for training and evaluation
+    seed: int = 0  # recording, augmentation and training seed
+    progress: bool = True  # progress bars
+
+
+def resolve_backbone(cfg: PipelineConfig, out: Path) -> tuple[str, str]:
+    """(backbone id or directory, a one-line description) per the module docstring."""
+    from models.backbones.base import BackboneError
+    from models.backbones.loading import resolve_snapshot
+    from models.policies.common.configuration_common import DEFAULT_BACKBONE
+
+    if cfg.backbone:
+        return cfg.backbone, f"backbone {cfg.backbone}"
+    try:
+        return str(resolve_snapshot(DEFAULT_BACKBONE)), f"the shipped {DEFAULT_BACKBONE}"
+    except (BackboneError, OSError):
+        from models.backbones import save_tiny_backbone
+
+        directory = out / "backbone_tiny_untrained"
+        if not (directory / "config.json").is_file():
+            save_tiny_backbone(directory, "siglip", image_size=32, patch_size=8, hidden_size=64, num_layers=2)
+        return str(directory), (f"{DEFAULT_BACKBONE} is not on disk: a tiny UNTRAINED SigLIP ({directory}); "
+                                "its SR/SPL show the pipeline, not the paper's numbers")
+
+
+def run_pipeline(cfg: PipelineConfig) -> dict:
+    """Record, augment, train and evaluate under ``cfg.output_dir``; returns the summary."""
+    from dataclasses import replace
+
+    from lcla_data.cli import check_choices
+
+    check_choices(cfg)
+    frames, epochs, episodes, protocols, image_size = PRESETS[cfg.preset]
+    frames, epochs = cfg.num_frames or frames, cfg.epochs or epochs
+    episodes, protocols = cfg.episodes_per_goal or episodes, cfg.protocols or protocols
+    image_size = tuple(cfg.image_size or image_size)
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("train", "eval"):
+        if (out / name).exists():
+            shutil.rmtree(out / name)
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    from recorders.demo import DemoConfig, run_demo
+
+    logger.info("[1/4] record %d frames and augment (recorders.demo)", frames)
+    t0 = time.perf_counter()
+    env = EnvConfig(image_size=image_size)
+    recorded = run_demo(DemoConfig(output_dir=out, num_frames=frames, env=env, seed=cfg.seed, progress=cfg.progress))
+    timings.update({f"record/{k}": v for k, v in recorded["seconds"].items()})
+    timings["record+augment"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    backbone, backbone_note = resolve_backbone(cfg, out)
+    logger.info("[2/4] backbone: %s", backbone_note)
+    timings["backbone"] = time.perf_counter() - t0
+
+    from models.train import TrainConfig, TrainDatasetConfig, train
+
+    checkpoints: dict[str, str] = {}
+    validation: dict[str, dict] = {}
+    for policy_type in cfg.policies:
+        logger.info("[3/4] train %s (%d epochs over %s)", policy_type, epochs, recorded["augmented"])
+        t0 = time.perf_counter()
+        train_dir = out / "train" / policy_type
+        train_cfg = TrainConfig(dataset=TrainDatasetConfig(root=Path(recorded["augmented"])), output_dir=train_dir,
+                                epochs=epochs, steps=cfg.steps, batch_size=cfg.batch_size, num_workers=0,
+                                cache_dir=out / "cache", seed=cfg.seed, progress=cfg.progress)
+        train_cfg.policy = replace(train_cfg.policy, type=policy_type)
+        validation[policy_type] = train(train_cfg, [f"--backbone={backbone}"])
+        checkpoints[policy_type] = str(train_dir / "checkpoints" / "last" / "pretrained_model")
+        timings[f"train/{policy_type}"] = time.perf_counter() - t0
+
+    from models.eval.evaluate import LclaEvalConfig, run_eval
+
+    logger.info("[4/4] evaluate expert + %s in Room A and Room B (%d episodes per goal, protocols %s)",
+                ", ".join(cfg.policies), episodes, protocols)
+    t0 = time.perf_counter()
+    eval_cfg = LclaEvalConfig(
+        policies=["expert", *checkpoints.values()], episodes_per_goal=episodes, protocols=list(protocols),
+        num_envs=cfg.num_envs, env=EnvConfig(domain_randomization=False, image_size=image_size),
+        output_dir=out / "eval", rerun=cfg.rerun_episodes > 0, rerun_episodes=cfg.rerun_episodes,
+        progress=cfg.progress)
+    eval_cfg.policy.device = cfg.device
+    results = run_eval(eval_cfg)
+    timings["eval"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+
+    table = (out / "eval" / "main" / "table.md").read_text()
+    summary = {
+        "preset": cfg.preset, "frames": recorded["frames"], "episodes_recorded": recorded["episodes"],
+        "epochs": epochs, "episodes_per_goal": episodes, "protocols": list(protocols),
+        "image_size": list(image_size), "backbone": backbone, "backbone_note": backbone_note,
+        "dataset": recorded["dataset"], "augmented": recorded["augmented"], "checkpoints": checkpoints,
+        "validation": validation, "eval_results": str(out / "eval" / "main" / "results.json"),
+        "eval_table": str(out / "eval" / "main" / "table.md"), "recordings": results.get("recordings", []),
+        "seconds": {k: round(v, 1) for k, v in timings.items()},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    logger.info("main table (backbone: %s)\n%s", backbone_note, table)
+    logger.info("stage times (s): %s", ", ".join(f"{k} {v:.1f}" for k, v in timings.items()))
+    logger.info("summary -> %s; evaluation recordings -> %s", out / "summary.json", ", ".join(summary["recordings"]))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    from lcla_data.cli import run_cli
+
+    run_cli("demo", PipelineConfig, run_pipeline, argv)
+
+
+if __name__ == "__main__":
+    main()
