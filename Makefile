@@ -5,13 +5,16 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export HF_HUB_OFFLINE ?= 1
 
-.PHONY: install demo test bench lint clean
+.PHONY: install demo paper test bench lint clean
 
 install:
 	@scripts/bootstrap.sh
 
 demo: install
 	$(VENV)/bin/lcla-demo
+
+paper: install  # the paper's scale on lcla-tiny; add --backbone=<snapshot> --device=cuda on a GPU (README)
+	$(VENV)/bin/lcla-demo --preset=paper --output_dir=outputs/paper
 
 test: install
 	$(PY) -m pytest -q tests --ignore=tests/benchmarks
