@@ -28,10 +28,10 @@ logger = logging.getLogger(__name__)
 
 Preset = Literal["demo", "paper"]
 POLICY_TYPES = ("lclaa", "pela", "lcbc")
-# preset -> (frames, epochs, episodes per goal, protocols, camera image size)
+# preset -> (frames, epochs, episodes per goal, goals per room (None: all), protocols, camera image size)
 PRESETS = {
-    "demo": (3000, 3, 2, ["paper"], (128, 128)),
-    "paper": (52000, 10, 30, ["paper", "random"], (224, 224)),
+    "demo": (3000, 1, 1, 6, ["paper"], (128, 128)),
+    "paper": (52000, 10, 30, None, ["paper", "random"], (224, 224)),
 }
 
 
@@ -45,6 +45,7 @@ class PipelineConfig:
     epochs: int | None = None  # training epochs per policy (None: the preset's)
     steps: int | None = None  # cap optimizer steps per policy (smoke runs)
     episodes_per_goal: int | None = None  # evaluation episodes per goal (None: the preset's)
+    max_goals: int | None = None  # evaluate the first max_goals goals of each room (None: the preset's)
     protocols: list[str] | None = None  # evaluation protocols (None: the preset's)
     image_size: tuple[int, int] | None = None  # camera (height, width) (None: the preset's)
     backbone: str | None = None  # backbone id or directory (None: lcla-tiny if shipped, else a tiny untrained one)
@@ -84,10 +85,11 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     from lcla_data.cli import check_choices
 
     check_choices(cfg)
-    frames, epochs, episodes, protocols, image_size = PRESETS[cfg.preset]
+    frames, epochs, episodes, max_goals, protocols, image_size = PRESETS[cfg.preset]
     frames, epochs = cfg.num_frames or frames, cfg.epochs or epochs
     episodes, protocols = cfg.episodes_per_goal or episodes, cfg.protocols or protocols
     image_size = tuple(cfg.image_size or image_size)
+    max_goals = cfg.max_goals or max_goals
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     for name in ("train", "eval"):
@@ -128,11 +130,12 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
 
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
-    logger.info("[4/4] evaluate expert + %s in Room A and Room B (%d episodes per goal, protocols %s)",
-                ", ".join(cfg.policies), episodes, protocols)
+    logger.info("[4/4] evaluate expert + %s in Room A and Room B (%d episode(s) per goal, %s goals per room, "
+                "protocols %s)", ", ".join(cfg.policies), episodes, max_goals or "all", protocols)
     t0 = time.perf_counter()
     eval_cfg = LclaEvalConfig(
-        policies=["expert", *checkpoints.values()], episodes_per_goal=episodes, protocols=list(protocols),
+        policies=["expert", *checkpoints.values()], episodes_per_goal=episodes, max_goals=max_goals,
+        protocols=list(protocols),
         num_envs=cfg.num_envs, env=EnvConfig(domain_randomization=False, image_size=image_size),
         output_dir=out / "eval", rerun=cfg.rerun_episodes > 0, rerun_episodes=cfg.rerun_episodes,
         progress=cfg.progress)
@@ -144,7 +147,7 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     table = (out / "eval" / "main" / "table.md").read_text()
     summary = {
         "preset": cfg.preset, "frames": recorded["frames"], "episodes_recorded": recorded["episodes"],
-        "epochs": epochs, "episodes_per_goal": episodes, "protocols": list(protocols),
+        "epochs": epochs, "episodes_per_goal": episodes, "max_goals": max_goals, "protocols": list(protocols),
         "image_size": list(image_size), "backbone": backbone, "backbone_note": backbone_note,
         "dataset": recorded["dataset"], "augmented": recorded["augmented"], "checkpoints": checkpoints,
         "validation": validation, "eval_results": str(out / "eval" / "main" / "results.json"),

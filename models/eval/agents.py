@@ -1,4 +1,5 @@
-"""What ``lcla-eval`` drives the envs with: a trained lcla policy (lclaa, pela, lcbc) or the privileged expert.
+"""What ``lcla-eval`` drives the envs with: a trained lcla policy (lclaa, pela, lcbc), or the privileged expert
+(``recorders.episodes.StateAgent``).
 
 ``PolicyAgent`` runs a policy's own deployment path split into its three timed stages: one batched
 backbone call on the rendered images (``backbone``), the adapter (``adapter``: ``policy.predict``) and the
@@ -12,17 +13,14 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .runner import Observation
+from recorders.episodes import Observation, StageTimer, StateAgent
 
-logger = logging.getLogger(__name__)
-
-STAGES = ("backbone", "adapter", "head")
+__all__ = ["PolicyAgent", "StateAgent", "resolve_checkpoint"]
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
@@ -36,58 +34,7 @@ def resolve_checkpoint(path: str | Path) -> Path:
             return candidate
     return path
 
-
-class StageTimer:
-    """Accumulated seconds per stage and the number of calls (batched steps) and rows (env steps)."""
-
-    def __init__(self) -> None:
-        self.seconds = dict.fromkeys(STAGES, 0.0)
-        self.calls = 0
-        self.rows = 0
-
-    def per_call_ms(self) -> dict[str, float]:
-        n = max(self.calls, 1)
-        out = {k: 1e3 * v / n for k, v in self.seconds.items()}
-        out["total"] = sum(out.values())
-        return out
-
-
-class StateAgent:
-    """A policy on the privileged 159-d state: the expert (the paper's upper bound), or any
-    ``(N, 159) -> (N, 2)`` function (the noise suite's expert with a perturbed latent)."""
-
-    uses_images = False
-
-    def __init__(self, fn: Callable[[np.ndarray], np.ndarray], name: str, parameters: int = 0):
-        self.fn, self.name, self.parameters = fn, name, parameters
-        self.timer = StageTimer()
-
-    @classmethod
-    def expert(cls, checkpoint: str | Path | None = None) -> StateAgent:
-        from recorders.expert import load_expert
-
-        expert = load_expert(checkpoint)
-        agent = cls(expert.act, "expert", sum(p.numel() for p in expert.actor.parameters()))
-        agent.model = expert
-        return agent
-
-    def reset(self) -> None:
-        pass
-
-    def act(self, obs: Observation) -> np.ndarray:
-        t0 = time.perf_counter()
-        action = self.fn(obs.states)
-        self.timer.seconds["head"] += time.perf_counter() - t0
-        self.timer.calls += 1
-        self.timer.rows += len(obs.states)
-        return action
-
-    def analyse(self, obs: Observation) -> list[dict[str, np.ndarray]]:
-        return [{} for _ in obs.prompts]
-
-    def parameter_counts(self) -> dict[str, int]:
-        return {"adapter": self.parameters, "backbone": 0, "total": self.parameters}
-
+logger = logging.getLogger(__name__)
 
 class PolicyAgent:
     """A trained lcla policy from its ``pretrained_model`` directory (or an already built policy)."""

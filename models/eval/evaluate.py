@@ -56,6 +56,7 @@ class LclaEvalConfig:
     protocols: list[str] = field(default_factory=lambda: ["paper"])  # start protocols: paper and/or random
     episodes_per_goal: int = 30  # episodes per goal object (paper: 30)
     goals: list[str] | None = None  # evaluate these goals only (None: every goal of the room)
+    max_goals: int | None = None  # evaluate the room's first max_goals goals only (None: all; quick runs)
     seed: int = 10_000  # episode i of every goal uses env seed seed + i
     num_envs: int = 8  # envs stepping together (one batched backbone call per step)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # the world's settings
@@ -76,12 +77,12 @@ def protocol_env(env: EnvConfig, room: str, protocol: str, **overrides: Any) -> 
     return replace(env, room=room, **PROTOCOLS[protocol], **overrides)
 
 
-def make_jobs(room: str, episodes_per_goal: int, seed: int, goals: list[str] | None = None) -> list:
+def make_jobs(room: str, episodes_per_goal: int, seed: int, goals: list[str] | None = None,
+              max_goals: int | None = None) -> list:
     """Every goal x ``episodes_per_goal`` episode of ``room``, with seeds and prompts (see the module doc)."""
+    from recorders.episodes import EpisodeJob
     from recorders.prompts import room_prompt_set, sample_prompt
     from recorders.sim import load_room
-
-    from .runner import EpisodeJob
 
     spec = load_room(room)
     prompts = room_prompt_set(spec)
@@ -89,7 +90,7 @@ def make_jobs(room: str, episodes_per_goal: int, seed: int, goals: list[str] | N
     unknown = sorted(set(goals or []) - set(spec.goal_names))
     if unknown:
         raise ValueError(f"goals: {unknown} are not goals of {room}; expected some of {list(spec.goal_names)}")
-    for g, goal in enumerate(spec.goal_names):
+    for g, goal in enumerate(spec.goal_names[:max_goals]):
         if goals and goal not in goals:
             continue
         for i in range(episodes_per_goal):
@@ -108,13 +109,13 @@ def load_agent(path: str, device: str = "cpu", backbone: str | None = None):
 
 
 def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int, num_envs: int,
-                   trace_episodes: int = 0, progress: bool = False, goals: list[str] | None = None) -> dict[str, Any]:
+                   trace_episodes: int = 0, progress: bool = False, goals: list[str] | None = None,
+                   max_goals: int | None = None) -> dict[str, Any]:
     """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "episodes_per_s"}``."""
+    from recorders.episodes import run_episodes
     from recorders.metrics import summarise
 
-    from .runner import run_episodes
-
-    jobs = make_jobs(env.room, episodes_per_goal, seed, goals)
+    jobs = make_jobs(env.room, episodes_per_goal, seed, goals, max_goals)
     traced = {(j.goal, j.index) for j in jobs[::max(1, episodes_per_goal)][:trace_episodes]}
     t0 = time.perf_counter()
     records = run_episodes(agent, jobs, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
@@ -178,7 +179,8 @@ def _agent_key(agent: Any) -> str:
 def _run_block(cfg: LclaEvalConfig, out: Outputs, agent: Any, env: EnvConfig, context: dict[str, Any],
                recorder: Any = None) -> dict[str, Any]:
     result = evaluate_agent(agent, env, cfg.episodes_per_goal, cfg.seed, cfg.num_envs,
-                            cfg.rerun_episodes if recorder is not None else 0, cfg.progress, cfg.goals)
+                            cfg.rerun_episodes if recorder is not None else 0, cfg.progress, cfg.goals,
+                            cfg.max_goals)
     out.add_episodes(context, result["records"])
     if recorder is not None:
         recorder.log_rollouts(agent.name, env, [r for r in result["records"] if "trace" in r])

@@ -1,7 +1,8 @@
 """Evaluate a state-based policy (the expert, or any ``(N, 159) -> (N, 2)`` function) in a room.
 
 SR, SPL and collision rate per goal and overall, N deterministic episodes per goal. Episodes of all
-goals run in lockstep over a list of envs so the policy is called once per step on a batch.
+goals run in lockstep over a list of envs (``recorders.episodes.run_episodes``, the runner lcla-eval uses
+too) so the policy is called once per step on a batch.
 
     lcla-expert-eval --checkpoint recorders/expert/checkpoints/room_a --env.room room_b
     python -m recorders.expert.evaluate --scripted true --episodes_per_goal 5
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from recorders.metrics import episode_record, summarise
+from recorders.metrics import summarise
 from recorders.sim.config import EnvConfig
 from recorders.sim.controllers import goal_seeking_policy
 
@@ -71,57 +72,15 @@ def evaluate_policy(
     ``policy`` maps a float32 batch ``(N, obs_dim)`` to actions ``(N, 2)``. Seeds only move the start
     yaw noise (the start pose and goal point are fixed by the room spec), so results are reproducible.
     """
-    from recorders.sim import make_env
+    from recorders.episodes import EpisodeJob, StateAgent, run_episodes
+    from recorders.sim import load_room
 
     env_config = eval_env_config(env)
     room = env_config.room
-    probe = make_env(env_config)
-    goals = list(goals or probe.spec_room.goal_names)
-    jobs = [(g, i) for g in goals for i in range(episodes_per_goal)]
-    envs = [probe] + [make_env(env_config) for _ in range(min(max_parallel, len(jobs)) - 1)]
-    results: dict[str, list[dict[str, float]]] = {g: [] for g in goals}
-    bar = None
-    if progress:
-        import sys
-
-        from tqdm import tqdm
-        bar = tqdm(total=len(jobs), desc=f"eval {room}", unit="ep", mininterval=0.5 if sys.stderr.isatty() else 30)
-
-    queue = list(reversed(jobs))
-    active: list[tuple[int, str]] = []  # (env index, goal)
-    obs = np.zeros((len(envs), probe.observation_space.shape[0]), np.float32)
-
-    def launch(k: int) -> None:
-        goal, i = queue.pop()
-        obs[k], _ = envs[k].reset(seed=seed + i, options={"goal": goal})
-        active.append((k, goal))
-
-    for k in range(len(envs)):
-        if queue:
-            launch(k)
-    while active:
-        idx = np.array([k for k, _ in active])
-        actions = np.asarray(policy(obs[idx]), np.float32)
-        still: list[tuple[int, str]] = []
-        freed: list[int] = []
-        for row, (k, goal) in enumerate(active):
-            o, _, term, trunc, info = envs[k].step(actions[row])
-            obs[k] = o
-            if term or trunc:
-                results[goal].append(episode_record(info))
-                freed.append(k)
-                if bar is not None:
-                    bar.update(1)
-            else:
-                still.append((k, goal))
-        active = still
-        for k in freed:
-            if queue:
-                launch(k)
-    if bar is not None:
-        bar.close()
-    for env in envs:
-        env.close()
+    goals = list(goals or load_room(room).goal_names)
+    jobs = [EpisodeJob(goal=g, seed=seed + i, prompt="", index=i) for g in goals for i in range(episodes_per_goal)]
+    records = run_episodes(StateAgent(policy, "expert"), jobs, env_config, max_parallel, progress=progress)
+    results = {g: [r for r in records if r["goal"] == g] for g in goals}
     out = EvalResult(room=room, episodes_per_goal=episodes_per_goal, seed=seed)
     out.per_goal = {g: summarise(eps) for g, eps in results.items()}
     out.overall = summarise([e for eps in results.values() for e in eps])

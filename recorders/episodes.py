@@ -1,12 +1,16 @@
 """The episode runner: N envs stepping together, one batched policy call (one backbone call) per step.
 
+The one lockstep loop of lcla: ``lcla-expert-eval`` (``recorders.expert.evaluate``) and ``lcla-eval``
+(``models.eval``) both play their episodes with it.
+
 ``run_episodes(agent, jobs, env_config, num_envs)`` plays every ``EpisodeJob`` (goal, seed, prompt)
 and returns one record per job, in job order. ``num_envs=1`` is the one-env loop; with N envs the
 active episodes' observations are stacked and the agent is called once on the batch. Each episode
 resets its env with its own seed (``mj_resetData`` plus a reseeded generator), so an episode's
 outcome depends on its job only, not on N or on which env plays it.
 
-Agents (``agents.py``) see ``Observation``: the rendered camera images (B, H, W, 3) uint8, the prompts,
+Agents (``StateAgent`` here, ``models.eval.agents.PolicyAgent`` for image policies) see ``Observation``:
+the rendered camera images (B, H, W, 3) uint8, the prompts,
 and the privileged states (B, 159). Image policies never read the states; the runner hands them to the
 agent's ``analyse`` hook only (LCLAA's ||z_hat - z||, for analysis).
 """
@@ -14,8 +18,10 @@ agent's ``analyse`` hook only (LCLAA's ||z_hat - z||, for analysis).
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -151,3 +157,58 @@ def run_episodes(
         for env in envs:
             env.close()
     return [r for r in records if r is not None]
+
+
+STAGES = ("backbone", "adapter", "head")
+
+
+class StageTimer:
+    """Accumulated seconds per inference stage and the number of calls (batched steps) and rows (env steps)."""
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+        self.calls = 0
+        self.rows = 0
+
+    def per_call_ms(self) -> dict[str, float]:
+        n = max(self.calls, 1)
+        out = {k: 1e3 * v / n for k, v in self.seconds.items()}
+        out["total"] = sum(out.values())
+        return out
+
+
+class StateAgent:
+    """A policy on the privileged 159-d state: the expert (the paper's upper bound), or any
+    ``(N, 159) -> (N, 2)`` function (the scripted baseline, the expert with a perturbed latent)."""
+
+    uses_images = False
+
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray], name: str, parameters: int = 0):
+        self.fn, self.name, self.parameters = fn, name, parameters
+        self.timer = StageTimer()
+
+    @classmethod
+    def expert(cls, checkpoint: str | Path | None = None) -> StateAgent:
+        from recorders.expert import load_expert
+
+        expert = load_expert(checkpoint)
+        agent = cls(expert.act, "expert", sum(p.numel() for p in expert.actor.parameters()))
+        agent.model = expert
+        return agent
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs: Observation) -> np.ndarray:
+        t0 = time.perf_counter()
+        action = self.fn(obs.states)
+        self.timer.seconds["head"] += time.perf_counter() - t0
+        self.timer.calls += 1
+        self.timer.rows += len(obs.states)
+        return action
+
+    def analyse(self, obs: Observation) -> list[dict[str, np.ndarray]]:
+        return [{} for _ in obs.prompts]
+
+    def parameter_counts(self) -> dict[str, int]:
+        return {"adapter": self.parameters, "backbone": 0, "total": self.parameters}
