@@ -144,7 +144,6 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     timings["eval"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
 
-    table = (out / "eval" / "main" / "table.md").read_text()
     summary = {
         "preset": cfg.preset, "frames": recorded["frames"], "episodes_recorded": recorded["episodes"],
         "epochs": epochs, "episodes_per_goal": episodes, "max_goals": max_goals, "protocols": list(protocols),
@@ -155,7 +154,7 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         "seconds": {k: round(v, 1) for k, v in timings.items()},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    logger.info("main table (backbone: %s)\n%s", backbone_note, table)
+    logger.info("main table above: %s (backbone: %s)", out / "eval" / "main" / "table.md", backbone_note)
     logger.info("stage times (s): %s", ", ".join(f"{k} {v:.1f}" for k, v in timings.items()))
     logger.info("summary -> %s; evaluation recordings -> %s", out / "summary.json", ", ".join(summary["recordings"]))
     return summary

@@ -13,7 +13,7 @@ def test_pipeline_demo_end_to_end(tmp_path):
     from models.demo import main
 
     out = tmp_path / "demo"
-    main(["--output_dir", str(out), "--num_frames", "40", "--image_size", "[64,64]", "--steps", "2",
+    main(["--output_dir", str(out), "--num_frames", "300", "--image_size", "[64,64]", "--steps", "2",
           "--episodes_per_goal", "1", "--max_goals", "1", "--rerun_episodes", "1", "--batch_size", "8",
           "--progress", "false"])
     summary = json.loads((out / "summary.json").read_text())
