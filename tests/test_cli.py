@@ -76,6 +76,10 @@ def test_run_cli_turns_an_expected_error_into_one_line_and_exit_code_1(capsys):
      r"^lcla-expert-analysis: error: .*"),
     ("recorders.expert.train", ["--export_only", "true", "--output_dir", "{tmp}"],
      r"^lcla-train-expert: error: .*export_dir"),
+    ("models.eval.evaluate", ["--policy.path", "{tmp}", "--output_dir", "{tmp}/out"],
+     r"^lcla-eval: error: .*no config.json; expected a policy checkpoint"),
+    ("models.eval.evaluate", ["--protocols", "[sideways]", "--output_dir", "{tmp}/out"],
+     r"^lcla-eval: error: protocols: expected entries of \['paper', 'random'\], found 'sideways'"),
 ])
 def test_every_cli_ends_a_bad_input_with_one_error_line(tmp_path, module, args, message):
     import re
