@@ -6,7 +6,8 @@
    ``models.backbones.tiny`` (logged as such: its results show the plumbing, not the paper's numbers),
 3. train LCLAA, PELA and LCBC on the augmented recording (``lcla-train``, cached embeddings),
 4. evaluate them and the privileged expert in Room A and Room B (``lcla-eval``, the main suite) with an
-   ``.rrd`` of a few episodes with LCLAA's attention, and print the main table beside the paper's.
+   ``.rrd`` of a few episodes with LCLAA's attention, and print the main table beside the paper's,
+5. write the Hugging Face cards of both datasets and the three policies (``hub_cards.write_cards``).
 
 Each stage's time is logged and written to ``output_dir/summary.json``. ``--preset=paper`` runs the paper's
 scale (52k frames, 10 epochs, 30 episodes per goal, both protocols); README.md states its expected time.
@@ -142,6 +143,14 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     eval_cfg.policy.device = cfg.device
     results = run_eval(eval_cfg)
     timings["eval"] = time.perf_counter() - t0
+
+    from hub_cards import write_cards
+
+    t0 = time.perf_counter()
+    cards = write_cards(datasets=[recorded["dataset"], recorded["augmented"]], policies=list(checkpoints.values()),
+                        eval_json=out / "eval" / "main" / "results.json")
+    logger.info("cards: %s", ", ".join(str(c) for c in cards))
+    timings["cards"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
 
     summary = {
@@ -151,6 +160,7 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         "dataset": recorded["dataset"], "augmented": recorded["augmented"], "checkpoints": checkpoints,
         "validation": validation, "eval_results": str(out / "eval" / "main" / "results.json"),
         "eval_table": str(out / "eval" / "main" / "table.md"), "recordings": results.get("recordings", []),
+        "cards": [str(c) for c in cards],
         "seconds": {k: round(v, 1) for k, v in timings.items()},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -27,3 +27,10 @@ def test_pipeline_demo_end_to_end(tmp_path):
     table = (out / "eval" / "main" / "table.md").read_text()
     assert table.count("| LCLA |") == 2  # ours and the paper's
     assert len(summary["recordings"]) == 2 and all((out / "eval" / "main").glob("eval_room_*.rrd"))
+    from huggingface_hub import DatasetCard, ModelCard
+
+    cards = summary["cards"]
+    assert len(cards) == 5  # both datasets and the three policies
+    assert DatasetCard.load(cards[0]).data.to_dict() and ModelCard.load(cards[-1]).data.to_dict()
+    lcbc_card = out / "train" / "lcbc" / "checkpoints" / "last" / "pretrained_model" / "README.md"
+    assert "model-index" in lcbc_card.read_text()
