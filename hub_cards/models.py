@@ -37,6 +37,27 @@ def safetensors_parameters(path: Path) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- backbone
+PROBE_RESULTS = "probe.json"  # lcla-backbone-probe's results (its --output), copied beside the weights
+
+
+def config_flags(config: dict[str, Any], prefix: str = "") -> list[str]:
+    """A nested config dict as draccus flags (``--corpus.rooms=46``): the command that reproduces it."""
+    flags: list[str] = []
+    for key, value in config.items():
+        if isinstance(value, dict):
+            flags += config_flags(value, f"{prefix}{key}.")
+        else:
+            value = f"[{','.join(map(str, value))}]" if isinstance(value, list) else value
+            flags.append(f"--{prefix}{key}={value}")
+    return flags
+
+
+def probe_table(probe: dict[str, Any]) -> str:
+    rows = [[r["room"], r["light"], r["labels"], r["frames"], fmt(r["chance"]), fmt(r["top1"]), fmt(r["baseline_top1"])]
+            for r in probe.get("rows", [])]
+    return table(["room", "light", "labels", "frames", "chance", "top-1", "untrained top-1"], rows)
+
+
 def backbone_card(directory: str | Path):
     """The ``ModelCard`` of the backbone checkpoint ``directory`` (``config.json`` + ``model.safetensors``)."""
     from huggingface_hub import ModelCard, ModelCardData
@@ -47,6 +68,8 @@ def backbone_card(directory: str | Path):
     extra = {p.name: json.loads(p.read_text()) for p in sorted(directory.glob("lcla_*.json"))}
     summary_path = directory / PRETRAIN_SUMMARY
     summary = read_json(summary_path, "lcla-pretrain-backbone summary") if summary_path.is_file() else {}
+    probe_path = directory / PROBE_RESULTS
+    probe = read_json(probe_path, "lcla-backbone-probe results") if probe_path.is_file() else {}
     name = directory.name
     is_tiny = name.startswith(TINY_NAME)
     data = ModelCardData(license=LICENSE, library_name="transformers", pipeline_tag="zero-shot-image-classification",
@@ -64,6 +87,10 @@ def backbone_card(directory: str | Path):
         "pretrain_table": table(["field", "value"], [[k, fmt(v, 4)] for k, v in summary.items()
                                                      if not isinstance(v, dict | list)]) if summary else "",
         "pretrain_config": json.dumps(summary.get("config", {}), indent=2) if summary.get("config") else "",
+        "pretrain_command": " ".join(["lcla-pretrain-backbone", *config_flags(summary["config"])])
+        if summary.get("config") else "",
+        "probe_table": probe_table(probe) if probe else "",
+        "probe_template": probe.get("template", "") if probe else "",
         "license": LICENSE, "paper": PAPER, "url": HOMEPAGE, "path": name if is_tiny else str(directory),
     }
     return ModelCard.from_template(data, template_str=template("backbone_card.md"), **values)

@@ -174,3 +174,23 @@ def test_augmented_dataset_card_names_its_views_and_source(augmented):
     assert f"{meta['num_views']} augmented views per frame" in text and str(meta["source"]) in text
     for key in meta["view_keys"]:
         assert f"| `{key}` | video |" in text
+
+
+def test_lcla_tiny_card_reproduces_its_pretraining_and_shows_the_probe():
+    """The shipped lcla-tiny card's command parses back to the checkpoint's own pretraining config, and its
+    probe table holds probe.json's numbers."""
+    from dataclasses import asdict
+
+    from lcla_data.cli import parse_config
+    from models.backbones.pretrain import PretrainConfig
+
+    directory = SHIPPED_BACKBONES / "lcla-tiny"
+    text = (directory / "README.md").read_text()
+    command = next(line for line in text.splitlines() if line.startswith("lcla-pretrain-backbone "))
+    cfg = parse_config("pretrain-backbone", PretrainConfig, command.split()[1:])
+    summary = json.loads((directory / "training_summary.json").read_text())
+    assert json.loads(json.dumps(asdict(cfg), default=str)) == summary["config"]
+    probe = json.loads((directory / "probe.json").read_text())
+    for row in probe["rows"]:
+        assert f"| {row['room']} | {row['light']} | {row['labels']} | {row['frames']} |" in text
+        assert f"{row['top1']:.3f}" in text
