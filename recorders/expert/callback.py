@@ -3,6 +3,7 @@ and checkpoints (``latest`` always, ``best`` when a PPO checkpoint beats the pre
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from dataclasses import replace
@@ -15,6 +16,8 @@ from .evaluate import evaluate_policy
 from .network import FrozenExpert
 from .sb3_io import save_training_state
 from .train_config import TrainConfig, config_dict, expert_config
+
+logger = logging.getLogger(__name__)
 
 
 class TrainingCallback(BaseCallback):
@@ -51,15 +54,23 @@ class TrainingCallback(BaseCallback):
         """Evaluate the current actor, log it, save ``latest``; and ``best`` when ``candidate`` and better."""
         cfg = self.cfg
         expert = FrozenExpert(actor_from_sb3_policy(self.model.policy))
-        result = evaluate_policy(expert.act, replace(cfg.env, domain_randomization=False), cfg.eval_episodes_per_goal,
-                                 seed=12_345)
-        metrics = {k: result.overall[k] for k in ("success_rate", "spl", "collision_rate", "timeout_rate")}
+        keys = ("success_rate", "spl", "collision_rate", "timeout_rate")
+        per_room = {}
+        for room in cfg.eval_rooms or (cfg.env.room,):
+            result = evaluate_policy(expert.act, replace(cfg.env, room=room, domain_randomization=False),
+                                     cfg.eval_episodes_per_goal, seed=12_345)
+            per_room[room] = {k: result.overall[k] for k in keys}
+            for k in keys:
+                self.logger.record(f"eval_{room.replace(':', '_')}/{k}", per_room[room][k])
+        metrics = {k: float(sum(m[k] for m in per_room.values()) / len(per_room)) for k in keys}  # room mean
         for k, v in metrics.items():
             self.logger.record(f"eval/{k}", v)
         self.logger.record("time/wall_minutes", (time.time() - self.started) / 60)
         if self.bar is not None:
             self.bar.write(f"[eval @ {self.model.num_timesteps}] SR {metrics['success_rate']:.3f} "
-                           f"SPL {metrics['spl']:.3f} coll {metrics['collision_rate']:.3f}")
+                           f"SPL {metrics['spl']:.3f} coll {metrics['collision_rate']:.3f} " +
+                           " ".join(f"{r}: {m['success_rate']:.3f}" for r, m in per_room.items()))
+        logger.info("eval @ %d: %s", self.model.num_timesteps, per_room)
         ckpt = cfg.output_dir / "checkpoints"
         extra = {"config": config_dict(cfg), "eval": metrics, "wall_seconds": time.time() - self.started,
                  "best": self.best}

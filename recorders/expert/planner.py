@@ -42,7 +42,12 @@ class GeodesicPlanner:
         goal = env.goal_position
         if np.hypot(goal[0] - x, goal[1] - y) <= env.config.success_distance - 0.3:
             return goal
-        path, length = self.graph.path(np.array([x, y]), goal, env.config.success_distance - 0.35)
+        radius = env.config.success_distance - 0.35
+        path, length = self.graph.path(np.array([x, y]), goal, radius)
+        if not math.isfinite(length) or len(path) < 2:
+            # inside the clearance margin (a random start may be 0.25 m from furniture) or a gap narrower than
+            # the margin: fall back to the robot-radius geodesic, SPL's own
+            path, length = env.geodesic.path(np.array([x, y]), goal, radius)
         if not math.isfinite(length) or len(path) < 2:
             return goal
         return point_along(path, self.lookahead)

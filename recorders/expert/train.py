@@ -61,14 +61,24 @@ def wrap_training_reward(cfg: TrainConfig, env: gym.Env) -> gym.Env:
 
 
 def make_training_env(cfg: TrainConfig) -> Any:
-    """SB3 ``VecMonitor`` over ``num_envs`` training envs (each wrapped in ``TrainingReward``)."""
+    """SB3 ``VecMonitor`` over ``num_envs`` training envs (each wrapped in ``TrainingReward``). With
+    ``procedural_rooms`` the envs are ``RoomPoolEnv``s: ``base_room_envs`` of them run ``env.room``, the
+    others share the procedural rooms (each room in one env)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     from recorders.sim import make_env
 
+    from .room_pool import RoomPoolEnv, split_rooms, training_rooms
+
+    rooms = training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed)
+    per_env = split_rooms(rooms, cfg.num_envs, cfg.base_room_envs)
+
     def factory(rank: int):
         def _make():
-            env = wrap_training_reward(cfg, make_env(cfg.env))
+            if len(rooms) == 1:
+                env = wrap_training_reward(cfg, make_env(cfg.env))
+            else:
+                env = RoomPoolEnv(per_env[rank], cfg.env, lambda e: wrap_training_reward(cfg, e))
             env.action_space.seed(cfg.seed + rank)
             return env
         return _make
@@ -77,6 +87,29 @@ def make_training_env(cfg: TrainConfig) -> Any:
     venv = DummyVecEnv(fns) if cfg.vec_env == "dummy" else SubprocVecEnv(fns, start_method="spawn")
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
     return VecMonitor(venv, str(cfg.output_dir / "monitor.csv"), info_keywords=("is_success", "collision"))
+
+
+def collect_warm_start(cfg: TrainConfig) -> dict:
+    """Planner demonstrations over the training rooms (``env.room``: ``warm_start_episodes_per_goal`` per
+    goal; each procedural room: ``warm_start_episodes_per_goal_procedural``), concatenated."""
+    import numpy as np
+
+    from .planner import collect_demonstrations
+    from .room_pool import training_rooms
+
+    parts = []
+    for k, room in enumerate(training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed)):
+        episodes = cfg.warm_start_episodes_per_goal if k == 0 else cfg.warm_start_episodes_per_goal_procedural
+        if episodes > 0:
+            parts.append(collect_demonstrations(
+                cfg.env.with_overrides(room=room), episodes, cfg.warm_start_noise, cfg.seed + 50_000 + 1000 * k,
+                lambda env: wrap_training_reward(cfg, env), cfg.gamma, clearance=cfg.warm_start_clearance))
+    demos = {key: np.concatenate([p[key] for p in parts]) for key in ("obs", "actions", "returns")}
+    weights = [len(p["obs"]) for p in parts]
+    demos["success_rate"] = np.float32(np.average([p["success_rate"] for p in parts], weights=weights))
+    logger.info("warm start: %d rooms, %d samples, planner success %.3f", len(parts), len(demos["obs"]),
+                demos["success_rate"])
+    return demos
 
 
 def train(cfg: TrainConfig) -> Path:
@@ -107,12 +140,9 @@ def train(cfg: TrainConfig) -> Path:
     )
     best: dict[str, Any] = {}
     if cfg.warm_start_episodes_per_goal > 0 and not cfg.resume:
-        from .planner import collect_demonstrations, warm_start
+        from .planner import warm_start
 
-        demos = collect_demonstrations(cfg.env, cfg.warm_start_episodes_per_goal, cfg.warm_start_noise,
-                                       cfg.seed + 50_000, lambda env: wrap_training_reward(cfg, env), cfg.gamma,
-                                       clearance=cfg.warm_start_clearance)
-        warm_start(model.policy, demos, cfg.warm_start_epochs, cfg.seed)
+        warm_start(model.policy, collect_warm_start(cfg), cfg.warm_start_epochs, cfg.seed)
     if cfg.resume:
         state = load_training_state(model, cfg.output_dir / "checkpoints" / "latest")
         best.update(state.get("best") or {})

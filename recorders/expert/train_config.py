@@ -24,13 +24,18 @@ class TrainConfig:
     """
 
     # --- task
-    env: EnvConfig = field(default_factory=EnvConfig)  # the training env (--env.room, ...); evaluation: its room
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))  # training env settings (--env.room, ...)
+    # --- rooms (v2): env.room plus procedural rooms procedural_seed .. + procedural_rooms - 1; never Room B
+    procedural_rooms: int = 48  # procedural training rooms (0: env.room only, as v1)
+    procedural_seed: int = 0  # first procedural seed (held-out evaluation uses seeds >= 1_000_000)
+    base_room_envs: int = 4  # of the num_envs training envs, these run env.room only; the rest share the others
     # --- training objective (training envs only; the env, its reward and all evaluation are unchanged)
     subtract_max_facing: bool = True  # subtract the facing term's maximum, 5 (e - 1) dt = 0.286, every step
     collision_penalty: float = 200.0  # subtracted on the step that ends in a hard collision
     #   Both off (false, 0) trains on the paper's reward exactly; docs/expert.md says why not.
     # --- warm start: behaviour cloning of a geodesic planner (privileged: world pose + occupancy map)
-    warm_start_episodes_per_goal: int = 24  # planner episodes per goal (0: PPO from scratch)
+    warm_start_episodes_per_goal: int = 24  # planner episodes per goal in env.room (0: PPO from scratch)
+    warm_start_episodes_per_goal_procedural: int = 2  # planner episodes per goal in each procedural room
     warm_start_noise: float = 0.3  # std of the Gaussian noise on executed planner actions (labels are clean)
     warm_start_epochs: int = 30  # BC epochs (actor: MSE to planner actions; critic: MSE to returns)
     warm_start_clearance: float = 0.17  # m the planner keeps from obstacles beyond the robot radius
@@ -60,9 +65,10 @@ class TrainConfig:
     # --- evaluation, logging, checkpoints
     eval_every: int = 100_000  # env steps between evaluations (also checkpoints)
     eval_episodes_per_goal: int = 5  # deterministic episodes per goal during training (seeds 12345 + i)
+    eval_rooms: tuple[str, ...] = ("room_a", "procedural:900000", "procedural:900001")  # training evals (env.start)
     final_eval_episodes_per_goal: int = 30  # for the shipped card (paper: 30 per goal)
     final_eval_rooms: tuple[str, ...] = ("room_a", "room_b")  # rooms of the exported expert's evaluation
-    output_dir: Path = Path("outputs/expert/room_a")  # logs, checkpoints and experts of the run
+    output_dir: Path = Path("outputs/expert/v2")  # logs, checkpoints and experts of the run
     export_dir: Path | None = None  # copy the final expert + card here (e.g. recorders/expert/checkpoints/room_a)
     export: ExportChoice = "best"  # the expert exported: best training eval (SR, then SPL), or final
     resume: bool = False  # continue from output_dir/checkpoints/latest

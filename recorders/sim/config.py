@@ -61,7 +61,10 @@ class EnvConfig:
     # --- actuation, App. "Robot actuation"
     action_scale: float = 40.0  # rad/s per unit action
     wheel_velocity_limit: float = 20.0  # rad/s
-    wheel_damping: float = 10.0  # velocity-actuator gain (Isaac's damping, zero stiffness)
+    # velocity-actuator gain, N m s/rad (Isaac's damping, zero stiffness): a DC motor's stall torque / no-load speed,
+    # 0.15 N m / 20 rad/s. Isaac's 10 is in its own drive units; 10 here made a stiff servo whose torque limit
+    # clipped every step and let wheel speed overshoot to 30 rad/s (issue 8)
+    wheel_damping: float = 0.0075
     # --- observation, App. "Observation Space"
     num_obstacle_clusters: int = 50  # K
     obstacle_max_distance: float = 5.0  # d_max (m)

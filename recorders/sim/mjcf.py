@@ -25,10 +25,15 @@ WHEEL_HALF_WIDTH = 0.011  # m
 WHEEL_TRACK = 0.12  # m, distance between wheel centres
 CHASSIS_HALF = (0.075, 0.05, 0.025)  # m, box half-sizes
 CASTER_RADIUS = 0.015  # m
-CHASSIS_MASS = 1.0  # kg; a little heavier than a JetBot (0.6 kg): a calmer chassis at a 1/120 s MuJoCo step
+# Physics (issue 8): the chassis is heavy enough (2 kg, the battery pack) that full wheel torque cannot lift the
+# wheels (a wheelie needs ~10 m/s^2; 2 x 0.15 N m / 0.0325 m / 2.1 kg = 4.4 m/s^2); the caster is frictionless
+# (condim 1 *and* priority 1: MuJoCo otherwise takes the floor's condim 3 and friction 1 for the pair, and the
+# dragging caster pitched the chassis into wheelies); each wheel touches the floor at one point (a sphere
+# collision geom; the flat cylinder's two contact points chattered when turning on the spot).
+CHASSIS_MASS = 2.0  # kg
 WHEEL_MASS = 0.05  # kg
-WHEEL_ARMATURE = 1e-4  # kg m^2, reflected rotor inertia; keeps the stiff velocity loop stable
-WHEEL_TORQUE_LIMIT = 0.15  # N m per wheel: a small gear motor; unbounded kv * error torque flips the chassis
+WHEEL_ARMATURE = 1e-4  # kg m^2, reflected rotor inertia
+WHEEL_TORQUE_LIMIT = 0.15  # N m per wheel: stall torque of a small gear motor (see EnvConfig.wheel_damping)
 
 ROBOT_BODY = "jetbot"
 EGO_CAMERA = "ego_camera"
@@ -92,10 +97,12 @@ def _robot(config: EnvConfig) -> str:
       <body name="left_wheel" pos="0.02 {WHEEL_TRACK / 2:.6g} 0">
         <joint name="{LEFT_WHEEL_JOINT}" class="wheel"/>
         <geom name="left_wheel_tire" class="wheel"/>
+        <geom name="left_wheel_visual" class="wheel_visual"/>
       </body>
       <body name="right_wheel" pos="0.02 {-WHEEL_TRACK / 2:.6g} 0">
         <joint name="{RIGHT_WHEEL_JOINT}" class="wheel"/>
         <geom name="right_wheel_tire" class="wheel"/>
+        <geom name="right_wheel_visual" class="wheel_visual"/>
       </body>
     </body>"""
 
@@ -135,12 +142,16 @@ def build_room_xml(spec: RoomSpec, config: EnvConfig) -> str:
     <default class="robot">
       <geom contype="{FLOOR | OBSTACLE}" conaffinity="0" group="1" friction="1.0 0.005 0.0001"/>
       <default class="wheel">
+        <!-- collision: a sphere of the wheel's radius (one floor contact); drawn as the cylinder below -->
         <joint type="hinge" axis="0 1 0" armature="{WHEEL_ARMATURE}" damping="0"/>
-        <geom type="cylinder" size="{WHEEL_RADIUS} {WHEEL_HALF_WIDTH}" euler="90 0 0" mass="{WHEEL_MASS}"
-              rgba="0.05 0.05 0.05 1" friction="1.2 0.005 0.0001"/>
+        <geom type="sphere" size="{WHEEL_RADIUS}" mass="{WHEEL_MASS}" rgba="0 0 0 0" friction="1.2 0.005 0.0001"/>
+      </default>
+      <default class="wheel_visual">
+        <geom type="cylinder" size="{WHEEL_RADIUS} {WHEEL_HALF_WIDTH}" euler="90 0 0" contype="0" conaffinity="0"
+              mass="0" rgba="0.05 0.05 0.05 1"/>
       </default>
       <default class="caster">
-        <geom type="sphere" condim="1" mass="0.01" rgba="0.6 0.6 0.6 1"/>
+        <geom type="sphere" condim="1" priority="1" mass="0.01" rgba="0.6 0.6 0.6 1"/>
       </default>
     </default>
     <default class="obstacle">
@@ -153,7 +164,8 @@ def build_room_xml(spec: RoomSpec, config: EnvConfig) -> str:
       <geom contype="0" conaffinity="0" group="2"/>
     </default>
     <default class="wheel_motor">
-      <!-- Velocity servo: torque = kv * (target - qdot); targets clamped to the velocity limit. -->
+      <!-- DC gear motor: torque = kv * (target - qdot), target clamped to the velocity limit, so the motor never
+           drives a wheel past it (no-load speed = target); kv = stall torque / limit; forcerange bounds reversals. -->
       <velocity kv="{config.wheel_damping:.6g}" forcerange="{-WHEEL_TORQUE_LIMIT} {WHEEL_TORQUE_LIMIT}" ctrlrange="{-config.wheel_velocity_limit:.6g} {config.wheel_velocity_limit:.6g}"/>
     </default>
   </default>
