@@ -26,11 +26,15 @@ WHEEL_TRACK = 0.12  # m, distance between wheel centres
 CHASSIS_HALF = (0.075, 0.05, 0.025)  # m, box half-sizes
 CASTER_RADIUS = 0.015  # m
 # Physics (issue 8): the chassis is heavy enough (2 kg, the battery pack) that full wheel torque cannot lift the
-# wheels (a wheelie needs ~10 m/s^2; 2 x 0.15 N m / 0.0325 m / 2.1 kg = 4.4 m/s^2); the caster is frictionless
-# (condim 1 *and* priority 1: MuJoCo otherwise takes the floor's condim 3 and friction 1 for the pair, and the
-# dragging caster pitched the chassis into wheelies); each wheel touches the floor at one point (a sphere
+# wheels (2 x 0.15 N m / 0.0325 m / 2.1 kg = 4.4 m/s^2 at most); the casters are frictionless (condim 1 *and*
+# priority 1: MuJoCo otherwise takes the floor's condim 3 and friction 1 for the pair, and the dragging caster
+# pitched the chassis into wheelies); the axle sits under the centre of mass (an offset CoM makes the wheels
+# fight each other in turns: the outer one was dragged to 21.2 rad/s), with a rear caster on the floor and a
+# front one 1.5 mm above it that catches forward pitch; each wheel touches the floor at one point (a sphere
 # collision geom; the flat cylinder's two contact points chattered when turning on the spot).
 CHASSIS_MASS = 2.0  # kg
+WHEEL_X = 0.0  # m, axle position along the chassis (the chassis box is centred on the body origin)
+FRONT_CASTER_GAP = 0.0015  # m between the front caster and the floor at rest
 WHEEL_MASS = 0.05  # kg
 WHEEL_ARMATURE = 1e-4  # kg m^2, reflected rotor inertia
 WHEEL_TORQUE_LIMIT = 0.15  # N m per wheel: stall torque of a small gear motor (see EnvConfig.wheel_damping)
@@ -93,13 +97,14 @@ def _robot(config: EnvConfig) -> str:
       <geom name="mast" type="box" size="0.01 0.01 {mast_top / 2:.6g}" pos="0.05 0 {mast_top / 2:.6g}"
             mass="0.02" rgba="0.2 0.2 0.2 1"/>
       <geom name="caster" class="caster" size="{CASTER_RADIUS}" pos="{-cx + CASTER_RADIUS:.6g} 0 {caster_z:.6g}"/>
+      <geom name="front_caster" class="caster" size="{CASTER_RADIUS}" pos="{cx - CASTER_RADIUS:.6g} 0 {caster_z + FRONT_CASTER_GAP:.6g}"/>
       <camera name="{EGO_CAMERA}" pos="0.06 0 {cam_z:.6g}" xyaxes="{cam_axes}" fovy="{config.camera_fovy_deg:.6g}"/>
-      <body name="left_wheel" pos="0.02 {WHEEL_TRACK / 2:.6g} 0">
+      <body name="left_wheel" pos="{WHEEL_X:.6g} {WHEEL_TRACK / 2:.6g} 0">
         <joint name="{LEFT_WHEEL_JOINT}" class="wheel"/>
         <geom name="left_wheel_tire" class="wheel"/>
         <geom name="left_wheel_visual" class="wheel_visual"/>
       </body>
-      <body name="right_wheel" pos="0.02 {-WHEEL_TRACK / 2:.6g} 0">
+      <body name="right_wheel" pos="{WHEEL_X:.6g} {-WHEEL_TRACK / 2:.6g} 0">
         <joint name="{RIGHT_WHEEL_JOINT}" class="wheel"/>
         <geom name="right_wheel_tire" class="wheel"/>
         <geom name="right_wheel_visual" class="wheel_visual"/>
