@@ -225,6 +225,19 @@ def read_meta(root: str | Path, name: str, required: bool = True) -> dict[str, A
         raise DatasetError(f"{path}: not valid JSON ({exc})") from exc
 
 
+def check_dataset_expert(root: str | Path, weights_hash: str, what: str = "the expert loaded") -> None:
+    """Refuse to use a dataset's recorded latents with an expert other than the one that recorded them: its
+    ``meta/lcla_room.json`` field ``expert.weights_hash`` (``FrozenExpert.weights_hash``) must equal
+    ``weights_hash``. Datasets recorded before the field existed are let through (nothing to compare)."""
+    recorded = read_meta(root, schema.ROOM_META, required=False).get("expert", {}).get("weights_hash", "")
+    if recorded and recorded != weights_hash:
+        raise DatasetError(
+            f"{Path(root) / schema.ROOM_META}: field 'expert.weights_hash' is {recorded[:16]}..., but {what} has "
+            f"{weights_hash[:16]}...; its latents are another expert's: load the expert the dataset names "
+            "(expert.source) or record the dataset again"
+        )
+
+
 def write_meta(root: str | Path, name: str, payload: dict[str, Any]) -> Path:
     """Write a meta file atomically (temp file + rename)."""
     path = Path(root) / name

@@ -357,6 +357,11 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     val_ds = open_dataset(cfg.dataset.root, require=needs, episodes=val_eps)
 
     policy = make_policy(policy_cfg, ds_meta=train_ds.meta)
+    if getattr(policy, "uses_expert", False):  # the recorded latents must be this expert's (issue 8)
+        from lcla_data.dataset import check_dataset_expert
+
+        check_dataset_expert(cfg.dataset.root, policy.expert.weights_hash(),
+                             f"the policy's expert {policy.expert.source!r}")
     policy.train()
     preprocessor, postprocessor = make_pre_post_processors(policy_cfg, dataset_stats=train_ds.meta.stats)
     views = [k for k in policy_cfg.train_views if k in train_ds.meta.camera_keys] or [policy_cfg.camera]

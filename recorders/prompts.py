@@ -4,14 +4,17 @@ Each goal object gets nine prompts, in the three families of the paper's prompt 
 
 * ``plain``: the category only ("Navigate to the chair");
 * ``attribute``: the category and its colour ("Go to the red chair");
-* ``spatial``: a relation to another object of the room, computed from the room spec
-  ("Go to the chair next to the table", "Find the lamp left of the shelf").
+* ``spatial``: a relation to another object of the room or to the room itself, computed from the room spec
+  ("Go to the chair next to the table", "Navigate to the lamp near the shelf", "Find the red bed in the
+  corner of the room").
 
-Spatial relations are read from the fixed start pose (``RoomSpec.start``), which every episode
-shares: "left of the X" means left as seen by the robot standing at the start and looking at X.
-"Next to" names the nearest other object of a different category; directional relations use the
-next nearest ones. The set is a pure function of the room spec, so Room A and Room B each have their
-own fixed set; it is written into every dataset's meta (``lcla_data.schema.PROMPTS_META``).
+Every spatial relation holds from any viewpoint (issue 8: with random starts no pose is shared by all
+episodes, and "left of the X as seen from the fixed start" is wrong from most of them): "next to" names the
+nearest other object of a different noun, "near" the next nearest, and the placement is relative to the
+room's walls ("in the corner of the room": within ``WALL_NEAR`` of two walls, "by the wall": of one, "in the
+middle of the room": of none). So the set stays a pure function of the room spec, one fixed set per room,
+written into every dataset's meta (``lcla_data.schema.PROMPTS_META``); version 1 (directional relations from
+the start pose) is gone.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import numpy as np
 
 from recorders.sim.room_spec import RoomObject, RoomSpec
 
-PROMPT_SET_VERSION = 1
+PROMPT_SET_VERSION = 2  # 2: viewpoint-independent spatial relations (issue 8)
 PROMPTS_PER_GOAL = 9
 
 PLAIN_TEMPLATES = ("Navigate to the {category}", "Go to the {category}", "Find the {category}")
@@ -32,12 +35,13 @@ ATTRIBUTE_TEMPLATES = (
     "Navigate to the {color} {category}",
     "Find the {color} {category} in the room",
 )
-# (template, which reference: 0 = nearest, 1 / 2 = next nearest, each with a relation word)
+# (template, which reference: 0 = nearest, 1 = next nearest; None: relative to the room)
 SPATIAL_TEMPLATES = (
     ("Go to the {category} next to the {ref}", 0),
-    ("Navigate to the {category} {relation} the {ref}", 1),
-    ("Find the {color} {category} {relation} the {ref}", 2),
+    ("Navigate to the {category} near the {ref}", 1),
+    ("Find the {color} {category} {placement}", None),
 )
+WALL_NEAR = 0.8  # m from the object's footprint centre to a bounding wall that counts as "by" it
 
 
 @dataclass(frozen=True)
@@ -51,18 +55,16 @@ def _noun(obj: RoomObject) -> str:
     return (obj.category if obj.category != "clutter" else obj.name).replace("_", " ")
 
 
-def spatial_relation(goal_xy: tuple[float, float], ref_xy: tuple[float, float], viewer_xy: tuple[float, float]) -> str:
-    """"left of" / "right of" / "in front of" / "behind": where the goal lies relative to the
-    reference, seen from ``viewer_xy`` looking at the reference."""
-    view = np.asarray(ref_xy, float) - np.asarray(viewer_xy, float)
-    norm = float(np.linalg.norm(view))
-    view = view / norm if norm > 1e-9 else np.array([1.0, 0.0])
-    offset = np.asarray(goal_xy, float) - np.asarray(ref_xy, float)
-    along = float(offset @ view)  # > 0: farther from the viewer than the reference
-    left = float(view[0] * offset[1] - view[1] * offset[0])  # z of view x offset: > 0 is to the left
-    if abs(left) >= abs(along):
-        return "left of" if left > 0 else "right of"
-    return "behind" if along > 0 else "in front of"
+def room_placement(xy: tuple[float, float], bounds: tuple[float, float, float, float]) -> str:
+    """Where ``xy`` sits in the room, the same from every viewpoint: "in the corner of the room" (within
+    ``WALL_NEAR`` of two walls), "by the wall" (of one) or "in the middle of the room"."""
+    x, y = xy
+    x0, y0, x1, y1 = bounds
+    near_x = min(x - x0, x1 - x) <= WALL_NEAR
+    near_y = min(y - y0, y1 - y) <= WALL_NEAR
+    if near_x and near_y:
+        return "in the corner of the room"
+    return "by the wall" if near_x or near_y else "in the middle of the room"
 
 
 def goal_prompts(spec: RoomSpec, goal: str) -> list[Prompt]:
@@ -78,10 +80,12 @@ def goal_prompts(spec: RoomSpec, goal: str) -> list[Prompt]:
     for o in others:  # distinct nouns, so "the chair" never refers to two different references
         if all(_noun(o) != _noun(s) for s in seen):
             seen.append(o)
+    placement = room_placement(obj.pos, spec.bounds)
     for template, rank in SPATIAL_TEMPLATES:
-        ref = seen[min(rank, len(seen) - 1)]
-        relation = spatial_relation(obj.pos, ref.pos, spec.start)
-        prompts.append(Prompt(template.format(category=category, color=color, ref=_noun(ref), relation=relation),
+        if rank is not None and not seen:
+            continue  # a room with nothing else in it: the room-relative prompt only
+        ref = _noun(seen[min(rank, len(seen) - 1)]) if rank is not None else ""
+        prompts.append(Prompt(template.format(category=category, color=color, ref=ref, placement=placement),
                               "spatial"))
     return prompts
 
@@ -91,7 +95,7 @@ def room_prompt_set(spec: RoomSpec) -> dict:
     return {
         "version": PROMPT_SET_VERSION,
         "room": spec.name,
-        "viewpoint": list(spec.start),
+        "relations": "viewpoint-independent",  # the same for every start pose (no "viewpoint" since version 2)
         "goals": {
             goal: {
                 "label": spec.object(goal).label,

@@ -208,7 +208,8 @@ def record_dataset(config: RecordConfig) -> Path:
         "format_version": schema.LCLA_FORMAT_VERSION, "repo_id": cfg.repo_id, **room_layout(env),
         "camera": cfg.camera, "image_size": list(cfg.env.image_size), "latent_dims": list(schema.LATENT_DIMS),
         "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
-        "expert": {k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
+        "expert": {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
+                   "weights_hash": expert.weights_hash()},  # lcla_data.dataset.check_dataset_expert compares it
         "recording": {**plan, "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
                       "wall_seconds": round(elapsed, 2)},
     })

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from recorders.prompts import goal_prompts, room_prompt_set, sample_prompt, spatial_relation
+from recorders.prompts import WALL_NEAR, goal_prompts, room_placement, room_prompt_set, sample_prompt
 from recorders.sim import load_room
 
 
@@ -40,12 +40,28 @@ def test_room_b_has_its_own_prompt_set():
     assert set(a["goals"]).isdisjoint(b["goals"])
 
 
-def test_spatial_relation_is_seen_from_the_viewer():
-    viewer, ref = (0.0, 0.0), (2.0, 0.0)  # looking along +x at the reference
-    assert spatial_relation((2.0, 1.0), ref, viewer) == "left of"
-    assert spatial_relation((2.0, -1.0), ref, viewer) == "right of"
-    assert spatial_relation((3.0, 0.1), ref, viewer) == "behind"
-    assert spatial_relation((1.0, 0.1), ref, viewer) == "in front of"
+def test_room_placement_is_relative_to_the_walls():
+    bounds = (-3.0, -2.0, 3.0, 2.0)
+    assert room_placement((-2.6, 1.7), bounds) == "in the corner of the room"
+    assert room_placement((0.0, -1.5), bounds) == "by the wall"
+    assert room_placement((2.5, 0.0), bounds) == "by the wall"
+    assert room_placement((0.0, 0.0), bounds) == "in the middle of the room"
+    assert room_placement((3.0 - WALL_NEAR - 0.01, 0.0), bounds) == "in the middle of the room"
+
+
+@pytest.mark.parametrize("room", ["room_a", "room_b", "procedural:3"])
+def test_spatial_prompts_hold_from_any_viewpoint(room):
+    # Issue 8: with random starts there is no shared viewpoint; no prompt may depend on one.
+    spec = load_room(room)
+    prompts = room_prompt_set(spec)
+    assert prompts["version"] == 2 and "viewpoint" not in prompts
+    viewer_words = ("left of", "right of", "in front of", "behind")
+    for goal, entry in prompts["goals"].items():
+        spatial = [p["text"] for p in entry["prompts"] if p["kind"] == "spatial"]
+        assert spatial and not any(w in t for t in spatial for w in viewer_words), spatial
+        assert any(t.endswith(room_placement(spec.object(goal).pos, spec.bounds)) for t in spatial)
+    moved = spec.__class__(**{**spec.__dict__, "start": (spec.start[0] + 1.0, spec.start[1] - 0.5)})
+    assert room_prompt_set(moved)["goals"] == prompts["goals"]  # a different start, the same prompts
 
 
 def test_sample_prompt_is_seeded_and_from_the_goal():

@@ -13,6 +13,7 @@ Stable-Baselines3's ``predict(deterministic=True)`` and the env's own clip apply
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -22,7 +23,20 @@ from torch import nn
 
 from .spec import ACTION_DIM, ACTIVATION, HIDDEN_DIMS, LATENT_TAPS, OBS_DIM, OBS_LAYOUT, default_obs_scale
 
-__all__ = ["ACTION_DIM", "LATENT_TAPS", "OBS_DIM", "OBS_LAYOUT", "ExpertActor", "FrozenExpert", "default_obs_scale"]
+__all__ = ["ACTION_DIM", "LATENT_TAPS", "OBS_DIM", "OBS_LAYOUT", "ExpertActor", "FrozenExpert", "default_obs_scale",
+           "tensors_hash"]
+
+
+def tensors_hash(module: nn.Module) -> str:
+    """sha256 over a module's state_dict (names, dtypes, shapes, bytes), in name order. The one weights hash of
+    the project: a dataset's ``expert.weights_hash`` (``lcla-record``) and a policy checkpoint's ``expert_hash``
+    (``models/policies``) are both this function of the expert's actor."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(module.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        digest.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
+        digest.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return digest.hexdigest()
 
 
 def _activation(name: str) -> nn.Module:
@@ -130,6 +144,10 @@ class FrozenExpert:
         finally:
             torch.random.set_rng_state(gen_state)
         return cls(actor, {"source": f"random(seed={seed})"})
+
+    def weights_hash(self) -> str:
+        """``tensors_hash`` of the actor: names the expert a dataset was recorded with (and a policy trained on)."""
+        return tensors_hash(self.actor)
 
     def to(self, device: str | torch.device) -> FrozenExpert:
         self.actor.to(device)

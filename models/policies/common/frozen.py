@@ -7,12 +7,13 @@ backbone's ``name_or_path`` and ``weights_hash``, the expert checkpoint's weight
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
+
+from recorders.expert.network import tensors_hash  # the one weights hash (datasets record it too)
 
 if TYPE_CHECKING:
     from models.backbones.base import Backbone
@@ -21,16 +22,6 @@ if TYPE_CHECKING:
 
 class PolicyCheckpointError(ValueError):
     """A policy config or checkpoint does not match the backbone, expert or data it is used with."""
-
-
-def tensors_hash(module: nn.Module) -> str:
-    """sha256 over a module's state_dict (names, dtypes, shapes, bytes), in name order."""
-    digest = hashlib.sha256()
-    for name, tensor in sorted(module.state_dict().items()):
-        t = tensor.detach().cpu().contiguous()
-        digest.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
-        digest.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    return digest.hexdigest()
 
 
 def freeze(module: nn.Module) -> nn.Module:
@@ -74,6 +65,7 @@ class ExpertHead(nn.Module):
         return self.actor.act_from_latent(z, self.latent_dim)
 
     def weights_hash(self) -> str:
+        """The expert's ``FrozenExpert.weights_hash`` (the same function of the same actor)."""
         return tensors_hash(self.actor)
 
 
