@@ -11,8 +11,8 @@ Each goal object gets nine prompts, in the three families of the paper's prompt 
 Every spatial relation holds from any viewpoint (issue 8: with random starts no pose is shared by all
 episodes, and "left of the X as seen from the fixed start" is wrong from most of them): "next to" names the
 nearest other object of a different noun, "near" the next nearest, and the placement is relative to the
-room's walls ("in the corner of the room": within ``WALL_NEAR`` of two walls, "by the wall": of one, "in the
-middle of the room": of none). So the set stays a pure function of the room spec, one fixed set per room,
+room's walls ("in the corner of the room": its footprint within ``WALL_NEAR`` of two walls, "by the wall": of
+one, "in the middle of the room": of none). So the set stays a pure function of the room spec, one fixed set per room,
 written into every dataset's meta (``lcla_data.schema.PROMPTS_META``); version 1 (directional relations from
 the start pose) is gone.
 """
@@ -41,7 +41,7 @@ SPATIAL_TEMPLATES = (
     ("Navigate to the {category} near the {ref}", 1),
     ("Find the {color} {category} {placement}", None),
 )
-WALL_NEAR = 0.8  # m from the object's footprint centre to a bounding wall that counts as "by" it
+WALL_NEAR = 0.4  # m between an object's footprint and a bounding wall that count as "by" it
 
 
 @dataclass(frozen=True)
@@ -55,13 +55,22 @@ def _noun(obj: RoomObject) -> str:
     return (obj.category if obj.category != "clutter" else obj.name).replace("_", " ")
 
 
-def room_placement(xy: tuple[float, float], bounds: tuple[float, float, float, float]) -> str:
-    """Where ``xy`` sits in the room, the same from every viewpoint: "in the corner of the room" (within
-    ``WALL_NEAR`` of two walls), "by the wall" (of one) or "in the middle of the room"."""
+def reach(obj: RoomObject) -> float:
+    """The object's horizontal half-extent: the farthest its parts reach from its centre (m, a bound)."""
+    def part(p) -> float:
+        half = max(p.size[0], p.size[1]) if p.type == "box" else p.size[0]
+        return math.hypot(p.pos[0], p.pos[1]) + half
+    return max((part(p) for p in obj.parts), default=0.0)
+
+
+def room_placement(xy: tuple[float, float], bounds: tuple[float, float, float, float], radius: float = 0.0) -> str:
+    """Where an object of footprint ``radius`` at ``xy`` sits in the room, the same from every viewpoint: "in the
+    corner of the room" (within ``WALL_NEAR`` of two walls), "by the wall" (of one) or "in the middle of the
+    room"."""
     x, y = xy
     x0, y0, x1, y1 = bounds
-    near_x = min(x - x0, x1 - x) <= WALL_NEAR
-    near_y = min(y - y0, y1 - y) <= WALL_NEAR
+    near_x = min(x - x0, x1 - x) - radius <= WALL_NEAR
+    near_y = min(y - y0, y1 - y) - radius <= WALL_NEAR
     if near_x and near_y:
         return "in the corner of the room"
     return "by the wall" if near_x or near_y else "in the middle of the room"
@@ -80,7 +89,7 @@ def goal_prompts(spec: RoomSpec, goal: str) -> list[Prompt]:
     for o in others:  # distinct nouns, so "the chair" never refers to two different references
         if all(_noun(o) != _noun(s) for s in seen):
             seen.append(o)
-    placement = room_placement(obj.pos, spec.bounds)
+    placement = room_placement(obj.pos, spec.bounds, reach(obj))
     for template, rank in SPATIAL_TEMPLATES:
         if rank is not None and not seen:
             continue  # a room with nothing else in it: the room-relative prompt only

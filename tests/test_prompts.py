@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from recorders.prompts import WALL_NEAR, goal_prompts, room_placement, room_prompt_set, sample_prompt
+from recorders.prompts import WALL_NEAR, goal_prompts, reach, room_placement, room_prompt_set, sample_prompt
 from recorders.sim import load_room
 
 
@@ -42,11 +42,19 @@ def test_room_b_has_its_own_prompt_set():
 
 def test_room_placement_is_relative_to_the_walls():
     bounds = (-3.0, -2.0, 3.0, 2.0)
-    assert room_placement((-2.6, 1.7), bounds) == "in the corner of the room"
-    assert room_placement((0.0, -1.5), bounds) == "by the wall"
-    assert room_placement((2.5, 0.0), bounds) == "by the wall"
+    assert room_placement((-2.7, 1.7), bounds) == "in the corner of the room"
+    assert room_placement((0.0, -1.7), bounds) == "by the wall"
+    assert room_placement((2.7, 0.0), bounds) == "by the wall"
     assert room_placement((0.0, 0.0), bounds) == "in the middle of the room"
     assert room_placement((3.0 - WALL_NEAR - 0.01, 0.0), bounds) == "in the middle of the room"
+    assert room_placement((3.0 - WALL_NEAR - 0.49, 0.0), bounds, radius=0.5) == "by the wall"  # its footprint is
+
+
+def test_room_a_bed_is_against_the_walls():
+    spec = load_room("room_a")
+    bed = spec.object("white_bed")
+    assert reach(bed) >= 1.0  # a 2 m x 1.6 m bed
+    assert "Find the white bed in the corner of the room" in [p.text for p in goal_prompts(spec, "white_bed")]
 
 
 @pytest.mark.parametrize("room", ["room_a", "room_b", "procedural:3"])
@@ -59,7 +67,8 @@ def test_spatial_prompts_hold_from_any_viewpoint(room):
     for goal, entry in prompts["goals"].items():
         spatial = [p["text"] for p in entry["prompts"] if p["kind"] == "spatial"]
         assert spatial and not any(w in t for t in spatial for w in viewer_words), spatial
-        assert any(t.endswith(room_placement(spec.object(goal).pos, spec.bounds)) for t in spatial)
+        obj = spec.object(goal)
+        assert any(t.endswith(room_placement(obj.pos, spec.bounds, reach(obj))) for t in spatial)
     moved = spec.__class__(**{**spec.__dict__, "start": (spec.start[0] + 1.0, spec.start[1] - 0.5)})
     assert room_prompt_set(moved)["goals"] == prompts["goals"]  # a different start, the same prompts
 
