@@ -31,7 +31,7 @@ class DemoConfig:
 
     output_dir: Path = Path("outputs/demo")  # everything the demo writes goes here
     num_frames: int = 3000  # frames to record (the `demo` preset of lcla-record)
-    env: EnvConfig = field(default_factory=EnvConfig)  # the recording's world (room, camera image size, ...)
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))  # the recording's world (random starts)
     seed: int = 0  # base env seed of the recording and seed of the augmented views
     browse_episodes: list[int] = field(default_factory=lambda: [0])  # episodes written to the .rrd
     progress: bool = True  # progress bars

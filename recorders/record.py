@@ -60,7 +60,9 @@ class RecordConfig:
     repo_id: str = "lcla/room_a_expert"  # the LeRobot repo id stored in meta (never contacted)
     preset: Preset | None = None  # sets num_frames when unset: demo 3000, paper 52000
     num_frames: int | None = None  # frames to keep in total (None: the preset's, else 3000); may overshoot
-    env: EnvConfig = field(default_factory=EnvConfig)  # the world (room, image size, episode length, ...)
+    # the world (room, image size, episode length, ...); random starts by default (issue 8: many distinct routes),
+    # --env.start=fixed reproduces the appendix's fixed start
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))
     video: VideoConfig = field(default_factory=VideoConfig)  # how the camera is encoded
     camera: str = schema.DEFAULT_CAMERA  # camera name in the dataset's feature keys
     expert: str | None = None  # expert checkpoint directory (None: the shipped Room A expert)

@@ -9,7 +9,8 @@ from lcla_data import schema
 from lcla_data.dataset import DatasetError, check_dataset_expert
 from models.policies.common.frozen import ExpertHead
 from recorders.expert import FrozenExpert, load_expert
-from tests.conftest import TINY_EXPERT_SEED
+
+TINY_EXPERT_SEED = 0  # tests/conftest.py records shared_dataset with FrozenExpert.random(0)
 
 
 def test_dataset_meta_names_the_recording_expert_by_its_hash(shared_dataset):

@@ -17,7 +17,8 @@ from recorders.sim.controllers import steer, wrap_angle
 def small_config(out, **kw) -> TrainConfig:
     base = dict(total_timesteps=2048, num_envs=4, n_steps=256, batch_size=256, n_epochs=2, eval_every=1024,
                 eval_episodes_per_goal=1, final_eval_episodes_per_goal=1, final_eval_rooms=("room_a",),
-                output_dir=out, progress_bar=False, seed=1, warm_start_episodes_per_goal=0)
+                output_dir=out, progress_bar=False, seed=1, warm_start_episodes_per_goal=0, procedural_rooms=0,
+                eval_rooms=("room_a",))
     base.update(kw)
     return TrainConfig(**base)
 

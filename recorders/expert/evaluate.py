@@ -135,6 +135,30 @@ def evaluate_policy(
     return out
 
 
+def evaluate_rooms(policy: PolicyFn, env: EnvConfig, rooms: list[str], episodes_per_goal: int, seed: int = 10_000,
+                   progress: bool = False) -> dict[str, Any]:
+    """``evaluate_policy`` in each of ``rooms`` (``env`` with its room replaced); the pooled overall metrics,
+    per room, and every (room, goal) below SR 1 with its SR."""
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    per_room: dict[str, dict[str, Any]] = {}
+    episodes: list[dict[str, float]] = []
+    for room in tqdm(rooms, desc="rooms", unit="room", disable=not progress, mininterval=30.0):
+        result = evaluate_policy(policy, replace(env, room=room), episodes_per_goal, seed)
+        per_room[room] = {"overall": result.overall, "per_goal": result.per_goal}
+        episodes += [{**m, "n": m["episodes"]} for m in result.per_goal.values()]
+    total = sum(e["n"] for e in episodes)
+    overall = {k: float(sum(e[k] * e["n"] for e in episodes) / total)
+               for k in ("success_rate", "spl", "collision_rate", "timeout_rate")}
+    failures = [{"room": r, "goal": g, "success_rate": m["success_rate"], "collision_rate": m["collision_rate"]}
+                for r, res in per_room.items() for g, m in res["per_goal"].items() if m["success_rate"] < 1.0]
+    return {"rooms": len(rooms), "episodes": total, "episodes_per_goal": episodes_per_goal, "seed": seed,
+            "start": env.start, "overall": overall, "failures": failures,
+            "per_room": {r: res["overall"] for r, res in per_room.items()}}
+
+
 @dataclass
 class EvalConfig:
     """``lcla-expert-eval`` settings. Most often changed: ``checkpoint``, ``env.room``, ``episodes_per_goal``."""
@@ -144,11 +168,13 @@ class EvalConfig:
     episodes_per_goal: int = 30  # deterministic episodes per goal (paper: 30)
     seed: int = 10_000  # episode i of every goal uses seed + i
     scripted: bool = False  # evaluate the obstacle-blind goal-seeking baseline instead of an expert
+    procedural_rooms: int = 0  # > 0: evaluate procedural:<procedural_seed + i> for i < this instead of env.room
+    procedural_seed: int = 1_000_000  # first held-out procedural seed (training uses seeds below 1_000_000)
     output: Path | None = None  # also write the result as JSON here
     progress: bool = True  # progress bar over episodes
 
 
-def run_eval(cfg: EvalConfig) -> EvalResult:
+def run_eval(cfg: EvalConfig) -> EvalResult | dict[str, Any]:
     """Evaluate the expert (or the scripted baseline) per ``cfg``, log the table, write the JSON."""
     import torch
 
@@ -156,6 +182,16 @@ def run_eval(cfg: EvalConfig) -> EvalResult:
 
     torch.set_num_threads(1)
     policy = scripted_policy if cfg.scripted else load_expert(cfg.checkpoint).act
+    if cfg.procedural_rooms > 0:
+        rooms = [f"procedural:{cfg.procedural_seed + i}" for i in range(cfg.procedural_rooms)]
+        summary = evaluate_rooms(policy, cfg.env, rooms, cfg.episodes_per_goal, cfg.seed, cfg.progress)
+        logger.info("%d procedural rooms (%s start), %d episodes: %s; %d (room, goal) pairs below SR 1: %s",
+                    len(rooms), cfg.env.start, summary["episodes"], summary["overall"], len(summary["failures"]),
+                    summary["failures"][:20])
+        if cfg.output:
+            cfg.output.parent.mkdir(parents=True, exist_ok=True)
+            cfg.output.write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
     result = evaluate_policy(policy, cfg.env, cfg.episodes_per_goal, cfg.seed, progress=cfg.progress)
     logger.info("%s, %d episodes per goal\n%s", cfg.env.room, cfg.episodes_per_goal, result.table())
     if cfg.output:

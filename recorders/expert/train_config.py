@@ -26,7 +26,7 @@ class TrainConfig:
     # --- task
     env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))  # training env settings (--env.room, ...)
     # --- rooms (v2): env.room plus procedural rooms procedural_seed .. + procedural_rooms - 1; never Room B
-    procedural_rooms: int = 48  # procedural training rooms (0: env.room only, as v1)
+    procedural_rooms: int = 32  # procedural training rooms (0: env.room only, as v1)
     procedural_seed: int = 0  # first procedural seed (held-out evaluation uses seeds >= 1_000_000)
     base_room_envs: int = 4  # of the num_envs training envs, these run env.room only; the rest share the others
     # --- training objective (training envs only; the env, its reward and all evaluation are unchanged)
@@ -34,20 +34,20 @@ class TrainConfig:
     collision_penalty: float = 200.0  # subtracted on the step that ends in a hard collision
     #   Both off (false, 0) trains on the paper's reward exactly; docs/expert.md says why not.
     # --- warm start: behaviour cloning of a geodesic planner (privileged: world pose + occupancy map)
-    warm_start_episodes_per_goal: int = 24  # planner episodes per goal in env.room (0: PPO from scratch)
+    warm_start_episodes_per_goal: int = 16  # planner episodes per goal in env.room (0: PPO from scratch)
     warm_start_episodes_per_goal_procedural: int = 2  # planner episodes per goal in each procedural room
     warm_start_noise: float = 0.3  # std of the Gaussian noise on executed planner actions (labels are clean)
-    warm_start_epochs: int = 30  # BC epochs (actor: MSE to planner actions; critic: MSE to returns)
+    warm_start_epochs: int = 15  # BC epochs (actor: MSE to planner actions; critic: MSE to returns)
     warm_start_clearance: float = 0.17  # m the planner keeps from obstacles beyond the robot radius
     # --- run
-    total_timesteps: int = 500_000  # env steps over all parallel envs (PPO after the warm start)
+    total_timesteps: int = 600_000  # env steps over all parallel envs (PPO after the warm start)
     num_envs: int = 16  # parallel envs (paper: N_env = 16)
     vec_env: VecEnv = "dummy"  # one process for all envs, or one process per env
     seed: int = 0  # seeds torch, numpy and the envs (env i gets seed + i): a fixed seed reproduces a run
     torch_threads: int = 1  # CPU threads for torch; the env is single-threaded
     device: str = "cpu"  # small MLPs run faster on CPU than on GPU in SB3
     # --- PPO (SB3 names)
-    learning_rate: float = 3e-5  # Adam step size, linearly decayed to lr_final_fraction of it (small: fine-tuning)
+    learning_rate: float = 5e-5  # Adam step size, linearly decayed to lr_final_fraction of it (small: fine-tuning)
     lr_final_fraction: float = 0.1  # the learning rate at the end, as a fraction of learning_rate
     n_steps: int = 256  # rollout length per env; batch = n_steps * num_envs (4096)
     batch_size: int = 1024  # minibatch size
@@ -64,7 +64,7 @@ class TrainConfig:
     critic_dims: tuple[int, ...] = (256, 256)  # value MLP (not shipped with the expert)
     # --- evaluation, logging, checkpoints
     eval_every: int = 100_000  # env steps between evaluations (also checkpoints)
-    eval_episodes_per_goal: int = 5  # deterministic episodes per goal during training (seeds 12345 + i)
+    eval_episodes_per_goal: int = 2  # deterministic episodes per goal during training (seeds 12345 + i)
     eval_rooms: tuple[str, ...] = ("room_a", "procedural:900000", "procedural:900001")  # training evals (env.start)
     final_eval_episodes_per_goal: int = 30  # for the shipped card (paper: 30 per goal)
     final_eval_rooms: tuple[str, ...] = ("room_a", "room_b")  # rooms of the exported expert's evaluation
