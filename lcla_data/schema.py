@@ -73,6 +73,32 @@ def image_key(camera: str = DEFAULT_CAMERA) -> str:
     return f"observation.images.{camera}"
 
 
+DEPTH_MAX_M = 10.0  # depth video: uint8 gray = round(255 * min(depth, DEPTH_MAX_M) / DEPTH_MAX_M), ~4 cm per level
+
+
+def depth_key(camera: str = DEFAULT_CAMERA) -> str:
+    """The optional depth view of ``camera`` (``lcla-record --depth true``): ``observation.images.ego_depth``."""
+    return f"observation.images.{camera}_depth"
+
+
+def encode_depth(depth_m: Any) -> Any:
+    """(..., H, W) metres -> (..., H, W, 3) uint8 (gray in all three channels: LeRobot videos are RGB)."""
+    import numpy as np
+
+    gray = np.round(np.clip(depth_m, 0.0, DEPTH_MAX_M) * (255.0 / DEPTH_MAX_M)).astype(np.uint8)
+    return np.repeat(gray[..., None], 3, axis=-1)
+
+
+def decode_depth(frames: Any) -> Any:
+    """The inverse of ``encode_depth`` up to its ~4 cm quantisation (uint8 HWC or float CHW in [0, 1])."""
+    import numpy as np
+
+    frames = np.asarray(frames)
+    if frames.dtype == np.uint8:
+        return frames[..., 0].astype(np.float32) * (DEPTH_MAX_M / 255.0)
+    return frames[..., 0, :, :].astype(np.float32) * DEPTH_MAX_M
+
+
 def latent_key(latent_dim: int) -> str:
     if latent_dim not in LATENT_DIMS:
         raise ValueError(f"latent_dim: expected one of {LATENT_DIMS}, found {latent_dim!r}")
@@ -100,10 +126,13 @@ def recording_features(
     image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE,
     camera: str = DEFAULT_CAMERA,
     state_dim: int = STATE_DIM,
+    depth: bool = False,
 ) -> dict[str, dict[str, Any]]:
-    """The LeRobot ``features`` dict of a recorded dataset (without LeRobot's own index columns)."""
+    """The LeRobot ``features`` dict of a recorded dataset (without LeRobot's own index columns); ``depth`` adds
+    the camera's depth video (``depth_key``, ``encode_depth``)."""
     features: dict[str, dict[str, Any]] = {
         image_key(camera): image_feature(image_size),
+        **({depth_key(camera): image_feature(image_size)} if depth else {}),
         STATE: _vector(state_dim),
         ROBOT_STATE: _vector(len(ROBOT_STATE_NAMES), list(ROBOT_STATE_NAMES)),
         ACTION: _vector(ACTION_DIM, ["left_wheel", "right_wheel"]),

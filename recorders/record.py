@@ -47,7 +47,7 @@ PRESETS: dict[str, int] = {  # frames to record when --num_frames is left unset
 }
 DEFAULT_NUM_FRAMES = PRESETS["demo"]
 # Fields that must match between a run and its --resume (a different value would mix two datasets).
-PLAN_FIELDS = ("env", "video", "seed", "num_workers", "keep", "stochastic", "noise_std", "camera", "expert",
+PLAN_FIELDS = ("env", "video", "seed", "num_workers", "keep", "stochastic", "noise_std", "camera", "depth", "expert",
                "random_expert_seed")
 
 
@@ -65,6 +65,7 @@ class RecordConfig:
     env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))
     video: VideoConfig = field(default_factory=VideoConfig)  # how the camera is encoded
     camera: str = schema.DEFAULT_CAMERA  # camera name in the dataset's feature keys
+    depth: bool = False  # also record the camera's depth as observation.images.<camera>_depth (uint8 video, 0-10 m)
     expert: str | None = None  # expert checkpoint directory (None: the shipped Room A expert)
     random_expert_seed: int | None = None  # use FrozenExpert.random(seed) instead of a checkpoint (tests)
     stochastic: bool = False  # add Gaussian exploration noise to the executed action (labels stay clean)
@@ -113,8 +114,8 @@ def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames:
     from lcla_data.shards import ShardWriter
     from recorders.rollout import episode_stream
 
-    writer = ShardWriter(shard_root, cfg.repo_id, schema.recording_features(tuple(cfg.env.image_size), cfg.camera),
-                         schema.FPS, resume=cfg.resume, video=cfg.video)
+    features = schema.recording_features(tuple(cfg.env.image_size), cfg.camera, depth=cfg.depth)
+    writer = ShardWriter(shard_root, cfg.repo_id, features, schema.FPS, resume=cfg.resume, video=cfg.video)
     extra = writer.extra
     extra.setdefault("attempts", 0)
     extra.setdefault("discarded", 0)
@@ -208,7 +209,9 @@ def record_dataset(config: RecordConfig) -> Path:
     write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
     write_meta(merged, schema.ROOM_META, {
         "format_version": schema.LCLA_FORMAT_VERSION, "repo_id": cfg.repo_id, **room_layout(env),
-        "camera": cfg.camera, "image_size": list(cfg.env.image_size), "latent_dims": list(schema.LATENT_DIMS),
+        "camera": cfg.camera, "image_size": list(cfg.env.image_size),
+        "depth": {"key": schema.depth_key(cfg.camera), "max_m": schema.DEPTH_MAX_M} if cfg.depth else None,
+        "latent_dims": list(schema.LATENT_DIMS),
         "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
         "expert": {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
                    "weights_hash": expert.weights_hash()},  # lcla_data.dataset.check_dataset_expert compares it

@@ -82,7 +82,7 @@ class Roller:
         rng = np.random.default_rng([cfg.seed, seed, 7])  # prompt choice and exploration noise
         task = sample_prompt(self.prompts, goal, rng)
         obs, info = env.reset(seed=seed, options={"goal": goal})
-        states, proprioception, images, poses, actions = [], [], [], [], []
+        states, proprioception, images, poses, actions, depths = [], [], [], [], [], []
         latents: dict[int, list[np.ndarray]] = {d: [] for d in schema.LATENT_DIMS}
         while True:
             state = np.asarray(obs, np.float32)
@@ -91,6 +91,8 @@ class Roller:
             states.append(state)
             proprioception.append(env.proprioception())
             images.append(env.render())
+            if cfg.depth:
+                depths.append(schema.encode_depth(env.render_depth()))
             poses.append(env.robot_pose())
             actions.append(action)
             for d in schema.LATENT_DIMS:
@@ -103,6 +105,7 @@ class Roller:
         n = len(states)
         frames = {
             schema.image_key(cfg.camera): np.stack(images),
+            **({schema.depth_key(cfg.camera): np.stack(depths)} if cfg.depth else {}),
             schema.STATE: np.stack(states),
             schema.ROBOT_STATE: np.stack(proprioception),
             schema.ACTION: np.stack(actions),

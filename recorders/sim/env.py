@@ -315,6 +315,15 @@ class ObjectNavEnv(gym.Env):
         self._renderer.update_scene(self.data, camera=self._camera)
         return self._renderer.render()
 
+    def render_depth(self) -> np.ndarray:
+        """The ego camera's depth, float32 (H, W) in metres (a second pass of the same renderer)."""
+        self.render()  # creates the renderer and updates the scene
+        self._renderer.enable_depth_rendering()
+        try:
+            return np.asarray(self._renderer.render(), np.float32)
+        finally:
+            self._renderer.disable_depth_rendering()
+
     def close(self):
         if self._renderer is not None:
             self._renderer.close()
