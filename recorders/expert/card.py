@@ -18,6 +18,42 @@ def _row(room: str, ev: dict[str, Any]) -> str:
             f"{o['spl']:.3f} | {o['collision_rate']:.3f} | {o['timeout_rate']:.3f} |")
 
 
+ACCEPTANCE_ROWS = (("room_a", "fixed"), ("room_a", "random"), ("room_b", "fixed"), ("room_b", "random"),
+                   ("procedural", "random"))
+
+
+def load_acceptance(directory: Path) -> dict[str, Any]:
+    """The JSON files ``scripts/expert_acceptance.sh`` writes (``<room>_<start>.json``), keyed like them."""
+    rows = {}
+    for room, start in ACCEPTANCE_ROWS:
+        path = Path(directory) / f"{room}_{start}.json"
+        if path.is_file():
+            rows[f"{room}_{start}"] = json.loads(path.read_text())
+    return rows
+
+
+def acceptance_lines(rows: dict[str, Any]) -> list[str]:
+    """Markdown table: per room and start mode SR, SPL, collisions and the goals that failed (n failed / n)."""
+    out = ["| room | start | episodes | SR | SPL | collision | failures (goal: failed / episodes) |",
+           "|---|---|---|---|---|---|---|"]
+    for key, ev in rows.items():
+        room, start = key.rsplit("_", 1)
+        o = ev["overall"]
+        if "per_goal" in ev:  # one room
+            n = ev["episodes_per_goal"]
+            episodes = f"{n} x {len(ev['per_goal'])}"
+            fails = [f"{g}: {round((1 - m['success_rate']) * m['episodes'])}/{m['episodes']}"
+                     for g, m in ev["per_goal"].items() if m["success_rate"] < 1]
+        else:  # procedural rooms
+            episodes = f"{ev['rooms']} rooms, {ev['episodes']}"
+            fails = [f"{f['room'].split(':')[1]}/{f['goal']}" for f in ev["failures"]]
+            fails = [f"{len(fails)} (room, goal) pairs below SR 1" + (": " + ", ".join(fails[:12]) if fails else "")
+                     + (" ..." if len(fails) > 12 else "")]
+        out.append(f"| {room} | {start} | {episodes} | {o['success_rate']:.3f} | {o['spl']:.3f} | "
+                   f"{o['collision_rate']:.3f} | {', '.join(fails) or '-'} |")
+    return out
+
+
 def write_card(directory: Path) -> Path:
     """Write ``directory/README.md`` from ``directory/config.json``; returns its path."""
     config = json.loads((directory / CONFIG_NAME).read_text())
@@ -76,6 +112,10 @@ def write_card(directory: Path) -> Path:
         lines += [f"| {g} | {m['success_rate']:.3f} | {m['spl']:.3f} | {m['collision_rate']:.3f} |"
                   for g, m in ev["per_goal"].items()]
         lines += ["", "</details>", ""]
+    for title, rows in config.get("acceptance", {}).items():
+        lines += [f"## {title}", "", *acceptance_lines(rows), ""]
+    for note in config.get("card_notes", []):
+        lines += [note, ""]
     analysis = config.get("analysis")
     if analysis:
         noise = PAPER_NOISE_SUCCESS_RATE
