@@ -5,13 +5,15 @@
 set -euo pipefail
 ckpt=$1; out=$2; n=${3:-30}; rooms=${4:-200}; pn=${5:-$n}
 py=${PYTHON:-python}
+# the issue-8 world (experts v2 and later); PHYSICS="--env.physics v0" evaluates under expert v1's old dynamics
+physics=${PHYSICS:---env.physics v1 --env.clip_obstacle_features true}
 mkdir -p "$out"
 for room in room_a room_b; do
   for start in fixed random; do
     $py -m recorders.expert.evaluate --checkpoint "$ckpt" --env.room "$room" --env.start "$start" \
-      --env.domain_randomization false --episodes_per_goal "$n" --seed 70000 --progress false \
+      --env.domain_randomization false $physics --episodes_per_goal "$n" --seed 70000 --progress false \
       --output "$out/${room}_${start}.json"
   done
 done
-$py -m recorders.expert.evaluate --checkpoint "$ckpt" --env.start random --env.domain_randomization false \
+$py -m recorders.expert.evaluate --checkpoint "$ckpt" --env.start random --env.domain_randomization false $physics \
   --procedural_rooms "$rooms" --episodes_per_goal "$pn" --seed 70000 --progress false --output "$out/procedural_random.json"

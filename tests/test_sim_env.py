@@ -73,9 +73,8 @@ def test_obstacle_features_are_body_frame_and_normalised_by_dmax(env):
     rel = env.map.clusters - (x, y)
     c, s = math.cos(yaw), math.sin(yaw)
     body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], 1)
-    # clipped to [-1, 1] (issue 8; the clip itself: tests/test_sim_physics.py)
-    np.testing.assert_allclose(feats[:, :2], np.clip(body / 5.0, -1, 1), atol=1e-5)
-    np.testing.assert_allclose(feats[:, 2], np.clip(np.linalg.norm(rel, axis=1) / 5.0, -1, 1), atol=1e-5)
+    np.testing.assert_allclose(feats[:, :2], body / 5.0, atol=1e-5)  # unclipped by default (clip: test_sim_physics)
+    np.testing.assert_allclose(feats[:, 2], np.linalg.norm(rel, axis=1) / 5.0, atol=1e-5)
 
 
 def test_every_reward_term_is_reported(env):
@@ -327,8 +326,9 @@ def test_unknown_light_level_is_rejected(env):
 def test_config_defaults_are_the_papers():
     cfg = EnvConfig()
     assert cfg.control_dt == pytest.approx(2 / 60) and cfg.max_episode_steps == 450
-    assert (cfg.action_scale, cfg.wheel_velocity_limit) == (40.0, 20.0)
-    assert cfg.wheel_damping == pytest.approx(0.15 / 20.0)  # stall torque / no-load speed (issue 8, not Isaac units)
+    assert (cfg.action_scale, cfg.wheel_velocity_limit, cfg.resolved_wheel_damping) == (40.0, 20.0, 10.0)
+    v1 = EnvConfig(physics="v1")
+    assert v1.resolved_wheel_damping == pytest.approx(0.15 / 20.0)  # stall torque / no-load speed (issue 8)
     assert (cfg.num_obstacle_clusters, cfg.obstacle_max_distance, cfg.occupancy_cell) == (50, 5.0, 0.05)
     assert (cfg.success_distance, cfg.success_heading) == (1.5, math.pi / 6)
 

@@ -1,6 +1,7 @@
-"""Physics that keeps its promises (issue 8): on a scripted full-speed drive the measured wheel speed stays at
-the 20 rad/s limit, both wheels stay on the floor and planar speed stays at what 20 rad/s allows; the
-obstacle features are clipped to [-1, 1]."""
+"""Physics that keeps its promises (issue 8, ``physics="v1"``): on a scripted full-speed drive the measured wheel
+speed stays at the 20 rad/s limit, both wheels stay on the floor and planar speed stays at what 20 rad/s allows;
+with ``clip_obstacle_features`` the obstacle features are clipped to [-1, 1]. ``physics="v0"`` (expert v1's) is
+measured too, so the difference is on record."""
 
 import math
 
@@ -16,7 +17,7 @@ LIMIT = 20.0
 
 @pytest.fixture(scope="module")
 def env():
-    e = make_env("room_a", domain_randomization=False)
+    e = make_env("room_a", domain_randomization=False, physics="v1", clip_obstacle_features=True)
     yield e
     e.close()
 
@@ -84,3 +85,11 @@ def test_obstacle_features_are_clipped_to_unit_range(env):
     near = ~far
     np.testing.assert_allclose(feats[near, 2], np.linalg.norm(env._clusters[near] - corner, axis=1) / 5.0,
                                rtol=1e-5)
+
+
+def test_v0_physics_is_what_the_issue_measured():
+    env = make_env("room_a", domain_randomization=False)  # the default: expert v1's dynamics
+    speeds, contact, _ = drive(env, FULL_SPEED)
+    assert speeds.max() > 22.0  # the stiff servo overshoots the 20 rad/s limit
+    assert not contact[2 * env._nstep:].all()  # and a wheel leaves the floor
+    env.close()

@@ -24,7 +24,8 @@ class TrainConfig:
     """
 
     # --- task
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))  # training env settings (--env.room, ...)
+    # training env settings (--env.room, ...): v2's random starts, issue-8 physics and clipped obstacle features
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random", physics="v1", clip_obstacle_features=True))
     # --- rooms (v2): env.room plus procedural rooms procedural_seed .. + procedural_rooms - 1; never Room B
     procedural_rooms: int = 32  # procedural training rooms (0: env.room only, as v1)
     procedural_seed: int = 0  # first procedural seed (held-out evaluation uses seeds >= 1_000_000)

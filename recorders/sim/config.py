@@ -26,6 +26,7 @@ RENDER_PRESETS: dict[str, dict[str, int]] = {
 RenderPreset = Literal["fast", "full"]  # the keys of RENDER_PRESETS
 StartMode = Literal["fixed", "random"]  # EnvConfig.start and the reset option "start"
 StartYaw = Literal["toward_goal", "uniform"]
+PhysicsVersion = Literal["v0", "v1"]  # the keys of mjcf.DYNAMICS
 assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
 
 
@@ -61,15 +62,17 @@ class EnvConfig:
     # --- actuation, App. "Robot actuation"
     action_scale: float = 40.0  # rad/s per unit action
     wheel_velocity_limit: float = 20.0  # rad/s
-    # velocity-actuator gain, N m s/rad (Isaac's damping, zero stiffness): a DC motor's stall torque / no-load speed,
-    # 0.15 N m / 20 rad/s. Isaac's 10 is in its own drive units; 10 here made a stiff servo whose torque limit
-    # clipped every step and let wheel speed overshoot to 30 rad/s (issue 8)
-    wheel_damping: float = 0.0075
+    # velocity-actuator gain, N m s/rad (Isaac's damping, zero stiffness); None: the physics preset's: "v0" 10 (expert
+    # v1's; Isaac's 10 is in its own units, here a stiff servo whose torque limit clipped every step), "v1" a DC
+    # motor's stall torque / no-load speed, 0.15 N m / 20 rad/s = 0.0075 (issue 8)
+    wheel_damping: float | None = None
+    physics: PhysicsVersion = "v0"  # robot dynamics (mjcf.DYNAMICS): v0 expert v1's; v1 issue 8's (wheels <= 20 rad/s)
     # --- observation, App. "Observation Space"
     num_obstacle_clusters: int = 50  # K
     obstacle_max_distance: float = 5.0  # d_max (m)
     occupancy_cell: float = 0.05  # m
     obstacle_height: float = 0.5  # parts reaching below this height count as obstacles (m)
+    clip_obstacle_features: bool = False  # clip each o_x, o_y, d / d_max to [-1, 1] (issue 8; expert v1: unclipped)
     # --- goals and reset, App. "Goal Set and Reset Strategy"
     goal_clearance: float = 0.3  # safe goal moves this far toward the room centre (m)
     goal_margin: float = 0.2  # and is clamped to the bounds shrunk by this margin (m)
@@ -113,6 +116,12 @@ class EnvConfig:
         return self.physics_dt * self.decimation
 
     @property
+    def resolved_wheel_damping(self) -> float:
+        from .mjcf import DYNAMICS
+
+        return DYNAMICS[self.physics].wheel_damping if self.wheel_damping is None else self.wheel_damping
+
+    @property
     def max_episode_steps(self) -> int:
         return int(round(self.episode_seconds / self.control_dt))
 
@@ -122,7 +131,7 @@ class EnvConfig:
     def validate(self) -> None:
         from lcla_data.cli import check_choices
 
-        check_choices(self, "EnvConfig.")  # light_level, render_preset, start, start_yaw
+        check_choices(self, "EnvConfig.")  # light_level, render_preset, start, start_yaw, physics
         if not -self.camera_height + 0.05 <= self.camera_height_offset <= 1.0:
             raise ValueError(
                 f"EnvConfig.camera_height_offset: {self.camera_height_offset} puts the camera at "

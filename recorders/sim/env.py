@@ -57,10 +57,11 @@ class ObjectNavEnv(gym.Env):
 
     ## Action Space
     ``Box(-1, 1, (2,))``: ``[a_L, a_R]``. Wheel velocity targets are ``action_scale * a`` (40 rad/s),
-    clamped to the actuator velocity limit (20 rad/s). Each wheel is a DC gear motor: torque
-    ``wheel_damping * (target - qdot)`` (0.0075 N m s/rad: stall torque 0.15 N m at the 20 rad/s no-load
-    speed), bounded by +-0.15 N m, so measured wheel speed stays at the limit; the 2 kg chassis and a
-    frictionless caster keep both wheels on the floor.
+    clamped to the actuator velocity limit (20 rad/s), torque ``wheel_damping * (target - qdot)`` bounded by
+    +-0.15 N m. ``physics="v0"`` (default, expert v1's): servo gain 10. ``physics="v1"`` (issue 8): a DC gear
+    motor, 0.0075 N m s/rad (stall torque 0.15 N m at the 20 rad/s no-load speed), so measured wheel speed
+    stays at the limit; the 2 kg chassis, axle under the centre of mass and frictionless casters keep both
+    wheels on the floor.
 
     ## Observation Space
     ``Box(-inf, inf, (159,), float32)``, all in the robot body frame (x forward, y left):
@@ -74,9 +75,10 @@ class ObjectNavEnv(gym.Env):
     | 7, 8 | wheel velocities qdot_L, qdot_R | rad/s |
     | 9 + 3k .. 11 + 3k | obstacle cluster k: o_x / d_max, o_y / d_max, d / d_max | - |
 
-    K = 50 clusters (k-means over the room's 0.05 m occupancy map, fixed order), d_max = 5 m. Each obstacle
-    feature is clipped to [-1, 1] (our choice; the paper does not say): a cluster beyond d_max reads as d / d_max
-    = 1 and its direction components saturate at +-1 (unclipped, values reached 2.07 in Room A).
+    K = 50 clusters (k-means over the room's 0.05 m occupancy map, fixed order), d_max = 5 m. With
+    ``clip_obstacle_features`` (off by default, as expert v1 was trained) each obstacle feature is clipped to
+    [-1, 1] (our choice; the paper does not say): a cluster beyond d_max reads as d / d_max = 1 and its direction
+    components saturate at +-1 (unclipped, values reached 2.07 in Room A).
 
     The observation stays this privileged vector (the expert and gymnasium's env checker rely on it).
     Policies that want the robot's proprioception only (LeRobot's ``observation.state``: what a real
@@ -127,8 +129,8 @@ class ObjectNavEnv(gym.Env):
     * v0: initial release.
     * v0 (unchanged dynamics): start modes, procedural rooms, exact geodesic SPL (the 16-connected grid's L
       was up to 3% long).
-    * v1 dynamics (issue 8): DC-motor wheels (speed <= 20 rad/s), 2 kg chassis, frictionless caster, sphere wheel
-      contacts; obstacle features clipped to [-1, 1]. Expert v1 (room_a) was trained before this.
+    * v0 plus opt-in ``physics="v1"`` (issue 8: DC-motor wheels, speed <= 20 rad/s, 2 kg chassis, frictionless
+      casters, sphere wheel contacts) and ``clip_obstacle_features``; defaults unchanged (expert v1's world).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -363,7 +365,8 @@ class ObjectNavEnv(gym.Env):
         feats[:, 0] = (c * rel[:, 0] + s * rel[:, 1]) * inv
         feats[:, 1] = (-s * rel[:, 0] + c * rel[:, 1]) * inv
         feats[:, 2] = dist * inv
-        np.clip(feats, -1.0, 1.0, out=feats)  # beyond d_max every feature saturates (the paper is silent; issue 8)
+        if cfg.clip_obstacle_features:  # beyond d_max every feature saturates (the paper is silent; issue 8)
+            np.clip(feats, -1.0, 1.0, out=feats)
         self._distance = math.hypot(gx, gy)
         self._bearing = bearing
         self._cluster_distance = dist

@@ -12,6 +12,7 @@ Static geoms never collide with each other (they all belong to the world body).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from xml.sax.saxutils import quoteattr
 
 from .config import RENDER_PRESETS, EnvConfig
@@ -25,16 +26,31 @@ WHEEL_HALF_WIDTH = 0.011  # m
 WHEEL_TRACK = 0.12  # m, distance between wheel centres
 CHASSIS_HALF = (0.075, 0.05, 0.025)  # m, box half-sizes
 CASTER_RADIUS = 0.015  # m
-# Physics (issue 8): the chassis is heavy enough (2 kg, the battery pack) that full wheel torque cannot lift the
-# wheels (2 x 0.15 N m / 0.0325 m / 2.1 kg = 4.4 m/s^2 at most); the casters are frictionless (condim 1 *and*
-# priority 1: MuJoCo otherwise takes the floor's condim 3 and friction 1 for the pair, and the dragging caster
-# pitched the chassis into wheelies); the axle sits under the centre of mass (an offset CoM makes the wheels
-# fight each other in turns: the outer one was dragged to 21.2 rad/s), with a rear caster on the floor and a
-# front one 1.5 mm above it that catches forward pitch; each wheel touches the floor at one point (a sphere
-# collision geom; the flat cylinder's two contact points chattered when turning on the spot).
-CHASSIS_MASS = 2.0  # kg
-WHEEL_X = 0.0  # m, axle position along the chassis (the chassis box is centred on the body origin)
-FRONT_CASTER_GAP = 0.0015  # m between the front caster and the floor at rest
+# Two robot dynamics (EnvConfig.physics). "v1" (issue 8): the chassis is heavy enough (2 kg, the battery pack) that
+# full wheel torque cannot lift the wheels (2 x 0.15 N m / 0.0325 m / 2.1 kg = 4.4 m/s^2 at most); the casters are
+# frictionless (condim 1 *and* priority 1: MuJoCo otherwise takes the floor's condim 3 and friction 1 for the pair,
+# and the dragging caster pitched the chassis into wheelies); the axle sits under the centre of mass (an offset
+# CoM makes the wheels fight each other in turns: the outer one was dragged to 21.2 rad/s), with a rear caster
+# on the floor and a front one 1.5 mm above it that catches forward pitch; each wheel touches the floor at one
+# point (a sphere collision geom; the flat cylinder's two contact points chattered when turning on the spot);
+# DC-motor wheels (EnvConfig.wheel_damping). "v0": what expert v1 was trained on (wheel speed reached 30 rad/s,
+# a wheel left the floor in ~15% of steps), the default until an expert that beats v1 under "v1" ships.
+
+
+@dataclass(frozen=True)
+class RobotDynamics:
+    chassis_mass: float  # kg
+    wheel_x: float  # m, axle position along the chassis (the chassis box is centred on the body origin)
+    front_caster_gap: float | None  # m between the front caster and the floor at rest (None: no front caster)
+    caster_priority: int  # 1: the caster's condim 1 (frictionless) wins over the floor's condim 3
+    wheel_collision: str  # "sphere" (one floor contact) or "cylinder" (the drawn tyre, two contacts)
+    wheel_damping: float  # default velocity-actuator gain, N m s/rad
+
+
+DYNAMICS: dict[str, RobotDynamics] = {
+    "v0": RobotDynamics(1.0, 0.02, None, 0, "cylinder", 10.0),
+    "v1": RobotDynamics(2.0, 0.0, 0.0015, 1, "sphere", 0.15 / 20.0),  # stall torque / no-load speed
+}
 WHEEL_MASS = 0.05  # kg
 WHEEL_ARMATURE = 1e-4  # kg m^2, reflected rotor inertia
 WHEEL_TORQUE_LIMIT = 0.15  # N m per wheel: stall torque of a small gear motor (see EnvConfig.wheel_damping)
@@ -83,32 +99,39 @@ def _wall_geom(index: int, wall) -> str:
 
 
 def _robot(config: EnvConfig) -> str:
+    dyn = DYNAMICS[config.physics]
     theta = math.radians(config.camera_pitch_deg)
     cam_z = config.camera_height - WHEEL_RADIUS  # body origin sits at axle height
     cam_axes = _f((0, -1, 0, math.sin(theta), 0, math.cos(theta)))
     mast_top = cam_z - 0.01
     cx, cy, cz = CHASSIS_HALF
     caster_z = -(WHEEL_RADIUS - CASTER_RADIUS)
+    front_caster = "" if dyn.front_caster_gap is None else (
+        f'      <geom name="front_caster" class="caster" size="{CASTER_RADIUS}" '
+        f'pos="{cx - CASTER_RADIUS:.6g} 0 {caster_z + dyn.front_caster_gap:.6g}"/>')
+    if dyn.wheel_collision == "sphere":
+        tire = f'class="wheel" type="sphere" size="{WHEEL_RADIUS}" rgba="0 0 0 0"'
+        visual = '        <geom name="{side}_wheel_visual" class="wheel_visual"/>\n'  # the drawn tyre
+    else:
+        tire, visual = 'class="wheel"', ""
     return f"""    <!-- Jetbot-like differential drive: two velocity-controlled wheels and a passive caster -->
     <body name="{ROBOT_BODY}" pos="0 0 {WHEEL_RADIUS + 0.002:.6g}" childclass="robot">
       <freejoint name="root"/>
-      <geom name="chassis" type="box" size="{_f(CHASSIS_HALF)}" pos="0 0 {cz:.6g}" mass="{CHASSIS_MASS}"
+      <geom name="chassis" type="box" size="{_f(CHASSIS_HALF)}" pos="0 0 {cz:.6g}" mass="{dyn.chassis_mass}"
             rgba="0.15 0.15 0.17 1"/>
       <geom name="mast" type="box" size="0.01 0.01 {mast_top / 2:.6g}" pos="0.05 0 {mast_top / 2:.6g}"
             mass="0.02" rgba="0.2 0.2 0.2 1"/>
       <geom name="caster" class="caster" size="{CASTER_RADIUS}" pos="{-cx + CASTER_RADIUS:.6g} 0 {caster_z:.6g}"/>
-      <geom name="front_caster" class="caster" size="{CASTER_RADIUS}" pos="{cx - CASTER_RADIUS:.6g} 0 {caster_z + FRONT_CASTER_GAP:.6g}"/>
+{front_caster}
       <camera name="{EGO_CAMERA}" pos="0.06 0 {cam_z:.6g}" xyaxes="{cam_axes}" fovy="{config.camera_fovy_deg:.6g}"/>
-      <body name="left_wheel" pos="{WHEEL_X:.6g} {WHEEL_TRACK / 2:.6g} 0">
+      <body name="left_wheel" pos="{dyn.wheel_x:.6g} {WHEEL_TRACK / 2:.6g} 0">
         <joint name="{LEFT_WHEEL_JOINT}" class="wheel"/>
-        <geom name="left_wheel_tire" class="wheel"/>
-        <geom name="left_wheel_visual" class="wheel_visual"/>
-      </body>
-      <body name="right_wheel" pos="{WHEEL_X:.6g} {-WHEEL_TRACK / 2:.6g} 0">
+        <geom name="left_wheel_tire" {tire}/>
+{visual.format(side="left")}      </body>
+      <body name="right_wheel" pos="{dyn.wheel_x:.6g} {-WHEEL_TRACK / 2:.6g} 0">
         <joint name="{RIGHT_WHEEL_JOINT}" class="wheel"/>
-        <geom name="right_wheel_tire" class="wheel"/>
-        <geom name="right_wheel_visual" class="wheel_visual"/>
-      </body>
+        <geom name="right_wheel_tire" {tire}/>
+{visual.format(side="right")}      </body>
     </body>"""
 
 
@@ -147,16 +170,17 @@ def build_room_xml(spec: RoomSpec, config: EnvConfig) -> str:
     <default class="robot">
       <geom contype="{FLOOR | OBSTACLE}" conaffinity="0" group="1" friction="1.0 0.005 0.0001"/>
       <default class="wheel">
-        <!-- collision: a sphere of the wheel's radius (one floor contact); drawn as the cylinder below -->
         <joint type="hinge" axis="0 1 0" armature="{WHEEL_ARMATURE}" damping="0"/>
-        <geom type="sphere" size="{WHEEL_RADIUS}" mass="{WHEEL_MASS}" rgba="0 0 0 0" friction="1.2 0.005 0.0001"/>
+        <geom type="cylinder" size="{WHEEL_RADIUS} {WHEEL_HALF_WIDTH}" euler="90 0 0" mass="{WHEEL_MASS}"
+              rgba="0.05 0.05 0.05 1" friction="1.2 0.005 0.0001"/>
       </default>
       <default class="wheel_visual">
         <geom type="cylinder" size="{WHEEL_RADIUS} {WHEEL_HALF_WIDTH}" euler="90 0 0" contype="0" conaffinity="0"
               mass="0" rgba="0.05 0.05 0.05 1"/>
       </default>
       <default class="caster">
-        <geom type="sphere" condim="1" priority="1" mass="0.01" rgba="0.6 0.6 0.6 1"/>
+        <geom type="sphere" condim="1" priority="{DYNAMICS[config.physics].caster_priority}" mass="0.01"
+              rgba="0.6 0.6 0.6 1"/>
       </default>
     </default>
     <default class="obstacle">
@@ -169,9 +193,9 @@ def build_room_xml(spec: RoomSpec, config: EnvConfig) -> str:
       <geom contype="0" conaffinity="0" group="2"/>
     </default>
     <default class="wheel_motor">
-      <!-- DC gear motor: torque = kv * (target - qdot), target clamped to the velocity limit, so the motor never
-           drives a wheel past it (no-load speed = target); kv = stall torque / limit; forcerange bounds reversals. -->
-      <velocity kv="{config.wheel_damping:.6g}" forcerange="{-WHEEL_TORQUE_LIMIT} {WHEEL_TORQUE_LIMIT}" ctrlrange="{-config.wheel_velocity_limit:.6g} {config.wheel_velocity_limit:.6g}"/>
+      <!-- torque = kv * (target - qdot), target clamped to the velocity limit. physics v1: a DC gear motor, kv =
+           stall torque / limit, so it never drives a wheel past the limit; v0: a stiff servo (kv 10). -->
+      <velocity kv="{config.resolved_wheel_damping:.6g}" forcerange="{-WHEEL_TORQUE_LIMIT} {WHEEL_TORQUE_LIMIT}" ctrlrange="{-config.wheel_velocity_limit:.6g} {config.wheel_velocity_limit:.6g}"/>
     </default>
   </default>
   <asset>
