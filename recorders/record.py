@@ -80,6 +80,7 @@ class RecordConfig:
     # worker). Measured on 2 cores, 3,000 frames end to end: 131 frames/s pipelined vs 106 in one process.
     pipeline: bool | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # free-form, stored in meta/lcla_room.json
+    push_to_hub: bool = False  # upload the finished dataset (and its card) to the Hub as repo_id (needs a token)
 
     def resolved(self) -> RecordConfig:
         """A copy with the preset applied and every field checked."""
@@ -214,7 +215,7 @@ def record_dataset(config: RecordConfig) -> Path:
         "latent_dims": list(schema.LATENT_DIMS),
         "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
         "expert": {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
-                   "weights_hash": expert.weights_hash()},  # lcla_data.dataset.check_dataset_expert compares it
+                   "weights_hash": expert.weights_hash()},  # = a policy's expert_hash; check_dataset_expert compares
         "recording": {**plan, "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
                       "wall_seconds": round(elapsed, 2)},
     })
@@ -281,9 +282,18 @@ def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) 
 
 
 def _record_command(cfg: RecordConfig) -> Path:
+    from lcla_data.hub import check_can_push, push_folder
+
+    if cfg.push_to_hub:
+        check_can_push(cfg.repo_id)  # before any work: offline fails in one line, not after the recording
     root = record_dataset(cfg)
     info = json.loads((root / "meta" / "info.json").read_text())
     logger.info("wrote %s: %d episodes, %d frames", root, info["total_episodes"], info["total_frames"])
+    if cfg.push_to_hub:
+        from hub_cards.dataset import dataset_card
+
+        dataset_card(root, cfg.repo_id).save(root / "README.md")
+        push_folder(root, cfg.repo_id, "dataset", "lcla-record")
     return root
 
 

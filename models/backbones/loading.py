@@ -1,7 +1,7 @@
 """``load_backbone``: a frozen backbone from a Hugging Face id or a local ``save_pretrained`` directory.
 
 One path for every source: the name is resolved to a local snapshot directory (a directory given as a
-path, a checkpoint shipped in ``models/backbones/checkpoints/<name>`` such as the future ``lcla-tiny``,
+path, a checkpoint shipped in ``models/backbones/checkpoints/<name>`` such as ``lcla-tiny``,
 or the Hugging Face cache under ``HF_HOME`` for a Hub id), the directory is checked, and the model,
 image processor and tokenizer are loaded from it with ``transformers``' Auto classes
 (``local_files_only``, safetensors only, never ``trust_remote_code``). With ``HF_HUB_OFFLINE=1`` a Hub id
@@ -14,7 +14,7 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from .base import BackboneError
 
@@ -37,13 +37,6 @@ def _one_line(exc: BaseException, limit: int = 300) -> str:
     """``exc`` as ``Type: message`` on one line (huggingface_hub's messages span several)."""
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text[:limit]}{'...' if len(text) > limit else ''}"
-
-
-def _offline() -> bool:
-    from huggingface_hub import constants
-
-    env = os.environ.get("HF_HUB_OFFLINE") or os.environ.get("TRANSFORMERS_OFFLINE") or ""
-    return constants.HF_HUB_OFFLINE or env.strip().upper() in {"1", "ON", "YES", "TRUE"}
 
 
 def hub_cache_dir() -> Path:
@@ -77,7 +70,9 @@ def resolve_snapshot(name_or_path: str | os.PathLike) -> Path:
     from huggingface_hub import snapshot_download
     from huggingface_hub.errors import HFValidationError, LocalEntryNotFoundError
 
-    offline = _offline()
+    from lcla_data.hub import hub_offline
+
+    offline = hub_offline()
     try:
         return Path(snapshot_download(name, allow_patterns=HUB_PATTERNS, local_files_only=offline,
                                       cache_dir=hub_cache_dir()))
@@ -128,6 +123,22 @@ def check_directory(directory: Path) -> str:
         raise BackboneError(f"{directory}: no *.safetensors weights; expected model.safetensors (or shards); "
                             f"pickled weights (*.bin) are never loaded")
     return model_type
+
+
+def tokenizer_step_settings(name_or_path: str | os.PathLike) -> dict[str, Any]:
+    """Arguments of lerobot's ``TokenizerProcessorStep`` that tokenize exactly as the backbone's
+    ``encode_text`` does: the snapshot directory (its tokenizer), ``max_length`` (the text tower's
+    positions), the family's ``padding`` and the tokenizer's ``padding_side``. Reads configs, no weights."""
+    from transformers import AutoConfig, AutoTokenizer
+
+    from .families import FAMILIES
+
+    directory = resolve_snapshot(name_or_path)
+    model_type = check_directory(directory)
+    config = AutoConfig.from_pretrained(directory, trust_remote_code=False)
+    tokenizer = AutoTokenizer.from_pretrained(directory, trust_remote_code=False)
+    return {"tokenizer_name": str(directory), "max_length": int(config.text_config.max_position_embeddings),
+            "padding": FAMILIES[model_type].text_padding, "padding_side": str(tokenizer.padding_side)}
 
 
 def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, device: str | torch.device = "cpu",

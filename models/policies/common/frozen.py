@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import torch
 from torch import nn
 
-from recorders.expert.network import tensors_hash  # the one weights hash (datasets record it too)
+from recorders.expert.network import tensors_hash  # one implementation (modeling_common imports it from here)
 
 if TYPE_CHECKING:
     from models.backbones.base import Backbone
@@ -65,7 +65,6 @@ class ExpertHead(nn.Module):
         return self.actor.act_from_latent(z, self.latent_dim)
 
     def weights_hash(self) -> str:
-        """The expert's ``FrozenExpert.weights_hash`` (the same function of the same actor)."""
         return tensors_hash(self.actor)
 
 
