@@ -71,6 +71,69 @@ class Agent(Protocol):
     def analyse(self, obs: Observation) -> list[dict[str, np.ndarray]]: ...  # per row, after act
 
 
+OUTCOME_FIELDS = ("goal", "seed", "prompt", "episode_steps", "is_success", "collision", "timeout")
+
+
+def outcome(record: dict[str, Any]) -> tuple:
+    """What must not depend on N: the job and how its episode ended. Path lengths are bit-identical too where
+    the agent's GEMMs are batch invariant (``lcla-eval --exact_batching``); otherwise MKL rounds a row of a
+    small GEMM differently from one of a large GEMM, actions differ by ~1e-8 and paths by up to a few %."""
+    return tuple(record[k] for k in OUTCOME_FIELDS)
+
+
+PHASES = ("setup", "reset", "act", "step", "render", "other")  # where a run's seconds go (run_episodes(timings=))
+
+
+def make_envs(env_config: EnvConfig, count: int) -> list[Any]:
+    """``count`` envs of ``env_config``: the first built from its MJCF, the others deep copies of it.
+
+    A copy is the same env (compiled model, occupancy map, geodesic graph, memoised fixed-start geodesics)
+    without recompiling: about 3 ms instead of 190 ms. Every episode resets its env with its own seed
+    (``mj_resetData``, a reseeded generator, the appearance restored from the spec), so a copy plays an
+    episode exactly as a freshly built env does."""
+    import copy
+
+    from recorders.sim import make_env
+
+    first = make_env(env_config)
+    return [first] + [copy.deepcopy(first) for _ in range(count - 1)]
+
+
+class EgoRenderer:
+    """One offscreen renderer for every env of one ``EnvConfig``: one GL context and one upload of the room's
+    meshes and textures (a ``mujoco.Renderer`` costs about 0.3 s to create on llvmpipe), where each env's
+    own ``env.render()`` would create its own.
+
+    ``render(env, out)`` rebuilds the scene from *that env's* model and data (``mjv_updateScene``) before
+    drawing its ego camera, so per-episode light levels, camera heights and object colours are the env's own;
+    the pixels equal ``env.render()``'s (tested). Valid for envs compiled from the same MJCF only (the
+    uploaded assets are the first env's): ``make_envs`` gives such a set."""
+
+    def __init__(self, env: Any):
+        import mujoco
+
+        from recorders.sim.mjcf import EGO_CAMERA
+
+        self._mujoco = mujoco
+        height, width = env.config.image_size
+        self._renderer = mujoco.Renderer(env.model, height, width)
+        self._option = mujoco.MjvOption()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, EGO_CAMERA)
+        self.shape = (height, width, 3)
+
+    def render(self, env: Any, out: np.ndarray | None = None) -> np.ndarray:
+        """``env``'s ego camera image, (H, W, 3) uint8, written into ``out`` when given."""
+        mj = self._mujoco
+        mj.mjv_updateScene(env.model, env.data, self._option, None, self._camera, mj.mjtCatBit.mjCAT_ALL,
+                           self._renderer.scene)
+        return self._renderer.render(out=out)
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
 def run_episodes(
     agent: Agent,
     jobs: Sequence[EpisodeJob],
@@ -78,17 +141,26 @@ def run_episodes(
     num_envs: int = 8,
     trace: Callable[[EpisodeJob], bool] | None = None,
     progress: bool = False,
+    timings: dict[str, float] | None = None,
 ) -> list[dict[str, Any]]:
     """Play every job with ``num_envs`` envs in lockstep; one record per job, in job order.
 
     A record holds the job (goal, seed, prompt, index), the metric fields of ``recorders.metrics`` and,
-    for jobs where ``trace(job)`` is true, a ``StepTrace`` under ``"trace"``."""
-    from recorders.sim import make_env
+    for jobs where ``trace(job)`` is true, a ``StepTrace`` under ``"trace"``. ``timings``, when given, is
+    filled with the seconds spent per phase (``PHASES``: building the envs and the renderer, episode resets
+    with their first image, the agent's calls, physics steps, rendering, the rest).
 
+    The same code runs for every N: envs from ``make_envs``, images from one ``EgoRenderer`` written straight
+    into a (N, H, W, 3) frame buffer, one ``agent.act`` per step on the active rows."""
     if num_envs < 1:
         raise ValueError(f"num_envs: expected >= 1, found {num_envs}")
+    clock = time.perf_counter
+    spent = dict.fromkeys(PHASES, 0.0)
+    t_start = clock()
     jobs = list(jobs)
-    envs = [make_env(env_config) for _ in range(max(1, min(num_envs, len(jobs))))]
+    envs = make_envs(env_config, max(1, min(num_envs, len(jobs))))
+    renderer = EgoRenderer(envs[0]) if agent.uses_images else None
+    frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
     records: list[dict[str, Any] | None] = [None] * len(jobs)
     bar = None
     if progress:
@@ -99,21 +171,24 @@ def run_episodes(
         bar = tqdm(total=len(jobs), desc=f"eval {agent.name} {env_config.room}", unit="ep",
                    mininterval=0.5 if sys.stderr.isatty() else 30)
     queue = list(range(len(jobs)))[::-1]
-    # Per env slot: the job index it plays, its latest state, image and trace.
+    # Per env slot: the job index it plays, its latest state and trace (its latest image is frames[k]).
     slot_job: list[int | None] = [None] * len(envs)
     states = np.zeros((len(envs), envs[0].observation_space.shape[0]), np.float32)
-    images: list[np.ndarray | None] = [None] * len(envs)
     traces: list[StepTrace | None] = [None] * len(envs)
     agent.reset()
 
     def launch(k: int) -> None:
+        t0 = clock()
         j = queue.pop()
         job = jobs[j]
         states[k], _ = envs[k].reset(seed=job.seed, options={"goal": job.goal})
         slot_job[k] = j
-        images[k] = envs[k].render() if agent.uses_images else None
+        if renderer is not None:
+            renderer.render(envs[k], frames[k])
         traces[k] = StepTrace(envs[k].goal_position.copy()) if trace is not None and trace(job) else None
+        spent["reset"] += clock() - t0
 
+    spent["setup"] = clock() - t_start
     try:
         for k in range(len(envs)):
             if queue:
@@ -121,12 +196,14 @@ def run_episodes(
         while any(j is not None for j in slot_job):
             active = [k for k, j in enumerate(slot_job) if j is not None]
             obs = Observation(
-                images=np.stack([images[k] for k in active]) if agent.uses_images else None,
+                images=frames[active] if frames is not None else None,  # a copy: traces may keep rows
                 prompts=[jobs[slot_job[k]].prompt for k in active],
-                states=states[active].copy(),
+                states=states[active],
             )
+            t0 = clock()
             actions = np.asarray(agent.act(obs), np.float32).reshape(len(active), 2)
             extras = agent.analyse(obs) if any(traces[k] is not None for k in active) else None
+            spent["act"] += clock() - t0
             for row, k in enumerate(active):
                 env, tr = envs[k], traces[k]
                 if tr is not None:
@@ -135,7 +212,10 @@ def run_episodes(
                     if obs.images is not None:
                         tr.image.append(obs.images[row])
                     tr.extras.append(extras[row] if extras else {})
+                t0 = clock()
                 state, _, terminated, truncated, info = env.step(actions[row])
+                t1 = clock()
+                spent["step"] += t1 - t0
                 states[k] = state
                 if terminated or truncated:
                     job = jobs[slot_job[k]]
@@ -149,13 +229,20 @@ def run_episodes(
                         bar.update(1)
                     if queue:
                         launch(k)
-                elif agent.uses_images:
-                    images[k] = env.render()
+                elif renderer is not None:
+                    renderer.render(env, frames[k])
+                    spent["render"] += clock() - t1
     finally:
         if bar is not None:
             bar.close()
+        if renderer is not None:
+            renderer.close()
         for env in envs:
             env.close()
+    if timings is not None:
+        spent["other"] = max(0.0, clock() - t_start - sum(spent.values()))
+        for key, value in spent.items():
+            timings[key] = timings.get(key, 0.0) + value
     return [r for r in records if r is not None]
 
 

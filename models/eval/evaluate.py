@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -59,6 +60,7 @@ class LclaEvalConfig:
     max_goals: int | None = None  # evaluate the room's first max_goals goals only (None: all; quick runs)
     seed: int = 10_000  # episode i of every goal uses env seed seed + i
     num_envs: int = 8  # envs stepping together (one batched backbone call per step)
+    exact_batching: bool = False  # MKL_CBWR=AVX2,STRICT: bit-identical episodes for any num_envs (batch 1 ~1.5x slower)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # the world's settings
     output_dir: Path = Path("outputs/eval")  # results go to output_dir/<suite>/
     noise_sigmas: list[float] = field(default_factory=lambda: [0.0, 1.0, 2.0, 3.0])  # noise suite: latent std
@@ -111,20 +113,23 @@ def load_agent(path: str, device: str = "cpu", backbone: str | None = None):
 def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int, num_envs: int,
                    trace_episodes: int = 0, progress: bool = False, goals: list[str] | None = None,
                    max_goals: int | None = None) -> dict[str, Any]:
-    """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "episodes_per_s"}``."""
+    """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "seconds", "episodes_per_s",
+    "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``)."""
     from recorders.episodes import run_episodes
     from recorders.metrics import summarise
 
     jobs = make_jobs(env.room, episodes_per_goal, seed, goals, max_goals)
     traced = {(j.goal, j.index) for j in jobs[::max(1, episodes_per_goal)][:trace_episodes]}
+    timings: dict[str, float] = {}
     t0 = time.perf_counter()
     records = run_episodes(agent, jobs, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
-                           progress=progress)
+                           progress=progress, timings=timings)
     seconds = time.perf_counter() - t0
     goals = list(dict.fromkeys(r["goal"] for r in records))
     return {"summary": summarise(records), "per_goal": {g: summarise([r for r in records if r["goal"] == g])
                                                         for g in goals},
-            "records": records, "seconds": seconds, "episodes_per_s": len(records) / max(seconds, 1e-9)}
+            "records": records, "seconds": seconds, "episodes_per_s": len(records) / max(seconds, 1e-9),
+            "timings": timings}
 
 
 # ---------------------------------------------------------------------------------------------- outputs
@@ -319,6 +324,14 @@ def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
     import torch
 
     _check(cfg)
+    if cfg.exact_batching:
+        from .agents import EXACT_MKL_MODE, request_exact_batching
+
+        if not request_exact_batching():
+            logger.warning("exact_batching: GEMMs are not batch invariant here (MKL_CBWR=%s set after MKL's first "
+                           "call, or not an MKL build of torch); num_envs %d may round differently from the "
+                           "one-env loop; start the process with MKL_CBWR=%s", os.environ.get("MKL_CBWR"),
+                           cfg.num_envs, EXACT_MKL_MODE)
     torch.set_num_threads(1)  # torch's spinning threads fight llvmpipe's render threads on a few cores
     out = Outputs(Path(cfg.output_dir) / cfg.suite)
     recorder = None

@@ -4,8 +4,10 @@ adapter / head, beside the paper's (RTX 4090)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
+import pytest
 import torch
 
 PAPER_MS = {"lclaa": 74.24, "pela": 69.06, "lcbc": 75.41, "expert": 5.00}
@@ -36,6 +38,7 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     from lcla_data import schema
     from models.eval.agents import StateAgent
     from models.eval.evaluate import evaluate_agent
+    from recorders.episodes import outcome
     from recorders.sim import EnvConfig
 
     torch.set_num_threads(1)
@@ -47,11 +50,24 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     one_ms = lclaa.timer.per_call_ms()
     lclaa.timer.__init__()
     batched = evaluate_agent(lclaa, env, 2, 10_000, num_envs=8, goals=goals)  # the same 8 episodes, 8 envs
-    assert [r["episode_steps"] for r in one["records"]] == [r["episode_steps"] for r in batched["records"]]
+    assert [outcome(r) for r in one["records"]] == [outcome(r) for r in batched["records"]]
+    for a, b in zip(one["records"], batched["records"], strict=True):  # batch-1 vs batch-8 GEMM rounding only
+        assert a["path_length"] == pytest.approx(b["path_length"], abs=1e-3)
     print(f"\nLCLAA episodes/s: one env {one['episodes_per_s']:.3f}, N=8 {batched['episodes_per_s']:.3f}")
     bench.row("LCLAA episodes/s, N=8 envs batched", batched["episodes_per_s"], "episodes/s",
               baseline=one["episodes_per_s"], baseline_name="one-env loop, same 8 episodes", min_ratio=4.0,
               target=">= 4x the one-env loop")
+    for label, result in (("one-env loop", one), ("N=8", batched)):
+        t, env_steps = result["timings"], sum(r["episode_steps"] for r in result["records"])
+        bench.note(f"{label}: {result['seconds']:.2f} s = " + ", ".join(f"{k} {v:.2f}" for k, v in t.items())
+                   + f" s; per env step: agent {1e3 * t['act'] / env_steps:.1f} ms, render "
+                   f"{1e3 * t['render'] / env_steps:.1f} ms, physics {1e3 * t['step'] / env_steps:.2f} ms")
+    # What no scheduling of the N=8 work can beat: all of it spread perfectly over 2 cores, or everything but
+    # the agent hidden behind a single-threaded batched agent call.
+    work = sum(batched["timings"].values())
+    bench.note(f"bounds on the ratio: {one['seconds'] / (work / 2):.2f}x (all N=8 work perfectly on 2 cores), "
+               f"{one['seconds'] / batched['timings']['act']:.2f}x (env work hidden, agent on one core); "
+               f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for name, ms in (("lclaa", one_ms), *((k, None) for k in ("pela", "lcbc"))):
         if ms is None:
             agent = agents[name]

@@ -1,0 +1,73 @@
+"""The lockstep runner's own parts (``recorders.episodes``): env copies, the one shared ego renderer, the phase
+timings, and that a batched run reproduces the one-env loop's episodes."""
+
+from __future__ import annotations
+
+import numpy as np
+from eval_helpers import short_env
+
+
+def test_env_copies_play_like_freshly_built_envs():
+    from recorders.episodes import make_envs
+    from recorders.sim import make_env
+
+    config = short_env(20, domain_randomization=True)
+    first, copy = make_envs(config, 2)
+    fresh = make_env(config)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (20, 2))
+    for goal, seed in (("black_tv", 3), ("green_sofa", 11)):  # a copy keeps nothing of a previous episode
+        runs = []
+        for env in (first, copy, fresh):
+            obs, info = env.reset(seed=seed, options={"goal": goal})
+            trace = [obs, info["shortest_path_length"], env.model.geom_rgba.copy()]
+            for a in actions:
+                obs, reward, terminated, truncated, info = env.step(a)
+                trace += [obs, reward]
+                if terminated or truncated:
+                    trace.append(info["path_length"])
+                    break
+            runs.append(trace)
+        for other in runs[1:]:
+            assert len(other) == len(runs[0])
+            for x, y in zip(runs[0], other, strict=True):
+                np.testing.assert_array_equal(x, y)
+    for env in (first, copy, fresh):
+        env.close()
+
+
+def test_one_shared_renderer_draws_each_env_as_its_own_render():
+    """One ``EgoRenderer`` over envs in different light levels, camera heights and random colours gives every
+    env exactly the pixels of that env's ``render()``."""
+    from recorders.episodes import EgoRenderer, make_envs
+
+    envs = make_envs(short_env(20, domain_randomization=True), 3)
+    options = [{"goal": "black_tv"}, {"goal": "green_sofa", "light_level": "low"},
+               {"goal": "green_sofa", "camera_height_offset": 0.2}]
+    for k, (env, opts) in enumerate(zip(envs, options, strict=True)):
+        env.reset(seed=k, options=opts)
+    renderer = EgoRenderer(envs[0])
+    out = np.zeros((len(envs), *renderer.shape), np.uint8)
+    try:
+        for step in range(3):
+            for k, env in enumerate(envs):
+                if step:
+                    env.step(np.array([0.8, 0.3]))
+                renderer.render(env, out[k])
+                np.testing.assert_array_equal(out[k], env.render())
+            assert all(not np.array_equal(out[0], out[k]) for k in (1, 2))
+    finally:
+        renderer.close()
+        for env in envs:
+            env.close()
+
+
+def test_timings_cover_the_run():
+    from recorders.episodes import PHASES, EpisodeJob, StateAgent, run_episodes
+
+    agent = StateAgent(lambda states: np.tile([0.6, 0.5], (len(states), 1)), "straight")
+    jobs = [EpisodeJob("black_tv", seed, "") for seed in range(3)]
+    timings: dict[str, float] = {}
+    records = run_episodes(agent, jobs, short_env(10), num_envs=2, timings=timings)
+    assert len(records) == 3 and set(timings) == set(PHASES)
+    assert all(v >= 0 for v in timings.values()) and timings["step"] > 0 and timings["render"] == 0
