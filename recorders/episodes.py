@@ -7,7 +7,16 @@ The one lockstep loop of lcla: ``lcla-expert-eval`` (``recorders.expert.evaluate
 and returns one record per job, in job order. ``num_envs=1`` is the one-env loop; with N envs the
 active episodes' observations are stacked and the agent is called once on the batch. Each episode
 resets its env with its own seed (``mj_resetData`` plus a reseeded generator), so an episode's
-outcome depends on its job only, not on N or on which env plays it.
+outcome depends on its job only, not on N or on which env plays it (to float rounding of the agent's
+batched GEMMs: see ``outcome``).
+
+What a step costs and why the runner looks the way it does (``tests/benchmarks/test_bench_eval.py`` prints
+the split): one ``EgoRenderer`` (one GL context, 0.3 s to create on llvmpipe, where every env used to
+create its own) draws every env's camera straight into one frame buffer, the envs after the first are deep
+copies of it (``make_envs``), and everything runs in this process. At N = 8 with lcla-tiny the agent's batched call
+is ~70% of a step and llvmpipe's rasterisation ~20%: moving physics and rendering to worker processes
+(gymnasium's ``AsyncVectorEnv``) can hide at most that ~20-30%, costs ~1 s per worker to start, and gains
+nothing while the machine's cores are busy.
 
 Agents (``StateAgent`` here, ``models.eval.agents.PolicyAgent`` for image policies) see ``Observation``:
 the rendered camera images (B, H, W, 3) uint8, the prompts,
@@ -87,10 +96,11 @@ PHASES = ("setup", "reset", "act", "step", "render", "other")  # where a run's s
 def make_envs(env_config: EnvConfig, count: int) -> list[Any]:
     """``count`` envs of ``env_config``: the first built from its MJCF, the others deep copies of it.
 
-    A copy is the same env (compiled model, occupancy map, geodesic graph, memoised fixed-start geodesics)
-    without recompiling: about 3 ms instead of 190 ms. Every episode resets its env with its own seed
-    (``mj_resetData``, a reseeded generator, the appearance restored from the spec), so a copy plays an
-    episode exactly as a freshly built env does."""
+    A copy is the same env (compiled model, occupancy map, geodesic graph) without recompiling its MJCF:
+    10-20 ms instead of 25-60 ms per env once the process has built the room (~2 MB more memory each, as the
+    copy owns its map and graph where fresh envs share the in-memory caches). Every episode resets its env
+    with its own seed (``mj_resetData``, a reseeded generator, the appearance restored from the spec), so a
+    copy plays an episode exactly as a freshly built env does (tested)."""
     import copy
 
     from recorders.sim import make_env
