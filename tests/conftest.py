@@ -66,3 +66,12 @@ def augmented(shared_dataset: Path, tmp_path_factory: pytest.TempPathFactory) ->
 
     return augment_dataset(AugmentConfig(src=shared_dataset, dst=tmp_path_factory.mktemp("lcla-aug") / "tiny_aug",
                                          progress=False))
+
+
+@pytest.fixture(scope="session")
+def tiny_act(augmented: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """(``pretrained_model`` dir, log) of a tiny stock ACT that ``lerobot-train`` trained for two steps on
+    ``augmented`` (ego camera and ``observation.state`` only), once per session."""
+    from stock_helpers import train_tiny_act
+
+    return train_tiny_act(augmented, tmp_path_factory.mktemp("lcla-act"))

@@ -39,7 +39,7 @@ EXPERT = "expert"
 
 @dataclass
 class EvalPolicyConfig:
-    path: str = EXPERT  # "expert" (shipped), "expert:<dir>", or an lcla policy checkpoint / lcla-train output dir
+    path: str = EXPERT  # "expert" (shipped), "expert:<dir>", an lcla or stock LeRobot (act, ...) checkpoint / train dir
     device: str = "cpu"  # torch device of the policy and its backbone
     backbone: str | None = None  # load the policy over this backbone instead of the one it records
 
@@ -100,11 +100,15 @@ def make_jobs(room: str, episodes_per_goal: int, seed: int, goals: list[str] | N
 
 
 def load_agent(path: str, device: str = "cpu", backbone: str | None = None):
-    """``expert``, ``expert:<dir>`` or an lcla policy checkpoint, as an agent for ``run_episodes``."""
+    """``expert``, ``expert:<dir>``, an lcla policy checkpoint or a stock LeRobot one (``models.eval.stock``), as
+    an agent for ``run_episodes``."""
     from .agents import PolicyAgent, StateAgent
+    from .stock import StockPolicyAgent, is_stock_checkpoint
 
     if path == EXPERT or path.startswith(EXPERT + ":"):
         return StateAgent.expert(path.split(":", 1)[1] if ":" in path else None)
+    if is_stock_checkpoint(path):
+        return StockPolicyAgent.from_pretrained(path, device=device)
     return PolicyAgent.from_pretrained(path, device=device, backbone=backbone)
 
 
@@ -118,8 +122,13 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
     jobs = make_jobs(env.room, episodes_per_goal, seed, goals, max_goals)
     traced = {(j.goal, j.index) for j in jobs[::max(1, episodes_per_goal)][:trace_episodes]}
     t0 = time.perf_counter()
-    records = run_episodes(agent, jobs, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
-                           progress=progress)
+    if getattr(agent, "one_episode_at_a_time", False):  # stock LeRobot policies: per-episode state
+        from .stock import run_one_at_a_time
+
+        records = run_one_at_a_time(agent, jobs, env, trace=lambda j: (j.goal, j.index) in traced, progress=progress)
+    else:
+        records = run_episodes(agent, jobs, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
+                               progress=progress)
     seconds = time.perf_counter() - t0
     goals = list(dict.fromkeys(r["goal"] for r in records))
     return {"summary": summarise(records), "per_goal": {g: summarise([r for r in records if r["goal"] == g])

@@ -8,6 +8,8 @@ from typing import Any
 
 from recorders.expert.spec import PAPER_LATENT_DIM_ROOM_B, PAPER_MAIN_TABLE, PAPER_ROBUSTNESS_ROOM_B
 
+from .stock import STOCK_SUFFIX, stock_label
+
 MAIN_ROWS = ("expert", "lcbc", "pela", "lclaa")  # the paper's row order (Privileged PPO, LCBC, PELA, LCLA)
 ROOMS = ("room_a", "room_b")
 
@@ -42,7 +44,7 @@ def main_table(results: dict[str, dict[str, Any]], protocol: str) -> str:
     for key in [*[k for k in MAIN_ROWS if k in results], *[k for k in results if k not in MAIN_ROWS]]:
         r = results[key]
         params, ms = r.get("params", {}), r.get("inference_ms", {})
-        label = PAPER_MAIN_TABLE.get(key, {}).get("label", key)
+        label = PAPER_MAIN_TABLE.get(key, {}).get("label") or stock_label(key) or key
         ours.append((label, {
             **{room: r.get(room) for room in ROOMS},
             "params": f"{params.get('adapter', 0) / 1e6:.2f} ({params.get('total', 0) / 1e6:.2f} with backbone)",
@@ -52,8 +54,13 @@ def main_table(results: dict[str, dict[str, Any]], protocol: str) -> str:
     paper = [(p["label"], {"room_a": p["room_a"], "room_b": p["room_b"], "params": f"{p['params_m']}",
                            "inference": f"{p['inference_ms']:.2f}"})
              for k, p in PAPER_MAIN_TABLE.items()]
+    stock = [label for label, _ in ours if label.endswith(STOCK_SUFFIX)]
+    paper += [(label, {}) for label in stock]  # not in the paper: every cell "--"
     lines = _main_block(f"Ours (protocol {protocol}; inference ms per batched step, CPU)", ours)
     lines += [""] + _main_block("Paper (RTX 4090, IsaacSim running)", paper)
+    if stock:
+        lines += ["", f"{', '.join(stock)}: stock LeRobot baselines (`lerobot-train`) trained on the same "
+                      "recording; not in the paper. Params: all but / with the vision backbone."]
     return "\n".join(lines) + "\n"
 
 

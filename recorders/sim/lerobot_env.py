@@ -5,10 +5,15 @@ it with lerobot and the gym id ``lcla/LeRobotNav-v0`` with gymnasium. The ``lero
 imports it, so lerobot's CLIs find it with no flag.
 
 What lerobot 0.6.1 reads from the env (``LeRobotNavEnv``): observations ``pixels`` (camera name -> H x W x 3
-uint8, mapped to ``observation.images.<cam>``) and ``environment_state`` (the 159-d privileged state, mapped
-to ``observation.environment_state``); the language from ``task_description`` (and ``task``), drawn per
-episode from the room's prompt set with the reset seed; success from ``info["is_success"]``;
-``max_episode_steps`` through ``gym.make``; ``render()`` returning the RGB camera frame.
+uint8, mapped to ``observation.images.<cam>``), ``environment_state`` (the 159-d privileged state, mapped
+to ``observation.environment_state``) and ``agent_pos`` (the robot's 4-d proprioception, mapped to
+``observation.state``: what stock LeRobot policies such as ACT and diffusion read); the language from
+``task_description`` (and ``task``), drawn per episode from the room's prompt set with the reset seed;
+success from ``info["is_success"]``; ``max_episode_steps`` through ``gym.make``; ``render()`` returning the
+RGB camera frame.
+
+A stock policy trained on an lcla recording (``models.stock_train``) runs as recorded: pass the recording's
+camera size, e.g. ``--env.image_height=128 --env.image_width=128`` for the demo preset's 128 x 128.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ class LeRobotNavEnv(gym.Env):
         self.observation_space = gym.spaces.Dict({
             "pixels": gym.spaces.Dict({schema.DEFAULT_CAMERA: gym.spaces.Box(0, 255, (h, w, 3), np.uint8)}),
             "environment_state": self.env.observation_space,
+            "agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(schema.ROBOT_STATE_NAMES),), np.float32),
         })
         self.action_space = self.env.action_space
         self.task_description = ""
@@ -58,7 +64,8 @@ class LeRobotNavEnv(gym.Env):
         self._success = False
 
     def _obs(self, state: np.ndarray) -> dict[str, Any]:
-        return {"pixels": {schema.DEFAULT_CAMERA: self.env.render()}, "environment_state": state}
+        return {"pixels": {schema.DEFAULT_CAMERA: self.env.render()}, "environment_state": state,
+                "agent_pos": self.env.proprioception()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         from recorders.prompts import sample_prompt
@@ -100,6 +107,7 @@ class LclaNavEnvConfig(LeRobotEnvConfig):
         "action": schema.ACTION,
         f"pixels/{schema.DEFAULT_CAMERA}": schema.image_key(),
         "environment_state": schema.STATE,
+        "agent_pos": schema.ROBOT_STATE,  # lerobot's preprocess_observation maps agent_pos to observation.state
     })
 
     def __post_init__(self) -> None:
@@ -108,6 +116,7 @@ class LclaNavEnvConfig(LeRobotEnvConfig):
             f"pixels/{schema.DEFAULT_CAMERA}": PolicyFeature(type=FeatureType.VISUAL,
                                                             shape=(self.image_height, self.image_width, 3)),
             "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(schema.STATE_DIM,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(len(schema.ROBOT_STATE_NAMES),)),
         }
 
     @property
