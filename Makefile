@@ -5,13 +5,16 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export HF_HUB_OFFLINE ?= 1
 
-.PHONY: install demo paper test bench lint clean
+.PHONY: install demo demo-stock paper test bench lint clean
 
 install:
 	@scripts/bootstrap.sh
 
 demo: install
 	$(VENV)/bin/lcla-demo
+
+demo-stock: install  # make demo plus a stock LeRobot ACT (lerobot-train, 300 steps: +6-10 min on 2 cores, docs/eval.md)
+	$(VENV)/bin/lcla-demo --stock_policies='[act]'
 
 paper: install  # the paper's scale on lcla-tiny; add --backbone=<snapshot> --device=cuda on a GPU (README)
 	$(VENV)/bin/lcla-demo --preset=paper --output_dir=outputs/paper

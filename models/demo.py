@@ -5,6 +5,9 @@
 2. backbone: the shipped ``lcla-tiny`` when it is on disk, else a tiny *untrained* SigLIP built with
    ``models.backbones.tiny`` (logged as such: its results show the plumbing, not the paper's numbers),
 3. train LCLAA, PELA and LCBC on the augmented recording (``lcla-train``, cached embeddings),
+   and, with ``--stock_policies='[act]'`` (``make demo-stock``), stock LeRobot policies on the raw recording
+   (``lerobot-train``, ``models.stock_train``; off by default: ACT takes 1.2-2 s a step on 2 busy cores, so
+   its ``stock_steps=300`` add 6-10 min to the demo's ~6.5),
 4. evaluate them and the privileged expert in Room A and Room B (``lcla-eval``, the main suite) with an
    ``.rrd`` of a few episodes with LCLAA's attention, and print the main table beside the paper's,
 5. write the Hugging Face cards of both datasets and the three policies (``hub_cards.write_cards``).
@@ -51,6 +54,9 @@ class PipelineConfig:
     image_size: tuple[int, int] | None = None  # camera (height, width) (None: the preset's)
     backbone: str | None = None  # backbone id or directory (None: lcla-tiny if shipped, else a tiny untrained one)
     policies: list[str] = field(default_factory=lambda: list(POLICY_TYPES))  # policies to train and evaluate
+    stock_policies: list[str] = field(default_factory=list)  # stock LeRobot baselines to train too: act, diffusion
+    stock_steps: int = 300  # lerobot-train steps per stock policy (batch stock_batch_size)
+    stock_batch_size: int = 8  # lerobot-train frames per step of the stock policies
     num_envs: int = 8  # evaluation envs stepping together
     rerun_episodes: int = 2  # evaluation episodes per policy and room in the .rrd
     batch_size: int = 64  # training frames per step
@@ -86,6 +92,11 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     from lcla_data.cli import check_choices
 
     check_choices(cfg)
+    from models.stock_train import POLICY_FLAGS
+
+    unknown = sorted(set(cfg.stock_policies) - set(POLICY_FLAGS))
+    if unknown:
+        raise ValueError(f"stock_policies: expected entries of {list(POLICY_FLAGS)}, found {unknown}")
     frames, epochs, episodes, max_goals, protocols, image_size = PRESETS[cfg.preset]
     frames, epochs = cfg.num_frames or frames, cfg.epochs or epochs
     episodes, protocols = cfg.episodes_per_goal or episodes, cfg.protocols or protocols
@@ -129,14 +140,28 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         checkpoints[policy_type] = str(train_dir / "checkpoints" / "last" / "pretrained_model")
         timings[f"train/{policy_type}"] = time.perf_counter() - t0
 
+    from models.stock_train import train_stock
+
+    stock_checkpoints: dict[str, str] = {}
+    for policy_type in cfg.stock_policies:
+        logger.info("[3/4] train stock LeRobot %s (lerobot-train, %d steps of %d frames over %s)", policy_type,
+                    cfg.stock_steps, cfg.stock_batch_size, recorded["dataset"])
+        t0 = time.perf_counter()
+        stock_checkpoints[policy_type] = str(train_stock(
+            Path(recorded["dataset"]), out / "train" / f"stock_{policy_type}", policy_type, cfg.stock_steps,
+            cfg.stock_batch_size, repo_id="lcla/demo_room_a_expert", seed=cfg.seed))
+        timings[f"train/stock_{policy_type}"] = time.perf_counter() - t0
+        logger.info("stock %s trained in %.1f s", policy_type, timings[f"train/stock_{policy_type}"])
+
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
+    evaluated = ", ".join([*cfg.policies, *(f"stock {p}" for p in cfg.stock_policies)])
     logger.info("[4/4] evaluate expert + %s in Room A and Room B (%d episode(s) per goal, %s goals per room, "
-                "protocols %s)", ", ".join(cfg.policies), episodes, max_goals or "all", protocols)
+                "protocols %s)", evaluated, episodes, max_goals or "all", protocols)
     t0 = time.perf_counter()
     eval_cfg = LclaEvalConfig(
-        policies=["expert", *checkpoints.values()], episodes_per_goal=episodes, max_goals=max_goals,
-        protocols=list(protocols),
+        policies=["expert", *checkpoints.values(), *stock_checkpoints.values()], episodes_per_goal=episodes,
+        max_goals=max_goals, protocols=list(protocols),
         num_envs=cfg.num_envs, env=EnvConfig(domain_randomization=False, image_size=image_size),
         output_dir=out / "eval", rerun=cfg.rerun_episodes > 0, rerun_episodes=cfg.rerun_episodes,
         progress=cfg.progress)
@@ -158,6 +183,7 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         "epochs": epochs, "episodes_per_goal": episodes, "max_goals": max_goals, "protocols": list(protocols),
         "image_size": list(image_size), "backbone": backbone, "backbone_note": backbone_note,
         "dataset": recorded["dataset"], "augmented": recorded["augmented"], "checkpoints": checkpoints,
+        "stock_checkpoints": stock_checkpoints, "stock_steps": cfg.stock_steps if stock_checkpoints else 0,
         "validation": validation, "eval_results": str(out / "eval" / "main" / "results.json"),
         "eval_table": str(out / "eval" / "main" / "table.md"), "recordings": results.get("recordings", []),
         "cards": [str(c) for c in cards],

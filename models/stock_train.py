@@ -73,7 +73,8 @@ def train_stock(root: Path, output_dir: Path, policy_type: StockType = "act", st
     command = [str(program), *stock_train_args(root, output_dir, policy_type, steps, batch_size, repo_id, seed,
                                                extra)]
     logger.info("training stock %s: %s", policy_type, " ".join(command))
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    # One torch thread unless told otherwise: two threads on 2 busy cores trained ACT 6x slower than one.
+    env = {"OMP_NUM_THREADS": "1", **os.environ, "HF_HUB_OFFLINE": "1"}
     run = subprocess.run(command, env=env, capture_output=True, text=True)
     if run.returncode != 0:
         raise RuntimeError(f"lerobot-train --policy.type={policy_type} failed (exit {run.returncode}):\n"
