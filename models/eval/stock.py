@@ -78,11 +78,11 @@ class StockPolicyAgent:
                              f"expected some of {sorted(known)}")
         self._backbone_seconds = 0.0
         self._backbone_t0 = 0.0
-        for module_name, module in policy.named_modules():
-            if module_name.split(".")[-1] == "backbone":  # ACT's and diffusion's ResNet
-                module.register_forward_pre_hook(self._backbone_start)
-                module.register_forward_hook(self._backbone_end)
+        # ACT's and diffusion's ResNet: timed through forward hooks, counted apart in parameter_counts.
         self._backbones = [m for n, m in policy.named_modules() if n.split(".")[-1] == "backbone"]
+        for module in self._backbones:
+            module.register_forward_pre_hook(self._backbone_start)
+            module.register_forward_hook(self._backbone_end)
 
     def _backbone_start(self, *_: Any) -> None:
         self._backbone_t0 = time.perf_counter()
