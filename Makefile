@@ -13,7 +13,7 @@ install:
 demo: install
 	$(VENV)/bin/lcla-demo
 
-demo-stock: install  # make demo plus a stock LeRobot ACT (lerobot-train, 300 steps: +6-10 min on 2 cores, docs/eval.md)
+demo-stock: install  # make demo plus a stock LeRobot ACT (lerobot-train, 300 steps: +6-17 min on 2 cores, docs/eval.md)
 	$(VENV)/bin/lcla-demo --stock_policies='[act]'
 
 paper: install  # the paper's scale on lcla-tiny; add --backbone=<snapshot> --device=cuda on a GPU (README)

@@ -6,8 +6,8 @@
    ``models.backbones.tiny`` (logged as such: its results show the plumbing, not the paper's numbers),
 3. train LCLAA, PELA and LCBC on the augmented recording (``lcla-train``, cached embeddings),
    and, with ``--stock_policies='[act]'`` (``make demo-stock``), stock LeRobot policies on the raw recording
-   (``lerobot-train``, ``models.stock_train``; off by default: ACT takes 1.2-2 s a step on 2 busy cores, so
-   its ``stock_steps=300`` add 6-10 min to the demo's ~6.5),
+   (``lerobot-train``, ``models.stock_train``; off by default: ACT takes 1.2-3.4 s a step on 2 busy cores,
+   so its ``stock_steps=300`` add 6-17 min to the demo's ~6.5),
 4. evaluate them and the privileged expert in Room A and Room B (``lcla-eval``, the main suite) with an
    ``.rrd`` of a few episodes with LCLAA's attention, and print the main table beside the paper's,
 5. write the Hugging Face cards of both datasets and the three policies (``hub_cards.write_cards``).

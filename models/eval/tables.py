@@ -60,7 +60,8 @@ def main_table(results: dict[str, dict[str, Any]], protocol: str) -> str:
     lines += [""] + _main_block("Paper (RTX 4090, IsaacSim running)", paper)
     if stock:
         lines += ["", f"{', '.join(stock)}: stock LeRobot baselines (`lerobot-train`) trained on the same "
-                      "recording; not in the paper. Params: all but / with the vision backbone."]
+                      "recording; not in the paper. ACT and diffusion read no prompt (no language input), so they "
+                      "cannot tell the goals apart. Params: all but / with the vision backbone."]
     return "\n".join(lines) + "\n"
 
 
