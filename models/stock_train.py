@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -68,17 +69,19 @@ def stock_train_args(root: Path, output_dir: Path, policy_type: StockType = "act
 def train_stock(root: Path, output_dir: Path, policy_type: StockType = "act", steps: int = 300,
                 batch_size: int = 8, repo_id: str = "lcla/local", seed: int = 0,
                 extra: tuple[str, ...] = ()) -> Path:
-    """Run ``lerobot-train`` (a subprocess: the CLI as a user runs it); returns the ``pretrained_model`` dir."""
+    """Run ``lerobot-train`` (a subprocess: the CLI as a user runs it, its output shown); returns the
+    ``pretrained_model`` dir."""
     program = Path(sys.executable).with_name("lerobot-train")
     command = [str(program), *stock_train_args(root, output_dir, policy_type, steps, batch_size, repo_id, seed,
                                                extra)]
-    logger.info("training stock %s: %s", policy_type, " ".join(command))
+    logger.info("training stock %s: %s", policy_type, shlex.join(command))
     # One torch thread unless told otherwise: two threads on 2 busy cores trained ACT 6x slower than one.
     env = {"OMP_NUM_THREADS": "1", **os.environ, "HF_HUB_OFFLINE": "1"}
-    run = subprocess.run(command, env=env, capture_output=True, text=True)
+    # lerobot-train's own logs and progress bar go to this process's stdout / stderr (a run takes minutes).
+    run = subprocess.run(command, env=env)
     if run.returncode != 0:
-        raise RuntimeError(f"lerobot-train --policy.type={policy_type} failed (exit {run.returncode}):\n"
-                           f"{run.stderr[-3000:]}")
+        raise RuntimeError(f"lerobot-train --policy.type={policy_type} failed (exit {run.returncode}); its log is "
+                           "above")
     model = Path(output_dir) / "checkpoints" / "last" / "pretrained_model"
     if not (model / "model.safetensors").is_file():
         raise RuntimeError(f"{model}: lerobot-train wrote no model.safetensors")
