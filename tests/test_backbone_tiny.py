@@ -138,7 +138,9 @@ def test_pretraining_lowers_the_loss_resumes_and_writes_a_loadable_backbone(corp
     pretrain(cfg)  # resumes at 20
     rows = _read_log(cfg.run_dir)
     assert [int(r["step"]) for r in rows] == [10, 20, 30, 40]
-    assert float(rows[-1]["loss"]) < 0.7 * float(rows[0]["loss"])
+    # every caption naming a frame's label is a positive for it, so the loss falls less far than with one positive
+    assert float(rows[-1]["loss"]) < 0.85 * float(rows[0]["loss"])
+    assert all(0.0 <= float(r["val_top1"]) <= 1.0 for r in rows if r["val_top1"])
     assert (cfg.run_dir / "loss_curve.png").stat().st_size > 1000
     assert any((cfg.run_dir / "tensorboard").iterdir())
     backbone = load_backbone(cfg.output_dir)
@@ -146,6 +148,34 @@ def test_pretraining_lowers_the_loss_resumes_and_writes_a_loadable_backbone(corp
     assert pooled.shape == (1, 32)
     summary = json.loads((cfg.output_dir / "training_summary.json").read_text())
     assert summary["steps"] == 40 and summary["final_train_loss"] < summary["first_train_loss"]
+
+
+def test_batches_hold_few_rooms_and_every_caption_naming_a_label_is_its_positive(corpus, tmp_path):
+    from transformers import AutoTokenizer
+
+    from models.backbones.pretrain import LABEL_TEMPLATES, CaptionBank, draw_frames, frame_label
+
+    _, records = load_corpus(corpus.root)
+    build_tokenizer(tokenizer_texts(records, [10_000, 10_001]), TINY_MODEL).save_pretrained(tmp_path)
+    tokenizer = AutoTokenizer.from_pretrained(tmp_path, local_files_only=True)
+    bank = CaptionBank(records, tokenizer, TINY_MODEL.max_length, label_fraction=1.0)
+    rooms = sorted({r["room"] for r in records})
+    by_room = [np.array([i for i, r in enumerate(records) if r["room"] == room]) for room in rooms]
+    rng = np.random.default_rng(0)
+    frames = draw_frames(rng, by_room, 8, rooms_per_batch=1)
+    assert len(frames) == 8 and len({records[f]["room"] for f in frames}) == 1
+    frames = draw_frames(rng, by_room, 8, rooms_per_batch=2)
+    assert [records[f]["room"] for f in frames].count(rooms[0]) == 4
+    labelled = [i for i, r in enumerate(records) if frame_label(r) is not None]
+    ids, input_ids, _ = bank.draw(np.array(labelled), rng)
+    texts = tokenizer.batch_decode(input_ids, skip_special_tokens=True)
+    labels = [frame_label(records[i]) for i in labelled]
+    # label_fraction 1: every labelled frame is captioned by its label or a prompt naming it
+    assert all(t in {p.format(noun=label).lower() for p in LABEL_TEMPLATES}
+               for t, label in zip(texts, labels, strict=True))
+    same = bank.positives(np.array(labelled), ids)
+    expected = np.array([[a == b for b in labels] for a in labels])
+    assert (same.numpy() == expected).all()
 
 
 def test_pretrain_cli_rejects_a_size_mismatch_in_one_line(tmp_path):

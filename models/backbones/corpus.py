@@ -37,7 +37,7 @@ from .views import Pose, RoomViewer, Visible
 
 logger = logging.getLogger(__name__)
 
-CORPUS_VERSION = 1
+CORPUS_VERSION = 2
 MANIFEST = "corpus.json"
 EMPTY_CAPTIONS = ("an empty part of the room", "a bare wall and floor")
 
@@ -49,19 +49,19 @@ class CorpusConfig:
 
     root: Path = Path("outputs/backbone_corpus")  # directory of the shards
     first_seed: int = 10_000  # procedural:<first_seed> is the first room (expert training draws low seeds)
-    rooms: int = 46  # procedural rooms, seeds first_seed .. first_seed + rooms - 1
-    frames_per_room: int = 96  # frames rendered in each room
+    rooms: int = 120  # procedural rooms, seeds first_seed .. first_seed + rooms - 1
+    frames_per_room: int = 80  # frames rendered in each room
     image_size: int = 112  # px, side of the stored frames (the model's input)
     render_size: int = 224  # px, side of the render before resizing (the env's default image size)
-    aimed_fraction: float = 0.8  # share of frames looking at a target object; the rest face anywhere
+    aimed_fraction: float = 0.9  # share of frames looking at a target object; the rest face anywhere
     distance_min: float = 0.8  # m, aimed frames: least distance to the object's centre
     distance_max: float = 4.5  # m, aimed frames: largest distance
-    yaw_noise: float = 0.3  # rad, aimed frames: heading error +- this
+    yaw_noise: float = 0.2  # rad, aimed frames: heading error +- this
     default_light_fraction: float = 0.4  # share of frames at the default light; the rest log-uniform
     light_min: float = 0.25  # light scale lower end (the env's very_low)
     light_max: float = 2.4  # light scale upper end (the env's very_high)
     camera_offset_max: float = 0.2  # m, camera height offset drawn from +- this (the env's -0.2 / +0.2)
-    recolor_fraction: float = 0.6  # share of frames whose other objects get random colours (the env's DR)
+    recolor_fraction: float = 0.7  # share of frames whose other objects get random colours (the env's DR)
     workers: int = 1  # processes rendering rooms in parallel
 
 
