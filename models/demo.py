@@ -114,7 +114,7 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
 
     logger.info("[1/4] record %d frames and augment (recorders.demo)", frames)
     t0 = time.perf_counter()
-    env = EnvConfig(image_size=image_size)
+    env = replace(DemoConfig().env, image_size=image_size)  # the demo preset's world: random starts
     recorded = run_demo(DemoConfig(output_dir=out, num_frames=frames, env=env, seed=cfg.seed, progress=cfg.progress))
     timings.update({f"record/{k}": v for k, v in recorded["seconds"].items()})
     timings["record+augment"] = time.perf_counter() - t0

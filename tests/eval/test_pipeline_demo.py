@@ -23,6 +23,10 @@ def test_pipeline_demo_end_to_end(tmp_path):
     assert set(summary["stock_checkpoints"]) == {"act"} and summary["stock_steps"] == 2
     assert {"record+augment", "train/lclaa", "train/pela", "train/lcbc", "train/stock_act", "eval",
             "total"} <= set(summary["seconds"])
+    from lcla_data import schema
+    from lcla_data.dataset import read_meta
+
+    assert read_meta(summary["dataset"], schema.ROOM_META)["recording"]["env"]["start"] == "random"  # issue 8, item 6
     results = json.loads((out / "eval" / "main" / "results.json").read_text())
     rows = results["protocols"]["paper"]
     assert set(rows) == {"expert", "lclaa", "pela", "lcbc", "stock_act"}
