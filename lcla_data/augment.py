@@ -4,14 +4,23 @@ Layout decision: the augmented dataset has the same episodes, frames, indices an
 source plus one extra camera per view, ``observation.images.<camera>_aug0`` .. ``_aug3`` (videos).
 So frame ``i`` of the output holds the original image and its four views side by side, any LeRobot
 loader reads it unchanged, and a trainer that wants "52k steps -> 260k samples" draws the camera key
-per sample (``lcla_data.schema.augmented_key``). The original camera is decoded and re-encoded with
-the same codec settings as the views.
+per sample (``lcla_data.schema.augmented_key``). The original camera's video files are copied
+unchanged (no second lossy encode); the per-frame data is the source's, renumbered when
+``--episodes`` picks a subset.
 
 The views follow the paper ("random combinations of cropping, colour jitter, contrast and sharpness
-changes, blurring, perspective distortion, noise injection, and random erasing") with torchvision's v2
-transforms; each is applied with its own probability, so every view is a different random
-combination. Randomness is seeded per (seed, episode): the output does not depend on how many
-episodes are processed or in which order.
+changes, blurring, perspective distortion, noise injection, and random erasing"); each step is
+applied with its own probability and its own random parameters per frame, so every view of every
+frame is a different random combination. They are computed on whole chunks of frames as batched
+tensor operations (``augment_views``): the crop and the perspective distortion are one
+``grid_sample``, brightness, saturation, hue and contrast one affine colour map per frame, sharpness
+and blur grouped convolutions on the frames that draw them. Randomness is seeded per (seed, episode,
+view): the output does not depend on how many episodes are processed or in which order.
+
+Each view stream is computed and encoded in its own thread (torch and PyAV release the GIL in their
+kernels, so the threads share the cores) while the main thread decodes the next episode and copies
+its rows; each view is one continuous video per ``video_files_size_in_mb`` (no re-concatenation per
+episode).
 
 Usage::
 
@@ -21,18 +30,42 @@ Usage::
 from __future__ import annotations
 
 import logging
+import math
 import shutil
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from . import schema
 from .video import VideoConfig
 
 logger = logging.getLogger(__name__)
 
-LEROBOT_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+# The recipe (probability, range); torchvision v2's defaults where the paper names a transform.
+CROP_SCALE, CROP_RATIO = (0.6, 1.0), (0.85, 1.18)  # RandomResizedCrop: area fraction, aspect ratio
+JITTER_P, BRIGHTNESS, SATURATION, HUE = 0.8, 0.4, 0.4, 0.05  # ColorJitter: factor 1 +- x, hue +- x turns
+CONTRAST_P, CONTRAST = 0.5, 0.5
+SHARPNESS_P, SHARPNESS = 0.3, 2.5  # adjust_sharpness factor
+BLUR_P, BLUR_KERNEL, BLUR_SIGMA = 0.3, 5, (0.1, 1.5)
+PERSPECTIVE_P, PERSPECTIVE = 0.3, 0.25  # RandomPerspective distortion_scale
+PERSPECTIVE_LATTICE = 29  # points per side where the homography is evaluated exactly (every 8th pixel at 224)
+NOISE_P, NOISE_SIGMA = 0.3, 0.04  # Gaussian noise on [0, 1] pixels
+ERASE_P, ERASE_SCALE, ERASE_RATIO, ERASE_VALUE = 0.3, (0.02, 0.12), (0.3, 3.3), 0.5
+RECIPE = {
+    "crop": {"scale": CROP_SCALE, "ratio": CROP_RATIO},
+    "colour_jitter": {"p": JITTER_P, "brightness": BRIGHTNESS, "saturation": SATURATION, "hue": HUE},
+    "contrast": {"p": CONTRAST_P, "contrast": CONTRAST}, "sharpness": {"p": SHARPNESS_P, "factor": SHARPNESS},
+    "blur": {"p": BLUR_P, "kernel": BLUR_KERNEL, "sigma": BLUR_SIGMA},
+    "perspective": {"p": PERSPECTIVE_P, "distortion": PERSPECTIVE}, "noise": {"p": NOISE_P, "sigma": NOISE_SIGMA},
+    "erasing": {"p": ERASE_P, "scale": ERASE_SCALE, "ratio": ERASE_RATIO, "value": ERASE_VALUE},
+}
+CHUNK_FRAMES = 32  # frames per batched transform call (memory: ~40 MB of float32 at 224x224)
+LUMA = (0.2989, 0.587, 0.114)  # torchvision's rgb_to_grayscale weights
+_RGB_TO_YIQ = ((0.299, 0.587, 0.114), (0.596, -0.274, -0.322), (0.211, -0.523, 0.312))
 
 
 @dataclass
@@ -42,56 +75,358 @@ class AugmentConfig:
     src: Path = Path("outputs/datasets/room_a_expert")  # a dataset written by lcla-record
     dst: Path | None = None  # the augmented dataset (must not exist); None: <src>_aug
     num_views: int = schema.NUM_AUGMENTED_VIEWS  # augmented views per frame (paper: four)
-    seed: int = 0  # views are seeded per (seed, episode)
+    seed: int = 0  # views are seeded per (seed, episode, view)
     camera: str = schema.DEFAULT_CAMERA  # the camera to augment
     episodes: list[int] | None = None  # a subset of episodes, renumbered from 0 (None: all)
-    video: VideoConfig = field(default_factory=VideoConfig)  # encoding of the camera and its views
+    video: VideoConfig = field(default_factory=VideoConfig)  # encoding of the views
     progress: bool = True  # progress bar in views/s
 
 
-def make_augmentation(image_size: tuple[int, int]):
-    """The per-view transform: uint8 (3, H, W) -> uint8 (3, H, W), torchvision v2."""
+# ------------------------------------------------------------------------------------------ transforms
+def _generator(seed: int | list[int]):
     import torch
-    from torchvision.transforms import v2
 
-    return v2.Compose([
-        v2.RandomResizedCrop(image_size, scale=(0.6, 1.0), ratio=(0.85, 1.18), antialias=True),  # cropping
-        v2.RandomApply([v2.ColorJitter(brightness=0.4, saturation=0.4, hue=0.05)], p=0.8),  # colour jitter
-        v2.RandomApply([v2.ColorJitter(contrast=0.5)], p=0.5),  # contrast
-        v2.RandomAdjustSharpness(sharpness_factor=2.5, p=0.3),  # sharpness
-        v2.RandomApply([v2.GaussianBlur(kernel_size=5, sigma=(0.1, 1.5))], p=0.3),  # blurring
-        v2.RandomPerspective(distortion_scale=0.25, p=0.3),  # perspective distortion
-        v2.ToDtype(torch.float32, scale=True),
-        v2.RandomApply([v2.GaussianNoise(mean=0.0, sigma=0.04, clip=True)], p=0.3),  # noise injection
-        v2.RandomErasing(p=0.3, scale=(0.02, 0.12), value=0.5),  # random erasing
-        v2.ToDtype(torch.uint8, scale=True),
-    ])
+    g = torch.Generator()
+    g.manual_seed(int(np.random.SeedSequence(seed).generate_state(1)[0]))
+    return g
 
 
-def augment_views(frames, num_views: int, seed: int | list[int], transform=None):
-    """``frames`` uint8 (N, 3, H, W) tensor -> uint8 (N, num_views, 3, H, W), reproducible for ``seed``."""
-    import numpy as np
+def _uniform(g, shape, lo: float, hi: float):
     import torch
+
+    return lo + (hi - lo) * torch.rand(shape, generator=g, dtype=torch.float64)
+
+
+def _sampling_grid(g, n: int, h: int, w: int):
+    """``grid_sample`` grids (n, h, w, 2) of a random resized crop followed, on ``PERSPECTIVE_P`` of the
+    frames, by a random perspective distortion (RandomResizedCrop's and RandomPerspective's parameter
+    rules). Where the distortion looks beyond the crop it sees the source around it (torchvision fills
+    black there); only beyond the source image is black."""
+    import torch
+    import torch.nn.functional as F
+
+    area = _uniform(g, (n, 10), *CROP_SCALE) * h * w  # RandomResizedCrop: 10 tries, else the whole image
+    aspect = torch.exp(_uniform(g, (n, 10), math.log(CROP_RATIO[0]), math.log(CROP_RATIO[1])))
+    cw, ch = torch.sqrt(area * aspect).round(), torch.sqrt(area / aspect).round()
+    fits = (cw <= w) & (ch <= h)
+    first = fits.to(torch.int8).argmax(1, keepdim=True)
+    cw = torch.where(fits.any(1), cw.gather(1, first)[:, 0], float(w))
+    ch = torch.where(fits.any(1), ch.gather(1, first)[:, 0], float(h))
+    top = torch.floor(torch.rand(n, generator=g, dtype=torch.float64) * (h - ch + 1))
+    left = torch.floor(torch.rand(n, generator=g, dtype=torch.float64) * (w - cw + 1))
+    distort = torch.rand(n, generator=g) < PERSPECTIVE_P  # corners move inwards by up to 25% of half the size
+    offsets = torch.rand((n, 4, 2), generator=g, dtype=torch.float64) * torch.tensor(
+        [PERSPECTIVE * (w // 2), PERSPECTIVE * (h // 2)], dtype=torch.float64)
+
+    # The crop in grid_sample's [-1, 1] coordinates (align_corners=False): source = scale * output + shift,
+    # separately in x and y, for an output pixel centre at (2 i + 1) / size - 1.
+    scale = torch.stack([cw / w, ch / h], -1).float()[:, None, None, :]  # (n, 1, 1, 2)
+    shift = torch.stack([(2 * left + cw) / w - 1, (2 * top + ch) / h - 1], -1).float()[:, None, None, :]
+    gy, gx = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    size = torch.tensor([w, h], dtype=torch.float32)
+    grid = torch.addcmul(shift, (2 * torch.stack([gx, gy], -1) + 1) / size - 1, scale)
+    idx = distort.nonzero()[:, 0]
+    if len(idx):
+        k = len(idx)
+        start = torch.tensor([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=torch.float64).expand(k, 4, 2)
+        end = start + offsets[idx] * torch.tensor([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=torch.float64)
+        # The homography taking an output pixel (an end point) to the distorted image's pixel (its start point).
+        x, y, xs, ys = end[..., 0], end[..., 1], start[..., 0], start[..., 1]
+        one, zero = torch.ones_like(x), torch.zeros_like(x)
+        rows = torch.cat([torch.stack([x, y, one, zero, zero, zero, -x * xs, -y * xs], -1),
+                          torch.stack([zero, zero, zero, x, y, one, -x * ys, -y * ys], -1)], 1)
+        c = torch.linalg.solve(rows, torch.cat([xs, ys], 1))[:, :, None, None]
+        # Evaluated on a coarse lattice and interpolated (a mild homography is smooth: well under 0.1 px off).
+        cy, cx = torch.meshgrid(torch.linspace(0, h - 1, PERSPECTIVE_LATTICE, dtype=torch.float64),
+                                torch.linspace(0, w - 1, PERSPECTIVE_LATTICE, dtype=torch.float64), indexing="ij")
+        den = c[:, 6] * cx + c[:, 7] * cy + 1
+        px, py = (c[:, 0] * cx + c[:, 1] * cy + c[:, 2]) / den, (c[:, 3] * cx + c[:, 4] * cy + c[:, 5]) / den
+        sc, sh = scale[idx, 0, 0].double(), shift[idx, 0, 0].double()
+        coarse = torch.stack([sc[:, 0, None, None] * ((2 * px + 1) / w - 1) + sh[:, 0, None, None],
+                              sc[:, 1, None, None] * ((2 * py + 1) / h - 1) + sh[:, 1, None, None]], 1).float()
+        grid[idx] = F.interpolate(coarse, size=(h, w), mode="bilinear", align_corners=True).permute(0, 2, 3, 1)
+    return grid
+
+
+def _colour_maps(g, n: int):
+    """Per frame a 3x3 colour matrix (brightness, saturation, then a hue rotation in YIQ space) and a
+    contrast factor; identity where the frame did not draw the step."""
+    import torch
+
+    jitter = torch.rand(n, generator=g) < JITTER_P
+    b = torch.where(jitter, _uniform(g, n, 1 - BRIGHTNESS, 1 + BRIGHTNESS), 1.0)
+    s = torch.where(jitter, _uniform(g, n, 1 - SATURATION, 1 + SATURATION), 1.0)
+    hue = torch.where(jitter, _uniform(g, n, -HUE, HUE), 0.0) * 2 * math.pi
+    contrast = torch.rand(n, generator=g) < CONTRAST_P
+    c = torch.where(contrast, _uniform(g, n, 1 - CONTRAST, 1 + CONTRAST), 1.0)
+    luma = torch.tensor(LUMA, dtype=torch.float64)
+    eye = torch.eye(3, dtype=torch.float64)
+    saturation = s[:, None, None] * eye + (1 - s)[:, None, None] * torch.ones(3, 1, dtype=torch.float64) * luma
+    yiq = torch.tensor(_RGB_TO_YIQ, dtype=torch.float64)
+    rotation = eye.repeat(n, 1, 1)
+    rotation[:, 1, 1], rotation[:, 1, 2], rotation[:, 2, 1], rotation[:, 2, 2] = (
+        torch.cos(hue), -torch.sin(hue), torch.sin(hue), torch.cos(hue))
+    matrix = torch.linalg.inv(yiq) @ rotation @ yiq @ saturation * b[:, None, None]
+    return matrix.to(torch.float32), c.to(torch.float32)
+
+
+def _blur(x, sigma):
+    """Gaussian blur (kernel ``BLUR_KERNEL``, reflect padding) of (b, 3, h, w) with a sigma per frame."""
+    import torch
+    import torch.nn.functional as F
+
+    b, ch, h, w = x.shape
+    t = torch.arange(BLUR_KERNEL, dtype=torch.float32) - BLUR_KERNEL // 2
+    kernel = torch.exp(-(t ** 2) / (2 * sigma.float()[:, None] ** 2))
+    kernel = (kernel / kernel.sum(1, keepdim=True)).repeat_interleave(ch, 0)  # (b * 3, k)
+    pad = BLUR_KERNEL // 2
+    flat = F.pad(x.reshape(1, b * ch, h, w), (pad, pad, pad, pad), mode="reflect")
+    flat = F.conv2d(flat, kernel[:, None, None, :], groups=b * ch)
+    flat = F.conv2d(flat, kernel[:, None, :, None], groups=b * ch)
+    return flat.reshape(b, ch, h, w)
+
+
+def _sharpen(x, bounds: tuple[float, float]):
+    """``adjust_sharpness(x, SHARPNESS)``: blend with the 3x3 smoothed copy (centre weight 5 of 13),
+    borders unchanged, clamped to ``bounds``. The 3x3 box sum is four shifted adds."""
+    inner = x[..., 1:-1, 1:-1]
+    rows = x[..., :-2, :] + x[..., 1:-1, :] + x[..., 2:, :]
+    box = rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]
+    # SHARPNESS * inner + (1 - SHARPNESS) * (box + 4 * inner) / 13
+    out = x.clone()
+    out[..., 1:-1, 1:-1] = box.mul_((1 - SHARPNESS) / 13).add_(inner, alpha=SHARPNESS + 4 * (1 - SHARPNESS) / 13
+                                                               ).clamp_(*bounds)
+    return out
+
+
+def _one_view(frames, g, channels_last: bool):
+    """One random view of uint8 (n, 3, h, w) ``frames``, computed ``CHUNK_FRAMES`` at a time.
+
+    Pixels stay in 0..255 plus 0.5 throughout (every later step is shift-invariant), so the final
+    conversion to uint8, a truncation, rounds."""
+    import torch
+    import torch.nn.functional as F
 
     n, _, h, w = frames.shape
-    transform = transform or make_augmentation((h, w))
-    out = torch.empty((n, num_views, 3, h, w), dtype=torch.uint8)
-    torch_seed = int(np.random.SeedSequence(seed).generate_state(1)[0])
-    with torch.random.fork_rng(devices=[]):  # v2 draws from the global generator; keep the caller's intact
-        torch.manual_seed(torch_seed)
-        for i in range(n):
-            for v in range(num_views):
-                out[i, v] = transform(frames[i])
+    grid = _sampling_grid(g, n, h, w)
+    matrix, contrast = _colour_maps(g, n)
+    flags = torch.rand((4, n), generator=g)
+    sharpen, blur, noise, erase = (flags[0] < SHARPNESS_P, flags[1] < BLUR_P, flags[2] < NOISE_P, flags[3] < ERASE_P)
+    sigma = _uniform(g, n, *BLUR_SIGMA)
+    area = _uniform(g, n, *ERASE_SCALE) * h * w
+    ratio = torch.exp(_uniform(g, n, math.log(ERASE_RATIO[0]), math.log(ERASE_RATIO[1])))
+    eh = torch.sqrt(area * ratio).round().clamp(1, h - 1).long()
+    ew = torch.sqrt(area / ratio).round().clamp(1, w - 1).long()
+    et = (torch.rand(n, generator=g, dtype=torch.float64) * (h - eh + 1)).long().tolist()
+    el = (torch.rand(n, generator=g, dtype=torch.float64) * (w - ew + 1)).long().tolist()
+    eh, ew = eh.tolist(), ew.tolist()
+    luma = torch.tensor(LUMA)
+    bounds = (0.5, 255.5)
+    # contrast: c * M x + (1 - c) * mean grey level of M x, with mean(luma . M x) = luma . M mean(x)
+    scaled = contrast[:, None, None] * matrix
+    grey = (1 - contrast)[:, None] * (luma @ matrix)  # (n, 3): times the mean colour gives the grey level
+    out = torch.empty((n, h, w, 3) if channels_last else (n, 3, h, w), dtype=torch.uint8)
+    for a in range(0, n, CHUNK_FRAMES):
+        z = slice(a, min(a + CHUNK_FRAMES, n))
+        x = F.grid_sample(frames[z].float(), grid[z], mode="bilinear", padding_mode="zeros", align_corners=False)
+        b = x.shape[0]
+        x = x.reshape(b, 3, h * w)
+        bias = (grey[z] * x.mean(-1)).sum(-1) + 0.5
+        x = torch.baddbmm(bias[:, None, None].expand(b, 3, 1), scaled[z], x).clamp_(*bounds).reshape(b, 3, h, w)
+        idx = sharpen[z].nonzero()[:, 0]
+        if len(idx):
+            x[idx] = _sharpen(x[idx], bounds)
+        idx = blur[z].nonzero()[:, 0]
+        if len(idx):
+            x[idx] = _blur(x[idx], sigma[z][idx])
+        idx = noise[z].nonzero()[:, 0]
+        if len(idx):
+            x[idx] = (x[idx] + NOISE_SIGMA * 255 * torch.randn(x[idx].shape, generator=g)).clamp_(*bounds)
+        for i in erase[z].nonzero()[:, 0].tolist():
+            k = a + i
+            x[i, :, et[k]:et[k] + eh[k], el[k]:el[k] + ew[k]] = ERASE_VALUE * 255 + 0.5
+        out[z] = x.permute(0, 2, 3, 1) if channels_last else x  # the cast to uint8 truncates: rounds
     return out
 
 
-def augmented_features(features: dict[str, dict[str, Any]], camera: str, num_views: int) -> dict[str, dict]:
-    src = features[schema.image_key(camera)]
-    out = {k: {kk: vv for kk, vv in ft.items() if kk != "info"} for k, ft in features.items()
-           if k not in LEROBOT_COLUMNS}
-    for v in range(num_views):
-        out[schema.augmented_key(v, camera)] = {"dtype": "video", "shape": tuple(src["shape"]), "names": src["names"]}
-    return out
+def augmented_view(frames, seed: int | list[int], view: int, channels_last: bool = False):
+    """View ``view`` of uint8 (n, 3, h, w) ``frames``, reproducible for (seed, view): uint8 (n, 3, h, w),
+    or (n, h, w, 3) with ``channels_last`` (what a video encoder takes)."""
+    seed = [seed] if isinstance(seed, int) else list(seed)
+    return _one_view(frames, _generator([*seed, view]), channels_last)
+
+
+def augment_views(frames, num_views: int, seed: int | list[int]):
+    """``frames`` uint8 (N, 3, H, W) tensor -> uint8 (N, num_views, 3, H, W), reproducible for ``seed``."""
+    import torch
+
+    return torch.stack([augmented_view(frames, seed, v) for v in range(num_views)], 1)
+
+
+# ------------------------------------------------------------------------------------------ writing
+class _ViewStream:
+    """One augmented camera: a continuous video per ``max_mb`` (a new file once it is reached)."""
+
+    def __init__(self, root: Path, info: dict[str, Any], key: str, video: VideoConfig, max_mb: float):
+        self.root, self.info, self.key, self.max_mb = root, info, key, max_mb
+        self.encoder = video.rgb_encoder()
+        self.chunk, self.file, self.frames = 0, -1, 0
+        self.container = self.stream = self.path = None
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"lcla-encode-{key}")
+        self.pending: Future | None = None
+
+    def _open_next(self, size: tuple[int, int]) -> None:
+        import av
+
+        from .video import add_video_stream
+
+        self.close_file()
+        self.file += 1
+        if self.file == self.info["chunks_size"]:
+            self.chunk, self.file = self.chunk + 1, 0
+        self.path = self.root / self.info["video_path"].format(video_key=self.key, chunk_index=self.chunk,
+                                                               file_index=self.file)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.container = av.open(str(self.path), "w")
+        self.stream = add_video_stream(self.container, self.encoder, self.info["fps"], size, threads=1)
+        self.frames = 0
+
+    def _augment_and_encode(self, frames, seed: list[int], view: int) -> dict[str, Any]:
+        frames = augmented_view(frames, seed, view, channels_last=True).numpy()
+        from .video import BufferedVideoEncoder, encode_frames
+
+        if self.container is None or self.path.stat().st_size >= self.max_mb * 1e6:
+            self._open_next(frames.shape[1:3])
+        start = self.frames
+        encode_frames(self.container, self.stream, frames, start, self.info["fps"])
+        self.frames += len(frames)
+        stats = BufferedVideoEncoder._stats(list(frames) if len(frames) > 1 else [frames[0]] * 2)
+        fps = self.info["fps"]
+        return {f"videos/{self.key}/chunk_index": self.chunk, f"videos/{self.key}/file_index": self.file,
+                f"videos/{self.key}/from_timestamp": start / fps,
+                f"videos/{self.key}/to_timestamp": (start + len(frames)) / fps,
+                **{f"stats/{self.key}/{k}": (v.tolist() if k == "count" else (v.reshape(-1, 1, 1) / 255.0).tolist())
+                   for k, v in stats.items()}}
+
+    def submit(self, frames, seed: list[int], view: int) -> Future:
+        """Compute view ``view`` of an episode's uint8 (n, 3, h, w) frames and encode it after the previous
+        episode's; the future holds the episode's meta columns of this camera."""
+        if self.pending is not None:
+            self.pending.result()  # at most one episode per view waits (memory), and errors surface here
+        self.pending = self.pool.submit(self._augment_and_encode, frames, seed, view)
+        return self.pending
+
+    def close_file(self) -> None:
+        if self.container is not None:
+            for packet in self.stream.encode():
+                self.container.mux(packet)
+            self.container.close()
+            self.container = None
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True)
+        self.close_file()
+
+
+class _DataWriter:
+    """The selected episodes' per-frame rows, renumbered, packed into data files of ``max_mb``."""
+
+    def __init__(self, src: Path, dst: Path, info: dict[str, Any], max_mb: float):
+        self.src, self.dst, self.info, self.max_mb = src, dst, info, max_mb
+        self.cache: tuple[Path, Any] | None = None
+        self.parts: list[Any] = []
+        self.bytes, self.chunk, self.file, self.frames = 0, 0, 0, 0
+
+    def _source_table(self, path: Path):
+        import pyarrow.parquet as pq
+
+        if self.cache is None or self.cache[0] != path:
+            self.cache = (path, pq.read_table(path))
+        return self.cache[1]
+
+    def add(self, row: dict[str, Any], episode: int) -> dict[str, Any]:
+        """Append source episode ``row`` as episode ``episode``; returns its data and index columns."""
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        path = self.src / self.info["data_path"].format(chunk_index=row["data/chunk_index"],
+                                                        file_index=row["data/file_index"])
+        table = self._source_table(path)
+        table = table.filter(pc.equal(table["episode_index"], row["episode_index"])).sort_by("index")
+        n = len(table)
+        renumbered = (("episode_index", np.full(n, episode)), ("index", np.arange(self.frames, self.frames + n)))
+        for name, values in renumbered:
+            i = table.schema.get_field_index(name)
+            table = table.set_column(i, table.schema.field(i), pa.array(values, table.schema.field(i).type))
+        if self.parts and self.bytes + table.nbytes > self.max_mb * 1e6:
+            self.flush()
+        self.parts.append(table)
+        self.bytes += table.nbytes
+        out = {"data/chunk_index": self.chunk, "data/file_index": self.file,
+               "dataset_from_index": self.frames, "dataset_to_index": self.frames + n}
+        self.frames += n
+        return out
+
+    def flush(self) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if not self.parts:
+            return
+        path = self.dst / self.info["data_path"].format(chunk_index=self.chunk, file_index=self.file)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(pa.concat_tables(self.parts), path, compression="snappy")
+        self.parts, self.bytes = [], 0
+        self.file += 1
+        if self.file == self.info["chunks_size"]:
+            self.chunk, self.file = self.chunk + 1, 0
+
+
+def _index_stats(row: dict[str, Any], episode: int, start: int, features: dict[str, Any]) -> dict[str, Any]:
+    """The episode's ``stats/episode_index/*`` and ``stats/index/*`` columns after renumbering."""
+    from lerobot.datasets.compute_stats import compute_episode_stats
+
+    n = int(row["length"])
+    stats = compute_episode_stats({"episode_index": np.full(n, episode), "index": np.arange(start, start + n)},
+                                  {k: features[k] for k in ("episode_index", "index")})
+    return {f"stats/{k}/{s}": np.asarray(v).tolist() for k, kv in stats.items() for s, v in kv.items()
+            if f"stats/{k}/{s}" in row}
+
+
+def _write_meta(src: Path, work: Path, info: dict[str, Any], rows: list[dict[str, Any]], view_keys: list[str],
+                video: VideoConfig) -> None:
+    """``meta/episodes``, ``info.json``, ``stats.json`` and ``tasks.parquet`` of the augmented dataset."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from lerobot.datasets.compute_stats import aggregate_stats
+    from lerobot.datasets.io_utils import write_stats
+    from lerobot.datasets.video_utils import get_video_info
+    from lerobot.utils.utils import unflatten_dict
+
+    from .dataset import write_meta
+    from .integrity import EPISODES_DIR, episodes_files
+
+    source_schema = pq.read_schema(episodes_files(src)[0][0]).remove_metadata()
+    old = pa.Table.from_pylist([{k: r[k] for k in source_schema.names} for r in rows], schema=source_schema)
+    new = pa.Table.from_pylist([{k: v for k, v in r.items() if k not in source_schema.names} for r in rows])
+    table = old
+    for name in new.column_names:
+        table = table.append_column(new.schema.field(name), new.column(name))
+    path = work / EPISODES_DIR / "chunk-000" / "file-000.parquet"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table, path, compression="snappy")
+
+    stats = [unflatten_dict({k.removeprefix("stats/"): np.asarray(v) for k, v in r.items() if k.startswith("stats/")})
+             for r in rows]
+    write_stats(aggregate_stats(stats), work)
+    shutil.copy2(src / "meta" / "tasks.parquet", work / "meta" / "tasks.parquet")
+    camera = info["features"]
+    for key in view_keys:
+        first = work / info["video_path"].format(video_key=key, chunk_index=0, file_index=0)
+        camera[key]["info"] = {**get_video_info(first, video_encoder=video.rgb_encoder()), "is_depth_map": False}
+    info.update(total_episodes=len(rows), total_frames=int(sum(r["length"] for r in rows)),
+                splits={"train": f"0:{len(rows)}"})
+    write_meta(work, "meta/info.json", info)
 
 
 def augment_dataset(cfg: AugmentConfig) -> Path:
@@ -99,88 +434,100 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
 
     ``src`` is only read; ``dst`` is assembled in ``<dst>.partial`` and renamed when complete.
     """
-    import numpy as np
     import torch
+    from lerobot.datasets.utils import DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_VIDEO_FILE_SIZE_IN_MB
     from tqdm import tqdm
 
-    from .dataset import DatasetError, open_dataset, read_meta, read_tasks, write_meta
-    from .video import use_buffered_encoder
-
-    torch.set_num_threads(1)  # per-image kernels: extra threads only contend with the video encoders
-
+    from .browse import decode_frames
     from .cli import check_choices
+    from .dataset import (
+        DatasetError,
+        check_dataset,
+        read_episodes,
+        read_info,
+        read_meta,
+        require_features,
+        video_file,
+        write_meta,
+    )
 
+    torch.set_num_threads(1)  # one thread per view stream augments and encodes it
     check_choices(cfg)
     src, camera, num_views, seed = Path(cfg.src), cfg.camera, cfg.num_views, cfg.seed
     dst = Path(cfg.dst) if cfg.dst is not None else src.with_name(src.name + "_aug")
     if dst.exists():
         raise FileExistsError(f"{dst}: already exists; choose another --dst or remove it")
     key = schema.image_key(camera)
-    source = open_dataset(src, require=[key])
-    if source.meta.features[key]["dtype"] != "video":
+    source_info = read_info(src)
+    require_features(src, source_info, [key])
+    if source_info["features"][key]["dtype"] != "video":
         raise DatasetError(f"{src / 'meta' / 'info.json'}: feature {key!r} has dtype "
-                           f"{source.meta.features[key]['dtype']!r}, expected 'video'")
-    from lerobot.datasets import LeRobotDataset
-    from lerobot.datasets.video_utils import decode_video_frames
+                           f"{source_info['features'][key]['dtype']!r}, expected 'video'")
+    check_dataset(src)
+    episodes = read_episodes(src)
+    selected = list(cfg.episodes) if cfg.episodes is not None else list(range(len(episodes)))
+    bad = [e for e in selected if not 0 <= e < len(episodes)]
+    if bad:
+        raise DatasetError(f"{src}: episode(s) {bad} out of range; the dataset has {len(episodes)} episodes")
 
+    view_keys = [schema.augmented_key(v, camera) for v in range(num_views)]
+    info = {**source_info, "data_files_size_in_mb": DEFAULT_DATA_FILE_SIZE_IN_MB,
+            "video_files_size_in_mb": DEFAULT_VIDEO_FILE_SIZE_IN_MB,
+            "features": {**source_info["features"], **{k: {kk: vv for kk, vv in source_info["features"][key].items()
+                                                           if kk != "info"} for k in view_keys}}}
+    fps = int(info["fps"])
     work = dst.with_name(dst.name + ".partial")
     shutil.rmtree(work, ignore_errors=True)
-    features = augmented_features(source.meta.features, camera, num_views)
-    encoder = cfg.video.rgb_encoder()
-    out = LeRobotDataset.create(source.meta.repo_id + "_aug", fps=source.meta.fps, features=features, root=work,
-                                use_videos=True, rgb_encoder=encoder)
-    use_buffered_encoder(out, encoder)
-    tasks = read_tasks(src)
-    columns = [k for k in features if features[k]["dtype"] not in ("video", "image")]
-    table = source.hf_dataset.with_format("numpy")
-    image_size = tuple(source.meta.features[key]["shape"][:2])
-    transform = make_augmentation(image_size)
-    selected = list(cfg.episodes) if cfg.episodes is not None else list(range(source.meta.total_episodes))
-    total = sum(int(source.meta.episodes[e]["length"]) for e in selected)
+    streams = [_ViewStream(work, info, k, cfg.video, DEFAULT_VIDEO_FILE_SIZE_IN_MB) for k in view_keys]
+    data = _DataWriter(src, work, info, DEFAULT_DATA_FILE_SIZE_IN_MB)
+    total = sum(int(episodes[e]["length"]) for e in selected)
     bar = tqdm(total=total * num_views, unit="view", desc="augment", disable=not cfg.progress, dynamic_ncols=True)
     t0 = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    pending: list[list[Future]] = []
+    copied: set[Path] = set()
     try:
-        for ep in selected:
-            meta = source.meta.episodes[ep]
-            start, stop = int(meta["dataset_from_index"]), int(meta["dataset_to_index"])
-            rows = table[start:stop]
-            video = src / source.meta.get_video_file_path(ep, key)
-            stamps = [float(meta[f"videos/{key}/from_timestamp"]) + float(t) for t in rows["timestamp"]]
-            try:
-                frames = decode_video_frames(video, stamps, source.tolerance_s, backend="pyav", return_uint8=True)
-            except Exception as exc:
-                raise DatasetError(f"{video}: could not decode episode {ep} ({type(exc).__name__}: {exc})") from exc
-            views = augment_views(frames, num_views, [seed, ep], transform)
-            for i in range(stop - start):
-                frame = {k: np.asarray(rows[k][i]).reshape(features[k]["shape"]) for k in columns}
-                frame[key] = frames[i].permute(1, 2, 0).numpy()
-                for v in range(num_views):
-                    frame[schema.augmented_key(v, camera)] = views[i, v].permute(1, 2, 0).numpy()
-                frame[schema.TASK] = tasks[int(rows["task_index"][i])]
-                out.add_frame(frame)
-            out.save_episode()
-            bar.update((stop - start) * num_views)
-        out.finalize()
-    except BaseException:
-        out.finalize()
-        shutil.rmtree(work, ignore_errors=True)
-        raise
-    finally:
-        bar.close()
-    try:
+        for j, ep in enumerate(selected):
+            row = dict(episodes[ep])
+            video = video_file(src, source_info, row, key)
+            frames = decode_frames(video, float(row[f"videos/{key}/from_timestamp"]), int(row["length"]), fps)
+            if video not in copied:  # the original camera: the source's file, unchanged
+                target = work / video.relative_to(src)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(video, target)
+                copied.add(video)
+            start = data.frames
+            row.update(data.add(row, j), episode_index=j)
+            row.update({"meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
+            row.update(_index_stats(episodes[ep], j, start, info["features"]))
+            chw = torch.from_numpy(frames).permute(0, 3, 1, 2)
+            pending.append([stream.submit(chw, [seed, ep], v) for v, stream in enumerate(streams)])
+            rows.append(row)
+            bar.update(int(row["length"]) * num_views)
+        for stream in streams:
+            stream.close()
+        for row, futures in zip(rows, pending, strict=True):
+            for f in futures:
+                row.update(f.result())
+        data.flush()
+        _write_meta(src, work, info, rows, view_keys, cfg.video)
         for name in (schema.PROMPTS_META, schema.ROOM_META):
             payload = read_meta(src, name, required=False)
             if payload:
                 write_meta(work, name, payload)
         write_meta(work, schema.AUGMENT_META, {
-            "source": str(src), "num_views": num_views, "seed": seed, "camera": camera,
-            "view_keys": [schema.augmented_key(v, camera) for v in range(num_views)],
-            "episodes": selected, "transform": repr(transform), "wall_seconds": round(time.perf_counter() - t0, 2),
+            "source": str(src), "num_views": num_views, "seed": seed, "camera": camera, "view_keys": view_keys,
+            "episodes": selected, "transform": RECIPE, "wall_seconds": round(time.perf_counter() - t0, 2),
         })
-        open_dataset(work)  # files, meta/episodes pointers (lcla_data.integrity) and LeRobot's loader
+        check_dataset(work)  # files, meta/episodes pointers (lcla_data.integrity) and LeRobot's metadata loader
     except BaseException:
+        for stream in streams:
+            stream.pool.shutdown(wait=True, cancel_futures=True)
+            stream.close_file()
         shutil.rmtree(work, ignore_errors=True)  # no partial output left behind
         raise
+    finally:
+        bar.close()
     work.rename(dst)
     return dst
 

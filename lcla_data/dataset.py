@@ -193,14 +193,11 @@ def open_dataset(
     require_features(root, info, require)
     if latent_dims is not None:
         check_latent_widths(root, info, latent_dims)
-    check_files(root, info)
-    from .integrity import check_pointers
-
-    check_pointers(root)  # LeRobot's loader ignores a wrong meta/episodes pointer; its edit tools do not
+    _check_files_and_pointers(root, info)
     quiet_media_logs()
     from lerobot.datasets import LeRobotDataset
 
-    repo_id = read_meta(root, schema.ROOM_META, required=False).get("repo_id", f"local/{root.name}")
+    repo_id = _repo_id(root)
     if episodes is not None:
         bad = [e for e in episodes if not 0 <= e < info["total_episodes"]]
         if bad:
@@ -210,6 +207,45 @@ def open_dataset(
         return LeRobotDataset(repo_id, root=root, episodes=episodes, **kwargs)
     except Exception as exc:
         raise DatasetError(f"{root}: LeRobot could not load the dataset ({type(exc).__name__}: {exc})") from exc
+
+
+def _repo_id(root: Path) -> str:
+    return read_meta(root, schema.ROOM_META, required=False).get("repo_id", f"local/{root.name}")
+
+
+def _check_files_and_pointers(root: Path, info: dict[str, Any]) -> None:
+    check_files(root, info)
+    from .integrity import check_pointers
+
+    check_pointers(root)  # LeRobot's loader ignores a wrong meta/episodes pointer; its edit tools do not
+
+
+def check_dataset(root: str | Path) -> None:
+    """Everything ``open_dataset`` checks before it loads, then LeRobot's metadata loader and, for every
+    data file, LeRobot's cast of its first row to the features: the check lcla runs before publishing
+    a write. Unlike ``open_dataset`` it does not build LeRobot's frame cache (``datasets`` converts every
+    data file to Arrow, keyed by the file's path, so a cache built before the final rename is wasted)."""
+    _offline()
+    root = Path(root)
+    info = read_info(root)
+    _check_files_and_pointers(root, info)
+    quiet_media_logs()
+    import pyarrow.parquet as pq
+    from datasets.table import cast_table_to_features
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+    from lerobot.datasets.feature_utils import get_hf_features_from_features
+
+    try:
+        meta = LeRobotDatasetMetadata(_repo_id(root), root=root)
+    except Exception as exc:
+        raise DatasetError(f"{root}: LeRobot could not load the metadata ({type(exc).__name__}: {exc})") from exc
+    features = get_hf_features_from_features(meta.features)
+    for path in sorted((root / "data").glob("chunk-*/file-*.parquet")):
+        try:
+            cast_table_to_features(pq.ParquetFile(path).read_row_group(0).slice(0, 1), features)
+        except Exception as exc:
+            raise DatasetError(f"{path}: does not match the features of meta/info.json "
+                               f"({type(exc).__name__}: {exc})") from exc
 
 
 def read_meta(root: str | Path, name: str, required: bool = True) -> dict[str, Any]:

@@ -15,9 +15,9 @@ settings and one step added:
 * on resume, files not in the commit are deleted and the three meta files restored, then
   ``LeRobotDataset.resume`` appends.
 
-The one-file-per-episode layout is compacted when shards are merged with LeRobot's
-``aggregate_datasets`` (``merge_shards``), which also is how shards from several processes or
-machines become one dataset.
+Several shards become one dataset with LeRobot's ``aggregate_datasets`` (``merge_shards``), which
+also packs the one-file-per-episode layout. A single shard is published in place instead
+(``publish_one_shard``): its data and video files stay one per episode and are never copied.
 """
 
 from __future__ import annotations
@@ -160,6 +160,64 @@ class ShardWriter:
     def finalize(self) -> None:
         self.dataset.finalize()
         check_pointers(self.root)
+
+
+def _fsync_write_table(table: Any, path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as handle:
+        pq.write_table(table, handle, compression="snappy")
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def _compact_episodes_meta(root: Path) -> None:
+    """Pack ``meta/episodes`` (one file per episode in a shard) into ``chunk-000/file-000.parquet`` with
+    its meta pointers set, crash-safe: the packed copy is written to ``meta/episodes.new`` and swapped in
+    with two renames; a run stopped anywhere is finished (or redone) by the next call."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .integrity import EPISODES_DIR, META_POINTER, episodes_files
+
+    live, new, old = root / EPISODES_DIR, root / (EPISODES_DIR + ".new"), root / (EPISODES_DIR + ".old")
+    if old.exists():  # stopped during the swap: .new was complete before the first rename
+        if not live.exists():
+            new.rename(live)
+        shutil.rmtree(old)
+    shutil.rmtree(new, ignore_errors=True)  # stopped while writing it: redo
+    files = episodes_files(root)
+    if [(c, f) for _, c, f in files] == [(0, 0)]:
+        return
+    table = pa.concat_tables([pq.read_table(path) for path, _, _ in files], promote_options="default")
+    for column in META_POINTER:
+        i = table.schema.get_field_index(column)
+        table = table.set_column(i, table.schema.field(i), pa.array([0] * len(table), table.schema.field(i).type))
+    _fsync_write_table(table, new / "chunk-000" / "file-000.parquet")
+    live.rename(old)
+    new.rename(live)
+    shutil.rmtree(old)
+
+
+def publish_one_shard(shard: Path) -> Path:
+    """Turn a finished crash-safe shard into an ordinary dataset in place, without copying a data or
+    video file (the one-shard "merge"): its episodes metadata is packed into one file (pointers set),
+    ``meta/info.json``'s file-size limits go back to LeRobot's defaults (a later writer, such as
+    ``lerobot-edit-dataset``, packs episodes again) and every pointer is checked. Data and videos stay
+    one file per episode. Every step can be stopped and redone: a second call finishes the job."""
+    from lerobot.datasets.utils import DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_VIDEO_FILE_SIZE_IN_MB
+
+    info_path = shard / "meta" / "info.json"
+    if not info_path.is_file() or json.loads(info_path.read_text())["total_episodes"] == 0:
+        raise DatasetError(f"{shard}: the shard holds no episode; nothing to publish")
+    _compact_episodes_meta(shard)
+    info = json.loads(info_path.read_text())
+    info.update(data_files_size_in_mb=DEFAULT_DATA_FILE_SIZE_IN_MB,
+                video_files_size_in_mb=DEFAULT_VIDEO_FILE_SIZE_IN_MB)
+    _atomic_json(info_path, info)
+    check_pointers(shard)
+    return shard
 
 
 MERGED_DATA_FILE_MB = 20  # LeRobot packs by re-reading and rewriting the growing file for every source

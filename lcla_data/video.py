@@ -44,6 +44,31 @@ class VideoConfig:
         return RGBEncoderConfig(vcodec=self.vcodec, crf=self.crf, g=self.gop, preset=self.preset)
 
 
+def add_video_stream(container: Any, rgb_encoder: Any, fps: int, size: tuple[int, int], threads: int | None) -> Any:
+    """A PyAV video stream in ``container`` with LeRobot's codec options for ``rgb_encoder``
+    (``RGBEncoderConfig``); ``size`` is (height, width)."""
+    from .dataset import quiet_media_logs
+
+    quiet_media_logs()
+    options = rgb_encoder.get_codec_options(threads, as_strings=True)
+    stream = container.add_stream(rgb_encoder.vcodec, fps, options=options)
+    stream.pix_fmt = rgb_encoder.pix_fmt
+    stream.height, stream.width = size
+    stream.time_base = Fraction(1, fps)
+    return stream
+
+
+def encode_frames(container: Any, stream: Any, frames: Any, first_pts: int, fps: int) -> None:
+    """Encode and mux (H, W, 3) uint8 ``frames`` with consecutive timestamps from ``first_pts``."""
+    import av
+
+    for i, image in enumerate(frames):
+        frame = av.VideoFrame.from_ndarray(image, format="rgb24")
+        frame.pts, frame.time_base = first_pts + i, Fraction(1, fps)
+        for packet in stream.encode(frame):
+            container.mux(packet)
+
+
 class BufferedVideoEncoder:
     def __init__(self, fps: int, rgb_encoder: Any, encoder_threads: int | None = None):
         self.fps = fps
@@ -73,21 +98,9 @@ class BufferedVideoEncoder:
     def _encode(self, frames: list[np.ndarray], path: Path) -> None:
         import av
 
-        from .dataset import quiet_media_logs
-
-        quiet_media_logs()
-
         with av.open(str(path), "w") as container:
-            stream = container.add_stream(self.encoder.vcodec, self.fps,
-                                          options=self.encoder.get_codec_options(self.encoder_threads, as_strings=True))
-            stream.pix_fmt = self.encoder.pix_fmt
-            stream.height, stream.width = frames[0].shape[:2]
-            stream.time_base = Fraction(1, self.fps)
-            for i, image in enumerate(frames):
-                frame = av.VideoFrame.from_ndarray(image, format="rgb24")
-                frame.pts, frame.time_base = i, Fraction(1, self.fps)
-                for packet in stream.encode(frame):
-                    container.mux(packet)
+            stream = add_video_stream(container, self.encoder, self.fps, frames[0].shape[:2], self.encoder_threads)
+            encode_frames(container, stream, frames, 0, self.fps)
             for packet in stream.encode():
                 container.mux(packet)
 

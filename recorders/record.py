@@ -8,8 +8,10 @@ shapes: ``lcla_data.schema``. The room's prompt set and layout go to ``meta/lcla
 
 Episode ``j`` of shard ``i`` (of ``N``) uses env seed ``seed + j * N + i`` and goal
 ``goals[(j * N + i) % len(goals)]``: shards are seed-disjoint and goals are balanced. Shards record
-into ``<root>.partial/shard-XX`` (crash-safe, see ``lcla_data.shards``) and are merged into ``root``
-with LeRobot's ``aggregate_datasets`` when all are done. ``--resume`` continues a killed run.
+into ``<root>.partial/shard-XX`` (crash-safe, see ``lcla_data.shards``). When all are done, one shard
+is moved into place (``publish_one_shard``: no data or video file is copied) and several are merged
+with LeRobot's ``aggregate_datasets``. ``--resume`` continues a killed run, also one killed after the
+last frame.
 
 Usage::
 
@@ -34,6 +36,7 @@ from typing import Any, Literal
 
 from lcla_data import schema
 from lcla_data.cli import CommandError, check_choices
+from lcla_data.dataset import write_meta
 from lcla_data.video import VideoConfig
 from recorders.sim.config import EnvConfig
 
@@ -189,23 +192,32 @@ def record_dataset(config: RecordConfig) -> Path:
             raise ValueError(f"{plan_path}: --resume with different settings {{field: (recorded, now)}} = {diff}")
     work.mkdir(parents=True, exist_ok=True)
     plan_path.write_text(json.dumps(plan, indent=1))
-    merged = work / "merged"
-    shutil.rmtree(merged, ignore_errors=True)  # a merge interrupted by a kill is redone
 
     n = cfg.num_workers
     targets = [cfg.num_frames // n + (1 if i < cfg.num_frames % n else 0) for i in range(n)]
     shard_roots = [work / f"shard-{i:02d}" for i in range(n)]
-    t0 = time.perf_counter()
-    results = _run_shards(cfg, shard_roots, targets)
-    elapsed = time.perf_counter() - t0
+    recorded_path = work / "recorded.json"  # written once every shard is complete: a resume only publishes
+    if recorded_path.is_file():
+        recorded = json.loads(recorded_path.read_text())
+    else:
+        t0 = time.perf_counter()
+        results = _run_shards(cfg, shard_roots, targets)
+        recorded = {"shards": results, "wall_seconds": round(time.perf_counter() - t0, 2)}
+        write_meta(work, recorded_path.name, recorded)
+    results, elapsed = recorded["shards"], recorded["wall_seconds"]
 
-    from lcla_data.dataset import open_dataset, write_meta
-    from lcla_data.shards import merge_shards
+    from lcla_data.dataset import check_dataset
+    from lcla_data.shards import merge_shards, publish_one_shard
     from recorders.prompts import room_prompt_set
     from recorders.sim import make_env
     from recorders.sim.layout import room_layout
 
-    merge_shards(shard_roots, merged, cfg.repo_id)
+    if n == 1:  # moved into place, not copied: data and videos stay where the shard wrote them
+        merged = publish_one_shard(shard_roots[0])
+    else:
+        merged = work / "merged"
+        shutil.rmtree(merged, ignore_errors=True)  # a merge interrupted by a kill is redone
+        merge_shards(shard_roots, merged, cfg.repo_id)
     env = make_env(replace(cfg.env, image_size=(16, 16)))  # geometry only: no frame is rendered
     write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
     write_meta(merged, schema.ROOM_META, {
@@ -217,9 +229,9 @@ def record_dataset(config: RecordConfig) -> Path:
         "expert": {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
                    "weights_hash": expert.weights_hash()},  # = a policy's expert_hash; check_dataset_expert compares
         "recording": {**plan, "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
-                      "wall_seconds": round(elapsed, 2)},
+                      "wall_seconds": elapsed},
     })
-    open_dataset(merged)  # refuse to publish a dataset LeRobot cannot read
+    check_dataset(merged)  # refuse to publish a dataset LeRobot cannot read
     merged.rename(root)
     shutil.rmtree(work)
     return root

@@ -52,3 +52,36 @@ def test_augment_refuses_an_existing_destination(shared_dataset, augmented):
 
     with pytest.raises(FileExistsError, match="already exists"):
         augment_dataset(AugmentConfig(src=shared_dataset, dst=augmented, progress=False))
+
+
+def test_a_subset_gets_the_same_views_and_renumbered_rows(shared_dataset, augmented, tmp_path):
+    import json
+
+    from lerobot.datasets import LeRobotDataset
+
+    from lcla_data.augment import AugmentConfig, augment_dataset
+    from lcla_data.integrity import pointer_problems
+
+    sub = augment_dataset(AugmentConfig(src=shared_dataset, dst=tmp_path / "sub", episodes=[2], progress=False))
+    full, part = LeRobotDataset("lcla/aug", root=augmented), LeRobotDataset("lcla/sub", root=sub)
+    assert part.num_episodes == 1 and len(part) == 20 and pointer_problems(sub) == []
+    for i in (0, 7, 19):
+        a, b = full[40 + i], part[i]
+        assert (int(b["index"]), int(b["episode_index"]), int(b["frame_index"])) == (i, 0, i)
+        assert torch.equal(a[schema.STATE], b[schema.STATE]) and a["task"] == b["task"]
+        assert torch.equal(a[schema.image_key()], b[schema.image_key()])  # the source's video, copied
+        for key in (schema.augmented_key(v) for v in range(4)):  # seeded per (seed, episode, view); the
+            assert (a[key] - b[key]).abs().mean() < 0.02  # encoder's context differs: equal up to the codec
+    stats = json.loads((sub / "meta" / "stats.json").read_text())
+    assert stats["index"]["max"] == [19] and stats["episode_index"]["max"] == [0]
+    assert all(schema.augmented_key(v) in stats for v in range(4))
+
+
+def test_the_batched_views_follow_the_recipe():
+    from lcla_data.augment import augmented_view
+
+    flat = torch.full((64, 3, 48, 48), 128, dtype=torch.uint8)  # a grey image: only colour, noise, erasing show
+    view = augmented_view(flat, [0, 0], 0).float()
+    assert view.shape == flat.shape and view.dtype == torch.float32
+    assert (view.std(dim=(1, 2, 3)) > 1).float().mean() > 0.2  # noise or erasing on a fair share of frames
+    assert not torch.equal(augmented_view(flat, [0, 0], 0), augmented_view(flat, [0, 0], 1))  # views independent

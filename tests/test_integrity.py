@@ -38,6 +38,9 @@ def test_a_fresh_recording_has_one_episodes_file_and_every_pointer_resolves(shar
     root = shared_dataset
     assert [(c, f) for _, c, f in episodes_files(root)] == [(0, 0)]
     assert pointer_problems(root) == []
+    # the one shard was moved into place: its data files stay one per episode, pointed at by each row
+    assert pq.read_table(episodes_files(root)[0][0]).column("data/file_index").to_pylist() == [0, 1, 2]
+    assert len(list((root / "data").rglob("*.parquet"))) == 3
 
 
 def test_check_names_the_file_column_found_and_expected_value(copy):
@@ -67,7 +70,7 @@ def test_repair_restores_wrong_data_pointers_from_the_data_files(copy):
     _set_column(path, "data/file_index", [0, 3, 7])
     assert any("data/file_index" in p and "does not exist" in p for p in pointer_problems(copy))
     repair_pointers(copy)
-    assert pq.read_table(path).column("data/file_index").to_pylist() == [0, 0, 0]
+    assert pq.read_table(path).column("data/file_index").to_pylist() == [0, 1, 2]  # one data file per episode
 
 
 def test_a_failed_repair_leaves_the_original_untouched(copy, monkeypatch):

@@ -188,3 +188,65 @@ def test_an_expert_that_never_succeeds_stops_with_a_clear_error_and_resumes_its_
     with pytest.raises(RuntimeError, match="4 episodes attempted"):  # resumed: seeds 2, 3, not 0, 1 again
         record_tiny(root, keep="success", max_attempts=4, resume=True)
     assert not root.exists()
+
+
+def test_one_shard_is_moved_into_place_not_copied(tmp_path, record_tiny, monkeypatch):
+    import lcla_data.shards
+
+    monkeypatch.setattr(lcla_data.shards, "merge_shards", lambda *a, **k: pytest.fail("one shard was merged"))
+    root = record_tiny(tmp_path / "moved", num_frames=40)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert (info["total_episodes"], info["total_frames"]) == (2, 40)
+    assert (info["data_files_size_in_mb"], info["video_files_size_in_mb"]) == (100, 200)  # LeRobot's defaults again
+    assert len(list((root / "data").rglob("*.parquet"))) == 2  # the shard's files, one per episode
+    assert len(list((root / "meta" / "episodes").rglob("*.parquet"))) == 1
+    assert not root.with_name("moved.partial").exists()
+
+
+def test_a_run_stopped_after_the_last_frame_resumes_without_recording_again(tmp_path, record_tiny, monkeypatch):
+    import lcla_data.shards
+    import recorders.record
+    from lcla_data.dataset import open_dataset
+
+    def killed(shard):
+        raise KeyboardInterrupt  # stands for a kill while the finished shard is published
+
+    root = tmp_path / "stopped"
+    with monkeypatch.context() as patch:
+        patch.setattr(lcla_data.shards, "publish_one_shard", killed)
+        with pytest.raises(KeyboardInterrupt):
+            record_tiny(root, num_frames=40)
+    work = root.with_name("stopped.partial")
+    assert not root.exists() and (work / "recorded.json").is_file()
+    monkeypatch.setattr(recorders.record, "_run_shards", lambda *a: pytest.fail("the episodes were recorded again"))
+    record_tiny(root, num_frames=40, resume=True)
+    ds = open_dataset(root)
+    assert ds.num_episodes == 2 and len(ds) == 40
+    assert not work.exists()
+
+
+def test_publishing_a_shard_finishes_an_episodes_swap_stopped_between_its_renames(tmp_path, tiny_record_config):
+    import shutil
+
+    from lcla_data.integrity import episodes_files, pointer_problems
+    from lcla_data.shards import publish_one_shard
+    from recorders.record import record_shard
+
+    cfg = tiny_record_config(tmp_path / "unused").resolved()
+    shard = tmp_path / "shard"
+    record_shard(cfg, 0, shard, cfg.num_frames)
+    packed = publish_one_shard(Path(shutil.copytree(shard, tmp_path / "packed")))
+    assert [(c, f) for _, c, f in episodes_files(packed)] == [(0, 0)] and pointer_problems(packed) == []
+
+    stopped = Path(shutil.copytree(shard, tmp_path / "stopped"))  # stopped after `live -> .old`, before `.new -> live`
+    (stopped / "meta" / "episodes").rename(stopped / "meta" / "episodes.old")
+    shutil.copytree(packed / "meta" / "episodes", stopped / "meta" / "episodes.new")
+    publish_one_shard(stopped)
+    assert sorted(p.name for p in (stopped / "meta").iterdir() if p.name.startswith("episodes")) == ["episodes"]
+    assert [(c, f) for _, c, f in episodes_files(stopped)] == [(0, 0)] and pointer_problems(stopped) == []
+
+    writing = Path(shutil.copytree(shard, tmp_path / "writing"))  # stopped while writing `.new`
+    (writing / "meta" / "episodes.new" / "chunk-000").mkdir(parents=True)
+    (writing / "meta" / "episodes.new" / "chunk-000" / "file-000.parquet").write_bytes(b"PAR1 truncated")
+    publish_one_shard(writing)
+    assert [(c, f) for _, c, f in episodes_files(writing)] == [(0, 0)] and pointer_problems(writing) == []

@@ -3,7 +3,9 @@ writer, merge) and augmented views/s at 224x224, each next to the raw step+rende
 the same run; plus the browse time and .rrd size of a 150-frame episode and the on-disk size.
 
 Targets (issue "recording"): >= 150 recorded frames/s and >= 50% of the raw limit; browse <= 5 s and
-<= 5 MB for 150 frames. The ratios to the raw limit fail the benchmark (``reporting``); absolute
+<= 5 MB for 150 frames. Augmentation (issue 11, speed of the stages): >= 2x the views/s of the
+per-frame implementation it replaced (``augment_v1``, run on the same recording), which gave 0.46x
+the raw frame limit. The ratios to the raw limit fail the benchmark (``reporting``); absolute
 numbers are informational (shared machines).
 """
 
@@ -47,6 +49,7 @@ def test_record_augment_browse_throughput(tmp_path, bench):
 
     import lerobot.datasets  # noqa: F401  (import cost is not recording cost)
     import torch
+    from augment_v1 import augment_dataset_v1, augment_views_v1
 
     from lcla_data import schema
     from lcla_data.augment import AugmentConfig, augment_dataset, augment_views
@@ -77,8 +80,14 @@ def test_record_augment_browse_throughput(tmp_path, bench):
     augment_views(images, 4, 0)
     views_kernel = 160 / (time.perf_counter() - t0)
     t0 = time.perf_counter()
+    augment_views_v1(images, 4, 0)
+    views_kernel_v1 = 160 / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
     aug = augment_dataset(AugmentConfig(src=root, dst=tmp_path / "bench_aug", progress=False))
     views_end_to_end = 4 * frames / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    augment_dataset_v1(root, tmp_path / "bench_aug_v1")
+    views_end_to_end_v1 = 4 * frames / (time.perf_counter() - t0)
 
     t0 = time.perf_counter()
     rrd = browse(BrowseConfig(root=aug, episodes=[0], save=tmp_path / "aug_ep0.rrd"))
@@ -98,8 +107,14 @@ def test_record_augment_browse_throughput(tmp_path, bench):
     bench.row("in one process (no pipeline)", one_process, "frames/s", baseline=raw_limit, baseline_name=limit,
               min_ratio=0.3)
     bench.row("two shard workers, merged", two_shards, "frames/s", baseline=raw_limit, baseline_name=limit)
-    bench.row("augmented views end to end", views_end_to_end, "views/s", baseline=views_kernel,
-              baseline_name="transforms only", min_ratio=0.3)
+    # Issue 11 (speed of the stages): augmentation at >= 2x the per-frame implementation's 0.46x of the
+    # raw frame limit. The previous implementation (augment_v1) runs on the same recording in the same run.
+    bench.row("augmented views end to end", views_end_to_end, "views/s", baseline=views_end_to_end_v1,
+              baseline_name="previous per-frame implementation", min_ratio=2.0, target=">= 2x")
+    bench.row("augmented views end to end, vs raw", views_end_to_end, "views/s", baseline=raw_limit,
+              baseline_name=limit, target=">= 0.92x (2 x 0.46x)")
+    bench.row("augmentation transforms only", views_kernel, "views/s", baseline=views_kernel_v1,
+              baseline_name="per-frame torchvision v2", min_ratio=1.5)
     bench.row("browse 150 frames, stored views", browse_stored_s, "s", target="<= 5 s")
     bench.row("browse 150 frames, computed views", browse_computed_s, "s", target="<= 5 s")
     bench.row(".rrd of 150 frames, stored views", browse_stored_mb, "MB", target="<= 5 MB")
