@@ -54,13 +54,15 @@ BLUR_P, BLUR_KERNEL, BLUR_SIGMA = 0.3, 5, (0.1, 1.5)
 PERSPECTIVE_P, PERSPECTIVE = 0.3, 0.25  # RandomPerspective distortion_scale
 PERSPECTIVE_LATTICE = 29  # points per side where the homography is evaluated exactly (every 8th pixel at 224)
 NOISE_P, NOISE_SIGMA = 0.3, 0.04  # Gaussian noise on [0, 1] pixels
+NOISE_SHIFT = 32  # a frame's noise is a window of the view's noise field, shifted by up to this many pixels
 ERASE_P, ERASE_SCALE, ERASE_RATIO, ERASE_VALUE = 0.3, (0.02, 0.12), (0.3, 3.3), 0.5
 RECIPE = {
     "crop": {"scale": CROP_SCALE, "ratio": CROP_RATIO},
     "colour_jitter": {"p": JITTER_P, "brightness": BRIGHTNESS, "saturation": SATURATION, "hue": HUE},
     "contrast": {"p": CONTRAST_P, "contrast": CONTRAST}, "sharpness": {"p": SHARPNESS_P, "factor": SHARPNESS},
     "blur": {"p": BLUR_P, "kernel": BLUR_KERNEL, "sigma": BLUR_SIGMA},
-    "perspective": {"p": PERSPECTIVE_P, "distortion": PERSPECTIVE}, "noise": {"p": NOISE_P, "sigma": NOISE_SIGMA},
+    "perspective": {"p": PERSPECTIVE_P, "distortion": PERSPECTIVE},
+    "noise": {"p": NOISE_P, "sigma": NOISE_SIGMA, "shift": NOISE_SHIFT},
     "erasing": {"p": ERASE_P, "scale": ERASE_SCALE, "ratio": ERASE_RATIO, "value": ERASE_VALUE},
 }
 CHUNK_FRAMES = 32  # frames per batched transform call (memory: ~40 MB of float32 at 224x224)
@@ -186,16 +188,15 @@ def _blur(x, sigma):
     return flat.reshape(b, ch, h, w)
 
 
-def _sharpen(x, bounds: tuple[float, float]):
-    """``adjust_sharpness(x, SHARPNESS)``: blend with the 3x3 smoothed copy (centre weight 5 of 13),
-    borders unchanged, clamped to ``bounds``. The 3x3 box sum is four shifted adds."""
+def _sharpen(x):
+    """``adjust_sharpness(x, SHARPNESS)`` before its clamp: blend with the 3x3 smoothed copy (centre weight
+    5 of 13), borders unchanged. The 3x3 box sum is four shifted adds."""
     inner = x[..., 1:-1, 1:-1]
     rows = x[..., :-2, :] + x[..., 1:-1, :] + x[..., 2:, :]
     box = rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]
     # SHARPNESS * inner + (1 - SHARPNESS) * (box + 4 * inner) / 13
     out = x.clone()
-    out[..., 1:-1, 1:-1] = box.mul_((1 - SHARPNESS) / 13).add_(inner, alpha=SHARPNESS + 4 * (1 - SHARPNESS) / 13
-                                                               ).clamp_(*bounds)
+    out[..., 1:-1, 1:-1] = box.mul_((1 - SHARPNESS) / 13).add_(inner, alpha=SHARPNESS + 4 * (1 - SHARPNESS) / 13)
     return out
 
 
@@ -220,6 +221,8 @@ def _one_view(frames, g, channels_last: bool):
     et = (torch.rand(n, generator=g, dtype=torch.float64) * (h - eh + 1)).long().tolist()
     el = (torch.rand(n, generator=g, dtype=torch.float64) * (w - ew + 1)).long().tolist()
     eh, ew = eh.tolist(), ew.tolist()
+    field = torch.randn((3, h + NOISE_SHIFT, w + NOISE_SHIFT), generator=g)  # Gaussian noise, one field per view
+    ny, nx = torch.randint(0, NOISE_SHIFT + 1, (2, n), generator=g).tolist()
     luma = torch.tensor(LUMA)
     bounds = (0.5, 255.5)
     # contrast: c * M x + (1 - c) * mean grey level of M x, with mean(luma . M x) = luma . M mean(x)
@@ -232,26 +235,26 @@ def _one_view(frames, g, channels_last: bool):
         b = x.shape[0]
         x = x.reshape(b, 3, h * w)
         bias = (grey[z] * x.mean(-1)).sum(-1) + 0.5
-        x = torch.baddbmm(bias[:, None, None].expand(b, 3, 1), scaled[z], x).clamp_(*bounds).reshape(b, 3, h, w)
+        x = torch.baddbmm(bias[:, None, None].expand(b, 3, 1), scaled[z], x).reshape(b, 3, h, w)
         idx = sharpen[z].nonzero()[:, 0]
         if len(idx):
-            x[idx] = _sharpen(x[idx], bounds)
+            x[idx] = _sharpen(x[idx].clamp_(*bounds))
         idx = blur[z].nonzero()[:, 0]
         if len(idx):
             x[idx] = _blur(x[idx], sigma[z][idx])
-        idx = noise[z].nonzero()[:, 0]
-        if len(idx):
-            x[idx] = (x[idx] + NOISE_SIGMA * 255 * torch.randn(x[idx].shape, generator=g)).clamp_(*bounds)
+        for i in noise[z].nonzero()[:, 0].tolist():  # a window of the view's noise field, at a random offset
+            x[i].add_(field[:, ny[a + i]:ny[a + i] + h, nx[a + i]:nx[a + i] + w], alpha=NOISE_SIGMA * 255)
         for i in erase[z].nonzero()[:, 0].tolist():
             k = a + i
             x[i, :, et[k]:et[k] + eh[k], el[k]:el[k] + ew[k]] = ERASE_VALUE * 255 + 0.5
+        x.clamp_(*bounds)  # once, after every step (torchvision clamps after each; alike but at saturated pixels)
         out[z] = x.permute(0, 2, 3, 1) if channels_last else x  # the cast to uint8 truncates: rounds
     return out
 
 
 def augmented_view(frames, seed: int | list[int], view: int, channels_last: bool = False):
-    """View ``view`` of uint8 (n, 3, h, w) ``frames``, reproducible for (seed, view): uint8 (n, 3, h, w),
-    or (n, h, w, 3) with ``channels_last`` (what a video encoder takes)."""
+    """View ``view`` of (n, 3, h, w) ``frames`` (uint8, or float 0-255), reproducible for (seed, view): uint8
+    (n, 3, h, w), or (n, h, w, 3) with ``channels_last`` (what a video encoder takes)."""
     seed = [seed] if isinstance(seed, int) else list(seed)
     return _one_view(frames, _generator([*seed, view]), channels_last)
 
@@ -467,8 +470,9 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
     episodes = read_episodes(src)
     selected = list(cfg.episodes) if cfg.episodes is not None else list(range(len(episodes)))
     bad = [e for e in selected if not 0 <= e < len(episodes)]
-    if bad:
-        raise DatasetError(f"{src}: episode(s) {bad} out of range; the dataset has {len(episodes)} episodes")
+    if bad or not selected:
+        raise DatasetError(f"{src}: episodes {selected} out of range or empty; the dataset has "
+                           f"{len(episodes)} episodes")
 
     view_keys = [schema.augmented_key(v, camera) for v in range(num_views)]
     info = {**source_info, "data_files_size_in_mb": DEFAULT_DATA_FILE_SIZE_IN_MB,
@@ -500,7 +504,7 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
             row.update(data.add(row, j), episode_index=j)
             row.update({"meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
             row.update(_index_stats(episodes[ep], j, start, info["features"]))
-            chw = torch.from_numpy(frames).permute(0, 3, 1, 2)
+            chw = torch.from_numpy(frames).permute(0, 3, 1, 2).float()  # converted once for the four views
             pending.append([stream.submit(chw, [seed, ep], v) for v, stream in enumerate(streams)])
             rows.append(row)
             bar.update(int(row["length"]) * num_views)

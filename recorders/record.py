@@ -206,6 +206,7 @@ def record_dataset(config: RecordConfig) -> Path:
         write_meta(work, recorded_path.name, recorded)
     results, elapsed = recorded["shards"], recorded["wall_seconds"]
 
+    t_publish = time.perf_counter()
     from lcla_data.dataset import check_dataset
     from lcla_data.shards import merge_shards, publish_one_shard
     from recorders.prompts import room_prompt_set
@@ -234,6 +235,8 @@ def record_dataset(config: RecordConfig) -> Path:
     check_dataset(merged)  # refuse to publish a dataset LeRobot cannot read
     merged.rename(root)
     shutil.rmtree(work)
+    logger.info("%s: recorded in %.1f s, published in %.1f s (%s)", root, elapsed, time.perf_counter() - t_publish,
+                "one shard moved into place" if n == 1 else f"{n} shards merged")
     return root
 
 

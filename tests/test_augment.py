@@ -85,3 +85,23 @@ def test_the_batched_views_follow_the_recipe():
     assert view.shape == flat.shape and view.dtype == torch.float32
     assert (view.std(dim=(1, 2, 3)) > 1).float().mean() > 0.2  # noise or erasing on a fair share of frames
     assert not torch.equal(augmented_view(flat, [0, 0], 0), augmented_view(flat, [0, 0], 1))  # views independent
+
+
+def test_image_stats_match_lerobot_s_running_estimate():
+    from lerobot.datasets.compute_stats import RunningQuantileStats
+
+    from lcla_data.video import image_stats
+
+    rng = np.random.default_rng(0)
+    frames = [np.clip(rng.normal(100 + 10 * c, 30, (32, 40, 3)), 0, 255).astype(np.uint8) for c in range(6)]
+    ours = image_stats(frames)
+    tracker = RunningQuantileStats()
+    for frame in frames:
+        tracker.update(frame.reshape(-1, 3))
+    theirs = tracker.get_statistics()
+    assert set(ours) == set(theirs) and ours["count"].tolist() == theirs["count"].tolist()
+    for key in ("min", "max", "mean"):
+        np.testing.assert_allclose(ours[key], theirs[key], atol=1e-6)
+    np.testing.assert_allclose(ours["std"], theirs["std"], rtol=1e-3)
+    for key in ("q01", "q10", "q50", "q90", "q99"):
+        np.testing.assert_allclose(ours[key], theirs[key], atol=1.0)
