@@ -52,6 +52,24 @@ def config_flags(config: dict[str, Any], prefix: str = "") -> list[str]:
     return flags
 
 
+def pretrain_commands(summary: dict[str, Any]) -> list[str]:
+    """The ``lcla-pretrain-backbone`` commands that produced ``summary``'s checkpoint: one per ``--steps`` of its
+    ``schedule`` (the first from scratch, each next one resuming ``run_dir`` with a larger ``--steps``), or the one
+    command of its config when it has no schedule or a single entry."""
+    config, schedule = summary.get("config"), summary.get("schedule") or []
+    if not config:
+        return []
+    if len(schedule) < 2:
+        return [" ".join(["lcla-pretrain-backbone", *config_flags(config)])]
+    commands = []
+    for i, segment in enumerate(schedule):
+        flags = config_flags({**config, "steps": segment["steps"]})
+        stop = schedule[i + 1]["from_step"] if i + 1 < len(schedule) else segment["steps"]
+        note = f"  # stopped at step {stop}" if stop != segment["steps"] else ""
+        commands.append(" ".join(["lcla-pretrain-backbone", *flags]) + note)
+    return commands
+
+
 def probe_table(probe: dict[str, Any]) -> str:
     rows = [[r["room"], r["light"], r["labels"], r["frames"], fmt(r["chance"]), fmt(r["top1"]), fmt(r["baseline_top1"])]
             for r in probe.get("rows", [])]
@@ -87,8 +105,7 @@ def backbone_card(directory: str | Path):
         "pretrain_table": table(["field", "value"], [[k, fmt(v, 4)] for k, v in summary.items()
                                                      if not isinstance(v, dict | list)]) if summary else "",
         "pretrain_config": json.dumps(summary.get("config", {}), indent=2) if summary.get("config") else "",
-        "pretrain_command": " ".join(["lcla-pretrain-backbone", *config_flags(summary["config"])])
-        if summary.get("config") else "",
+        "pretrain_commands": pretrain_commands(summary),
         "probe_table": probe_table(probe) if probe else "",
         "probe_template": probe.get("template", "") if probe else "",
         "license": LICENSE, "paper": PAPER, "url": HOMEPAGE, "path": name if is_tiny else str(directory),

@@ -148,6 +148,18 @@ def test_pretraining_lowers_the_loss_resumes_and_writes_a_loadable_backbone(corp
     assert pooled.shape == (1, 32)
     summary = json.loads((cfg.output_dir / "training_summary.json").read_text())
     assert summary["steps"] == 40 and summary["final_train_loss"] < summary["first_train_loss"]
+    # the run went to 20 under --steps=20, then resumed under --steps=40 (the cosine re-stretched at step 20)
+    assert summary["schedule"] == [{"from_step": 0, "steps": 20}, {"from_step": 20, "steps": 40}]
+
+
+def test_the_steps_schedule_records_a_resume_only_when_steps_change():
+    from models.backbones.pretrain import extend_schedule
+
+    assert extend_schedule({"step": 0}, 2400) == [{"from_step": 0, "steps": 2400}]
+    interrupted = {"step": 1000, "schedule": [{"from_step": 0, "steps": 2400}]}
+    assert extend_schedule(interrupted, 2400) == interrupted["schedule"]  # same --steps: one schedule
+    # a checkpoint from before the history finished its own steps; a larger --steps is a warm restart there
+    assert extend_schedule({"step": 2400}, 7200) == [{"from_step": 0, "steps": 2400}, {"from_step": 2400, "steps": 7200}]
 
 
 def test_batches_hold_few_rooms_and_every_caption_naming_a_label_is_its_positive(corpus, tmp_path):

@@ -121,6 +121,21 @@ def test_backbone_card_counts_the_weights_and_warns_for_lcla_tiny(tmp_path):
     assert "not a web-scale VLM" not in backbone_card(other).content
 
 
+def test_a_resumed_backbone_card_states_every_command_of_its_schedule():
+    """A checkpoint trained to 20 steps then resumed to 40 is reproduced by both commands, not by one 40-step run."""
+    from hub_cards.models import pretrain_commands
+
+    config = {"steps": 40, "run_dir": "run", "model": {"hidden_size": 32}}
+    assert pretrain_commands({"config": config}) == ["lcla-pretrain-backbone --steps=40 --run_dir=run "
+                                                     "--model.hidden_size=32"]
+    resumed = pretrain_commands({"config": config, "schedule": [{"from_step": 0, "steps": 20},
+                                                                {"from_step": 20, "steps": 40}]})
+    assert [c.split()[1] for c in resumed] == ["--steps=20", "--steps=40"]
+    stopped = pretrain_commands({"config": config, "schedule": [{"from_step": 0, "steps": 30},
+                                                                {"from_step": 10, "steps": 40}]})
+    assert stopped[0].endswith("  # stopped at step 10") and "#" not in stopped[1]
+
+
 def run_cli(*argv: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", *argv], cwd=REPO, capture_output=True, text=True, timeout=120,
                           env={**__import__("os").environ, "HF_HUB_OFFLINE": "1"})
@@ -177,8 +192,8 @@ def test_augmented_dataset_card_names_its_views_and_source(augmented):
 
 
 def test_lcla_tiny_card_reproduces_its_pretraining_and_shows_the_probe():
-    """The shipped lcla-tiny card's command parses back to the checkpoint's own pretraining config, and its
-    probe table holds probe.json's numbers."""
+    """The shipped lcla-tiny card's commands (one per ``--steps`` of its schedule: from scratch, then resumes)
+    parse back to the checkpoint's own pretraining config, and its probe table holds probe.json's numbers."""
     from dataclasses import asdict
 
     from lcla_data.cli import parse_config
@@ -186,10 +201,14 @@ def test_lcla_tiny_card_reproduces_its_pretraining_and_shows_the_probe():
 
     directory = SHIPPED_BACKBONES / "lcla-tiny"
     text = (directory / "README.md").read_text()
-    command = next(line for line in text.splitlines() if line.startswith("lcla-pretrain-backbone "))
-    cfg = parse_config("pretrain-backbone", PretrainConfig, command.split()[1:])
+    commands = [line.split("  #")[0] for line in text.splitlines() if line.startswith("lcla-pretrain-backbone ")]
     summary = json.loads((directory / "training_summary.json").read_text())
-    assert json.loads(json.dumps(asdict(cfg), default=str)) == summary["config"]
+    schedule = summary.get("schedule") or [{"from_step": 0, "steps": summary["config"]["steps"]}]
+    assert len(commands) == len(schedule)
+    for command, segment in zip(commands, schedule, strict=True):
+        cfg = parse_config("pretrain-backbone", PretrainConfig, command.split()[1:])
+        assert json.loads(json.dumps(asdict(cfg), default=str)) == {**summary["config"], "steps": segment["steps"]}
+    assert schedule[-1]["steps"] == summary["steps"] == summary["config"]["steps"]
     probe = json.loads((directory / "probe.json").read_text())
     for row in probe["rows"]:
         assert f"| {row['room']} | {row['light']} | {row['labels']} | {row['frames']} |" in text

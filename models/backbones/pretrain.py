@@ -69,7 +69,7 @@ class PretrainConfig:
     model: TinyModelConfig = field(default_factory=TinyModelConfig)  # the architecture: --model.hidden_size, ...
     output_dir: Path = Path("outputs/lcla_tiny/model")  # the save_pretrained directory written at the end
     run_dir: Path = Path("outputs/lcla_tiny/run")  # logs, loss curve and the resumable checkpoint
-    steps: int = 2400  # optimiser steps in all (a resumed run continues up to this)
+    steps: int = 2400  # optimiser steps in all (a resumed run continues up to this: a larger one re-stretches the cosine)
     batch_size: int = 64  # image-caption pairs per step
     rooms_per_batch: int = 4  # a batch is this many rooms x batch_size / rooms_per_batch frames (0: any frames)
     label_fraction: float = 0.7  # share of a labelled frame's captions drawn as its label or a prompt naming it
@@ -294,6 +294,17 @@ def _lr(step: int, cfg: PretrainConfig) -> float:
     return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
 
 
+def extend_schedule(state: dict[str, Any], steps: int) -> list[dict[str, int]]:
+    """The run's ``--steps`` history: one ``{"from_step", "steps"}`` per ``steps`` it ran under, this one appended
+    when it differs from the last (a resume with a larger ``--steps`` re-stretches the cosine over the new total: a
+    warm restart at ``from_step``). A checkpoint older than the history is taken to have finished its own steps."""
+    schedule = [dict(s) for s in state.get("schedule") or
+                ([{"from_step": 0, "steps": state["step"]}] if state["step"] else [])]
+    if not schedule or schedule[-1]["steps"] != steps:
+        schedule.append({"from_step": state["step"], "steps": steps})
+    return schedule
+
+
 # --- checkpoint: safetensors for tensors, JSON for the rest
 def save_checkpoint(directory: Path, model: Any, optimizer: Any, state: dict[str, Any]) -> None:
     from safetensors.torch import save_file
@@ -420,6 +431,7 @@ def pretrain(cfg: PretrainConfig) -> Path:
     if (checkpoint / "state.json").is_file():
         state = load_checkpoint(checkpoint, model, optimizer)
         logger.info("resumed %s at step %d", checkpoint, state["step"])
+    state["schedule"] = extend_schedule(state, cfg.steps)
     n_params = sum(p.numel() for p in model.parameters())
     logger.info("lcla-tiny: %.2f M parameters, %d^2 input, %d patches", n_params / 1e6, cfg.model.image_size,
                 (cfg.model.image_size // cfg.model.patch_size) ** 2)
@@ -525,7 +537,8 @@ def pretrain(cfg: PretrainConfig) -> Path:
                "train_frames": len(train_idx), "val_frames": len(val_idx), "final_train_loss": float(rows[-1]["loss"]),
                "first_train_loss": float(rows[0]["loss"]), "final_val_loss": vals[-1] if vals else None,
                "final_val_top1": float(rows[-1]["val_top1"]) if rows[-1].get("val_top1") else None,
-               "train_seconds": round(state["elapsed_s"]), "config": json.loads(json.dumps(asdict(cfg), default=str))}
+               "train_seconds": round(state["elapsed_s"]), "schedule": state["schedule"],
+               "config": json.loads(json.dumps(asdict(cfg), default=str))}
     (out / "training_summary.json").write_text(json.dumps(summary, indent=1))
     logger.info("wrote %s (%d steps, train loss %.4f, validation loss %s)", out, state["step"],
                 summary["final_train_loss"], summary["final_val_loss"])
