@@ -159,7 +159,8 @@ def test_the_steps_schedule_records_a_resume_only_when_steps_change():
     interrupted = {"step": 1000, "schedule": [{"from_step": 0, "steps": 2400}]}
     assert extend_schedule(interrupted, 2400) == interrupted["schedule"]  # same --steps: one schedule
     # a checkpoint from before the history finished its own steps; a larger --steps is a warm restart there
-    assert extend_schedule({"step": 2400}, 7200) == [{"from_step": 0, "steps": 2400}, {"from_step": 2400, "steps": 7200}]
+    assert extend_schedule({"step": 2400}, 7200) == [
+        {"from_step": 0, "steps": 2400}, {"from_step": 2400, "steps": 7200}]
 
 
 def test_batches_hold_few_rooms_and_every_caption_naming_a_label_is_its_positive(corpus, tmp_path):

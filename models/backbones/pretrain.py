@@ -69,7 +69,7 @@ class PretrainConfig:
     model: TinyModelConfig = field(default_factory=TinyModelConfig)  # the architecture: --model.hidden_size, ...
     output_dir: Path = Path("outputs/lcla_tiny/model")  # the save_pretrained directory written at the end
     run_dir: Path = Path("outputs/lcla_tiny/run")  # logs, loss curve and the resumable checkpoint
-    steps: int = 2400  # optimiser steps in all (a resumed run continues up to this: a larger one re-stretches the cosine)
+    steps: int = 2400  # optimiser steps in all (a resumed run continues to this; a larger one re-stretches the cosine)
     batch_size: int = 64  # image-caption pairs per step
     rooms_per_batch: int = 4  # a batch is this many rooms x batch_size / rooms_per_batch frames (0: any frames)
     label_fraction: float = 0.7  # share of a labelled frame's captions drawn as its label or a prompt naming it
