@@ -152,6 +152,7 @@ def run_episodes(
     trace: Callable[[EpisodeJob], bool] | None = None,
     progress: bool = False,
     timings: dict[str, float] | None = None,
+    workers: int = 1,
 ) -> list[dict[str, Any]]:
     """Play every job with ``num_envs`` envs in lockstep; one record per job, in job order.
 
@@ -161,16 +162,23 @@ def run_episodes(
     with their first image, the agent's calls, physics steps, rendering, the rest).
 
     The same code runs for every N: envs from ``make_envs``, images from one ``EgoRenderer`` written straight
-    into a (N, H, W, 3) frame buffer, one ``agent.act`` per step on the active rows."""
+    into a (N, H, W, 3) frame buffer, one ``agent.act`` per step on the active rows.
+
+    ``workers`` > 1 (for an agent with ``thread_safe = True``) splits the envs into that many groups, each
+    stepped in lockstep by its own thread with its own renderer (a GL context is current in one thread only),
+    all taking the next job from one queue: torch's operators, ``mj_step`` and the renderer release the GIL, so
+    one group's agent call runs on one core while another group's physics, rendering or agent call runs on the
+    other, with no intra-op thread pool spinning. Per-phase ``timings`` are then summed over the workers
+    (thread seconds, not wall seconds). An episode's outcome does not depend on which group plays it."""
     if num_envs < 1:
         raise ValueError(f"num_envs: expected >= 1, found {num_envs}")
+    if workers < 1:
+        raise ValueError(f"workers: expected >= 1, found {workers}")
     clock = time.perf_counter
-    spent = dict.fromkeys(PHASES, 0.0)
     t_start = clock()
     jobs = list(jobs)
     envs = make_envs(env_config, max(1, min(num_envs, len(jobs))))
-    renderer = EgoRenderer(envs[0]) if agent.uses_images else None
-    frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
+    workers = min(workers, len(envs)) if getattr(agent, "thread_safe", False) else 1
     records: list[dict[str, Any] | None] = [None] * len(jobs)
     bar = None
     if progress:
@@ -180,29 +188,90 @@ def run_episodes(
 
         bar = tqdm(total=len(jobs), desc=f"eval {agent.name} {env_config.room}", unit="ep",
                    mininterval=0.5 if sys.stderr.isatty() else 30)
-    queue = list(range(len(jobs)))[::-1]
+    queue = _JobQueue(len(jobs))
+    groups = [envs[w::workers] for w in range(workers)]
+    spent = [dict.fromkeys(PHASES, 0.0) for _ in groups]
+    spent[0]["setup"] = clock() - t_start
+    agent.reset()
+
+    def play(w: int) -> None:
+        _play_group(agent, jobs, groups[w], queue, records, trace, bar, spent[w])
+
+    try:
+        if workers == 1:
+            play(0)
+        else:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(workers, thread_name_prefix="lcla-envs") as pool:
+                futures = [pool.submit(play, w) for w in range(workers)]
+                try:
+                    for future in futures:
+                        future.result()
+                finally:
+                    queue.close()  # a failed group stops the others at their next episode
+    finally:
+        if bar is not None:
+            bar.close()
+        for env in envs:
+            env.close()
+    if timings is not None:
+        total = {k: sum(s[k] for s in spent) for k in PHASES}
+        total["other"] = max(0.0, clock() - t_start - sum(total.values())) if workers == 1 else 0.0
+        for key, value in total.items():
+            timings[key] = timings.get(key, 0.0) + value
+    return [r for r in records if r is not None]
+
+
+class _JobQueue:
+    """The job indices in order, handed out one at a time to whichever env group asks first (thread safe)."""
+
+    def __init__(self, count: int):
+        import threading
+
+        self._next, self._count, self._lock = 0, count, threading.Lock()
+
+    def pop(self) -> int | None:
+        with self._lock:
+            if self._next >= self._count:
+                return None
+            self._next += 1
+            return self._next - 1
+
+    def close(self) -> None:
+        with self._lock:
+            self._next = self._count
+
+
+def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], queue: _JobQueue,
+                records: list[dict[str, Any] | None], trace: Callable[[EpisodeJob], bool] | None, bar: Any,
+                spent: dict[str, float]) -> None:
+    """One lockstep loop over ``envs`` until ``queue`` runs dry: ``run_episodes``' body, per worker."""
+    clock = time.perf_counter
+    t_setup = clock()
+    renderer = EgoRenderer(envs[0]) if agent.uses_images else None
+    frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
     # Per env slot: the job index it plays, its latest state and trace (its latest image is frames[k]).
     slot_job: list[int | None] = [None] * len(envs)
     states = np.zeros((len(envs), envs[0].observation_space.shape[0]), np.float32)
     traces: list[StepTrace | None] = [None] * len(envs)
-    agent.reset()
+    spent["setup"] += clock() - t_setup
 
     def launch(k: int) -> None:
         t0 = clock()
         j = queue.pop()
-        job = jobs[j]
-        states[k], _ = envs[k].reset(seed=job.seed, options={"goal": job.goal})
         slot_job[k] = j
-        if renderer is not None:
-            renderer.render(envs[k], frames[k])
-        traces[k] = StepTrace(envs[k].goal_position.copy()) if trace is not None and trace(job) else None
+        if j is not None:
+            job = jobs[j]
+            states[k], _ = envs[k].reset(seed=job.seed, options={"goal": job.goal})
+            if renderer is not None:
+                renderer.render(envs[k], frames[k])
+            traces[k] = StepTrace(envs[k].goal_position.copy()) if trace is not None and trace(job) else None
         spent["reset"] += clock() - t0
 
-    spent["setup"] = clock() - t_start
     try:
         for k in range(len(envs)):
-            if queue:
-                launch(k)
+            launch(k)
         while any(j is not None for j in slot_job):
             active = [k for k, j in enumerate(slot_job) if j is not None]
             obs = Observation(
@@ -234,26 +303,15 @@ def run_episodes(
                     if tr is not None:
                         record["trace"] = tr
                     records[slot_job[k]] = record
-                    slot_job[k] = None
                     if bar is not None:
                         bar.update(1)
-                    if queue:
-                        launch(k)
+                    launch(k)
                 elif renderer is not None:
                     renderer.render(env, frames[k])
                     spent["render"] += clock() - t1
     finally:
-        if bar is not None:
-            bar.close()
         if renderer is not None:
             renderer.close()
-        for env in envs:
-            env.close()
-    if timings is not None:
-        spent["other"] = max(0.0, clock() - t_start - sum(spent.values()))
-        for key, value in spent.items():
-            timings[key] = timings.get(key, 0.0) + value
-    return [r for r in records if r is not None]
 
 
 STAGES = ("backbone", "adapter", "head")

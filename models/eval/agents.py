@@ -71,14 +71,18 @@ class PolicyAgent:
     """A trained lcla policy from its ``pretrained_model`` directory (or an already built policy)."""
 
     uses_images = True
+    thread_safe = True  # run_episodes(workers=2) may call act/analyse from two threads (one env group each)
 
     def __init__(self, policy: Any, name: str | None = None):
+        import threading
+
         import torch
 
         self.policy = policy.eval()
         self.name = name or policy.name
         self.timer = StageTimer()
-        self._last: dict[str, Any] = {}
+        self._local = threading.local()  # per thread: the latest outputs, for analyse
+        self._lock = threading.Lock()  # the timer's sums
         self._torch = torch
 
     @classmethod
@@ -118,19 +122,20 @@ class PolicyAgent:
             t2 = time.perf_counter()
             action = policy.action_from_outputs(outputs)
             t3 = time.perf_counter()
-        timer = self.timer
-        timer.seconds["backbone"] += t1 - t0
-        timer.seconds["adapter"] += t2 - t1
-        timer.seconds["head"] += t3 - t2
-        timer.calls += 1
-        timer.rows += len(obs.prompts)
+        with self._lock:
+            timer = self.timer
+            timer.seconds["backbone"] += t1 - t0
+            timer.seconds["adapter"] += t2 - t1
+            timer.seconds["head"] += t3 - t2
+            timer.calls += 1
+            timer.rows += len(obs.prompts)
         policy.last_alpha = outputs.get("alpha")
-        self._last = outputs
+        self._local.last = outputs
         return action.float().cpu().numpy()
 
     def analyse(self, obs: Observation) -> list[dict[str, np.ndarray]]:
         """Per row: ``alpha`` (N patch weights) and ``latent_error`` ||z_hat - z|| where the policy has them."""
-        torch, policy, out = self._torch, self.policy, self._last
+        torch, policy, out = self._torch, self.policy, getattr(self._local, "last", {})
         rows: list[dict[str, np.ndarray]] = [{} for _ in obs.prompts]
         if out.get("alpha") is not None:
             alpha = out["alpha"].float().cpu().numpy()

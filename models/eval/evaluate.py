@@ -60,6 +60,7 @@ class LclaEvalConfig:
     max_goals: int | None = None  # evaluate the room's first max_goals goals only (None: all; quick runs)
     seed: int = 10_000  # episode i of every goal uses env seed seed + i
     num_envs: int = 8  # envs stepping together (one batched backbone call per step)
+    workers: int = 2  # threads stepping the envs in that many lockstep groups (one core each; 1: one loop)
     exact_batching: bool = False  # MKL_CBWR=AVX2,STRICT: bit-identical episodes for any num_envs (batch 1 ~1.5x slower)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # the world's settings
     output_dir: Path = Path("outputs/eval")  # results go to output_dir/<suite>/
@@ -116,7 +117,7 @@ def load_agent(path: str, device: str = "cpu", backbone: str | None = None):
 
 def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int, num_envs: int,
                    trace_episodes: int = 0, progress: bool = False, goals: list[str] | None = None,
-                   max_goals: int | None = None) -> dict[str, Any]:
+                   max_goals: int | None = None, workers: int = 1) -> dict[str, Any]:
     """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "seconds", "episodes_per_s",
     "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``)."""
     from recorders.episodes import run_episodes
@@ -132,7 +133,7 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
         records = run_one_at_a_time(agent, jobs, env, trace=lambda j: (j.goal, j.index) in traced, progress=progress)
     else:
         records = run_episodes(agent, jobs, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
-                               progress=progress, timings=timings)
+                               progress=progress, timings=timings, workers=workers)
     seconds = time.perf_counter() - t0
     goals = list(dict.fromkeys(r["goal"] for r in records))
     return {"summary": summarise(records), "per_goal": {g: summarise([r for r in records if r["goal"] == g])
@@ -181,9 +182,9 @@ def _check(cfg: LclaEvalConfig) -> None:
     for p in cfg.protocols:
         if p not in PROTOCOLS:
             raise ValueError(f"protocols: expected entries of {list(PROTOCOLS)}, found {p!r}")
-    if cfg.episodes_per_goal < 1 or cfg.num_envs < 1:
-        raise ValueError(f"episodes_per_goal and num_envs: expected >= 1, found {cfg.episodes_per_goal} and "
-                         f"{cfg.num_envs}")
+    if cfg.episodes_per_goal < 1 or cfg.num_envs < 1 or cfg.workers < 1:
+        raise ValueError(f"episodes_per_goal, num_envs and workers: expected >= 1, found {cfg.episodes_per_goal}, "
+                         f"{cfg.num_envs} and {cfg.workers}")
 
 
 def _agent_key(agent: Any) -> str:
@@ -194,7 +195,7 @@ def _run_block(cfg: LclaEvalConfig, out: Outputs, agent: Any, env: EnvConfig, co
                recorder: Any = None) -> dict[str, Any]:
     result = evaluate_agent(agent, env, cfg.episodes_per_goal, cfg.seed, cfg.num_envs,
                             cfg.rerun_episodes if recorder is not None else 0, cfg.progress, cfg.goals,
-                            cfg.max_goals)
+                            cfg.max_goals, cfg.workers)
     out.add_episodes(context, result["records"])
     if recorder is not None:
         recorder.log_rollouts(agent.name, env, [r for r in result["records"] if "trace" in r])

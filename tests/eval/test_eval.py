@@ -49,12 +49,13 @@ def test_batched_and_one_env_outcomes_agree(tmp_path, policy_checkpoints):
     agent = PolicyAgent.from_pretrained(policy_checkpoints["lclaa"])
     env = short_env(15)
     one = evaluate_agent(agent, env, 2, 10_000, num_envs=1, goals=GOALS)["records"]
-    batched = evaluate_agent(agent, env, 2, 10_000, num_envs=4, goals=GOALS)["records"]
-    assert [outcome(r) for r in one] == [outcome(r) for r in batched]
-    for a, b in zip(one, batched, strict=True):
-        assert a["shortest_path_length"] == b["shortest_path_length"]
-        assert a["path_length"] == pytest.approx(b["path_length"], abs=1e-4)
-        assert a["spl"] == pytest.approx(b["spl"], abs=1e-4)
+    for workers in (1, 2):  # one lockstep loop of 4 envs; two threads stepping 2 envs each
+        batched = evaluate_agent(agent, env, 2, 10_000, num_envs=4, goals=GOALS, workers=workers)["records"]
+        assert [outcome(r) for r in one] == [outcome(r) for r in batched]
+        for a, b in zip(one, batched, strict=True):
+            assert a["shortest_path_length"] == b["shortest_path_length"]
+            assert a["path_length"] == pytest.approx(b["path_length"], abs=1e-4)
+            assert a["spl"] == pytest.approx(b["spl"], abs=1e-4)
 
 
 def test_rerun_recording_has_attention_latent_error_and_the_blueprint(tmp_path, policy_checkpoints):
@@ -85,19 +86,20 @@ def test_bad_protocol_and_goal_are_one_line_errors(tmp_path):
 
 def test_lcla_eval_plays_identical_episodes_for_every_num_envs(tmp_path, policy_checkpoints):
     """``lcla-eval --exact_batching=true`` (in its own process, so MKL's mode is set before its first GEMM)
-    writes the same episodes, every field bit for bit, with 1 env and with 4 envs stepping together."""
+    writes the same episodes, every field bit for bit, with 1 env, with 4 envs stepping together and with 4 envs
+    in two threads of 2 (``--workers=2``)."""
     import os
     import subprocess
     import sys
 
     lines = {}
     env = {k: v for k, v in os.environ.items() if k != "MKL_CBWR"}
-    for num_envs in (1, 4):
-        out = tmp_path / f"n{num_envs}"
+    for num_envs, workers in ((1, 1), (4, 1), (4, 2)):
+        out = tmp_path / f"n{num_envs}w{workers}"
         subprocess.run([sys.executable, "-m", "models.eval.evaluate", f"--policies=[{policy_checkpoints['lclaa']}]",
                         "--episodes_per_goal=2", f"--goals=[{','.join(GOALS)}]", "--rooms=[room_a]",
                         "--env.image_size=[64,64]", "--env.episode_seconds=0.5", "--env.domain_randomization=false",
-                        f"--num_envs={num_envs}", f"--output_dir={out}", "--progress=false", "--exact_batching=true"],
-                       check=True, env=env, capture_output=True, timeout=600)
-        lines[num_envs] = (out / "main" / "episodes.jsonl").read_text().splitlines()
-    assert len(lines[1]) == 4 and lines[1] == lines[4]
+                        f"--num_envs={num_envs}", f"--workers={workers}", f"--output_dir={out}", "--progress=false",
+                        "--exact_batching=true"], check=True, env=env, capture_output=True, timeout=600)
+        lines[num_envs, workers] = (out / "main" / "episodes.jsonl").read_text().splitlines()
+    assert len(lines[1, 1]) == 4 and lines[1, 1] == lines[4, 1] == lines[4, 2]

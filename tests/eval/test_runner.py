@@ -4,6 +4,7 @@ timings, and that a batched run reproduces the one-env loop's episodes."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from eval_helpers import short_env
 
 
@@ -71,3 +72,25 @@ def test_timings_cover_the_run():
     records = run_episodes(agent, jobs, short_env(10), num_envs=2, timings=timings)
     assert len(records) == 3 and set(timings) == set(PHASES)
     assert all(v >= 0 for v in timings.values()) and timings["step"] > 0 and timings["render"] == 0
+
+
+def test_two_worker_threads_play_the_one_loops_episodes():
+    """``workers=2``: two threads, each stepping its own group of envs with its own renderer, give every job the
+    record the one lockstep loop gives it (a state agent: no batch rounding), in job order; an agent that is not
+    thread safe runs in one loop whatever ``workers`` says."""
+    from recorders.episodes import EpisodeJob, StateAgent, run_episodes
+
+    def policy(states):
+        return np.stack([np.tanh(states[:, 0] + 0.5), np.tanh(0.6 - states[:, 1])], axis=1)
+
+    jobs = [EpisodeJob(goal, seed, "", i) for i, (goal, seed) in
+            enumerate([("black_tv", 1), ("green_sofa", 2), ("black_tv", 3), ("green_sofa", 4), ("black_tv", 5)])]
+    one = run_episodes(StateAgent(policy, "p"), jobs, short_env(12), num_envs=1)
+    agent = StateAgent(policy, "p")
+    agent.thread_safe = True
+    timings: dict[str, float] = {}
+    two = run_episodes(agent, jobs, short_env(12), num_envs=4, workers=2, timings=timings)
+    assert two == one and [r["seed"] for r in two] == [1, 2, 3, 4, 5]
+    assert timings["step"] > 0 and agent.timer.calls > 0
+    with pytest.raises(ValueError, match="workers: expected >= 1, found 0"):
+        run_episodes(agent, jobs, short_env(12), workers=0)
