@@ -117,9 +117,17 @@ class EgoRenderer:
     ``render(env, out)`` rebuilds the scene from *that env's* model and data (``mjv_updateScene``) before
     drawing its ego camera, so per-episode light levels, camera heights and object colours are the env's own;
     the pixels equal ``env.render()``'s (tested). Valid for envs compiled from the same MJCF only (the
-    uploaded assets are the first env's): ``make_envs`` gives such a set."""
+    uploaded assets are the first env's): ``make_envs`` gives such a set.
 
-    def __init__(self, env: Any):
+    ``shared=True``: ``render`` may be called from several threads (``run_episodes(workers=...)``): one at a
+    time under a lock, the GL context made current for the call and released after it (an EGL context is
+    current in one thread at a time). One context for all threads, not one each: a second context costs its
+    0.3 s and a second set of llvmpipe rasteriser threads."""
+
+    def __init__(self, env: Any, shared: bool = False):
+        import sys
+        import threading
+
         import mujoco
 
         from recorders.sim.mjcf import EGO_CAMERA
@@ -132,9 +140,32 @@ class EgoRenderer:
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._camera.fixedcamid = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, EGO_CAMERA)
         self.shape = (height, width, 3)
+        # mujoco.Renderer's EGL context, released after each shared render (other backends rebind per call).
+        context = getattr(self._renderer, "_gl_context", None)
+        egl = sys.modules.get("mujoco.egl")
+        self._context = context if shared and egl is not None and isinstance(context, egl.GLContext) else None
+        self._lock = threading.Lock() if shared else None
+        if self._context is not None:
+            self._release()
+
+    def _release(self) -> None:
+        """Leave no GL context current in this thread (so that another thread may make it current)."""
+        from mujoco.egl import EGL, EGL_DISPLAY
+
+        EGL.eglMakeCurrent(EGL_DISPLAY, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
 
     def render(self, env: Any, out: np.ndarray | None = None) -> np.ndarray:
         """``env``'s ego camera image, (H, W, 3) uint8, written into ``out`` when given."""
+        if self._lock is None:
+            return self._draw(env, out)
+        with self._lock:
+            try:
+                return self._draw(env, out)
+            finally:
+                if self._context is not None:
+                    self._release()
+
+    def _draw(self, env: Any, out: np.ndarray | None) -> np.ndarray:
         mj = self._mujoco
         mj.mjv_updateScene(env.model, env.data, self._option, None, self._camera, mj.mjtCatBit.mjCAT_ALL,
                            self._renderer.scene)
@@ -165,8 +196,8 @@ def run_episodes(
     into a (N, H, W, 3) frame buffer, one ``agent.act`` per step on the active rows.
 
     ``workers`` > 1 (for an agent with ``thread_safe = True``) splits the envs into that many groups, each
-    stepped in lockstep by its own thread with its own renderer (a GL context is current in one thread only),
-    all taking the next job from one queue: torch's operators, ``mj_step`` and the renderer release the GIL, so
+    stepped in lockstep by its own thread (one ``EgoRenderer`` shared under a lock), all taking the next job
+    from one queue: torch's operators, ``mj_step`` and the renderer release the GIL, so
     one group's agent call runs on one core while another group's physics, rendering or agent call runs on the
     other, with no intra-op thread pool spinning. Per-phase ``timings`` are then summed over the workers
     (thread seconds, not wall seconds). An episode's outcome does not depend on which group plays it."""
@@ -191,11 +222,12 @@ def run_episodes(
     queue = _JobQueue(len(jobs))
     groups = [envs[w::workers] for w in range(workers)]
     spent = [dict.fromkeys(PHASES, 0.0) for _ in groups]
+    renderer = EgoRenderer(envs[0], shared=workers > 1) if agent.uses_images else None
     spent[0]["setup"] = clock() - t_start
     agent.reset()
 
     def play(w: int) -> None:
-        _play_group(agent, jobs, groups[w], queue, records, trace, bar, spent[w])
+        _play_group(agent, jobs, groups[w], renderer, queue, records, trace, bar, spent[w])
 
     try:
         if workers == 1:
@@ -213,6 +245,8 @@ def run_episodes(
     finally:
         if bar is not None:
             bar.close()
+        if renderer is not None:
+            renderer.close()
         for env in envs:
             env.close()
     if timings is not None:
@@ -243,19 +277,16 @@ class _JobQueue:
             self._next = self._count
 
 
-def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], queue: _JobQueue,
-                records: list[dict[str, Any] | None], trace: Callable[[EpisodeJob], bool] | None, bar: Any,
-                spent: dict[str, float]) -> None:
+def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], renderer: EgoRenderer | None,
+                queue: _JobQueue, records: list[dict[str, Any] | None], trace: Callable[[EpisodeJob], bool] | None,
+                bar: Any, spent: dict[str, float]) -> None:
     """One lockstep loop over ``envs`` until ``queue`` runs dry: ``run_episodes``' body, per worker."""
     clock = time.perf_counter
-    t_setup = clock()
-    renderer = EgoRenderer(envs[0]) if agent.uses_images else None
     frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
     # Per env slot: the job index it plays, its latest state and trace (its latest image is frames[k]).
     slot_job: list[int | None] = [None] * len(envs)
     states = np.zeros((len(envs), envs[0].observation_space.shape[0]), np.float32)
     traces: list[StepTrace | None] = [None] * len(envs)
-    spent["setup"] += clock() - t_setup
 
     def launch(k: int) -> None:
         t0 = clock()
@@ -269,49 +300,45 @@ def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], queue: _J
             traces[k] = StepTrace(envs[k].goal_position.copy()) if trace is not None and trace(job) else None
         spent["reset"] += clock() - t0
 
-    try:
-        for k in range(len(envs)):
-            launch(k)
-        while any(j is not None for j in slot_job):
-            active = [k for k, j in enumerate(slot_job) if j is not None]
-            obs = Observation(
-                images=frames[active] if frames is not None else None,  # a copy: traces may keep rows
-                prompts=[jobs[slot_job[k]].prompt for k in active],
-                states=states[active],
-            )
+    for k in range(len(envs)):
+        launch(k)
+    while any(j is not None for j in slot_job):
+        active = [k for k, j in enumerate(slot_job) if j is not None]
+        obs = Observation(
+            images=frames[active] if frames is not None else None,  # a copy: traces may keep rows
+            prompts=[jobs[slot_job[k]].prompt for k in active],
+            states=states[active],
+        )
+        t0 = clock()
+        actions = np.asarray(agent.act(obs), np.float32).reshape(len(active), 2)
+        extras = agent.analyse(obs) if any(traces[k] is not None for k in active) else None
+        spent["act"] += clock() - t0
+        for row, k in enumerate(active):
+            env, tr = envs[k], traces[k]
+            if tr is not None:
+                tr.pose.append(env.robot_pose())
+                tr.action.append(actions[row].copy())
+                if obs.images is not None:
+                    tr.image.append(obs.images[row])
+                tr.extras.append(extras[row] if extras else {})
             t0 = clock()
-            actions = np.asarray(agent.act(obs), np.float32).reshape(len(active), 2)
-            extras = agent.analyse(obs) if any(traces[k] is not None for k in active) else None
-            spent["act"] += clock() - t0
-            for row, k in enumerate(active):
-                env, tr = envs[k], traces[k]
+            state, _, terminated, truncated, info = env.step(actions[row])
+            t1 = clock()
+            spent["step"] += t1 - t0
+            states[k] = state
+            if terminated or truncated:
+                job = jobs[slot_job[k]]
+                record: dict[str, Any] = {"goal": job.goal, "index": job.index, "seed": job.seed,
+                                          "prompt": job.prompt, **episode_record(info)}
                 if tr is not None:
-                    tr.pose.append(env.robot_pose())
-                    tr.action.append(actions[row].copy())
-                    if obs.images is not None:
-                        tr.image.append(obs.images[row])
-                    tr.extras.append(extras[row] if extras else {})
-                t0 = clock()
-                state, _, terminated, truncated, info = env.step(actions[row])
-                t1 = clock()
-                spent["step"] += t1 - t0
-                states[k] = state
-                if terminated or truncated:
-                    job = jobs[slot_job[k]]
-                    record: dict[str, Any] = {"goal": job.goal, "index": job.index, "seed": job.seed,
-                                              "prompt": job.prompt, **episode_record(info)}
-                    if tr is not None:
-                        record["trace"] = tr
-                    records[slot_job[k]] = record
-                    if bar is not None:
-                        bar.update(1)
-                    launch(k)
-                elif renderer is not None:
-                    renderer.render(env, frames[k])
-                    spent["render"] += clock() - t1
-    finally:
-        if renderer is not None:
-            renderer.close()
+                    record["trace"] = tr
+                records[slot_job[k]] = record
+                if bar is not None:
+                    bar.update(1)
+                launch(k)
+            elif renderer is not None:
+                renderer.render(env, frames[k])
+                spent["render"] += clock() - t1
 
 
 STAGES = ("backbone", "adapter", "head")
