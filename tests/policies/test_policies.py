@@ -245,3 +245,31 @@ def test_lcbc_loss_is_the_action_mse_of_its_own_head(backbone_dir, frame_batch):
         logits = policy.predict(policy.batch_features(camera_only, schema.image_key()))["action_logits"]
     torch.testing.assert_close(loss, ((logits - frame_batch["action"]) ** 2).mean())
     assert logs["views"] == 1
+
+
+def test_cross_attention_over_the_bottleneck_token_equals_multihead_attention():
+    """Outside training a block over one key computes out_proj(v_proj(x_bar)) for every query; the result is
+    nn.MultiheadAttention's to float rounding (and the block's output with it), for one and for many queries."""
+    from models.policies.lclaa.adapter import CrossAttentionBlock
+
+    torch.manual_seed(0)
+    block = CrossAttentionBlock(64, 4, 2, 0.0).eval()
+    for num_queries in (1, 9):
+        q, kv = torch.randn(5, num_queries, 64), torch.randn(5, 1, 64)
+        with torch.no_grad():
+            reference = block.attn(q, kv, kv, need_weights=False)[0]
+            np.testing.assert_allclose(block.single_key_attention(kv).expand_as(reference).numpy(), reference.numpy(),
+                                       rtol=1e-5, atol=1e-6)
+            expected = block.norm2(block.norm1(q + reference) + block.ffn(block.norm1(q + reference)))
+            np.testing.assert_allclose(block(q, kv).numpy(), expected.numpy(), rtol=1e-5, atol=1e-5)
+    # The whole adapter at the paper's widths: eval (the shortcut) against training mode (nn.MultiheadAttention;
+    # no dropout, no Gumbel noise: the same function; eval also takes torch's fused self-attention for the patches).
+    from models.policies.lclaa.adapter import LCLAAAdapter
+
+    adapter = LCLAAAdapter(96, 80, 256)
+    patches, text = torch.randn(3, 16, 96), torch.randn(3, 80)
+    with torch.no_grad():
+        z_train, alpha_train = adapter.train()(patches, text)
+        z_eval, alpha_eval = adapter.eval()(patches, text)
+    np.testing.assert_allclose(z_eval.numpy(), z_train.numpy(), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(alpha_eval.numpy(), alpha_train.numpy(), rtol=1e-5, atol=1e-7)  # MHA fast path

@@ -63,7 +63,12 @@ class Bottleneck(nn.Module):
 
 
 class CrossAttentionBlock(nn.Module):
-    """Q <- LN(Q + CrossAttn(Q, KV)); Q <- LN(Q + FFN(Q))."""
+    """Q <- LN(Q + CrossAttn(Q, KV)); Q <- LN(Q + FFN(Q)).
+
+    Over one key (the paper's bottleneck: KV = x_bar) every query's softmax is exactly 1, so CrossAttn(Q, x_bar)
+    is out_proj(v_proj(x_bar)) for every query: outside training (where dropout could drop that one weight) it is
+    computed so, on one token, without the query and key projections (equal to nn.MultiheadAttention's result to
+    float rounding, tested; the same parameters, so every checkpoint loads)."""
 
     def __init__(self, hidden_dim: int, num_heads: int, ffn_multiplier: int, dropout: float):
         super().__init__()
@@ -76,8 +81,18 @@ class CrossAttentionBlock(nn.Module):
         self.norm2 = nn.LayerNorm(hidden_dim)
 
     def forward(self, q: torch.Tensor, kv: torch.Tensor) -> torch.Tensor:
-        q = self.norm1(q + self.attn(q, kv, kv, need_weights=False)[0])
+        if kv.shape[1] == 1 and not self.training:
+            attended = self.single_key_attention(kv)  # (B, 1, H), the same for every query
+        else:
+            attended = self.attn(q, kv, kv, need_weights=False)[0]
+        q = self.norm1(q + attended)
         return self.norm2(q + self.ffn(q))
+
+    def single_key_attention(self, kv: torch.Tensor) -> torch.Tensor:
+        """CrossAttn(Q, KV) for a single key/value token KV (B, 1, H): out_proj(v_proj(KV)), whatever Q."""
+        attn, hidden = self.attn, kv.shape[-1]
+        v = F.linear(kv, attn.in_proj_weight[2 * hidden:], attn.in_proj_bias[2 * hidden:])
+        return attn.out_proj(v)
 
 
 class QueryRefine(nn.Module):
