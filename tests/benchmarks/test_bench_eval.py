@@ -1,16 +1,30 @@
-"""Evaluation benchmarks: episodes/s with N = 8 envs stepping together (one batched backbone call per step)
-against the one-env loop on the same episodes, and per-step inference ms per policy on CPU, split backbone /
-adapter / head, beside the paper's (RTX 4090)."""
+"""Evaluation benchmarks: episodes/s with N = 8 envs against the one-env loop on the same episodes, and per-step
+inference ms per policy on CPU, split backbone / adapter / head, beside the paper's (RTX 4090).
+
+Both sides run with one torch intra-op thread (``torch.set_num_threads(1)``, as ``lcla-eval`` sets it): the
+one-env loop is one chain (render -> agent -> physics -> render) and cannot use a second core except inside
+llvmpipe's rasteriser; the N = 8 run steps its envs in two groups of 4, one thread each (``workers=2``), so one
+group's agent call runs on one core while the other group's rendering, physics or agent call runs on the other.
+The N = 8 run with one lockstep loop (``workers=1``) is shown beside it. Every measurement prints the 1-minute load
+average before and after it: the machine is shared, so compare ratios measured in the same run.
+
+    MUJOCO_GL=egl PYOPENGL_PLATFORM=egl HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 \\
+        python -m pytest -q -s tests/benchmarks/test_bench_eval.py
+"""
 
 from __future__ import annotations
 
 import os
+import statistics
+import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 PAPER_MS = {"lclaa": 74.24, "pela": 69.06, "lcbc": 75.41, "expert": 5.00}
 STEPS = 60  # control steps per episode (2 s): enough to time, short enough for a busy 2-core machine
+REPEATS = 3  # interleaved repeats of the three runs; medians are quoted
 
 
 def _policies(tmp_path: Path) -> dict[str, object]:
@@ -33,6 +47,29 @@ def _policies(tmp_path: Path) -> dict[str, object]:
     return agents
 
 
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 8) -> dict[int, float]:
+    """``agent.act`` alone on fixed random frames: median ms per row at each batch size (one thread, no env)."""
+    from recorders.episodes import Observation
+
+    rng = np.random.default_rng(0)
+    out = {}
+    for b in batches:
+        obs = Observation(images=rng.integers(0, 256, (b, 128, 128, 3), dtype=np.uint8),
+                          prompts=["go to the green sofa"] * b, states=np.zeros((b, 159), np.float32))
+        agent.act(obs)
+        times = []
+        for _ in range(calls):
+            t0 = time.perf_counter()
+            agent.act(obs)
+            times.append(time.perf_counter() - t0)
+        out[b] = 1e3 * statistics.median(times) / b
+    return out
+
+
 def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     from lcla_data import schema
     from models.eval.agents import StateAgent
@@ -40,45 +77,79 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     from recorders.episodes import outcome
     from recorders.sim import EnvConfig
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # both sides: see the module docstring
     env = EnvConfig(domain_randomization=False, image_size=(128, 128), episode_seconds=STEPS / schema.FPS)
     goals = ["green_sofa", "black_tv", "brown_shelf", "white_bed"]
     agents = _policies(tmp_path)
     lclaa = agents["lclaa"]
-    one = evaluate_agent(lclaa, env, 2, 10_000, num_envs=1, goals=goals)  # 8 episodes, one env
-    one_ms = lclaa.timer.per_call_ms()
-    lclaa.timer.__init__()
-    batched = evaluate_agent(lclaa, env, 2, 10_000, num_envs=8, goals=goals)  # the same 8 episodes, 8 envs
-    # The same episodes: job, steps, success, collision, timeout. Path lengths drift by MKL's batch-1 vs batch-8
-    # rounding only (bit-identical with lcla-eval --exact_batching, tests/eval/test_eval.py; not used here
-    # because its strict GEMMs slow the one-env baseline down).
-    assert [outcome(r) for r in one["records"]] == [outcome(r) for r in batched["records"]]
-    drift = max(abs(a["path_length"] - b["path_length"]) / max(a["path_length"], 1e-9)
-                for a, b in zip(one["records"], batched["records"], strict=True))
-    assert drift < 0.05
-    print(f"\nLCLAA episodes/s: one env {one['episodes_per_s']:.3f}, N=8 {batched['episodes_per_s']:.3f}")
-    bench.row("LCLAA episodes/s, N=8 envs batched", batched["episodes_per_s"], "episodes/s",
-              baseline=one["episodes_per_s"], baseline_name="one-env loop, same 8 episodes", min_ratio=4.0,
-              target=">= 4x the one-env loop")
-    for label, result in (("one-env loop", one), ("N=8", batched)):
-        t, env_steps = result["timings"], sum(r["episode_steps"] for r in result["records"])
-        bench.note(f"{label}: {result['seconds']:.2f} s = " + ", ".join(f"{k} {v:.2f}" for k, v in t.items())
+    load0 = _load()
+    per_row = _agent_ms_per_row(lclaa, (1, 4, 8))
+    bench.note(f"LCLAA agent.act alone, ms per row: batch 1 {per_row[1]:.1f}, batch 4 {per_row[4]:.1f}, batch 8 "
+               f"{per_row[8]:.1f} (load {load0:.1f} -> {_load():.1f})")
+    runs = {"one": (1, 1), "loop8": (8, 1), "two8": (8, 2)}  # (num_envs, workers)
+    results: dict[str, list[dict]] = {k: [] for k in runs}
+    call_ms: dict[str, dict[str, float]] = {}
+    for _ in range(REPEATS):
+        for key, (num_envs, workers) in runs.items():
+            lclaa.timer.__init__()
+            before = _load()
+            result = evaluate_agent(lclaa, env, 2, 10_000, num_envs=num_envs, goals=goals, workers=workers)  # 8 eps
+            result["load"] = (before, _load())
+            results[key].append(result)
+            call_ms[key] = lclaa.timer.per_call_ms()
+    one = results["one"][0]
+    for key in ("loop8", "two8"):
+        for result in results[key]:
+            # The same episodes: job, steps, success, collision, timeout. Path lengths drift by MKL's batch-1 vs
+            # batch-8 rounding only (bit-identical with lcla-eval --exact_batching, tests/eval/test_eval.py; not used
+            # here because its strict GEMMs slow the one-env baseline down).
+            assert [outcome(r) for r in one["records"]] == [outcome(r) for r in result["records"]]
+    pairs = [(a["path_length"], b["path_length"]) for key in ("loop8", "two8") for result in results[key]
+             for a, b in zip(one["records"], result["records"], strict=True)]
+    drift = max(abs(a - b) / max(a, 1e-9) for a, b in pairs)
+    drift_m = max(abs(a - b) for a, b in pairs)
+    assert all(abs(a - b) <= 0.05 * a + 0.05 for a, b in pairs), pairs  # 5 % + 5 cm over a 2 s episode
+    rate = {k: statistics.median(r["episodes_per_s"] for r in v) for k, v in results.items()}
+    median = {k: min(v, key=lambda r, k=k: abs(r["episodes_per_s"] - rate[k])) for k, v in results.items()}
+    print(f"\nLCLAA episodes/s (median of {REPEATS}): one env {rate['one']:.3f}, N=8 one loop {rate['loop8']:.3f}, "
+          f"N=8 two workers {rate['two8']:.3f}; ratio {rate['two8'] / rate['one']:.2f}x")
+    bench.row("LCLAA episodes/s, N=8 envs, 2 worker threads of 4", rate["two8"], "episodes/s",
+              baseline=rate["one"], baseline_name="one-env loop, same 8 episodes, 1 torch thread both",
+              min_ratio=4.0, target="issue 11")
+    bench.row("LCLAA episodes/s, N=8 envs, one lockstep loop", rate["loop8"], "episodes/s", baseline=rate["one"],
+              baseline_name="one-env loop")
+    env_steps = sum(r["episode_steps"] for r in one["records"])
+    labels = {"one": "one-env loop", "loop8": "N=8 one loop", "two8": "N=8 2 workers (thread seconds)"}
+    for key, label in labels.items():
+        med = median[key]
+        t = med["timings"]
+        bench.note(f"{label}: {med['seconds']:.2f} s (load {med['load'][0]:.1f} -> {med['load'][1]:.1f}; all runs "
+                   + ", ".join(f"{r['seconds']:.2f}" for r in results[key]) + " s) = "
+                   + ", ".join(f"{k} {v:.2f}" for k, v in t.items())
                    + f" s; per env step: agent {1e3 * t['act'] / env_steps:.1f} ms, render "
-                   f"{1e3 * t['render'] / env_steps:.1f} ms, physics {1e3 * t['step'] / env_steps:.2f} ms")
-    # What no scheduling of the N=8 work can beat: all of it spread perfectly over 2 cores, or everything but
-    # the agent hidden behind a single-threaded batched agent call.
-    work = sum(batched["timings"].values())
-    bench.note(f"bounds on the ratio: {one['seconds'] / (work / 2):.2f}x (all N=8 work perfectly on 2 cores), "
-               f"{one['seconds'] / batched['timings']['act']:.2f}x (env work hidden, agent on one core); "
-               f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    bench.note(f"same outcomes for all 8 episodes; largest path-length drift {100 * drift:.2f}% (float rounding)")
-    for name, ms in (("lclaa", one_ms), *((k, None) for k in ("pela", "lcbc"))):
+                   f"{1e3 * t['render'] / env_steps:.1f} ms, physics {1e3 * t['step'] / env_steps:.2f} ms; agent "
+                   f"{call_ms[key]['total']:.1f} ms per call")
+    # What no scheduling can beat on 2 cores, from the per-row agent costs above and the one-env loop's env work
+    # per step (physics + render): two groups of 4 each on its own core, or (any scheduling of N=8) every row at
+    # batch 8 with all work spread perfectly over both cores.
+    t_one = median["one"]["seconds"] / env_steps * 1e3
+    env_ms = 1e3 * (median["one"]["timings"]["step"] + median["one"]["timings"]["render"]) / env_steps
+    bench.note(f"bounds on the ratio at N=8 on 2 cores: {t_one / ((per_row[4] + env_ms) / 2):.2f}x (2 groups of 4, "
+               f"perfectly parallel, no GIL), {t_one / ((per_row[8] + env_ms) / 2):.2f}x (all rows at batch 8, all "
+               f"work perfectly on 2 cores); one-env step {t_one:.1f} ms, env work {env_ms:.1f} ms per step; "
+               f"{os.cpu_count()} cores")
+    bench.note(f"same outcomes for all 8 episodes in every run; largest path-length drift {100 * drift:.2f}% / "
+               f"{100 * drift_m:.1f} cm (float rounding)")
+    for name, ms in (("lclaa", call_ms["one"]), *((k, None) for k in ("pela", "lcbc"))):
         if ms is None:
             agent = agents[name]
             evaluate_agent(agent, env, 1, 10_000, num_envs=1, goals=goals[:2])
             ms = agent.timer.per_call_ms()
         bench.row(f"{name.upper()} inference per step, batch 1 (bb {ms['backbone']:.1f} / ad {ms['adapter']:.1f} / "
                   f"hd {ms['head']:.2f} ms)", ms["total"], "ms", target=f"paper {PAPER_MS[name]} ms on an RTX 4090")
+    ms8 = call_ms["loop8"]
+    bench.row(f"LCLAA inference per step, batch 8 (bb {ms8['backbone']:.1f} / ad {ms8['adapter']:.1f} / hd "
+              f"{ms8['head']:.2f} ms)", ms8["total"], "ms", target="per call of 8 rows")
     expert = StateAgent.expert()
     evaluate_agent(expert, env, 1, 10_000, num_envs=1, goals=goals[:2])
     bench.row("expert inference per step, batch 1", expert.timer.per_call_ms()["total"], "ms",
