@@ -129,15 +129,15 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
                    + f" s; per env step: agent {1e3 * t['act'] / env_steps:.1f} ms, render "
                    f"{1e3 * t['render'] / env_steps:.1f} ms, physics {1e3 * t['step'] / env_steps:.2f} ms; agent "
                    f"{call_ms[key]['total']:.1f} ms per call")
-    # What no scheduling can beat on 2 cores, from the per-row agent costs above and the one-env loop's env work
-    # per step (physics + render): two groups of 4 each on its own core, or (any scheduling of N=8) every row at
-    # batch 8 with all work spread perfectly over both cores.
-    t_one = median["one"]["seconds"] / env_steps * 1e3
+    # What no scheduling can beat on 2 cores, from the per-row agent costs measured alone above (one moment, so
+    # one load) and the one-env loop's env work per step (physics + render): a one-env step costs a1 + env; two
+    # groups of 4 each on its own core cost (a4 + env) / 2 per row; no scheduling of N=8 rows beats every row
+    # at batch 8 with all work spread perfectly over both cores, (a8 + env) / 2.
     env_ms = 1e3 * (median["one"]["timings"]["step"] + median["one"]["timings"]["render"]) / env_steps
+    t_one = per_row[1] + env_ms
     bench.note(f"bounds on the ratio at N=8 on 2 cores: {t_one / ((per_row[4] + env_ms) / 2):.2f}x (2 groups of 4, "
                f"perfectly parallel, no GIL), {t_one / ((per_row[8] + env_ms) / 2):.2f}x (all rows at batch 8, all "
-               f"work perfectly on 2 cores); one-env step {t_one:.1f} ms, env work {env_ms:.1f} ms per step; "
-               f"{os.cpu_count()} cores")
+               f"work perfectly on 2 cores); env work {env_ms:.1f} ms per step; {os.cpu_count()} cores")
     bench.note(f"same outcomes for all 8 episodes in every run; largest path-length drift {100 * drift:.2f}% / "
                f"{100 * drift_m:.1f} cm (float rounding)")
     for name, ms in (("lclaa", call_ms["one"]), *((k, None) for k in ("pela", "lcbc"))):
