@@ -14,9 +14,12 @@ What a step costs and why the runner looks the way it does (``tests/benchmarks/t
 the split): one ``EgoRenderer`` (one GL context, 0.3 s to create on llvmpipe, where every env used to
 create its own) draws every env's camera straight into one frame buffer, the envs after the first are deep
 copies of it (``make_envs``), and everything runs in this process. At N = 8 with lcla-tiny the agent's batched call
-is ~70% of a step and llvmpipe's rasterisation ~20%: moving physics and rendering to worker processes
-(gymnasium's ``AsyncVectorEnv``) can hide at most that ~20-30%, costs ~1 s per worker to start, and gains
-nothing while the machine's cores are busy.
+is ~70% of a step and llvmpipe's rasterisation ~20-30%: moving physics and rendering to worker processes
+(gymnasium's ``AsyncVectorEnv``) can hide at most that, costs ~1 s per worker to start, and gains
+nothing while the machine's cores are busy. What uses a second core instead: ``workers=2``, two threads each
+stepping half the envs in lockstep (the agent's operators, ``mj_step`` and the renderer release the GIL), so one
+half's agent call overlaps the other half's rendering, physics or agent call; torch's own intra-op threads
+(``torch.set_num_threads(2)``) spin against other processes on a shared machine and ran 5-20x slower there.
 
 Agents (``StateAgent`` here, ``models.eval.agents.PolicyAgent`` for image policies) see ``Observation``:
 the rendered camera images (B, H, W, 3) uint8, the prompts,

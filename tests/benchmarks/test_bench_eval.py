@@ -6,7 +6,8 @@ one-env loop is one chain (render -> agent -> physics -> render) and cannot use 
 llvmpipe's rasteriser; the N = 8 run steps its envs in two groups of 4, one thread each (``workers=2``), so one
 group's agent call runs on one core while the other group's rendering, physics or agent call runs on the other.
 The N = 8 run with one lockstep loop (``workers=1``) is shown beside it. Every measurement prints the 1-minute load
-average before and after it: the machine is shared, so compare ratios measured in the same run.
+average before and after it and the CPU the run got (process CPU seconds per wall second: 2.0 is both cores):
+the machine is shared, so compare ratios measured in the same run.
 
     MUJOCO_GL=egl PYOPENGL_PLATFORM=egl HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 \\
         python -m pytest -q -s tests/benchmarks/test_bench_eval.py
@@ -51,23 +52,23 @@ def _load() -> float:
     return os.getloadavg()[0]
 
 
-def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 8) -> dict[int, float]:
-    """``agent.act`` alone on fixed random frames: median ms per row at each batch size (one thread, no env)."""
+def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 10) -> dict[int, float]:
+    """``agent.act`` alone on fixed random frames: median ms per row at each batch size (one thread, no env), the
+    batch sizes interleaved call by call so that they see the same load."""
     from recorders.episodes import Observation
 
     rng = np.random.default_rng(0)
-    out = {}
-    for b in batches:
-        obs = Observation(images=rng.integers(0, 256, (b, 128, 128, 3), dtype=np.uint8),
-                          prompts=["go to the green sofa"] * b, states=np.zeros((b, 159), np.float32))
-        agent.act(obs)
-        times = []
-        for _ in range(calls):
+    observations = {b: Observation(images=rng.integers(0, 256, (b, 128, 128, 3), dtype=np.uint8),
+                                   prompts=["go to the green sofa"] * b, states=np.zeros((b, 159), np.float32))
+                    for b in batches}
+    times: dict[int, list[float]] = {b: [] for b in batches}
+    for i in range(calls + 1):
+        for b, obs in observations.items():
             t0 = time.perf_counter()
             agent.act(obs)
-            times.append(time.perf_counter() - t0)
-        out[b] = 1e3 * statistics.median(times) / b
-    return out
+            if i:  # the first round warms up
+                times[b].append(time.perf_counter() - t0)
+    return {b: 1e3 * statistics.median(t) / b for b, t in times.items()}
 
 
 def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
@@ -92,9 +93,12 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     for _ in range(REPEATS):
         for key, (num_envs, workers) in runs.items():
             lclaa.timer.__init__()
-            before = _load()
+            before, cpu = _load(), os.times()
             result = evaluate_agent(lclaa, env, 2, 10_000, num_envs=num_envs, goals=goals, workers=workers)  # 8 eps
+            after = os.times()
             result["load"] = (before, _load())
+            # The CPU the process got: its user + system seconds per wall second (2.0 = both cores all the time).
+            result["cores"] = (after.user + after.system - cpu.user - cpu.system) / result["seconds"]
             results[key].append(result)
             call_ms[key] = lclaa.timer.per_call_ms()
     one = results["one"][0]
@@ -123,7 +127,8 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     for key, label in labels.items():
         med = median[key]
         t = med["timings"]
-        bench.note(f"{label}: {med['seconds']:.2f} s (load {med['load'][0]:.1f} -> {med['load'][1]:.1f}; all runs "
+        bench.note(f"{label}: {med['seconds']:.2f} s (load {med['load'][0]:.1f} -> {med['load'][1]:.1f}, CPU "
+                   f"{med['cores']:.2f} cores; all runs "
                    + ", ".join(f"{r['seconds']:.2f}" for r in results[key]) + " s) = "
                    + ", ".join(f"{k} {v:.2f}" for k, v in t.items())
                    + f" s; per env step: agent {1e3 * t['act'] / env_steps:.1f} ms, render "
