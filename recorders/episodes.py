@@ -14,9 +14,12 @@ What a step costs and why the runner looks the way it does (``tests/benchmarks/t
 the split): one ``EgoRenderer`` (one GL context, 0.3 s to create on llvmpipe, where every env used to
 create its own) draws every env's camera straight into one frame buffer, the envs after the first are deep
 copies of it (``make_envs``), and everything runs in this process. At N = 8 with lcla-tiny the agent's batched call
-is ~70% of a step and llvmpipe's rasterisation ~20%: moving physics and rendering to worker processes
-(gymnasium's ``AsyncVectorEnv``) can hide at most that ~20-30%, costs ~1 s per worker to start, and gains
-nothing while the machine's cores are busy.
+is ~70% of a step and llvmpipe's rasterisation ~20-30%: moving physics and rendering to worker processes
+(gymnasium's ``AsyncVectorEnv``) can hide at most that, costs ~1 s per worker to start, and gains
+nothing while the machine's cores are busy. What uses a second core instead: ``workers=2``, two threads each
+stepping half the envs in lockstep (the agent's operators, ``mj_step`` and the renderer release the GIL), so one
+half's agent call overlaps the other half's rendering, physics or agent call; torch's own intra-op threads
+(``torch.set_num_threads(2)``) spin against other processes on a shared machine and ran 5-20x slower there.
 
 Agents (``StateAgent`` here, ``models.eval.agents.PolicyAgent`` for image policies) see ``Observation``:
 the rendered camera images (B, H, W, 3) uint8, the prompts,
@@ -117,9 +120,17 @@ class EgoRenderer:
     ``render(env, out)`` rebuilds the scene from *that env's* model and data (``mjv_updateScene``) before
     drawing its ego camera, so per-episode light levels, camera heights and object colours are the env's own;
     the pixels equal ``env.render()``'s (tested). Valid for envs compiled from the same MJCF only (the
-    uploaded assets are the first env's): ``make_envs`` gives such a set."""
+    uploaded assets are the first env's): ``make_envs`` gives such a set.
 
-    def __init__(self, env: Any):
+    ``shared=True``: ``render`` may be called from several threads (``run_episodes(workers=...)``): one at a
+    time under a lock, the GL context made current for the call and released after it (an EGL context is
+    current in one thread at a time). One context for all threads, not one each: a second context costs its
+    0.3 s and a second set of llvmpipe rasteriser threads."""
+
+    def __init__(self, env: Any, shared: bool = False):
+        import sys
+        import threading
+
         import mujoco
 
         from recorders.sim.mjcf import EGO_CAMERA
@@ -132,9 +143,32 @@ class EgoRenderer:
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._camera.fixedcamid = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, EGO_CAMERA)
         self.shape = (height, width, 3)
+        # mujoco.Renderer's EGL context, released after each shared render (other backends rebind per call).
+        context = getattr(self._renderer, "_gl_context", None)
+        egl = sys.modules.get("mujoco.egl")
+        self._context = context if shared and egl is not None and isinstance(context, egl.GLContext) else None
+        self._lock = threading.Lock() if shared else None
+        if self._context is not None:
+            self._release()
+
+    def _release(self) -> None:
+        """Leave no GL context current in this thread (so that another thread may make it current)."""
+        from mujoco.egl import EGL, EGL_DISPLAY
+
+        EGL.eglMakeCurrent(EGL_DISPLAY, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
 
     def render(self, env: Any, out: np.ndarray | None = None) -> np.ndarray:
         """``env``'s ego camera image, (H, W, 3) uint8, written into ``out`` when given."""
+        if self._lock is None:
+            return self._draw(env, out)
+        with self._lock:
+            try:
+                return self._draw(env, out)
+            finally:
+                if self._context is not None:
+                    self._release()
+
+    def _draw(self, env: Any, out: np.ndarray | None) -> np.ndarray:
         mj = self._mujoco
         mj.mjv_updateScene(env.model, env.data, self._option, None, self._camera, mj.mjtCatBit.mjCAT_ALL,
                            self._renderer.scene)
@@ -152,6 +186,7 @@ def run_episodes(
     trace: Callable[[EpisodeJob], bool] | None = None,
     progress: bool = False,
     timings: dict[str, float] | None = None,
+    workers: int = 1,
 ) -> list[dict[str, Any]]:
     """Play every job with ``num_envs`` envs in lockstep; one record per job, in job order.
 
@@ -161,16 +196,23 @@ def run_episodes(
     with their first image, the agent's calls, physics steps, rendering, the rest).
 
     The same code runs for every N: envs from ``make_envs``, images from one ``EgoRenderer`` written straight
-    into a (N, H, W, 3) frame buffer, one ``agent.act`` per step on the active rows."""
+    into a (N, H, W, 3) frame buffer, one ``agent.act`` per step on the active rows.
+
+    ``workers`` > 1 (for an agent with ``thread_safe = True``) splits the envs into that many groups, each
+    stepped in lockstep by its own thread (one ``EgoRenderer`` shared under a lock), all taking the next job
+    from one queue: torch's operators, ``mj_step`` and the renderer release the GIL, so
+    one group's agent call runs on one core while another group's physics, rendering or agent call runs on the
+    other, with no intra-op thread pool spinning. Per-phase ``timings`` are then summed over the workers
+    (thread seconds, not wall seconds). An episode's outcome does not depend on which group plays it."""
     if num_envs < 1:
         raise ValueError(f"num_envs: expected >= 1, found {num_envs}")
+    if workers < 1:
+        raise ValueError(f"workers: expected >= 1, found {workers}")
     clock = time.perf_counter
-    spent = dict.fromkeys(PHASES, 0.0)
     t_start = clock()
     jobs = list(jobs)
     envs = make_envs(env_config, max(1, min(num_envs, len(jobs))))
-    renderer = EgoRenderer(envs[0]) if agent.uses_images else None
-    frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
+    workers = min(workers, len(envs)) if getattr(agent, "thread_safe", False) else 1
     records: list[dict[str, Any] | None] = [None] * len(jobs)
     bar = None
     if progress:
@@ -180,68 +222,29 @@ def run_episodes(
 
         bar = tqdm(total=len(jobs), desc=f"eval {agent.name} {env_config.room}", unit="ep",
                    mininterval=0.5 if sys.stderr.isatty() else 30)
-    queue = list(range(len(jobs)))[::-1]
-    # Per env slot: the job index it plays, its latest state and trace (its latest image is frames[k]).
-    slot_job: list[int | None] = [None] * len(envs)
-    states = np.zeros((len(envs), envs[0].observation_space.shape[0]), np.float32)
-    traces: list[StepTrace | None] = [None] * len(envs)
+    queue = _JobQueue(len(jobs))
+    groups = [envs[w::workers] for w in range(workers)]
+    spent = [dict.fromkeys(PHASES, 0.0) for _ in groups]
+    renderer = EgoRenderer(envs[0], shared=workers > 1) if agent.uses_images else None
+    spent[0]["setup"] = clock() - t_start
     agent.reset()
 
-    def launch(k: int) -> None:
-        t0 = clock()
-        j = queue.pop()
-        job = jobs[j]
-        states[k], _ = envs[k].reset(seed=job.seed, options={"goal": job.goal})
-        slot_job[k] = j
-        if renderer is not None:
-            renderer.render(envs[k], frames[k])
-        traces[k] = StepTrace(envs[k].goal_position.copy()) if trace is not None and trace(job) else None
-        spent["reset"] += clock() - t0
+    def play(w: int) -> None:
+        _play_group(agent, jobs, groups[w], renderer, queue, records, trace, bar, spent[w])
 
-    spent["setup"] = clock() - t_start
     try:
-        for k in range(len(envs)):
-            if queue:
-                launch(k)
-        while any(j is not None for j in slot_job):
-            active = [k for k, j in enumerate(slot_job) if j is not None]
-            obs = Observation(
-                images=frames[active] if frames is not None else None,  # a copy: traces may keep rows
-                prompts=[jobs[slot_job[k]].prompt for k in active],
-                states=states[active],
-            )
-            t0 = clock()
-            actions = np.asarray(agent.act(obs), np.float32).reshape(len(active), 2)
-            extras = agent.analyse(obs) if any(traces[k] is not None for k in active) else None
-            spent["act"] += clock() - t0
-            for row, k in enumerate(active):
-                env, tr = envs[k], traces[k]
-                if tr is not None:
-                    tr.pose.append(env.robot_pose())
-                    tr.action.append(actions[row].copy())
-                    if obs.images is not None:
-                        tr.image.append(obs.images[row])
-                    tr.extras.append(extras[row] if extras else {})
-                t0 = clock()
-                state, _, terminated, truncated, info = env.step(actions[row])
-                t1 = clock()
-                spent["step"] += t1 - t0
-                states[k] = state
-                if terminated or truncated:
-                    job = jobs[slot_job[k]]
-                    record: dict[str, Any] = {"goal": job.goal, "index": job.index, "seed": job.seed,
-                                              "prompt": job.prompt, **episode_record(info)}
-                    if tr is not None:
-                        record["trace"] = tr
-                    records[slot_job[k]] = record
-                    slot_job[k] = None
-                    if bar is not None:
-                        bar.update(1)
-                    if queue:
-                        launch(k)
-                elif renderer is not None:
-                    renderer.render(env, frames[k])
-                    spent["render"] += clock() - t1
+        if workers == 1:
+            play(0)
+        else:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(workers, thread_name_prefix="lcla-envs") as pool:
+                futures = [pool.submit(play, w) for w in range(workers)]
+                try:
+                    for future in futures:
+                        future.result()
+                finally:
+                    queue.close()  # a failed group stops the others at their next episode
     finally:
         if bar is not None:
             bar.close()
@@ -250,10 +253,95 @@ def run_episodes(
         for env in envs:
             env.close()
     if timings is not None:
-        spent["other"] = max(0.0, clock() - t_start - sum(spent.values()))
-        for key, value in spent.items():
+        total = {k: sum(s[k] for s in spent) for k in PHASES}
+        total["other"] = max(0.0, clock() - t_start - sum(total.values())) if workers == 1 else 0.0
+        for key, value in total.items():
             timings[key] = timings.get(key, 0.0) + value
     return [r for r in records if r is not None]
+
+
+class _JobQueue:
+    """The job indices in order, handed out one at a time to whichever env group asks first (thread safe)."""
+
+    def __init__(self, count: int):
+        import threading
+
+        self._next, self._count, self._lock = 0, count, threading.Lock()
+
+    def pop(self) -> int | None:
+        with self._lock:
+            if self._next >= self._count:
+                return None
+            self._next += 1
+            return self._next - 1
+
+    def close(self) -> None:
+        with self._lock:
+            self._next = self._count
+
+
+def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], renderer: EgoRenderer | None,
+                queue: _JobQueue, records: list[dict[str, Any] | None], trace: Callable[[EpisodeJob], bool] | None,
+                bar: Any, spent: dict[str, float]) -> None:
+    """One lockstep loop over ``envs`` until ``queue`` runs dry: ``run_episodes``' body, per worker."""
+    clock = time.perf_counter
+    frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
+    # Per env slot: the job index it plays, its latest state and trace (its latest image is frames[k]).
+    slot_job: list[int | None] = [None] * len(envs)
+    states = np.zeros((len(envs), envs[0].observation_space.shape[0]), np.float32)
+    traces: list[StepTrace | None] = [None] * len(envs)
+
+    def launch(k: int) -> None:
+        t0 = clock()
+        j = queue.pop()
+        slot_job[k] = j
+        if j is not None:
+            job = jobs[j]
+            states[k], _ = envs[k].reset(seed=job.seed, options={"goal": job.goal})
+            if renderer is not None:
+                renderer.render(envs[k], frames[k])
+            traces[k] = StepTrace(envs[k].goal_position.copy()) if trace is not None and trace(job) else None
+        spent["reset"] += clock() - t0
+
+    for k in range(len(envs)):
+        launch(k)
+    while any(j is not None for j in slot_job):
+        active = [k for k, j in enumerate(slot_job) if j is not None]
+        obs = Observation(
+            images=frames[active] if frames is not None else None,  # a copy: traces may keep rows
+            prompts=[jobs[slot_job[k]].prompt for k in active],
+            states=states[active],
+        )
+        t0 = clock()
+        actions = np.asarray(agent.act(obs), np.float32).reshape(len(active), 2)
+        extras = agent.analyse(obs) if any(traces[k] is not None for k in active) else None
+        spent["act"] += clock() - t0
+        for row, k in enumerate(active):
+            env, tr = envs[k], traces[k]
+            if tr is not None:
+                tr.pose.append(env.robot_pose())
+                tr.action.append(actions[row].copy())
+                if obs.images is not None:
+                    tr.image.append(obs.images[row])
+                tr.extras.append(extras[row] if extras else {})
+            t0 = clock()
+            state, _, terminated, truncated, info = env.step(actions[row])
+            t1 = clock()
+            spent["step"] += t1 - t0
+            states[k] = state
+            if terminated or truncated:
+                job = jobs[slot_job[k]]
+                record: dict[str, Any] = {"goal": job.goal, "index": job.index, "seed": job.seed,
+                                          "prompt": job.prompt, **episode_record(info)}
+                if tr is not None:
+                    record["trace"] = tr
+                records[slot_job[k]] = record
+                if bar is not None:
+                    bar.update(1)
+                launch(k)
+            elif renderer is not None:
+                renderer.render(env, frames[k])
+                spent["render"] += clock() - t1
 
 
 STAGES = ("backbone", "adapter", "head")
