@@ -73,16 +73,31 @@ class Roller:
         self.goals = self.env.spec_room.goal_names
 
     def episode(self, attempt: int) -> Episode:
+        """Attempt ``attempt`` of this shard. With ``keep="success"`` the episode is first played without the
+        camera (physics and the expert only); only a successful one is played again, rendered, with the same
+        executed actions (``_replay``). Rendering reads the simulation and never changes it, so the replay
+        passes through bit-identical states (checked), and the episode written is the one a single rendered
+        pass gives; a discarded episode never pays for its images (rendering is ~80% of a simulated frame)."""
         from recorders.prompts import sample_prompt
 
-        cfg, env, expert, tap = self.cfg, self.env, self.expert, schema.DEFAULT_LATENT_DIM
-        n_shards = cfg.num_workers
+        cfg, n_shards = self.cfg, self.cfg.num_workers
         seed = cfg.seed + attempt * n_shards + self.shard
         goal = self.goals[(attempt * n_shards + self.shard) % len(self.goals)]
         rng = np.random.default_rng([cfg.seed, seed, 7])  # prompt choice and exploration noise
         task = sample_prompt(self.prompts, goal, rng)
+        render = cfg.keep != "success"
+        episode, executed = self._play(attempt, seed, goal, task, rng, render)
+        if not render and episode.outcome == schema.OUTCOMES.index("success"):
+            self._replay(episode, executed)
+        return episode
+
+    def _play(self, attempt: int, seed: int, goal: str, task: str, rng: np.random.Generator,
+              render: bool) -> tuple[Episode, np.ndarray]:
+        """Play one episode with the expert; the camera (and depth) only when ``render``. Returns it and the
+        actions executed (noise included)."""
+        cfg, env, expert, tap = self.cfg, self.env, self.expert, schema.DEFAULT_LATENT_DIM
         obs, info = env.reset(seed=seed, options={"goal": goal})
-        states, proprioception, images, poses, actions, depths = [], [], [], [], [], []
+        states, proprioception, images, poses, actions, depths, executed = [], [], [], [], [], [], []
         latents: dict[int, list[np.ndarray]] = {d: [] for d in schema.LATENT_DIMS}
         while True:
             state = np.asarray(obs, np.float32)
@@ -90,22 +105,24 @@ class Roller:
             action = np.asarray(expert.act_from_latent(taps[tap], tap), np.float32)
             states.append(state)
             proprioception.append(env.proprioception())
-            images.append(env.render())
-            if cfg.depth:
-                depths.append(schema.encode_depth(env.render_depth()))
+            if render:
+                images.append(env.render())
+                if cfg.depth:
+                    depths.append(schema.encode_depth(env.render_depth()))
             poses.append(env.robot_pose())
             actions.append(action)
             for d in schema.LATENT_DIMS:
                 latents[d].append(taps[d])
             if cfg.stochastic:  # executed action only; the stored label stays the expert's action
                 action = np.clip(action + rng.normal(0.0, cfg.noise_std, action.shape), -1.0, 1.0)
+            executed.append(action)
             obs, _, terminated, truncated, step_info = env.step(action)
             if terminated or truncated:
                 break
         n = len(states)
         frames = {
-            schema.image_key(cfg.camera): np.stack(images),
-            **({schema.depth_key(cfg.camera): np.stack(depths)} if cfg.depth else {}),
+            **({schema.image_key(cfg.camera): np.stack(images)} if render else {}),
+            **({schema.depth_key(cfg.camera): np.stack(depths)} if render and cfg.depth else {}),
             schema.STATE: np.stack(states),
             schema.ROBOT_STATE: np.stack(proprioception),
             schema.ACTION: np.stack(actions),
@@ -119,8 +136,32 @@ class Roller:
             schema.EPISODE_SHORTEST_PATH: np.full((n, 1), step_info["shortest_path_length"], np.float32),
             **{schema.latent_key(d): np.asarray(latents[d], np.float32) for d in schema.LATENT_DIMS},
         }
-        return Episode(attempt, seed, goal, task, _outcome(step_info), float(step_info["path_length"]),
-                       float(step_info["shortest_path_length"]), frames)
+        episode = Episode(attempt, seed, goal, task, _outcome(step_info), float(step_info["path_length"]),
+                          float(step_info["shortest_path_length"]), frames)
+        return episode, np.stack(executed)
+
+    def _replay(self, episode: Episode, executed: np.ndarray) -> None:
+        """Play ``episode`` again with its executed actions, rendering each frame into ``episode.frames``;
+        raises if the simulation does not pass through the same states."""
+        cfg, env = self.cfg, self.env
+        obs, _ = env.reset(seed=episode.seed, options={"goal": episode.goal})
+        expected = episode.frames[schema.STATE]
+        images = np.empty((len(executed), *env.config.image_size, 3), np.uint8)
+        depths = np.empty_like(images) if cfg.depth else None  # encode_depth: gray in three channels
+        for t, action in enumerate(executed):
+            if not np.array_equal(np.asarray(obs, np.float32), expected[t]):
+                raise RuntimeError(f"episode seed {episode.seed}: the rendered replay left the recorded states at "
+                                   f"step {t}; the simulation is not deterministic here")
+            images[t] = env.render()
+            if depths is not None:
+                depths[t] = schema.encode_depth(env.render_depth())
+            obs, _, terminated, truncated, _ = env.step(action)
+            if (terminated or truncated) != (t == len(executed) - 1):
+                raise RuntimeError(f"episode seed {episode.seed}: the rendered replay ended at step {t}, "
+                                   f"the recorded episode at step {len(executed) - 1}")
+        episode.frames[schema.image_key(cfg.camera)] = images
+        if depths is not None:
+            episode.frames[schema.depth_key(cfg.camera)] = depths
 
     def close(self) -> None:
         self.env.close()
