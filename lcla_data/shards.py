@@ -249,3 +249,185 @@ def merge_shards(shards: list[Path], dst: Path, repo_id: str, data_files_size_in
         shutil.rmtree(dst, ignore_errors=True)  # no partial merge left behind
         raise
     return dst
+
+
+INDEX_STATS = ("min", "max", "mean", "q01", "q10", "q50", "q90", "q99")  # the stats a constant shift moves
+
+
+def _shard_tables(shard: Path) -> Any:
+    """A shard's ``meta/episodes`` rows (every file, in order) as one pandas frame, and the files' schema."""
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    from .integrity import episodes_files
+
+    files = [path for path, _, _ in episodes_files(shard)]
+    return pd.concat([pd.read_parquet(path) for path in files], ignore_index=True), pq.read_schema(files[0])
+
+
+def _plan_publish(shards: list[Path], dst: Path) -> list[dict[str, Any]]:
+    """Write ``dst/meta`` for the shards published as one dataset and return the file moves that complete it.
+
+    Shard ``s``'s episodes follow shard ``s - 1``'s: episode and frame indices are offset by the episodes
+    and frames before it, its tasks are renumbered into the union of every shard's tasks (in shard order,
+    as LeRobot's aggregation does), its data and video files take the next file indices (a chunk holds
+    ``chunks_size`` files). The episodes rows are rewritten by LeRobot's own ``update_meta_data`` (pointers,
+    ``dataset_from/to_index``, the per-episode stats of ``index``, ``episode_index``, ``task_index``) and
+    packed into one episodes file; ``stats.json`` is LeRobot's ``aggregate_stats`` of the shards' with the
+    shifted and renumbered columns corrected. Nothing in a shard is changed."""
+    from types import SimpleNamespace
+
+    import numpy as np
+    import pandas as pd
+    import pyarrow as pa
+    from lerobot.datasets.aggregate import update_meta_data
+    from lerobot.datasets.compute_stats import aggregate_feature_stats, aggregate_stats
+    from lerobot.datasets.io_utils import load_stats, load_tasks, write_stats, write_tasks
+    from lerobot.datasets.utils import (
+        DEFAULT_DATA_FILE_SIZE_IN_MB,
+        DEFAULT_DATA_PATH,
+        DEFAULT_VIDEO_FILE_SIZE_IN_MB,
+        DEFAULT_VIDEO_PATH,
+    )
+
+    infos = [json.loads((s / "meta" / "info.json").read_text()) for s in shards]
+    for shard, info in zip(shards[1:], infos[1:], strict=True):
+        for field in ("fps", "features", "chunks_size", "codebase_version"):
+            if info[field] != infos[0][field]:
+                raise DatasetError(f"{shard / 'meta' / 'info.json'}: {field} differs from {shards[0]}'s; "
+                                   "shards of one recording share it")
+    chunks = infos[0]["chunks_size"]
+    video_keys = [k for k, ft in infos[0]["features"].items() if ft["dtype"] == "video"]
+    shard_tasks = [load_tasks(s) for s in shards]
+    names = pd.concat(shard_tasks).index.unique()
+    tasks = pd.DataFrame({"task_index": range(len(names))}, index=pd.Index(names, name="task"))
+    done = SimpleNamespace(info=SimpleNamespace(total_episodes=0, total_frames=0), tasks=tasks)  # for update_meta_data
+    next_file = dict.fromkeys(["data", *video_keys], 0)
+    moves: list[dict[str, Any]] = []
+    frames, stats, schema = [], [], None
+
+    def place(shard: Path, path: str, key: str, chunk_index: Any, file_index: Any,
+              rewrite: dict[str, Any]) -> dict[tuple[int, int], tuple[int, int]]:
+        """Give each of a shard's files of ``key`` (``data`` or a video key) the next file index."""
+        mapping = {}
+        for c, f in sorted({(int(c), int(f)) for c, f in zip(chunk_index, file_index, strict=True)}):
+            mapping[(c, f)] = to = divmod(next_file[key], chunks)
+            next_file[key] += 1
+            moves.append({"src": str(shard / path.format(video_key=key, chunk_index=c, file_index=f)),
+                          "dst": str(dst / path.format(video_key=key, chunk_index=to[0], file_index=to[1])), **rewrite})
+        return mapping
+
+    for shard, info, src_tasks in zip(shards, infos, shard_tasks, strict=True):
+        episodes, file_schema = _shard_tables(shard)
+        schema = schema or file_schema
+        episode_offset, index_offset = done.info.total_episodes, done.info.total_frames
+        task_map = [0] * len(src_tasks)
+        for task, old in src_tasks["task_index"].items():
+            task_map[int(old)] = int(tasks.loc[task, "task_index"])
+        renumber = {"episode_offset": episode_offset, "index_offset": index_offset, "tasks": task_map}
+        if (episode_offset, index_offset) == (0, 0) and task_map == list(range(len(task_map))):
+            renumber = {}  # the first shard: its data files are moved as they are
+        data_map = place(shard, DEFAULT_DATA_PATH, "data", episodes["data/chunk_index"], episodes["data/file_index"],
+                         renumber)
+        # video files are moved whole, never concatenated: an episode keeps its span in its file
+        videos = {key: {"chunk": 0, "file": 0, "latest_duration": 0, "episode_duration": 0, "src_to_offset": {},
+                        "src_to_dst": place(shard, DEFAULT_VIDEO_PATH, key, episodes[f"videos/{key}/chunk_index"],
+                                            episodes[f"videos/{key}/file_index"], {})}
+                  for key in video_keys}
+        episodes = update_meta_data(episodes, done, {"chunk": 0, "file": 0}, {"chunk": 0, "file": 0,
+                                                                            "src_to_dst": data_map}, videos)
+        frames.append(episodes)
+        shard_stats = load_stats(shard) or {}
+        for name, offset in (("episode_index", episode_offset), ("index", index_offset)):
+            for stat in INDEX_STATS:
+                if stat in shard_stats.get(name, {}):
+                    shard_stats[name][stat] = shard_stats[name][stat] + offset
+        stats.append(shard_stats)
+        done.info.total_episodes += info["total_episodes"]
+        done.info.total_frames += info["total_frames"]
+
+    episodes = pd.concat(frames, ignore_index=True)
+    episodes["meta/episodes/chunk_index"] = 0  # one packed episodes file
+    episodes["meta/episodes/file_index"] = 0
+    total_stats = aggregate_stats(stats)
+    task_columns = [c for c in episodes.columns if c.startswith("stats/task_index/")]
+    if "task_index" in total_stats and task_columns:  # renumbered, not shifted: from the episodes' corrected stats
+        total_stats["task_index"] = aggregate_feature_stats([
+            {c.rsplit("/", 1)[1]: np.asarray(row[c]) for c in task_columns} for _, row in episodes.iterrows()])
+    _fsync_write_table(pa.Table.from_pandas(episodes, schema=schema, preserve_index=False),
+                       dst / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+    write_tasks(tasks, dst)
+    write_stats(total_stats, dst)
+    info = {**infos[0], "total_episodes": done.info.total_episodes, "total_frames": done.info.total_frames,
+            "total_tasks": len(tasks), "splits": {"train": f"0:{done.info.total_episodes}"},
+            "data_files_size_in_mb": DEFAULT_DATA_FILE_SIZE_IN_MB,
+            "video_files_size_in_mb": DEFAULT_VIDEO_FILE_SIZE_IN_MB}
+    _atomic_json(dst / "meta" / "info.json", info)
+    return moves
+
+
+def _apply_move(move: dict[str, Any]) -> None:
+    """Put one shard file at its place in the published dataset (a rename; a data file of a later shard is
+    rewritten with its ``index``, ``episode_index`` and ``task_index`` renumbered). Done again after a stop
+    anywhere, it finishes the job: the destination only ever appears complete."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+    from lerobot.datasets.io_utils import write_table_one_row_group_per_episode
+
+    src, dst = Path(move["src"]), Path(move["dst"])
+    if dst.exists():
+        if "tasks" in move:  # rewritten, then stopped before the source was removed
+            src.unlink(missing_ok=True)
+        return
+    if not src.exists():
+        raise DatasetError(f"{src}: missing, and its destination {dst} too; the shard was changed during publishing")
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    if "tasks" not in move:
+        os.rename(src, dst)
+        return
+    table = pq.read_table(src)
+    for name, new in (
+        ("episode_index", lambda col: pc.add(col, pa.scalar(move["episode_offset"], col.type))),
+        ("index", lambda col: pc.add(col, pa.scalar(move["index_offset"], col.type))),
+        ("task_index", lambda col: pa.array(np.asarray(move["tasks"])[col.to_numpy()], col.type)),
+    ):
+        i = table.schema.get_field_index(name)
+        table = table.set_column(i, table.schema.field(i), new(table.column(i).combine_chunks()))
+    tmp = dst.with_name(dst.name + ".tmp")
+    write_table_one_row_group_per_episode(table, tmp)
+    with open(tmp, "rb") as handle:
+        os.fsync(handle.fileno())
+    os.replace(tmp, dst)
+    src.unlink()
+
+
+def publish_shards(shards: list[Path], dst: Path) -> Path:
+    """Publish finished crash-safe shards as one dataset at ``dst`` by renaming their data and video files
+    into place (distinct file indices in ``chunk-CCC/file-FFF``) instead of LeRobot's aggregation, which
+    copies and re-packs every file (``merge_shards``). The metadata is rewritten (``_plan_publish``); of
+    the data, only the files of shards after the first are rewritten, for their ``index``,
+    ``episode_index`` and ``task_index`` columns. Files stay one per episode, as ``publish_one_shard``
+    leaves them.
+
+    Crash-safe and resumable: the metadata is written into ``dst`` first, then the list of moves is
+    recorded in ``<dst>.publish.json`` (atomic rename); only then are files moved out of the shards. A call
+    after a stop before that record starts again from the untouched shards; after it, it finishes the
+    moves. The shards' emptied directories are left for the caller to remove."""
+    quiet_media_logs()
+    plan_path = dst.with_name(dst.name + ".publish.json")
+    if plan_path.is_file():
+        moves = json.loads(plan_path.read_text())["moves"]
+    else:
+        shards = [s for s in shards if (s / "meta" / "info.json").is_file()
+                  and json.loads((s / "meta" / "info.json").read_text())["total_episodes"] > 0]
+        if not shards:
+            raise DatasetError(f"{dst}: no shard holds any episode; nothing to publish")
+        shutil.rmtree(dst, ignore_errors=True)  # a plan stopped half-written is redone
+        moves = _plan_publish(shards, dst)
+        _atomic_json(plan_path, {"shards": [str(s) for s in shards], "moves": moves})
+    for move in moves:
+        _apply_move(move)
+    check_pointers(dst)
+    return dst

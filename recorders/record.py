@@ -9,9 +9,10 @@ shapes: ``lcla_data.schema``. The room's prompt set and layout go to ``meta/lcla
 Episode ``j`` of shard ``i`` (of ``N``) uses env seed ``seed + j * N + i`` and goal
 ``goals[(j * N + i) % len(goals)]``: shards are seed-disjoint and goals are balanced. Shards record
 into ``<root>.partial/shard-XX`` (crash-safe, see ``lcla_data.shards``). When all are done, one shard
-is moved into place (``publish_one_shard``: no data or video file is copied) and several are merged
-with LeRobot's ``aggregate_datasets``. ``--resume`` continues a killed run, also one killed after the
-last frame.
+is moved into place (``publish_one_shard``) and several are renamed into one dataset with distinct
+file indices (``publish_shards``): no video file is copied, and only the data files of shards after
+the first are rewritten (renumbered). ``--resume`` continues a killed run, also one killed after the
+last frame or during publishing.
 
 Usage::
 
@@ -208,17 +209,15 @@ def record_dataset(config: RecordConfig) -> Path:
 
     t_publish = time.perf_counter()
     from lcla_data.dataset import check_dataset
-    from lcla_data.shards import merge_shards, publish_one_shard
+    from lcla_data.shards import publish_one_shard, publish_shards
     from recorders.prompts import room_prompt_set
     from recorders.sim import make_env
     from recorders.sim.layout import room_layout
 
     if n == 1:  # moved into place, not copied: data and videos stay where the shard wrote them
         merged = publish_one_shard(shard_roots[0])
-    else:
-        merged = work / "merged"
-        shutil.rmtree(merged, ignore_errors=True)  # a merge interrupted by a kill is redone
-        merge_shards(shard_roots, merged, cfg.repo_id)
+    else:  # the shards' files renamed into one dataset (a publish stopped by a kill is finished)
+        merged = publish_shards(shard_roots, work / "merged")
     env = make_env(replace(cfg.env, image_size=(16, 16)))  # geometry only: no frame is rendered
     write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
     write_meta(merged, schema.ROOM_META, {
@@ -236,7 +235,7 @@ def record_dataset(config: RecordConfig) -> Path:
     merged.rename(root)
     shutil.rmtree(work)
     logger.info("%s: recorded in %.1f s, published in %.1f s (%s)", root, elapsed, time.perf_counter() - t_publish,
-                "one shard moved into place" if n == 1 else f"{n} shards merged")
+                "one shard moved into place" if n == 1 else f"{n} shards moved into place")
     return root
 
 

@@ -149,3 +149,17 @@ def test_a_failed_shard_merge_leaves_no_output(shard, tmp_path):
     with pytest.raises(Exception, match="file-001.mp4"):
         merge_shards([broken], tmp_path / "merged", "local/merged")
     assert not (tmp_path / "merged").exists()
+
+
+def test_lerobot_edit_dataset_cli_on_a_two_worker_recording(tmp_path, record_tiny):
+    """Two shards renamed into one dataset (``publish_shards``): delete an episode of each shard, split off
+    one episode of the second shard, and the results stay consistent."""
+    src = record_tiny(tmp_path / "two", num_workers=2, num_frames=80)  # seeds 0, 2 (shard 0), 1, 3 (shard 1)
+    _assert_consistent(src, [0, 2, 1, 3])
+    _edit(tmp_path, "--repo_id", "local/two", "--root", str(src), "--new_root", str(tmp_path / "deleted"),
+          "--operation.type", "delete_episodes", "--operation.episode_indices", "[1, 2]")
+    _assert_consistent(tmp_path / "deleted", [0, 3])
+    _edit(tmp_path, "--repo_id", "local/two", "--root", str(src), "--new_root", str(tmp_path / "splits"),
+          "--operation.type", "split", "--operation.splits", '{"train": [0, 1, 2], "val": [3]}')
+    _assert_consistent(tmp_path / "splits" / "train", [0, 2, 1])
+    _assert_consistent(tmp_path / "splits" / "val", [3])
