@@ -17,7 +17,7 @@ last frame or during publishing.
 Usage::
 
     lcla-record --preset demo --root outputs/datasets/room_a_demo
-    lcla-record --preset paper --num_workers 2 --root outputs/datasets/room_a_paper
+    lcla-record --preset paper --root outputs/datasets/room_a_paper   # 2 shard workers on >= 2 cores
     lcla-record --env.room room_b --env.image_size "[128,128]" --video.crf 20 --root outputs/datasets/room_b
     lcla-record --preset demo --resume true     # after a crash or kill
 """
@@ -50,6 +50,7 @@ PRESETS: dict[str, int] = {  # frames to record when --num_frames is left unset
     "paper": 52_000,  # paper: 52k expert steps in Room A
 }
 DEFAULT_NUM_FRAMES = PRESETS["demo"]
+PAPER_WORKERS = 2  # --preset paper's shard processes where there are as many cores (issue 11: <= 6 min on 2 cores)
 # Fields that must match between a run and its --resume (a different value would mix two datasets).
 PLAN_FIELDS = ("env", "video", "seed", "num_workers", "keep", "stochastic", "noise_std", "camera", "depth", "expert",
                "random_expert_seed")
@@ -76,7 +77,7 @@ class RecordConfig:
     noise_std: float = 0.1  # std of that noise, in action units ([-1, 1] wheel commands)
     keep: Keep = "success"  # keep successful episodes only, or every episode
     seed: int = 0  # base env seed
-    num_workers: int = 1  # parallel shard processes
+    num_workers: int | None = None  # parallel shard processes (None: 2 with --preset paper on >= 2 cores, else 1)
     resume: bool = False  # continue a killed run: keep committed episodes, drop the partial one
     max_attempts: int | None = None  # episodes per shard before giving up (None: 20 + 20 per 150 frames needed)
     progress: bool = True  # progress bar with frames/s and episodes kept/discarded
@@ -92,9 +93,12 @@ class RecordConfig:
         num_frames = self.num_frames or PRESETS.get(self.preset or "", DEFAULT_NUM_FRAMES)
         env = replace(self.env, image_size=tuple(self.env.image_size))
         env.validate()
-        out = replace(self, root=Path(self.root), num_frames=num_frames, env=env)
-        if self.num_workers < 1:
-            raise ValueError(f"num_workers: expected >= 1, found {self.num_workers}")
+        num_workers = self.num_workers
+        if num_workers is None:
+            num_workers = PAPER_WORKERS if self.preset == "paper" and (os.cpu_count() or 1) >= PAPER_WORKERS else 1
+        out = replace(self, root=Path(self.root), num_frames=num_frames, env=env, num_workers=num_workers)
+        if num_workers < 1:
+            raise ValueError(f"num_workers: expected >= 1, found {num_workers}")
         if num_frames < 1:
             raise ValueError(f"num_frames: expected >= 1, found {num_frames}")
         if out.pipeline is None:
@@ -161,6 +165,30 @@ def _shard_worker(cfg: RecordConfig, shard: int, shard_root: Path, target: int) 
 
 
 # ---------------------------------------------------------------------------------------------- driver
+def _expert_summary(cfg: RecordConfig) -> dict[str, Any]:
+    """The expert's config fields and ``weights_hash`` for ``meta/lcla_room.json``, checked against the schema."""
+    from recorders.rollout import load_expert_for
+
+    expert = load_expert_for(cfg)
+    if tuple(expert.latent_taps) != schema.LATENT_DIMS or expert.obs_dim != schema.STATE_DIM:
+        raise ValueError(f"expert {expert.config.get('source')}: latent taps {expert.latent_taps} and state width "
+                         f"{expert.obs_dim}; the dataset schema expects {schema.LATENT_DIMS} and {schema.STATE_DIM}")
+    return {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
+            "weights_hash": expert.weights_hash()}
+
+
+def _expert_meta(cfg: RecordConfig) -> dict[str, Any]:
+    """``_expert_summary``. With several shard workers it runs in a short-lived process: this one only waits for
+    the workers and publishes, and never holds torch (~700 MB resident) beside them."""
+    if cfg.num_workers == 1:
+        return _expert_summary(cfg)
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+        return pool.submit(_expert_summary, cfg).result()
+
+
 def partial_dir(root: Path) -> Path:
     return root.with_name(root.name + ".partial")
 
@@ -175,12 +203,7 @@ def record_dataset(config: RecordConfig) -> Path:
             logger.info("%s: already complete; nothing to resume", root)
             return root
         raise FileExistsError(f"{root}: already exists; choose another --root or remove it")
-    from recorders.rollout import load_expert_for
-
-    expert = load_expert_for(cfg)  # fail on a missing or mismatched expert before writing anything
-    if tuple(expert.latent_taps) != schema.LATENT_DIMS or expert.obs_dim != schema.STATE_DIM:
-        raise ValueError(f"expert {expert.config.get('source')}: latent taps {expert.latent_taps} and state width "
-                         f"{expert.obs_dim}; the dataset schema expects {schema.LATENT_DIMS} and {schema.STATE_DIM}")
+    expert = _expert_meta(cfg)  # fail on a missing or mismatched expert before writing anything
     plan = _plan(cfg)
     plan_path = work / "plan.json"
     if work.exists():
@@ -226,8 +249,7 @@ def record_dataset(config: RecordConfig) -> Path:
         "depth": {"key": schema.depth_key(cfg.camera), "max_m": schema.DEPTH_MAX_M} if cfg.depth else None,
         "latent_dims": list(schema.LATENT_DIMS),
         "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
-        "expert": {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
-                   "weights_hash": expert.weights_hash()},  # = a policy's expert_hash; check_dataset_expert compares
+        "expert": expert,  # its weights_hash = a policy's expert_hash; check_dataset_expert compares
         "recording": {**plan, "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
                       "wall_seconds": elapsed},
     })

@@ -147,3 +147,10 @@ def test_a_two_worker_recording_is_published_by_renaming_not_merging(tmp_path, r
     assert (info["data_files_size_in_mb"], info["video_files_size_in_mb"]) == (100, 200)
     assert len(list((root / "data").rglob("*.parquet"))) == 4
     assert not root.with_name("two.partial").exists()
+
+
+def test_a_two_worker_recording_with_a_missing_expert_fails_before_writing(tmp_path, record_tiny):
+    root = tmp_path / "nope"
+    with pytest.raises(FileNotFoundError, match="expert checkpoint file not found"):  # from the helper process
+        record_tiny(root, num_workers=2, random_expert_seed=None, expert=str(tmp_path / "missing"))
+    assert not root.exists() and not root.with_name("nope.partial").exists()

@@ -3,7 +3,10 @@ writer, merge) and augmented views/s at 224x224, each next to the raw step+rende
 the same run; plus the browse time and .rrd size of a 150-frame episode and the on-disk size.
 
 Targets (issue "recording"): >= 150 recorded frames/s and >= 50% of the raw limit; browse <= 5 s and
-<= 5 MB for 150 frames. Augmentation (issue 11, speed of the stages): >= 2x the views/s of the
+<= 5 MB for 150 frames. Issue 11 (the paper preset in <= 6 min on 2 cores): two shard workers end to end
+next to one worker on the same number of frames, and the two shards' publish by renaming
+(``publish_shards``) next to LeRobot's aggregation of copies of the same shards (``merge_shards``).
+Augmentation (issue 11, speed of the stages): >= 2x the views/s of the
 per-frame implementation it replaced (``augment_v1``, run on the same recording), which gave 0.46x
 the raw frame limit. The ratios to the raw limit fail the benchmark (``reporting``); absolute
 numbers are informational (shared machines).
@@ -11,6 +14,7 @@ numbers are informational (shared machines).
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -40,13 +44,35 @@ def _raw_step_render_rate(n: int = 300) -> float:
     return rate
 
 
+def _publish_times(work: Path, env, frames: int) -> tuple[float, float, int]:
+    """Seconds to publish two recorded shards by renaming them into one dataset and with LeRobot's aggregation,
+    each on its own copy of the same shards; and the frames they hold."""
+    import shutil
+
+    from lcla_data.shards import merge_shards, publish_shards
+    from recorders.record import RecordConfig, record_shard
+
+    cfg = RecordConfig(root=work / "unused", num_workers=2, random_expert_seed=0, keep="all", env=env, progress=False,
+                       pipeline=False).resolved()
+    shards = [work / f"shard-{i:02d}" for i in range(2)]
+    for i, shard in enumerate(shards):
+        record_shard(cfg, i, shard, frames // 2)
+    times = []
+    for name, publish in (("renamed", lambda s, dst: publish_shards(s, dst)),
+                          ("aggregated", lambda s, dst: merge_shards(s, dst, cfg.repo_id))):
+        copies = [Path(shutil.copytree(s, work / name / s.name)) for s in shards]
+        t0 = time.perf_counter()
+        publish(copies, work / name / "dataset")
+        times.append(time.perf_counter() - t0)
+    total = json.loads((work / "renamed" / "dataset" / "meta" / "info.json").read_text())["total_frames"]
+    return times[0], times[1], total
+
+
 def _size_mb(root: Path) -> float:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file()) / 1e6
 
 
 def test_record_augment_browse_throughput(tmp_path, bench):
-    import json
-
     import lerobot.datasets  # noqa: F401  (import cost is not recording cost)
     import torch
     from augment_v1 import augment_dataset_v1, augment_views_v1
@@ -71,7 +97,8 @@ def test_record_augment_browse_throughput(tmp_path, bench):
     root = tmp_path / "bench"
     frames = json.loads((root / "meta" / "info.json").read_text())["total_frames"]
     one_process = record(tmp_path / "in_process", FRAMES // 2, pipeline=False)
-    two_shards = record(tmp_path / "two_shards", FRAMES // 2, num_workers=2)
+    two_workers = record(tmp_path / "two_workers", FRAMES, num_workers=2)
+    renamed_s, aggregated_s, published_frames = _publish_times(tmp_path / "publish", env, FRAMES)
     raw_after = _raw_step_render_rate()
     raw_limit = (raw + raw_after) / 2
 
@@ -106,7 +133,12 @@ def test_record_augment_browse_throughput(tmp_path, bench):
     bench.row("recording the shard (before merge)", steady, "frames/s", baseline=raw_limit, baseline_name=limit)
     bench.row("in one process (no pipeline)", one_process, "frames/s", baseline=raw_limit, baseline_name=limit,
               min_ratio=0.3)
-    bench.row("two shard workers, merged", two_shards, "frames/s", baseline=raw_limit, baseline_name=limit)
+    # Issue 11: two shard workers (in-process rollouts) against one worker (pipelined) on the same frames; on a
+    # quiet 2-core machine ~1.3x, the floor leaves room for other users' load.
+    bench.row("two shard workers, published", two_workers, "frames/s", baseline=recorded,
+              baseline_name=f"one worker, {FRAMES} frames", min_ratio=1.0, target=">= 1.3x")
+    bench.row(f"publish 2 shards ({published_frames} frames) by renaming", renamed_s, "s", baseline=aggregated_s,
+              baseline_name="LeRobot's aggregation (merge_shards)", max_ratio=0.5)
     # Issue 11 (speed of the stages): augmentation at >= 2x the per-frame implementation's 0.46x of the
     # raw frame limit. The previous implementation (augment_v1) runs on the same recording in the same run.
     bench.row("augmented views end to end", views_end_to_end, "views/s", baseline=views_end_to_end_v1,
