@@ -250,3 +250,28 @@ def test_publishing_a_shard_finishes_an_episodes_swap_stopped_between_its_rename
     (writing / "meta" / "episodes.new" / "chunk-000" / "file-000.parquet").write_bytes(b"PAR1 truncated")
     publish_one_shard(writing)
     assert [(c, f) for _, c, f in episodes_files(writing)] == [(0, 0)] and pointer_problems(writing) == []
+
+
+def test_a_kept_episode_rendered_by_its_replay_equals_one_rendered_pass(tmp_path, tiny_record_config):
+    """keep=success plays an episode without the camera and renders only a successful one, by replaying its
+    executed actions (exploration noise included): every array equals what one rendered pass records."""
+    from dataclasses import replace
+
+    from recorders.rollout import Roller
+    from recorders.sim import EnvConfig
+
+    base = tiny_record_config(tmp_path / "unused", random_expert_seed=None, stochastic=True, depth=True,
+                              env=EnvConfig(image_size=(64, 64), start="random"))
+    two_pass, one_pass = (Roller(replace(base, keep=keep).resolved(), 0) for keep in ("success", "all"))
+    success = schema.OUTCOMES.index("success")
+    episodes = [two_pass.episode(attempt) for attempt in range(6)]
+    kept = [e for e in episodes if e.outcome == success]
+    failed = [e for e in episodes if e.outcome != success]
+    assert kept and failed  # the shipped expert succeeds about 4 times in 10 from random starts
+    assert schema.image_key() not in failed[0].frames  # a discarded episode is never rendered
+    reference = one_pass.episode(kept[0].attempt)
+    assert sorted(kept[0].frames) == sorted(reference.frames)
+    for key, value in reference.frames.items():
+        np.testing.assert_array_equal(kept[0].frames[key], value, err_msg=key)
+    two_pass.close()
+    one_pass.close()
