@@ -15,9 +15,11 @@ settings and one step added:
 * on resume, files not in the commit are deleted and the three meta files restored, then
   ``LeRobotDataset.resume`` appends.
 
-Several shards become one dataset with LeRobot's ``aggregate_datasets`` (``merge_shards``), which
-also packs the one-file-per-episode layout. A single shard is published in place instead
-(``publish_one_shard``): its data and video files stay one per episode and are never copied.
+A single shard is published in place (``publish_one_shard``): its data and video files stay one per
+episode and are never copied. Several shards are published by renaming their files into one dataset
+(``publish_shards``: distinct file indices, metadata rewritten, only the later shards' data files
+rewritten for their renumbered index columns). ``merge_shards`` (LeRobot's ``aggregate_datasets``)
+copies them instead, leaving the shards as they are, and packs the one-file-per-episode layout.
 """
 
 from __future__ import annotations

@@ -6,6 +6,10 @@ LeRobot's writer only overlap in separate processes. With ``pipeline=True`` a sp
 simulates episodes ``first_attempt, first_attempt + 1, ...`` and hands them over a queue of two;
 the recorder decides what to keep. Episode content depends only on its attempt index (seed, goal and
 prompt are derived from it), so both modes write identical datasets.
+
+With ``keep="success"`` an episode is played first without the camera and only a successful one is
+rendered, by a replay of its executed actions (``Roller.episode``): with the shipped expert ~60% of the
+attempted episodes are discarded, and rendering is ~80% of a simulated frame's cost.
 """
 
 from __future__ import annotations
