@@ -135,9 +135,12 @@ def test_a_publish_stopped_between_moves_is_finished_by_the_next_call(shards, tm
     assert data.equals(ref_data) and episodes.equals(ref_episodes)
 
 
-def test_a_two_worker_recording_is_published_by_renaming_not_merging(tmp_path, record_tiny, monkeypatch):
+def test_a_two_worker_recording_is_published_by_renaming_not_merging(tmp_path, record_tiny, tiny_record_config,
+                                                                    monkeypatch):
     import lcla_data.shards
     from lcla_data.dataset import open_dataset
+    from recorders.expert import FrozenExpert
+    from recorders.rollout import Roller
 
     monkeypatch.setattr(lcla_data.shards, "merge_shards", lambda *a, **k: pytest.fail("shards were merged"))
     root = record_tiny(tmp_path / "two", num_workers=2, num_frames=80)
@@ -147,6 +150,20 @@ def test_a_two_worker_recording_is_published_by_renaming_not_merging(tmp_path, r
     assert (info["data_files_size_in_mb"], info["video_files_size_in_mb"]) == (100, 200)
     assert len(list((root / "data").rglob("*.parquet"))) == 4
     assert not root.with_name("two.partial").exists()
+
+    data, _ = _table(root)
+    column = {name: np.stack(data.column(name).to_numpy(zero_copy_only=False)) for name in data.column_names}
+    assert np.array_equal(column["index"], np.arange(80))
+    assert np.array_equal(column["episode_index"], np.repeat(np.arange(4), 20))
+    expert = FrozenExpert.random(seed=0)  # the tiny recordings' expert
+    np.testing.assert_allclose(column[schema.latent_key(128)], expert.encode(column[schema.STATE], 128), atol=1e-5)
+    # episode 2 is shard 1's first (seed 1): simulated again, it is the same episode, image included
+    again = Roller(tiny_record_config(tmp_path / "unused", num_workers=2).resolved(), 1).episode(0)
+    rows = column["episode_index"] == 2
+    for key in (schema.STATE, schema.ACTION, schema.latent_key(512), schema.ROBOT_POSE):
+        np.testing.assert_array_equal(column[key][rows], again.frames[key], err_msg=key)
+    first = ds[int(np.flatnonzero(rows)[0])][schema.image_key()].numpy()  # decoded, H.264: close, not equal
+    assert np.abs(first * 255 - again.frames[schema.image_key()][0].transpose(2, 0, 1)).mean() < 8
 
 
 def test_a_two_worker_recording_with_a_missing_expert_fails_before_writing(tmp_path, record_tiny):
