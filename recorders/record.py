@@ -9,14 +9,15 @@ shapes: ``lcla_data.schema``. The room's prompt set and layout go to ``meta/lcla
 Episode ``j`` of shard ``i`` (of ``N``) uses env seed ``seed + j * N + i`` and goal
 ``goals[(j * N + i) % len(goals)]``: shards are seed-disjoint and goals are balanced. Shards record
 into ``<root>.partial/shard-XX`` (crash-safe, see ``lcla_data.shards``). When all are done, one shard
-is moved into place (``publish_one_shard``: no data or video file is copied) and several are merged
-with LeRobot's ``aggregate_datasets``. ``--resume`` continues a killed run, also one killed after the
-last frame.
+is moved into place (``publish_one_shard``) and several are renamed into one dataset with distinct
+file indices (``publish_shards``): no video file is copied, and only the data files of shards after
+the first are rewritten (renumbered). ``--resume`` continues a killed run, also one killed after the
+last frame or during publishing.
 
 Usage::
 
     lcla-record --preset demo --root outputs/datasets/room_a_demo
-    lcla-record --preset paper --num_workers 2 --root outputs/datasets/room_a_paper
+    lcla-record --preset paper --root outputs/datasets/room_a_paper   # 2 shard workers on >= 2 cores
     lcla-record --env.room room_b --env.image_size "[128,128]" --video.crf 20 --root outputs/datasets/room_b
     lcla-record --preset demo --resume true     # after a crash or kill
 """
@@ -49,6 +50,7 @@ PRESETS: dict[str, int] = {  # frames to record when --num_frames is left unset
     "paper": 52_000,  # paper: 52k expert steps in Room A
 }
 DEFAULT_NUM_FRAMES = PRESETS["demo"]
+PAPER_WORKERS = 2  # --preset paper's shard processes where there are as many cores (issue 11: <= 6 min on 2 cores)
 # Fields that must match between a run and its --resume (a different value would mix two datasets).
 PLAN_FIELDS = ("env", "video", "seed", "num_workers", "keep", "stochastic", "noise_std", "camera", "depth", "expert",
                "random_expert_seed")
@@ -75,7 +77,7 @@ class RecordConfig:
     noise_std: float = 0.1  # std of that noise, in action units ([-1, 1] wheel commands)
     keep: Keep = "success"  # keep successful episodes only, or every episode
     seed: int = 0  # base env seed
-    num_workers: int = 1  # parallel shard processes
+    num_workers: int | None = None  # parallel shard processes (None: 2 with --preset paper on >= 2 cores, else 1)
     resume: bool = False  # continue a killed run: keep committed episodes, drop the partial one
     max_attempts: int | None = None  # episodes per shard before giving up (None: 20 + 20 per 150 frames needed)
     progress: bool = True  # progress bar with frames/s and episodes kept/discarded
@@ -91,9 +93,12 @@ class RecordConfig:
         num_frames = self.num_frames or PRESETS.get(self.preset or "", DEFAULT_NUM_FRAMES)
         env = replace(self.env, image_size=tuple(self.env.image_size))
         env.validate()
-        out = replace(self, root=Path(self.root), num_frames=num_frames, env=env)
-        if self.num_workers < 1:
-            raise ValueError(f"num_workers: expected >= 1, found {self.num_workers}")
+        num_workers = self.num_workers
+        if num_workers is None:
+            num_workers = PAPER_WORKERS if self.preset == "paper" and (os.cpu_count() or 1) >= PAPER_WORKERS else 1
+        out = replace(self, root=Path(self.root), num_frames=num_frames, env=env, num_workers=num_workers)
+        if num_workers < 1:
+            raise ValueError(f"num_workers: expected >= 1, found {num_workers}")
         if num_frames < 1:
             raise ValueError(f"num_frames: expected >= 1, found {num_frames}")
         if out.pipeline is None:
@@ -110,6 +115,16 @@ def _plan(cfg: RecordConfig) -> dict[str, Any]:
 def _expert_name(cfg: RecordConfig) -> str:
     return f"random(seed={cfg.random_expert_seed})" if cfg.random_expert_seed is not None else (
         cfg.expert or "the shipped Room A expert")
+
+
+def _return_freed_memory() -> None:
+    """Hand the heap's freed pages back to the OS (glibc ``malloc_trim``) after an episode: its images (~40 MB)
+    land in the heap once glibc's adaptive mmap threshold has grown, and the peak resident size of a shard
+    worker over a 4,000-frame recording went from 1,430 to 1,382 MB. A no-op without glibc."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
 def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames: int,
@@ -146,6 +161,8 @@ def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames:
                     for i in range(episode.num_frames):
                         writer.add_frame({**{k: v[i] for k, v in episode.frames.items()}, schema.TASK: episode.task})
                     writer.save_episode(episode.num_frames)
+                del episode
+                _return_freed_memory()
                 if report is not None:
                     report(shard, writer.progress)
     writer.finalize()
@@ -160,6 +177,30 @@ def _shard_worker(cfg: RecordConfig, shard: int, shard_root: Path, target: int) 
 
 
 # ---------------------------------------------------------------------------------------------- driver
+def _expert_summary(cfg: RecordConfig) -> dict[str, Any]:
+    """The expert's config fields and ``weights_hash`` for ``meta/lcla_room.json``, checked against the schema."""
+    from recorders.rollout import load_expert_for
+
+    expert = load_expert_for(cfg)
+    if tuple(expert.latent_taps) != schema.LATENT_DIMS or expert.obs_dim != schema.STATE_DIM:
+        raise ValueError(f"expert {expert.config.get('source')}: latent taps {expert.latent_taps} and state width "
+                         f"{expert.obs_dim}; the dataset schema expects {schema.LATENT_DIMS} and {schema.STATE_DIM}")
+    return {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
+            "weights_hash": expert.weights_hash()}
+
+
+def _expert_meta(cfg: RecordConfig) -> dict[str, Any]:
+    """``_expert_summary``. With several shard workers it runs in a short-lived process: this one only waits for
+    the workers and publishes, and never holds torch (~700 MB resident) beside them."""
+    if cfg.num_workers == 1:
+        return _expert_summary(cfg)
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+        return pool.submit(_expert_summary, cfg).result()
+
+
 def partial_dir(root: Path) -> Path:
     return root.with_name(root.name + ".partial")
 
@@ -174,12 +215,7 @@ def record_dataset(config: RecordConfig) -> Path:
             logger.info("%s: already complete; nothing to resume", root)
             return root
         raise FileExistsError(f"{root}: already exists; choose another --root or remove it")
-    from recorders.rollout import load_expert_for
-
-    expert = load_expert_for(cfg)  # fail on a missing or mismatched expert before writing anything
-    if tuple(expert.latent_taps) != schema.LATENT_DIMS or expert.obs_dim != schema.STATE_DIM:
-        raise ValueError(f"expert {expert.config.get('source')}: latent taps {expert.latent_taps} and state width "
-                         f"{expert.obs_dim}; the dataset schema expects {schema.LATENT_DIMS} and {schema.STATE_DIM}")
+    expert = _expert_meta(cfg)  # fail on a missing or mismatched expert before writing anything
     plan = _plan(cfg)
     plan_path = work / "plan.json"
     if work.exists():
@@ -208,17 +244,15 @@ def record_dataset(config: RecordConfig) -> Path:
 
     t_publish = time.perf_counter()
     from lcla_data.dataset import check_dataset
-    from lcla_data.shards import merge_shards, publish_one_shard
+    from lcla_data.shards import publish_one_shard, publish_shards
     from recorders.prompts import room_prompt_set
     from recorders.sim import make_env
     from recorders.sim.layout import room_layout
 
     if n == 1:  # moved into place, not copied: data and videos stay where the shard wrote them
         merged = publish_one_shard(shard_roots[0])
-    else:
-        merged = work / "merged"
-        shutil.rmtree(merged, ignore_errors=True)  # a merge interrupted by a kill is redone
-        merge_shards(shard_roots, merged, cfg.repo_id)
+    else:  # the shards' files renamed into one dataset (a publish stopped by a kill is finished)
+        merged = publish_shards(shard_roots, work / "merged")
     env = make_env(replace(cfg.env, image_size=(16, 16)))  # geometry only: no frame is rendered
     write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
     write_meta(merged, schema.ROOM_META, {
@@ -227,8 +261,7 @@ def record_dataset(config: RecordConfig) -> Path:
         "depth": {"key": schema.depth_key(cfg.camera), "max_m": schema.DEPTH_MAX_M} if cfg.depth else None,
         "latent_dims": list(schema.LATENT_DIMS),
         "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
-        "expert": {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
-                   "weights_hash": expert.weights_hash()},  # = a policy's expert_hash; check_dataset_expert compares
+        "expert": expert,  # its weights_hash = a policy's expert_hash; check_dataset_expert compares
         "recording": {**plan, "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
                       "wall_seconds": elapsed},
     })
@@ -236,7 +269,7 @@ def record_dataset(config: RecordConfig) -> Path:
     merged.rename(root)
     shutil.rmtree(work)
     logger.info("%s: recorded in %.1f s, published in %.1f s (%s)", root, elapsed, time.perf_counter() - t_publish,
-                "one shard moved into place" if n == 1 else f"{n} shards merged")
+                "one shard moved into place" if n == 1 else f"{n} shards moved into place")
     return root
 
 
