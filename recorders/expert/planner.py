@@ -71,40 +71,68 @@ def point_along(path: np.ndarray, distance: float) -> np.ndarray:
 
 
 def collect_demonstrations(env_config: EnvConfig | str, episodes_per_goal: int, action_noise: float, seed: int,
-                           reward_fn: Any, gamma: float, clearance: float = 0.22) -> dict[str, np.ndarray]:
+                           reward_fn: Any, gamma: float, clearance: float = 0.22,
+                           label_clip: float = 1.0, built: tuple[Any, GeodesicPlanner] | None = None
+                           ) -> dict[str, np.ndarray]:
     """Planner episodes for every goal; the executed action gets N(0, action_noise) (DART-style), the
     recorded label is the clean planner action. Also returns the discounted returns of ``reward_fn``'s
-    reward (truncated episodes are not bootstrapped; the planner times out rarely)."""
-    from recorders.sim import make_env
+    reward (truncated episodes are not bootstrapped; the planner times out rarely). ``built``: an already
+    wrapped env and its planner for ``env_config`` (then neither is built again)."""
+    if built is None:
+        from recorders.sim import make_env
 
-    env = reward_fn(make_env(env_config))
-    planner = GeodesicPlanner(env, clearance=clearance)
-    rng = np.random.default_rng(seed)
+        env = reward_fn(make_env(env_config))
+        planner = GeodesicPlanner(env, clearance=clearance)
+    else:
+        env, planner = built
+    jobs = [(g, seed + i, action_noise if i % 4 else 0.0)  # every fourth episode clean
+            for g in env.unwrapped.spec_room.goal_names for i in range(episodes_per_goal)]
+    demos = labelled_episodes(env, planner, jobs, np.random.default_rng(seed), gamma, label_clip=label_clip)
+    logger.info("planner: %d episodes, success %.3f, %d samples", demos["episodes"], demos["success_rate"],
+                len(demos["obs"]))
+    return demos
+
+
+def labelled_episodes(env: Any, planner: GeodesicPlanner, jobs: list[tuple[str, int, float]], rng: np.random.Generator,
+                      gamma: float, student: Any = None, beta: float = 1.0,
+                      label_clip: float = 1.0) -> dict[str, np.ndarray]:
+    """Run ``jobs`` (goal, reset seed, action noise) in ``env`` and label every visited state with the planner's
+    action from that state, clipped to +-``label_clip`` (0.5: the wheel-speed limit, 20 rad/s; 1: the action box).
+
+    Each step executes, with probability ``beta``, the planner's action + N(0, noise), else ``student(obs)``
+    (DAgger's mixture; ``student=None`` is ``beta = 1``). The planner is stateless: it replans the exact
+    geodesic from the current pose every call, so its label depends only on pose, goal and map. Returns
+    obs, actions (labels), discounted ``gamma`` returns of the env's reward, success rate, episodes and the
+    fraction of steps the student drove."""
     obs_list, act_list, ret_list = [], [], []
-    successes, episodes = 0, 0
-    jobs = [(g, i) for g in env.unwrapped.spec_room.goal_names for i in range(episodes_per_goal)]
-    for goal, i in tqdm(jobs, desc="planner demos", unit="ep", mininterval=10.0):
-        obs, _ = env.reset(seed=seed + i, options={"goal": goal})
+    successes = student_steps = 0
+    for goal, seed, noise in tqdm(jobs, desc="labelled episodes", unit="ep", mininterval=10.0):
+        obs, _ = env.reset(seed=seed, options={"goal": goal})
         rewards = []
-        noise = action_noise if i % 4 else 0.0  # every fourth episode clean
         while True:
             label = planner.action()
             obs_list.append(obs)
-            act_list.append(label)
-            obs, reward, term, trunc, info = env.step(np.clip(label + rng.normal(0, noise, 2), -1, 1))
+            act_list.append(np.clip(label, -label_clip, label_clip))
+            if student is not None and rng.random() >= beta:
+                action = np.asarray(student(obs), np.float32)
+                student_steps += 1
+            else:
+                action = np.clip(label + rng.normal(0, noise, 2), -1, 1)
+            obs, reward, term, trunc, info = env.step(action)
             rewards.append(reward)
             if term or trunc:
                 break
-        episodes += 1
         successes += int(info["is_success"])
         ret, returns = 0.0, []
         for rwd in reversed(rewards):
             ret = rwd + gamma * ret
             returns.append(ret)
         ret_list.extend(reversed(returns))
-    logger.info("planner: %d episodes, success %.3f, %d samples", episodes, successes / episodes, len(obs_list))
-    return {"obs": np.asarray(obs_list, np.float32), "actions": np.asarray(act_list, np.float32),
-            "returns": np.asarray(ret_list, np.float32), "success_rate": np.float32(successes / episodes)}
+    episodes = max(len(jobs), 1)
+    return {"obs": np.asarray(obs_list, np.float32).reshape(-1, env.observation_space.shape[0]),
+            "actions": np.asarray(act_list, np.float32).reshape(-1, 2),
+            "returns": np.asarray(ret_list, np.float32), "success_rate": np.float32(successes / episodes),
+            "episodes": len(jobs), "student_fraction": np.float32(student_steps / max(len(obs_list), 1))}
 
 
 def warm_start(policy: Any, demos: dict[str, np.ndarray], epochs: int, seed: int, lr: float = 1e-3) -> dict:

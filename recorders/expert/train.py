@@ -89,9 +89,10 @@ def make_training_env(cfg: TrainConfig) -> Any:
     return VecMonitor(venv, str(cfg.output_dir / "monitor.csv"), info_keywords=("is_success", "collision"))
 
 
-def collect_warm_start(cfg: TrainConfig) -> dict:
+def collect_warm_start(cfg: TrainConfig, built: list[tuple[str, Any, Any]] | None = None) -> dict:
     """Planner demonstrations over the training rooms (``env.room``: ``warm_start_episodes_per_goal`` per
-    goal; each procedural room: ``warm_start_episodes_per_goal_procedural``), concatenated."""
+    goal; each procedural room: ``warm_start_episodes_per_goal_procedural``), concatenated. ``built``: the
+    rooms' envs and planners (``dagger.build_labelling_envs``), else each room is built here."""
     import numpy as np
 
     from .planner import collect_demonstrations
@@ -103,7 +104,8 @@ def collect_warm_start(cfg: TrainConfig) -> dict:
         if episodes > 0:
             parts.append(collect_demonstrations(
                 cfg.env.with_overrides(room=room), episodes, cfg.warm_start_noise, cfg.seed + 50_000 + 1000 * k,
-                lambda env: wrap_training_reward(cfg, env), cfg.gamma, clearance=cfg.warm_start_clearance))
+                lambda env: wrap_training_reward(cfg, env), cfg.gamma, clearance=cfg.warm_start_clearance,
+                label_clip=cfg.warm_start_label_clip, built=None if built is None else built[k][1:]))
     demos = {key: np.concatenate([p[key] for p in parts]) for key in ("obs", "actions", "returns")}
     weights = [len(p["obs"]) for p in parts]
     demos["success_rate"] = np.float32(np.average([p["success_rate"] for p in parts], weights=weights))
@@ -117,6 +119,9 @@ def train(cfg: TrainConfig) -> Path:
     from lcla_data.cli import check_choices
 
     check_choices(cfg)
+    from .dagger import validate_dagger
+
+    validate_dagger(cfg)
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
@@ -140,9 +145,16 @@ def train(cfg: TrainConfig) -> Path:
     )
     best: dict[str, Any] = {}
     if cfg.warm_start_episodes_per_goal > 0 and not cfg.resume:
+        from .dagger import build_labelling_envs, run_dagger
         from .planner import warm_start
 
-        warm_start(model.policy, collect_warm_start(cfg), cfg.warm_start_epochs, cfg.seed)
+        built = build_labelling_envs(cfg) if cfg.warm_start == "dagger" else None
+        demos = collect_warm_start(cfg, built)
+        warm_start(model.policy, demos, cfg.warm_start_epochs, cfg.seed)
+        if built is not None:
+            run_dagger(cfg, model.policy, demos, built, started)
+            for _, env, _ in built:
+                env.close()
     if cfg.resume:
         state = load_training_state(model, cfg.output_dir / "checkpoints" / "latest")
         best.update(state.get("best") or {})

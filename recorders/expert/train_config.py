@@ -14,6 +14,7 @@ from recorders.sim.config import EnvConfig
 
 VecEnv = Literal["dummy", "subproc"]
 ExportChoice = Literal["best", "final"]
+WarmStart = Literal["bc", "dagger"]
 
 
 @dataclass
@@ -40,6 +41,18 @@ class TrainConfig:
     warm_start_noise: float = 0.3  # std of the Gaussian noise on executed planner actions (labels are clean)
     warm_start_epochs: int = 15  # BC epochs (actor: MSE to planner actions; critic: MSE to returns)
     warm_start_clearance: float = 0.17  # m the planner keeps from obstacles beyond the robot radius
+    warm_start_label_clip: float = 1.0  # planner labels clipped to +- this (0.5 = the 20 rad/s wheel limit; 1: the box)
+    # --- DAgger (warm_start dagger; docs/expert.md "Expert v3"): after the BC round, roll out the student,
+    #     label every visited state with the planner's action there, aggregate, refit; repeat
+    warm_start: WarmStart = "bc"  # bc: one-shot cloning of the planner demos; dagger: then DAgger rounds
+    dagger_iterations: int = 6  # DAgger rounds after the BC round
+    dagger_episodes_per_goal: int = 4  # student episodes per goal in env.room per round
+    dagger_episodes_procedural: int = 600  # student episodes per round in the procedural rooms (random room, goal)
+    dagger_beta: float = 0.5  # round 1's probability that a step executes the planner's action (else the student's)
+    dagger_beta_decay: float = 0.5  # round i's beta = dagger_beta * dagger_beta_decay ** (i - 1)
+    dagger_epochs: int = 4  # epochs over the aggregated data per round, continuing from the current weights
+    dagger_max_minutes: float = 0.0  # > 0: start no new round after this many minutes of warm start
+    dagger_select: bool = True  # keep the round with the best eval_rooms mean SR (then SPL), else the last
     # --- run
     total_timesteps: int = 600_000  # env steps over all parallel envs (PPO after the warm start)
     num_envs: int = 16  # parallel envs (paper: N_env = 16)
@@ -87,6 +100,15 @@ def command_line() -> str:
     return shlex.join(["lcla-train-expert", *sys.argv[1:]]) if sys.argv else ""
 
 
+def algorithm(cfg: TrainConfig) -> str:
+    """How ``cfg`` trains, in words (stored in checkpoints)."""
+    ppo = "PPO (stable-baselines3)"
+    if cfg.warm_start_episodes_per_goal <= 0:
+        return ppo
+    warm = "DAgger on the geodesic planner" if cfg.warm_start == "dagger" else "planner behaviour cloning"
+    return f"{warm} + {ppo}" if cfg.total_timesteps > 0 else warm
+
+
 def expert_config(cfg: TrainConfig, num_timesteps: int, wall_seconds: float,
                   metrics: dict[str, float]) -> dict[str, Any]:
     """What ``save_expert`` stores beside a trained expert: its env, how it was trained, its training eval."""
@@ -98,7 +120,7 @@ def expert_config(cfg: TrainConfig, num_timesteps: int, wall_seconds: float,
         "training": {
             "command": command_line(),
             "git_commit": git_commit(),
-            "algorithm": "PPO (stable-baselines3)",
+            "algorithm": algorithm(cfg),
             "config": config_dict(cfg),
             "num_timesteps": int(num_timesteps),
             "wall_seconds": round(wall_seconds, 1),
