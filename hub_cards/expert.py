@@ -88,6 +88,18 @@ def write_card(directory: Path) -> Path:
     return path
 
 
+def _warm_start(hp: dict[str, Any]) -> str:
+    """The warm start in words, from the training config ``hp``."""
+    bc = f"behaviour cloning of the geodesic planner, {hp['warm_start_episodes_per_goal']} episodes per goal"
+    if hp.get("warm_start") != "dagger":
+        return bc + "."
+    return (f"{bc} (round 0), then up to {hp['dagger_iterations']} DAgger rounds: student rollouts "
+            f"({hp['dagger_episodes_per_goal']} per goal in the base room, {hp['dagger_episodes_procedural']} in "
+            f"the procedural rooms per round; a step is the planner's with probability {hp['dagger_beta']} x "
+            f"{hp['dagger_beta_decay']}^(round - 1)), every visited state labelled with the planner's action "
+            f"(clipped to +-{hp.get('warm_start_label_clip', 1.0)}), aggregated, refit {hp['dagger_epochs']} epochs.")
+
+
 def _body(directory: Path, config: dict[str, Any]) -> str:
     arch, training = config["architecture"], config.get("training", {})
     evaluation = config.get("evaluation", {})
@@ -116,15 +128,15 @@ def _body(directory: Path, config: dict[str, Any]) -> str:
         "```",
         "",
         f"- Commit: `{training.get('git_commit', '?')}`; {training.get('algorithm', 'PPO')}, "
-        f"{training.get('num_timesteps', '?'):,} PPO env steps at the exported checkpoint (best training "
-        f"evaluation of a {hp.get('total_timesteps', 0):,}-step run, every {hp.get('eval_every', 0):,} steps, "
-        f"{hp.get('eval_episodes_per_goal', '?')} episodes per goal), {hp.get('num_envs', '?')} envs, "
-        f"seed {hp.get('seed', '?')}, gamma {hp.get('gamma', '?')}.",
+        + (f"{training.get('num_timesteps', '?'):,} PPO env steps at the exported checkpoint (best training "
+           f"evaluation of a {hp.get('total_timesteps', 0):,}-step run, every {hp.get('eval_every', 0):,} steps, "
+           f"{hp.get('eval_episodes_per_goal', '?')} episodes per goal), {hp.get('num_envs', '?')} envs, "
+           if hp.get("total_timesteps", 1) else "no PPO fine-tune, ")
+        + f"seed {hp.get('seed', '?')}, gamma {hp.get('gamma', '?')}.",
         f"- Objective: the env's reward{' minus the facing maximum per step' if hp.get('subtract_max_facing') else ''}"
         f"{', minus ' + str(hp.get('collision_penalty')) + ' on a collision' if hp.get('collision_penalty') else ''}"
         " (training envs only; evaluation uses the paper's reward and terminations). Warm start: "
-        + (f"behaviour cloning of the geodesic planner, {hp['warm_start_episodes_per_goal']} episodes per goal."
-           if hp.get("warm_start_episodes_per_goal") else "none (PPO from scratch)."),
+        + (_warm_start(hp) if hp.get("warm_start_episodes_per_goal") else "none (PPO from scratch)."),
         f"- Training wall time (to the exported checkpoint): {training.get('wall_seconds', 0) / 60:.1f} min "
         "on 2 shared CPU cores (torch 1 thread).",
         "",
