@@ -96,3 +96,17 @@ def test_an_unknown_warm_start_fails_before_any_work(tmp_path):
     with pytest.raises(ValueError, match=r"warm_start: expected one of \['bc', 'dagger'\], found 'dagr'"):
         train(tiny_config(tmp_path / "x", warm_start="dagr"))
     assert not (tmp_path / "x").exists()
+
+
+def test_the_v3_candidate_checkpoint_loads_frozen_and_records_dagger_and_its_acceptance():
+    from pathlib import Path
+
+    directory = Path("recorders/expert/checkpoints/v3")
+    expert = load_expert(directory)
+    assert (expert.obs_dim, expert.action_dim, expert.latent_taps) == (159, 2, (512, 256, 128))
+    config = json.loads((directory / "config.json").read_text())
+    assert config["training"]["algorithm"] == "DAgger on the geodesic planner"
+    assert config["env_config"]["physics"] == "v1" and config["env_config"]["clip_obstacle_features"]
+    rows = next(iter(config["acceptance"].values()))
+    assert sorted(rows) == ["procedural_random", "room_a_fixed", "room_a_random", "room_b_fixed", "room_b_random"]
+    assert rows["procedural_random"]["rooms"] == 200 and (directory / "README.md").is_file()
