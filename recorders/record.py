@@ -169,6 +169,10 @@ def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames:
     return {"shard": shard, **{k: writer.progress[k] for k in ("episodes", "frames")}, **extra}
 
 
+SHARD_WORKER_PRELOAD = ("torch", "lerobot.datasets.lerobot_dataset", "recorders.record", "recorders.rollout",
+                        "lcla_data.shards")  # imported once by the forkserver the shard workers fork from
+
+
 def _shard_worker(cfg: RecordConfig, shard: int, shard_root: Path, target: int) -> None:
     from recorders.rollout import exit_with_parent
 
@@ -297,8 +301,11 @@ def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) 
             return [record_shard(cfg, 0, shard_roots[0], targets[0], report)]
         import multiprocessing as mp
 
-        # Plain processes, not a Pool: a shard worker starts its own rollout process (pipeline).
-        ctx = mp.get_context("spawn")
+        # Plain processes, not a Pool: a shard worker starts its own rollout process (pipeline). Forked from a
+        # forkserver that has imported torch and LeRobot's writer once: those ~470 MB of heap are shared by the
+        # workers copy-on-write instead of imported in each (spawn), and no worker inherits the driver's state.
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(list(SHARD_WORKER_PRELOAD))
         workers = [ctx.Process(target=_shard_worker, args=(cfg, i, r, t), name=f"lcla-shard-{i}")
                    for i, (r, t) in enumerate(zip(shard_roots, targets, strict=True))]
         for w in workers:
