@@ -187,6 +187,7 @@ def run_episodes(
     progress: bool = False,
     timings: dict[str, float] | None = None,
     workers: int = 1,
+    renderers: str = "shared",
 ) -> list[dict[str, Any]]:
     """Play every job with ``num_envs`` envs in lockstep; one record per job, in job order.
 
@@ -203,11 +204,16 @@ def run_episodes(
     from one queue: torch's operators, ``mj_step`` and the renderer release the GIL, so
     one group's agent call runs on one core while another group's physics, rendering or agent call runs on the
     other, with no intra-op thread pool spinning. Per-phase ``timings`` are then summed over the workers
-    (thread seconds, not wall seconds). An episode's outcome does not depend on which group plays it."""
+    (thread seconds, not wall seconds). An episode's outcome does not depend on which group plays it.
+    ``renderers="per_worker"`` gives each worker thread its own ``EgoRenderer`` instead, created (its GL context
+    current in that thread, no lock) and closed by the worker itself, so two groups render at the same time
+    (the same pixels; each context costs its ~0.2 s setup, paid in parallel)."""
     if num_envs < 1:
         raise ValueError(f"num_envs: expected >= 1, found {num_envs}")
     if workers < 1:
         raise ValueError(f"workers: expected >= 1, found {workers}")
+    if renderers not in ("shared", "per_worker"):
+        raise ValueError(f"renderers: expected 'shared' or 'per_worker', found {renderers!r}")
     clock = time.perf_counter
     t_start = clock()
     jobs = list(jobs)
@@ -225,12 +231,22 @@ def run_episodes(
     queue = _JobQueue(len(jobs))
     groups = [envs[w::workers] for w in range(workers)]
     spent = [dict.fromkeys(PHASES, 0.0) for _ in groups]
-    renderer = EgoRenderer(envs[0], shared=workers > 1) if agent.uses_images else None
+    own = renderers == "per_worker" and workers > 1 and agent.uses_images  # each worker builds its own renderer
+    renderer = EgoRenderer(envs[0], shared=workers > 1) if agent.uses_images and not own else None
     spent[0]["setup"] = clock() - t_start
     agent.reset()
 
     def play(w: int) -> None:
-        _play_group(agent, jobs, groups[w], renderer, queue, records, trace, bar, spent[w])
+        if not own:
+            _play_group(agent, jobs, groups[w], renderer, queue, records, trace, bar, spent[w])
+            return
+        t0 = clock()
+        mine = EgoRenderer(groups[w][0])  # its GL context is current in this thread only
+        spent[w]["setup"] += clock() - t0
+        try:
+            _play_group(agent, jobs, groups[w], mine, queue, records, trace, bar, spent[w])
+        finally:
+            mine.close()
 
     try:
         if workers == 1:

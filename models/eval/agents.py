@@ -1,7 +1,8 @@
 """What ``lcla-eval`` drives the envs with: a trained lcla policy (lclaa, pela, lcbc), or the privileged expert
 (``recorders.episodes.StateAgent``).
 
-``PolicyAgent`` runs a policy's own deployment path split into its three timed stages: one batched
+``PolicyAgent`` runs a policy's own deployment path (its frozen backbone's slow CPU layers rewritten to equal
+faster forms by ``models.eval.inference.speed_up_backbone``) split into its three timed stages: one batched
 backbone call on the rendered images (``backbone``), the adapter (``adapter``: ``policy.predict``) and the
 action head (``head``: the frozen expert head for LCLAA / PELA, the clamp of LCBC's own MLP output,
 whose MLP is counted inside ``predict``). Per-step milliseconds are the stage's time per call, one call
@@ -78,12 +79,16 @@ class PolicyAgent:
 
         import torch
 
+        from .inference import speed_up_backbone
+
         self.policy = policy.eval()
         self.name = name or policy.name
+        speed_up_backbone(policy.backbone)  # the same function to float rounding, faster on CPU (models.eval.inference)
         self.timer = StageTimer()
         self._local = threading.local()  # per thread: the latest outputs, for analyse
         self._lock = threading.Lock()  # the timer's sums
         self._torch = torch
+        self._reads_pooled_image = getattr(policy, "reads_pooled_image", True)
 
     @classmethod
     def from_pretrained(cls, path: str | Path, device: str = "cpu", backbone: str | None = None) -> PolicyAgent:
@@ -110,11 +115,16 @@ class PolicyAgent:
         self.policy.reset()
 
     def act(self, obs: Observation) -> np.ndarray:
+        from .inference import encode_patches
+
         torch, policy = self._torch, self.policy
         with torch.no_grad():
             t0 = time.perf_counter()
             images = torch.from_numpy(obs.images)
-            patches, image_pooled = policy.backbone.encode_images(images)
+            patches = None if self._reads_pooled_image else encode_patches(policy.backbone, images)
+            image_pooled = None
+            if patches is None:
+                patches, image_pooled = policy.backbone.encode_images(images)
             text, text_pooled = policy.encode_text(obs.prompts)
             t1 = time.perf_counter()
             outputs = policy.predict({"patches": patches, "image_pooled": image_pooled, "text": text,

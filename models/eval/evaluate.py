@@ -117,9 +117,10 @@ def load_agent(path: str, device: str = "cpu", backbone: str | None = None):
 
 def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int, num_envs: int,
                    trace_episodes: int = 0, progress: bool = False, goals: list[str] | None = None,
-                   max_goals: int | None = None, workers: int = 1) -> dict[str, Any]:
+                   max_goals: int | None = None, workers: int = 1, renderers: str = "shared") -> dict[str, Any]:
     """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "seconds", "episodes_per_s",
-    "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``)."""
+    "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``; ``renderers``: see
+    ``recorders.episodes.run_episodes``)."""
     from recorders.episodes import run_episodes
     from recorders.metrics import summarise
 
@@ -133,7 +134,8 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
         records = run_one_at_a_time(agent, jobs, env, trace=lambda j: (j.goal, j.index) in traced, progress=progress)
     else:
         records = run_episodes(agent, jobs, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
-                               progress=progress, timings=timings, workers=workers)
+                               progress=progress, timings=timings, workers=workers,
+                               renderers=renderers)
     seconds = time.perf_counter() - t0
     goals = list(dict.fromkeys(r["goal"] for r in records))
     return {"summary": summarise(records), "per_goal": {g: summarise([r for r in records if r["goal"] == g])

@@ -49,8 +49,10 @@ def test_batched_and_one_env_outcomes_agree(tmp_path, policy_checkpoints):
     agent = PolicyAgent.from_pretrained(policy_checkpoints["lclaa"])
     env = short_env(15)
     one = evaluate_agent(agent, env, 2, 10_000, num_envs=1, goals=GOALS)["records"]
-    for workers in (1, 2):  # one lockstep loop of 4 envs; two threads stepping 2 envs each
-        batched = evaluate_agent(agent, env, 2, 10_000, num_envs=4, goals=GOALS, workers=workers)["records"]
+    # One lockstep loop of 4 envs; two threads stepping 2 envs each over one shared renderer, or each with its own.
+    for workers, renderers in ((1, "shared"), (2, "shared"), (2, "per_worker")):
+        batched = evaluate_agent(agent, env, 2, 10_000, num_envs=4, goals=GOALS, workers=workers,
+                                 renderers=renderers)["records"]
         assert [outcome(r) for r in one] == [outcome(r) for r in batched]
         for a, b in zip(one, batched, strict=True):
             assert a["shortest_path_length"] == b["shortest_path_length"]

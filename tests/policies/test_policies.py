@@ -263,7 +263,8 @@ def test_cross_attention_over_the_bottleneck_token_equals_multihead_attention():
             expected = block.norm2(block.norm1(q + reference) + block.ffn(block.norm1(q + reference)))
             np.testing.assert_allclose(block(q, kv).numpy(), expected.numpy(), rtol=1e-5, atol=1e-5)
     # The whole adapter at the paper's widths: eval (the shortcut) against training mode (nn.MultiheadAttention;
-    # no dropout, no Gumbel noise: the same function; eval also takes torch's fused self-attention for the patches).
+    # no dropout, no Gumbel noise: the same function; eval also computes the patches' self-attention as SDPA over
+    # one QKV projection, PatchContext.fused_self_attention).
     from models.policies.lclaa.adapter import LCLAAAdapter
 
     adapter = LCLAAAdapter(96, 80, 256)
@@ -271,5 +272,9 @@ def test_cross_attention_over_the_bottleneck_token_equals_multihead_attention():
     with torch.no_grad():
         z_train, alpha_train = adapter.train()(patches, text)
         z_eval, alpha_eval = adapter.eval()(patches, text)
+        x0 = adapter.context.proj(patches)
+        np.testing.assert_allclose(adapter.context.fused_self_attention(x0).numpy(),
+                                   adapter.context.mhsa(x0, x0, x0, need_weights=False)[0].numpy(), rtol=1e-5,
+                                   atol=1e-6)
     np.testing.assert_allclose(z_eval.numpy(), z_train.numpy(), rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(alpha_eval.numpy(), alpha_train.numpy(), rtol=1e-5, atol=1e-7)  # MHA fast path
+    np.testing.assert_allclose(alpha_eval.numpy(), alpha_train.numpy(), rtol=1e-5, atol=1e-7)

@@ -49,6 +49,7 @@ class LCLACommonPolicy(PreTrainedPolicy):
     config_class = LCLACommonConfig
     name = "lcla_common"
     uses_expert = True  # LCBC predicts actions itself and never loads the expert
+    reads_pooled_image = True  # predict reads features["image_pooled"] (PELA); lcla-eval skips the MAP head if not
 
     def __init__(
         self,

@@ -16,6 +16,7 @@ class LCBCPolicy(LCLACommonPolicy):
     config_class = LCBCConfig
     name = "lcbc"
     uses_expert = False
+    reads_pooled_image = False  # patches and text only
 
     def build_adapter(self, dims) -> None:  # noqa: ANN001
         c = self.config

@@ -19,7 +19,12 @@ from torch import nn
 
 
 class PatchContext(nn.Module):
-    """X = LayerNorm(X0 + MHSA(X0)), X0 = V Wp + bp."""
+    """X = LayerNorm(X0 + MHSA(X0)), X0 = V Wp + bp.
+
+    Outside training MHSA is computed as one biased projection to Q, K, V, ``scaled_dot_product_attention`` and
+    the output projection (``fused_self_attention``): nn.MultiheadAttention's function with its parameters, to
+    float rounding (tested), without its fused kernel's separate bias-and-reshape pass (9.7-12.1 -> 9.2 ms at
+    batch 8 of 64 patches x 512, one thread)."""
 
     def __init__(self, image_dim: int, hidden_dim: int, num_heads: int, dropout: float):
         super().__init__()
@@ -29,7 +34,18 @@ class PatchContext(nn.Module):
 
     def forward(self, patches: torch.Tensor) -> torch.Tensor:
         x0 = self.proj(patches)  # X0: (B, N, H)
-        return self.norm(x0 + self.mhsa(x0, x0, x0, need_weights=False)[0])
+        attended = self.mhsa(x0, x0, x0, need_weights=False)[0] if self.training else self.fused_self_attention(x0)
+        return self.norm(x0 + attended)
+
+    def fused_self_attention(self, x: torch.Tensor) -> torch.Tensor:
+        """MHSA(X, X, X) of ``self.mhsa`` (no dropout: outside training), as SDPA over one QKV projection."""
+        mhsa = self.mhsa
+        batch, tokens, hidden = x.shape
+        heads = mhsa.num_heads
+        qkv = F.linear(x, mhsa.in_proj_weight, mhsa.in_proj_bias).view(batch, tokens, 3, heads, hidden // heads)
+        q, k, v = qkv.permute(2, 0, 3, 1, 4)  # each (B, heads, N, H / heads)
+        out = F.scaled_dot_product_attention(q, k, v)
+        return mhsa.out_proj(out.transpose(1, 2).reshape(batch, tokens, hidden))
 
 
 class LanguageScore(nn.Module):

@@ -18,6 +18,7 @@ class LCLAAPolicy(LCLACommonPolicy):
 
     config_class = LCLAAConfig
     name = "lclaa"
+    reads_pooled_image = False  # patches and text only
 
     def build_adapter(self, dims) -> None:  # noqa: ANN001
         self.adapter = LCLAAAdapter.from_config(self.config, dims.image_dim, dims.text_dim, self.config.latent_dim)

@@ -1,0 +1,101 @@
+"""Faster forms of the frozen backbone's own layers for evaluation: the same function to float rounding.
+
+``speed_up_backbone(backbone)`` rewrites, in place, the two layers of a ``transformers`` vision tower whose
+CPU kernels cost far more than their arithmetic (measured at batch 8 of 128^2 images, one torch thread):
+
+* ``GELUTanh`` (SigLIP's ``gelu_pytorch_tanh``): torch's tanh-approximate GELU runs ~4x slower than its erf
+  GELU on CPU. ``0.5 x (1 + tanh(u)) = x sigmoid(2u)``, so ``SigmoidGELUTanh`` computes it as
+  ``x * sigmoid(x (2c + 2c * 0.044715 x^2))`` (c = sqrt(2/pi)) in four in-place passes and one sigmoid;
+* the patch embedding, a ``Conv2d`` whose kernel equals its stride: as one GEMM over the image's
+  non-overlapping patches (``PatchwiseConv2d``), where oneDNN's convolution took ~1.6x as long.
+
+``encode_patches(backbone, images)`` gives a SigLIP backbone's patch tokens without its attention-pooling (MAP)
+head, for the policies that never read the pooled image (LCLAA, LCBC: ``reads_pooled_image = False``): the
+same tensors as ``encode_images``' patches, bit for bit, without the head's ~2 ms per call of 8 (~7 % of the
+vision tower).
+
+The rewrites keep the module's parameters (the very tensors: ``state_dict``, ``weights_hash`` and the embedding
+cache's fingerprint are unchanged) and fall back to the original computation where autograd records
+(``torch.is_grad_enabled()`` and an input that requires grad), so a backbone used for training afterwards
+computes exactly as before. ``PolicyAgent`` applies it (every ``num_envs``, the one-env loop too); tests compare
+the rewritten backbone's features and a policy's actions with the original's
+(``tests/eval/test_inference.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = ["PatchwiseConv2d", "SigmoidGELUTanh", "encode_patches", "speed_up_backbone"]
+
+_TWO_C = 2.0 * math.sqrt(2.0 / math.pi)  # 2 sqrt(2 / pi)
+
+
+class SigmoidGELUTanh(nn.Module):
+    """GELU with the tanh approximation, 0.5 x (1 + tanh(c (x + 0.044715 x^3))), as x sigmoid(2 c (...))."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if torch.is_grad_enabled() and x.requires_grad:
+            return F.gelu(x, approximate="tanh")
+        u = x * x
+        u.mul_(_TWO_C * 0.044715).add_(_TWO_C).mul_(x)  # 2c (x + 0.044715 x^3)
+        return u.sigmoid_().mul_(x)
+
+
+class PatchwiseConv2d(nn.Conv2d):
+    """A ``Conv2d`` with kernel = stride, no padding, dilation or groups (a ViT's patch embedding), as one GEMM of
+    the flattened patches with the flattened kernel; the result (B, C_out, H / p, W / p) as the convolution's."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        (ph, pw), (_, _, height, width) = self.kernel_size, x.shape
+        if (torch.is_grad_enabled() and x.requires_grad) or height % ph or width % pw:
+            return super().forward(x)
+        batch, channels = x.shape[:2]
+        gh, gw = height // ph, width // pw
+        patches = x.reshape(batch, channels, gh, ph, gw, pw).permute(0, 2, 4, 1, 3, 5).reshape(batch * gh * gw, -1)
+        out = F.linear(patches, self.weight.reshape(self.out_channels, -1), self.bias)  # (B * gh * gw, C_out)
+        return out.view(batch, gh, gw, self.out_channels).permute(0, 3, 1, 2)
+
+
+def _is_patch_conv(module: nn.Module) -> bool:
+    return (type(module) is nn.Conv2d and module.kernel_size == module.stride and module.padding in ((0, 0), "valid")
+            and module.dilation == (1, 1) and module.groups == 1 and module.padding_mode == "zeros")
+
+
+def _gelu_tanh_classes() -> tuple[type, ...]:
+    from transformers import activations
+
+    return tuple(c for c in (getattr(activations, n, None) for n in ("GELUTanh", "PytorchGELUTanh")) if c is not None)
+
+
+def speed_up_backbone(backbone: Any) -> dict[str, int]:
+    """Rewrite ``backbone.model``'s tanh GELUs and patch-embedding convolutions in place (see the module doc);
+    returns how many of each were rewritten. Idempotent."""
+    gelus = _gelu_tanh_classes()
+    counts = {"gelu_tanh": 0, "patch_conv": 0}
+    for parent in list(backbone.model.modules()):
+        for name, child in list(parent.named_children()):
+            if gelus and type(child) in gelus:
+                setattr(parent, name, SigmoidGELUTanh())
+                counts["gelu_tanh"] += 1
+            elif _is_patch_conv(child):
+                child.__class__ = PatchwiseConv2d  # the same object, parameters and hooks: only forward differs
+                counts["patch_conv"] += 1
+    return counts
+
+
+def encode_patches(backbone: Any, images: Any) -> torch.Tensor | None:
+    """``backbone.encode_images(images)[0]`` without the pooled image, for a ``siglip``-family backbone (its
+    vision tower: embeddings, encoder, post-LayerNorm, then the MAP head this skips); None for other families."""
+    vision = getattr(backbone.model, "vision_model", None)
+    if backbone.family != "siglip" or not all(hasattr(vision, n) for n in ("embeddings", "encoder", "post_layernorm")):
+        return None
+    with torch.no_grad():
+        pixels = backbone.preprocess_images(images)["pixel_values"]
+        hidden = vision.encoder(inputs_embeds=vision.embeddings(pixels)).last_hidden_state
+        return vision.post_layernorm(hidden)
