@@ -115,16 +115,13 @@ class PolicyAgent:
         self.policy.reset()
 
     def act(self, obs: Observation) -> np.ndarray:
-        from .inference import encode_patches
+        from .inference import encode_images
 
         torch, policy = self._torch, self.policy
         with torch.no_grad():
             t0 = time.perf_counter()
             images = torch.from_numpy(obs.images)
-            patches = None if self._reads_pooled_image else encode_patches(policy.backbone, images)
-            image_pooled = None
-            if patches is None:
-                patches, image_pooled = policy.backbone.encode_images(images)
+            patches, image_pooled = encode_images(policy.backbone, images, pooled=self._reads_pooled_image)
             text, text_pooled = policy.encode_text(obs.prompts)
             t1 = time.perf_counter()
             outputs = policy.predict({"patches": patches, "image_pooled": image_pooled, "text": text,

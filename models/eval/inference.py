@@ -9,10 +9,11 @@ CPU kernels cost far more than their arithmetic (measured at batch 8 of 128^2 im
 * the patch embedding, a ``Conv2d`` whose kernel equals its stride: as one GEMM over the image's
   non-overlapping patches (``PatchwiseConv2d``), where oneDNN's convolution took ~1.6x as long.
 
-``encode_patches(backbone, images)`` gives a SigLIP backbone's patch tokens without its attention-pooling (MAP)
-head, for the policies that never read the pooled image (LCLAA, LCBC: ``reads_pooled_image = False``): the
-same tensors as ``encode_images``' patches, bit for bit, without the head's ~2 ms per call of 8 (~7 % of the
-vision tower).
+``encode_images(backbone, images, pooled)`` is ``backbone.encode_images`` with two shortcuts, bit for bit the same
+tensors: the pixels of a resize-rescale-normalise processor (SigLIP's) from one channels-last uint8 resize
+(``pixel_values``), and, for the policies that never read the pooled image (LCLAA, LCBC:
+``reads_pooled_image = False``), a SigLIP backbone's patch tokens without its attention-pooling (MAP) head
+(~2 ms per call of 8, ~7 % of the benchmark's vision tower).
 
 The rewrites keep the module's parameters (the very tensors: ``state_dict``, ``weights_hash`` and the embedding
 cache's fingerprint are unchanged) and fall back to the original computation where autograd records
@@ -31,7 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["PatchwiseConv2d", "SigmoidGELUTanh", "encode_patches", "speed_up_backbone"]
+__all__ = ["PatchwiseConv2d", "SigmoidGELUTanh", "encode_images", "pixel_values", "speed_up_backbone"]
 
 _TWO_C = 2.0 * math.sqrt(2.0 / math.pi)  # 2 sqrt(2 / pi)
 
@@ -89,13 +90,55 @@ def speed_up_backbone(backbone: Any) -> dict[str, int]:
     return counts
 
 
-def encode_patches(backbone: Any, images: Any) -> torch.Tensor | None:
-    """``backbone.encode_images(images)[0]`` without the pooled image, for a ``siglip``-family backbone (its
-    vision tower: embeddings, encoder, post-LayerNorm, then the MAP head this skips); None for other families."""
-    vision = getattr(backbone.model, "vision_model", None)
-    if backbone.family != "siglip" or not all(hasattr(vision, n) for n in ("embeddings", "encoder", "post_layernorm")):
+def pixel_values(backbone: Any, images: Any) -> torch.Tensor | None:
+    """``backbone.preprocess_images(images)["pixel_values"]``, the same bits, for uint8 (B, H, W, 3) frames and a
+    torchvision image processor that resizes to a fixed (height, width), rescales and normalises (SigLIP's): the
+    frames resized as one channels-last uint8 batch, then ``(x - mean / r) / (std / r)`` as the processor fuses
+    it. The processor stacks the frames channels-first first, where the same resize runs ~3x slower (224 -> 112
+    at batch 8: 3.5 ms -> 0.8 ms per call). None where the processor does anything else (crop, pad, no rescale):
+    use the processor."""
+    from transformers.image_processing_backends import TorchvisionBackend
+
+    p = backbone.image_processor
+    size = getattr(p, "size", None)
+    if (backbone.family not in ("siglip", "clip") or not isinstance(p, TorchvisionBackend)
+            or not (getattr(p, "do_resize", False) and getattr(p, "do_rescale", False)
+                    and getattr(p, "do_normalize", False)) or getattr(p, "do_center_crop", False)
+            or getattr(p, "do_pad", False) or not getattr(size, "height", None) or not getattr(size, "width", None)):
         return None
+    frames = torch.from_numpy(images) if not isinstance(images, torch.Tensor) else images
+    if frames.dtype != torch.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
+        return None
+    import torchvision.transforms.v2.functional as tvF
+    from transformers.image_utils import pil_torch_interpolation_mapping
+
+    x = frames.permute(0, 3, 1, 2)  # a channels-last view: no copy
+    if tuple(x.shape[-2:]) != (size.height, size.width):
+        resample = p.resample if p.resample is not None else tvF.InterpolationMode.BILINEAR
+        x = tvF.resize(x, [size.height, size.width], antialias=True,
+                       interpolation=pil_torch_interpolation_mapping.get(resample, resample))
+    scale = 1.0 / p.rescale_factor
+    mean = [m * scale for m in _triple(p.image_mean)]
+    std = [s * scale for s in _triple(p.image_std)]
+    x = tvF.normalize(x.to(torch.float32), mean, std).contiguous()
+    return x.to(backbone.device, backbone.dtype)
+
+
+def _triple(value: Any) -> list[float]:
+    return [float(v) for v in value] if isinstance(value, (list, tuple)) else [float(value)] * 3
+
+
+def encode_images(backbone: Any, images: Any, pooled: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """``backbone.encode_images(images)`` for evaluation: the pixels from ``pixel_values`` where it applies, and
+    with ``pooled=False`` a ``siglip`` backbone's patch tokens without its MAP head (embeddings, encoder,
+    post-LayerNorm: the same tensors as ``encode_images``' patches; pooled image None). Other families, or a
+    processor ``pixel_values`` does not cover, take the backbone's own path."""
     with torch.no_grad():
-        pixels = backbone.preprocess_images(images)["pixel_values"]
-        hidden = vision.encoder(inputs_embeds=vision.embeddings(pixels)).last_hidden_state
-        return vision.post_layernorm(hidden)
+        fast = pixel_values(backbone, images)
+        batch = {"pixel_values": fast} if fast is not None else backbone.preprocess_images(images)
+        vision = getattr(backbone.model, "vision_model", None)
+        if not pooled and backbone.family == "siglip" and all(
+                hasattr(vision, n) for n in ("embeddings", "encoder", "post_layernorm")):
+            hidden = vision.encoder(inputs_embeds=vision.embeddings(batch["pixel_values"])).last_hidden_state
+            return vision.post_layernorm(hidden), None
+        return backbone._encode_pixels(batch)

@@ -5,7 +5,10 @@ Both sides run with one torch intra-op thread (``torch.set_num_threads(1)``, as 
 one-env loop is one chain (render -> agent -> physics -> render) and cannot use a second core except inside
 llvmpipe's rasteriser; the N = 8 run steps its envs in two groups of 4, one thread each (``workers=2``), so one
 group's agent call runs on one core while the other group's rendering, physics or agent call runs on the other.
-The N = 8 run with one lockstep loop (``workers=1``) is shown beside it. Every measurement prints the 1-minute load
+The N = 8 run with one lockstep loop (``workers=1``) is shown beside it, and the two workers with a renderer (GL
+context) each instead of one shared under a lock (``renderers="per_worker"``). The bounds printed: from the agent's
+per-row costs alone, and the same if each row cost only its matrix products (FLOPs counted by torch's
+``FlopCounterMode``) at one thread's GEMM rate. Every measurement prints the 1-minute load
 average before and after it and the CPU the run got (process CPU seconds per wall second: 2.0 is both cores):
 the machine is shared, so compare ratios measured in the same run.
 
@@ -71,6 +74,31 @@ def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 10) -> dict[
     return {b: 1e3 * statistics.median(t) / b for b, t in times.items()}
 
 
+def _gemm_floor_ms_per_row(agent, batch: int = 8) -> tuple[float, float]:
+    """(matrix-product GFLOP per row of ``agent.act`` at ``batch``, counted by torch's FlopCounterMode: linear,
+    convolution, attention; ms per row those FLOPs take at the GFLOP/s of one thread's 512^3 GEMM, measured now)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from recorders.episodes import Observation
+
+    rng = np.random.default_rng(1)
+    obs = Observation(images=rng.integers(0, 256, (batch, 128, 128, 3), dtype=np.uint8),
+                      prompts=["go to the green sofa"] * batch, states=np.zeros((batch, 159), np.float32))
+    agent.act(obs)  # the prompt's text features memoised: its tower runs once per prompt, not per step
+    counter = FlopCounterMode(display=False)
+    with counter:
+        agent.act(obs)
+    gflop = counter.get_total_flops() / batch / 1e9
+    a = torch.randn(512, 512)
+    times = []
+    for _ in range(30):
+        t0 = time.perf_counter()
+        a @ a
+        times.append(time.perf_counter() - t0)
+    gflops = 2 * 512**3 / min(times[5:]) / 1e9
+    return gflop, 1e3 * gflop / gflops
+
+
 def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     from lcla_data import schema
     from models.eval.agents import StateAgent
@@ -87,14 +115,17 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     per_row = _agent_ms_per_row(lclaa, (1, 4, 8))
     bench.note(f"LCLAA agent.act alone, ms per row: batch 1 {per_row[1]:.1f}, batch 4 {per_row[4]:.1f}, batch 8 "
                f"{per_row[8]:.1f} (load {load0:.1f} -> {_load():.1f})")
-    runs = {"one": (1, 1), "loop8": (8, 1), "two8": (8, 2)}  # (num_envs, workers)
+    gflop, floor_ms = _gemm_floor_ms_per_row(lclaa)
+    runs = {"one": (1, 1, "shared"), "loop8": (8, 1, "shared"), "two8": (8, 2, "shared"),
+            "own8": (8, 2, "per_worker")}  # (num_envs, workers, renderers)
     results: dict[str, list[dict]] = {k: [] for k in runs}
     call_ms: dict[str, dict[str, float]] = {}
     for _ in range(REPEATS):
-        for key, (num_envs, workers) in runs.items():
+        for key, (num_envs, workers, renderers) in runs.items():
             lclaa.timer.__init__()
             before, cpu = _load(), os.times()
-            result = evaluate_agent(lclaa, env, 2, 10_000, num_envs=num_envs, goals=goals, workers=workers)  # 8 eps
+            result = evaluate_agent(lclaa, env, 2, 10_000, num_envs=num_envs, goals=goals, workers=workers,
+                                    renderers=renderers)  # 8 episodes
             after = os.times()
             result["load"] = (before, _load())
             # The CPU the process got: its user + system seconds per wall second (2.0 = both cores all the time).
@@ -102,13 +133,13 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
             results[key].append(result)
             call_ms[key] = lclaa.timer.per_call_ms()
     one = results["one"][0]
-    for key in ("loop8", "two8"):
+    for key in ("loop8", "two8", "own8"):
         for result in results[key]:
             # The same episodes: job, steps, success, collision, timeout. Path lengths drift by MKL's batch-1 vs
             # batch-8 rounding only (bit-identical with lcla-eval --exact_batching, tests/eval/test_eval.py; not used
             # here because its strict GEMMs slow the one-env baseline down).
             assert [outcome(r) for r in one["records"]] == [outcome(r) for r in result["records"]]
-    pairs = [(a["path_length"], b["path_length"]) for key in ("loop8", "two8") for result in results[key]
+    pairs = [(a["path_length"], b["path_length"]) for key in ("loop8", "two8", "own8") for result in results[key]
              for a, b in zip(one["records"], result["records"], strict=True)]
     drift = max(abs(a - b) / max(a, 1e-9) for a, b in pairs)
     drift_m = max(abs(a - b) for a, b in pairs)
@@ -116,14 +147,18 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     rate = {k: statistics.median(r["episodes_per_s"] for r in v) for k, v in results.items()}
     median = {k: min(v, key=lambda r, k=k: abs(r["episodes_per_s"] - rate[k])) for k, v in results.items()}
     print(f"\nLCLAA episodes/s (median of {REPEATS}): one env {rate['one']:.3f}, N=8 one loop {rate['loop8']:.3f}, "
-          f"N=8 two workers {rate['two8']:.3f}; ratio {rate['two8'] / rate['one']:.2f}x")
+          f"N=8 two workers {rate['two8']:.3f} (a renderer each: {rate['own8']:.3f}); ratio "
+          f"{rate['two8'] / rate['one']:.2f}x")
     bench.row("LCLAA episodes/s, N=8 envs, 2 worker threads of 4", rate["two8"], "episodes/s",
               baseline=rate["one"], baseline_name="one-env loop, same 8 episodes, 1 torch thread both",
               min_ratio=4.0, target="issue 11")
+    bench.row("LCLAA episodes/s, N=8 envs, 2 worker threads of 4, a renderer each", rate["own8"], "episodes/s",
+              baseline=rate["one"], baseline_name="one-env loop")
     bench.row("LCLAA episodes/s, N=8 envs, one lockstep loop", rate["loop8"], "episodes/s", baseline=rate["one"],
               baseline_name="one-env loop")
     env_steps = sum(r["episode_steps"] for r in one["records"])
-    labels = {"one": "one-env loop", "loop8": "N=8 one loop", "two8": "N=8 2 workers (thread seconds)"}
+    labels = {"one": "one-env loop", "loop8": "N=8 one loop", "two8": "N=8 2 workers (thread seconds)",
+              "own8": "N=8 2 workers, a renderer each (thread seconds)"}
     for key, label in labels.items():
         med = median[key]
         t = med["timings"]
@@ -143,6 +178,14 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     bench.note(f"bounds on the ratio at N=8 on 2 cores: {t_one / ((per_row[4] + env_ms) / 2):.2f}x (2 groups of 4, "
                f"perfectly parallel, no GIL), {t_one / ((per_row[8] + env_ms) / 2):.2f}x (all rows at batch 8, all "
                f"work perfectly on 2 cores); env work {env_ms:.1f} ms per step; {os.cpu_count()} cores")
+    # The same bounds if every row cost only its matrix products at one thread's GEMM rate (no elementwise op, copy,
+    # softmax or norm: unreachable) and the fixed cost per call stayed as measured: a_b = fixed / b + floor.
+    fixed = (per_row[1] - per_row[8]) / (1 - 1 / 8)
+    t_floor = fixed + floor_ms + env_ms
+    bench.note(f"matrix products {gflop:.3f} GFLOP per row = {floor_ms:.1f} ms per row at one thread's GEMM rate; "
+               f"fixed cost {fixed:.1f} ms per call: with only that per row, the bounds would be "
+               f"{t_floor / ((fixed / 4 + floor_ms + env_ms) / 2):.2f}x (2 groups of 4) and "
+               f"{t_floor / ((fixed / 8 + floor_ms + env_ms) / 2):.2f}x (any scheduling)")
     bench.note(f"same outcomes for all 8 episodes in every run; largest path-length drift {100 * drift:.2f}% / "
                f"{100 * drift_m:.1f} cm (float rounding)")
     for name, ms in (("lclaa", call_ms["one"]), *((k, None) for k in ("pela", "lcbc"))):

@@ -44,7 +44,7 @@ def test_rewritten_layers_equal_the_originals_and_fall_back_under_autograd():
 @pytest.mark.parametrize("family", ["siglip", "clip"])
 def test_a_sped_up_backbone_gives_the_same_features_and_keeps_its_weights(tiny_backbones, family):
     from models.backbones import load_backbone
-    from models.eval.inference import encode_patches, speed_up_backbone
+    from models.eval.inference import encode_images, pixel_values, speed_up_backbone
 
     plain, fast = load_backbone(tiny_backbones[family]), load_backbone(tiny_backbones[family])
     counts = speed_up_backbone(fast)
@@ -52,13 +52,22 @@ def test_a_sped_up_backbone_gives_the_same_features_and_keeps_its_weights(tiny_b
     assert speed_up_backbone(fast) == {"gelu_tanh": 0, "patch_conv": 0}  # idempotent
     assert fast.weights_hash() == plain.weights_hash() and fast.fingerprint() == plain.fingerprint()
     images = torch.from_numpy(_images(5))
-    (patches, pooled), (ref_patches, ref_pooled) = fast.encode_images(images), plain.encode_images(images)
+    (patches, pooled_features), (ref_patches, ref_pooled) = fast.encode_images(images), plain.encode_images(images)
     torch.testing.assert_close(patches, ref_patches, rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(pooled, ref_pooled, rtol=1e-5, atol=1e-5)
-    only = encode_patches(fast, images)  # the patch tokens without the MAP head: SigLIP only
-    assert (only is None) == (family == "clip")
-    if only is not None:
-        assert torch.equal(only, patches)
+    torch.testing.assert_close(pooled_features, ref_pooled, rtol=1e-5, atol=1e-5)
+    for size in (64, 32, 24):  # larger than, equal to and smaller than the backbone's 32^2: bit for bit
+        frames = _images(3, size)
+        fast_pixels = pixel_values(fast, frames)
+        assert (fast_pixels is None) == (family == "clip")  # CLIP's processor crops: its own path
+        if fast_pixels is not None:
+            assert torch.equal(fast_pixels, fast.preprocess_images(frames)["pixel_values"])
+    for pooled in (True, False):
+        ours = encode_images(fast, images, pooled=pooled)
+        assert torch.equal(ours[0], patches)
+        if pooled or family == "clip":  # the MAP head is skipped for SigLIP only
+            assert torch.equal(ours[1], pooled_features)
+        else:
+            assert ours[1] is None
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)
