@@ -124,8 +124,9 @@ class EgoRenderer:
 
     ``shared=True``: ``render`` may be called from several threads (``run_episodes(workers=...)``): one at a
     time under a lock, the GL context made current for the call and released after it (an EGL context is
-    current in one thread at a time). One context for all threads, not one each: a second context costs its
-    0.3 s and a second set of llvmpipe rasteriser threads."""
+    current in one thread at a time). One context for all threads by default: a second context costs its
+    0.2-0.3 s and a second set of llvmpipe rasteriser threads (``run_episodes(renderers="per_worker")`` makes one
+    per worker thread, current in that thread, no lock: docs/eval.md measures both)."""
 
     def __init__(self, env: Any, shared: bool = False):
         import sys

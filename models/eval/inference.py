@@ -95,7 +95,7 @@ def pixel_values(backbone: Any, images: Any) -> torch.Tensor | None:
     torchvision image processor that resizes to a fixed (height, width), rescales and normalises (SigLIP's): the
     frames resized as one channels-last uint8 batch, then ``(x - mean / r) / (std / r)`` as the processor fuses
     it. The processor stacks the frames channels-first first, where the same resize runs ~3x slower (224 -> 112
-    at batch 8: 3.5 ms -> 0.8 ms per call). None where the processor does anything else (crop, pad, no rescale):
+    at batch 8: 3.7 ms -> ~1.2 ms per call). None where the processor does anything else (crop, pad, no rescale):
     use the processor."""
     from transformers.image_processing_backends import TorchvisionBackend
 
@@ -120,7 +120,7 @@ def pixel_values(backbone: Any, images: Any) -> torch.Tensor | None:
     scale = 1.0 / p.rescale_factor
     mean = [m * scale for m in _triple(p.image_mean)]
     std = [s * scale for s in _triple(p.image_std)]
-    x = tvF.normalize(x.to(torch.float32), mean, std).contiguous()
+    x = tvF.normalize(x.contiguous().to(torch.float32), mean, std)  # contiguous as uint8: ~2x faster than as float
     return x.to(backbone.device, backbone.dtype)
 
 
