@@ -55,9 +55,10 @@ def _load() -> float:
     return os.getloadavg()[0]
 
 
-def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 10) -> dict[int, float]:
+def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 10) -> tuple[dict[int, float], dict[int, float]]:
     """``agent.act`` alone on fixed random frames: median ms per row at each batch size (one thread, no env), the
-    batch sizes interleaved call by call so that they see the same load."""
+    batch sizes interleaved call by call so that they see the same load; as wall time and as the calling thread's
+    CPU time (which other processes on the machine inflate far less)."""
     from recorders.episodes import Observation
 
     rng = np.random.default_rng(0)
@@ -65,13 +66,16 @@ def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 10) -> dict[
                                    prompts=["go to the green sofa"] * b, states=np.zeros((b, 159), np.float32))
                     for b in batches}
     times: dict[int, list[float]] = {b: [] for b in batches}
+    cpu: dict[int, list[float]] = {b: [] for b in batches}
     for i in range(calls + 1):
         for b, obs in observations.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             agent.act(obs)
             if i:  # the first round warms up
                 times[b].append(time.perf_counter() - t0)
-    return {b: 1e3 * statistics.median(t) / b for b, t in times.items()}
+                cpu[b].append(time.thread_time() - c0)
+    return ({b: 1e3 * statistics.median(t) / b for b, t in times.items()},
+            {b: 1e3 * statistics.median(t) / b for b, t in cpu.items()})
 
 
 def _gemm_floor_ms_per_row(agent, batch: int = 8) -> tuple[float, float]:
@@ -112,9 +116,10 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     agents = _policies(tmp_path)
     lclaa = agents["lclaa"]
     load0 = _load()
-    per_row = _agent_ms_per_row(lclaa, (1, 4, 8))
+    per_row, cpu_per_row = _agent_ms_per_row(lclaa, (1, 4, 8))
     bench.note(f"LCLAA agent.act alone, ms per row: batch 1 {per_row[1]:.1f}, batch 4 {per_row[4]:.1f}, batch 8 "
-               f"{per_row[8]:.1f} (load {load0:.1f} -> {_load():.1f})")
+               f"{per_row[8]:.1f} (thread CPU ms {cpu_per_row[1]:.1f} / {cpu_per_row[4]:.1f} / {cpu_per_row[8]:.1f}; "
+               f"load {load0:.1f} -> {_load():.1f})")
     gflop, floor_ms = _gemm_floor_ms_per_row(lclaa)
     runs = {"one": (1, 1, "shared"), "loop8": (8, 1, "shared"), "two8": (8, 2, "shared"),
             "own8": (8, 2, "per_worker")}  # (num_envs, workers, renderers)
