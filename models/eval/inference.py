@@ -79,7 +79,8 @@ def speed_up_backbone(backbone: Any) -> dict[str, int]:
     returns how many of each were rewritten. Idempotent."""
     gelus = _gelu_tanh_classes()
     counts = {"gelu_tanh": 0, "patch_conv": 0}
-    for parent in list(backbone.model.modules()):
+    model = getattr(backbone, "model", None)  # a transformers model (HFBackbone); anything else is left as it is
+    for parent in list(model.modules()) if isinstance(model, nn.Module) else []:
         for name, child in list(parent.named_children()):
             if gelus and type(child) in gelus:
                 setattr(parent, name, SigmoidGELUTanh())
@@ -99,7 +100,7 @@ def pixel_values(backbone: Any, images: Any) -> torch.Tensor | None:
     use the processor."""
     from transformers.image_processing_backends import TorchvisionBackend
 
-    p = backbone.image_processor
+    p = getattr(backbone, "image_processor", None)
     size = getattr(p, "size", None)
     if (backbone.family not in ("siglip", "clip") or not isinstance(p, TorchvisionBackend)
             or not (getattr(p, "do_resize", False) and getattr(p, "do_rescale", False)
@@ -133,6 +134,8 @@ def encode_images(backbone: Any, images: Any, pooled: bool = True) -> tuple[torc
     with ``pooled=False`` a ``siglip`` backbone's patch tokens without its MAP head (embeddings, encoder,
     post-LayerNorm: the same tensors as ``encode_images``' patches; pooled image None). Other families, or a
     processor ``pixel_values`` does not cover, take the backbone's own path."""
+    if not hasattr(backbone, "_encode_pixels"):  # not a transformers backbone: its own path
+        return backbone.encode_images(images)
     with torch.no_grad():
         fast = pixel_values(backbone, images)
         batch = {"pixel_values": fast} if fast is not None else backbone.preprocess_images(images)
