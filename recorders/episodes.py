@@ -34,7 +34,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
@@ -93,6 +93,7 @@ def outcome(record: dict[str, Any]) -> tuple:
     return tuple(record[k] for k in OUTCOME_FIELDS)
 
 
+Renderers = Literal["shared", "per_worker"]  # run_episodes(renderers=): one EgoRenderer for all workers, or one each
 PHASES = ("setup", "reset", "act", "step", "render", "other")  # where a run's seconds go (run_episodes(timings=))
 
 
@@ -188,7 +189,7 @@ def run_episodes(
     progress: bool = False,
     timings: dict[str, float] | None = None,
     workers: int = 1,
-    renderers: str = "shared",
+    renderers: Renderers = "shared",
 ) -> list[dict[str, Any]]:
     """Play every job with ``num_envs`` envs in lockstep; one record per job, in job order.
 
@@ -213,8 +214,8 @@ def run_episodes(
         raise ValueError(f"num_envs: expected >= 1, found {num_envs}")
     if workers < 1:
         raise ValueError(f"workers: expected >= 1, found {workers}")
-    if renderers not in ("shared", "per_worker"):
-        raise ValueError(f"renderers: expected 'shared' or 'per_worker', found {renderers!r}")
+    if renderers not in get_args(Renderers):
+        raise ValueError(f"renderers: expected one of {list(get_args(Renderers))}, found {renderers!r}")
     clock = time.perf_counter
     t_start = clock()
     jobs = list(jobs)

@@ -92,7 +92,7 @@ def test_two_worker_threads_play_the_one_loops_episodes():
     two = run_episodes(agent, jobs, short_env(12), num_envs=4, workers=2, timings=timings)
     assert two == one and [r["seed"] for r in two] == [1, 2, 3, 4, 5]
     assert timings["step"] > 0 and agent.timer.calls > 0
-    with pytest.raises(ValueError, match="renderers: expected 'shared' or 'per_worker', found 'each'"):
+    with pytest.raises(ValueError, match="renderers: expected one of \\['shared', 'per_worker'\\], found 'each'"):
         run_episodes(agent, jobs, short_env(12), renderers="each")
     with pytest.raises(ValueError, match="workers: expected >= 1, found 0"):
         run_episodes(agent, jobs, short_env(12), workers=0)
