@@ -1,13 +1,15 @@
 """Faster forms of the frozen backbone's own layers for evaluation: the same function to float rounding.
 
-``speed_up_backbone(backbone)`` rewrites, in place, the two layers of a ``transformers`` vision tower whose
-CPU kernels cost far more than their arithmetic (measured at batch 8 of 128^2 images, one torch thread):
+``speed_up_backbone(backbone)`` rewrites, in place, the layers of a ``transformers`` vision tower whose CPU
+kernels cost far more than their arithmetic (measured at batch 8 of 128^2 images, one torch thread):
 
 * ``GELUTanh`` (SigLIP's ``gelu_pytorch_tanh``): torch's tanh-approximate GELU runs ~4x slower than its erf
   GELU on CPU. ``0.5 x (1 + tanh(u)) = x sigmoid(2u)``, so ``SigmoidGELUTanh`` computes it as
   ``x * sigmoid(x (2c + 2c * 0.044715 x^2))`` (c = sqrt(2/pi)) in four in-place passes and one sigmoid;
 * the patch embedding, a ``Conv2d`` whose kernel equals its stride: as one GEMM over the image's
-  non-overlapping patches (``PatchwiseConv2d``), where oneDNN's convolution took ~1.6x as long.
+  non-overlapping patches (``PatchwiseConv2d``), where oneDNN's convolution took ~1.6x as long;
+* SigLIP's vision self-attention: its three q / k / v projections as one GEMM (``_FusedQKVAttention``), then
+  SDPA as before (1.71 -> 1.53 ms per layer).
 
 ``encode_images(backbone, images, pooled)`` is ``backbone.encode_images`` with two shortcuts, bit for bit the same
 tensors: the pixels of a resize-rescale-normalise processor (SigLIP's) from one channels-last uint8 resize
@@ -63,6 +65,50 @@ class PatchwiseConv2d(nn.Conv2d):
         return out.view(batch, gh, gw, self.out_channels).permute(0, 3, 1, 2)
 
 
+class _FusedQKVAttention:
+    """Mixed in before SigLIP's ``SiglipAttention`` (a vision layer's self-attention, no mask): Q, K and V from
+    one GEMM with the three projections' weights stacked (cached, rebuilt when a weight changes), then SDPA and
+    ``out_proj`` as transformers' SDPA path computes them; anything else (a mask, training, autograd) runs the
+    original ``forward``."""
+
+    def forward(self, hidden_states: torch.Tensor, attention_mask: torch.Tensor | None = None, **kwargs: Any):
+        if (attention_mask is not None or self.training or self.is_causal or kwargs.get("output_attentions")
+                or (torch.is_grad_enabled() and hidden_states.requires_grad)):
+            return super().forward(hidden_states, attention_mask, **kwargs)
+        weight, bias = self._stacked_qkv()
+        batch, tokens, _ = hidden_states.shape
+        qkv = F.linear(hidden_states, weight, bias).view(batch, tokens, 3, self.num_heads, self.head_dim)
+        q, k, v = qkv.permute(2, 0, 3, 1, 4)  # each (B, heads, N, head_dim)
+        out = F.scaled_dot_product_attention(q, k, v, scale=self.scale)
+        return self.out_proj(out.transpose(1, 2).reshape(batch, tokens, -1)), None
+
+    def _stacked_qkv(self) -> tuple[torch.Tensor, torch.Tensor]:
+        projections = (self.q_proj, self.k_proj, self.v_proj)
+        key = tuple((p.weight.data_ptr(), p.weight._version, p.bias.data_ptr(), p.bias._version) for p in projections)
+        cached = self.__dict__.get("_lcla_qkv")
+        if cached is None or cached[0] != key:
+            cached = (key, torch.cat([p.weight for p in projections]).detach(),
+                      torch.cat([p.bias for p in projections]).detach())
+            self.__dict__["_lcla_qkv"] = cached  # a plain attribute: not in state_dict, parameters() or _apply
+        return cached[1], cached[2]
+
+
+_FUSED_CLASSES: dict[type, type] = {}
+
+
+def _fuse_attention(module: nn.Module) -> bool:
+    """Give a SigLIP vision ``SiglipAttention`` (three biased projections, not causal) the fused forward."""
+    cls = type(module)
+    if cls.__name__ != "SiglipAttention" or getattr(module, "is_causal", True) or not all(
+            isinstance(getattr(module, n, None), nn.Linear) and getattr(module, n).bias is not None
+            for n in ("q_proj", "k_proj", "v_proj", "out_proj")):
+        return False
+    if cls not in _FUSED_CLASSES:
+        _FUSED_CLASSES[cls] = type(f"FusedQKV{cls.__name__}", (_FusedQKVAttention, cls), {})
+    module.__class__ = _FUSED_CLASSES[cls]  # the same object and parameters: only forward differs
+    return True
+
+
 def _is_patch_conv(module: nn.Module) -> bool:
     return (type(module) is nn.Conv2d and module.kernel_size == module.stride and module.padding in ((0, 0), "valid")
             and module.dilation == (1, 1) and module.groups == 1 and module.padding_mode == "zeros")
@@ -78,8 +124,11 @@ def speed_up_backbone(backbone: Any) -> dict[str, int]:
     """Rewrite ``backbone.model``'s tanh GELUs and patch-embedding convolutions in place (see the module doc);
     returns how many of each were rewritten. Idempotent."""
     gelus = _gelu_tanh_classes()
-    counts = {"gelu_tanh": 0, "patch_conv": 0}
+    counts = {"gelu_tanh": 0, "patch_conv": 0, "fused_qkv": 0}
     model = getattr(backbone, "model", None)  # a transformers model (HFBackbone); anything else is left as it is
+    vision = getattr(model, "vision_model", None)
+    if getattr(backbone, "family", None) == "siglip" and isinstance(vision, nn.Module):
+        counts["fused_qkv"] = sum(_fuse_attention(m) for m in list(vision.modules()))
     for parent in list(model.modules()) if isinstance(model, nn.Module) else []:
         for name, child in list(parent.named_children()):
             if gelus and type(child) in gelus:

@@ -49,7 +49,9 @@ def test_a_sped_up_backbone_gives_the_same_features_and_keeps_its_weights(tiny_b
     plain, fast = load_backbone(tiny_backbones[family]), load_backbone(tiny_backbones[family])
     counts = speed_up_backbone(fast)
     assert counts["patch_conv"] == 1 and (counts["gelu_tanh"] > 0) == (family == "siglip")  # CLIP: quick_gelu
-    assert speed_up_backbone(fast) == {"gelu_tanh": 0, "patch_conv": 0}  # idempotent
+    assert (counts["fused_qkv"] > 0) == (family == "siglip")  # SigLIP's vision self-attention only
+    assert speed_up_backbone(fast) == {"gelu_tanh": 0, "patch_conv": 0, "fused_qkv": 0}  # idempotent
+    assert list(fast.model.state_dict()) == list(plain.model.state_dict())
     assert fast.weights_hash() == plain.weights_hash() and fast.fingerprint() == plain.fingerprint()
     images = torch.from_numpy(_images(5))
     (patches, pooled_features), (ref_patches, ref_pooled) = fast.encode_images(images), plain.encode_images(images)
