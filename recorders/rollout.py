@@ -47,11 +47,17 @@ class Episode:
 
 
 def load_expert_for(cfg: Any):
+    """``cfg.expert`` (or a random expert), checked against ``cfg.env`` when it has one: an ``ExpertCheckpointError``
+    naming the observation field (``checkpoint.OBSERVATION_FIELDS``) the env sets otherwise than the expert's."""
     from recorders.expert import FrozenExpert, load_expert
+    from recorders.expert.checkpoint import check_observation_env
 
     if cfg.random_expert_seed is not None:
         return FrozenExpert.random(seed=cfg.random_expert_seed)
-    return load_expert(cfg.expert)
+    expert = load_expert(cfg.expert)
+    if getattr(cfg, "env", None) is not None:
+        check_observation_env(expert, cfg.env)
+    return expert
 
 
 def _outcome(info: dict[str, Any]) -> int:

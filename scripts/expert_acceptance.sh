@@ -5,8 +5,10 @@
 set -euo pipefail
 ckpt=$1; out=$2; n=${3:-30}; rooms=${4:-200}; pn=${5:-$n}
 py=${PYTHON:-python}
-# the issue-8 world (experts v2 and later); PHYSICS="--env.physics v0" evaluates under expert v1's old dynamics
-physics=${PHYSICS:---env.physics v1 --env.clip_obstacle_features true}
+# the checkpoint's observation-defining env fields (physics, clip_obstacle_features, obstacle_order, ...; the
+# evaluation refuses an env that differs from them); PHYSICS="..." replaces these flags
+physics=${PHYSICS:-$($py -c 'import sys; from recorders.expert.checkpoint import observation_env_flags as f
+print(f(sys.argv[1]))' "$ckpt")}
 mkdir -p "$out"
 for room in room_a room_b; do
   for start in fixed random; do

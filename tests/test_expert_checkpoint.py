@@ -118,3 +118,31 @@ def test_shipped_checkpoint_has_no_pickles():
     assert names == ["README.md", CONFIG_NAME, WEIGHTS_NAME]
     for p in DEFAULT_CHECKPOINT.iterdir():
         assert not p.read_bytes().startswith(b"\x80"), f"{p} looks like a pickle"
+
+
+def test_an_env_whose_observation_differs_from_the_checkpoints_is_refused_naming_the_field(tmp_path):
+    from types import SimpleNamespace
+
+    from recorders.expert.checkpoint import check_observation_env, observation_env_flags
+    from recorders.expert.evaluate import EvalConfig, run_eval
+    from recorders.rollout import load_expert_for
+    from recorders.sim import EnvConfig
+
+    trained = {"room": "room_a", "physics": "v1", "clip_obstacle_features": True, "obstacle_order": "nearest"}
+    save_expert(FrozenExpert.random(seed=1), tmp_path / "v4", {"env_config": trained})
+    save_expert(FrozenExpert.random(seed=1), tmp_path / "old", {"env_config": {"room": "room_a"}})  # v1-era fields
+    expert = load_expert(tmp_path / "v4")
+    match = EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="nearest", room="room_b")
+    check_observation_env(expert, match)  # room, start, ... may differ
+    check_observation_env(load_expert(tmp_path / "old"), EnvConfig())  # missing fields: EnvConfig's defaults
+    check_observation_env(FrozenExpert.random(seed=0), EnvConfig())  # no env_config: nothing to check
+    with pytest.raises(ExpertCheckpointError, match=r"'env_config.obstacle_order' is 'nearest', the env has 'xy'"):
+        check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True))
+    with pytest.raises(ExpertCheckpointError, match=r"v4/config.json: field 'env_config.physics' is 'v1'.*v0"):
+        run_eval(EvalConfig(checkpoint=tmp_path / "v4", env=EnvConfig(), episodes_per_goal=1, progress=False))
+    with pytest.raises(ExpertCheckpointError, match=r"obstacle_max_distance' is 5.0, the env has 4.0"):
+        load_expert_for(SimpleNamespace(random_expert_seed=None, expert=tmp_path / "v4",
+                                        env=match.with_overrides(obstacle_max_distance=4.0)))
+    assert observation_env_flags(tmp_path / "v4") == (
+        "--env.physics v1 --env.clip_obstacle_features true --env.obstacle_order nearest "
+        "--env.num_obstacle_clusters 50 --env.obstacle_max_distance 5.0")

@@ -370,3 +370,31 @@ def test_mujoco_warnings_go_to_logging_not_to_a_log_file_in_the_working_director
         mujoco.mj_step(env.model, env.data)
     assert any("Nan, Inf or huge value" in r.getMessage() for r in caplog.records)
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_nearest_obstacle_order_permutes_the_xy_slots_nearest_first():
+    """``obstacle_order="nearest"``: every step the 50 triples are the xy ones re-sorted by d (stable); the base
+    dims, the reward and the trajectory are those of the xy order; "xy" is the explicit default."""
+    envs = {order: make_env("room_a", clip_obstacle_features=True, obstacle_order=order) for order in ("xy", "nearest")}
+    default = make_env("room_a", clip_obstacle_features=True)
+    assert default.config.obstacle_order == "xy"
+    obs = {k: e.reset(seed=4, options={"start": "random"})[0] for k, e in {**envs, "default": default}.items()}
+    for _ in range(6):
+        xy, near = obs["xy"][BASE_DIM:].reshape(50, 3), obs["nearest"][BASE_DIM:].reshape(50, 3)
+        np.testing.assert_array_equal(obs["xy"], obs["default"])  # xy: the observation of experts v1-v3
+        np.testing.assert_array_equal(obs["xy"][:BASE_DIM], obs["nearest"][:BASE_DIM])
+        order = np.argsort(envs["xy"]._cluster_distance, kind="stable")
+        np.testing.assert_array_equal(near, xy[order])  # a permutation of the xy triples
+        assert np.all(np.diff(near[:, 2]) >= 0)  # nearest first
+        assert near[0, 2] == xy[:, 2].min()
+        out = {k: e.step([0.4, 0.2]) for k, e in {**envs, "default": default}.items()}
+        assert out["xy"][1] == out["nearest"][1]  # the reward reads the unsorted distances
+        assert out["xy"][4]["reward_obstacle"] == out["nearest"][4]["reward_obstacle"]
+        obs = {k: o[0] for k, o in out.items()}
+    for e in (*envs.values(), default):
+        e.close()
+
+
+def test_unknown_obstacle_order_is_rejected():
+    with pytest.raises(ValueError, match="obstacle_order"):
+        make_env("room_a", obstacle_order="random")

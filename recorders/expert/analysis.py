@@ -101,11 +101,12 @@ def noisy_latent_policy(expert: FrozenExpert, tap: int, sigma: float, rng: np.ra
 def run_analysis(cfg: AnalysisConfig) -> dict[str, Any]:
     import torch
 
-    from .checkpoint import load_expert
+    from .checkpoint import check_observation_env, load_expert
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(cfg.seed)
     expert = load_expert(cfg.checkpoint, tap=cfg.noise_tap)
+    check_observation_env(expert, cfg.env)
     t0 = time.time()
     states = rollout_states(expert, cfg.env, cfg.rollout_episodes_per_goal)
     lip = {str(tap): lipschitz(expert, states, tap, cfg.lipschitz_pairs, cfg.jacobian_samples, rng)

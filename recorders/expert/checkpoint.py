@@ -21,11 +21,17 @@ from .network import ExpertActor, FrozenExpert
 from .spec import ACTION_DIM, CONFIG_NAME, DEFAULT_CHECKPOINT, LATENT_TAPS, OBS_DIM, OBS_LAYOUT, WEIGHTS_NAME
 
 __all__ = [
-    "CONFIG_NAME", "DEFAULT_CHECKPOINT", "WEIGHTS_NAME", "ExpertCheckpointError", "actor_from_sb3_policy",
-    "git_commit", "load_expert", "save_expert",
+    "CONFIG_NAME", "DEFAULT_CHECKPOINT", "OBSERVATION_FIELDS", "WEIGHTS_NAME", "ExpertCheckpointError",
+    "actor_from_sb3_policy", "check_observation_env", "git_commit", "load_expert", "observation_env_flags",
+    "save_expert",
 ]
 
 FORMAT_VERSION = 1
+# The EnvConfig fields that define what the expert's 159 inputs mean (and the dynamics behind its velocities): an
+# expert acts only under the values in its config.json's env_config (a field missing there: EnvConfig's default,
+# which every older checkpoint was trained under).
+OBSERVATION_FIELDS = ("physics", "clip_obstacle_features", "obstacle_order", "num_obstacle_clusters",
+                      "obstacle_max_distance")
 
 
 class ExpertCheckpointError(ValueError):
@@ -154,6 +160,42 @@ def load_expert(
     actor.load_state_dict(state, strict=True)
     config["source"] = str(directory)
     return FrozenExpert(actor, config)
+
+
+def _trained_observation(config: dict[str, Any]) -> dict[str, Any] | None:
+    """The checkpoint config's ``OBSERVATION_FIELDS`` values (EnvConfig's default where missing), or ``None`` for
+    a config without ``env_config`` (``FrozenExpert.random``)."""
+    from recorders.sim.config import EnvConfig
+
+    trained = config.get("env_config")
+    if not isinstance(trained, dict):
+        return None
+    defaults = EnvConfig()
+    return {name: trained.get(name, getattr(defaults, name)) for name in OBSERVATION_FIELDS}
+
+
+def check_observation_env(expert: FrozenExpert, env: Any) -> None:
+    """Raise ``ExpertCheckpointError`` naming the first ``OBSERVATION_FIELDS`` field where ``env`` (an ``EnvConfig``)
+    differs from the env the expert was trained under: its observation would mean something else. An expert
+    without ``env_config`` (a random one) passes."""
+    trained = _trained_observation(expert.config)
+    if trained is None:
+        return
+    for name, expected in trained.items():
+        found = getattr(env, name)
+        if found != expected:
+            source = expert.config.get("source", "expert")
+            flag = str(expected).lower() if isinstance(expected, bool) else expected
+            raise ExpertCheckpointError(
+                f"{source}/{CONFIG_NAME}: field 'env_config.{name}' is {expected!r}, the env has {found!r}; "
+                f"evaluate or record this expert with --env.{name} {flag}")
+
+
+def observation_env_flags(directory: str | Path | None = None) -> str:
+    """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts)."""
+    path = (Path(directory) if directory is not None else DEFAULT_CHECKPOINT) / CONFIG_NAME
+    trained = _trained_observation(json.loads(path.read_text())) or {}
+    return " ".join(f"--env.{k} {str(v).lower() if isinstance(v, bool) else v}" for k, v in trained.items())
 
 
 def actor_from_sb3_policy(policy: nn.Module, obs_scale: np.ndarray | None = None) -> ExpertActor:

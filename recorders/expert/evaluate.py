@@ -130,10 +130,15 @@ def run_eval(cfg: EvalConfig) -> EvalResult | dict[str, Any]:
     """Evaluate the expert (or the scripted baseline) per ``cfg``, log the table, write the JSON."""
     import torch
 
-    from .checkpoint import load_expert
+    from .checkpoint import check_observation_env, load_expert
 
     torch.set_num_threads(1)
-    policy = scripted_policy if cfg.scripted else load_expert(cfg.checkpoint).act
+    if cfg.scripted:
+        policy = scripted_policy
+    else:
+        expert = load_expert(cfg.checkpoint)
+        check_observation_env(expert, cfg.env)  # the env must give the observation the expert was trained on
+        policy = expert.act
     if cfg.procedural_rooms > 0:
         rooms = [f"procedural:{cfg.procedural_seed + i}" for i in range(cfg.procedural_rooms)]
         summary = evaluate_rooms(policy, cfg.env, rooms, cfg.episodes_per_goal, cfg.seed, cfg.progress)

@@ -27,6 +27,7 @@ RenderPreset = Literal["fast", "full"]  # the keys of RENDER_PRESETS
 StartMode = Literal["fixed", "random"]  # EnvConfig.start and the reset option "start"
 StartYaw = Literal["toward_goal", "uniform"]
 PhysicsVersion = Literal["v0", "v1"]  # the keys of mjcf.DYNAMICS
+ObstacleOrder = Literal["xy", "nearest"]  # EnvConfig.obstacle_order: the order of the 50 obstacle-cluster slots
 assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
 
 
@@ -73,6 +74,7 @@ class EnvConfig:
     occupancy_cell: float = 0.05  # m
     obstacle_height: float = 0.5  # parts reaching below this height count as obstacles (m)
     clip_obstacle_features: bool = False  # clip each o_x, o_y, d / d_max to [-1, 1] (issue 8; expert v1: unclipped)
+    obstacle_order: ObstacleOrder = "xy"  # cluster slots: xy world (x, y) order (experts v1-v3); nearest: by d per step
     # --- goals and reset, App. "Goal Set and Reset Strategy"
     goal_clearance: float = 0.3  # safe goal moves this far toward the room centre (m)
     goal_margin: float = 0.2  # and is clamped to the bounds shrunk by this margin (m)
@@ -131,7 +133,7 @@ class EnvConfig:
     def validate(self) -> None:
         from lcla_data.cli import check_choices
 
-        check_choices(self, "EnvConfig.")  # light_level, render_preset, start, start_yaw, physics
+        check_choices(self, "EnvConfig.")  # light_level, render_preset, start, start_yaw, physics, obstacle_order
         if not -self.camera_height + 0.05 <= self.camera_height_offset <= 1.0:
             raise ValueError(
                 f"EnvConfig.camera_height_offset: {self.camera_height_offset} puts the camera at "

@@ -76,10 +76,14 @@ class ObjectNavEnv(gym.Env):
     | 7, 8 | wheel velocities qdot_L, qdot_R | rad/s |
     | 9 + 3k .. 11 + 3k | obstacle cluster k: o_x / d_max, o_y / d_max, d / d_max | - |
 
-    K = 50 clusters (k-means over the room's 0.05 m occupancy map, fixed order), d_max = 5 m. With
+    K = 50 clusters (k-means over the room's 0.05 m occupancy map, slot order: obstacle_order), d_max = 5 m. With
     ``clip_obstacle_features`` (off by default, as expert v1 was trained) each obstacle feature is clipped to
     [-1, 1] (our choice; the paper does not say): a cluster beyond d_max reads as d / d_max = 1 and its direction
-    components saturate at +-1 (unclipped, values reached 2.07 in Room A).
+    components saturate at +-1 (unclipped, values reached 2.07 in Room A). ``obstacle_order`` (our choice too;
+    the paper does not say which cluster fills which slot): ``"xy"`` (default, experts v1-v3) keeps the clusters'
+    world order (sorted by (x, y) when the map is built), the same slot for the same cluster every step;
+    ``"nearest"`` re-sorts the 50 triples every step by d, nearest first (a stable sort: ties keep the xy order),
+    so slot 0 is always the closest obstacle whatever the room. The reward's d_min reads the unsorted distances.
 
     The observation stays this privileged vector (the expert and gymnasium's env checker rely on it).
     Policies that want the robot's proprioception only (LeRobot's ``observation.state``: what a real
@@ -132,6 +136,7 @@ class ObjectNavEnv(gym.Env):
       was up to 3% long).
     * v0 plus opt-in ``physics="v1"`` (issue 8: DC-motor wheels, speed <= 20 rad/s, 2 kg chassis, frictionless
       casters, sphere wheel contacts) and ``clip_obstacle_features``; defaults unchanged (expert v1's world).
+    * v0 plus opt-in ``obstacle_order="nearest"`` (nearest-first cluster slots); the default keeps the xy order.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -366,11 +371,13 @@ class ObjectNavEnv(gym.Env):
         feats[:, 0] = (c * rel[:, 0] + s * rel[:, 1]) * inv
         feats[:, 1] = (-s * rel[:, 0] + c * rel[:, 1]) * inv
         feats[:, 2] = dist * inv
+        if cfg.obstacle_order == "nearest":  # slot k = the k-th nearest cluster (stable: ties keep the xy order)
+            feats[:] = feats[np.argsort(dist, kind="stable")]
         if cfg.clip_obstacle_features:  # beyond d_max every feature saturates (the paper is silent; issue 8)
             np.clip(feats, -1.0, 1.0, out=feats)
         self._distance = math.hypot(gx, gy)
         self._bearing = bearing
-        self._cluster_distance = dist
+        self._cluster_distance = dist  # in the xy order of self._clusters and self._penalized (the reward's)
         return obs.copy()
 
     def _reward_terms(self, distance: float, bearing: float, success: bool) -> dict[str, float]:
