@@ -39,14 +39,14 @@ def _changed(found: dict[str, Any], default: dict[str, Any]) -> dict[str, Any]:
 def record_command(root: Path, recording: dict[str, Any]) -> str:
     """The ``lcla-record`` command that reproduces a recording: its stored settings that differ from today's
     defaults (``recording`` is ``meta/lcla_room.json``'s ``recording``)."""
-    from lcla_data.video import VideoConfig
-    from recorders.sim import EnvConfig
+    from recorders.record import RecordConfig
 
     top = {k: recording[k] for k in RECORD_FLAGS if k in recording}
     if top.get("random_expert_seed") is None:
         top.pop("random_expert_seed", None)
-    nested = {"env": _changed(recording.get("env", {}), asdict(EnvConfig())),
-              "video": _changed(recording.get("video", {}), asdict(VideoConfig()))}
+    default = RecordConfig()  # its env and video defaults (a flag changes one field of them: lcla_data.cli)
+    nested = {"env": _changed(recording.get("env", {}), asdict(default.env)),
+              "video": _changed(recording.get("video", {}), asdict(default.video))}
     return shlex.join(["lcla-record", "--root", root.name]) + " " + " ".join(flags({**top, **nested}))
 
 

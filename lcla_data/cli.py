@@ -75,11 +75,27 @@ def parse_config[T](verb: str, config_class: type[T], argv: Sequence[str] | None
     """``draccus.parse`` with the program named ``lcla-<verb>`` (``--help``, ``--config_path``). A value
     draccus cannot decode (``--env.image_size x``, a bad ``--config_path``) exits like argparse does:
     one line ``lcla-<verb>: error: ...`` and code 2."""
+    import tempfile
+
     import draccus
     from draccus.utils import DecodingError
 
+    args = list(sys.argv[1:] if argv is None else argv)
     try:
-        return draccus.parse(config_class=config_class, args=argv, prog=f"lcla-{verb}")
+        try:
+            default = config_class()
+        except TypeError:  # a required field: nothing to keep
+            default = None
+        if default is None or any(a == "--config_path" or a.startswith("--config_path=") for a in args):
+            return draccus.parse(config_class=config_class, args=args, prog=f"lcla-{verb}")
+        # draccus builds a nested dataclass named on the command line (--env.room x) from its class defaults,
+        # dropping the outer field's default_factory (TrainConfig.env's random starts and physics v1): parse
+        # over the default config written as a file instead, so a flag changes that field only.
+        with tempfile.TemporaryDirectory() as tmp:
+            defaults = os.path.join(tmp, "defaults.yaml")
+            with open(defaults, "w") as f:
+                draccus.dump(default, f)
+            return draccus.parse(config_class=config_class, config_path=defaults, args=args, prog=f"lcla-{verb}")
     except (DecodingError, *EXPECTED_ERRORS) as exc:
         sys.stderr.write(f"lcla-{verb}: error: {' '.join(str(exc).split())}\n")
         raise SystemExit(2) from exc

@@ -112,6 +112,9 @@ def test_configs_nest_the_env_and_video_settings_the_way_lerobot_does():
     assert plan["env"]["room"] == "room_b" and plan["video"]["crf"] == 30  # a --resume must repeat both
     train = parse_config("train-expert", TrainConfig, ["--env.room", "room_b", "--env.light_level", "low"])
     assert (train.env.room, train.env.light_level) == ("room_b", "low")
+    # a --env.* flag changes that field only: the rest keeps TrainConfig.env's factory (random, v1, clipped)
+    assert (train.env.start, train.env.physics, train.env.clip_obstacle_features) == ("random", "v1", True)
+    assert cfg.env.start == "random"  # RecordConfig's
 
 
 def test_configs_built_in_python_have_their_choices_checked_too():
