@@ -140,7 +140,8 @@ def _body(directory: Path, config: dict[str, Any]) -> str:
         f"- Training wall time (to the exported checkpoint): {training.get('wall_seconds', 0) / 60:.1f} min "
         "on 2 shared CPU cores (torch 1 thread).",
         "",
-        "## Evaluation (deterministic actions, episode i of each goal uses seed 10000 + i)",
+        "## Evaluation (deterministic actions, episode i of each goal uses seed "
+        f"{' / '.join(sorted({str(ev.get('seed', 10_000)) for ev in evaluation.values()})) or '10000'} + i)",
         "",
         "| room | episodes | SR | SPL | collision | timeout |",
         "|---|---|---|---|---|---|",

@@ -110,3 +110,22 @@ def test_the_v3_candidate_checkpoint_loads_frozen_and_records_dagger_and_its_acc
     rows = next(iter(config["acceptance"].values()))
     assert sorted(rows) == ["procedural_random", "room_a_fixed", "room_a_random", "room_b_fixed", "room_b_random"]
     assert rows["procedural_random"]["rooms"] == 200 and (directory / "README.md").is_file()
+
+
+def test_the_v4_candidate_checkpoint_was_trained_on_nearest_first_slots_and_refuses_the_xy_env():
+    from pathlib import Path
+
+    from recorders.expert.checkpoint import ExpertCheckpointError, check_observation_env
+
+    directory = Path("recorders/expert/checkpoints/v4")
+    expert = load_expert(directory)
+    assert (expert.obs_dim, expert.action_dim, expert.latent_taps) == (159, 2, (512, 256, 128))
+    env = expert.config["env_config"]
+    assert (env["obstacle_order"], env["physics"], env["clip_obstacle_features"], env["start"]) == (
+        "nearest", "v1", True, "random")
+    check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="nearest"))
+    with pytest.raises(ExpertCheckpointError, match="obstacle_order"):
+        check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True))
+    rows = next(iter(expert.config["acceptance"].values()))
+    assert sorted(rows) == ["procedural_random", "room_a_fixed", "room_a_random", "room_b_fixed", "room_b_random"]
+    assert rows["procedural_random"]["rooms"] == 200 and (directory / "README.md").is_file()
