@@ -174,6 +174,11 @@ def _trained_observation(config: dict[str, Any]) -> dict[str, Any] | None:
     return {name: trained.get(name, getattr(defaults, name)) for name in OBSERVATION_FIELDS}
 
 
+def _flag_value(value: Any) -> str:
+    """``value`` as a command-line flag's value (draccus reads booleans as ``true`` / ``false``)."""
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
 def check_observation_env(expert: FrozenExpert, env: Any) -> None:
     """Raise ``ExpertCheckpointError`` naming the first ``OBSERVATION_FIELDS`` field where ``env`` (an ``EnvConfig``)
     differs from the env the expert was trained under: its observation would mean something else. An expert
@@ -185,17 +190,16 @@ def check_observation_env(expert: FrozenExpert, env: Any) -> None:
         found = getattr(env, name)
         if found != expected:
             source = expert.config.get("source", "expert")
-            flag = str(expected).lower() if isinstance(expected, bool) else expected
             raise ExpertCheckpointError(
                 f"{source}/{CONFIG_NAME}: field 'env_config.{name}' is {expected!r}, the env has {found!r}; "
-                f"evaluate or record this expert with --env.{name} {flag}")
+                f"evaluate or record this expert with --env.{name} {_flag_value(expected)}")
 
 
 def observation_env_flags(directory: str | Path | None = None) -> str:
     """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts)."""
     path = (Path(directory) if directory is not None else DEFAULT_CHECKPOINT) / CONFIG_NAME
     trained = _trained_observation(json.loads(path.read_text())) or {}
-    return " ".join(f"--env.{k} {str(v).lower() if isinstance(v, bool) else v}" for k, v in trained.items())
+    return " ".join(f"--env.{k} {_flag_value(v)}" for k, v in trained.items())
 
 
 def actor_from_sb3_policy(policy: nn.Module, obs_scale: np.ndarray | None = None) -> ExpertActor:
