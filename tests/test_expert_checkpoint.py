@@ -134,7 +134,9 @@ def test_an_env_whose_observation_differs_from_the_checkpoints_is_refused_naming
     expert = load_expert(tmp_path / "v4")
     match = EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="nearest", room="room_b")
     check_observation_env(expert, match)  # room, start, ... may differ
-    check_observation_env(load_expert(tmp_path / "old"), EnvConfig())  # missing fields: EnvConfig's defaults
+    old = load_expert(tmp_path / "old")
+    check_observation_env(old, EnvConfig(physics="v0", clip_obstacle_features=False, obstacle_order="xy",
+                                         path_hint="none"))  # missing fields: the world before they existed
     check_observation_env(FrozenExpert.random(seed=0), EnvConfig())  # no env_config: nothing to check
     with pytest.raises(ExpertCheckpointError, match=r"'env_config.obstacle_order' is 'nearest', the env has 'xy'"):
         check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True))
@@ -145,4 +147,15 @@ def test_an_env_whose_observation_differs_from_the_checkpoints_is_refused_naming
                                         env=match.with_overrides(obstacle_max_distance=4.0)))
     assert observation_env_flags(tmp_path / "v4") == (
         "--env.physics v1 --env.clip_obstacle_features true --env.obstacle_order nearest "
-        "--env.num_obstacle_clusters 50 --env.obstacle_max_distance 5.0")
+        "--env.num_obstacle_clusters 50 --env.obstacle_max_distance 5.0 --env.path_hint none")
+    # a hinted expert also fixes the hinted path's shape; without the hint those fields are not compared
+    hinted = {**trained, "path_hint": "pursuit", "path_clearance": 0.22, "path_lookahead": 0.45}
+    save_expert(FrozenExpert.random(seed=1), tmp_path / "v5", {"env_config": hinted})
+    check_observation_env(expert, match.with_overrides(path_clearance=0.1))
+    with pytest.raises(ExpertCheckpointError, match=r"'env_config.path_hint' is 'pursuit', the env has 'none'"):
+        check_observation_env(load_expert(tmp_path / "v5"), match)
+    with pytest.raises(ExpertCheckpointError, match=r"'env_config.path_clearance' is 0.22, the env has 0.1"):
+        check_observation_env(load_expert(tmp_path / "v5"),
+                              match.with_overrides(path_hint="pursuit", path_clearance=0.1))
+    assert observation_env_flags(tmp_path / "v5").endswith(
+        "--env.path_hint pursuit --env.path_clearance 0.22 --env.path_lookahead 0.45")

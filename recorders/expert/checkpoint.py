@@ -28,10 +28,11 @@ __all__ = [
 
 FORMAT_VERSION = 1
 # The EnvConfig fields that define what the expert's 159 inputs mean (and the dynamics behind its velocities): an
-# expert acts only under the values in its config.json's env_config (a field missing there: EnvConfig's default,
-# which every older checkpoint was trained under).
+# expert acts only under the values in its config.json's env_config. A field missing there predates the checkpoint
+# and was trained under the value every env had before the field existed: LEGACY_OBSERVATION.
 OBSERVATION_FIELDS = ("physics", "clip_obstacle_features", "obstacle_order", "num_obstacle_clusters",
-                      "obstacle_max_distance")
+                      "obstacle_max_distance", "path_hint", "path_clearance", "path_lookahead")
+LEGACY_OBSERVATION = {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy", "path_hint": "none"}
 
 
 class ExpertCheckpointError(ValueError):
@@ -163,15 +164,19 @@ def load_expert(
 
 
 def _trained_observation(config: dict[str, Any]) -> dict[str, Any] | None:
-    """The checkpoint config's ``OBSERVATION_FIELDS`` values (EnvConfig's default where missing), or ``None`` for
-    a config without ``env_config`` (``FrozenExpert.random``)."""
+    """The checkpoint config's ``OBSERVATION_FIELDS`` values (where missing: ``LEGACY_OBSERVATION``, else
+    EnvConfig's default), or ``None`` for a config without ``env_config`` (``FrozenExpert.random``)."""
     from recorders.sim.config import EnvConfig
 
     trained = config.get("env_config")
     if not isinstance(trained, dict):
         return None
     defaults = EnvConfig()
-    return {name: trained.get(name, getattr(defaults, name)) for name in OBSERVATION_FIELDS}
+    fields = {name: trained.get(name, LEGACY_OBSERVATION.get(name, getattr(defaults, name)))
+              for name in OBSERVATION_FIELDS}
+    if fields["path_hint"] == "none":  # the hinted path's shape means nothing without the hint
+        del fields["path_clearance"], fields["path_lookahead"]
+    return fields
 
 
 def _flag_value(value: Any) -> str:

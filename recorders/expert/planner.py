@@ -23,51 +23,31 @@ logger = logging.getLogger(__name__)
 
 
 class GeodesicPlanner:
-    """Pure pursuit on the exact shortest path (``recorders.sim.geodesic``, the same geodesic as SPL's L)
-    over the obstacles inflated by the robot radius plus ``clearance``: steers toward the point
-    ``lookahead`` metres along the path to a disc 0.35 m inside the success radius."""
+    """Pure pursuit on the exact shortest path (``recorders.sim.pursuit.PathGuide``: the geodesic of SPL's L)
+    over the obstacles inflated by the robot radius plus ``clearance`` (then smaller fallback clearances where a
+    gap closes that free space): steers toward the point ``lookahead`` metres along the path to a disc 0.35 m
+    inside the success radius. An env whose ``path_hint`` is ``"pursuit"`` with the same clearance and
+    lookahead shares its guide, so the label steers at exactly the hinted point."""
 
     def __init__(self, env: Any, clearance: float = 0.22, lookahead: float = 0.45):
-        from recorders.sim.geodesic import visibility_graph
+        from recorders.sim.pursuit import PathGuide
 
         env = env.unwrapped
-        self.env, self.lookahead = env, lookahead
-        cfg = env.config
-        self.graph = visibility_graph(env.spec_room, env.model, cfg.robot_radius + clearance, cfg.obstacle_height)
+        self.env = env
+        guide = env.path_guide
+        if guide is None or not guide.matches(clearance, lookahead):
+            guide = PathGuide(env.spec_room, env.model, env.config, clearance, lookahead, env.geodesic)
+        self.guide = guide
 
     def target(self) -> np.ndarray:
         """The pursuit point: ``lookahead`` metres along the shortest path (the goal once close to it)."""
-        env = self.env
-        x, y, _ = env.robot_pose()
-        goal = env.goal_position
-        if np.hypot(goal[0] - x, goal[1] - y) <= env.config.success_distance - 0.3:
-            return goal
-        radius = env.config.success_distance - 0.35
-        path, length = self.graph.path(np.array([x, y]), goal, radius)
-        if not math.isfinite(length) or len(path) < 2:
-            # inside the clearance margin (a random start may be 0.25 m from furniture) or a gap narrower than
-            # the margin: fall back to the robot-radius geodesic, SPL's own
-            path, length = env.geodesic.path(np.array([x, y]), goal, radius)
-        if not math.isfinite(length) or len(path) < 2:
-            return goal
-        return point_along(path, self.lookahead)
+        x, y, _ = self.env.robot_pose()
+        return self.guide.target(np.array([x, y]), self.env.goal_position)[0]
 
     def action(self) -> np.ndarray:
         x, y, yaw = self.env.robot_pose()
         target = self.target()
         return steer(wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw), slow_turns=2.0)
-
-
-def point_along(path: np.ndarray, distance: float) -> np.ndarray:
-    """The point ``distance`` metres along the polyline ``path`` (its end if it is shorter)."""
-    seg = np.diff(path, axis=0)
-    lengths = np.linalg.norm(seg, axis=1)
-    cumulative = np.cumsum(lengths)
-    i = int(np.searchsorted(cumulative, distance))
-    if i >= len(seg):
-        return path[-1]
-    before = cumulative[i] - lengths[i]
-    return path[i] + seg[i] * ((distance - before) / max(lengths[i], 1e-12))
 
 
 def collect_demonstrations(env_config: EnvConfig | str, episodes_per_goal: int, action_noise: float, seed: int,

@@ -28,6 +28,7 @@ StartMode = Literal["fixed", "random"]  # EnvConfig.start and the reset option "
 StartYaw = Literal["toward_goal", "uniform"]
 PhysicsVersion = Literal["v0", "v1"]  # the keys of mjcf.DYNAMICS
 ObstacleOrder = Literal["xy", "nearest"]  # EnvConfig.obstacle_order: the order of the 50 obstacle-cluster slots
+PathHint = Literal["none", "pursuit"]  # EnvConfig.path_hint: what the last obstacle slot carries
 assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
 
 
@@ -75,6 +76,11 @@ class EnvConfig:
     obstacle_height: float = 0.5  # parts reaching below this height count as obstacles (m)
     clip_obstacle_features: bool = False  # clip each o_x, o_y, d / d_max to [-1, 1] (issue 8; expert v1: unclipped)
     obstacle_order: ObstacleOrder = "xy"  # cluster slots: xy world (x, y) order (experts v1-v3); nearest: by d per step
+    # none: the paper's 50 clusters; pursuit: the last slot (the farthest cluster under nearest order) carries the
+    # geodesic planner's pursuit point instead (body-frame unit direction, path length / d_max; expert v5)
+    path_hint: PathHint = "none"
+    path_clearance: float = 0.22  # m beyond the robot radius the hinted path keeps from obstacles (with path_hint)
+    path_lookahead: float = 0.45  # m along the hinted path to the pursuit point (with path_hint)
     # --- goals and reset, App. "Goal Set and Reset Strategy"
     goal_clearance: float = 0.3  # safe goal moves this far toward the room centre (m)
     goal_margin: float = 0.2  # and is clamped to the bounds shrunk by this margin (m)
@@ -133,19 +139,22 @@ class EnvConfig:
     def validate(self) -> None:
         from lcla_data.cli import check_choices
 
-        check_choices(self, "EnvConfig.")  # light_level, render_preset, start, start_yaw, physics, obstacle_order
+        check_choices(self, "EnvConfig.")  # light_level, render_preset, start, start_yaw, physics, obstacle_order, ...
         if not -self.camera_height + 0.05 <= self.camera_height_offset <= 1.0:
             raise ValueError(
                 f"EnvConfig.camera_height_offset: {self.camera_height_offset} puts the camera at "
                 f"{self.camera_height + self.camera_height_offset:.2f} m; expected a height in [0.05, "
                 f"{self.camera_height + 1.0:.2f}] m"
             )
-        for name in ("physics_dt", "episode_seconds", "action_scale", "obstacle_max_distance", "occupancy_cell"):
+        for name in ("physics_dt", "episode_seconds", "action_scale", "obstacle_max_distance", "occupancy_cell",
+                     "path_lookahead"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"EnvConfig.{name}: expected a positive number, found {getattr(self, name)}")
         if self.start_clearance < self.robot_radius:
             raise ValueError(f"EnvConfig.start_clearance: {self.start_clearance} m is less than the robot radius "
                              f"{self.robot_radius} m; expected >= robot_radius")
+        if self.path_clearance < 0:
+            raise ValueError(f"EnvConfig.path_clearance: expected a distance >= 0 m, found {self.path_clearance}")
         if self.start_min_goal_distance < 0 or self.start_max_tries < 1:
             raise ValueError("EnvConfig.start_min_goal_distance must be >= 0 and start_max_tries >= 1, found "
                              f"{self.start_min_goal_distance} and {self.start_max_tries}")

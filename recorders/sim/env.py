@@ -25,6 +25,7 @@ from .mjcf import (
     object_geom_name,
 )
 from .occupancy import StaticMap, static_map
+from .pursuit import PathGuide
 from .room_spec import RoomSpec, load_room
 from .start_pose import closest_variant, random_start, start_yaw
 
@@ -170,6 +171,11 @@ class ObjectNavEnv(gym.Env):
             raise ValueError(f"{self.spec_room.source}: start {list(self.spec_room.start)} is inside an obstacle "
                              f"(inflated by the robot radius {config.robot_radius} m); expected free floor")
         self._clusters = np.asarray(self.map.clusters, dtype=np.float64)
+        # The planner's pursuit point, the optional path hint of the last obstacle slot (pursuit.py)
+        self.path_guide: PathGuide | None = None
+        if config.path_hint == "pursuit":
+            self.path_guide = PathGuide(self.spec_room, self.model, config, config.path_clearance,
+                                        config.path_lookahead, self.geodesic)
         self._nstep = config.decimation * config.substeps
 
         m = self.model
@@ -375,6 +381,14 @@ class ObjectNavEnv(gym.Env):
             feats[:] = feats[np.argsort(dist, kind="stable")]
         if cfg.clip_obstacle_features:  # beyond d_max every feature saturates (the paper is silent; issue 8)
             np.clip(feats, -1.0, 1.0, out=feats)
+        if self.path_guide is not None:  # the last slot: the pursuit point's direction and the path's length
+            target, length = self.path_guide.target(np.array([x, y]), self.goal_position)
+            tx_w, ty_w = target[0] - x, target[1] - y
+            tx, ty = c * tx_w + s * ty_w, -s * tx_w + c * ty_w
+            norm = math.hypot(tx, ty)
+            if norm < 1e-9:  # the robot stands on the target: point at the goal
+                tx, ty, norm = gx, gy, max(math.hypot(gx, gy), 1e-9)
+            feats[-1] = (tx / norm, ty / norm, min(length * inv, 1.0))
         self._distance = math.hypot(gx, gy)
         self._bearing = bearing
         self._cluster_distance = dist  # in the xy order of self._clusters and self._penalized (the reward's)

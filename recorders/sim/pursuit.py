@@ -1,0 +1,83 @@
+"""The pursuit point on the room's exact shortest path: where the geodesic planner steers, and the expert's
+optional path hint (``EnvConfig.path_hint = "pursuit"``).
+
+One implementation serves both, so the hint in the observation is the very point the planner's label steers
+toward (``recorders.expert.planner``). From the robot's position the guide finds the shortest path to a disc
+0.35 m inside the success radius over the obstacles inflated by the robot radius plus a clearance, trying the
+clearances ``levels`` from the largest down (a gap narrower than twice the margin closes the free space of the
+larger ones) and at last the robot-radius geodesic (SPL's own); the point ``lookahead`` metres along the path is
+the target. A smaller clearance gets a shorter lookahead, ``clip(2 c, min_lookahead, lookahead)``: pure pursuit
+cuts a corner by up to half its lookahead, which must stay inside the margin. Within ``success_distance - 0.3``
+of the goal the target is the goal itself.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .geodesic import VisibilityGraph, visibility_graph
+
+FALLBACK_CLEARANCES: tuple[float, ...] = (0.15, 0.08, 0.03)  # m, tried below the first clearance, largest first
+MIN_LOOKAHEAD = 0.15  # m, the lookahead at the robot-radius geodesic (clearance 0)
+
+
+def clearance_levels(clearance: float) -> tuple[float, ...]:
+    """``clearance`` followed by the fallback clearances below it."""
+    return (float(clearance), *(c for c in FALLBACK_CLEARANCES if c < clearance))
+
+
+def point_along(path: np.ndarray, distance: float) -> np.ndarray:
+    """The point ``distance`` metres along the polyline ``path`` (its end if it is shorter)."""
+    seg = np.diff(path, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    cumulative = np.cumsum(lengths)
+    i = int(np.searchsorted(cumulative, distance))
+    if i >= len(seg):
+        return path[-1]
+    before = cumulative[i] - lengths[i]
+    return path[i] + seg[i] * ((distance - before) / max(lengths[i], 1e-12))
+
+
+class PathGuide:
+    """Pursuit targets in one compiled room. ``target(position, goal)`` returns ``(point, path_length)``: the
+    world-frame point to steer toward and the length of the path it lies on (0 once the goal itself is the
+    target, ``inf`` when no path exists and the goal is returned). The last query is memoised, so the env's
+    hint and the planner's label at the same pose cost one search."""
+
+    def __init__(self, spec: Any, model: Any, config: Any, clearance: float, lookahead: float,
+                 geodesic: VisibilityGraph | None = None):
+        self.config = config
+        self.clearance, self.lookahead = float(clearance), float(lookahead)
+        self.levels = [(c, visibility_graph(spec, model, config.robot_radius + c, config.obstacle_height))
+                       for c in clearance_levels(clearance)]
+        if geodesic is None:
+            geodesic = visibility_graph(spec, model, config.robot_radius, config.obstacle_height)
+        self.levels.append((0.0, geodesic))
+        self._last: tuple[tuple[float, ...], tuple[np.ndarray, float]] | None = None
+
+    def matches(self, clearance: float, lookahead: float) -> bool:
+        return math.isclose(self.clearance, clearance) and math.isclose(self.lookahead, lookahead)
+
+    def target(self, position: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, float]:
+        key = (float(position[0]), float(position[1]), float(goal[0]), float(goal[1]))
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        cfg = self.config
+        start = np.array(key[:2])
+        goal = np.asarray(goal, dtype=np.float64)
+        result: tuple[np.ndarray, float] = (goal, math.inf)
+        if math.hypot(goal[0] - start[0], goal[1] - start[1]) <= cfg.success_distance - 0.3:
+            result = (goal, 0.0)
+        else:
+            radius = cfg.success_distance - 0.35
+            for clearance, graph in self.levels:
+                path, length = graph.path(start, goal, radius)
+                if math.isfinite(length) and len(path) >= 2:
+                    ahead = min(self.lookahead, max(MIN_LOOKAHEAD, 2.0 * clearance))
+                    result = (point_along(path, ahead), float(length))
+                    break
+        self._last = (key, result)
+        return result
