@@ -22,6 +22,7 @@ from .geodesic import VisibilityGraph, visibility_graph
 
 FALLBACK_CLEARANCES: tuple[float, ...] = (0.15, 0.08, 0.03)  # m, tried below the first clearance, largest first
 MIN_LOOKAHEAD = 0.15  # m, the lookahead at the robot-radius geodesic (clearance 0)
+ROUTE_SLACK, ROUTE_MARGIN = 1.1, 0.3  # a level's path counts as the shortest route within 10 % + 0.3 m of it
 
 
 def clearance_levels(clearance: float) -> tuple[float, ...]:
@@ -73,9 +74,17 @@ class PathGuide:
             result = (goal, 0.0)
         else:
             radius = cfg.success_distance - 0.35
+            # The robot-radius path is the shortest (free space shrinks as the inflation grows); the target lies on
+            # the largest clearance's path that is about as short: the shortest route, with as much margin as that
+            # route allows. (The first level with any path would do in open space, but where a gap closes the
+            # larger clearances' free space it sends the robot the long way round, and flips with the next level
+            # as the robot moves.)
+            base = self.levels[-1][1].path(start, goal, radius)  # clearance 0, the robot-radius geodesic
+            shortest = base[1]
             for clearance, graph in self.levels:
-                path, length = graph.path(start, goal, radius)
-                if math.isfinite(length) and len(path) >= 2:
+                path, length = base if graph is self.levels[-1][1] else graph.path(start, goal, radius)
+                if math.isfinite(length) and len(path) >= 2 and (
+                        not math.isfinite(shortest) or length <= shortest * ROUTE_SLACK + ROUTE_MARGIN):
                     ahead = min(self.lookahead, max(MIN_LOOKAHEAD, 2.0 * clearance))
                     result = (point_along(path, ahead), float(length))
                     break
