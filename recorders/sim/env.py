@@ -85,6 +85,10 @@ class ObjectNavEnv(gym.Env):
     world order (sorted by (x, y) when the map is built), the same slot for the same cluster every step;
     ``"nearest"`` re-sorts the 50 triples every step by d, nearest first (a stable sort: ties keep the xy order),
     so slot 0 is always the closest obstacle whatever the room. The reward's d_min reads the unsorted distances.
+    ``path_hint`` (our deviation from the paper, off by default; expert v5): ``"pursuit"`` overwrites the last
+    slot (under ``"nearest"`` the farthest cluster) with the geodesic planner's pursuit point (``pursuit.py``):
+    ``[cos, sin]`` of its bearing in the body frame and the shortest path's length / d_max, clipped to 1
+    (0 once the goal itself is the target). The planner's label is then a function of the observation.
 
     The observation stays this privileged vector (the expert and gymnasium's env checker rely on it).
     Policies that want the robot's proprioception only (LeRobot's ``observation.state``: what a real
@@ -138,6 +142,7 @@ class ObjectNavEnv(gym.Env):
     * v0 plus opt-in ``physics="v1"`` (issue 8: DC-motor wheels, speed <= 20 rad/s, 2 kg chassis, frictionless
       casters, sphere wheel contacts) and ``clip_obstacle_features``; defaults unchanged (expert v1's world).
     * v0 plus opt-in ``obstacle_order="nearest"`` (nearest-first cluster slots); the default keeps the xy order.
+    * v0 plus opt-in ``path_hint="pursuit"`` (the planner's pursuit point in the last slot); default ``"none"``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
