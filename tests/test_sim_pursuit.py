@@ -93,7 +93,9 @@ def test_the_hint_is_the_last_slot_and_the_planners_label_is_a_function_of_the_o
     obs_p, _ = plain.reset(seed=3)
     obs_h, _ = hinted.reset(seed=3)
     u = hinted.unwrapped
-    for step in range(60):
+    steps = 0
+    while steps < 60:
+        steps += 1
         # every slot but the last is the hint-free observation (nearest order: the farthest cluster is dropped)
         np.testing.assert_array_equal(obs_h[:-3], obs_p[:-3])
         direction, scaled_length = obs_h[-3:-1], obs_h[-1]
@@ -110,7 +112,7 @@ def test_the_hint_is_the_last_slot_and_the_planners_label_is_a_function_of_the_o
         assert (term_p, trunc_p) == (term_h, trunc_h)
         if term_h or trunc_h:
             break
-    assert step > 20
+    assert steps > 20
 
 
 def test_path_hint_config_errors_name_the_field():
