@@ -79,14 +79,19 @@ class PathGuide:
             # route allows. (The first level with any path would do in open space, but where a gap closes the
             # larger clearances' free space it sends the robot the long way round, and flips with the next level
             # as the robot moves.)
-            base = self.levels[-1][1].path(start, goal, radius)  # clearance 0, the robot-radius geodesic
-            shortest = base[1]
+            geodesic = self.levels[-1][1]  # clearance 0, the robot-radius geodesic
+            straight = max(math.hypot(goal[0] - start[0], goal[1] - start[1]) - radius, 0.0)  # no path is shorter
+            base = None
             for clearance, graph in self.levels:
-                path, length = base if graph is self.levels[-1][1] else graph.path(start, goal, radius)
-                if math.isfinite(length) and len(path) >= 2 and (
-                        not math.isfinite(shortest) or length <= shortest * ROUTE_SLACK + ROUTE_MARGIN):
-                    ahead = min(self.lookahead, max(MIN_LOOKAHEAD, 2.0 * clearance))
-                    result = (point_along(path, ahead), float(length))
-                    break
+                path, length = base if base is not None and graph is geodesic else graph.path(start, goal, radius)
+                if not math.isfinite(length) or len(path) < 2:
+                    continue
+                if length > straight * ROUTE_SLACK + ROUTE_MARGIN:  # maybe the long way: compare with the geodesic
+                    base = base if base is not None else geodesic.path(start, goal, radius)
+                    if math.isfinite(base[1]) and length > base[1] * ROUTE_SLACK + ROUTE_MARGIN:
+                        continue
+                ahead = min(self.lookahead, max(MIN_LOOKAHEAD, 2.0 * clearance))
+                result = (point_along(path, ahead), float(length))
+                break
         self._last = (key, result)
         return result
