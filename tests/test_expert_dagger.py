@@ -8,8 +8,9 @@ import pytest
 
 from recorders.expert import load_expert
 from recorders.expert.dagger import build_labelling_envs, dagger_round, round_beta, validate_dagger
+from recorders.expert.evaluate import evaluate_policy
 from recorders.expert.network import FrozenExpert
-from recorders.expert.train import TrainConfig, train
+from recorders.expert.train import TrainConfig, export, train
 from recorders.sim import EnvConfig
 
 WORLD = dict(start="random", physics="v1", clip_obstacle_features=True, domain_randomization=False)
@@ -77,6 +78,13 @@ def test_dagger_training_aggregates_rounds_and_exports_the_selected_round(tmp_pa
     selected = load_expert(out / f"expert_dagger_{log['chosen_round']}")
     state = np.random.default_rng(0).normal(size=(8, 159)).astype(np.float32)
     np.testing.assert_array_equal(load_expert(chosen).act(state), selected.act(state))
+    # the export evaluates in the world the expert was trained in (physics v1, clipped), from the fixed start
+    cfg = tiny_config(out, final_eval_rooms=("procedural:7",), final_eval_episodes_per_goal=1)
+    export(cfg, chosen, tmp_path / "exported")
+    card = json.loads((tmp_path / "exported" / "config.json").read_text())["evaluation"]["procedural:7"]
+    world = cfg.env.with_overrides(room="procedural:7", start="fixed", domain_randomization=False)
+    expected = evaluate_policy(selected.act, world, 1)
+    assert card["overall"] == expected.overall and (tmp_path / "exported" / "README.md").is_file()
 
 
 @pytest.mark.parametrize(("field", "value", "expected"), [

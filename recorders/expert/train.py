@@ -178,16 +178,20 @@ def train(cfg: TrainConfig) -> Path:
 
 
 def export(cfg: TrainConfig, source: Path, target: Path) -> None:
-    """Evaluate ``source`` with ``final_eval_episodes_per_goal`` per goal and copy it + a card to ``target``."""
+    """Evaluate ``source`` with ``final_eval_episodes_per_goal`` per goal and copy it + a card to ``target``. Each
+    room is evaluated from its fixed start (the appendix's protocol) in the world the expert was trained in
+    (``cfg.env``'s physics and observation fields, no colour randomisation)."""
     from hub_cards.expert import write_card
 
-    from .checkpoint import CONFIG_NAME, WEIGHTS_NAME, load_expert
+    from .checkpoint import CONFIG_NAME, WEIGHTS_NAME, check_observation_env, load_expert
 
     expert = load_expert(source)
     evaluation: dict[str, Any] = {}
     for room in cfg.final_eval_rooms:
         t0 = time.time()
-        result = evaluate_policy(expert.act, room, cfg.final_eval_episodes_per_goal, progress=cfg.progress_bar)
+        env = cfg.env.with_overrides(room=room, start="fixed", domain_randomization=False)
+        check_observation_env(expert, env)
+        result = evaluate_policy(expert.act, env, cfg.final_eval_episodes_per_goal, progress=cfg.progress_bar)
         evaluation[room] = {**result.to_dict(), "eval_seconds": round(time.time() - t0, 1)}
         logger.info("export: %s\n%s", room, result.table())
     target.mkdir(parents=True, exist_ok=True)
