@@ -1,7 +1,7 @@
 """``lcla-card``: write (and optionally push) the card of a dataset, expert, backbone or policy.
 
     lcla-card dataset --root outputs/datasets/room_a_demo
-    lcla-card expert                                  # the shipped Room A expert
+    lcla-card expert                                  # the shipped default expert (--path room_a: v1)
     lcla-card backbone --path models/backbones/checkpoints/lcla-tiny
     lcla-card policy --path outputs/train/lclaa --eval_json outputs/eval/main/results.json
 
@@ -39,7 +39,7 @@ class DatasetCardConfig(HubConfig):
 class ExpertCardConfig(HubConfig):
     """``lcla-card expert`` settings."""
 
-    path: Path | None = None  # the expert checkpoint directory (None: the shipped Room A expert)
+    path: Path | None = None  # the expert checkpoint directory or shipped name, room_a (v1), ... (None: the default)
     output: Path | None = None  # where the card goes (None: <path>/README.md)
 
 
@@ -72,11 +72,11 @@ def card_for(cfg: HubConfig):
 
         return dataset_card(cfg.root, cfg.repo_id), Path(cfg.root), "dataset"
     if isinstance(cfg, ExpertCardConfig):
-        from recorders.expert import DEFAULT_CHECKPOINT
+        from recorders.expert import checkpoint_dir
 
         from .expert import expert_card
 
-        path = Path(cfg.path) if cfg.path is not None else Path(DEFAULT_CHECKPOINT)
+        path = checkpoint_dir(cfg.path)
         return expert_card(path), path, "model"
     if isinstance(cfg, BackboneCardConfig):
         from .models import backbone_card

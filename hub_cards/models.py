@@ -179,7 +179,8 @@ def policy_card(path: str | Path, eval_json: str | Path | None = None):
     inference = {p: r.get("inference_ms") for p, r in rows.items() if r.get("inference_ms")}
     values = {
         "type": policy_type, "backbone": config.get("backbone"), "backbone_hash": config.get("backbone_hash"),
-        "latent_dim": config.get("latent_dim"), "expert_path": config.get("expert_path") or "the shipped Room A expert",
+        "latent_dim": config.get("latent_dim"),
+        "expert_path": config.get("expert_path") or "the shipped default expert",
         "expert_hash": config.get("expert_hash"),
         "parameters": f"{safetensors_parameters(directory / 'model.safetensors'):,}",
         "config_table": table(["field", "value"], [[k, f"`{json.dumps(v)}`"] for k, v in config.items()

@@ -1,6 +1,6 @@
 """``lcla-demo``: the main job on the embedded defaults, small enough for a 2-core CPU.
 
-1. record: the shipped Room A expert drives ``num_frames`` frames into a LeRobot v3.0 dataset,
+1. record: the shipped default expert drives ``num_frames`` frames of Room A into a LeRobot v3.0 dataset,
 2. augment: four augmented views per frame (a second dataset),
 3. browse: one episode with its views, the top-down map and the latent series into a Rerun ``.rrd``,
 4. maps: top-down PNGs of Room A (with the recorded paths) and Room B.
@@ -76,13 +76,15 @@ def run_demo(cfg: DemoConfig) -> dict:
     from lcla_data import schema
     from lcla_data.augment import AugmentConfig, augment_dataset
     from lcla_data.browse import BrowseConfig, browse
+    from recorders.expert.spec import DEFAULT_CHECKPOINT
     from recorders.record import RecordConfig, record_dataset
     from recorders.sim import make_env
     from recorders.sim.topdown import save_top_down
 
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    logger.info("[1/4] recording %d frames with the shipped Room A expert", cfg.num_frames)
+    logger.info("[1/4] recording %d frames with the shipped default expert (%s)", cfg.num_frames,
+                DEFAULT_CHECKPOINT.name)
     dataset = record_dataset(RecordConfig(
         root=out / DATASET, repo_id="lcla/demo_room_a_expert", preset="demo", num_frames=cfg.num_frames,
         seed=cfg.seed, env=replace(cfg.env, image_size=tuple(cfg.env.image_size)), progress=cfg.progress,

@@ -122,8 +122,11 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
     "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``; ``renderers``: see
     ``recorders.episodes.run_episodes``)."""
     from recorders.episodes import run_episodes
+    from recorders.expert.checkpoint import check_observation_env
     from recorders.metrics import summarise
 
+    if getattr(agent, "model", None) is not None:  # the expert (StateAgent.expert): only in the world it knows
+        check_observation_env(agent.model, env)
     jobs = make_jobs(env.room, episodes_per_goal, seed, goals, max_goals)
     traced = {(j.goal, j.index) for j in jobs[::max(1, episodes_per_goal)][:trace_episodes]}
     timings: dict[str, float] = {}
@@ -301,6 +304,7 @@ def run_noise(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[s
     from lcla_data import schema
     from recorders.expert import load_expert
     from recorders.expert.analysis import noisy_latent_policy
+    from recorders.expert.checkpoint import check_observation_env
     from recorders.expert.spec import PAPER_NOISE_SUCCESS_RATE
 
     from .agents import StateAgent
@@ -308,6 +312,7 @@ def run_noise(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[s
 
     path = _policy_paths(cfg)[0]
     expert = load_expert(path.split(":", 1)[1] if path.startswith(EXPERT + ":") else None)
+    check_observation_env(expert, cfg.env)
     tables, results = [], {}
     for protocol in cfg.protocols:
         for room in cfg.rooms:

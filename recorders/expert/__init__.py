@@ -2,7 +2,8 @@
 
 ```python
 from recorders.expert import FrozenExpert, load_expert, save_expert, DEFAULT_CHECKPOINT, LATENT_TAPS
-expert = load_expert()                 # the shipped Room A expert
+expert = load_expert()                 # the shipped default expert (DEFAULT_CHECKPOINT, the newest)
+v1 = load_expert("room_a")             # a shipped expert by name (or any checkpoint directory)
 z = expert.encode(state, 256)          # (N, 256)
 a = expert.act_from_latent(z, 256)     # == expert.act(state)
 zs = expert.encode_all(state)          # {512: ..., 256: ..., 128: ...}, one forward pass
@@ -16,7 +17,17 @@ from __future__ import annotations
 
 from typing import Any
 
-from .spec import ACTION_DIM, CONFIG_NAME, DEFAULT_CHECKPOINT, LATENT_TAPS, OBS_DIM, OBS_LAYOUT, WEIGHTS_NAME
+from .spec import (
+    ACTION_DIM,
+    CONFIG_NAME,
+    DEFAULT_CHECKPOINT,
+    LATENT_TAPS,
+    OBS_DIM,
+    OBS_LAYOUT,
+    WEIGHTS_NAME,
+    checkpoint_dir,
+    shipped_names,
+)
 
 _LAZY = {
     "ExpertActor": "network", "FrozenExpert": "network",
@@ -34,5 +45,6 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "ACTION_DIM", "CONFIG_NAME", "DEFAULT_CHECKPOINT", "LATENT_TAPS", "OBS_DIM", "OBS_LAYOUT", "WEIGHTS_NAME",
-    "ExpertActor", "ExpertCheckpointError", "FrozenExpert", "load_expert", "save_expert",
+    "ExpertActor", "ExpertCheckpointError", "FrozenExpert", "checkpoint_dir", "load_expert", "save_expert",
+    "shipped_names",
 ]

@@ -39,7 +39,7 @@ class AnalysisConfig:
     """``lcla-expert-analysis`` settings. Most likely to change: ``checkpoint``, ``env.room``,
     ``episodes_per_goal``, ``output``."""
 
-    checkpoint: Path | None = None  # expert directory (None: the shipped Room A expert)
+    checkpoint: Path | None = None  # expert directory or shipped name: room_a (v1), v2, ... (None: the default)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # rollouts' room
     rollout_episodes_per_goal: int = 3  # rollouts whose states give the latents for the Lipschitz estimate
     lipschitz_pairs: int = 20_000  # random latent pairs per tap
@@ -147,9 +147,9 @@ def format_table(report: dict[str, Any]) -> str:
 
 def analyse(cfg: AnalysisConfig) -> dict[str, Any]:
     """Run the analysis, write ``cfg.output`` and, with ``update_card``, store it with the checkpoint."""
-    from .checkpoint import CONFIG_NAME, DEFAULT_CHECKPOINT
+    from .checkpoint import CONFIG_NAME, checkpoint_dir
 
-    directory = Path(cfg.checkpoint) if cfg.checkpoint is not None else DEFAULT_CHECKPOINT
+    directory = checkpoint_dir(cfg.checkpoint)
     report = run_analysis(cfg)
     cfg.output.parent.mkdir(parents=True, exist_ok=True)
     cfg.output.write_text(json.dumps(report, indent=2) + "\n")

@@ -18,20 +18,33 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from .network import ExpertActor, FrozenExpert
-from .spec import ACTION_DIM, CONFIG_NAME, DEFAULT_CHECKPOINT, LATENT_TAPS, OBS_DIM, OBS_LAYOUT, WEIGHTS_NAME
+from .spec import (
+    ACTION_DIM,
+    CONFIG_NAME,
+    DEFAULT_CHECKPOINT,
+    LATENT_TAPS,
+    OBS_DIM,
+    OBS_LAYOUT,
+    WEIGHTS_NAME,
+    checkpoint_dir,
+    shipped_names,
+)
 
 __all__ = [
     "CONFIG_NAME", "DEFAULT_CHECKPOINT", "OBSERVATION_FIELDS", "WEIGHTS_NAME", "ExpertCheckpointError",
-    "actor_from_sb3_policy", "check_observation_env", "git_commit", "load_expert", "observation_env_flags",
-    "save_expert",
+    "actor_from_sb3_policy", "check_observation_env", "checkpoint_dir", "git_commit", "load_expert",
+    "observation_env_flags", "save_expert",
 ]
 
 FORMAT_VERSION = 1
 # The EnvConfig fields that define what the expert's 159 inputs mean (and the dynamics behind its velocities): an
-# expert acts only under the values in its config.json's env_config (a field missing there: EnvConfig's default,
-# which every older checkpoint was trained under).
-OBSERVATION_FIELDS = ("physics", "clip_obstacle_features", "obstacle_order", "num_obstacle_clusters",
-                      "obstacle_max_distance")
+# expert acts only under the values in its config.json's env_config. Each maps to the value a checkpoint whose
+# env_config lacks the field was trained under (the field's default before it existed, not today's default: expert
+# v1's config.json predates physics, clip_obstacle_features and obstacle_order; v2 and v3's predate obstacle_order).
+# A new observation field needs its entry here, with the value that reproduces the world before it.
+# (The first three are recorders.sim.config.V0_WORLD, not imported: this module does not import MuJoCo.)
+OBSERVATION_FIELDS: dict[str, Any] = {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy",
+                                      "num_obstacle_clusters": 50, "obstacle_max_distance": 5.0}
 
 
 class ExpertCheckpointError(ValueError):
@@ -112,19 +125,21 @@ def load_expert(
     obs_dim: int | None = OBS_DIM,
     action_dim: int | None = ACTION_DIM,
 ) -> FrozenExpert:
-    """Load a frozen expert from ``directory`` (default: the shipped Room A expert, ``DEFAULT_CHECKPOINT``).
+    """Load a frozen expert from ``directory`` (default: ``DEFAULT_CHECKPOINT``, the newest shipped expert), a path or
+    a shipped expert's name (``room_a`` or ``v1``, ``v2``, ...: ``checkpoint_dir``).
 
     Validates the config against the weights and against what the caller expects: ``obs_dim`` and
     ``action_dim`` (pass ``None`` to skip) and, when given, that ``tap`` is one of the checkpoint's latent
     taps. Raises ``FileNotFoundError`` for a missing directory or file and ``ExpertCheckpointError``
     naming the file and field for any mismatch.
     """
-    directory = Path(directory) if directory is not None else DEFAULT_CHECKPOINT
+    directory = checkpoint_dir(directory)
     weights_path, config_path = directory / WEIGHTS_NAME, directory / CONFIG_NAME
     for path in (weights_path, config_path):
         if not path.is_file():
-            hint = (" (the shipped Room A expert; train it with `lcla-train-expert`)"
-                    if directory == DEFAULT_CHECKPOINT else "")
+            hint = (" (the shipped default expert; train it with `lcla-train-expert`)"
+                    if directory == DEFAULT_CHECKPOINT
+                    else f" (a directory, or a shipped expert's name: {', '.join(shipped_names())})")
             raise FileNotFoundError(f"expert checkpoint file not found: {path}{hint}")
     try:
         config = json.loads(config_path.read_text())
@@ -163,15 +178,12 @@ def load_expert(
 
 
 def _trained_observation(config: dict[str, Any]) -> dict[str, Any] | None:
-    """The checkpoint config's ``OBSERVATION_FIELDS`` values (EnvConfig's default where missing), or ``None`` for
-    a config without ``env_config`` (``FrozenExpert.random``)."""
-    from recorders.sim.config import EnvConfig
-
+    """The checkpoint config's ``OBSERVATION_FIELDS`` values (the field's value before it existed where missing), or
+    ``None`` for a config without ``env_config`` (``FrozenExpert.random``)."""
     trained = config.get("env_config")
     if not isinstance(trained, dict):
         return None
-    defaults = EnvConfig()
-    return {name: trained.get(name, getattr(defaults, name)) for name in OBSERVATION_FIELDS}
+    return {name: trained.get(name, before) for name, before in OBSERVATION_FIELDS.items()}
 
 
 def _flag_value(value: Any) -> str:
@@ -181,23 +193,26 @@ def _flag_value(value: Any) -> str:
 
 def check_observation_env(expert: FrozenExpert, env: Any) -> None:
     """Raise ``ExpertCheckpointError`` naming the first ``OBSERVATION_FIELDS`` field where ``env`` (an ``EnvConfig``)
-    differs from the env the expert was trained under: its observation would mean something else. An expert
-    without ``env_config`` (a random one) passes."""
+    differs from the env the expert was trained under (its observation would mean something else), with the flags
+    of every differing field. An expert without ``env_config`` (a random one) passes."""
     trained = _trained_observation(expert.config)
     if trained is None:
         return
-    for name, expected in trained.items():
-        found = getattr(env, name)
-        if found != expected:
-            source = expert.config.get("source", "expert")
-            raise ExpertCheckpointError(
-                f"{source}/{CONFIG_NAME}: field 'env_config.{name}' is {expected!r}, the env has {found!r}; "
-                f"evaluate or record this expert with --env.{name} {_flag_value(expected)}")
+    differ = {name: expected for name, expected in trained.items() if getattr(env, name) != expected}
+    if differ:
+        name, expected = next(iter(differ.items()))
+        source = expert.config.get("source", "expert")
+        more = f" (and {len(differ) - 1} more field{'s' * (len(differ) > 2)})" if len(differ) > 1 else ""
+        flags = " ".join(f"--env.{k} {_flag_value(v)}" for k, v in differ.items())
+        raise ExpertCheckpointError(
+            f"{source}/{CONFIG_NAME}: field 'env_config.{name}' is {expected!r}, the env has {getattr(env, name)!r}"
+            f"{more}; evaluate or record this expert with {flags}")
 
 
 def observation_env_flags(directory: str | Path | None = None) -> str:
-    """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts)."""
-    path = (Path(directory) if directory is not None else DEFAULT_CHECKPOINT) / CONFIG_NAME
+    """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts;
+    ``directory`` as ``load_expert`` takes it)."""
+    path = checkpoint_dir(directory) / CONFIG_NAME
     trained = _trained_observation(json.loads(path.read_text())) or {}
     return " ".join(f"--env.{k} {_flag_value(v)}" for k, v in trained.items())
 

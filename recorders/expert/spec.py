@@ -1,5 +1,5 @@
 """The expert's fixed facts, importable without torch: taps, dimensions, observation layout and scale,
-checkpoint file names and the shipped checkpoint's location."""
+checkpoint file names and the shipped checkpoints' location (``checkpoint_dir`` resolves a shipped name)."""
 
 from __future__ import annotations
 
@@ -64,4 +64,23 @@ def default_obs_scale(obs_dim: int = OBS_DIM) -> np.ndarray:
 
 WEIGHTS_NAME = "model.safetensors"
 CONFIG_NAME = "config.json"
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "room_a"
+SHIPPED_CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"  # one folder per shipped expert
+SHIPPED_ALIASES = {"v1": "room_a"}  # expert v1 ships as checkpoints/room_a
+DEFAULT_CHECKPOINT = SHIPPED_CHECKPOINTS / "v4"  # the newest shipped expert; v1 stays loadable by name or path
+
+
+def shipped_names() -> list[str]:
+    """The names ``checkpoint_dir`` resolves to a shipped expert: the folders of ``SHIPPED_CHECKPOINTS`` and aliases."""
+    return sorted([p.name for p in SHIPPED_CHECKPOINTS.iterdir() if p.is_dir()] + list(SHIPPED_ALIASES))
+
+
+def checkpoint_dir(name_or_path: str | Path | None) -> Path:
+    """The expert directory ``name_or_path`` names: ``None`` is ``DEFAULT_CHECKPOINT``; a bare name that is no path
+    here but a shipped expert's (``room_a`` or ``v1``, ``v2``, ...) is its folder; anything else is the path."""
+    if name_or_path is None:
+        return DEFAULT_CHECKPOINT
+    path = Path(name_or_path)
+    name = SHIPPED_ALIASES.get(str(name_or_path), str(name_or_path))
+    if not path.exists() and len(path.parts) == 1 and (SHIPPED_CHECKPOINTS / name).is_dir():
+        return SHIPPED_CHECKPOINTS / name
+    return path

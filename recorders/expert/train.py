@@ -1,8 +1,9 @@
 """``lcla-train-expert``: PPO (Stable-Baselines3) for the privileged expert on the vectorised env.
 
-    lcla-train-expert --output_dir outputs/expert/room_a --export_dir recorders/expert/checkpoints/room_a
+    lcla-train-expert --output_dir outputs/expert/mine --export_dir outputs/expert/mine_export
 
-(the defaults are the shipped Room A expert's settings). Writes under ``output_dir``: ``progress.csv``
+(the defaults train in the env's default world with random starts; each shipped expert's card gives the command
+that made it). Writes under ``output_dir``: ``progress.csv``
 and TensorBoard events (SB3's logger: losses, rollout returns and success, ``eval/*``),
 ``monitor.csv`` (one row per episode), ``checkpoints/latest`` and ``checkpoints/best`` (training
 state for ``--resume true``: safetensors + JSON, no pickles), and ``expert_best/``, ``expert_final/``

@@ -25,8 +25,9 @@ class TrainConfig:
     """
 
     # --- task
-    # training env settings (--env.room, ...): v2's random starts, issue-8 physics and clipped obstacle features
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random", physics="v1", clip_obstacle_features=True))
+    # training env settings (--env.room, ...): random starts in the env's default world (issue-8 physics, clipped
+    # obstacle features, nearest-first slots; experts v2 and v3 had xy slots: --env.obstacle_order xy)
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))
     # --- rooms (v2): env.room plus procedural rooms procedural_seed .. + procedural_rooms - 1; never Room B
     procedural_rooms: int = 32  # procedural training rooms (0: env.room only, as v1)
     procedural_seed: int = 0  # first procedural seed (held-out evaluation uses seeds >= 1_000_000)
@@ -83,7 +84,7 @@ class TrainConfig:
     final_eval_episodes_per_goal: int = 30  # for the shipped card (paper: 30 per goal)
     final_eval_rooms: tuple[str, ...] = ("room_a", "room_b")  # rooms of the exported expert's evaluation
     output_dir: Path = Path("outputs/expert/v2")  # logs, checkpoints and experts of the run
-    export_dir: Path | None = None  # copy the final expert + card here (e.g. recorders/expert/checkpoints/room_a)
+    export_dir: Path | None = None  # copy the final expert + card here (e.g. recorders/expert/checkpoints/<name>)
     export: ExportChoice = "best"  # the expert exported: best training eval (SR, then SPL), or final
     resume: bool = False  # continue from output_dir/checkpoints/latest
     export_only: bool = False  # skip training: evaluate output_dir/expert_<export> and copy it to export_dir

@@ -1,6 +1,8 @@
 """The MuJoCo object-navigation world: room specs, the robot, the env and its vector form.
 
-Gymnasium ids (registered on import): ``lcla/ObjectNav-RoomA-v0``, ``lcla/ObjectNav-RoomB-v0``.
+Gymnasium ids (registered on import): ``lcla/ObjectNav-RoomA-v1``, ``lcla/ObjectNav-RoomB-v1`` (EnvConfig's
+defaults, the newest expert's world) and ``lcla/ObjectNav-RoomA-v0``, ``lcla/ObjectNav-RoomB-v0`` (expert v1's
+world, ``config.V0_WORLD``).
 """
 
 from __future__ import annotations
@@ -15,7 +17,14 @@ import logging  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402
 
-from .config import CAMERA_HEIGHT_OFFSETS, LIGHT_LEVELS, RENDER_PRESETS, EnvConfig, RewardConfig  # noqa: E402
+from .config import (  # noqa: E402
+    CAMERA_HEIGHT_OFFSETS,
+    LIGHT_LEVELS,
+    RENDER_PRESETS,
+    V0_WORLD,
+    EnvConfig,
+    RewardConfig,
+)
 from .env import ObjectNavEnv, observation_dim, safe_goal  # noqa: E402
 from .room_spec import RoomSpec, RoomSpecError, available_rooms, load_room  # noqa: E402
 
@@ -31,14 +40,16 @@ def _log_mujoco_warning(message: str) -> None:
 if mujoco.get_mju_user_warning() is None:
     mujoco.set_mju_user_warning(_log_mujoco_warning)
 
-ENV_IDS = {"room_a": "lcla/ObjectNav-RoomA-v0", "room_b": "lcla/ObjectNav-RoomB-v0"}
+ENV_IDS = {"room_a": "lcla/ObjectNav-RoomA-v1", "room_b": "lcla/ObjectNav-RoomB-v1"}  # EnvConfig's defaults
+V0_ENV_IDS = {"room_a": "lcla/ObjectNav-RoomA-v0", "room_b": "lcla/ObjectNav-RoomB-v0"}  # expert v1's world
 
 
 def _register() -> None:
-    for room, env_id in ENV_IDS.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="recorders.sim.env:ObjectNavEnv", kwargs={"room": room},
-                         disable_env_checker=True)
+    for ids, world in ((ENV_IDS, {}), (V0_ENV_IDS, V0_WORLD)):
+        for room, env_id in ids.items():
+            if env_id not in gym.registry:
+                gym.register(id=env_id, entry_point="recorders.sim.env:ObjectNavEnv", kwargs={"room": room, **world},
+                             disable_env_checker=True)
 
 
 _register()
@@ -63,7 +74,7 @@ def make_vec_env(room: str = "room_a", num_envs: int = 16, vectorization_mode: s
 
 
 __all__ = [
-    "CAMERA_HEIGHT_OFFSETS", "ENV_IDS", "LIGHT_LEVELS", "RENDER_PRESETS", "EnvConfig", "ObjectNavEnv",
-    "RewardConfig", "RoomSpec", "RoomSpecError", "available_rooms", "load_room", "make_env", "make_vec_env",
-    "observation_dim", "safe_goal",
+    "CAMERA_HEIGHT_OFFSETS", "ENV_IDS", "LIGHT_LEVELS", "RENDER_PRESETS", "V0_ENV_IDS", "V0_WORLD", "EnvConfig",
+    "ObjectNavEnv", "RewardConfig", "RoomSpec", "RoomSpecError", "available_rooms", "load_room", "make_env",
+    "make_vec_env", "observation_dim", "safe_goal",
 ]

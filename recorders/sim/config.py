@@ -29,6 +29,9 @@ StartYaw = Literal["toward_goal", "uniform"]
 PhysicsVersion = Literal["v0", "v1"]  # the keys of mjcf.DYNAMICS
 ObstacleOrder = Literal["xy", "nearest"]  # EnvConfig.obstacle_order: the order of the 50 obstacle-cluster slots
 assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
+# Expert v1's world, EnvConfig's defaults before env v1 (the gym ids lcla/ObjectNav-Room*-v0 keep it):
+# --env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy
+V0_WORLD: dict[str, object] = {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy"}
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,9 @@ class RewardConfig:
 class EnvConfig:
     """Everything the env needs besides the room spec. Fields a user most often changes: ``room``, ``start``,
     ``image_size``, ``render_preset``, ``light_level``, ``camera_height_offset``,
-    ``domain_randomization``."""
+    ``domain_randomization``. The observation and dynamics defaults (``physics``, ``clip_obstacle_features``,
+    ``obstacle_order``) are the shipped default expert's world; expert v1 (``checkpoints/room_a``) acts in
+    ``physics="v0", clip_obstacle_features=False, obstacle_order="xy"``."""
 
     room: str = "room_a"  # room name (recorders/sim/rooms), path to a room spec TOML, or procedural:<seed>
     # --- simulation, App. "Environment and Simulation Settings"
@@ -67,19 +72,19 @@ class EnvConfig:
     # v1's; Isaac's 10 is in its own units, here a stiff servo whose torque limit clipped every step), "v1" a DC
     # motor's stall torque / no-load speed, 0.15 N m / 20 rad/s = 0.0075 (issue 8)
     wheel_damping: float | None = None
-    physics: PhysicsVersion = "v0"  # robot dynamics (mjcf.DYNAMICS): v0 expert v1's; v1 issue 8's (wheels <= 20 rad/s)
+    physics: PhysicsVersion = "v1"  # robot dynamics (mjcf.DYNAMICS): v1 issue 8's (wheels <= 20 rad/s); v0: expert v1's
     # --- observation, App. "Observation Space"
     num_obstacle_clusters: int = 50  # K
     obstacle_max_distance: float = 5.0  # d_max (m)
     occupancy_cell: float = 0.05  # m
     obstacle_height: float = 0.5  # parts reaching below this height count as obstacles (m)
-    clip_obstacle_features: bool = False  # clip each o_x, o_y, d / d_max to [-1, 1] (issue 8; expert v1: unclipped)
-    obstacle_order: ObstacleOrder = "xy"  # cluster slots: xy world (x, y) order (experts v1-v3); nearest: by d per step
+    clip_obstacle_features: bool = True  # clip each o_x, o_y, d / d_max to [-1, 1] (issue 8; expert v1: false)
+    obstacle_order: ObstacleOrder = "nearest"  # cluster slots: nearest: by d, every step (v4 on); xy: world (v1-v3)
     # --- goals and reset, App. "Goal Set and Reset Strategy"
     goal_clearance: float = 0.3  # safe goal moves this far toward the room centre (m)
     goal_margin: float = 0.2  # and is clamped to the bounds shrunk by this margin (m)
     start_yaw_noise: float = 0.5  # rad, uniform +-
-    # --- start pose (docs/world.md "Start poses"); the shipped expert v1 knows only "fixed"
+    # --- start pose (docs/world.md "Start poses"); recording and training default to "random"
     start: StartMode = "fixed"  # fixed: the spec start (App.); random: clear, reachable (paper "Experimental Setup")
     start_yaw: StartYaw = "toward_goal"  # toward the goal +- start_yaw_noise, or U(-pi, pi)
     start_clearance: float = 0.25  # m, random start: least distance from the robot's centre to any obstacle

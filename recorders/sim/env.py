@@ -59,10 +59,10 @@ class ObjectNavEnv(gym.Env):
     ## Action Space
     ``Box(-1, 1, (2,))``: ``[a_L, a_R]``. Wheel velocity targets are ``action_scale * a`` (40 rad/s),
     clamped to the actuator velocity limit (20 rad/s), torque ``wheel_damping * (target - qdot)`` bounded by
-    +-0.15 N m. ``physics="v0"`` (default, expert v1's): servo gain 10. ``physics="v1"`` (issue 8): a DC gear
-    motor, 0.0075 N m s/rad (stall torque 0.15 N m at the 20 rad/s no-load speed), so measured wheel speed
-    stays at the limit; the 2 kg chassis, axle under the centre of mass and frictionless casters keep both
-    wheels on the floor.
+    +-0.15 N m. ``physics="v1"`` (default, issue 8): a DC gear motor, 0.0075 N m s/rad (stall torque 0.15 N m
+    at the 20 rad/s no-load speed), so measured wheel speed stays at the limit; the 2 kg chassis, axle under
+    the centre of mass and frictionless casters keep both wheels on the floor. ``physics="v0"`` (expert v1's):
+    servo gain 10.
 
     ## Observation Space
     ``Box(-inf, inf, (159,), float32)``, all in the robot body frame (x forward, y left):
@@ -77,13 +77,14 @@ class ObjectNavEnv(gym.Env):
     | 9 + 3k .. 11 + 3k | obstacle cluster k: o_x / d_max, o_y / d_max, d / d_max | - |
 
     K = 50 clusters (k-means over the room's 0.05 m occupancy map, slot order: obstacle_order), d_max = 5 m. With
-    ``clip_obstacle_features`` (off by default, as expert v1 was trained) each obstacle feature is clipped to
-    [-1, 1] (our choice; the paper does not say): a cluster beyond d_max reads as d / d_max = 1 and its direction
-    components saturate at +-1 (unclipped, values reached 2.07 in Room A). ``obstacle_order`` (our choice too;
-    the paper does not say which cluster fills which slot): ``"xy"`` (default, experts v1-v3) keeps the clusters'
-    world order (sorted by (x, y) when the map is built), the same slot for the same cluster every step;
-    ``"nearest"`` re-sorts the 50 triples every step by d, nearest first (a stable sort: ties keep the xy order),
-    so slot 0 is always the closest obstacle whatever the room. The reward's d_min reads the unsorted distances.
+    ``clip_obstacle_features`` (on by default; expert v1 was trained with it off) each obstacle feature is clipped
+    to [-1, 1] (our choice; the paper does not say): a cluster beyond d_max reads as d / d_max = 1 and its
+    direction components saturate at +-1 (unclipped, values reached 2.07 in Room A). ``obstacle_order`` (our
+    choice too; the paper does not say which cluster fills which slot): ``"nearest"`` (default, experts v4 on)
+    re-sorts the 50 triples every step by d, nearest first (a stable sort: ties keep the xy order), so slot 0 is
+    always the closest obstacle whatever the room; ``"xy"`` (experts v1-v3) keeps the clusters' world order
+    (sorted by (x, y) when the map is built), the same slot for the same cluster every step. The reward's d_min
+    reads the unsorted distances.
 
     The observation stays this privileged vector (the expert and gymnasium's env checker rely on it).
     Policies that want the robot's proprioception only (LeRobot's ``observation.state``: what a real
@@ -137,6 +138,9 @@ class ObjectNavEnv(gym.Env):
     * v0 plus opt-in ``physics="v1"`` (issue 8: DC-motor wheels, speed <= 20 rad/s, 2 kg chassis, frictionless
       casters, sphere wheel contacts) and ``clip_obstacle_features``; defaults unchanged (expert v1's world).
     * v0 plus opt-in ``obstacle_order="nearest"`` (nearest-first cluster slots); the default keeps the xy order.
+    * v1: the defaults become the newest shipped expert's world, ``physics="v1"``, ``clip_obstacle_features=True``,
+      ``obstacle_order="nearest"`` (``start`` stays ``"fixed"``). Expert v1's world stays one set of flags away:
+      ``--env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}

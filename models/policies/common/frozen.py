@@ -69,7 +69,8 @@ class ExpertHead(nn.Module):
 
 
 def load_frozen_expert(path: str | Path | None, latent_dim: int) -> ExpertHead:
-    """The expert checkpoint at ``path`` (``None``: the shipped Room A expert) as a frozen head."""
+    """The expert checkpoint at ``path`` (``None``: the shipped default expert; a shipped name such as ``room_a``) as a
+    frozen head."""
     from recorders.expert import load_expert
 
     return ExpertHead(load_expert(path), latent_dim)
