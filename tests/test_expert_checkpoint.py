@@ -1,6 +1,7 @@
 """Expert checkpoints: safetensors + JSON, bit-identical round trips, clear errors on mismatches."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from recorders.expert import (
     WEIGHTS_NAME,
     ExpertCheckpointError,
     FrozenExpert,
+    checkpoint_dir,
     load_expert,
     save_expert,
 )
@@ -109,8 +111,23 @@ def test_a_missing_directory_raises_file_not_found_naming_the_path(tmp_path):
         load_expert(tmp_path / "nope")
 
 
-def test_default_checkpoint_is_the_shipped_room_a_expert_directory():
-    assert DEFAULT_CHECKPOINT.parts[-3:] == ("expert", "checkpoints", "room_a")
+def test_default_checkpoint_is_the_newest_shipped_expert_and_v1_stays_loadable_by_name_or_path(tmp_path,
+                                                                                            monkeypatch):
+    shipped = DEFAULT_CHECKPOINT.parent
+    numbered = [p for p in shipped.iterdir() if p.name[0] == "v" and p.name[1:].isdigit()]
+    assert DEFAULT_CHECKPOINT == max(numbered, key=lambda p: int(p.name[1:]))  # issue 8: the newest is the default
+    assert load_expert().config["source"] == str(DEFAULT_CHECKPOINT) == str(checkpoint_dir(None))
+    v1 = load_expert(shipped / "room_a")  # by path, as before
+    for name in ("room_a", "v1"):  # by name: expert v1 ships as checkpoints/room_a
+        assert checkpoint_dir(name) == shipped / "room_a"
+        assert load_expert(name).weights_hash() == v1.weights_hash()
+    assert checkpoint_dir("v2") == shipped / "v2" and checkpoint_dir("outputs/x") == Path("outputs/x")
+    monkeypatch.chdir(tmp_path)
+    save_expert(FrozenExpert.random(seed=2), tmp_path / "v2")
+    assert checkpoint_dir("v2") == Path("v2")  # a directory that exists here wins over the shipped name
+    with pytest.raises(FileNotFoundError, match=r"v9/model.safetensors \(a directory, or a shipped expert's name: "
+                                                r"room_a, v1, v2"):
+        load_expert("v9")
 
 
 def test_shipped_checkpoint_has_no_pickles():
@@ -123,10 +140,10 @@ def test_shipped_checkpoint_has_no_pickles():
 def test_an_env_whose_observation_differs_from_the_checkpoints_is_refused_naming_the_field(tmp_path):
     from types import SimpleNamespace
 
-    from recorders.expert.checkpoint import check_observation_env, observation_env_flags
+    from recorders.expert.checkpoint import OBSERVATION_FIELDS, check_observation_env, observation_env_flags
     from recorders.expert.evaluate import EvalConfig, run_eval
     from recorders.rollout import load_expert_for
-    from recorders.sim import EnvConfig
+    from recorders.sim import V0_WORLD, EnvConfig
 
     trained = {"room": "room_a", "physics": "v1", "clip_obstacle_features": True, "obstacle_order": "nearest"}
     save_expert(FrozenExpert.random(seed=1), tmp_path / "v4", {"env_config": trained})
@@ -134,12 +151,19 @@ def test_an_env_whose_observation_differs_from_the_checkpoints_is_refused_naming
     expert = load_expert(tmp_path / "v4")
     match = EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="nearest", room="room_b")
     check_observation_env(expert, match)  # room, start, ... may differ
-    check_observation_env(load_expert(tmp_path / "old"), EnvConfig())  # missing fields: EnvConfig's defaults
+    # Fields missing from env_config: the values before the fields existed (expert v1's world), not today's defaults.
+    check_observation_env(load_expert(tmp_path / "old"), EnvConfig(**V0_WORLD))
+    with pytest.raises(ExpertCheckpointError, match=r"old/config.json: field 'env_config.physics' is 'v0', the env has "
+                       r"'v1' \(and 2 more fields\); evaluate or record this expert with --env.physics v0 "
+                       r"--env.clip_obstacle_features false --env.obstacle_order xy$"):
+        check_observation_env(load_expert(tmp_path / "old"), EnvConfig())
+    assert set(V0_WORLD) <= set(OBSERVATION_FIELDS) and all(OBSERVATION_FIELDS[k] == v for k, v in V0_WORLD.items())
     check_observation_env(FrozenExpert.random(seed=0), EnvConfig())  # no env_config: nothing to check
     with pytest.raises(ExpertCheckpointError, match=r"'env_config.obstacle_order' is 'nearest', the env has 'xy'"):
-        check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True))
+        check_observation_env(expert, EnvConfig(obstacle_order="xy"))
     with pytest.raises(ExpertCheckpointError, match=r"v4/config.json: field 'env_config.physics' is 'v1'.*v0"):
-        run_eval(EvalConfig(checkpoint=tmp_path / "v4", env=EnvConfig(), episodes_per_goal=1, progress=False))
+        run_eval(EvalConfig(checkpoint=tmp_path / "v4", env=EnvConfig(**V0_WORLD), episodes_per_goal=1,
+                            progress=False))
     with pytest.raises(ExpertCheckpointError, match=r"obstacle_max_distance' is 5.0, the env has 4.0"):
         load_expert_for(SimpleNamespace(random_expert_seed=None, expert=tmp_path / "v4",
                                         env=match.with_overrides(obstacle_max_distance=4.0)))

@@ -1,4 +1,5 @@
-"""The shipped Room A expert: it exists, loads frozen, records how it was made, and reaches goals.
+"""The shipped default expert (``DEFAULT_CHECKPOINT``, the newest): it exists, loads frozen, records how it was made,
+acts in the env's default world and reaches goals; expert v1 (``checkpoints/room_a``) still does in its own world.
 
 Nothing here is skipped: a missing checkpoint is a failure, since the rest of the pipeline records
 with this expert by default.
@@ -10,7 +11,8 @@ import numpy as np
 import pytest
 
 from recorders.expert import CONFIG_NAME, DEFAULT_CHECKPOINT, WEIGHTS_NAME, load_expert
-from recorders.sim import make_env
+from recorders.expert.checkpoint import check_observation_env
+from recorders.sim import V0_WORLD, EnvConfig, make_env
 
 
 @pytest.fixture(scope="module")
@@ -18,8 +20,8 @@ def expert():
     return load_expert()
 
 
-def run_episode(expert, goal: str, seed: int, room: str = "room_a") -> dict:
-    env = make_env(room)
+def run_episode(expert, goal: str, seed: int, room: str = "room_a", **world) -> dict:
+    env = make_env(room, **world)
     obs, _ = env.reset(seed=seed, options={"goal": goal})
     while True:
         obs, _, term, trunc, info = env.step(expert.act(obs))
@@ -45,16 +47,28 @@ def test_shipped_config_records_command_commit_env_and_evaluation(expert):
     assert config["training"]["git_commit"]
     assert config["env_config"]["room"] == "room_a"
     room_a = config["evaluation"]["room_a"]
-    assert room_a["episodes_per_goal"] == 30
     assert room_a["overall"]["success_rate"] >= 0.97
     assert room_a["overall"]["collision_rate"] <= 0.03
     assert "room_b" in config["evaluation"]
+    # Room A at the paper's 30 episodes per goal, in the card's evaluation or its acceptance tables.
+    tables = [config["evaluation"], *config.get("acceptance", {}).values()]
+    assert any(ev.get("episodes_per_goal") == 30 for rows in tables for key, ev in rows.items()
+               if key.startswith("room_a"))
+
+
+def test_the_default_expert_acts_in_the_envs_default_world(expert):
+    check_observation_env(expert, EnvConfig())  # raises naming the field where they differ
+    with pytest.raises(ValueError, match="evaluate or record this expert with --env.physics v0"):
+        check_observation_env(load_expert("room_a"), EnvConfig())  # expert v1: only in its own world
 
 
 @pytest.mark.parametrize("goal", ["black_tv", "brown_shelf", "white_desk"])
-def test_shipped_expert_reaches_the_goal_in_a_fixed_seed_episode(expert, goal):
+@pytest.mark.parametrize("which", ["default", "v1"])
+def test_shipped_expert_reaches_the_goal_in_a_fixed_seed_episode(expert, which, goal):
     # brown_shelf and white_desk are goals the obstacle-blind scripted controller crashes on.
-    info = run_episode(expert, goal, seed=0)
+    # Expert v1 (checkpoints/room_a, by name) in its world: --env.physics v0 --env.clip_obstacle_features false ...
+    info = (run_episode(expert, goal, seed=0) if which == "default"
+            else run_episode(load_expert("v1"), goal, seed=0, **V0_WORLD))
     assert info["is_success"] and not info["collision"], info
     assert info["spl"] > 0.8
     # The exact geodesic is a true lower bound: no driven path is shorter than L by more than 1 cm.

@@ -2,11 +2,12 @@
 
 import math
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
 
-from recorders.sim import LIGHT_LEVELS, EnvConfig, make_env, safe_goal
+from recorders.sim import ENV_IDS, LIGHT_LEVELS, V0_ENV_IDS, V0_WORLD, EnvConfig, make_env, safe_goal
 from recorders.sim.env import BASE_DIM, REWARD_TERMS
 
 
@@ -65,7 +66,8 @@ def test_proprioception_is_the_robots_own_velocities_in_info_and_by_method(env):
     assert env.observation_space.shape == obs.shape == (159,)  # the privileged observation is unchanged
 
 
-def test_obstacle_features_are_body_frame_and_normalised_by_dmax(env):
+def test_obstacle_features_are_body_frame_and_normalised_by_dmax():
+    env = make_env("room_a", clip_obstacle_features=False, obstacle_order="xy")  # slot k = cluster k, unclipped
     env.reset(seed=0)
     x, y, yaw = 1.0, -0.6, 0.7
     obs = place_robot(env, x, y, yaw)
@@ -73,8 +75,9 @@ def test_obstacle_features_are_body_frame_and_normalised_by_dmax(env):
     rel = env.map.clusters - (x, y)
     c, s = math.cos(yaw), math.sin(yaw)
     body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], 1)
-    np.testing.assert_allclose(feats[:, :2], body / 5.0, atol=1e-5)  # unclipped by default (clip: test_sim_physics)
+    np.testing.assert_allclose(feats[:, :2], body / 5.0, atol=1e-5)  # the default clip: test_sim_physics
     np.testing.assert_allclose(feats[:, 2], np.linalg.norm(rel, axis=1) / 5.0, atol=1e-5)
+    env.close()
 
 
 def test_every_reward_term_is_reported(env):
@@ -326,9 +329,14 @@ def test_unknown_light_level_is_rejected(env):
 def test_config_defaults_are_the_papers():
     cfg = EnvConfig()
     assert cfg.control_dt == pytest.approx(2 / 60) and cfg.max_episode_steps == 450
-    assert (cfg.action_scale, cfg.wheel_velocity_limit, cfg.resolved_wheel_damping) == (40.0, 20.0, 10.0)
-    v1 = EnvConfig(physics="v1")
-    assert v1.resolved_wheel_damping == pytest.approx(0.15 / 20.0)  # stall torque / no-load speed (issue 8)
+    assert (cfg.action_scale, cfg.wheel_velocity_limit) == (40.0, 20.0)
+    # The default world is the newest expert's (issue 8); expert v1's is V0_WORLD, the gym ids' -v0.
+    assert (cfg.physics, cfg.clip_obstacle_features, cfg.obstacle_order, cfg.start) == ("v1", True, "nearest", "fixed")
+    assert cfg.resolved_wheel_damping == pytest.approx(0.15 / 20.0)  # stall torque / no-load speed (issue 8)
+    assert EnvConfig(**V0_WORLD).resolved_wheel_damping == 10.0  # expert v1's stiff servo
+    with pytest.warns(DeprecationWarning, match="out of date"):  # gymnasium: a newer version is registered
+        assert gym.make(V0_ENV_IDS["room_a"]).unwrapped.config == EnvConfig(**V0_WORLD)
+    assert gym.make(ENV_IDS["room_a"]).unwrapped.config == EnvConfig()
     assert (cfg.num_obstacle_clusters, cfg.obstacle_max_distance, cfg.occupancy_cell) == (50, 5.0, 0.05)
     assert (cfg.success_distance, cfg.success_heading) == (1.5, math.pi / 6)
 
@@ -374,14 +382,14 @@ def test_mujoco_warnings_go_to_logging_not_to_a_log_file_in_the_working_director
 
 def test_nearest_obstacle_order_permutes_the_xy_slots_nearest_first():
     """``obstacle_order="nearest"``: every step the 50 triples are the xy ones re-sorted by d (stable); the base
-    dims, the reward and the trajectory are those of the xy order; "xy" is the explicit default."""
+    dims, the reward and the trajectory are those of the xy order (experts v1-v3's); "nearest" is the default."""
     envs = {order: make_env("room_a", clip_obstacle_features=True, obstacle_order=order) for order in ("xy", "nearest")}
-    default = make_env("room_a", clip_obstacle_features=True)
-    assert default.config.obstacle_order == "xy"
+    default = make_env("room_a")
+    assert default.config.obstacle_order == "nearest" and default.config.clip_obstacle_features
     obs = {k: e.reset(seed=4, options={"start": "random"})[0] for k, e in {**envs, "default": default}.items()}
     for _ in range(6):
         xy, near = obs["xy"][BASE_DIM:].reshape(50, 3), obs["nearest"][BASE_DIM:].reshape(50, 3)
-        np.testing.assert_array_equal(obs["xy"], obs["default"])  # xy: the observation of experts v1-v3
+        np.testing.assert_array_equal(obs["nearest"], obs["default"])  # the observation of experts v4 on
         np.testing.assert_array_equal(obs["xy"][:BASE_DIM], obs["nearest"][:BASE_DIM])
         order = np.argsort(envs["xy"]._cluster_distance, kind="stable")
         np.testing.assert_array_equal(near, xy[order])  # a permutation of the xy triples

@@ -17,7 +17,8 @@ LIMIT = 20.0
 
 @pytest.fixture(scope="module")
 def env():
-    e = make_env("room_a", domain_randomization=False, physics="v1", clip_obstacle_features=True)
+    e = make_env("room_a", domain_randomization=False)  # the default world: physics v1, clipped, nearest-first
+    assert (e.config.physics, e.config.clip_obstacle_features, e.config.obstacle_order) == ("v1", True, "nearest")
     yield e
     e.close()
 
@@ -77,18 +78,18 @@ def test_obstacle_features_are_clipped_to_unit_range(env):
     d.qpos[0:2] = corner
     mujoco.mj_forward(env.model, d)
     obs = env._observation()
+    dist = np.linalg.norm(env._clusters - corner, axis=1)
+    dist = dist[np.argsort(dist, kind="stable")]  # the nearest-first slots
     feats = obs[9:].reshape(-1, 3)
-    far = np.linalg.norm(env._clusters - corner, axis=1) > env.config.obstacle_max_distance
+    far = dist > env.config.obstacle_max_distance
     assert far.any(), "no cluster is beyond d_max from the corner: the test would not exercise the clip"
     assert np.abs(feats).max() <= 1.0
     np.testing.assert_array_equal(feats[far, 2], 1.0)  # d / d_max saturates
-    near = ~far
-    np.testing.assert_allclose(feats[near, 2], np.linalg.norm(env._clusters[near] - corner, axis=1) / 5.0,
-                               rtol=1e-5)
+    np.testing.assert_allclose(feats[~far, 2], dist[~far] / 5.0, rtol=1e-5)
 
 
 def test_v0_physics_is_what_the_issue_measured():
-    env = make_env("room_a", domain_randomization=False)  # the default: expert v1's dynamics
+    env = make_env("room_a", domain_randomization=False, physics="v0")  # expert v1's dynamics
     speeds, contact, _ = drive(env, FULL_SPEED)
     assert speeds.max() > 22.0  # the stiff servo overshoots the 20 rad/s limit
     assert not contact[2 * env._nstep:].all()  # and a wheel leaves the floor
