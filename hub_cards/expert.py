@@ -101,6 +101,8 @@ def _warm_start(hp: dict[str, Any]) -> str:
 
 
 def _body(directory: Path, config: dict[str, Any]) -> str:
+    from recorders.expert.checkpoint import config_env_flags
+
     arch, training = config["architecture"], config.get("training", {})
     evaluation = config.get("evaluation", {})
     hp = training.get("config", {})
@@ -118,6 +120,7 @@ def _body(directory: Path, config: dict[str, Any]) -> str:
         f"{config.get('action_scale')} rad/s.",
         "- Files: `model.safetensors` (weights), `config.json` (architecture, obs layout, env config, "
         "training command and config, evaluation). Load with `recorders.expert.load_expert(<this dir>)`.",
+        f"- World: it acts only in the env it was trained in; evaluate or record it with `{config_env_flags(config)}`.",
         "",
         "## How it was made",
         "",

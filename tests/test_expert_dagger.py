@@ -125,7 +125,7 @@ def test_the_v4_candidate_checkpoint_was_trained_on_nearest_first_slots_and_refu
         "nearest", "v1", True, "random")
     check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="nearest"))
     with pytest.raises(ExpertCheckpointError, match="obstacle_order"):
-        check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True))
+        check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="xy"))
     rows = next(iter(expert.config["acceptance"].values()))
     assert sorted(rows) == ["procedural_random", "room_a_fixed", "room_a_random", "room_b_fixed", "room_b_random"]
     assert rows["procedural_random"]["rooms"] == 200 and (directory / "README.md").is_file()

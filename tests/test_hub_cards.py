@@ -79,7 +79,9 @@ def test_shipped_cards_are_current():
     from hub_cards.models import backbone_card
     from recorders.expert import DEFAULT_CHECKPOINT
 
-    shipped = [(Path(DEFAULT_CHECKPOINT), expert_card)]
+    experts = sorted(d for d in Path(DEFAULT_CHECKPOINT).parent.iterdir() if (d / "config.json").is_file())
+    assert Path(DEFAULT_CHECKPOINT) in experts and len(experts) >= 2  # the default and expert v1 (room_a) at least
+    shipped = [(d, expert_card) for d in experts]
     shipped += [(d, backbone_card) for d in sorted(SHIPPED_BACKBONES.glob("*")) if (d / "config.json").is_file()]
     for directory, make in shipped:
         assert (directory / "README.md").read_text() == make(directory).content, \
@@ -103,6 +105,10 @@ def test_expert_card_model_index_holds_its_evaluation():
         for metric in ("success_rate", "spl", "collision_rate"):
             assert found[(f"lcla/{room}", metric)] == pytest.approx(ev["overall"][metric])
     assert f"{config['num_parameters']:,} parameters" in parsed.text
+    assert "evaluate or record it with `--env.physics v1 --env.clip_obstacle_features true" in parsed.text
+    v1 = ModelCard(expert_card(Path(DEFAULT_CHECKPOINT).parent / "room_a").content)  # its world, from config.json
+    assert ("evaluate or record it with `--env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy "
+            in v1.text)
 
 
 def test_backbone_card_counts_the_weights_and_warns_for_lcla_tiny(tmp_path):

@@ -32,8 +32,8 @@ from .spec import (
 
 __all__ = [
     "CONFIG_NAME", "DEFAULT_CHECKPOINT", "OBSERVATION_FIELDS", "WEIGHTS_NAME", "ExpertCheckpointError",
-    "actor_from_sb3_policy", "check_observation_env", "checkpoint_dir", "git_commit", "load_expert",
-    "observation_env_flags", "save_expert",
+    "actor_from_sb3_policy", "check_observation_env", "checkpoint_dir", "config_env_flags", "git_commit",
+    "load_expert", "observation_env_flags", "save_expert",
 ]
 
 FORMAT_VERSION = 1
@@ -186,9 +186,9 @@ def _trained_observation(config: dict[str, Any]) -> dict[str, Any] | None:
     return {name: trained.get(name, before) for name, before in OBSERVATION_FIELDS.items()}
 
 
-def _flag_value(value: Any) -> str:
-    """``value`` as a command-line flag's value (draccus reads booleans as ``true`` / ``false``)."""
-    return str(value).lower() if isinstance(value, bool) else str(value)
+def _flags(values: dict[str, Any]) -> str:
+    """``{field: value}`` as ``--env.<field> <value>`` flags (draccus reads booleans as ``true`` / ``false``)."""
+    return " ".join(f"--env.{k} {str(v).lower() if isinstance(v, bool) else v}" for k, v in values.items())
 
 
 def check_observation_env(expert: FrozenExpert, env: Any) -> None:
@@ -203,18 +203,20 @@ def check_observation_env(expert: FrozenExpert, env: Any) -> None:
         name, expected = next(iter(differ.items()))
         source = expert.config.get("source", "expert")
         more = f" (and {len(differ) - 1} more field{'s' * (len(differ) > 2)})" if len(differ) > 1 else ""
-        flags = " ".join(f"--env.{k} {_flag_value(v)}" for k, v in differ.items())
         raise ExpertCheckpointError(
             f"{source}/{CONFIG_NAME}: field 'env_config.{name}' is {expected!r}, the env has {getattr(env, name)!r}"
-            f"{more}; evaluate or record this expert with {flags}")
+            f"{more}; evaluate or record this expert with {_flags(differ)}")
 
 
 def observation_env_flags(directory: str | Path | None = None) -> str:
     """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts;
     ``directory`` as ``load_expert`` takes it)."""
-    path = checkpoint_dir(directory) / CONFIG_NAME
-    trained = _trained_observation(json.loads(path.read_text())) or {}
-    return " ".join(f"--env.{k} {_flag_value(v)}" for k, v in trained.items())
+    return config_env_flags(json.loads((checkpoint_dir(directory) / CONFIG_NAME).read_text()))
+
+
+def config_env_flags(config: dict[str, Any]) -> str:
+    """The ``--env.<field> <value>`` flags of a checkpoint config's ``OBSERVATION_FIELDS`` ("" without env_config)."""
+    return _flags(_trained_observation(config) or {})
 
 
 def actor_from_sb3_policy(policy: nn.Module, obs_scale: np.ndarray | None = None) -> ExpertActor:
