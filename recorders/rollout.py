@@ -8,7 +8,7 @@ the recorder decides what to keep. Episode content depends only on its attempt i
 prompt are derived from it), so both modes write identical datasets.
 
 With ``keep="success"`` an episode is played first without the camera and only a successful one is
-rendered, by a replay of its executed actions (``Roller.episode``): with the shipped expert ~60% of the
+rendered, by a replay of its executed actions (``Roller.episode``): with expert v1 (the default then) ~60% of the
 attempted episodes are discarded, and rendering is ~80% of a simulated frame's cost.
 """
 

@@ -261,13 +261,13 @@ def test_a_kept_episode_rendered_by_its_replay_equals_one_rendered_pass(tmp_path
     from recorders.sim import EnvConfig
 
     base = tiny_record_config(tmp_path / "unused", random_expert_seed=None, stochastic=True, depth=True,
-                              env=EnvConfig(image_size=(64, 64), start="random"))
+                              env=EnvConfig(image_size=(64, 64), start="random", episode_seconds=6.0))
     two_pass, one_pass = (Roller(replace(base, keep=keep).resolved(), 0) for keep in ("success", "all"))
     success = schema.OUTCOMES.index("success")
     episodes = [two_pass.episode(attempt) for attempt in range(6)]
     kept = [e for e in episodes if e.outcome == success]
     failed = [e for e in episodes if e.outcome != success]
-    assert kept and failed  # the shipped expert succeeds about 4 times in 10 from random starts
+    assert kept and failed  # capped at 6 s, the default expert reaches the nearer goals and times out on the rest
     assert schema.image_key() not in failed[0].frames  # a discarded episode is never rendered
     reference = one_pass.episode(kept[0].attempt)
     assert sorted(kept[0].frames) == sorted(reference.frames)

@@ -24,7 +24,7 @@ def backbone_dir(backbone_dirs) -> Path:
 
 @pytest.fixture(scope="session")
 def policy_dataset(tmp_path_factory, record_tiny) -> Path:
-    """An augmented recording (ego + ego_aug0..3) of the shipped Room A expert: 4 episodes, 80 frames."""
+    """An augmented recording (ego + ego_aug0..3) of the shipped default expert: 4 episodes, 80 frames."""
     from lcla_data.augment import AugmentConfig, augment_dataset
 
     root = tmp_path_factory.mktemp("policy-data")
