@@ -123,9 +123,10 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
     ``recorders.episodes.run_episodes``)."""
     from recorders.episodes import run_episodes
     from recorders.expert.checkpoint import check_observation_env
+    from recorders.expert.network import FrozenExpert
     from recorders.metrics import summarise
 
-    if getattr(agent, "model", None) is not None:  # the expert (StateAgent.expert): only in the world it knows
+    if isinstance(getattr(agent, "model", None), FrozenExpert):  # StateAgent.expert: only in the world it knows
         check_observation_env(agent.model, env)
     jobs = make_jobs(env.room, episodes_per_goal, seed, goals, max_goals)
     traced = {(j.goal, j.index) for j in jobs[::max(1, episodes_per_goal)][:trace_episodes]}

@@ -86,6 +86,17 @@ def test_bad_protocol_and_goal_are_one_line_errors(tmp_path):
         _eval(tmp_path, ["expert"], goals=["nope"])
 
 
+def test_an_expert_is_evaluated_only_in_its_own_world(tmp_path):
+    """The default env is the default expert's world; expert v1 (``expert:room_a``) needs its three flags."""
+    from recorders.sim import V0_WORLD
+
+    flags = "--env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy"
+    with pytest.raises(ValueError, match=rf"room_a/config.json: field 'env_config.physics' is 'v0'.*{flags}"):
+        _eval(tmp_path, ["expert:room_a"], goals=GOALS[:1])
+    results = _eval(tmp_path, ["expert:room_a"], goals=GOALS[:1], env=short_env(12).with_overrides(**V0_WORLD))
+    assert results["protocols"]["paper"]["expert"]["room_a"]["episodes"] == 1
+
+
 def test_lcla_eval_plays_identical_episodes_for_every_num_envs(tmp_path, policy_checkpoints):
     """``lcla-eval --exact_batching=true`` (in its own process, so MKL's mode is set before its first GEMM)
     writes the same episodes, every field bit for bit, with 1 env, with 4 envs stepping together and with 4 envs
