@@ -18,21 +18,35 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from .network import ExpertActor, FrozenExpert
-from .spec import ACTION_DIM, CONFIG_NAME, DEFAULT_CHECKPOINT, LATENT_TAPS, OBS_DIM, OBS_LAYOUT, WEIGHTS_NAME
+from .spec import (
+    ACTION_DIM,
+    CONFIG_NAME,
+    DEFAULT_CHECKPOINT,
+    LATENT_TAPS,
+    OBS_DIM,
+    OBS_LAYOUT,
+    WEIGHTS_NAME,
+    checkpoint_dir,
+    shipped_names,
+)
 
 __all__ = [
     "CONFIG_NAME", "DEFAULT_CHECKPOINT", "OBSERVATION_FIELDS", "WEIGHTS_NAME", "ExpertCheckpointError",
-    "actor_from_sb3_policy", "check_observation_env", "git_commit", "load_expert", "observation_env_flags",
-    "save_expert",
+    "actor_from_sb3_policy", "check_observation_env", "checkpoint_dir", "config_env_flags", "git_commit",
+    "load_expert", "observation_env_flags", "save_expert",
 ]
 
 FORMAT_VERSION = 1
 # The EnvConfig fields that define what the expert's 159 inputs mean (and the dynamics behind its velocities): an
-# expert acts only under the values in its config.json's env_config. A field missing there predates the checkpoint
-# and was trained under the value every env had before the field existed: LEGACY_OBSERVATION.
-OBSERVATION_FIELDS = ("physics", "clip_obstacle_features", "obstacle_order", "num_obstacle_clusters",
-                      "obstacle_max_distance", "path_hint", "path_clearance", "path_lookahead")
-LEGACY_OBSERVATION = {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy", "path_hint": "none"}
+# expert acts only under the values in its config.json's env_config. Each maps to the value a checkpoint whose
+# env_config lacks the field was trained under (the field's default before it existed, not today's default: expert
+# v1's config.json predates physics, clip_obstacle_features and obstacle_order; v2 and v3's predate obstacle_order;
+# v1-v4's predate path_hint). A new observation field needs its entry here, with the value that reproduces the
+# world before it. path_clearance and path_lookahead shape the hinted path and are compared only with a hint.
+# (The first four are recorders.sim.config.V0_WORLD, not imported: this module does not import MuJoCo.)
+OBSERVATION_FIELDS: dict[str, Any] = {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy",
+                                      "path_hint": "none", "num_obstacle_clusters": 50, "obstacle_max_distance": 5.0,
+                                      "path_clearance": 0.22, "path_lookahead": 0.45}
 
 
 class ExpertCheckpointError(ValueError):
@@ -113,19 +127,21 @@ def load_expert(
     obs_dim: int | None = OBS_DIM,
     action_dim: int | None = ACTION_DIM,
 ) -> FrozenExpert:
-    """Load a frozen expert from ``directory`` (default: the shipped Room A expert, ``DEFAULT_CHECKPOINT``).
+    """Load a frozen expert from ``directory`` (default: ``DEFAULT_CHECKPOINT``, the newest shipped expert), a path or
+    a shipped expert's name (``room_a`` or ``v1``, ``v2``, ...: ``checkpoint_dir``).
 
     Validates the config against the weights and against what the caller expects: ``obs_dim`` and
     ``action_dim`` (pass ``None`` to skip) and, when given, that ``tap`` is one of the checkpoint's latent
     taps. Raises ``FileNotFoundError`` for a missing directory or file and ``ExpertCheckpointError``
     naming the file and field for any mismatch.
     """
-    directory = Path(directory) if directory is not None else DEFAULT_CHECKPOINT
+    directory = checkpoint_dir(directory)
     weights_path, config_path = directory / WEIGHTS_NAME, directory / CONFIG_NAME
     for path in (weights_path, config_path):
         if not path.is_file():
-            hint = (" (the shipped Room A expert; train it with `lcla-train-expert`)"
-                    if directory == DEFAULT_CHECKPOINT else "")
+            hint = (" (the shipped default expert; train it with `lcla-train-expert`)"
+                    if directory == DEFAULT_CHECKPOINT
+                    else f" (a directory, or a shipped expert's name: {', '.join(shipped_names())})")
             raise FileNotFoundError(f"expert checkpoint file not found: {path}{hint}")
     try:
         config = json.loads(config_path.read_text())
@@ -164,47 +180,49 @@ def load_expert(
 
 
 def _trained_observation(config: dict[str, Any]) -> dict[str, Any] | None:
-    """The checkpoint config's ``OBSERVATION_FIELDS`` values (where missing: ``LEGACY_OBSERVATION``, else
-    EnvConfig's default), or ``None`` for a config without ``env_config`` (``FrozenExpert.random``)."""
-    from recorders.sim.config import EnvConfig
-
+    """The checkpoint config's ``OBSERVATION_FIELDS`` values (the field's value before it existed where missing;
+    without a path hint not the hinted path's shape), or ``None`` for a config without ``env_config``
+    (``FrozenExpert.random``)."""
     trained = config.get("env_config")
     if not isinstance(trained, dict):
         return None
-    defaults = EnvConfig()
-    fields = {name: trained.get(name, LEGACY_OBSERVATION.get(name, getattr(defaults, name)))
-              for name in OBSERVATION_FIELDS}
+    fields = {name: trained.get(name, before) for name, before in OBSERVATION_FIELDS.items()}
     if fields["path_hint"] == "none":  # the hinted path's shape means nothing without the hint
         del fields["path_clearance"], fields["path_lookahead"]
     return fields
 
 
-def _flag_value(value: Any) -> str:
-    """``value`` as a command-line flag's value (draccus reads booleans as ``true`` / ``false``)."""
-    return str(value).lower() if isinstance(value, bool) else str(value)
+def _flags(values: dict[str, Any]) -> str:
+    """``{field: value}`` as ``--env.<field> <value>`` flags (draccus reads booleans as ``true`` / ``false``)."""
+    return " ".join(f"--env.{k} {str(v).lower() if isinstance(v, bool) else v}" for k, v in values.items())
 
 
 def check_observation_env(expert: FrozenExpert, env: Any) -> None:
     """Raise ``ExpertCheckpointError`` naming the first ``OBSERVATION_FIELDS`` field where ``env`` (an ``EnvConfig``)
-    differs from the env the expert was trained under: its observation would mean something else. An expert
-    without ``env_config`` (a random one) passes."""
+    differs from the env the expert was trained under (its observation would mean something else), with the flags
+    of every differing field. An expert without ``env_config`` (a random one) passes."""
     trained = _trained_observation(expert.config)
     if trained is None:
         return
-    for name, expected in trained.items():
-        found = getattr(env, name)
-        if found != expected:
-            source = expert.config.get("source", "expert")
-            raise ExpertCheckpointError(
-                f"{source}/{CONFIG_NAME}: field 'env_config.{name}' is {expected!r}, the env has {found!r}; "
-                f"evaluate or record this expert with --env.{name} {_flag_value(expected)}")
+    differ = {name: expected for name, expected in trained.items() if getattr(env, name) != expected}
+    if differ:
+        name, expected = next(iter(differ.items()))
+        source = expert.config.get("source", "expert")
+        more = f" (and {len(differ) - 1} more field{'s' * (len(differ) > 2)})" if len(differ) > 1 else ""
+        raise ExpertCheckpointError(
+            f"{source}/{CONFIG_NAME}: field 'env_config.{name}' is {expected!r}, the env has {getattr(env, name)!r}"
+            f"{more}; evaluate or record this expert with {_flags(differ)}")
 
 
 def observation_env_flags(directory: str | Path | None = None) -> str:
-    """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts)."""
-    path = (Path(directory) if directory is not None else DEFAULT_CHECKPOINT) / CONFIG_NAME
-    trained = _trained_observation(json.loads(path.read_text())) or {}
-    return " ".join(f"--env.{k} {_flag_value(v)}" for k, v in trained.items())
+    """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts;
+    ``directory`` as ``load_expert`` takes it)."""
+    return config_env_flags(json.loads((checkpoint_dir(directory) / CONFIG_NAME).read_text()))
+
+
+def config_env_flags(config: dict[str, Any]) -> str:
+    """The ``--env.<field> <value>`` flags of a checkpoint config's ``OBSERVATION_FIELDS`` ("" without env_config)."""
+    return _flags(_trained_observation(config) or {})
 
 
 def actor_from_sb3_policy(policy: nn.Module, obs_scale: np.ndarray | None = None) -> ExpertActor:
