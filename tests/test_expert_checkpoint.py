@@ -180,5 +180,5 @@ def test_an_env_whose_observation_differs_from_the_checkpoints_is_refused_naming
     with pytest.raises(ExpertCheckpointError, match=r"'env_config.path_clearance' is 0.22, the env has 0.1"):
         check_observation_env(load_expert(tmp_path / "v5"),
                               match.with_overrides(path_hint="pursuit", path_clearance=0.1))
-    assert observation_env_flags(tmp_path / "v5").endswith(
-        "--env.path_hint pursuit --env.path_clearance 0.22 --env.path_lookahead 0.45")
+    flags = observation_env_flags(tmp_path / "v5")
+    assert "--env.path_hint pursuit" in flags and flags.endswith("--env.path_clearance 0.22 --env.path_lookahead 0.45")

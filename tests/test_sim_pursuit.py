@@ -87,7 +87,7 @@ def test_a_gap_the_default_clearance_closes_is_taken_with_a_smaller_one_not_the_
 
 
 def test_the_hint_is_the_last_slot_and_the_planners_label_is_a_function_of_the_observation():
-    plain = make_env(EnvConfig(room="room_a", start="random", **HINTED))
+    plain = make_env(EnvConfig(room="room_a", start="random", path_hint="none", **HINTED))
     hinted = make_env(EnvConfig(room="room_a", start="random", path_hint="pursuit", **HINTED))
     planner = GeodesicPlanner(hinted)
     obs_p, _ = plain.reset(seed=3)
