@@ -131,9 +131,35 @@ def test_the_v4_candidate_checkpoint_was_trained_on_nearest_first_slots_and_refu
     env = expert.config["env_config"]
     assert (env["obstacle_order"], env["physics"], env["clip_obstacle_features"], env["start"]) == (
         "nearest", "v1", True, "random")
-    check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="nearest"))
+    check_observation_env(expert, EnvConfig(path_hint="none"))  # v4 predates the hint
     with pytest.raises(ExpertCheckpointError, match="obstacle_order"):
-        check_observation_env(expert, EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="xy"))
+        check_observation_env(expert, EnvConfig(obstacle_order="xy", path_hint="none"))
+    with pytest.raises(ExpertCheckpointError, match="path_hint"):
+        check_observation_env(expert, EnvConfig())
     rows = next(iter(expert.config["acceptance"].values()))
     assert sorted(rows) == ["procedural_random", "room_a_fixed", "room_a_random", "room_b_fixed", "room_b_random"]
     assert rows["procedural_random"]["rooms"] == 200 and (directory / "README.md").is_file()
+
+
+def test_the_v5_default_reads_the_path_hint_and_its_card_holds_the_acceptance_table():
+    from recorders.expert import DEFAULT_CHECKPOINT
+    from recorders.expert.checkpoint import ExpertCheckpointError, check_observation_env
+
+    expert = load_expert(DEFAULT_CHECKPOINT)
+    assert DEFAULT_CHECKPOINT.name == "v5"
+    assert expert.config["training"]["algorithm"] == "DAgger on the geodesic planner"
+    env = expert.config["env_config"]
+    assert (env["path_hint"], env["obstacle_order"], env["physics"], env["start"]) == (
+        "pursuit", "nearest", "v1", "random")
+    check_observation_env(expert, EnvConfig())  # the env's defaults are its world
+    with pytest.raises(ExpertCheckpointError, match="path_hint"):
+        check_observation_env(expert, EnvConfig(path_hint="none"))
+    # issue 8's acceptance table, as measured and stored with the checkpoint (30 per goal in Room A / B)
+    rows = next(iter(expert.config["acceptance"].values()))
+    targets = {"room_a_fixed": 0.99, "room_a_random": 0.97, "room_b_fixed": 0.95, "room_b_random": 0.95,
+               "procedural_random": 0.95}
+    for key, target in targets.items():
+        assert rows[key]["overall"]["success_rate"] >= target, key
+    assert rows["room_a_fixed"]["overall"]["collision_rate"] <= 0.01
+    assert all(rows[k]["episodes_per_goal"] == 30 for k in targets if k != "procedural_random")
+    assert rows["procedural_random"]["rooms"] == 200

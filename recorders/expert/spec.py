@@ -66,7 +66,7 @@ WEIGHTS_NAME = "model.safetensors"
 CONFIG_NAME = "config.json"
 SHIPPED_CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"  # one folder per shipped expert
 SHIPPED_ALIASES = {"v1": "room_a"}  # expert v1 ships as checkpoints/room_a
-DEFAULT_CHECKPOINT = SHIPPED_CHECKPOINTS / "v4"  # the newest shipped expert; v1 stays loadable by name or path
+DEFAULT_CHECKPOINT = SHIPPED_CHECKPOINTS / "v5"  # the newest shipped expert; v1 stays loadable by name or path
 
 
 def shipped_names() -> list[str]:

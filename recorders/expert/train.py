@@ -123,6 +123,9 @@ def train(cfg: TrainConfig) -> Path:
     from .dagger import validate_dagger
 
     validate_dagger(cfg)
+    from .train_config import run_commit
+
+    run_commit()  # the commit of the code this run starts with, stored in every checkpoint it writes
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure

@@ -3,6 +3,7 @@ training callback imports it without importing the trainer)."""
 
 from __future__ import annotations
 
+import functools
 import json
 import shlex
 import sys
@@ -110,17 +111,24 @@ def algorithm(cfg: TrainConfig) -> str:
     return f"{warm} + {ppo}" if cfg.total_timesteps > 0 else warm
 
 
+@functools.cache
+def run_commit() -> str:
+    """The code's git commit when this process first asks (``train`` asks at its start, so edits made while a long
+    run trains do not count as the code it ran)."""
+    from .checkpoint import git_commit
+
+    return git_commit()
+
+
 def expert_config(cfg: TrainConfig, num_timesteps: int, wall_seconds: float,
                   metrics: dict[str, float]) -> dict[str, Any]:
     """What ``save_expert`` stores beside a trained expert: its env, how it was trained, its training eval."""
-    from .checkpoint import git_commit
-
     return {
         "env_config": asdict(cfg.env),
         "action_scale": cfg.env.action_scale,
         "training": {
             "command": command_line(),
-            "git_commit": git_commit(),
+            "git_commit": run_commit(),
             "algorithm": algorithm(cfg),
             "config": config_dict(cfg),
             "num_timesteps": int(num_timesteps),
