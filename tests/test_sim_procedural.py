@@ -109,7 +109,8 @@ def test_room_b_categories_are_in_the_catalogue_with_their_own_shapes_and_colour
 
 
 def test_rooms_have_distinct_cache_fingerprints(tmp_path, monkeypatch, rooms):
-    from recorders.sim import geodesic, occupancy
+    from recorders.sim import EnvConfig, geodesic, occupancy
+    from recorders.sim.pursuit import clearance_levels
 
     monkeypatch.setenv("LCLA_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(occupancy, "_MEMORY", {})
@@ -117,9 +118,11 @@ def test_rooms_have_distinct_cache_fingerprints(tmp_path, monkeypatch, rooms):
     make_env("procedural:0")
     make_env("procedural:5")
     files = sorted(p.name for p in (tmp_path / "static_maps").glob("procedural_*.npz"))
-    # Occupancy + k-means and the geodesic graph, one of each per room.
-    assert [f.split("-")[0] for f in files] == ["procedural_0"] * 2 + ["procedural_5"] * 2
-    assert sum("geodesic" in f for f in files) == 2
+    # Per room: occupancy + k-means, and a geodesic graph per inflation: the robot radius (SPL's L) and the path
+    # hint's clearances (recorders/sim/pursuit.py).
+    graphs = 1 + len(clearance_levels(EnvConfig().path_clearance))
+    assert [f.split("-")[0] for f in files] == ["procedural_0"] * (1 + graphs) + ["procedural_5"] * (1 + graphs)
+    assert sum("geodesic" in f for f in files) == 2 * graphs
 
 
 def test_prompts_work_on_a_procedural_room(rooms):
