@@ -21,39 +21,7 @@ import numpy as np
 
 from recorders.episodes import Observation, StageTimer, StateAgent
 
-__all__ = ["EXACT_MKL_MODE", "PolicyAgent", "StateAgent", "gemm_is_batch_invariant", "request_exact_batching",
-           "resolve_checkpoint"]
-
-# MKL's strict conditional-numerical-reproducibility mode on its AVX2 kernels. By default MKL picks a different
-# kernel for a GEMM of fewer than 16 rows than for a larger one, so a row rounds differently in a batch of 8
-# than alone (actions differ by ~1e-8, and an episode's path can drift by a few %); in this mode a row's
-# result does not depend on how many rows share the GEMM, so every num_envs plays the same episodes bit for
-# bit. The price is the one-env loop's: its GEMMs of a few rows run ~1.5x slower in this mode (measured: LCLAA
-# adapter 22 -> 37 ms per step at batch 1, batch 8 unchanged), so lcla-eval asks for it on request only
-# (``--exact_batching``). ("AVX512,STRICT" is not batch invariant for these models; "AUTO,STRICT" neither.)
-EXACT_MKL_MODE = "AVX2,STRICT"
-
-
-def request_exact_batching() -> bool:
-    """Ask MKL for ``EXACT_MKL_MODE`` (``MKL_CBWR``; a non-empty value already in the environment wins) and
-    report whether GEMMs are now batch invariant. MKL reads ``MKL_CBWR`` once, at its first call in the
-    process: call this before any matrix product (``lcla-eval --exact_batching`` does, first thing)."""
-    import os
-
-    if not os.environ.get("MKL_CBWR"):
-        os.environ["MKL_CBWR"] = EXACT_MKL_MODE
-    return gemm_is_batch_invariant()
-
-
-def gemm_is_batch_invariant() -> bool:
-    """Whether a linear layer gives a row the same bits alone as inside a batch of 72 rows (a probe)."""
-    import torch
-
-    generator = torch.Generator().manual_seed(0)
-    x, w = torch.randn(72, 512, generator=generator), torch.randn(512, 512, generator=generator)
-    with torch.no_grad():
-        return bool(torch.equal(torch.nn.functional.linear(x[:1], w), torch.nn.functional.linear(x, w)[:1]))
-
+__all__ = ["PolicyAgent", "StateAgent", "resolve_checkpoint"]
 
 def resolve_checkpoint(path: str | Path) -> Path:
     """A ``pretrained_model`` directory as given, its parent, or an ``lcla-train`` output directory (its last

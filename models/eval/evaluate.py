@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -61,7 +60,7 @@ class LclaEvalConfig:
     seed: int = 10_000  # episode i of every goal uses env seed seed + i
     num_envs: int = 8  # envs stepping together (one batched backbone call per step)
     workers: int = 2  # threads stepping the envs in that many lockstep groups (one core each; 1: one loop)
-    exact_batching: bool = False  # MKL_CBWR=AVX2,STRICT: bit-identical episodes for any num_envs (batch 1 ~1.5x slower)
+    exact_batching: bool = False  # every policy call on exactly 8 rows: bit-identical episodes for any num_envs/workers
     env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # the world's settings
     output_dir: Path = Path("outputs/eval")  # results go to output_dir/<suite>/
     noise_sigmas: list[float] = field(default_factory=lambda: [0.0, 1.0, 2.0, 3.0])  # noise suite: latent std
@@ -113,6 +112,30 @@ def load_agent(path: str, device: str = "cpu", backbone: str | None = None):
     if is_stock_checkpoint(path):
         return StockPolicyAgent.from_pretrained(path, device=device)
     return PolicyAgent.from_pretrained(path, device=device, backbone=backbone)
+
+
+def exact_agent(agent: Any, env: EnvConfig, seed: int = 0) -> Any:
+    """``agent`` wrapped to run every call on exactly ``EXACT_BATCH_ROWS`` rows (``--exact_batching``), after
+    checking on its whole forward, with this machine's kernels, that a row's action then depends on nothing but
+    the row; raises ``ValueError`` (one line) where it does not. Stock LeRobot agents play one episode at a
+    time, so their episodes never depend on ``num_envs``: returned as they are."""
+    from recorders.episodes import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
+
+    if getattr(agent, "one_episode_at_a_time", False):
+        return agent
+    rng = np.random.default_rng(seed)
+    rows = min(4, EXACT_BATCH_ROWS)
+    probe = Observation(images=rng.integers(0, 256, (rows, *env.image_size, 3), dtype=np.uint8),
+                        prompts=[f"Go to the object number {i}." for i in range(rows)],
+                        states=rng.standard_normal((rows, 159)).astype(np.float32))
+    if not rows_are_independent(agent, probe, EXACT_BATCH_ROWS):
+        raise ValueError(f"exact_batching: on this machine {agent.name}'s action for a row changes with its position "
+                         f"or neighbours in a {EXACT_BATCH_ROWS}-row call (a kernel that mixes rows), so episodes "
+                         "would depend on num_envs; run without --exact_batching (outcomes still agree)")
+    logger.info("exact_batching: %s runs every call on %d rows (probed: a row's action depends on that row only)",
+                agent.name, EXACT_BATCH_ROWS)
+    agent.timer.__init__()  # the probe's calls are not evaluation steps
+    return FixedRowsAgent(agent, EXACT_BATCH_ROWS)
 
 
 def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int, num_envs: int,
@@ -193,6 +216,11 @@ def _check(cfg: LclaEvalConfig) -> None:
                          f"{cfg.num_envs} and {cfg.workers}")
 
 
+def _load(cfg: LclaEvalConfig, path: str) -> Any:
+    agent = load_agent(path, cfg.policy.device, cfg.policy.backbone)
+    return exact_agent(agent, cfg.env, cfg.seed) if cfg.exact_batching else agent
+
+
 def _agent_key(agent: Any) -> str:
     return agent.name
 
@@ -219,7 +247,7 @@ def run_main(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[st
     tables = []
     per_protocol: dict[str, dict[str, Any]] = {}
     for path in _policy_paths(cfg):
-        agent = load_agent(path, cfg.policy.device, cfg.policy.backbone)
+        agent = _load(cfg, path)
         for protocol in cfg.protocols:
             row = per_protocol.setdefault(protocol, {}).setdefault(_agent_key(agent), {"source": path})
             for room in cfg.rooms:
@@ -245,7 +273,7 @@ def run_latent_dim(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> d
 
     per_protocol: dict[str, dict[int, Any]] = {}
     for path in _policy_paths(cfg):
-        agent = load_agent(path, cfg.policy.device, cfg.policy.backbone)
+        agent = _load(cfg, path)
         dz = int(getattr(getattr(agent, "policy", None), "config", None).latent_dim) if hasattr(agent, "policy") \
             else None
         if dz is None:
@@ -281,7 +309,7 @@ def run_robustness(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> d
             logger.warning("skipping %s: no checkpoint on disk", path)
             continue
         try:
-            agent = load_agent(path, cfg.policy.device, cfg.policy.backbone)
+            agent = _load(cfg, path)
         except OSError as exc:  # a backbone snapshot missing from disk
             logger.warning("skipping %s: %s", path, " ".join(str(exc).split()))
             continue
@@ -342,14 +370,6 @@ def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
     import torch
 
     _check(cfg)
-    if cfg.exact_batching:
-        from .agents import EXACT_MKL_MODE, request_exact_batching
-
-        if not request_exact_batching():
-            logger.warning("exact_batching: GEMMs are not batch invariant here (MKL_CBWR=%s set after MKL's first "
-                           "call, or not an MKL build of torch); num_envs %d may round differently from the "
-                           "one-env loop; start the process with MKL_CBWR=%s", os.environ.get("MKL_CBWR"),
-                           cfg.num_envs, EXACT_MKL_MODE)
     torch.set_num_threads(1)  # torch's spinning threads fight llvmpipe's render threads on a few cores
     out = Outputs(Path(cfg.output_dir) / cfg.suite)
     recorder = None

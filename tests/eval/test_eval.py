@@ -98,21 +98,49 @@ def test_an_expert_is_evaluated_only_in_its_own_world(tmp_path):
 
 
 def test_lcla_eval_plays_identical_episodes_for_every_num_envs(tmp_path, policy_checkpoints):
-    """``lcla-eval --exact_batching=true`` (in its own process, so MKL's mode is set before its first GEMM)
-    writes the same episodes, every field bit for bit, with 1 env, with 4 envs stepping together and with 4 envs
-    in two threads of 2 (``--workers=2``)."""
-    import os
-    import subprocess
-    import sys
-
+    """``lcla-eval --exact_batching=true`` runs every policy call on exactly 8 rows, so it writes the same
+    episodes, every field bit for bit, with 1 env, with 4 envs stepping together and with 4 envs in two threads
+    of 2 (``--workers=2``), on any CPU: no BLAS mode is asked for."""
     lines = {}
-    env = {k: v for k, v in os.environ.items() if k != "MKL_CBWR"}
     for num_envs, workers in ((1, 1), (4, 1), (4, 2)):
         out = tmp_path / f"n{num_envs}w{workers}"
-        subprocess.run([sys.executable, "-m", "models.eval.evaluate", f"--policies=[{policy_checkpoints['lclaa']}]",
-                        "--episodes_per_goal=2", f"--goals=[{','.join(GOALS)}]", "--rooms=[room_a]",
-                        "--env.image_size=[64,64]", "--env.episode_seconds=0.5", "--env.domain_randomization=false",
-                        f"--num_envs={num_envs}", f"--workers={workers}", f"--output_dir={out}", "--progress=false",
-                        "--exact_batching=true"], check=True, env=env, capture_output=True, timeout=600)
+        _eval(out, [policy_checkpoints["lclaa"]], episodes_per_goal=2, env=short_env(8), num_envs=num_envs,
+              workers=workers, exact_batching=True)
         lines[num_envs, workers] = (out / "main" / "episodes.jsonl").read_text().splitlines()
     assert len(lines[1, 1]) == 4 and lines[1, 1] == lines[4, 1] == lines[4, 2]
+
+
+@pytest.mark.parametrize("policy_type", [*POLICY_TYPES, "expert"])
+def test_a_row_gets_the_same_action_at_every_position_of_a_fixed_size_call(policy_checkpoints, policy_type):
+    """What ``--exact_batching`` relies on, probed on each agent's whole forward: at a fixed row count a row's
+    action does not depend on its position or neighbours; and ``FixedRowsAgent`` hands back the live rows."""
+    import numpy as np
+
+    from models.eval.evaluate import exact_agent, load_agent
+    from recorders.episodes import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
+
+    agent = load_agent("expert" if policy_type == "expert" else str(policy_checkpoints[policy_type]))
+    rng = np.random.default_rng(1)
+    obs = Observation(images=rng.integers(0, 256, (11, 64, 64, 3), dtype=np.uint8),
+                      prompts=[f"Go to the thing {i}." for i in range(11)],
+                      states=rng.standard_normal((11, 159)).astype(np.float32))
+    first = Observation(obs.images[:4], obs.prompts[:4], obs.states[:4])
+    assert rows_are_independent(agent, first, EXACT_BATCH_ROWS)
+    wrapped = exact_agent(agent, short_env(8))
+    assert isinstance(wrapped, FixedRowsAgent) and wrapped.name == agent.name
+    actions = wrapped.act(obs)  # 11 rows: a chunk of 8 and a padded chunk of 3
+    assert actions.shape == (11, 2) and len(wrapped.analyse(obs)) == 11
+    alone = np.concatenate([wrapped.act(Observation(obs.images[i:i + 1], obs.prompts[i:i + 1], obs.states[i:i + 1]))
+                            for i in (0, 9)])
+    assert np.array_equal(alone, actions[[0, 9]])
+
+
+def test_exact_batching_refuses_an_agent_whose_rows_mix():
+    """An agent whose action for a row reads the other rows (here: the batch mean) cannot give num_envs-independent
+    episodes: ``--exact_batching`` says so in one line instead of playing them."""
+    from models.eval.evaluate import exact_agent
+    from recorders.episodes import StateAgent
+
+    agent = StateAgent(lambda states: (states - states.mean(0))[:, :2], "mixer")
+    with pytest.raises(ValueError, match=r"^exact_batching: on this machine mixer's action for a row changes"):
+        exact_agent(agent, short_env(8))
