@@ -5,7 +5,7 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export HF_HUB_OFFLINE ?= 1
 
-.PHONY: install demo demo-stock paper test bench lint clean
+.PHONY: install demo demo-stock paper results test bench lint clean
 
 install:
 	@scripts/bootstrap.sh
@@ -18,6 +18,9 @@ demo-stock: install  # make demo plus a stock LeRobot ACT (lerobot-train, 300 st
 
 paper: install  # the paper's scale on lcla-tiny; add --backbone=<snapshot> --device=cuda on a GPU (README)
 	$(VENV)/bin/lcla-demo --preset=paper --output_dir=outputs/paper
+
+results: install  # docs/results.md: the main table at the scale 2 CPU cores finish (~2 h); resumable: rerun after a kill
+	$(VENV)/bin/lcla-demo --preset=results --output_dir=outputs/results --docs=true
 
 test: install
 	$(PY) -m pytest -q tests --ignore=tests/benchmarks

@@ -26,17 +26,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from models.results import PRESETS, resolve_backbone, run_results
 from recorders.sim.config import EnvConfig
 
 logger = logging.getLogger(__name__)
 
-Preset = Literal["demo", "paper"]
+PresetName = Literal["demo", "paper", "results"]
 POLICY_TYPES = ("lclaa", "pela", "lcbc")
-# preset -> (frames, epochs, episodes per goal, goals per room (None: all), protocols, camera image size)
-PRESETS = {
-    "demo": (3000, 1, 1, 6, ["paper"], (128, 128)),
-    "paper": (52000, 10, 30, None, ["paper", "random"], (224, 224)),
-}
 
 
 @dataclass
@@ -44,7 +40,7 @@ class PipelineConfig:
     """``lcla-demo`` settings. Most often changed: ``output_dir``, ``preset``, ``backbone``."""
 
     output_dir: Path = Path("outputs/demo")  # everything the demo writes goes here (a rerun replaces it)
-    preset: Preset = "demo"  # demo: minutes on 2 CPU cores; paper: the paper's scale
+    preset: PresetName = "demo"  # demo: minutes on 2 CPU cores; paper: the paper's scale; results: make results
     num_frames: int | None = None  # frames to record (None: the preset's)
     epochs: int | None = None  # training epochs per policy (None: the preset's)
     steps: int | None = None  # cap optimizer steps per policy (smoke runs)
@@ -62,27 +58,10 @@ class PipelineConfig:
     batch_size: int = 64  # training frames per step
     device: str = "cpu"  # torch device for training and evaluation
     seed: int = 0  # recording, augmentation and training seed
+    eval_seed: int = 50_000  # results preset: episode i of every goal uses env seed eval_seed + i (never recorded)
+    save_every: int | None = 50  # results preset: training steps between checkpoints (a kill loses fewer)
+    docs: bool = False  # results preset: also write docs/results.md and its curves (make results)
     progress: bool = True  # progress bars
-
-
-def resolve_backbone(cfg: PipelineConfig, out: Path) -> tuple[str, str]:
-    """(backbone id or directory, a one-line description) per the module docstring."""
-    from models.backbones.base import BackboneError
-    from models.backbones.loading import resolve_snapshot
-    from models.policies.common.configuration_common import DEFAULT_BACKBONE
-
-    if cfg.backbone:
-        return cfg.backbone, f"backbone {cfg.backbone}"
-    try:
-        return str(resolve_snapshot(DEFAULT_BACKBONE)), f"the shipped {DEFAULT_BACKBONE}"
-    except (BackboneError, OSError):
-        from models.backbones import save_tiny_backbone
-
-        directory = out / "backbone_tiny_untrained"
-        if not (directory / "config.json").is_file():
-            save_tiny_backbone(directory, "siglip", image_size=32, patch_size=8, hidden_size=64, num_layers=2)
-        return str(directory), (f"{DEFAULT_BACKBONE} is not on disk: a tiny UNTRAINED SigLIP ({directory}); "
-                                "its SR/SPL show the pipeline, not the paper's numbers")
 
 
 def run_pipeline(cfg: PipelineConfig) -> dict:
@@ -97,7 +76,11 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     unknown = sorted(set(cfg.stock_policies) - set(POLICY_FLAGS))
     if unknown:
         raise ValueError(f"stock_policies: expected entries of {list(POLICY_FLAGS)}, found {unknown}")
-    frames, epochs, episodes, max_goals, protocols, image_size = PRESETS[cfg.preset]
+    if cfg.preset == "results":
+        return run_results(cfg)
+    p = PRESETS[cfg.preset]
+    frames, epochs, episodes, max_goals, protocols, image_size = (p.frames, p.epochs, p.episodes_per_goal, p.max_goals,
+                                                                  list(p.protocols), p.image_size)
     frames, epochs = cfg.num_frames or frames, cfg.epochs or epochs
     episodes, protocols = cfg.episodes_per_goal or episodes, cfg.protocols or protocols
     image_size = tuple(cfg.image_size or image_size)

@@ -13,15 +13,19 @@ Every ``--policy.<field>`` flag goes to the chosen policy's config (``LCLAAConfi
 ``LCBCConfig``: ``--policy.latent_dim``, ``--policy.backbone``, ``--policy.hidden_dim``, ...).
 
 Writes under ``--output_dir``: ``checkpoints/<step>/pretrained_model`` (policy, processors, this config)
-and ``training_state`` after every epoch (``checkpoints/last`` points at the newest), ``train_log.csv``,
-``val_log.csv``, TensorBoard events in ``tensorboard/`` and ``loss_curve.png``. ``--resume=true``
-continues from ``checkpoints/last``.
+and ``training_state`` after every epoch and every ``--save_every`` steps (``checkpoints/last`` points at the
+newest; each is written to a temp directory and renamed, so a checkpoint is complete or absent),
+``train_log.csv``, ``val_log.csv``, TensorBoard events in ``tensorboard/`` and ``loss_curve.png``.
+``--resume=true`` continues from ``checkpoints/last``, mid-epoch too: epoch e visits the frames in the order of
+a permutation seeded by (seed, e), so the resumed run skips the batches already taken and ends with the same
+weights as an uninterrupted one (the logs are cut back to the checkpoint's step first).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import shutil
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +68,7 @@ class TrainConfig:
     cache_dir: Path | None = None  # where caches live; default $LCLA_CACHE or ~/.cache/lcla/embeddings
     mixed_precision: MixedPrecision = "auto"  # auto: bf16 on a CUDA GPU, none on CPU
     log_every: int = 10  # steps between train_log.csv rows (and TensorBoard points)
+    save_every: int | None = None  # steps between checkpoints besides each epoch's end (None: epoch ends only)
     seed: int = 0  # torch, numpy and Python seeds (and the DataLoader shuffle)
     resume: bool = False  # continue from output_dir/checkpoints/last
     progress: bool = True  # tqdm progress bar
@@ -173,16 +178,23 @@ def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, A
     return caches
 
 
-def make_loader(dataset: Any, cfg: TrainConfig, shuffle: bool, generator: Any = None) -> Any:
+def make_loader(dataset: Any, cfg: TrainConfig, order: list[int] | None = None) -> Any:
+    """A DataLoader over ``dataset`` in ``order`` (indices; None: dataset order)."""
     import torch
 
     if cfg.num_workers > 0:  # torchcodec decoders opened in this process must not be inherited (DESIGN.md)
         from lerobot.datasets import video_utils
 
         getattr(video_utils, "_default_decoder_cache", {}).clear()
-    return torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, shuffle=shuffle, drop_last=False,
-                                       num_workers=cfg.num_workers, generator=generator,
-                                       persistent_workers=cfg.num_workers > 0)
+    return torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, sampler=order, drop_last=False,
+                                       num_workers=cfg.num_workers)
+
+
+def epoch_order(size: int, seed: int, epoch: int) -> list[int]:
+    """The frames' order in ``epoch``: a permutation seeded by (seed, epoch) alone, so a resumed run replays it."""
+    import numpy as np
+
+    return np.random.default_rng([seed, epoch]).permutation(size).tolist()
 
 
 # ---------------------------------------------------------------------------------------------- loop
@@ -239,6 +251,26 @@ class RunLog:
             self.writer = SummaryWriter(str(output_dir / "tensorboard"))
         except ImportError:
             logger.warning("tensorboard is not installed: no TensorBoard events (CSV logs and PNG still written)")
+
+    def truncate(self, step: int) -> None:
+        """Drop the rows after ``step`` (a resumed run writes them again)."""
+        import csv
+
+        for name in ("train_log.csv", "val_log.csv"):
+            path = self.dir / name
+            if not path.exists():
+                continue
+            with path.open(newline="") as f:
+                rows = list(csv.DictReader(f))
+            kept = [r for r in rows if int(r["step"]) <= step]
+            if len(kept) == len(rows):
+                continue
+            tmp = path.with_suffix(".csv.tmp")
+            with tmp.open("w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(kept)
+            tmp.replace(path)
 
     def _append(self, name: str, row: dict[str, Any]) -> None:
         import csv
@@ -306,13 +338,19 @@ def save_checkpoint(cfg: TrainConfig, step: int, policy: Any, preprocessor: Any,
     from lerobot.common.train_utils import save_training_state, update_last_checkpoint
 
     directory = cfg.output_dir / "checkpoints" / f"{step:06d}"
-    pretrained = directory / "pretrained_model"
+    tmp = directory.with_name(f".tmp-{step:06d}")  # complete or absent: written here, then renamed
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    pretrained = tmp / "pretrained_model"
     policy.save_pretrained(pretrained)
     preprocessor.save_pretrained(pretrained)
     postprocessor.save_pretrained(pretrained)
     (pretrained / "lcla_train_config.json").write_text(json.dumps(
         {"train": draccus.encode(cfg), "validation": val_metrics}, indent=2, default=str) + "\n")
-    save_training_state(directory, step, optimizer, scheduler)
+    save_training_state(tmp, step, optimizer, scheduler)
+    if directory.exists():
+        shutil.rmtree(directory)
+    tmp.rename(directory)
     update_last_checkpoint(directory)
     return directory
 
@@ -333,6 +371,8 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     if cfg.epochs < 1 or cfg.batch_size < 1 or (cfg.steps is not None and cfg.steps < 1):
         raise TrainError(f"epochs, batch_size and steps must be >= 1; found {cfg.epochs}, {cfg.batch_size}, "
                          f"{cfg.steps}")
+    if cfg.save_every is not None and cfg.save_every < 1:
+        raise TrainError(f"save_every: expected >= 1 steps (or None), found {cfg.save_every}")
     last = cfg.output_dir / "checkpoints" / "last"
     if cfg.resume and not last.exists():
         raise TrainError(f"output_dir: nothing to resume, {last} does not exist")
@@ -384,11 +424,8 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     else:
         train_data, val_data = train_ds, val_ds
         logger.info("features computed on the fly by %s", policy_cfg.backbone)
-    generator = torch.Generator().manual_seed(cfg.seed)
-    train_loader = make_loader(train_data, cfg, shuffle=True, generator=generator)
-    val_loader = make_loader(val_data, cfg, shuffle=False)
-
-    steps_per_epoch = math.ceil(len(train_loader) / accelerator.num_processes)  # each process gets its share
+    val_loader = make_loader(val_data, cfg)
+    steps_per_epoch = math.ceil(math.ceil(len(train_data) / cfg.batch_size) / accelerator.num_processes)
     total_steps = cfg.epochs * steps_per_epoch if cfg.steps is None else min(cfg.steps, cfg.epochs * steps_per_epoch)
     optimizer = policy_cfg.get_optimizer_preset().build(policy.get_optim_params())
     scheduler_cfg = policy_cfg.get_scheduler_preset()
@@ -402,11 +439,13 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
 
         step, optimizer, scheduler = load_training_state(last.resolve(), optimizer, scheduler)
         logger.info("resuming %s at step %d", last.resolve(), step)
-    policy, optimizer, train_loader, scheduler = accelerator.prepare(policy, optimizer, train_loader, scheduler)
+    policy, optimizer, scheduler = accelerator.prepare(policy, optimizer, scheduler)
     model = accelerator.unwrap_model(policy)
 
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
     log = RunLog(cfg.output_dir) if is_main else None
+    if log is not None and cfg.resume:
+        log.truncate(step)
     if is_main:
         logger.info("%s: %d adapter parameters (backbone %s and expert frozen, not trained, not saved); %d train / "
                     "%d validation episodes, %d frames x %d view(s); %d steps of batch %d; mixed precision %s",
@@ -415,10 +454,30 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     bar = tqdm(total=total_steps, initial=step, desc=f"lcla-train {policy_cfg.type}", unit="step",
                disable=not (cfg.progress and is_main))
     metrics: dict[str, float] = {}
-    epoch = step // max(steps_per_epoch, 1)
+    if cfg.resume:  # the checkpoint's validation, until the next epoch's end replaces it
+        import json
+
+        metrics = json.loads((last / "pretrained_model" / "lcla_train_config.json").read_text()).get("validation", {})
+
+    def checkpoint(epoch_end: bool) -> None:
+        nonlocal metrics
+        if not is_main:
+            return
+        if epoch_end:
+            metrics = validate(model, val_loader, preprocessor, features, keep)
+            log.val(step, epoch + 1, metrics)
+        directory = save_checkpoint(cfg, step, model, preprocessor, postprocessor, optimizer, scheduler, metrics)
+        if epoch_end:
+            logger.info("epoch %d (step %d): validation %s; checkpoint %s", epoch + 1, step,
+                        ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()), directory)
+
     try:
-        while step < total_steps:
-            for raw in train_loader:
+        for epoch in range(step // max(steps_per_epoch, 1), cfg.epochs):
+            if step >= total_steps:
+                break
+            taken = step - epoch * steps_per_epoch  # batches of this epoch already trained (resume)
+            order = epoch_order(len(train_data), cfg.seed, epoch)[taken * cfg.batch_size * accelerator.num_processes:]
+            for raw in accelerator.prepare(make_loader(train_data, cfg, order)):
                 batch = prepare_batch(raw, preprocessor, features, keep)
                 with accelerator.autocast():
                     loss, terms = policy(batch)
@@ -435,14 +494,9 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
                     log.train(step, epoch, scheduler.get_last_lr()[0], loss.item(), terms)
                 if step >= total_steps:
                     break
-            epoch += 1
-            if is_main:
-                metrics = validate(model, val_loader, preprocessor, features, keep)
-                log.val(step, epoch, metrics)
-                directory = save_checkpoint(cfg, step, model, preprocessor, postprocessor, optimizer, scheduler,
-                                            metrics)
-                logger.info("epoch %d (step %d): validation %s; checkpoint %s", epoch, step,
-                            ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()), directory)
+                if cfg.save_every and step % cfg.save_every == 0 and step != (epoch + 1) * steps_per_epoch:
+                    checkpoint(epoch_end=False)
+            checkpoint(epoch_end=True)
             accelerator.wait_for_everyone()
     finally:
         bar.close()

@@ -329,8 +329,18 @@ class ObjectNavEnv(gym.Env):
                 shortest_path_length=shortest,
                 spl=spl(success, shortest, self._path_length),
                 episode_steps=self._steps,
+                final_geodesic_distance=0.0 if success else self._geodesic_to_goal(xy),
             )
         return obs, reward, terminated, truncated, info
+
+    def _geodesic_to_goal(self, xy: np.ndarray) -> float:
+        """The exact geodesic from ``xy`` to the success disc (Habitat's end-of-episode distance to goal); the
+        straight line where no free path exists (a robot pressed into an obstacle)."""
+        distance = self.geodesic.distance(np.asarray(xy, dtype=np.float64), self.goal_position,
+                                          self.config.success_distance)
+        if not math.isfinite(distance):
+            distance = max(0.0, float(np.linalg.norm(self.goal_position - xy)) - self.config.success_distance)
+        return float(distance)
 
     def render(self):
         if self._renderer is None:

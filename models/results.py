@@ -1,0 +1,248 @@
+"""``lcla-demo --preset=results`` (``make results``): the paper's main table measured at a scale two CPU cores
+finish, resumable stage by stage, written to ``docs/results.md`` from what it measured.
+
+Stages, each recorded in ``output_dir/stages/<name>.json`` (its config, its result and its seconds) once it has
+finished, and skipped on a rerun after checking that the stored config equals this run's (a mismatch stops
+with one line naming the stage and the first differing field, instead of mixing two runs):
+
+1. ``record``: the default expert drives ``frames`` frames of Room A, random starts (``lcla-record``; a killed
+   recording resumes with ``--resume``: committed episodes kept, the partial one dropped),
+2. ``augment``: four augmented views per frame (``lcla-augment``; a killed run is redone: minutes),
+3. ``train/<policy>``: LCLAA, PELA and LCBC (``lcla-train`` from the embedding cache, a checkpoint every
+   ``save_every`` steps; a killed training continues from its last checkpoint and ends with the weights of
+   an uninterrupted one, ``models.train``),
+4. ``eval/<policy>``: each policy and the expert in Room A and Room B, both start protocols, every goal,
+   ``episodes_per_goal`` episodes at seeds ``eval_seed + i`` (never a recording seed: those run from ``seed``
+   up by one per episode, a few hundred),
+5. ``report``: ``results.md`` (main table beside the paper's, per-goal tables, curves, stage times, machine,
+   command) in ``output_dir`` and, with ``--docs``, ``docs/results.md`` and its curve PNG.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """The scale of one ``lcla-demo`` preset."""
+
+    frames: int  # frames recorded in Room A
+    epochs: int  # training epochs per policy
+    episodes_per_goal: int  # evaluation episodes per goal, room and protocol
+    max_goals: int | None  # evaluate the first max_goals goals of each room (None: every goal)
+    protocols: tuple[str, ...]  # evaluation start protocols
+    image_size: tuple[int, int]  # camera (height, width)
+    # --policy.<field> flags per policy type (the widths the preset trains at)
+    policy_args: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+
+# The results preset's adapter widths: the paper's H = 512 is sized for SigLIP2's 768-d, 196-patch tokens;
+# lcla-tiny gives 128-d tokens and 49 patches, and LCLAA's step costs about H^2 (3.4 s at 512, DESIGN.md), so
+# H = 256 (2.96 M adapter parameters) is what two cores train several epochs of 16k frames with.
+# LCBC shares LCLAA's encoder (its ablation), so it trains at the same H.
+RESULTS_WIDTHS = {"lclaa": ("--hidden_dim=256", "--score_hidden_dim=256"),
+                  "lcbc": ("--hidden_dim=256", "--score_hidden_dim=256")}
+
+PRESETS = {
+    "demo": Preset(3000, 1, 1, 6, ("paper",), (128, 128)),
+    "paper": Preset(52000, 10, 30, None, ("paper", "random"), (224, 224)),
+    "results": Preset(16000, 3, 10, None, ("paper", "random"), (128, 128), RESULTS_WIDTHS),
+}
+
+
+class StageMismatch(ValueError):
+    """A finished stage's stored config differs from this run's."""
+
+
+def _first_difference(stored: Any, now: Any, path: str = "") -> str | None:
+    if isinstance(stored, dict) and isinstance(now, dict):
+        for key in sorted(set(stored) | set(now)):
+            diff = _first_difference(stored.get(key), now.get(key), f"{path}.{key}" if path else key)
+            if diff:
+                return diff
+        return None
+    return None if stored == now else f"{path or 'config'}: stored {stored!r}, now {now!r}"
+
+
+class Stages:
+    """Finished stages under ``directory`` (one JSON each, written whole: temp file, then rename)."""
+
+    def __init__(self, directory: Path):
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.seconds: dict[str, float] = {}
+        self.skipped: list[str] = []
+
+    def marker(self, name: str) -> Path:
+        return self.dir / f"{name.replace('/', '__')}.json"
+
+    def done(self, name: str) -> dict[str, Any] | None:
+        path = self.marker(name)
+        return json.loads(path.read_text()) if path.is_file() else None
+
+    def run(self, name: str, config: dict[str, Any], fn: Callable[[], Any]) -> Any:
+        """``fn()``'s result, from the marker when ``name`` finished with this ``config``, else by running it."""
+        config = json.loads(json.dumps(config, default=str))
+        stored = self.done(name)
+        if stored is not None:
+            diff = _first_difference(stored["config"], config)
+            if diff:
+                raise StageMismatch(f"{self.marker(name)}: stage {name!r} finished with another config ({diff}); "
+                                    "use another --output_dir, or delete the stage's marker and outputs to redo it")
+            logger.info("stage %s: finished earlier (%.0f s), skipped", name, stored["seconds"])
+            self.seconds[name] = stored["seconds"]
+            self.skipped.append(name)
+            return stored["result"]
+        t0 = time.perf_counter()
+        result = fn()
+        seconds = time.perf_counter() - t0
+        path = self.marker(name)
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps({"config": config, "result": result, "seconds": seconds}, indent=2,
+                                  default=str) + "\n")
+        tmp.replace(path)
+        self.seconds[name] = seconds
+        logger.info("stage %s: done in %.0f s", name, seconds)
+        return result
+
+
+def _record(out: Path, preset: Preset, cfg: Any) -> dict[str, Any]:
+    from recorders.record import RecordConfig, record_dataset
+    from recorders.sim.config import EnvConfig
+
+    root = out / "room_a_expert"
+    resume = (root / "meta").is_dir() or root.with_name(root.name + ".partial").exists()
+    dataset = record_dataset(RecordConfig(
+        root=root, repo_id="lcla/results_room_a_expert", num_frames=preset.frames, seed=cfg.seed,
+        env=EnvConfig(start="random", image_size=preset.image_size), progress=cfg.progress, resume=resume))
+    info = json.loads((Path(dataset) / "meta" / "info.json").read_text())
+    return {"dataset": str(dataset), "frames": info["total_frames"], "episodes": info["total_episodes"]}
+
+
+def _augment(out: Path, recorded: dict[str, Any], cfg: Any) -> dict[str, Any]:
+    from lcla_data.augment import AugmentConfig, augment_dataset
+
+    dst = out / "room_a_expert_aug"
+    if dst.exists():  # a killed augmentation: redone (minutes), never read half-written
+        shutil.rmtree(dst)
+    return {"augmented": str(augment_dataset(AugmentConfig(src=Path(recorded["dataset"]), dst=dst, seed=cfg.seed,
+                                                           progress=cfg.progress)))}
+
+
+def _train(out: Path, policy_type: str, augmented: str, backbone: str, preset: Preset, cfg: Any) -> dict[str, Any]:
+    from dataclasses import replace
+
+    from models.train import TrainConfig, TrainDatasetConfig, train
+
+    train_dir = out / "train" / policy_type
+    resume = (train_dir / "checkpoints" / "last").exists()
+    if not resume and train_dir.exists():  # started but killed before its first checkpoint: nothing to keep
+        shutil.rmtree(train_dir)
+    train_cfg = TrainConfig(dataset=TrainDatasetConfig(root=Path(augmented)), output_dir=train_dir,
+                            epochs=cfg.epochs or preset.epochs, steps=cfg.steps, batch_size=cfg.batch_size,
+                            num_workers=0, cache_dir=out / "cache", seed=cfg.seed, progress=cfg.progress,
+                            save_every=cfg.save_every, resume=resume)
+    train_cfg.policy = replace(train_cfg.policy, type=policy_type)
+    policy_args = [f"--backbone={backbone}", *preset.policy_args.get(policy_type, ())]
+    validation = train(train_cfg, policy_args if not resume else [])
+    return {"checkpoint": str(train_dir / "checkpoints" / "last" / "pretrained_model"), "validation": validation,
+            "train_dir": str(train_dir)}
+
+
+def _evaluate(out: Path, name: str, path: str, preset: Preset, cfg: Any) -> dict[str, Any]:
+    from models.eval.evaluate import LclaEvalConfig, run_eval
+    from recorders.sim.config import EnvConfig
+
+    eval_cfg = LclaEvalConfig(
+        policies=[path], episodes_per_goal=cfg.episodes_per_goal or preset.episodes_per_goal,
+        max_goals=cfg.max_goals or preset.max_goals, protocols=list(cfg.protocols or preset.protocols),
+        seed=cfg.eval_seed, num_envs=cfg.num_envs,
+        env=EnvConfig(domain_randomization=False, image_size=preset.image_size),
+        output_dir=out / "eval" / name, progress=cfg.progress)
+    eval_cfg.policy.device = cfg.device
+    run_eval(eval_cfg)
+    return {"results": str(out / "eval" / name / "main" / "results.json"),
+            "episodes": str(out / "eval" / name / "main" / "episodes.jsonl")}
+
+
+def resolve_backbone(cfg: Any, out: Path) -> tuple[str, str]:
+    """(backbone id or directory, a one-line description) per the module docstring."""
+    from models.backbones.base import BackboneError
+    from models.backbones.loading import resolve_snapshot
+    from models.policies.common.configuration_common import DEFAULT_BACKBONE
+
+    if cfg.backbone:
+        return cfg.backbone, f"backbone {cfg.backbone}"
+    try:
+        return str(resolve_snapshot(DEFAULT_BACKBONE)), f"the shipped {DEFAULT_BACKBONE}"
+    except (BackboneError, OSError):
+        from models.backbones import save_tiny_backbone
+
+        directory = out / "backbone_tiny_untrained"
+        if not (directory / "config.json").is_file():
+            save_tiny_backbone(directory, "siglip", image_size=32, patch_size=8, hidden_size=64, num_layers=2)
+        return str(directory), (f"{DEFAULT_BACKBONE} is not on disk: a tiny UNTRAINED SigLIP ({directory}); "
+                                "its SR/SPL show the pipeline, not the paper's numbers")
+
+
+def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
+    """The results preset under ``cfg.output_dir`` (``models.demo.PipelineConfig``); returns the summary."""
+    from models.policies.common.configuration_common import DEFAULT_BACKBONE
+    from models.results_report import write_report
+
+    preset = PRESETS["results"]
+    if cfg.image_size:
+        preset = Preset(**{**preset.__dict__, "image_size": tuple(cfg.image_size)})
+    if cfg.num_frames:
+        preset = Preset(**{**preset.__dict__, "frames": cfg.num_frames})
+    out = Path(cfg.output_dir)
+    stages = Stages(out / "stages")
+    t_all = time.perf_counter()
+    logger.info("results preset: %d frames, %d epochs, %s episodes per goal, protocols %s, %s images -> %s",
+                preset.frames, cfg.epochs or preset.epochs, cfg.episodes_per_goal or preset.episodes_per_goal,
+                list(cfg.protocols or preset.protocols), preset.image_size, out)
+    recorded = stages.run("record", {"frames": preset.frames, "seed": cfg.seed, "image_size": preset.image_size},
+                          lambda: _record(out, preset, cfg))
+    augmented = stages.run("augment", {"dataset": recorded, "seed": cfg.seed},
+                           lambda: _augment(out, recorded, cfg))["augmented"]
+    backbone, backbone_note = resolve_backbone(cfg, out)
+    logger.info("backbone: %s", backbone_note)
+    trained: dict[str, dict[str, Any]] = {}
+    for policy_type in cfg.policies:
+        config = {"augmented": augmented, "backbone": cfg.backbone or DEFAULT_BACKBONE,
+                  "epochs": cfg.epochs or preset.epochs, "steps": cfg.steps, "batch_size": cfg.batch_size,
+                  "seed": cfg.seed,
+                  "policy_args": list(preset.policy_args.get(policy_type, ()))}
+        trained[policy_type] = stages.run(f"train/{policy_type}", config,
+                                          lambda p=policy_type: _train(out, p, augmented, backbone, preset, cfg))
+    eval_config = {"episodes_per_goal": cfg.episodes_per_goal or preset.episodes_per_goal,
+                   "max_goals": cfg.max_goals or preset.max_goals,
+                   "protocols": list(cfg.protocols or preset.protocols), "seed": cfg.eval_seed,
+                   "image_size": preset.image_size}
+    evaluated = {"expert": stages.run("eval/expert", eval_config,
+                                      lambda: _evaluate(out, "expert", "expert", preset, cfg))}
+    for policy_type, result in trained.items():
+        evaluated[policy_type] = stages.run(
+            f"eval/{policy_type}", {**eval_config, "checkpoint": result["checkpoint"]},
+            lambda p=policy_type, c=result["checkpoint"]: _evaluate(out, p, c, preset, cfg))
+    summary = {"preset": "results", "frames": recorded["frames"], "episodes_recorded": recorded["episodes"],
+               "epochs": cfg.epochs or preset.epochs,
+               "policy_args": {k: list(v) for k, v in preset.policy_args.items()},
+               "backbone": backbone, "backbone_note": backbone_note, "dataset": recorded["dataset"],
+               "augmented": augmented, "trained": trained, "evaluated": evaluated, "eval": eval_config,
+               "stage_seconds": {k: round(v, 1) for k, v in stages.seconds.items()},
+               "skipped_stages": stages.skipped, "wall_seconds_this_run": round(time.perf_counter() - t_all, 1)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    report = write_report(out, summary, docs=cfg.docs, argv=argv)
+    logger.info("results -> %s", report)
+    return summary

@@ -1,0 +1,231 @@
+"""``results.md`` of the results preset, generated from what the run measured (never typed): the main table in
+the paper's layout beside the paper's numbers, Habitat's ObjectNav metrics, per-goal tables, the acceptance
+rows of the issue, training curves (PNG), each stage's wall time, the machine and the exact command."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from models.eval.tables import main_table
+
+ROOMS = ("room_a", "room_b")
+ROOM_LABEL = {"room_a": "Room A", "room_b": "Room B (zero-shot)"}
+LABEL = {"expert": "Privileged PPO (expert v5)", "lcbc": "LCBC", "pela": "PELA", "lclaa": "LCLA (LCLAA)"}
+# The issue's acceptance table (fresh seeds, >= 10 episodes per goal, both protocols): room -> target.
+TARGET_SR = {"room_a": 0.80, "room_b": 0.60}
+TARGET_COLLISIONS = {"room_a": 0.15, "room_b": 0.25}
+TARGET_MARGIN = 0.10
+
+
+def _pct(x: float | None) -> str:
+    return "--" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}"
+
+
+def _num(x: float | None, digits: int = 3) -> str:
+    return "--" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def load_rows(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """protocol -> policy key -> the row of that policy's ``results.json``."""
+    rows: dict[str, dict[str, Any]] = {}
+    for evaluated in summary["evaluated"].values():
+        results = json.loads(Path(evaluated["results"]).read_text())
+        for protocol, per_policy in results["protocols"].items():
+            for key, row in per_policy.items():
+                rows.setdefault(protocol, {})[key] = row
+    return rows
+
+
+def pooled(room: str, protocols: dict[str, dict[str, Any]], name: str) -> dict[str, float]:
+    """One room's summary over both protocols (episode-weighted)."""
+    parts = [p[name][room] for p in protocols.values() if name in p and room in p[name]]
+    total = sum(p["episodes"] for p in parts)
+    keys = [k for k in parts[0] if k != "episodes"] if parts else []
+    return {**{k: sum(p[k] * p["episodes"] for p in parts) / max(total, 1) for k in keys}, "episodes": total}
+
+
+def field_table(rows: dict[str, Any], protocol: str) -> str:
+    lines = [f"**Protocol {protocol}: every metric** (SR, SPL, collisions and timeouts as in the paper; SoftSPL and "
+             "the geodesic distance to the goal at the end (m) as in Habitat's ObjectNav)", "",
+             "| Method | Room | Episodes | SR (%) | SPL | SoftSPL | Coll. (%) | Timeout (%) | Dist. to goal (m) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for key in ("expert", "lcbc", "pela", "lclaa"):
+        if key not in rows:
+            continue
+        for room in ROOMS:
+            m = rows[key].get(room)
+            if m:
+                lines.append(f"| {LABEL[key]} | {ROOM_LABEL[room]} | {m['episodes']} | {_pct(m['success_rate'])} | "
+                             f"{_num(m['spl'])} | {_num(m.get('soft_spl'))} | {_pct(m['collision_rate'])} | "
+                             f"{_pct(m['timeout_rate'])} | {_num(m.get('distance_to_goal'), 2)} |")
+    return "\n".join(lines) + "\n"
+
+
+def per_goal_table(rows: dict[str, Any], protocol: str, room: str) -> str:
+    keys = [k for k in ("expert", "lcbc", "pela", "lclaa") if k in rows and room in rows[k].get("per_goal", {})]
+    if not keys:
+        return ""
+    goals = list(rows[keys[0]]["per_goal"][room])
+    lines = [f"**{ROOM_LABEL[room]}, protocol {protocol}: SR (%) / collisions (%) / SoftSPL per goal**", "",
+             "| Goal | " + " | ".join(LABEL[k] for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for goal in goals:
+        cells = []
+        for k in keys:
+            m = rows[k]["per_goal"][room].get(goal)
+            cells.append(f"{_pct(m['success_rate'])} / {_pct(m['collision_rate'])} / {_num(m.get('soft_spl'), 2)}"
+                         if m else "--")
+        lines.append(f"| {goal} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def acceptance_table(protocols: dict[str, dict[str, Any]]) -> str:
+    lines = ["| Row (both protocols pooled) | Room A | target | Room B | target |", "|---|---|---|---|---|"]
+    if "lclaa" not in next(iter(protocols.values()), {}):
+        return ""
+    lcla = {room: pooled(room, protocols, "lclaa") for room in ROOMS}
+    cells = [f"{_pct(lcla[r]['success_rate'])} % ({lcla[r]['episodes']} ep.) | >= {_pct(TARGET_SR[r])} %"
+             for r in ROOMS]
+    lines.append("| LCLA SR | " + " | ".join(cells) + " |")
+    for other in ("pela", "lcbc"):
+        if other not in next(iter(protocols.values())):
+            continue
+        cells = []
+        for room in ROOMS:
+            gap = lcla[room]["success_rate"] - pooled(room, protocols, other)["success_rate"]
+            cells.append(f"{100 * gap:+.1f} points | >= +{100 * TARGET_MARGIN:.0f}")
+        lines.append(f"| LCLA over {LABEL[other]} | " + " | ".join(cells) + " |")
+    cells = [f"{_pct(lcla[r]['collision_rate'])} % | <= {_pct(TARGET_COLLISIONS[r])} %" for r in ROOMS]
+    lines.append("| Collisions of LCLA | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(summary: dict[str, Any], path: Path) -> Path | None:
+    """Validation loss, latent cosine and action MSE per epoch of every trained policy, one PNG."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = (("loss", "validation loss"), ("latent_cosine", "latent cosine (validation)"),
+              ("action_mse", "action MSE (validation)"))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), dpi=100)
+    drawn = False
+    for name, trained in summary["trained"].items():
+        log = Path(trained["train_dir"]) / "val_log.csv"
+        if not log.is_file():
+            continue
+        rows = list(csv.DictReader(log.open()))
+        for ax, (key, title) in zip(axes, panels, strict=True):
+            points = [(int(r["epoch"]), float(r[key])) for r in rows if r.get(key) not in (None, "")]
+            if points:
+                ax.plot(*zip(*points, strict=True), "o-", label=LABEL.get(name, name))
+                ax.set_title(title)
+                ax.set_xlabel("epoch")
+                ax.grid(alpha=0.3)
+                drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def machine() -> str:
+    model = "unknown CPU"
+    try:
+        model = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                     if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}; load average at the end {load}"
+
+
+def commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True, cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def write_report(out: Path, summary: dict[str, Any], docs: bool = False, argv: list[str] | None = None) -> Path:
+    """``out/results.md`` (and ``docs/results.md`` with ``docs``) from ``summary`` and the files it names."""
+    protocols = load_rows(summary)
+    curves = plot_curves(summary, out / "results_curves.png")
+    stage_rows = "\n".join(f"| {k} | {v / 60:.1f} |" for k, v in summary["stage_seconds"].items())
+    total = sum(summary["stage_seconds"].values())
+    params = {k: row.get("params", {}).get("adapter") for p in protocols.values() for k, row in p.items()}
+    widths = ", ".join(f"{k}: {' '.join(v)}" for k, v in summary["policy_args"].items()) or "the paper's"
+    command = " ".join(["lcla-demo", *(argv if argv is not None else sys.argv[1:])])
+    parts = [
+        "# Results: the paper's main table in our world, on two CPU cores",
+        "",
+        "Generated by `make results` (`lcla-demo --preset=results`, `models/results.py`) from the run's own files; "
+        "do not edit by hand.",
+        "",
+        f"- Scale: {summary['frames']} frames in {summary['episodes_recorded']} expert episodes of Room A (random "
+        f"starts), 4 augmented views per frame (5 samples per frame), {summary['epochs']} epochs, backbone "
+        f"{summary['backbone_note']}.",
+        f"- Adapter widths: {widths} (the paper's H = 512 is sized for SigLIP2's 768-d, 196-patch tokens; lcla-tiny "
+        "has 128-d tokens and 49 patches). Trained parameters: "
+        + ", ".join(f"{LABEL.get(k, k)} {v / 1e6:.2f} M" for k, v in params.items() if v) + ".",
+        f"- Evaluation: every goal of both rooms, {summary['eval']['episodes_per_goal']} episodes per goal, room and "
+        f"protocol, env seeds {summary['eval']['seed']} + i (never a recording seed), protocols "
+        f"{', '.join(summary['eval']['protocols'])}.",
+        f"- Machine: {machine()}.",
+        f"- Commit: {commit()}; command: `{command}`.",
+        "",
+        "## Acceptance rows (the issue's table)",
+        "",
+        acceptance_table(protocols),
+        "## Main table (the paper's layout, ours beside the paper's)",
+        "",
+    ]
+    for protocol, rows in protocols.items():
+        parts += [main_table(rows, protocol), ""]
+    parts += ["## Every metric", ""]
+    for protocol, rows in protocols.items():
+        parts += [field_table(rows, protocol), ""]
+    parts += ["## Per goal", ""]
+    for protocol, rows in protocols.items():
+        for room in ROOMS:
+            table = per_goal_table(rows, protocol, room)
+            if table:
+                parts += [table, ""]
+    parts += ["## Training curves", ""]
+    if curves is not None:
+        parts += ["![validation loss, latent cosine and action MSE per epoch](results_curves.png)", ""]
+    for name, trained in summary["trained"].items():
+        v = trained.get("validation") or {}
+        parts.append(f"- {LABEL.get(name, name)}: last validation " + ", ".join(f"{k} {x:.4f}" for k, x in v.items()))
+    parts += ["", "## Wall time per stage", "", "| stage | minutes |", "|---|---|", stage_rows,
+              f"| **all stages** | {total / 60:.1f} |", ""]
+    if summary.get("skipped_stages"):
+        parts += [f"Stages finished by an earlier invocation and skipped by the last one: "
+                  f"{', '.join(summary['skipped_stages'])} (their minutes are the earlier run's).", ""]
+    if summary.get("analysis"):
+        parts += ["## Where the gap to the expert comes from", "", summary["analysis"], ""]
+    text = "\n".join(parts)
+    report = out / "results.md"
+    report.write_text(text)
+    if docs:
+        target = Path("docs")
+        target.mkdir(exist_ok=True)
+        (target / "results.md").write_text(text)
+        if curves is not None:
+            shutil.copyfile(curves, target / "results_curves.png")
+    return report
