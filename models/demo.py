@@ -26,7 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from models.eval.tables import main_table
 from models.results import PRESETS, resolve_backbone, run_results
+from models.shipped import shipped_rows
 from recorders.sim.config import EnvConfig
 
 logger = logging.getLogger(__name__)
@@ -61,7 +63,18 @@ class PipelineConfig:
     eval_seed: int = 50_000  # results preset: episode i of every goal uses env seed eval_seed + i (never recorded)
     save_every: int | None = 50  # results preset: training steps between checkpoints (a kill loses fewer)
     docs: bool = False  # results preset: also write docs/results.md and its curves (make results)
+    analysis: bool = True  # results preset: measure where the gap to the expert comes from (models.results_analysis)
+    analysis_episodes_per_goal: int = 3  # results preset: episodes per goal, room and protocol of each analysis
+    scale_fractions: list[float] = field(default_factory=lambda: [0.25, 0.5])  # results preset: LCLAA data curve
     progress: bool = True  # progress bars
+
+
+def shipped_table(protocol: str) -> str:
+    """The main table of the policies lcla ships (``models.shipped``), from their stored evaluation: what the method
+    reaches at the results preset's scale, beside the demo's own tiny rows."""
+    rows = shipped_rows(protocol)
+    return main_table(rows, protocol).replace("**Ours (protocol", "**Shipped policies, make results (protocol", 1) \
+        if rows else ""
 
 
 def run_pipeline(cfg: PipelineConfig) -> dict:
@@ -151,6 +164,10 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     eval_cfg.policy.device = cfg.device
     results = run_eval(eval_cfg)
     timings["eval"] = time.perf_counter() - t0
+
+    shipped = shipped_table(protocols[0])
+    if shipped:
+        logger.info("the shipped policies at scale (make results, docs/results.md; fresh seeds):\n%s", shipped)
 
     from hub_cards import write_cards
 

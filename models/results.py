@@ -139,16 +139,18 @@ def _augment(out: Path, recorded: dict[str, Any], cfg: Any) -> dict[str, Any]:
                                                            progress=cfg.progress)))}
 
 
-def _train(out: Path, policy_type: str, augmented: str, backbone: str, preset: Preset, cfg: Any) -> dict[str, Any]:
+def _train(out: Path, policy_type: str, augmented: str, backbone: str, preset: Preset, cfg: Any,
+           name: str | None = None, train_fraction: float = 1.0) -> dict[str, Any]:
     from dataclasses import replace
 
     from models.train import TrainConfig, TrainDatasetConfig, train
 
-    train_dir = out / "train" / policy_type
+    train_dir = out / "train" / (name or policy_type)
     resume = (train_dir / "checkpoints" / "last").exists()
     if not resume and train_dir.exists():  # started but killed before its first checkpoint: nothing to keep
         shutil.rmtree(train_dir)
-    train_cfg = TrainConfig(dataset=TrainDatasetConfig(root=Path(augmented)), output_dir=train_dir,
+    train_cfg = TrainConfig(dataset=TrainDatasetConfig(root=Path(augmented), train_fraction=train_fraction),
+                            output_dir=train_dir,
                             epochs=cfg.epochs or preset.epochs, steps=cfg.steps, batch_size=cfg.batch_size,
                             num_workers=0, cache_dir=out / "cache", seed=cfg.seed, progress=cfg.progress,
                             save_every=cfg.save_every, resume=resume)
@@ -159,12 +161,13 @@ def _train(out: Path, policy_type: str, augmented: str, backbone: str, preset: P
             "train_dir": str(train_dir)}
 
 
-def _evaluate(out: Path, name: str, path: str, preset: Preset, cfg: Any) -> dict[str, Any]:
+def _evaluate(out: Path, name: str, path: str, preset: Preset, cfg: Any, episodes_per_goal: int | None = None
+              ) -> dict[str, Any]:
     from models.eval.evaluate import LclaEvalConfig, run_eval
     from recorders.sim.config import EnvConfig
 
     eval_cfg = LclaEvalConfig(
-        policies=[path], episodes_per_goal=cfg.episodes_per_goal or preset.episodes_per_goal,
+        policies=[path], episodes_per_goal=episodes_per_goal or cfg.episodes_per_goal or preset.episodes_per_goal,
         max_goals=cfg.max_goals or preset.max_goals, protocols=list(cfg.protocols or preset.protocols),
         seed=cfg.eval_seed, num_envs=cfg.num_envs,
         env=EnvConfig(domain_randomization=False, image_size=preset.image_size),
@@ -193,6 +196,41 @@ def resolve_backbone(cfg: Any, out: Path) -> tuple[str, str]:
             save_tiny_backbone(directory, "siglip", image_size=32, patch_size=8, hidden_size=64, num_layers=2)
         return str(directory), (f"{DEFAULT_BACKBONE} is not on disk: a tiny UNTRAINED SigLIP ({directory}); "
                                 "its SR/SPL show the pipeline, not the paper's numbers")
+
+
+def _analyse(out: Path, stages: Stages, cfg: Any, preset: Preset, recorded: dict[str, Any], augmented: str,
+             backbone: str, trained: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The gap measurements of ``models.results_analysis``, each a stage (a few episodes per goal each)."""
+    from models import results_analysis as gap
+
+    protocols = list(cfg.protocols or preset.protocols)
+    episodes = cfg.analysis_episodes_per_goal
+    common = {"episodes_per_goal": episodes, "protocols": protocols, "seed": cfg.eval_seed}
+    found: dict[str, Any] = {}
+    found["hint"] = stages.run("analysis/hint", {**common, "dataset": recorded["dataset"]},
+                               lambda: gap.hint_sensitivity(recorded["dataset"], out, episodes, protocols,
+                                                            cfg.eval_seed, cfg.progress))
+    validation = {k: v["validation"] for k, v in trained.items()}
+    found["latent_noise"] = stages.run("analysis/latent_noise", {**common, "validation": validation},
+                                       lambda: gap.latent_noise(validation, out, episodes, protocols, cfg.eval_seed,
+                                                                cfg.progress))
+    epochs = cfg.epochs or preset.epochs
+    found["oracle"] = stages.run("analysis/oracle", {**common, "dataset": recorded["dataset"], "epochs": epochs},
+                                 lambda: gap.oracle(recorded["dataset"], out, epochs, cfg.batch_size, episodes,
+                                                    protocols, cfg.eval_seed, cfg.progress))
+    if "lclaa" in trained:
+        scale = {}
+        for fraction in cfg.scale_fractions:
+            name = f"lclaa_frac{fraction:g}"
+            config = {"augmented": augmented, "epochs": epochs, "fraction": fraction, "seed": cfg.seed,
+                      "policy_args": list(preset.policy_args.get("lclaa", ()))}
+            result = stages.run(f"train/{name}", config, lambda n=name, f=fraction: _train(
+                out, "lclaa", augmented, backbone, preset, cfg, name=n, train_fraction=f))
+            scale[str(fraction)] = stages.run(
+                f"eval/{name}", {**common, "checkpoint": result["checkpoint"]},
+                lambda n=name, c=result["checkpoint"]: _evaluate(out, n, c, preset, cfg, episodes_per_goal=episodes))
+        found["scale"] = scale
+    return found
 
 
 def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
@@ -235,13 +273,15 @@ def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
         evaluated[policy_type] = stages.run(
             f"eval/{policy_type}", {**eval_config, "checkpoint": result["checkpoint"]},
             lambda p=policy_type, c=result["checkpoint"]: _evaluate(out, p, c, preset, cfg))
+    analysis = _analyse(out, stages, cfg, preset, recorded, augmented, backbone, trained) if cfg.analysis else {}
     summary = {"preset": "results", "frames": recorded["frames"], "episodes_recorded": recorded["episodes"],
                "epochs": cfg.epochs or preset.epochs,
                "policy_args": {k: list(v) for k, v in preset.policy_args.items()},
                "backbone": backbone, "backbone_note": backbone_note, "dataset": recorded["dataset"],
                "augmented": augmented, "trained": trained, "evaluated": evaluated, "eval": eval_config,
                "stage_seconds": {k: round(v, 1) for k, v in stages.seconds.items()},
-               "skipped_stages": stages.skipped, "wall_seconds_this_run": round(time.perf_counter() - t_all, 1)}
+               "analysis": analysis, "skipped_stages": stages.skipped,
+               "wall_seconds_this_run": round(time.perf_counter() - t_all, 1)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     report = write_report(out, summary, docs=cfg.docs, argv=argv)
     logger.info("results -> %s", report)

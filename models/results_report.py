@@ -107,6 +107,64 @@ def acceptance_table(protocols: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _sr_cells(by_protocol: dict[str, dict[str, Any]]) -> str:
+    """'A / B' SR per protocol from {protocol: {room: summary}}."""
+    return " | ".join(_ab(by_protocol[p]) for p in by_protocol)
+
+
+def _ab(by_room: dict[str, Any]) -> str:
+    return f"{_pct(by_room['room_a']['success_rate'])} / {_pct(by_room['room_b']['success_rate'])}"
+
+
+def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]]) -> str:
+    """The measurements of ``models.results_analysis`` as tables (SR Room A / Room B per protocol)."""
+    found = summary["analysis"]
+    names = list(protocols)
+    episodes = None
+    lines = []
+    hint = found.get("hint")
+    if hint:
+        episodes = next(iter(next(iter(hint["sr_without_hint"].values())).values()))["episodes"]
+        lines += [
+            "**1. The pursuit-hint slot.** Over the "
+            f"{hint['frames']} recorded states, zeroing the last obstacle slot (the planner's pursuit point) moves the "
+            f"expert's 256-d latent by {100 * hint['latent_relative_change_mean']:.0f} % of its norm on average "
+            f"(median {100 * hint['latent_relative_change_median']:.0f} %) and its action by an MSE of "
+            f"{hint['action_mse']:.4f} (the actions' mean square is {hint['action_mse_scale']:.4f}).", ""]
+    header = "| Agent | " + " | ".join(f"SR A / B (%), {p}" for p in names) + " |"
+    rule = "|---" * (len(names) + 1) + "|"
+    rows = []
+    if "expert" in next(iter(protocols.values()), {}):
+        rows.append("| expert v5 (main evaluation) | " + " | ".join(_ab(protocols[p]["expert"]) for p in names) + " |")
+    if hint:
+        rows.append("| expert v5, hint slot zeroed | " + _sr_cells(hint["sr_without_hint"]) + " |")
+    for name, item in (found.get("latent_noise") or {}).items():
+        rows.append(f"| expert v5 + N(0, {item['sigma']:.3f}^2) on z (= {LABEL.get(name, name)}'s validation latent "
+                    f"RMSE) | " + _sr_cells(item["sr"]) + " |")
+    oracle = found.get("oracle")
+    if oracle:
+        rows.append(f"| oracle: the alignment recipe on the privileged state (MLP, {oracle['parameters'] / 1e6:.2f} M, "
+                    f"train cosine {oracle['train_latent_cosine']:.3f}) | " + _sr_cells(oracle["sr"]) + " |")
+    for key in ("lclaa", "pela", "lcbc"):
+        if key in next(iter(protocols.values()), {}):
+            rows.append(f"| {LABEL[key]} (main evaluation) | " + " | ".join(_ab(protocols[p][key]) for p in names)
+                        + " |")
+    for fraction, item in (found.get("scale") or {}).items():
+        results = json.loads(Path(item["results"]).read_text())["protocols"]
+        rows.append(f"| {LABEL['lclaa']} on {float(fraction):g} of the training episodes | " + " | ".join(
+            _ab(results[p]["lclaa"]) for p in names if p in results) + " |")
+    lines += [f"**2. Success rates of the diagnostic agents** ({episodes or '--'} episodes per room and protocol for "
+              "the diagnostics, every goal; the main evaluation's rows for comparison)", "", header, rule, *rows, ""]
+    val_rows = [f"| {LABEL.get(k, k)} | {_num(v['validation'].get('latent_cosine'))} | "
+                f"{_num(v['validation'].get('latent_mse'), 4)} | {_num(v['validation'].get('action_mse'), 4)} |"
+                for k, v in summary["trained"].items() if v.get("validation")]
+    lines += ["**3. Latent error into action error** (held-out validation episodes, the camera view; the expert's head "
+              "on the true latent gives action MSE 0 by construction)", "",
+              "| Policy | latent cosine | latent MSE | action MSE through the head (LCBC: its own) |",
+              "|---|---|---|---|", *val_rows, ""]
+    return "\n".join(lines)
+
+
 def plot_curves(summary: dict[str, Any], path: Path) -> Path | None:
     """Validation loss, latent cosine and action MSE per epoch of every trained policy, one PNG."""
     import csv
@@ -218,7 +276,7 @@ def write_report(out: Path, summary: dict[str, Any], docs: bool = False, argv: l
         parts += [f"Stages finished by an earlier invocation and skipped by the last one: "
                   f"{', '.join(summary['skipped_stages'])} (their minutes are the earlier run's).", ""]
     if summary.get("analysis"):
-        parts += ["## Where the gap to the expert comes from", "", summary["analysis"], ""]
+        parts += ["## Where the gap to the expert comes from", "", analysis_section(summary, protocols), ""]
     text = "\n".join(parts)
     report = out / "results.md"
     report.write_text(text)

@@ -43,6 +43,7 @@ class TrainDatasetConfig:
     root: Path = Path("outputs/datasets/room_a_expert_aug")  # an lcla dataset (lcla-record, then lcla-augment)
     val_fraction: float = 0.1  # share of episodes held out for validation (at least one episode)
     split_seed: int = 0  # seed of the episode shuffle that picks the validation episodes
+    train_fraction: float = 1.0  # train on the first share of the training episodes (data-scale curves)
 
 
 PolicyType = Literal["lclaa", "pela", "lcbc"]  # named aliases: draccus reads no help beside a quoted annotation
@@ -402,6 +403,9 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     if policy_cfg.type != "lcbc":
         needs.append(policy_cfg.latent_key)
     train_eps, val_eps = split_episodes(int(info["total_episodes"]), cfg.dataset.val_fraction, cfg.dataset.split_seed)
+    if not 0.0 < cfg.dataset.train_fraction <= 1.0:
+        raise TrainError(f"dataset.train_fraction: expected a value in (0, 1], found {cfg.dataset.train_fraction}")
+    train_eps = train_eps[:max(1, round(cfg.dataset.train_fraction * len(train_eps)))]  # validation stays the same
     train_ds = open_dataset(cfg.dataset.root, require=needs, episodes=train_eps)
     val_ds = open_dataset(cfg.dataset.root, require=needs, episodes=val_eps)
 

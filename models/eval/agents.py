@@ -19,14 +19,15 @@ from typing import Any
 
 import numpy as np
 
+from models.shipped import policy_dir
 from recorders.episodes import Observation, StageTimer, StateAgent
 
 __all__ = ["PolicyAgent", "StateAgent", "resolve_checkpoint"]
 
 def resolve_checkpoint(path: str | Path) -> Path:
-    """A ``pretrained_model`` directory as given, its parent, or an ``lcla-train`` output directory (its last
-    checkpoint)."""
-    path = Path(path)
+    """A ``pretrained_model`` directory as given, its parent, an ``lcla-train`` output directory (its last
+    checkpoint), or a shipped policy's name (``models.shipped``: ``lclaa-results``, ...)."""
+    path = policy_dir(path)
     if (path / "config.json").is_file():
         return path
     for candidate in (path / "pretrained_model", path / "checkpoints" / "last" / "pretrained_model"):

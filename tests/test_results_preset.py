@@ -1,0 +1,62 @@
+"""The results preset's stages: a finished stage is skipped after its stored config is checked, a different config
+stops with one line naming the stage and field, and a killed stage (no marker) runs again."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+
+def test_a_finished_stage_is_skipped_and_its_result_returned(tmp_path):
+    from models.results import Stages
+
+    calls = []
+    first = Stages(tmp_path).run("train/lclaa", {"epochs": 3}, lambda: calls.append(1) or {"checkpoint": "c"})
+    again = Stages(tmp_path)
+    assert again.run("train/lclaa", {"epochs": 3}, lambda: calls.append(2) or {"checkpoint": "other"}) == first
+    assert calls == [1] and again.skipped == ["train/lclaa"]
+    assert json.loads((tmp_path / "train__lclaa.json").read_text())["config"] == {"epochs": 3}
+
+
+def test_a_stage_finished_with_another_config_is_refused_in_one_line(tmp_path):
+    from models.results import StageMismatch, Stages
+
+    Stages(tmp_path).run("record", {"frames": 16000, "env": {"seed": 0}}, lambda: {"frames": 16003})
+    with pytest.raises(StageMismatch, match=r"stage 'record' finished with another config \(env.seed: stored 0, now 1\)"):
+        Stages(tmp_path).run("record", {"frames": 16000, "env": {"seed": 1}}, lambda: {})
+
+
+def test_a_stage_that_raised_leaves_no_marker_and_runs_again(tmp_path):
+    from models.results import Stages
+
+    def killed():
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        Stages(tmp_path).run("eval/pela", {}, killed)
+    assert not list(tmp_path.glob("*.json*"))
+    assert Stages(tmp_path).run("eval/pela", {}, lambda: {"ok": True}) == {"ok": True}
+
+
+def test_the_presets_are_named_dataclasses_and_results_scales_lclaa_and_lcbc_alike():
+    from models.results import PRESETS
+
+    results = PRESETS["results"]
+    assert results.episodes_per_goal >= 10 and set(results.protocols) == {"paper", "random"}
+    assert results.max_goals is None  # every goal
+    assert results.policy_args["lclaa"] == results.policy_args["lcbc"]
+
+
+def test_shipped_policy_names_resolve_to_their_folders(tmp_path, monkeypatch):
+    import models.shipped as shipped
+    from models.eval.agents import resolve_checkpoint
+
+    monkeypatch.setattr(shipped, "SHIPPED_POLICIES", tmp_path)
+    (tmp_path / "lclaa-results").mkdir()
+    (tmp_path / "lclaa-results" / "config.json").write_text("{}")
+    (tmp_path / "lclaa-results" / shipped.EVAL_RESULTS).write_text(json.dumps(
+        {"protocols": {"paper": {"lclaa": {"room_a": {"success_rate": 0.5}}}}}))
+    assert resolve_checkpoint("lclaa-results") == tmp_path / "lclaa-results"
+    assert resolve_checkpoint("nope") == shipped.Path("nope")
+    assert shipped.shipped_rows("paper") == {"lclaa": {"room_a": {"success_rate": 0.5}}}
