@@ -23,7 +23,8 @@ def test_a_stage_finished_with_another_config_is_refused_in_one_line(tmp_path):
     from models.results import StageMismatch, Stages
 
     Stages(tmp_path).run("record", {"frames": 16000, "env": {"seed": 0}}, lambda: {"frames": 16003})
-    with pytest.raises(StageMismatch, match=r"stage 'record' finished with another config \(env.seed: stored 0, now 1\)"):
+    expected = r"stage 'record' finished with another config \(env.seed: stored 0, now 1\)"
+    with pytest.raises(StageMismatch, match=expected):
         Stages(tmp_path).run("record", {"frames": 16000, "env": {"seed": 1}}, lambda: {})
 
 
