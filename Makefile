@@ -20,7 +20,7 @@ paper: install  # the paper's scale on lcla-tiny; add --backbone=<snapshot> --de
 	$(VENV)/bin/lcla-demo --preset=paper --output_dir=outputs/paper
 
 results: install  # docs/results.md: the main table at the scale 2 CPU cores finish (~2 h); resumable: rerun after a kill
-	$(VENV)/bin/lcla-demo --preset=results --output_dir=outputs/results --docs=true
+	$(VENV)/bin/lcla-demo --preset=results --output_dir=outputs/results --docs=true --ship=true
 
 test: install
 	$(PY) -m pytest -q tests --ignore=tests/benchmarks

@@ -63,6 +63,7 @@ class PipelineConfig:
     eval_seed: int = 50_000  # results preset: episode i of every goal uses env seed eval_seed + i (never recorded)
     save_every: int | None = 50  # results preset: training steps between checkpoints (a kill loses fewer)
     docs: bool = False  # results preset: also write docs/results.md and its curves (make results)
+    ship: bool = False  # results preset: copy the trained policies to models/policies/checkpoints/<type>-results
     analysis: bool = True  # results preset: measure where the gap to the expert comes from (models.results_analysis)
     analysis_episodes_per_goal: int = 3  # results preset: episodes per goal, room and protocol of each analysis
     scale_fractions: list[float] = field(default_factory=lambda: [0.25, 0.5])  # results preset: LCLAA data curve

@@ -233,6 +233,49 @@ def _analyse(out: Path, stages: Stages, cfg: Any, preset: Preset, recorded: dict
     return found
 
 
+def ship(summary: dict[str, Any], destination: Path | None = None) -> list[Path]:
+    """Copy each trained policy's last ``pretrained_model`` to ``models/policies/checkpoints/<type>-results`` (no
+    training state), naming its backbone and expert by their shipped names (the hashes keep them honest), with
+    ``eval_results.json`` (its rows of the run's evaluation) and a card whose ``model-index`` is that table."""
+    from hub_cards import write_cards
+    from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
+
+    destination = destination or SHIPPED_POLICIES
+    shipped = []
+    for policy_type, trained in summary["trained"].items():
+        target = destination / f"{policy_type}-results"
+        tmp = target.with_name(f".tmp-{target.name}")
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        shutil.copytree(Path(trained["checkpoint"]).resolve(), tmp)
+        config = json.loads((tmp / "config.json").read_text())
+        config.update(backbone=summary.get("backbone_name", "lcla-tiny"), expert_path=summary.get("expert", "v5"))
+        (tmp / "config.json").write_text(json.dumps(config, indent=4) + "\n")
+        results = json.loads(Path(summary["evaluated"][policy_type]["results"]).read_text())
+        source = str(target.resolve())
+        for rows in results["protocols"].values():
+            for row in rows.values():
+                row["source"] = source
+        rows = {"protocols": results["protocols"], "episodes_per_goal": results["episodes_per_goal"],
+                "seed": results["seed"], "complete": True, "source": f"make results ({summary['frames']} frames, "
+                f"{summary['epochs']} epochs; docs/results.md)"}
+        (tmp / EVAL_RESULTS).write_text(json.dumps(rows, indent=2) + "\n")
+        if target.exists():
+            shutil.rmtree(target)
+        tmp.rename(target)
+        write_cards(policies=[target], eval_json=target / EVAL_RESULTS)
+        card = target / "README.md"
+        widths = " ".join(summary["policy_args"].get(policy_type, ())) or "the paper's widths"
+        card.write_text(card.read_text() + (
+            f"\n## Training scale (make results)\n\nTrained by `make results` on {summary['frames']} frames of Room A "
+            f"({summary['episodes_recorded']} expert episodes, random starts, 4 augmented views per frame), "
+            f"{summary['epochs']} epochs, over lcla-tiny, at {widths} (the paper's H = 512 is sized for SigLIP2's "
+            "768-d, 196-patch tokens; lcla-tiny has 128-d tokens and 49 patches). The evaluation above is its "
+            "rows of docs/results.md.\n"))
+        shipped.append(target)
+    return shipped
+
+
 def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
     """The results preset under ``cfg.output_dir`` (``models.demo.PipelineConfig``); returns the summary."""
     from models.policies.common.configuration_common import DEFAULT_BACKBONE
@@ -283,6 +326,8 @@ def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
                "analysis": analysis, "skipped_stages": stages.skipped,
                "wall_seconds_this_run": round(time.perf_counter() - t_all, 1)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    if cfg.ship:
+        summary["shipped"] = [str(p) for p in ship(summary)]
     report = write_report(out, summary, docs=cfg.docs, argv=argv)
     logger.info("results -> %s", report)
     return summary
