@@ -141,10 +141,15 @@ def _augment(out: Path, recorded: dict[str, Any], cfg: Any) -> dict[str, Any]:
 
 def _train(out: Path, policy_type: str, augmented: str, backbone: str, preset: Preset, cfg: Any,
            name: str | None = None, train_fraction: float = 1.0) -> dict[str, Any]:
+    import os
     from dataclasses import replace
+
+    import torch
 
     from models.train import TrainConfig, TrainDatasetConfig, train
 
+    # The recording (and every evaluation) set torch to one thread in this process; training uses every core.
+    torch.set_num_threads(os.cpu_count() or 1)
     train_dir = out / "train" / (name or policy_type)
     resume = (train_dir / "checkpoints" / "last").exists()
     if not resume and train_dir.exists():  # started but killed before its first checkpoint: nothing to keep
