@@ -72,6 +72,7 @@ class TrainConfig:
     save_every: int | None = None  # steps between checkpoints besides each epoch's end (None: epoch ends only)
     seed: int = 0  # torch, numpy and Python seeds (and the DataLoader shuffle)
     resume: bool = False  # continue from output_dir/checkpoints/last
+    init_from: Path | None = None  # warm start: this checkpoint's config and weights, a fresh optimizer at step 0
     progress: bool = True  # tqdm progress bar
     push_to_hub: bool = False  # upload the last checkpoint's pretrained_model (and its card) to hub_repo_id
     hub_repo_id: str | None = None  # the Hub model repo for --push_to_hub, <user>/<name>
@@ -396,6 +397,19 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
         policy_cfg = PreTrainedConfig.from_pretrained(
             last / "pretrained_model", cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"])
         policy_cfg.pretrained_path = last / "pretrained_model"
+    elif cfg.init_from is not None:  # a warm start (on-policy rounds, models.online): weights only
+        from lerobot.configs import PreTrainedConfig
+
+        import models.policies  # noqa: F401  (registers the policy types)
+
+        start = Path(cfg.init_from)
+        start = start if (start / "config.json").is_file() else start / "checkpoints" / "last" / "pretrained_model"
+        if not (start / "config.json").is_file():
+            raise TrainError(f"init_from: {cfg.init_from} holds no policy checkpoint (config.json); expected an "
+                             "lcla-train output directory or its pretrained_model")
+        policy_cfg = PreTrainedConfig.from_pretrained(
+            start, cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"])
+        policy_cfg.pretrained_path = start
     else:
         policy_cfg = make_policy_config(cfg.policy.type, policy_args or [], accelerator.device.type)
     info = read_info(cfg.dataset.root)

@@ -39,6 +39,7 @@ from lcla_data import schema
 from lcla_data.cli import CommandError, check_choices
 from lcla_data.dataset import write_meta
 from lcla_data.video import VideoConfig
+from recorders.rollout import Driver
 from recorders.sim.config import EnvConfig
 
 logger = logging.getLogger(__name__)
@@ -128,8 +129,9 @@ def _return_freed_memory() -> None:
 
 
 def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames: int,
-                 report: Any = None) -> dict[str, Any]:
-    """Record shard ``shard`` into ``shard_root`` until it holds ``target_frames`` kept frames."""
+                 report: Any = None, driver: Driver | None = None) -> dict[str, Any]:
+    """Record shard ``shard`` into ``shard_root`` until it holds ``target_frames`` kept frames (``driver``: see
+    ``record_dataset``)."""
     from lcla_data.shards import ShardWriter
     from recorders.rollout import episode_stream
 
@@ -141,7 +143,7 @@ def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames:
     needed_episodes = max(1, math.ceil(target_frames / 150))
     max_attempts = cfg.max_attempts or 20 + 20 * needed_episodes
     if writer.progress["frames"] < target_frames:
-        with contextlib.closing(episode_stream(cfg, shard, extra["attempts"], cfg.pipeline)) as episodes:
+        with contextlib.closing(episode_stream(cfg, shard, extra["attempts"], cfg.pipeline, driver)) as episodes:
             while writer.progress["frames"] < target_frames:
                 if extra["attempts"] >= max_attempts:
                     raise CommandError(
@@ -209,8 +211,15 @@ def partial_dir(root: Path) -> Path:
     return root.with_name(root.name + ".partial")
 
 
-def record_dataset(config: RecordConfig) -> Path:
-    """Record (or resume) the dataset ``config.root`` and return its path."""
+def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
+    """Record (or resume) the dataset ``config.root`` and return its path.
+
+    ``driver`` (on-policy data, ``models.online``): ``driver(image, task, state, expert_action) -> action`` chooses
+    the action executed at each step (a learner, or a mixture of it and the expert) while every frame keeps the
+    frozen expert's latents and action as its labels; it runs in this process (one shard, no pipeline), renders
+    every step and keeps every episode (``keep="all"``: the learner's failures are the states DAgger needs)."""
+    if driver is not None:
+        config = replace(config, num_workers=1, pipeline=False, keep="all")
     cfg = config.resolved()
     root, work = cfg.root, partial_dir(cfg.root)
     if root.exists():
@@ -241,7 +250,7 @@ def record_dataset(config: RecordConfig) -> Path:
         recorded = json.loads(recorded_path.read_text())
     else:
         t0 = time.perf_counter()
-        results = _run_shards(cfg, shard_roots, targets)
+        results = _run_shards(cfg, shard_roots, targets, driver)
         recorded = {"shards": results, "wall_seconds": round(time.perf_counter() - t0, 2)}
         write_meta(work, recorded_path.name, recorded)
     results, elapsed = recorded["shards"], recorded["wall_seconds"]
@@ -277,7 +286,8 @@ def record_dataset(config: RecordConfig) -> Path:
     return root
 
 
-def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) -> list[dict[str, Any]]:
+def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int],
+                driver: Driver | None = None) -> list[dict[str, Any]]:
     from tqdm import tqdm
 
     from lcla_data.shards import read_progress
@@ -298,7 +308,7 @@ def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) 
 
     try:
         if len(shard_roots) == 1:
-            return [record_shard(cfg, 0, shard_roots[0], targets[0], report)]
+            return [record_shard(cfg, 0, shard_roots[0], targets[0], report, driver)]
         import multiprocessing as mp
 
         # Plain processes, not a Pool: a shard worker starts its own rollout process (pipeline). Forked from a

@@ -19,13 +19,17 @@ import os
 import threading
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from lcla_data import schema
+
+# What executes the actions of an on-policy recording (``record_dataset(driver=...)``): (image (H, W, 3) uint8, task,
+# privileged state (159,), the expert's action (2,)) -> the action executed; the frame keeps the expert's labels.
+Driver = Callable[[np.ndarray, str, np.ndarray, np.ndarray], np.ndarray]
 
 QUEUE_EPISODES = 2  # episodes simulated ahead of the writer (memory: ~22 MB per 150 frames at 224x224)
 
@@ -69,14 +73,14 @@ def _outcome(info: dict[str, Any]) -> int:
 class Roller:
     """Simulates shard ``shard``'s episodes with the frozen expert (see ``recorders.record`` for seeds)."""
 
-    def __init__(self, cfg: Any, shard: int):
+    def __init__(self, cfg: Any, shard: int, driver: Driver | None = None):
         import torch
 
         from recorders.prompts import room_prompt_set
         from recorders.sim import make_env
 
         torch.set_num_threads(1)  # batch-1 MLP per step: extra threads only contend with the simulator
-        self.cfg, self.shard = cfg, shard
+        self.cfg, self.shard, self.driver = cfg, shard, driver
         self.expert = load_expert_for(cfg)
         self.env = make_env(cfg.env)
         self.prompts = room_prompt_set(self.env.spec_room)
@@ -95,7 +99,7 @@ class Roller:
         goal = self.goals[(attempt * n_shards + self.shard) % len(self.goals)]
         rng = np.random.default_rng([cfg.seed, seed, 7])  # prompt choice and exploration noise
         task = sample_prompt(self.prompts, goal, rng)
-        render = cfg.keep != "success"
+        render = cfg.keep != "success" or self.driver is not None
         episode, executed = self._play(attempt, seed, goal, task, rng, render)
         if not render and episode.outcome == schema.OUTCOMES.index("success"):
             self._replay(episode, executed)
@@ -123,7 +127,9 @@ class Roller:
             actions.append(action)
             for d in schema.LATENT_DIMS:
                 latents[d].append(taps[d])
-            if cfg.stochastic:  # executed action only; the stored label stays the expert's action
+            if self.driver is not None:  # on-policy data: the driver acts, the label stays the expert's action
+                action = np.asarray(self.driver(images[-1], task, state, action), np.float32)
+            elif cfg.stochastic:  # executed action only; the stored label stays the expert's action
                 action = np.clip(action + rng.normal(0.0, cfg.noise_std, action.shape), -1.0, 1.0)
             executed.append(action)
             obs, _, terminated, truncated, step_info = env.step(action)
@@ -212,10 +218,12 @@ def _produce(cfg: Any, shard: int, first_attempt: int, queue, stop) -> None:
         queue.put(("error", traceback.format_exc()))
 
 
-def episode_stream(cfg: Any, shard: int, first_attempt: int, pipeline: bool = True) -> Iterator[Episode]:
-    """Episodes ``first_attempt, first_attempt + 1, ...`` of shard ``shard``; close it when done."""
-    if not pipeline:
-        roller = Roller(cfg, shard)
+def episode_stream(cfg: Any, shard: int, first_attempt: int, pipeline: bool = True,
+                   driver: Driver | None = None) -> Iterator[Episode]:
+    """Episodes ``first_attempt, first_attempt + 1, ...`` of shard ``shard``; close it when done. A ``driver``
+    runs in this process (it holds a policy the producer process could not be handed)."""
+    if not pipeline or driver is not None:
+        roller = Roller(cfg, shard, driver)
         try:
             attempt = first_attempt
             while True:
