@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -121,8 +122,11 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     logger.info("[2/4] backbone: %s", backbone_note)
     timings["backbone"] = time.perf_counter() - t0
 
+    import torch
+
     from models.train import TrainConfig, TrainDatasetConfig, train
 
+    torch.set_num_threads(os.cpu_count() or 1)  # the in-process augmentation left torch at one thread
     checkpoints: dict[str, str] = {}
     validation: dict[str, dict] = {}
     for policy_type in cfg.policies:
