@@ -261,3 +261,15 @@ def test_bad_arguments_are_one_line_errors(dataset_root, backbone, tmp_path):
 def test_out_of_range_index_is_an_error(built):
     with pytest.raises(CacheError, match=f"frame index {len(built)} out of range"):
         built.image_features(torch.tensor([0, len(built)]))
+
+
+def test_text_features_of_other_text_preprocessing_are_encoded_again(built, dataset_root, backbone, tmp_path,
+                                                                      monkeypatch):
+    from dataclasses import replace
+
+    directory = shutil.copytree(built.directory, tmp_path / "copy")
+    monkeypatch.setattr(backbone, "text", replace(backbone.text, lowercase=not backbone.text.lowercase))
+    spy = Spy(monkeypatch, backbone, "encode_text")
+    EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, progress=False)
+    assert spy.items == len(dataset_prompts(dataset_root))  # stored under the old preprocessing: encoded again
+

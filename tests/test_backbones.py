@@ -309,3 +309,54 @@ def test_package_import_is_light():
     code = ("import sys, models.backbones as b; heavy = [m for m in ('torch', 'transformers', 'lerobot') "
             "if m in sys.modules]; assert not heavy, heavy; assert callable(b.load_backbone)")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+# --- the checkpoint's own text preprocessing (SigLIP2: lower-cased, padded on the right to max_length)
+def test_siglip2_fixed_resolution_is_identified_by_its_gemma_tokenizer(backbones):
+    backbone = backbones["siglip2-fixed"]
+    assert type(backbone.tokenizer).__name__ == "GemmaTokenizer"
+    assert (backbone.family, backbone.identity) == ("siglip", "siglip2")  # loads as siglip, is SigLIP2
+    assert backbone.label == "SigLIP2 (siglip2-fixed)"
+    assert (backbones["siglip"].identity, backbones["siglip"].label) == ("siglip", "SigLIP (siglip)")
+    assert backbones["siglip2"].identity == "siglip2" and backbones["clip"].label == "CLIP (clip)"
+
+
+def test_a_siglip_checkpoint_named_siglip2_is_siglip2(tiny_dirs, tmp_path):
+    directory = shutil.copytree(tiny_dirs["siglip"], tmp_path / "siglip2-base-patch16-224")
+    assert load_backbone(directory).identity == "siglip2"
+
+
+def test_siglip2_prompts_are_lower_cased_as_in_its_training(backbones):
+    backbone = backbones["siglip2-fixed"]
+    capitalised = backbone.tokenize(["Go to the Red armchair"])
+    lower = backbone.tokenize(["go to the red armchair"])
+    assert backbone.tokenizer.unk_token_id not in capitalised["input_ids"][0].tolist()
+    torch.testing.assert_close(capitalised["input_ids"], lower["input_ids"])
+
+
+@pytest.mark.parametrize("variant", ["siglip2-fixed", "siglip", "siglip-sentencepiece", "siglip2"])
+def test_siglip_family_pads_on_the_right_to_max_length(backbones, variant):
+    backbone = backbones[variant]
+    tokens = backbone.tokenize(["go to the plant"])
+    mask = tokens["attention_mask"][0].tolist()
+    assert len(mask) == backbone.model.config.text_config.max_position_embeddings
+    assert mask[0] == 1 and mask[-1] == 0 and mask == sorted(mask, reverse=True)  # text first, then padding
+
+
+def test_the_policies_tokenizer_step_tokenizes_as_the_backbone_and_reloads(backbones, tiny_dirs, tmp_path):
+    from lerobot.processor import PolicyProcessorPipeline
+
+    from models.backbones import tokenizer_step_settings
+    from models.policies.common.processor_common import BackboneTokenizerStep
+
+    for variant in ("siglip2-fixed", "siglip", "clip"):
+        settings = tokenizer_step_settings(tiny_dirs[variant])
+        assert settings["padding_side"] == "right" and settings["lowercase"] == (variant == "siglip2-fixed")
+        step = BackboneTokenizerStep(**settings)
+        prompts = ["Go to the Red armchair.", "find the tall shelf"]
+        ours, theirs = step._tokenize_text(prompts), backbones[variant].tokenize(prompts)
+        torch.testing.assert_close(ours["input_ids"], theirs["input_ids"])
+        torch.testing.assert_close(ours["attention_mask"], theirs["attention_mask"])
+    PolicyProcessorPipeline(steps=[step], name="pre").save_pretrained(tmp_path)
+    (loaded,) = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="pre.json").steps
+    assert isinstance(loaded, BackboneTokenizerStep) and loaded.lowercase == step.lowercase

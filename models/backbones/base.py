@@ -45,7 +45,8 @@ class Backbone(torch.nn.Module):
 
     ``load_backbone`` (``models/backbones/loading.py``) is the one way to get one."""
 
-    family: str = "abstract"
+    family: str = "abstract"  # the loading code path (the snapshot's model_type): siglip, siglip2, clip
+    identity: str = ""  # the published model it is (siglip2 for SigLIP2's model_type-siglip checkpoints too)
     name_or_path: str = ""
     dims: BackboneDims
 

@@ -175,7 +175,7 @@ class EmbeddingCache:
                    "pooled": torch.stack([self._text[p][1] for p in prompts]).contiguous()}
         tmp = self.directory / (TEXT_FILE + ".tmp")
         save_file(tensors, str(tmp), metadata={"prompts": json.dumps(prompts), "backbone": self.header["backbone"]
-                                               ["fingerprint"]})
+                                               ["fingerprint"], "text_preprocessing": self._text_preprocessing()})
         os.replace(tmp, self.directory / TEXT_FILE)
 
     def _load_text(self) -> None:
@@ -195,7 +195,16 @@ class EmbeddingCache:
         if meta.get("backbone") != self.header["backbone"]["fingerprint"] or len(prompts) != len(text):
             raise CacheError(f"{path}: built for another backbone or inconsistent ({len(prompts)} prompts, "
                              f"{len(text)} rows); expected backbone {self.header['backbone']['fingerprint'][:12]}")
+        if meta.get("text_preprocessing") != self._text_preprocessing():  # tokenized otherwise: encoded again
+            logger.info("%s: text features made with other text preprocessing (%s, now %s); encoding the prompts "
+                        "again", path, meta.get("text_preprocessing"), self._text_preprocessing())
+            return
         self._text.update({p: (text[i], pooled[i]) for i, p in enumerate(prompts)})
+
+    def _text_preprocessing(self) -> str:
+        """The backbone's text preprocessing (lower-casing, padding) as stored beside the text features."""
+        text = getattr(self.backbone, "text", None)
+        return json.dumps(text.as_dict() if text is not None else None, sort_keys=True)
 
     # --- files
     # --- building

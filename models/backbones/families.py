@@ -21,8 +21,17 @@ family's contrastive loss compares (``get_image_features`` / ``get_text_features
 CLIP's CLS token is left out of ``patches`` so that N is the same spatial grid for every family (an
 adapter reads patch tokens as places in the image); the CLS summary is still in CLIP's pooled embedding.
 
-Text is tokenised the way each family was trained: SigLIP pads to ``max_position_embeddings`` (its
-pooled token is the last position, so padding is part of the model), CLIP pads to the longest prompt.
+Text is tokenised the way each checkpoint was trained (``TextPreprocessing``, as transformers' ``SiglipProcessor``,
+``Siglip2Processor`` and ``CLIPProcessor`` call their tokenizers): SigLIP and SigLIP2 pad on the right to
+``max_position_embeddings`` (64 for the released checkpoints; the pooled token is the last position, so padding
+is part of the model), CLIP pads on the right to the longest prompt. SigLIP2 was trained on lower-cased text and
+its Gemma tokenizer does not lower-case (SigLIP's sentencepiece tokenizer and CLIP's do it themselves), so a
+SigLIP2 checkpoint's prompts are lower-cased first. The padding side is set here, not taken from the tokenizer:
+transformers 5 gives Gemma's tokenizer (that of SigLIP2's fixed-resolution checkpoints) ``padding_side="left"``.
+
+Which published model a checkpoint is (``checkpoint_identity``) is read from the snapshot itself, not from
+``model_type``: SigLIP2's fixed-resolution checkpoints are ``model_type: siglip`` and load with the ``siglip``
+family, but carry Gemma's tokenizer and a ``siglip2`` name. Tables label rows with it (``HFBackbone.label``).
 Outputs are on the backbone's device in its dtype.
 """
 
@@ -30,6 +39,8 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,6 +49,44 @@ import torch
 from .base import Backbone, BackboneDims, BackboneError
 
 logger = logging.getLogger(__name__)
+
+FAMILY_LABELS = {"siglip2": "SigLIP2", "siglip": "SigLIP", "clip": "CLIP"}  # how tables name each identity
+# Tokenizer classes of SigLIP2 checkpoints: Gemma's (fixed resolution, model_type siglip) and transformers' own.
+SIGLIP2_TOKENIZERS = ("GemmaTokenizer", "GemmaTokenizerFast", "Siglip2Tokenizer", "Siglip2TokenizerFast")
+
+
+def checkpoint_identity(model_type: str, tokenizer: Any, name_or_path: str | Path) -> str:
+    """The published model family a checkpoint belongs to: ``siglip2`` (NaFlex, or fixed resolution: a
+    ``model_type: siglip`` snapshot with Gemma's tokenizer or ``siglip2`` in its name), ``siglip`` or ``clip``."""
+    if model_type == "siglip" and (type(tokenizer).__name__ in SIGLIP2_TOKENIZERS
+                                   or "siglip2" in str(name_or_path).lower()):
+        return "siglip2"
+    return model_type
+
+
+@dataclass(frozen=True)
+class TextPreprocessing:
+    """How a checkpoint's own processor turns prompts into tokens (what ``Backbone.tokenize`` and the policies'
+    tokenizer step both apply)."""
+
+    max_length: int  # the text tower's positions (64 for the released SigLIP / SigLIP2 checkpoints)
+    padding: str  # "max_length" (SigLIP, SigLIP2: pooled at the last position) or "longest" (CLIP: pooled at EOS)
+    padding_side: str = "right"  # big_vision and OpenAI pad after the text; transformers 5's Gemma default is left
+    lowercase: bool = False  # SigLIP2 was trained on lower-cased text; its Gemma tokenizer does not lower-case
+
+    def apply(self, texts: list[str]) -> list[str]:
+        """``texts`` as the model saw text in training (lower-cased where it was)."""
+        return [t.lower() for t in texts] if self.lowercase else list(texts)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def text_preprocessing(identity: str, padding: str, max_length: int) -> TextPreprocessing:
+    """The ``TextPreprocessing`` of a checkpoint of ``identity`` (``checkpoint_identity``) whose family pads
+    with ``padding`` to ``max_length`` positions."""
+    return TextPreprocessing(max_length=int(max_length), padding=padding, padding_side="right",
+                             lowercase=identity == "siglip2")
 
 
 def as_channels_first(images: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, bool]:
@@ -70,7 +119,8 @@ class HFBackbone(Backbone):
     model_class_names: tuple[str, ...] = ()  # the ``transformers`` classes this family wraps
     text_padding: str = "max_length"  # the tokenizer's padding strategy for this family ("max_length"/"longest")
 
-    def __init__(self, model: Any, image_processor: Any, tokenizer: Any, name_or_path: str) -> None:
+    def __init__(self, model: Any, image_processor: Any, tokenizer: Any, name_or_path: str,
+                 identity: str | None = None) -> None:
         super().__init__()
         if type(model).__name__ not in self.model_class_names:
             raise BackboneError(f"{name_or_path}: family {self.family!r} expects a model of class "
@@ -81,6 +131,10 @@ class HFBackbone(Backbone):
         self.image_processor = image_processor
         self.tokenizer = tokenizer
         self.name_or_path = str(name_or_path)
+        # The published model this is (tables label rows with it); lcla's shipped backbones pass their own name.
+        self.identity = identity or checkpoint_identity(self.family, tokenizer, name_or_path)
+        self.text = text_preprocessing(self.identity, self.text_padding,
+                                       model.config.text_config.max_position_embeddings)
         self.model.eval()
         self.model.requires_grad_(False)
         self._weights_hash: str | None = None
@@ -126,11 +180,12 @@ class HFBackbone(Backbone):
 
     # --- text
     def tokenize(self, texts: list[str]) -> dict[str, torch.Tensor]:
+        """Tokens of ``texts`` as the checkpoint's own processor makes them (``self.text``)."""
         if isinstance(texts, str) or not all(isinstance(t, str) for t in texts):
             raise BackboneError(f"texts: expected a list of strings, found {type(texts).__name__}")
-        tokens = self.tokenizer(list(texts), return_tensors="pt", truncation=True,
-                                max_length=self.model.config.text_config.max_position_embeddings,
-                                padding=self.text_padding)
+        text = self.text
+        tokens = self.tokenizer(text.apply(texts), return_tensors="pt", truncation=True, max_length=text.max_length,
+                                padding=text.padding, padding_side=text.padding_side)
         return {k: v.to(self.device) for k, v in tokens.items() if k in ("input_ids", "attention_mask")}
 
     def encode_text(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -165,8 +220,16 @@ class HFBackbone(Backbone):
                    "weights": self.weights_hash()}
         return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
 
+    @property
+    def label(self) -> str:
+        """How tables name this backbone: its identity and checkpoint, e.g. ``SigLIP2 (siglip2-base-patch16-224)``."""
+        name = Path(self.name_or_path.rstrip("/")).name or self.name_or_path
+        kind = FAMILY_LABELS.get(self.identity)
+        return f"{kind} ({name})" if kind else f"{name} ({FAMILY_LABELS[self.family]} architecture)"
+
     def extra_repr(self) -> str:
-        return f"family={self.family!r}, name_or_path={self.name_or_path!r}, dims={self.dims}"
+        return (f"family={self.family!r}, identity={self.identity!r}, name_or_path={self.name_or_path!r}, "
+                f"dims={self.dims}")
 
     # --- per family
     def _dims(self) -> BackboneDims:

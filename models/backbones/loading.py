@@ -125,20 +125,35 @@ def check_directory(directory: Path) -> str:
     return model_type
 
 
-def tokenizer_step_settings(name_or_path: str | os.PathLike) -> dict[str, Any]:
-    """Arguments of lerobot's ``TokenizerProcessorStep`` that tokenize exactly as the backbone's
-    ``encode_text`` does: the snapshot directory (its tokenizer), ``max_length`` (the text tower's
-    positions), the family's ``padding`` and the tokenizer's ``padding_side``. Reads configs, no weights."""
-    from transformers import AutoConfig, AutoTokenizer
+def embedded_name(directory: Path) -> str | None:
+    """The name of a backbone shipped with lcla (``lcla-tiny``) when ``directory`` is one, else None."""
+    return directory.name if directory.resolve().parent == EMBEDDED_DIR else None
 
-    from .families import FAMILIES
+
+def snapshot_text_preprocessing(directory: Path, model_type: str, tokenizer: Any, name_or_path: str) -> Any:
+    """The ``TextPreprocessing`` of the snapshot in ``directory`` (reads its config, no weights)."""
+    from .families import FAMILIES, checkpoint_identity, text_preprocessing
+
+    config = json.loads((directory / CONFIG_FILE).read_text())
+    identity = embedded_name(directory) or checkpoint_identity(model_type, tokenizer, name_or_path)
+    return text_preprocessing(identity, FAMILIES[model_type].text_padding,
+                              config["text_config"]["max_position_embeddings"])
+
+
+def tokenizer_step_settings(name_or_path: str | os.PathLike) -> dict[str, Any]:
+    """Arguments of the policies' tokenizer step (lerobot's ``TokenizerProcessorStep`` that lower-cases where
+    the checkpoint was trained on lower-cased text: ``models.policies.common.processor_common``) that tokenize
+    exactly as the backbone's ``encode_text`` does: the snapshot directory (its tokenizer), ``max_length`` (the
+    text tower's positions), the family's ``padding``, ``padding_side`` and ``lowercase``. Reads configs, no
+    weights."""
+    from transformers import AutoTokenizer
 
     directory = resolve_snapshot(name_or_path)
     model_type = check_directory(directory)
-    config = AutoConfig.from_pretrained(directory, trust_remote_code=False)
     tokenizer = AutoTokenizer.from_pretrained(directory, trust_remote_code=False)
-    return {"tokenizer_name": str(directory), "max_length": int(config.text_config.max_position_embeddings),
-            "padding": FAMILIES[model_type].text_padding, "padding_side": str(tokenizer.padding_side)}
+    text = snapshot_text_preprocessing(directory, model_type, tokenizer, str(name_or_path))
+    return {"tokenizer_name": str(directory), "max_length": text.max_length, "padding": text.padding,
+            "padding_side": text.padding_side, "lowercase": text.lowercase}
 
 
 def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, device: str | torch.device = "cpu",
@@ -179,7 +194,9 @@ def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, de
         tokenizer = AutoTokenizer.from_pretrained(directory, **common)
     except (OSError, ValueError, ImportError) as exc:
         raise BackboneError(f"{directory}: transformers could not load the tokenizer ({_one_line(exc)})") from exc
-    backbone = FAMILIES[model_type](model, image_processor, tokenizer, name_or_path=str(name_or_path))
+    backbone = FAMILIES[model_type](model, image_processor, tokenizer, name_or_path=str(name_or_path),
+                                    identity=embedded_name(directory))
     backbone.to(device)
-    logger.info("backbone %s (%s, %s): %s", name_or_path, model_type, directory, backbone.dims)
+    logger.info("backbone %s (%s, family %s, %s): %s; text %s", name_or_path, backbone.label, model_type, directory,
+                backbone.dims, backbone.text)
     return backbone

@@ -56,6 +56,29 @@ def train_tokenizer(specials: tuple[str, str, str | None, str], prompts: tuple[s
                                    unk_token=unk, model_max_length=max_length)
 
 
+def train_gemma_tokenizer(prompts: tuple[str, ...] | list[str], vocab_size: int = 256, max_length: int = 16) -> Any:
+    """Gemma's tokenizer format (what SigLIP2's fixed-resolution checkpoints ship: transformers'
+    ``GemmaTokenizer``, ``<bos>`` first, ``<eos>`` last, no lower-casing, transformers 5's ``padding_side="left"``)
+    with a BPE vocabulary trained on ``prompts``. Its alphabet is lower-case, so an upper-case letter is
+    ``<unk>``: only a caller that lower-cases (as SigLIP2's training did) gets every word."""
+    import json
+
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, trainers
+    from transformers.models.gemma import GemmaTokenizer
+
+    specials = ["<pad>", "<eos>", "<bos>", "<unk>", "<mask>"]  # Gemma's ids 0..4
+    bpe = Tokenizer(models.BPE(unk_token="<unk>"))
+    bpe.normalizer = normalizers.Replace(" ", "\u2581")
+    bpe.pre_tokenizer = pre_tokenizers.Split(pattern="\u2581", behavior="merged_with_next")
+    trainer = trainers.BpeTrainer(vocab_size=vocab_size, special_tokens=specials, show_progress=False,
+                                  initial_alphabet=list("abcdefghijklmnopqrstuvwxyz0123456789\u2581"))
+    bpe.train_from_iterator(list(prompts), trainer)
+    trained = json.loads(bpe.to_str())["model"]
+    merges = [tuple(m) if isinstance(m, list) else tuple(m.split(" ")) for m in trained["merges"]]
+    return GemmaTokenizer(vocab=trained["vocab"], merges=merges, add_bos_token=True, add_eos_token=True,
+                          model_max_length=max_length)
+
+
 def train_sentencepiece_tokenizer(prompts: tuple[str, ...] | list[str], vocab_size: int = 128,
                                   max_length: int = 16) -> Any:
     """SigLIP's own tokenizer format (a sentencepiece unigram ``spiece.model``, ``SiglipTokenizer``) on ``prompts``."""
@@ -117,9 +140,9 @@ def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", ima
     ``family`` is a ``model_type``: ``siglip`` (SigLIP / SigLIP2 fixed resolution), ``siglip2`` (NaFlex)
     or ``clip``. ``tokenizer``: ``bpe`` (a ``tokenizers`` BPE saved as ``PreTrainedTokenizerFast`` with the
     family's special tokens, the format of CLIP's tokenizer and of ``lcla-tiny``); for ``siglip`` only,
-    ``gemma`` (the same with Gemma's ``<bos>``/``<eos>``/``<pad>``, as SigLIP2 fixed resolution ships) or
-    ``sentencepiece`` (SigLIP's ``spiece.model`` read by ``SiglipTokenizer``). Same arguments and seed give
-    the same weights."""
+    ``gemma`` (transformers' ``GemmaTokenizer`` over a trained BPE, as SigLIP2 fixed resolution ships:
+    ``train_gemma_tokenizer``) or ``sentencepiece`` (SigLIP's ``spiece.model`` read by ``SiglipTokenizer``).
+    Same arguments and seed give the same weights."""
     import torch
     from transformers import AutoModel
 
@@ -134,6 +157,8 @@ def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", ima
     specials = _SPECIALS["siglip2" if tokenizer == "gemma" else family]
     if tokenizer == "sentencepiece":
         text_tokenizer = train_sentencepiece_tokenizer(prompts, max_length=max_length)
+    elif tokenizer == "gemma":
+        text_tokenizer = train_gemma_tokenizer(prompts, max_length=max_length)
     else:
         text_tokenizer = train_tokenizer(specials, prompts, max_length=max_length)
     special_ids = {f"{role}_token_id": text_tokenizer.convert_tokens_to_ids(tok) if tok else None
