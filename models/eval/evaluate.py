@@ -221,8 +221,64 @@ def _load(cfg: LclaEvalConfig, path: str) -> Any:
     return exact_agent(agent, cfg.env, cfg.seed) if cfg.exact_batching else agent
 
 
-def _agent_key(agent: Any) -> str:
-    return agent.name
+def _checkpoint_name(path: str) -> str:
+    """The policy name ``load_agent(path)`` gives its agent (expert, lclaa, pela, lcbc, stock_<type>), from the
+    checkpoint's config alone; the path itself where there is none."""
+    from .stock import LCLA_TYPES, STOCK_PREFIX, checkpoint_type
+
+    if path == EXPERT or path.startswith(EXPERT + ":"):
+        return EXPERT
+    policy_type = checkpoint_type(path)
+    return path if policy_type is None else policy_type if policy_type in LCLA_TYPES else STOCK_PREFIX + policy_type
+
+
+def _checkpoint_label(path: str) -> str:
+    """A short readable name of a checkpoint path: its run directory (``outputs/train/lclaa_siglip2/checkpoints/
+    last/pretrained_model`` -> ``lclaa_siglip2``)."""
+    parts = [q for q in Path(path).parts if q not in ("pretrained_model", "last", "checkpoints") and not q.isdigit()]
+    return parts[-1] if parts else path
+
+
+def _row_keys(paths: list[str]) -> dict[str, str]:
+    """Each checkpoint's row key: its policy name (``expert``, ``lclaa``, ``stock_act``, ...) where no other
+    checkpoint of the run has that name, else ``<name>:<path>`` (two LCLAA checkpoints are two rows)."""
+    names = {path: _checkpoint_name(path) for path in paths}
+    counts: dict[str, int] = {}
+    for name in names.values():
+        counts[name] = counts.get(name, 0) + 1
+    return {path: name if counts[name] == 1 else f"{name}:{path}" for path, name in names.items()}
+
+
+def _device_name(device: Any) -> str:
+    """``cpu`` -> ``CPU``; ``cuda:0`` -> ``CUDA (<the GPU's name>)`` (the main table's title says where it timed)."""
+    import torch
+
+    device = torch.device(device)
+    if device.type == "cuda" and torch.cuda.is_available():
+        return f"CUDA ({torch.cuda.get_device_name(device)})"
+    return device.type.upper()
+
+
+def _agent_device(agent: Any) -> str:
+    """Where ``agent`` runs its networks (the privileged expert: on the CPU)."""
+    policy = getattr(agent, "policy", None)
+    backbone = getattr(policy, "backbone", None)
+    if backbone is not None:
+        return _device_name(backbone.device)
+    parameter = next(iter(policy.parameters()), None) if policy is not None else None
+    return _device_name(parameter.device if parameter is not None else "cpu")
+
+
+def _main_row(path: str, key: str, agent: Any) -> dict[str, Any]:
+    """The fields of a main-table row that describe its checkpoint (``tables.row_label`` reads them)."""
+    from .tables import PAPER_MAIN_TABLE, stock_label
+
+    name = agent.name
+    label = PAPER_MAIN_TABLE.get(name, {}).get("label") or stock_label(name) or name
+    if key != name:  # shares its policy name with another checkpoint of the run
+        label = f"{label} [{_checkpoint_label(path)}]"
+    return {"source": path, "policy": agent.name, "label": label, "device": _agent_device(agent),
+            "privileged_state": bool(getattr(agent, "reads_privileged_state", False))}
 
 
 def _run_block(cfg: LclaEvalConfig, out: Outputs, agent: Any, env: EnvConfig, context: dict[str, Any],
@@ -246,10 +302,11 @@ def run_main(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[st
 
     tables = []
     per_protocol: dict[str, dict[str, Any]] = {}
+    keys = _row_keys(_policy_paths(cfg))
     for path in _policy_paths(cfg):
         agent = _load(cfg, path)
         for protocol in cfg.protocols:
-            row = per_protocol.setdefault(protocol, {}).setdefault(_agent_key(agent), {"source": path})
+            row = per_protocol.setdefault(protocol, {}).setdefault(keys[path], _main_row(path, keys[path], agent))
             for room in cfg.rooms:
                 env = protocol_env(cfg.env, room, protocol)
                 result = _run_block(cfg, out, agent, env, {"policy": agent.name, "room": room, "protocol": protocol},
@@ -298,8 +355,12 @@ def _conditions(suite: str) -> dict[str, dict[str, Any]]:
 
 def run_robustness(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[str, Any]:
     """LCLA checkpoints (one per backbone) in Room B: ``backbones`` at the default condition, ``robustness``
-    under the five light levels and camera heights -0.2 / +0.2 m. A checkpoint or backbone absent from
-    disk is skipped with one line."""
+    under the five light levels and camera heights -0.2 / +0.2 m. Rows are keyed by checkpoint and labelled by
+    their backbone's own identity (``Backbone.label``: a SigLIP2 checkpoint of ``model_type`` siglip is SigLIP2),
+    so two checkpoints of one family are two rows. A checkpoint or backbone absent from disk is skipped with one
+    line."""
+    from models.backbones.base import BackboneError  # here: it imports torch (lcla-eval --help stays fast)
+
     from .agents import resolve_checkpoint
     from .tables import robustness_table
 
@@ -310,19 +371,23 @@ def run_robustness(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> d
             continue
         try:
             agent = _load(cfg, path)
-        except OSError as exc:  # a backbone snapshot missing from disk
+        except (OSError, BackboneError) as exc:  # the backbone snapshot it records is missing from disk
             logger.warning("skipping %s: %s", path, " ".join(str(exc).split()))
             continue
-        backbone = agent.policy.backbone.family if hasattr(agent, "policy") else "privileged"
-        name = f"{backbone} ({Path(str(agent.policy.config.backbone)).name})" if hasattr(agent, "policy") else path
-        key = backbone if backbone in ("clip", "siglip", "siglip2") and "tiny" not in name else name
+        if hasattr(agent, "policy") and hasattr(agent.policy, "backbone"):
+            backbone = agent.policy.backbone  # rows keyed by checkpoint, labelled by the snapshot's own identity
+            row = {"label": backbone.label, "identity": backbone.identity, "backbone": backbone.name_or_path}
+        else:
+            row = {"label": path, "identity": "privileged", "backbone": None}
         for protocol in cfg.protocols:
             for condition, overrides in _conditions(cfg.suite).items():
                 env = protocol_env(cfg.env, "room_b", protocol, **overrides)
-                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "backbone": key,
-                                                           "condition": condition, "room": "room_b",
-                                                           "protocol": protocol}, recorder)
-                per_protocol.setdefault(protocol, {}).setdefault(key, {})[condition] = result["summary"]
+                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "checkpoint": path,
+                                                           "backbone": row["label"], "condition": condition,
+                                                           "room": "room_b", "protocol": protocol}, recorder)
+                entry = per_protocol.setdefault(protocol, {}).setdefault(path, {**row, "source": path,
+                                                                                "conditions": {}})
+                entry["conditions"][condition] = result["summary"]
         out.results = {"suite": cfg.suite, "protocols": per_protocol}
         out.save("\n".join(robustness_table(r, p) for p, r in per_protocol.items()))
     return out.results

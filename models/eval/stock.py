@@ -76,6 +76,8 @@ class StockPolicyAgent:
         if unknown:
             raise ValueError(f"{policy.config.type} policy: input features {unknown} are not observed in lcla-eval; "
                              f"expected some of {sorted(known)}")
+        # Trained on observation.environment_state: fed the simulator's privileged state here too (its row is marked).
+        self.reads_privileged_state = schema.STATE in features
         self._backbone_seconds = 0.0
         self._backbone_t0 = 0.0
         # ACT's and diffusion's ResNet: timed through forward hooks, counted apart in parameter_counts.

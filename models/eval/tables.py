@@ -8,7 +8,7 @@ from typing import Any
 
 from recorders.expert.spec import PAPER_LATENT_DIM_ROOM_B, PAPER_MAIN_TABLE, PAPER_ROBUSTNESS_ROOM_B
 
-from .stock import STOCK_SUFFIX, stock_label
+from .stock import STOCK_PREFIX, stock_label
 
 MAIN_ROWS = ("expert", "lcbc", "pela", "lclaa")  # the paper's row order (Privileged PPO, LCBC, PELA, LCLA)
 ROOMS = ("room_a", "room_b")
@@ -37,15 +37,29 @@ def _main_block(title: str, rows: list[tuple[str, dict[str, Any]]]) -> list[str]
     return lines
 
 
-def main_table(results: dict[str, dict[str, Any]], protocol: str) -> str:
-    """``results``: method key (expert, lcbc, pela, lclaa, or another) -> {room: summary, "params": counts,
-    "inference_ms": stage ms}. Ours, then the paper's main table."""
+PRIVILEGED_MARK = " [privileged state]"  # a row whose policy reads observation.environment_state at evaluation
+
+
+def row_label(key: str, row: dict[str, Any]) -> str:
+    """A main-table row's label: ``row["label"]`` where ``lcla-eval`` wrote one, else the paper's name of the policy
+    (``row["policy"]``, or the key of rows written before rows carried it), a stock baseline's name, or the key."""
+    name = row.get("policy", key)
+    label = row.get("label") or PAPER_MAIN_TABLE.get(name, {}).get("label") or stock_label(name) or name
+    return label + (PRIVILEGED_MARK if row.get("privileged_state") and PRIVILEGED_MARK not in label else "")
+
+
+def main_table(results: dict[str, dict[str, Any]], protocol: str, device: str | None = None) -> str:
+    """``results``: row key (one per checkpoint: ``lcla-eval`` keys a checkpoint by its policy name, expert, lcbc,
+    pela, lclaa, stock_act, ..., or by name and checkpoint where two share a name) -> {room: summary, "params":
+    counts, "inference_ms": stage ms, "policy", "label", "device", "privileged_state"}. Ours, then the paper's
+    main table. ``device``: where inference was timed (default: what the rows record)."""
+    order = {name: i for i, name in enumerate(MAIN_ROWS)}
+    keys = sorted(results, key=lambda k: order.get(results[k].get("policy", k), len(MAIN_ROWS)))  # stable: run order
     ours = []
-    for key in [*[k for k in MAIN_ROWS if k in results], *[k for k in results if k not in MAIN_ROWS]]:
+    for key in keys:
         r = results[key]
         params, ms = r.get("params", {}), r.get("inference_ms", {})
-        label = PAPER_MAIN_TABLE.get(key, {}).get("label") or stock_label(key) or key
-        ours.append((label, {
+        ours.append((row_label(key, r), {
             **{room: r.get(room) for room in ROOMS},
             "params": f"{params.get('adapter', 0) / 1e6:.2f} ({params.get('total', 0) / 1e6:.2f} with backbone)",
             "inference": (f"{ms['total']:.2f} (bb {ms['backbone']:.2f} / ad {ms['adapter']:.2f} / "
@@ -54,14 +68,22 @@ def main_table(results: dict[str, dict[str, Any]], protocol: str) -> str:
     paper = [(p["label"], {"room_a": p["room_a"], "room_b": p["room_b"], "params": f"{p['params_m']}",
                            "inference": f"{p['inference_ms']:.2f}"})
              for k, p in PAPER_MAIN_TABLE.items()]
-    stock = [label for label, _ in ours if label.endswith(STOCK_SUFFIX)]
+    stock = [row_label(k, results[k]) for k in keys if str(results[k].get("policy", k)).startswith(STOCK_PREFIX)]
     paper += [(label, {}) for label in stock]  # not in the paper: every cell "--"
-    lines = _main_block(f"Ours (protocol {protocol}; inference ms per batched step, CPU)", ours)
+    devices = [device] if device else list(dict.fromkeys(str(results[k]["device"]) for k in keys
+                                                         if results[k].get("device")))
+    where = ", ".join(devices) or "device not recorded"
+    lines = _main_block(f"Ours (protocol {protocol}; inference ms per batched step, {where})", ours)
     lines += [""] + _main_block("Paper (RTX 4090, IsaacSim running)", paper)
     if stock:
         lines += ["", f"{', '.join(stock)}: stock LeRobot baselines (`lerobot-train`) trained on the same "
                       "recording; not in the paper. ACT and diffusion read no prompt (no language input), so they "
                       "cannot tell the goals apart. Params: all but / with the vision backbone."]
+    marked = [label for label, _ in ours if label.endswith(PRIVILEGED_MARK)]
+    if marked:
+        lines += ["", f"{', '.join(marked)}: trained on `observation.environment_state`, so at evaluation it is fed "
+                      "the simulator's privileged state (goal and obstacle positions), which the vision policies "
+                      "never see: an upper-bound row, not a vision baseline."]
     return "\n".join(lines) + "\n"
 
 
@@ -77,16 +99,17 @@ def latent_dim_table(results: dict[int, dict[str, float]], protocol: str) -> str
     return "\n".join(lines) + "\n"
 
 
-def robustness_table(results: dict[str, dict[str, dict[str, float]]], protocol: str) -> str:
-    """``results``: backbone name -> condition (``default``, light levels, ``camera_-0.2``, ``camera_+0.2``)
-    -> Room B summary. Each backbone's row pairs ours with the paper's where it reports that backbone."""
+def robustness_table(results: dict[str, dict[str, Any]], protocol: str) -> str:
+    """``results``: checkpoint -> {"label": backbone label, "identity": siglip2 / siglip / clip / lcla-tiny,
+    "conditions": condition (``default``, light levels, ``camera_-0.2``, ``camera_+0.2``) -> Room B summary}.
+    Each row pairs ours with the paper's where the paper reports that backbone (by identity)."""
     lines = [f"**LCLA in Room B by backbone and condition (protocol {protocol})**", "",
              "| Backbone | Condition | SR (%) | SPL | paper SR (%) | paper SPL |", "|---|---|---|---|---|---|"]
-    for backbone, conditions in results.items():
-        paper = PAPER_ROBUSTNESS_ROOM_B.get(backbone, {})
-        for condition, m in conditions.items():
+    for row in results.values():
+        paper = PAPER_ROBUSTNESS_ROOM_B.get(row.get("identity"), {})
+        for condition, m in row["conditions"].items():
             ref = paper.get(condition)
-            lines.append(f"| {backbone} | {condition} | {_pct(m['success_rate'])} | {_num(m['spl'])} | "
+            lines.append(f"| {row['label']} | {condition} | {_pct(m['success_rate'])} | {_num(m['spl'])} | "
                          f"{_pct(ref[0]) if ref else '--'} | {_num(ref[1]) if ref else '--'} |")
     return "\n".join(lines) + "\n"
 

@@ -20,7 +20,8 @@ def test_robustness_covers_the_light_levels_and_camera_heights_and_skips_absent_
         tmp_path, policy_checkpoints, caplog):
     results, table = _run(tmp_path, "robustness",
                           policies=[str(policy_checkpoints["lclaa"]), str(tmp_path / "no_such_checkpoint")])
-    (row,) = results["protocols"]["paper"].values()
+    (entry,) = results["protocols"]["paper"].values()
+    row = entry["conditions"]
     assert list(row) == ["very_low", "low", "default", "high", "very_high", "camera_-0.2", "camera_+0.2"]
     assert "skipping" in caplog.text and "no_such_checkpoint" in caplog.text
     assert "| camera_+0.2 |" in table and "LCLA in Room B" in table
