@@ -101,12 +101,12 @@ def train_sentencepiece_tokenizer(prompts: tuple[str, ...] | list[str], vocab_si
 
 def tiny_config(family: str, vocab_size: int, special_ids: dict[str, int | None], image_size: int = 32,
                 patch_size: int = 8, hidden_size: int = 32, num_layers: int = 2, num_heads: int = 2,
-                max_length: int = 16) -> Any:
+                max_length: int = 16, mlp_ratio: int = 2) -> Any:
     """A tiny ``transformers`` config of ``family`` (text and vision towers of the same width)."""
     from transformers import CLIPConfig, SiglipConfig
     from transformers.models.siglip2 import Siglip2Config
 
-    tower = {"hidden_size": hidden_size, "intermediate_size": 2 * hidden_size, "num_hidden_layers": num_layers,
+    tower = {"hidden_size": hidden_size, "intermediate_size": mlp_ratio * hidden_size, "num_hidden_layers": num_layers,
              "num_attention_heads": num_heads}
     text = {**tower, "vocab_size": vocab_size, "max_position_embeddings": max_length, **special_ids}
     if family == "siglip":
@@ -134,7 +134,7 @@ def tiny_image_processor(family: str, image_size: int = 32, patch_size: int = 8)
 def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", image_size: int = 32,
                        patch_size: int = 8, hidden_size: int = 32, num_layers: int = 2, num_heads: int = 2,
                        max_length: int = 16, prompts: tuple[str, ...] | list[str] = DEFAULT_PROMPTS,
-                       seed: int = 0, tokenizer: str = "bpe") -> Path:
+                       seed: int = 0, tokenizer: str = "bpe", mlp_ratio: int = 2) -> Path:
     """Write a tiny random ``family`` backbone (model, image processor, tokenizer) to ``directory``; return it.
 
     ``family`` is a ``model_type``: ``siglip`` (SigLIP / SigLIP2 fixed resolution), ``siglip2`` (NaFlex)
@@ -142,7 +142,8 @@ def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", ima
     family's special tokens, the format of CLIP's tokenizer and of ``lcla-tiny``); for ``siglip`` only,
     ``gemma`` (transformers' ``GemmaTokenizer`` over a trained BPE, as SigLIP2 fixed resolution ships:
     ``train_gemma_tokenizer``) or ``sentencepiece`` (SigLIP's ``spiece.model`` read by ``SiglipTokenizer``).
-    Same arguments and seed give the same weights."""
+    ``mlp_ratio``: each layer's MLP width over ``hidden_size`` (the released models: 4). Same arguments and seed
+    give the same weights."""
     import torch
     from transformers import AutoModel
 
@@ -164,10 +165,26 @@ def save_tiny_backbone(directory: str | os.PathLike, family: str = "siglip", ima
     special_ids = {f"{role}_token_id": text_tokenizer.convert_tokens_to_ids(tok) if tok else None
                    for role, tok in zip(("pad", "eos", "bos"), specials[:3], strict=True)}
     config = tiny_config(family, len(text_tokenizer), special_ids, image_size, patch_size, hidden_size, num_layers,
-                         num_heads, max_length)
+                         num_heads, max_length, mlp_ratio)
     torch.manual_seed(seed)
     model = AutoModel.from_config(config)
     model.save_pretrained(directory)
     tiny_image_processor(family, image_size, patch_size).save_pretrained(directory)
     text_tokenizer.save_pretrained(directory)
     return directory
+
+
+# SigLIP2 base (google/siglip2-base-patch16-224, the paper's backbone): 768 wide, 12 layers of 12 heads, MLP 3072,
+# 224^2 images in 16^2 patches (196 tokens), 64 text positions, Gemma's tokenizer (model_type siglip).
+SIGLIP2_BASE = {"image_size": 224, "patch_size": 16, "hidden_size": 768, "num_layers": 12, "num_heads": 12,
+                "max_length": 64, "mlp_ratio": 4}
+
+
+def save_siglip2_base_sized(directory: str | os.PathLike, num_layers: int = SIGLIP2_BASE["num_layers"],
+                            seed: int = 0) -> Path:
+    """A random-weight model of SigLIP2 base's shapes (``SIGLIP2_BASE``; ``num_layers`` per tower may be fewer for
+    slow machines) with a Gemma tokenizer made offline, saved as a snapshot: what
+    ``google/siglip2-base-patch16-224`` loads as, to time and test the paper's path without its weights. The
+    vocabulary is the tokenizer's few hundred pieces, not Gemma's 256k, so the text embedding is tiny."""
+    return save_tiny_backbone(directory, "siglip", seed=seed, tokenizer="gemma",
+                              **{**SIGLIP2_BASE, "num_layers": num_layers})

@@ -1,0 +1,94 @@
+"""The researcher's GPU path, on CPU: a SigLIP2-base-sized random model (768 wide, 196 patches of a 224^2 image in
+16^2 patches, MLP 3072, 64 text positions, Gemma's tokenizer made offline, ``model_type: siglip`` as
+``google/siglip2-base-patch16-224`` ships) saved as a snapshot, then ``load_backbone``, the embedding cache, one
+``lcla-train`` step of each policy and one ``lcla-eval`` episode; the same for a (tiny) SigLIP and CLIP snapshot.
+
+Two layers per tower instead of SigLIP2 base's twelve: every width and shape is the real one, but twelve layers
+on two busy CPU cores take minutes per pass over the recording; ``scripts/gpu_check.sh`` times all twelve."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from lcla_data import schema
+
+LAYERS = 2  # per tower (SigLIP2 base: 12; see the module docstring)
+TINY = {"lclaa": ["--policy.hidden_dim=32", "--policy.num_heads=2", "--policy.num_queries=2", "--policy.num_blocks=1",
+                  "--policy.score_hidden_dim=32"],
+        "pela": ["--policy.hidden_dims=[64,64]"],
+        "lcbc": ["--policy.hidden_dim=32", "--policy.num_heads=2", "--policy.num_queries=2", "--policy.num_blocks=1",
+                 "--policy.score_hidden_dim=32", "--policy.encoder_dim=32", "--policy.head_hidden_dim=16"]}
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory, record_tiny):
+    """Three 20-frame episodes of Room A by the shipped expert (its latents are what the policies align to)."""
+    return record_tiny(tmp_path_factory.mktemp("siglip2-path") / "rec", random_expert_seed=None, num_frames=60)
+
+
+def _snapshot(kind, directory):
+    from models.backbones import save_tiny_backbone
+    from models.backbones.tiny import save_siglip2_base_sized
+
+    if kind == "siglip2-base-sized":
+        return save_siglip2_base_sized(directory / "siglip2-base-sized", num_layers=LAYERS)
+    return save_tiny_backbone(directory / kind, kind, image_size=32, patch_size=8)
+
+
+EXPECTED = {  # kind -> (identity, label, (N, D_img, D_txt, D), text preprocessing)
+    "siglip2-base-sized": ("siglip2", "SigLIP2 (siglip2-base-sized)", (196, 768, 768, 768),
+                           {"max_length": 64, "padding": "max_length", "padding_side": "right", "lowercase": True}),
+    "siglip": ("siglip", "SigLIP (siglip)", (16, 32, 32, 32),
+               {"max_length": 16, "padding": "max_length", "padding_side": "right", "lowercase": False}),
+    "clip": ("clip", "CLIP (clip)", (16, 32, 32, 32),
+             {"max_length": 16, "padding": "longest", "padding_side": "right", "lowercase": False}),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", list(EXPECTED))
+def test_snapshot_loads_caches_trains_every_policy_and_evaluates(kind, recording, tmp_path):
+    from models.backbones import EmbeddingCache, load_backbone
+    from models.eval.evaluate import main as lcla_eval
+    from models.train import main as lcla_train
+
+    snapshot = _snapshot(kind, tmp_path)
+    backbone = load_backbone(snapshot)
+    identity, label, dims, text = EXPECTED[kind]
+    assert (backbone.identity, backbone.label) == (identity, label)
+    d = backbone.dims
+    assert (d.num_patches, d.image_dim, d.text_dim, d.embed_dim) == dims and backbone.text.as_dict() == text
+
+    # The embedding cache at the path lcla-train reads (--cache_dir/<view>/<fingerprint>), rows equal to the backbone.
+    camera = schema.image_key()
+    directory = tmp_path / "cache" / camera / backbone.fingerprint()[:16]
+    cache = EmbeddingCache.build_or_open(recording, camera, backbone, directory=directory, batch_size=8,
+                                         progress=False)
+    assert cache.cached and cache.patches.shape[1:] == (dims[0], dims[1])
+    from lcla_data.dataset import open_dataset
+
+    frame = open_dataset(recording, require=[camera])[5][camera]
+    np.testing.assert_allclose(cache.patches[5].astype(np.float32), backbone.encode_images(frame)[0][0].numpy(),
+                               atol=0.1, rtol=0.05)  # stored as float16, frames decoded by another path
+    if text["lowercase"]:  # SigLIP2 reads the prompt as it was trained: lower-cased
+        torch.testing.assert_close(cache.text_features(["Go to the green sofa"])[0],
+                                   backbone.encode_text(["go to the green sofa"])[0])
+
+    for policy_type in ("lclaa", "pela", "lcbc"):
+        out = tmp_path / "train" / policy_type
+        lcla_train([f"--policy.type={policy_type}", f"--policy.backbone={snapshot}", *TINY[policy_type],
+                    f"--dataset.root={recording}", f"--output_dir={out}", "--steps=1", "--batch_size=8",
+                    "--num_workers=0", "--progress=false", f"--cache_dir={tmp_path / 'cache'}"])
+        assert (out / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
+
+    eval_out = tmp_path / "eval"
+    lcla_eval([f"--policy.path={tmp_path / 'train' / 'lclaa'}", "--episodes_per_goal=1", "--max_goals=1",
+               "--rooms=[room_a]", "--env.image_size=[64,64]", "--env.episode_seconds=0.4", "--num_envs=1",
+               "--workers=1", "--progress=false", f"--output_dir={eval_out}"])
+    results = json.loads((eval_out / "main" / "results.json").read_text())
+    row = results["protocols"]["paper"]["lclaa"]
+    assert row["room_a"]["episodes"] == 1 and row["device"] == "CPU"
