@@ -48,6 +48,7 @@ class TrainDatasetConfig:
 
 PolicyType = Literal["lclaa", "pela", "lcbc"]  # named aliases: draccus reads no help beside a quoted annotation
 MixedPrecision = Literal["auto", "no", "fp16", "bf16"]
+CacheViews = Literal["auto", "all", "camera", "on_the_fly"]  # models.backbones.cache.plan_caches
 
 
 @dataclass
@@ -66,6 +67,7 @@ class TrainConfig:
     batch_size: int = 64  # frames per step (each brings its views: 5 samples per frame on augmented data)
     num_workers: int = 2  # DataLoader worker processes
     cache: bool = True  # read backbone features from the embedding cache (built on first use) when it fits
+    cache_views: CacheViews = "auto"  # cache all views, the camera view (others on the fly) or none; auto: what fits
     cache_dir: Path | None = None  # where caches live; default $LCLA_CACHE or ~/.cache/lcla/embeddings
     mixed_precision: MixedPrecision = "auto"  # auto: bf16 on a CUDA GPU, none on CPU
     log_every: int = 10  # steps between train_log.csv rows (and TensorBoard points)
@@ -160,21 +162,27 @@ class Features:
 
 
 def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, Any]:
-    """One embedding cache per view, or {} (on-the-fly features) when off, unavailable or too large."""
-    if not cfg.cache:
+    """One embedding cache per cached view (``plan_caches``: all views, the camera view only, or none, logged in one
+    line with what it needs and what is free); the views without one are encoded on the fly every step."""
+    from lcla_data.dataset import read_info
+    from models.backbones.cache import EmbeddingCache, default_directory, plan_caches
+
+    backbone = policy.backbone
+    if not cfg.cache or cfg.cache_views == "on_the_fly":
+        logger.info("embedding cache off (%s): the backbone encodes every view of every batch (on_the_fly)",
+                    "--cache=false" if not cfg.cache else "--cache_views=on_the_fly")
         return {}
-    try:
-        from models.backbones import EmbeddingCache
-    except (ImportError, AttributeError):
-        logger.warning("the embedding cache (models.backbones.EmbeddingCache) is not available: computing features "
-                       "on the fly")
-        return {}
+    directories = {key: cfg.cache_dir / key / backbone.fingerprint()[:16] if cfg.cache_dir is not None
+                   else default_directory(cfg.dataset.root, key, backbone) for key in views}
+    frames = int(read_info(cfg.dataset.root)["total_frames"])
+    plan = plan_caches(frames, views, policy.config.camera, backbone, directories, cfg.cache_views)
+    logger.info("%s", plan.summary)
     caches = {}
-    for key in views:
-        directory = None if cfg.cache_dir is None else cfg.cache_dir / key / policy.backbone.fingerprint()[:16]
-        cache = EmbeddingCache.build_or_open(cfg.dataset.root, key, policy.backbone, directory=directory,
+    for key in plan.cached:
+        cache = EmbeddingCache.build_or_open(cfg.dataset.root, key, backbone, directory=directories[key],
                                              progress=cfg.progress)
-        if not cache.cached:
+        if not cache.cached:  # the disk filled up meanwhile: the build said so
+            logger.warning("embedding cache of %s could not be built: every view on the fly (on_the_fly)", key)
             return {}
         caches[key] = cache
     return caches
@@ -436,7 +444,7 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     with accelerator.main_process_first():  # the main process builds the caches, the others open them
         caches = build_caches(cfg, policy, views)
     features = Features(caches)
-    if caches:
+    if caches and set(caches) == set(views):  # every view cached: no video decoding
         train_data, val_data = CachedFrames(train_ds, keep), CachedFrames(val_ds, keep)
         logger.info("features from the embedding cache: %s", ", ".join(str(c.directory) for c in caches.values()))
     else:

@@ -273,3 +273,44 @@ def test_text_features_of_other_text_preprocessing_are_encoded_again(built, data
     EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, progress=False)
     assert spy.items == len(dataset_prompts(dataset_root))  # stored under the old preprocessing: encoded again
 
+
+VIEWS = [CAMERA, CAMERA + "_aug0", CAMERA + "_aug1"]
+
+
+def _free(monkeypatch, free):
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**12, 10**12 - free, free))
+
+
+@pytest.mark.parametrize("views_that_fit, choice, cached", [(3.2, "all", VIEWS), (1.5, "camera", [CAMERA]),
+                                                             (0.5, "on_the_fly", [])])
+def test_plan_caches_takes_the_first_choice_that_fits_and_says_what_it_needs(backbone, tmp_path, monkeypatch,
+                                                                             views_that_fit, choice, cached):
+    from models.backbones.cache import DISK_HEADROOM, plan_caches, view_bytes
+
+    per_view = view_bytes(100, backbone)
+    _free(monkeypatch, int(views_that_fit * per_view / DISK_HEADROOM))
+    plan = plan_caches(100, VIEWS, CAMERA, backbone, {v: tmp_path / v for v in VIEWS})
+    assert (plan.choice, list(plan.cached)) == (choice, cached)
+    assert list(plan.on_the_fly) == [v for v in VIEWS if v not in cached] and plan.needed == 3 * per_view
+    dims = backbone.dims
+    assert f"3 view(s) x 100 frames x ({dims.num_patches} x {dims.image_dim} + {dims.embed_dim}) float16" in \
+        plan.summary
+    assert f"usable at {tmp_path}" in plan.summary and f"cache_views={choice} (auto" in plan.summary
+
+
+def test_plan_caches_refuses_an_asked_for_choice_that_does_not_fit(backbone, tmp_path, monkeypatch):
+    from models.backbones.cache import plan_caches, view_bytes
+
+    _free(monkeypatch, int(1.5 * view_bytes(100, backbone)))
+    with pytest.raises(CacheError, match=r"^cache_views=all: embedding cache: 3 view\(s\).*does not fit; pass "
+                                         r"--cache_views=camera"):
+        plan_caches(100, VIEWS, CAMERA, backbone, {v: tmp_path / v for v in VIEWS}, cache_views="all")
+
+
+def test_plan_caches_counts_a_cache_already_on_disk_as_no_new_space(built, backbone, monkeypatch):
+    from models.backbones.cache import plan_caches
+
+    _free(monkeypatch, 0)
+    plan = plan_caches(len(built), [CAMERA], CAMERA, backbone, {CAMERA: built.directory})
+    assert plan.choice == "all" and "0 B not yet on disk" in plan.summary

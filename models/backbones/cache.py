@@ -36,6 +36,13 @@ Opening checks the header against the dataset, camera and backbone asked for:
 
 Before building, the size is logged; where it would not fit on disk (or exceeds ``max_bytes``) that is
 logged too and the returned cache computes features on the fly.
+
+Several views (a frame and its augmented copies) at paper scale need more than a disk holds: 52k frames x 5 views x
+196 patches x 768 x fp16 is about 79 GB. ``plan_caches`` decides, before anything is built, which views are cached
+and which the backbone computes every step, and says it in one log line (what the cache needs, what is free):
+``all`` (every view cached), ``camera`` (the policy's camera view cached, the augmented views on the fly: a fifth
+of the disk) or ``on_the_fly`` (nothing cached); ``lcla-train --cache_views`` picks one or lets ``auto`` take the
+first that fits.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ import hashlib
 import json
 import logging
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -234,11 +242,7 @@ class EmbeddingCache:
         if info["features"][camera_key]["dtype"] != "video":
             raise DatasetError(f"{root / 'meta' / 'info.json'}: feature {camera_key!r} has dtype "
                                f"{info['features'][camera_key]['dtype']!r}, expected 'video'")
-        backbone_fp = backbone.fingerprint()
-        if directory is None:
-            directory = (default_cache_root() / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:8]}"
-                         / camera_key / f"{backbone.family}-{backbone_fp[:16]}")
-        directory = Path(directory)
+        directory = Path(directory) if directory is not None else default_directory(root, camera_key, backbone)
         with build_lock(directory):  # several processes (accelerate ranks) asking at once: one builds
             return cls._build_or_open(root, opened, camera_key, backbone, directory, info, batch_size, max_bytes,
                                       progress)
@@ -329,6 +333,71 @@ class EmbeddingCache:
         cache._ensure_text(root)
         logger.info("%s: embedding cache of %d frames built", directory, total)
         return cache
+
+
+def default_directory(root: str | Path, camera_key: str, backbone: Backbone) -> Path:
+    """Where ``build_or_open`` keeps the cache of ``camera_key`` of the dataset at ``root`` under ``backbone``."""
+    root = Path(root).resolve()
+    return (default_cache_root() / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:8]}" / camera_key
+            / f"{backbone.family}-{backbone.fingerprint()[:16]}")
+
+
+def view_bytes(frames: int, backbone: Backbone) -> int:
+    """Bytes of one view's cache: ``frames`` x (N x D_img patch tokens + D pooled) float16."""
+    dims = backbone.dims
+    return int(frames) * (dims.num_patches * dims.image_dim + dims.embed_dim) * 2
+
+
+CACHE_CHOICES = ("all", "camera", "on_the_fly")  # what plan_caches may choose, most cached first
+
+
+@dataclass(frozen=True)
+class CachePlan:
+    """Which training views are read from the embedding cache and which the backbone computes every step."""
+
+    choice: str  # "all", "camera" or "on_the_fly" (CACHE_CHOICES)
+    cached: tuple[str, ...]  # views read from their cache
+    on_the_fly: tuple[str, ...]  # views the backbone encodes in every training step
+    needed: int  # bytes the whole cache of every view takes
+    usable: int  # bytes the cache may take at its root (free space x DISK_HEADROOM, or max_bytes)
+    summary: str  # the one log line
+
+
+def plan_caches(frames: int, views: list[str], camera: str, backbone: Backbone, directories: dict[str, Path],
+                cache_views: str = "auto", max_bytes: int | None = None) -> CachePlan:
+    """Which of ``views`` (``camera`` is the policy's own) to cache for a dataset of ``frames`` frames.
+
+    ``cache_views``: ``all``, ``camera``, ``on_the_fly`` or ``auto`` (the first of those that fits on disk).
+    ``directories``: view -> its cache directory; a view whose cache already exists there takes no more
+    space. Raises ``CacheError`` (one line: needed, free, what fits) when the asked-for choice does not fit."""
+    if cache_views not in ("auto", *CACHE_CHOICES):
+        raise CacheError(f"cache_views: expected auto or one of {list(CACHE_CHOICES)}, found {cache_views!r}")
+    per_view = view_bytes(frames, backbone)
+    root = next(iter(directories.values())).parent if directories else default_cache_root()
+    usable = int(min(free_bytes(root) * DISK_HEADROOM, max_bytes if max_bytes is not None else float("inf")))
+
+    def new_bytes(keys: list[str]) -> int:  # a cache already on disk (complete or partial) holds its full files
+        return sum(per_view for k in keys if read_header(directories[k]) is None) if directories else \
+            per_view * len(keys)
+
+    options = {"all": list(views), "camera": [camera] if camera in views else list(views[:1]), "on_the_fly": []}
+    fits = {choice: new_bytes(keys) <= usable for choice, keys in options.items()}
+    choice = next(c for c in CACHE_CHOICES if fits[c]) if cache_views == "auto" else cache_views
+    cached = tuple(options[choice])
+    on_the_fly = tuple(v for v in views if v not in cached)
+    dims = backbone.dims
+    needs = (f"embedding cache: {len(views)} view(s) x {frames:,} frames x ({dims.num_patches} x {dims.image_dim} + "
+             f"{dims.embed_dim}) float16 = {human(per_view * len(views))} ({human(per_view)} per view, "
+             f"{human(new_bytes(list(views)))} not yet on disk), {human(usable)} usable at "
+             f"{root if directories else default_cache_root()}")
+    if not fits[choice]:
+        raise CacheError(f"cache_views={choice}: {needs}: does not fit; pass --cache_views="
+                         f"{next(c for c in CACHE_CHOICES if fits[c])}, or --cache_dir on a disk with room")
+    summary = (f"{needs}; cache_views={choice}"
+               + (" (auto: the first that fits of all, camera, on_the_fly)" if cache_views == "auto" else "")
+               + f": {len(cached)} view(s) cached" + (f" ({', '.join(cached)})" if cached and on_the_fly else "")
+               + (f", {len(on_the_fly)} view(s) encoded by the backbone every step" if on_the_fly else ""))
+    return CachePlan(choice, cached, on_the_fly, per_view * len(views), usable, summary)
 
 
 SPAN = 256  # frames decoded at once (one episode, or a piece of a long one)

@@ -101,3 +101,22 @@ def test_training_on_cached_features_matches_training_on_decoded_frames(trained,
     for cached, decoded in zip(rows(out / "val_log.csv"), rows(trained / "val_log.csv"), strict=True):
         for key in ("loss", "latent_mse", "action_mse"):  # the cache stores float16 features
             assert float(cached[key]) == pytest.approx(float(decoded[key]), rel=1e-3)
+
+
+@pytest.mark.slow
+def test_cache_views_camera_caches_the_camera_view_and_encodes_the_augmented_ones(backbone_dir, policy_dataset,
+                                                                                   tmp_path, capsys):
+    args = [a for a in train_args("pela", backbone_dir, policy_dataset, tmp_path / "out") if a != "--cache=false"]
+    run([*args, "--steps=1", "--cache_views=camera", f"--cache_dir={tmp_path / 'cache'}"])
+    log = capsys.readouterr().err  # lcla-train logs to stderr (lcla_data.cli.configure_logging)
+    assert "cache_views=camera: 1 view(s) cached (observation.images.ego), 4 view(s) encoded by the backbone " \
+        "every step" in log
+    assert "float16 = " in log and "usable at" in log
+    assert [p.name for p in (tmp_path / "cache").iterdir()] == ["observation.images.ego"]
+    assert (tmp_path / "out" / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
+
+
+def test_cache_false_is_logged_as_the_on_the_fly_choice(backbone_dir, policy_dataset, tmp_path, capsys):
+    run([*train_args("pela", backbone_dir, policy_dataset, tmp_path / "out"), "--steps=1"])
+    assert "embedding cache off (--cache=false): the backbone encodes every view of every batch (on_the_fly)" \
+        in capsys.readouterr().err
