@@ -5,7 +5,7 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export HF_HUB_OFFLINE ?= 1
 
-.PHONY: install demo demo-stock paper results test bench lint clean
+.PHONY: install demo demo-stock paper results results-ablations test bench lint clean
 
 install:
 	@scripts/bootstrap.sh
@@ -21,6 +21,9 @@ paper: install  # the paper's scale on lcla-tiny; add --backbone=<snapshot> --de
 
 results: install  # docs/results.md: the main table at the scale 2 CPU cores finish (~2 h); resumable: rerun after a kill
 	$(VENV)/bin/lcla-demo --preset=results --output_dir=outputs/results --docs=true --ship=true
+
+results-ablations: install  # docs/results_ablations.md: robustness and d_z 128/256/512 in Room B, on make results' run
+	$(VENV)/bin/lcla-demo --preset=results-ablations --output_dir=outputs/results --docs=true
 
 test: install
 	$(PY) -m pytest -q tests --ignore=tests/benchmarks

@@ -28,13 +28,13 @@ from pathlib import Path
 from typing import Literal
 
 from models.eval.tables import main_table
-from models.results import PRESETS, resolve_backbone, run_results
+from models.results import PRESETS, resolve_backbone, run_ablations, run_results
 from models.shipped import shipped_rows
 from recorders.sim.config import EnvConfig
 
 logger = logging.getLogger(__name__)
 
-PresetName = Literal["demo", "paper", "results"]
+PresetName = Literal["demo", "paper", "results", "results-ablations"]
 POLICY_TYPES = ("lclaa", "pela", "lcbc")
 
 
@@ -43,7 +43,8 @@ class PipelineConfig:
     """``lcla-demo`` settings. Most often changed: ``output_dir``, ``preset``, ``backbone``."""
 
     output_dir: Path = Path("outputs/demo")  # everything the demo writes goes here (a rerun replaces it)
-    preset: PresetName = "demo"  # demo: minutes on 2 CPU cores; paper: the paper's scale; results: make results
+    # demo: minutes on 2 CPU cores; paper: the paper's scale; results / results-ablations: make results(-ablations)
+    preset: PresetName = "demo"
     num_frames: int | None = None  # frames to record (None: the preset's)
     epochs: int | None = None  # training epochs per policy (None: the preset's)
     steps: int | None = None  # cap optimizer steps per policy (smoke runs)
@@ -93,6 +94,8 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         raise ValueError(f"stock_policies: expected entries of {list(POLICY_FLAGS)}, found {unknown}")
     if cfg.preset == "results":
         return run_results(cfg)
+    if cfg.preset == "results-ablations":
+        return run_ablations(cfg)
     p = PRESETS[cfg.preset]
     frames, epochs, episodes, max_goals, protocols, image_size = (p.frames, p.epochs, p.episodes_per_goal, p.max_goals,
                                                                   list(p.protocols), p.image_size)

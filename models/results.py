@@ -166,21 +166,24 @@ def _train(out: Path, policy_type: str, augmented: str, backbone: str, preset: P
             "train_dir": str(train_dir)}
 
 
-def _evaluate(out: Path, name: str, path: str, preset: Preset, cfg: Any, episodes_per_goal: int | None = None
+def _evaluate(out: Path, name: str, path: str | list[str], preset: Preset, cfg: Any,
+              episodes_per_goal: int | None = None, suite: str = "main", rooms: list[str] | None = None
               ) -> dict[str, Any]:
     from models.eval.evaluate import LclaEvalConfig, run_eval
     from recorders.sim.config import EnvConfig
 
     eval_cfg = LclaEvalConfig(
-        policies=[path], episodes_per_goal=episodes_per_goal or cfg.episodes_per_goal or preset.episodes_per_goal,
+        suite=suite, rooms=rooms or ["room_a", "room_b"], policies=[path] if isinstance(path, str) else list(path),
+        episodes_per_goal=episodes_per_goal or cfg.episodes_per_goal or preset.episodes_per_goal,
         max_goals=cfg.max_goals or preset.max_goals, protocols=list(cfg.protocols or preset.protocols),
         seed=cfg.eval_seed, num_envs=cfg.num_envs,
         env=EnvConfig(domain_randomization=False, image_size=preset.image_size),
         output_dir=out / "eval" / name, progress=cfg.progress)
     eval_cfg.policy.device = cfg.device
     run_eval(eval_cfg)
-    return {"results": str(out / "eval" / name / "main" / "results.json"),
-            "episodes": str(out / "eval" / name / "main" / "episodes.jsonl")}
+    return {"results": str(out / "eval" / name / suite / "results.json"),
+            "episodes": str(out / "eval" / name / suite / "episodes.jsonl"),
+            "table": str(out / "eval" / name / suite / "table.md")}
 
 
 def resolve_backbone(cfg: Any, out: Path) -> tuple[str, str]:
@@ -279,6 +282,50 @@ def ship(summary: dict[str, Any], destination: Path | None = None) -> list[Path]
             "rows of docs/results.md.\n"))
         shipped.append(target)
     return shipped
+
+
+ABLATION_LATENT_DIMS = (128, 512)  # besides the main run's d_z = 256 (the paper's Table 4: 47.0 / 80.5 / 46.1 %)
+
+
+def run_ablations(cfg: Any) -> dict[str, Any]:
+    """``make results-ablations``: the paper's two other tables on the results run's data (run ``make results``
+    first; its finished stages are reused, never redone): the robustness of its LCLAA in Room B (default, light
+    levels, camera -0.2 / +0.2 m) and LCLAA at d_z 128 / 256 / 512 in Room B, both protocols."""
+    preset = PRESETS["results"]
+    out = Path(cfg.output_dir)
+    stages = Stages(out / "stages")
+    recorded, augmented = stages.done("record"), stages.done("augment")
+    lclaa = stages.done("train/lclaa")
+    if not (recorded and augmented and lclaa):
+        raise ValueError(f"{out / 'stages'}: the results run's record, augment and train/lclaa stages are not all "
+                         "finished; run make results (lcla-demo --preset=results) with this output_dir first")
+    augmented_root = augmented["result"]["augmented"]
+    backbone, _ = resolve_backbone(cfg, out)
+    episodes = cfg.episodes_per_goal or preset.episodes_per_goal
+    common = {"episodes_per_goal": episodes, "protocols": list(cfg.protocols or preset.protocols),
+              "seed": cfg.eval_seed}
+    checkpoints = {256: lclaa["result"]["checkpoint"]}
+    for dz in ABLATION_LATENT_DIMS:
+        args = (*preset.policy_args.get("lclaa", ()), f"--latent_dim={dz}")
+        dz_preset = Preset(**{**preset.__dict__, "policy_args": {**preset.policy_args, "lclaa": args}})
+        config = {"augmented": augmented_root, "epochs": cfg.epochs or preset.epochs, "seed": cfg.seed,
+                  "policy_args": list(args)}
+        checkpoints[dz] = stages.run(f"train/lclaa_dz{dz}", config, lambda p=dz_preset, n=f"lclaa_dz{dz}": _train(
+            out, "lclaa", augmented_root, backbone, p, cfg, name=n))["checkpoint"]
+    latent = stages.run("eval/latent-dim", {**common, "checkpoints": checkpoints}, lambda: _evaluate(
+        out, "latent-dim", [checkpoints[d] for d in sorted(checkpoints)], preset, cfg, suite="latent-dim",
+        rooms=["room_b"]))
+    robustness = stages.run("eval/robustness", {**common, "checkpoint": checkpoints[256]}, lambda: _evaluate(
+        out, "robustness", checkpoints[256], preset, cfg, suite="robustness", rooms=["room_b"]))
+    tables = "\n".join(Path(r["table"]).read_text() for r in (latent, robustness))
+    report = out / "results_ablations.md"
+    report.write_text("# Results: the paper's robustness and latent-dimension tables (make results-ablations)\n\n"
+                      f"Generated from the run under {out} ({episodes} episodes per goal of Room B, protocols "
+                      f"{', '.join(common['protocols'])}, env seeds {cfg.eval_seed} + i).\n\n{tables}")
+    if cfg.docs:
+        shutil.copyfile(report, Path("docs") / "results_ablations.md")
+    logger.info("ablations -> %s", report)
+    return {"latent_dim": latent, "robustness": robustness, "report": str(report)}
 
 
 def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
