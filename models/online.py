@@ -177,7 +177,7 @@ def _train_round(cfg: AlignOnlineConfig, k: int, dataset: str, start: str) -> di
         shutil.rmtree(out)
     train_cfg = TrainConfig(dataset=TrainDatasetConfig(root=Path(dataset)), output_dir=out,
                             epochs=cfg.online.epochs_per_round, batch_size=cfg.batch_size, num_workers=0,
-                            cache_dir=Path(cfg.output_dir) / "cache", seed=k, progress=cfg.progress,
+                            cache_dir=Path(cfg.output_dir) / f"round{k}" / "cache", seed=k, progress=cfg.progress,
                             save_every=cfg.save_every, resume=resume, init_from=None if resume else Path(start))
     validation = train(train_cfg, [])
     return {"checkpoint": str(out / "checkpoints" / "last" / "pretrained_model"), "validation": validation}
