@@ -1,0 +1,196 @@
+"""The import graph of lcla's four packages, read from the source: no cycles, and arrows point one way.
+
+Every ``import`` and ``from ... import`` statement counts, at module level and inside functions (an import
+moved into a function still runs, and a cycle hidden that way is still a cycle); relative imports are
+resolved against the importing module's package. ``from package import name`` is an edge to
+``package.name`` when that is a module, else to the package itself. The parent packages that Python
+runs on the way (``recorders/__init__.py`` for ``recorders.sim.env``) are not edges.
+
+The layering (docs/architecture.md): ``hub_cards -> models -> recorders -> lcla_data``; nothing in
+``lcla_data`` imports the others.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Iterator
+from functools import cache
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("lcla_data", "recorders", "models", "hub_cards")  # lowest first
+MAY_IMPORT = {  # package -> the packages its modules may import (DESIGN.md, "Layout and layering")
+    "lcla_data": {"lcla_data"},
+    "recorders": {"recorders", "lcla_data"},
+    "models": {"models", "recorders", "lcla_data"},
+    "hub_cards": set(PACKAGES),
+}
+# The one place arrows may point up, each with its reason. All are card exports: a producer that writes or
+# pushes an artefact fills its Hub card with the one card generator (hub_cards), inside the exporting function.
+UPWARD_EXCEPTIONS = {
+    ("recorders.record", "hub_cards.dataset"): "lcla-record --push_to_hub uploads the dataset with its card",
+    ("recorders.expert.train", "hub_cards.expert"): "lcla-train-expert's export writes the expert's card",
+    ("recorders.expert.analysis", "hub_cards.expert"): "lcla-expert-analysis --update_card rewrites the card",
+    ("models.train", "hub_cards.models"): "lcla-train --push_to_hub uploads the policy with its card",
+    ("models.demo", "hub_cards"): "lcla-demo ends by writing every card of its run (write_cards)",
+}
+# Import cycles not cut yet: each a set of modules (a strongly connected component). Only ever shrinks.
+ALLOWED_CYCLES: list[frozenset[str]] = [
+    frozenset({"lcla_data.dataset", "lcla_data.integrity"}),
+    frozenset({"lcla_data.augment", "lcla_data.browse"}),
+    frozenset({"recorders.record", "hub_cards.dataset"}),
+    frozenset({"recorders.expert.dagger", "recorders.expert.train"}),
+    frozenset({f"recorders.sim.{name}" for name in (
+        "catalogue", "config", "env", "geodesic", "layout", "mjcf", "occupancy", "procedural", "pursuit", "room_spec",
+        "room_writer", "start_pose")}),
+]
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+@cache
+def modules() -> dict[str, Path]:
+    """Every first-party module name -> its file."""
+    return {_module_name(path): path for package in PACKAGES for path in sorted((REPO / package).rglob("*.py"))}
+
+
+def _targets(module: str, node: ast.Import | ast.ImportFrom) -> Iterator[str]:
+    known = modules()
+
+    def first_party(name: str) -> str | None:  # the longest prefix of ``name`` that is one of our modules
+        parts = name.split(".")
+        while parts and ".".join(parts) not in known:
+            parts.pop()
+        return ".".join(parts) or None
+
+    if isinstance(node, ast.Import):
+        for alias in node.names:
+            if (target := first_party(alias.name)) is not None:
+                yield target
+        return
+    base = node.module or ""
+    if node.level:  # relative: against the importing module's package (a package is its own __init__)
+        package = module.split(".") if modules()[module].name == "__init__.py" else module.split(".")[:-1]
+        anchor = package[: len(package) - (node.level - 1)]
+        base = ".".join([*anchor, *([base] if base else [])])
+    if first_party(base) is None:
+        return
+    for alias in node.names:
+        yield f"{base}.{alias.name}" if f"{base}.{alias.name}" in known else first_party(base)
+
+
+@cache
+def import_graph() -> dict[str, dict[str, list[int]]]:
+    """module -> {imported module: [line numbers]} for every first-party import, wherever it sits."""
+    graph: dict[str, dict[str, list[int]]] = {}
+    for module, path in modules().items():
+        edges = graph.setdefault(module, {})
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import | ast.ImportFrom):
+                for target in set(_targets(module, node)) - {module}:
+                    edges.setdefault(target, []).append(node.lineno)
+    return graph
+
+
+def cycles(graph: dict[str, dict[str, list[int]]]) -> list[frozenset[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[frozenset[str]] = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(graph[child]))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = set()
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    component.add(member)
+                    if member == node:
+                        break
+                if len(component) > 1:
+                    found.append(frozenset(component))
+    return found
+
+
+def _describe(component: frozenset[str], graph: dict[str, dict[str, list[int]]]) -> str:
+    arrows = [f"    {a} -> {b} (line {', '.join(map(str, graph[a][b]))})"
+              for a in sorted(component) for b in sorted(graph[a]) if b in component]
+    return f"  {len(component)} modules: {', '.join(sorted(component))}\n" + "\n".join(arrows)
+
+
+def _package(module: str) -> str:
+    return module.split(".")[0]
+
+
+# ------------------------------------------------------------------------------------------------ the graph
+def test_the_graph_resolves_relative_and_function_level_imports():
+    graph = import_graph()
+    assert "lcla_data.schema" in graph["lcla_data.dataset"]  # ``from . import schema``
+    assert "recorders.sim.config" in graph["recorders.sim.mjcf"]  # ``from .config import ...``
+    assert "lcla_data.cli" in graph["lcla_data.integrity"]  # ``from .cli import run_cli`` inside main()
+    assert "recorders.prompts" in graph["recorders.sim.lerobot_env"]  # absolute, inside a method
+    assert "recorders.sim" in graph["models.eval.evaluate"]  # ``from recorders.sim import load_room``: the package
+
+
+def test_cycles_finds_a_cycle_and_only_the_cycle():
+    graph = {"a": {"b": [1]}, "b": {"c": [1]}, "c": {"a": [1]}, "d": {"a": [1]}, "e": {}}
+    assert cycles(graph) == [frozenset("abc")]
+    assert cycles({"a": {"b": [1]}, "b": {}}) == []
+
+
+# ------------------------------------------------------------------------------------------------ the rules
+def test_no_import_cycles():
+    graph = import_graph()
+    found = cycles(graph)
+    new = [c for c in found if c not in ALLOWED_CYCLES]
+    assert not new, "import cycles (cut them by moving the function to the lower module):\n" + "\n".join(
+        _describe(c, graph) for c in new)
+    gone = [sorted(c) for c in ALLOWED_CYCLES if c not in found]
+    assert not gone, f"these cycles are gone; remove them from ALLOWED_CYCLES: {gone}"
+
+
+def test_packages_import_only_downward():
+    graph = import_graph()
+    upward = [(a, b, lines) for a, edges in graph.items() for b, lines in edges.items()
+              if _package(b) not in MAY_IMPORT[_package(a)] and (a, b) not in UPWARD_EXCEPTIONS]
+    rule = "models -> recorders -> lcla_data; hub_cards -> all"
+    assert not upward, f"imports against the layering ({rule}):\n" + "\n".join(
+        f"  {a} -> {b} (line {', '.join(map(str, lines))})" for a, b, lines in upward)
+
+
+def test_upward_exceptions_are_still_needed():
+    graph = import_graph()
+    stale = [edge for edge in UPWARD_EXCEPTIONS if edge[1] not in graph.get(edge[0], {})]
+    assert not stale, f"no longer imported; remove from UPWARD_EXCEPTIONS: {stale}"
+
+
+def test_lcla_data_imports_no_other_package():
+    graph = import_graph()
+    leaks = [(a, b) for a, edges in graph.items() if _package(a) == "lcla_data" for b in edges
+             if _package(b) != "lcla_data"]
+    assert not leaks, leaks
