@@ -39,7 +39,6 @@ ALLOWED_CYCLES: list[frozenset[str]] = [
     frozenset({"lcla_data.dataset", "lcla_data.integrity"}),
     frozenset({"lcla_data.augment", "lcla_data.browse"}),
     frozenset({"recorders.record", "hub_cards.dataset"}),
-    frozenset({"recorders.expert.dagger", "recorders.expert.train"}),
     frozenset({f"recorders.sim.{name}" for name in (
         "catalogue", "config", "env", "geodesic", "layout", "mjcf", "occupancy", "procedural", "pursuit", "room_spec",
         "room_writer", "start_pose")}),

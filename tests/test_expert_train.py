@@ -103,7 +103,7 @@ def _discounted(rewards, gamma: float, start: int = 0) -> float:
 def _drive(goal: str, waypoints=(), hover_inside: float | None = None, wrap: bool = False):
     """Heading controller through ``waypoints`` to the goal; with ``hover_inside`` stop (facing the goal)
     once closer than that. Returns the per-step rewards, the step it stopped at, and the last info."""
-    from recorders.expert.train import TrainingReward, max_facing_reward
+    from recorders.expert.objective import TrainingReward, max_facing_reward
     from recorders.sim import make_env
 
     env = make_env("room_a")
@@ -160,7 +160,7 @@ def test_paper_reward_prefers_crashing_into_the_coffee_table_and_the_training_ob
 
 
 def test_training_reward_wrapper_charges_the_offset_every_step_and_the_penalty_on_collision():
-    from recorders.expert.train import TrainingReward, max_facing_reward
+    from recorders.expert.objective import TrainingReward, max_facing_reward
     from recorders.sim import make_env
 
     raw = make_env("room_a")
@@ -216,9 +216,10 @@ def test_warm_start_fits_the_actor_to_the_planner_and_the_critic_to_returns(tmp_
     import torch
     from stable_baselines3 import PPO
 
+    from recorders.expert.objective import wrap_training_reward
     from recorders.expert.planner import collect_demonstrations, warm_start
     from recorders.expert.sb3_io import policy_kwargs
-    from recorders.expert.train import make_training_env, wrap_training_reward
+    from recorders.expert.train import make_training_env
 
     cfg = small_config(tmp_path, num_envs=1)
     demos = collect_demonstrations("room_a", 1, 0.0, 0, lambda env: wrap_training_reward(cfg, env), cfg.gamma)

@@ -21,9 +21,16 @@ from typing import Any
 
 import numpy as np
 
-from .train_config import TrainConfig
+from recorders.sim import make_env
+
+from .evaluate import evaluate_policy
+from .objective import wrap_training_reward
+from .room_pool import training_rooms
+from .train_config import TrainConfig, expert_config
 
 logger = logging.getLogger(__name__)
+
+# planner, checkpoint and network import torch: they load inside the functions that need them.
 
 
 def validate_dagger(cfg: TrainConfig) -> None:
@@ -51,11 +58,7 @@ def validate_dagger(cfg: TrainConfig) -> None:
 
 def build_labelling_envs(cfg: TrainConfig) -> list[tuple[str, Any, Any]]:
     """(room, env wrapped in the training reward, planner) for every training room, built once."""
-    from recorders.sim import make_env
-
     from .planner import GeodesicPlanner
-    from .room_pool import training_rooms
-    from .train import wrap_training_reward
 
     built = []
     for room in training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed):
@@ -105,8 +108,6 @@ def dagger_round(cfg: TrainConfig, built: list[tuple[str, Any, Any]], student: A
 
 def evaluate_student(cfg: TrainConfig, act: Any) -> dict[str, dict[str, float]]:
     """SR, SPL, collisions of ``act`` in each of ``eval_rooms`` (``eval_episodes_per_goal``, seeds 12345 + i)."""
-    from .evaluate import evaluate_policy
-
     keys = ("success_rate", "spl", "collision_rate", "timeout_rate")
     per_room = {}
     for room in cfg.eval_rooms or (cfg.env.room,):
@@ -124,7 +125,6 @@ def run_dagger(cfg: TrainConfig, policy: Any, demos: dict[str, np.ndarray], buil
     from .checkpoint import actor_from_sb3_policy, save_expert
     from .network import FrozenExpert
     from .planner import warm_start
-    from .train_config import expert_config
 
     def snapshot(round_index: int, extra: dict) -> dict:
         expert = FrozenExpert(actor_from_sb3_policy(policy))

@@ -15,50 +15,23 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import shutil
 import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
+from lcla_data.cli import check_choices, run_cli
+from recorders.sim import make_env
 
+from .dagger import build_labelling_envs, run_dagger, validate_dagger
 from .evaluate import evaluate_policy
-from .train_config import TrainConfig, command_line, expert_config
+from .objective import wrap_training_reward
+from .room_pool import RoomPoolEnv, split_rooms, training_rooms
+from .train_config import TrainConfig, command_line, expert_config, run_commit
 
 logger = logging.getLogger(__name__)
 
 # torch and stable-baselines3 are imported inside the functions that need them, so `--help` is fast.
-
-
-class TrainingReward(gym.Wrapper):
-    """The training objective: the env's reward, minus ``step_offset`` every step, minus
-    ``collision_penalty`` on the step that ends an episode in a hard collision. Both are logged in
-    ``info`` (``reward_step_offset``, ``reward_collision_penalty``); the env itself is untouched."""
-
-    def __init__(self, env: gym.Env, step_offset: float, collision_penalty: float):
-        super().__init__(env)
-        self.step_offset, self.collision_penalty = float(step_offset), float(collision_penalty)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        reward -= self.step_offset
-        info["reward_step_offset"] = -self.step_offset
-        if info.get("collision"):
-            reward -= self.collision_penalty
-            info["reward_collision_penalty"] = -self.collision_penalty
-        return obs, reward, terminated, truncated, info
-
-
-def max_facing_reward(env_config) -> float:
-    """The facing term's largest value per step, ``lambda_face (e - 1)`` (times dt if the env scales)."""
-    r = env_config.reward
-    return r.facing_weight * (math.e - 1.0) * (env_config.control_dt if env_config.reward_scale_by_dt else 1.0)
-
-
-def wrap_training_reward(cfg: TrainConfig, env: gym.Env) -> gym.Env:
-    offset = max_facing_reward(env.unwrapped.config) if cfg.subtract_max_facing else 0.0
-    return TrainingReward(env, offset, cfg.collision_penalty) if offset or cfg.collision_penalty else env
 
 
 def make_training_env(cfg: TrainConfig) -> Any:
@@ -66,10 +39,6 @@ def make_training_env(cfg: TrainConfig) -> Any:
     ``procedural_rooms`` the envs are ``RoomPoolEnv``s: ``base_room_envs`` of them run ``env.room``, the
     others share the procedural rooms (each room in one env)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
-
-    from recorders.sim import make_env
-
-    from .room_pool import RoomPoolEnv, split_rooms, training_rooms
 
     rooms = training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed)
     per_env = split_rooms(rooms, cfg.num_envs, cfg.base_room_envs)
@@ -97,7 +66,6 @@ def collect_warm_start(cfg: TrainConfig, built: list[tuple[str, Any, Any]] | Non
     import numpy as np
 
     from .planner import collect_demonstrations
-    from .room_pool import training_rooms
 
     parts = []
     for k, room in enumerate(training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed)):
@@ -117,14 +85,8 @@ def collect_warm_start(cfg: TrainConfig, built: list[tuple[str, Any, Any]] | Non
 
 def train(cfg: TrainConfig) -> Path:
     """Run PPO per ``cfg``; returns the directory of the chosen expert (``output_dir/expert_<export>``)."""
-    from lcla_data.cli import check_choices
-
     check_choices(cfg)
-    from .dagger import validate_dagger
-
     validate_dagger(cfg)
-    from .train_config import run_commit
-
     run_commit()  # the commit of the code this run starts with, stored in every checkpoint it writes
     import torch
     from stable_baselines3 import PPO
@@ -149,7 +111,6 @@ def train(cfg: TrainConfig) -> Path:
     )
     best: dict[str, Any] = {}
     if cfg.warm_start_episodes_per_goal > 0 and not cfg.resume:
-        from .dagger import build_labelling_envs, run_dagger
         from .planner import warm_start
 
         built = build_labelling_envs(cfg) if cfg.warm_start == "dagger" else None
@@ -232,8 +193,6 @@ def run(cfg: TrainConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("train-expert", TrainConfig, run, argv)
 
 
