@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from . import schema
-from .video import VideoConfig
+from .video import BufferedVideoEncoder, VideoConfig, add_video_stream, decode_frames, encode_frames
 
 logger = logging.getLogger(__name__)
 
@@ -281,8 +281,6 @@ class _ViewStream:
     def _open_next(self, size: tuple[int, int]) -> None:
         import av
 
-        from .video import add_video_stream
-
         self.close_file()
         self.file += 1
         if self.file == self.info["chunks_size"]:
@@ -296,8 +294,6 @@ class _ViewStream:
 
     def _augment_and_encode(self, frames, seed: list[int], view: int) -> dict[str, Any]:
         frames = augmented_view(frames, seed, view, channels_last=True).numpy()
-        from .video import BufferedVideoEncoder, encode_frames
-
         if self.container is None or self.path.stat().st_size >= self.max_mb * 1e6:
             self._open_next(frames.shape[1:3])
         start = self.frames
@@ -441,7 +437,6 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
     from lerobot.datasets.utils import DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_VIDEO_FILE_SIZE_IN_MB
     from tqdm import tqdm
 
-    from .browse import decode_frames
     from .cli import check_choices
     from .dataset import (
         DatasetError,

@@ -31,7 +31,8 @@ from typing import Any, Literal
 import numpy as np
 
 from . import schema
-from .video import VideoConfig
+from .augment import augment_views
+from .video import VideoConfig, decode_frames
 
 logger = logging.getLogger(__name__)
 
@@ -69,32 +70,7 @@ class BrowseConfig:
     jpeg_quality: int = 75  # JPEG quality with image_format=jpeg
 
 
-# ---------------------------------------------------------------------------------------------- reading
-def decode_frames(path: Path, from_timestamp: float, count: int, fps: int) -> np.ndarray:
-    """``count`` frames (N, H, W, 3) uint8 of ``path`` starting at ``from_timestamp`` seconds."""
-    import av
-
-    from .dataset import DatasetError
-
-    frames: list[np.ndarray] = []
-    tolerance = 0.5 / fps
-    try:
-        with av.open(str(path)) as container:
-            stream = container.streams.video[0]
-            container.seek(int(from_timestamp / stream.time_base), stream=stream, backward=True, any_frame=False)
-            for frame in container.decode(stream):
-                if frame.time is None or frame.time < from_timestamp - tolerance:
-                    continue
-                frames.append(frame.to_ndarray(format="rgb24"))
-                if len(frames) == count:
-                    break
-    except Exception as exc:
-        raise DatasetError(f"{path}: could not decode video ({type(exc).__name__}: {exc})") from exc
-    if len(frames) != count:
-        raise DatasetError(f"{path}: expected {count} frames from t={from_timestamp:.3f} s, decoded {len(frames)}")
-    return np.stack(frames)
-
-
+# ---------------------------------------------------------------------------------------------- video assets
 def encode_mp4(frames: np.ndarray, fps: int, video: VideoConfig | None = None) -> bytes:
     """H.264 (no B-frames) MP4 in memory, what Rerun's ``AssetVideo`` plays."""
     import av
@@ -193,8 +169,6 @@ def _episode_cameras(root: Path, info: dict[str, Any], episode: dict[str, Any], 
             cams[f"{cfg.camera}_aug{v}"] = frames_of(key)
     elif mode == "computed":
         import torch
-
-        from .augment import augment_views
 
         torch.set_num_threads(1)
         views = augment_views(torch.from_numpy(cams[cfg.camera]).permute(0, 3, 1, 2).contiguous(),

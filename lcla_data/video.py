@@ -9,6 +9,8 @@ has the same interface (``start_episode``, ``feed_frame``, ``finish_episode``, `
 trip) with the codec options LeRobot would use, and computes the image statistics LeRobot stores on a
 subsample of the episode's frames, as LeRobot's own ``compute_episode_stats`` does for image paths
 (from exact 256-level histograms, ``image_stats``, rather than LeRobot's running estimate).
+
+``decode_frames`` reads an episode's frames back from a video file (``lcla-augment``, ``lcla-browse``).
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+
+from .dataset import DatasetError, quiet_media_logs
 
 STATS_FRAMES = 16  # frames per episode used for the image statistics (LeRobot samples a few dozen)
 
@@ -47,8 +51,6 @@ class VideoConfig:
 def add_video_stream(container: Any, rgb_encoder: Any, fps: int, size: tuple[int, int], threads: int | None) -> Any:
     """A PyAV video stream in ``container`` with LeRobot's codec options for ``rgb_encoder``
     (``RGBEncoderConfig``); ``size`` is (height, width)."""
-    from .dataset import quiet_media_logs
-
     quiet_media_logs()
     options = rgb_encoder.get_codec_options(threads, as_strings=True)
     stream = container.add_stream(rgb_encoder.vcodec, fps, options=options)
@@ -202,3 +204,27 @@ def skip_identity_embedding() -> None:
 
     embed_images.lcla_skips_identity = True  # type: ignore[attr-defined]
     dataset_writer.embed_images = embed_images
+
+
+# ---------------------------------------------------------------------------------------------- reading
+def decode_frames(path: Path, from_timestamp: float, count: int, fps: int) -> np.ndarray:
+    """``count`` frames (N, H, W, 3) uint8 of ``path`` starting at ``from_timestamp`` seconds."""
+    import av
+
+    frames: list[np.ndarray] = []
+    tolerance = 0.5 / fps
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            container.seek(int(from_timestamp / stream.time_base), stream=stream, backward=True, any_frame=False)
+            for frame in container.decode(stream):
+                if frame.time is None or frame.time < from_timestamp - tolerance:
+                    continue
+                frames.append(frame.to_ndarray(format="rgb24"))
+                if len(frames) == count:
+                    break
+    except Exception as exc:
+        raise DatasetError(f"{path}: could not decode video ({type(exc).__name__}: {exc})") from exc
+    if len(frames) != count:
+        raise DatasetError(f"{path}: expected {count} frames from t={from_timestamp:.3f} s, decoded {len(frames)}")
+    return np.stack(frames)
