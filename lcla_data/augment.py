@@ -41,6 +41,18 @@ from typing import Any
 import numpy as np
 
 from . import schema
+from .cli import check_choices, run_cli
+from .dataset import (
+    DatasetError,
+    check_dataset,
+    read_episodes,
+    read_info,
+    read_meta,
+    require_features,
+    video_file,
+    write_meta,
+)
+from .integrity import EPISODES_DIR, episodes_files
 from .video import BufferedVideoEncoder, VideoConfig, add_video_stream, decode_frames, encode_frames
 
 logger = logging.getLogger(__name__)
@@ -402,9 +414,6 @@ def _write_meta(src: Path, work: Path, info: dict[str, Any], rows: list[dict[str
     from lerobot.datasets.video_utils import get_video_info
     from lerobot.utils.utils import unflatten_dict
 
-    from .dataset import write_meta
-    from .integrity import EPISODES_DIR, episodes_files
-
     source_schema = pq.read_schema(episodes_files(src)[0][0]).remove_metadata()
     old = pa.Table.from_pylist([{k: r[k] for k in source_schema.names} for r in rows], schema=source_schema)
     new = pa.Table.from_pylist([{k: v for k, v in r.items() if k not in source_schema.names} for r in rows])
@@ -436,18 +445,6 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
     import torch
     from lerobot.datasets.utils import DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_VIDEO_FILE_SIZE_IN_MB
     from tqdm import tqdm
-
-    from .cli import check_choices
-    from .dataset import (
-        DatasetError,
-        check_dataset,
-        read_episodes,
-        read_info,
-        read_meta,
-        require_features,
-        video_file,
-        write_meta,
-    )
 
     torch.set_num_threads(1)  # one thread per view stream augments and encodes it
     check_choices(cfg)
@@ -538,8 +535,6 @@ def _augment_command(cfg: AugmentConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from .cli import run_cli
-
     run_cli("augment", AugmentConfig, _augment_command, argv)
 
 

@@ -13,10 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from . import schema
-
-
-class DatasetError(ValueError):
-    """A dataset root is not a usable lcla/LeRobot dataset; the message names the file and the problem."""
+from .info import DatasetError, read_info
+from .integrity import check_pointers
 
 
 def quiet_media_logs() -> None:
@@ -38,25 +36,6 @@ def quiet_media_logs() -> None:
 def _offline() -> None:
     # A local root must never reach the Hub: make huggingface_hub refuse before lerobot is imported.
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-
-
-def read_info(root: Path) -> dict[str, Any]:
-    info_path = Path(root) / "meta" / "info.json"
-    if not Path(root).is_dir():
-        raise DatasetError(f"{root}: dataset root does not exist or is not a directory")
-    if not info_path.is_file():
-        raise DatasetError(f"{root}: not a LeRobot dataset (missing {info_path})")
-    try:
-        info = json.loads(info_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{info_path}: not valid JSON ({exc})") from exc
-    version = info.get("codebase_version")
-    if not isinstance(version, str) or not version.startswith("v3"):
-        raise DatasetError(f"{info_path}: field 'codebase_version' is {version!r}, expected a v3.x LeRobot dataset")
-    for field in ("features", "fps", "data_path", "total_episodes", "total_frames"):
-        if field not in info:
-            raise DatasetError(f"{info_path}: missing field {field!r}")
-    return info
 
 
 def require_features(root: Path, info: dict[str, Any], keys: tuple[str, ...] | list[str]) -> None:
@@ -215,8 +194,6 @@ def _repo_id(root: Path) -> str:
 
 def _check_files_and_pointers(root: Path, info: dict[str, Any]) -> None:
     check_files(root, info)
-    from .integrity import check_pointers
-
     check_pointers(root)  # LeRobot's loader ignores a wrong meta/episodes pointer; its edit tools do not
 
 

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .dataset import DatasetError, read_info
+from .info import DatasetError, read_info
 
 logger = logging.getLogger(__name__)
 

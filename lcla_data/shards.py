@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from .dataset import DatasetError, quiet_media_logs
-from .integrity import check_pointers, repair_pointers
+from .integrity import EPISODES_DIR, META_POINTER, check_pointers, episodes_files, repair_pointers
 from .video import VideoConfig, use_buffered_encoder
 
 ROTATE_EVERY_EPISODE_MB = 1e-6  # any positive size below one episode's makes LeRobot open new files
@@ -181,8 +181,6 @@ def _compact_episodes_meta(root: Path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .integrity import EPISODES_DIR, META_POINTER, episodes_files
-
     live, new, old = root / EPISODES_DIR, root / (EPISODES_DIR + ".new"), root / (EPISODES_DIR + ".old")
     if old.exists():  # stopped during the swap: .new was complete before the first rename
         if not live.exists():
@@ -260,8 +258,6 @@ def _shard_tables(shard: Path) -> Any:
     """A shard's ``meta/episodes`` rows (every file, in order) as one pandas frame, and the files' schema."""
     import pandas as pd
     import pyarrow.parquet as pq
-
-    from .integrity import episodes_files
 
     files = [path for path, _, _ in episodes_files(shard)]
     return pd.concat([pd.read_parquet(path) for path in files], ignore_index=True), pq.read_schema(files[0])
