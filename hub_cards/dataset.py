@@ -39,7 +39,7 @@ def _changed(found: dict[str, Any], default: dict[str, Any]) -> dict[str, Any]:
 def record_command(root: Path, recording: dict[str, Any]) -> str:
     """The ``lcla-record`` command that reproduces a recording: its stored settings that differ from today's
     defaults (``recording`` is ``meta/lcla_room.json``'s ``recording``)."""
-    from recorders.record import RecordConfig
+    from recorders.record_config import RecordConfig
 
     top = {k: recording[k] for k in RECORD_FLAGS if k in recording}
     if top.get("random_expert_seed") is None:

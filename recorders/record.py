@@ -28,82 +28,28 @@ import contextlib
 import json
 import logging
 import math
-import os
 import shutil
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from lcla_data import schema
-from lcla_data.cli import CommandError, check_choices
-from lcla_data.dataset import write_meta
-from lcla_data.video import VideoConfig
-from recorders.sim.config import EnvConfig
+from lcla_data.cli import CommandError, run_cli
+from lcla_data.dataset import check_dataset, write_meta
+from lcla_data.hub import check_can_push, push_folder
+from lcla_data.shards import ShardWriter, publish_one_shard, publish_shards, read_progress
+from recorders.prompts import room_prompt_set
+from recorders.record_config import RecordConfig
+from recorders.rollout import episode_stream, exit_with_parent, load_expert_for
+from recorders.sim import make_env
+from recorders.sim.layout import room_layout
 
 logger = logging.getLogger(__name__)
 
-Preset = Literal["demo", "paper"]  # choices are named aliases: draccus reads no help beside a quoted annotation
-Keep = Literal["success", "all"]
-PRESETS: dict[str, int] = {  # frames to record when --num_frames is left unset
-    "demo": 3000,  # minutes on a 2-core CPU
-    "paper": 52_000,  # paper: 52k expert steps in Room A
-}
-DEFAULT_NUM_FRAMES = PRESETS["demo"]
-PAPER_WORKERS = 2  # --preset paper's shard processes where there are as many cores (issue 11: <= 6 min on 2 cores)
 # Fields that must match between a run and its --resume (a different value would mix two datasets).
 PLAN_FIELDS = ("env", "video", "seed", "num_workers", "keep", "stochastic", "noise_std", "camera", "depth", "expert",
                "random_expert_seed")
-
-
-@dataclass
-class RecordConfig:
-    """``lcla-record`` settings. Most often changed: ``preset``, ``root``, ``num_frames``, ``num_workers``,
-    ``resume``, ``keep``, ``env.room``."""
-
-    root: Path = Path("outputs/datasets/room_a_expert")  # the dataset written (must not exist unless resume)
-    repo_id: str = "lcla/room_a_expert"  # the LeRobot repo id stored in meta (never contacted)
-    preset: Preset | None = None  # sets num_frames when unset: demo 3000, paper 52000
-    num_frames: int | None = None  # frames to keep in total (None: the preset's, else 3000); may overshoot
-    # the world (room, image size, episode length, ...); random starts by default (issue 8: many distinct routes),
-    # --env.start=fixed reproduces the appendix's fixed start
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))
-    video: VideoConfig = field(default_factory=VideoConfig)  # how the camera is encoded
-    camera: str = schema.DEFAULT_CAMERA  # camera name in the dataset's feature keys
-    depth: bool = False  # also record the camera's depth as observation.images.<camera>_depth (uint8 video, 0-10 m)
-    expert: str | None = None  # expert directory or shipped name: room_a (v1), v2, ... (None: the newest shipped)
-    random_expert_seed: int | None = None  # use FrozenExpert.random(seed) instead of a checkpoint (tests)
-    stochastic: bool = False  # add Gaussian exploration noise to the executed action (labels stay clean)
-    noise_std: float = 0.1  # std of that noise, in action units ([-1, 1] wheel commands)
-    keep: Keep = "success"  # keep successful episodes only, or every episode
-    seed: int = 0  # base env seed
-    num_workers: int | None = None  # parallel shard processes (None: 2 with --preset paper on >= 2 cores, else 1)
-    resume: bool = False  # continue a killed run: keep committed episodes, drop the partial one
-    max_attempts: int | None = None  # episodes per shard before giving up (None: 20 + 20 per 150 frames needed)
-    progress: bool = True  # progress bar with frames/s and episodes kept/discarded
-    # Simulate in a separate process ahead of LeRobot's writer (None: on when there are >= 2 cores per
-    # worker). Measured on 2 cores, 3,000 frames end to end: 131 frames/s pipelined vs 106 in one process.
-    pipeline: bool | None = None
-    extra: dict[str, Any] = field(default_factory=dict)  # free-form, stored in meta/lcla_room.json
-    push_to_hub: bool = False  # upload the finished dataset (and its card) to the Hub as repo_id (needs a token)
-
-    def resolved(self) -> RecordConfig:
-        """A copy with the preset applied and every field checked."""
-        check_choices(self)
-        num_frames = self.num_frames or PRESETS.get(self.preset or "", DEFAULT_NUM_FRAMES)
-        env = replace(self.env, image_size=tuple(self.env.image_size))
-        env.validate()
-        num_workers = self.num_workers
-        if num_workers is None:
-            num_workers = PAPER_WORKERS if self.preset == "paper" and (os.cpu_count() or 1) >= PAPER_WORKERS else 1
-        out = replace(self, root=Path(self.root), num_frames=num_frames, env=env, num_workers=num_workers)
-        if num_workers < 1:
-            raise ValueError(f"num_workers: expected >= 1, found {num_workers}")
-        if num_frames < 1:
-            raise ValueError(f"num_frames: expected >= 1, found {num_frames}")
-        if out.pipeline is None:
-            out.pipeline = (os.cpu_count() or 1) >= 2 * out.num_workers
-        return out
 
 
 def _plan(cfg: RecordConfig) -> dict[str, Any]:
@@ -130,9 +76,6 @@ def _return_freed_memory() -> None:
 def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames: int,
                  report: Any = None) -> dict[str, Any]:
     """Record shard ``shard`` into ``shard_root`` until it holds ``target_frames`` kept frames."""
-    from lcla_data.shards import ShardWriter
-    from recorders.rollout import episode_stream
-
     features = schema.recording_features(tuple(cfg.env.image_size), cfg.camera, depth=cfg.depth)
     writer = ShardWriter(shard_root, cfg.repo_id, features, schema.FPS, resume=cfg.resume, video=cfg.video)
     extra = writer.extra
@@ -174,8 +117,6 @@ SHARD_WORKER_PRELOAD = ("torch", "lerobot.datasets.lerobot_dataset", "recorders.
 
 
 def _shard_worker(cfg: RecordConfig, shard: int, shard_root: Path, target: int) -> None:
-    from recorders.rollout import exit_with_parent
-
     exit_with_parent()
     record_shard(cfg, shard, Path(shard_root), target)
 
@@ -183,8 +124,6 @@ def _shard_worker(cfg: RecordConfig, shard: int, shard_root: Path, target: int) 
 # ---------------------------------------------------------------------------------------------- driver
 def _expert_summary(cfg: RecordConfig) -> dict[str, Any]:
     """The expert's config fields and ``weights_hash`` for ``meta/lcla_room.json``, checked against the schema."""
-    from recorders.rollout import load_expert_for
-
     expert = load_expert_for(cfg)
     if tuple(expert.latent_taps) != schema.LATENT_DIMS or expert.obs_dim != schema.STATE_DIM:
         raise ValueError(f"expert {expert.config.get('source')}: latent taps {expert.latent_taps} and state width "
@@ -247,12 +186,6 @@ def record_dataset(config: RecordConfig) -> Path:
     results, elapsed = recorded["shards"], recorded["wall_seconds"]
 
     t_publish = time.perf_counter()
-    from lcla_data.dataset import check_dataset
-    from lcla_data.shards import publish_one_shard, publish_shards
-    from recorders.prompts import room_prompt_set
-    from recorders.sim import make_env
-    from recorders.sim.layout import room_layout
-
     if n == 1:  # moved into place, not copied: data and videos stay where the shard wrote them
         merged = publish_one_shard(shard_roots[0])
     else:  # the shards' files renamed into one dataset (a publish stopped by a kill is finished)
@@ -279,8 +212,6 @@ def record_dataset(config: RecordConfig) -> Path:
 
 def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) -> list[dict[str, Any]]:
     from tqdm import tqdm
-
-    from lcla_data.shards import read_progress
 
     bar = tqdm(total=sum(targets), unit="frame", desc=f"record {cfg.env.room}", disable=not cfg.progress,
                dynamic_ncols=True)
@@ -337,8 +268,6 @@ def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int]) 
 
 
 def _record_command(cfg: RecordConfig) -> Path:
-    from lcla_data.hub import check_can_push, push_folder
-
     if cfg.push_to_hub:
         check_can_push(cfg.repo_id)  # before any work: offline fails in one line, not after the recording
     root = record_dataset(cfg)
@@ -353,8 +282,6 @@ def _record_command(cfg: RecordConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("record", RecordConfig, _record_command, argv)
 
 

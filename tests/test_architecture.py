@@ -36,7 +36,6 @@ UPWARD_EXCEPTIONS = {
 }
 # Import cycles not cut yet: each a set of modules (a strongly connected component). Only ever shrinks.
 ALLOWED_CYCLES: list[frozenset[str]] = [
-    frozenset({"recorders.record", "hub_cards.dataset"}),
     frozenset({f"recorders.sim.{name}" for name in (
         "catalogue", "config", "env", "geodesic", "layout", "mjcf", "occupancy", "procedural", "pursuit", "room_spec",
         "room_writer", "start_pose")}),

@@ -204,7 +204,6 @@ def test_one_shard_is_moved_into_place_not_copied(tmp_path, record_tiny, monkeyp
 
 
 def test_a_run_stopped_after_the_last_frame_resumes_without_recording_again(tmp_path, record_tiny, monkeypatch):
-    import lcla_data.shards
     import recorders.record
     from lcla_data.dataset import open_dataset
 
@@ -213,7 +212,7 @@ def test_a_run_stopped_after_the_last_frame_resumes_without_recording_again(tmp_
 
     root = tmp_path / "stopped"
     with monkeypatch.context() as patch:
-        patch.setattr(lcla_data.shards, "publish_one_shard", killed)
+        patch.setattr(recorders.record, "publish_one_shard", killed)
         with pytest.raises(KeyboardInterrupt):
             record_tiny(root, num_frames=40)
     work = root.with_name("stopped.partial")
