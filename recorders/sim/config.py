@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Literal, get_args
 
+from lcla_data.cli import check_choices
+
 # Evaluation perturbations (paper Fig. "Illumination intensity perturbations" and "Camera height
 # perturbations"). Light levels scale every light and the ambient term by this factor.
 LIGHT_LEVELS: dict[str, float] = {
@@ -26,7 +28,7 @@ RENDER_PRESETS: dict[str, dict[str, int]] = {
 RenderPreset = Literal["fast", "full"]  # the keys of RENDER_PRESETS
 StartMode = Literal["fixed", "random"]  # EnvConfig.start and the reset option "start"
 StartYaw = Literal["toward_goal", "uniform"]
-PhysicsVersion = Literal["v0", "v1"]  # the keys of mjcf.DYNAMICS
+PhysicsVersion = Literal["v0", "v1"]  # the keys of DYNAMICS
 ObstacleOrder = Literal["xy", "nearest"]  # EnvConfig.obstacle_order: the order of the 50 obstacle-cluster slots
 PathHint = Literal["none", "pursuit"]  # EnvConfig.path_hint: what the last obstacle slot carries
 assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
@@ -34,6 +36,35 @@ assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPre
 # --env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy --env.path_hint none
 V0_WORLD: dict[str, object] = {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy",
                                "path_hint": "none"}
+
+
+# Two robot dynamics (EnvConfig.physics; mjcf.py builds the robot from them). "v1" (issue 8): the chassis is heavy
+# enough (2 kg, the battery pack) that full wheel torque cannot lift the wheels (2 x 0.15 N m / 0.0325 m / 2.1 kg =
+# 4.4 m/s^2 at most); the casters are frictionless (condim 1 *and* priority 1: MuJoCo otherwise takes the floor's
+# condim 3 and friction 1 for the pair, and the dragging caster pitched the chassis into wheelies); the axle sits
+# under the centre of mass (an offset CoM makes the wheels fight each other in turns: the outer one was dragged to
+# 21.2 rad/s), with a rear caster on the floor and a front one 1.5 mm above it that catches forward pitch; each wheel
+# touches the floor at one point (a sphere collision geom; the flat cylinder's two contact points chattered when
+# turning on the spot); DC-motor wheels (EnvConfig.wheel_damping). "v0": what expert v1 was trained on (wheel speed
+# reached 30 rad/s, a wheel left the floor in ~15% of steps), the default until an expert that beats v1 under "v1"
+# ships.
+
+
+@dataclass(frozen=True)
+class RobotDynamics:
+    chassis_mass: float  # kg
+    wheel_x: float  # m, axle position along the chassis (the chassis box is centred on the body origin)
+    front_caster_gap: float | None  # m between the front caster and the floor at rest (None: no front caster)
+    caster_priority: int  # 1: the caster's condim 1 (frictionless) wins over the floor's condim 3
+    wheel_collision: str  # "sphere" (one floor contact) or "cylinder" (the drawn tyre, two contacts)
+    wheel_damping: float  # default velocity-actuator gain, N m s/rad
+
+
+DYNAMICS: dict[str, RobotDynamics] = {
+    "v0": RobotDynamics(1.0, 0.02, None, 0, "cylinder", 10.0),
+    "v1": RobotDynamics(2.0, 0.0, 0.0015, 1, "sphere", 0.15 / 20.0),  # stall torque / no-load speed
+}
+assert set(get_args(PhysicsVersion)) == set(DYNAMICS)
 
 
 @dataclass(frozen=True)
@@ -74,7 +105,7 @@ class EnvConfig:
     # v1's; Isaac's 10 is in its own units, here a stiff servo whose torque limit clipped every step), "v1" a DC
     # motor's stall torque / no-load speed, 0.15 N m / 20 rad/s = 0.0075 (issue 8)
     wheel_damping: float | None = None
-    physics: PhysicsVersion = "v1"  # robot dynamics (mjcf.DYNAMICS): v1 issue 8's (wheels <= 20 rad/s); v0: expert v1's
+    physics: PhysicsVersion = "v1"  # robot dynamics (DYNAMICS): v1 issue 8's (wheels <= 20 rad/s); v0: expert v1's
     # --- observation, App. "Observation Space"
     num_obstacle_clusters: int = 50  # K
     obstacle_max_distance: float = 5.0  # d_max (m)
@@ -131,8 +162,6 @@ class EnvConfig:
 
     @property
     def resolved_wheel_damping(self) -> float:
-        from .mjcf import DYNAMICS
-
         return DYNAMICS[self.physics].wheel_damping if self.wheel_damping is None else self.wheel_damping
 
     @property
@@ -143,8 +172,6 @@ class EnvConfig:
         return replace(self, **kwargs)
 
     def validate(self) -> None:
-        from lcla_data.cli import check_choices
-
         check_choices(self, "EnvConfig.")  # light_level, render_preset, start, start_yaw, physics, obstacle_order, ...
         if not -self.camera_height + 0.05 <= self.camera_height_offset <= 1.0:
             raise ValueError(

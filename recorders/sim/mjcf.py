@@ -12,10 +12,9 @@ Static geoms never collide with each other (they all belong to the world body).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from xml.sax.saxutils import quoteattr
 
-from .config import RENDER_PRESETS, EnvConfig
+from .config import DYNAMICS, RENDER_PRESETS, EnvConfig
 from .room_spec import Part, RoomObject, RoomSpec
 
 FLOOR, OBSTACLE = 1, 2
@@ -26,31 +25,6 @@ WHEEL_HALF_WIDTH = 0.011  # m
 WHEEL_TRACK = 0.12  # m, distance between wheel centres
 CHASSIS_HALF = (0.075, 0.05, 0.025)  # m, box half-sizes
 CASTER_RADIUS = 0.015  # m
-# Two robot dynamics (EnvConfig.physics). "v1" (issue 8): the chassis is heavy enough (2 kg, the battery pack) that
-# full wheel torque cannot lift the wheels (2 x 0.15 N m / 0.0325 m / 2.1 kg = 4.4 m/s^2 at most); the casters are
-# frictionless (condim 1 *and* priority 1: MuJoCo otherwise takes the floor's condim 3 and friction 1 for the pair,
-# and the dragging caster pitched the chassis into wheelies); the axle sits under the centre of mass (an offset
-# CoM makes the wheels fight each other in turns: the outer one was dragged to 21.2 rad/s), with a rear caster
-# on the floor and a front one 1.5 mm above it that catches forward pitch; each wheel touches the floor at one
-# point (a sphere collision geom; the flat cylinder's two contact points chattered when turning on the spot);
-# DC-motor wheels (EnvConfig.wheel_damping). "v0": what expert v1 was trained on (wheel speed reached 30 rad/s,
-# a wheel left the floor in ~15% of steps), the default until an expert that beats v1 under "v1" ships.
-
-
-@dataclass(frozen=True)
-class RobotDynamics:
-    chassis_mass: float  # kg
-    wheel_x: float  # m, axle position along the chassis (the chassis box is centred on the body origin)
-    front_caster_gap: float | None  # m between the front caster and the floor at rest (None: no front caster)
-    caster_priority: int  # 1: the caster's condim 1 (frictionless) wins over the floor's condim 3
-    wheel_collision: str  # "sphere" (one floor contact) or "cylinder" (the drawn tyre, two contacts)
-    wheel_damping: float  # default velocity-actuator gain, N m s/rad
-
-
-DYNAMICS: dict[str, RobotDynamics] = {
-    "v0": RobotDynamics(1.0, 0.02, None, 0, "cylinder", 10.0),
-    "v1": RobotDynamics(2.0, 0.0, 0.0015, 1, "sphere", 0.15 / 20.0),  # stall torque / no-load speed
-}
 WHEEL_MASS = 0.05  # kg
 WHEEL_ARMATURE = 1e-4  # kg m^2, reflected rotor inertia
 WHEEL_TORQUE_LIMIT = 0.15  # N m per wheel: stall torque of a small gear motor (see EnvConfig.wheel_damping)
