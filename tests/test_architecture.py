@@ -7,7 +7,7 @@ resolved against the importing module's package. ``from package import name`` is
 runs on the way (``recorders/__init__.py`` for ``recorders.sim.env``) are not edges.
 
 The layering (docs/architecture.md): ``hub_cards -> models -> recorders -> lcla_data``; nothing in
-``lcla_data`` imports the others.
+``lcla_data`` imports the others. Inside ``recorders/sim`` the layers are ``SIM_LAYERS`` below.
 """
 
 from __future__ import annotations
@@ -35,11 +35,15 @@ UPWARD_EXCEPTIONS = {
     ("models.demo", "hub_cards"): "lcla-demo ends by writing every card of its run (write_cards)",
 }
 # Import cycles not cut yet: each a set of modules (a strongly connected component). Only ever shrinks.
-ALLOWED_CYCLES: list[frozenset[str]] = [
-    frozenset({f"recorders.sim.{name}" for name in (
-        "catalogue", "config", "env", "geodesic", "layout", "mjcf", "occupancy", "procedural", "pursuit", "room_spec",
-        "room_writer", "start_pose")}),
-]
+ALLOWED_CYCLES: list[frozenset[str]] = []
+# recorders/sim, lowest first: a module imports only modules of its own layer or lower ones (no cycles within).
+SIM_LAYERS = (
+    ("room_spec", "catalogue", "config", "room_writer", "controllers"),  # data: specs, catalogue, world settings
+    ("mjcf",),  # scene building
+    ("occupancy", "geodesic", "spec_geometry", "start_pose", "pursuit", "topdown"),  # geometry
+    ("procedural", "rooms"),  # rooms: load_room, generation, validated through geometry
+    ("env", "layout", "lerobot_env", "__init__", "room_cli"),  # the env, what reads it, the package and its CLI
+)
 
 
 def _module_name(path: Path) -> str:
@@ -143,6 +147,15 @@ def _package(module: str) -> str:
     return module.split(".")[0]
 
 
+def _sim_layer(module: str) -> int | None:
+    if module == "recorders.sim":
+        module = "recorders.sim.__init__"
+    if not module.startswith("recorders.sim."):
+        return None
+    name = module.removeprefix("recorders.sim.")
+    return next(i for i, layer in enumerate(SIM_LAYERS) if name in layer)
+
+
 # ------------------------------------------------------------------------------------------------ the graph
 def test_the_graph_resolves_relative_and_function_level_imports():
     graph = import_graph()
@@ -190,3 +203,17 @@ def test_lcla_data_imports_no_other_package():
     leaks = [(a, b) for a, edges in graph.items() if _package(a) == "lcla_data" for b in edges
              if _package(b) != "lcla_data"]
     assert not leaks, leaks
+
+
+def test_every_sim_module_has_a_layer():
+    names = {m.removeprefix("recorders.sim.") for m in modules() if m.startswith("recorders.sim.")} | {"__init__"}
+    layered = {name for layer in SIM_LAYERS for name in layer}
+    assert names == layered, f"unlayered: {sorted(names - layered)}; gone: {sorted(layered - names)}"
+
+
+def test_sim_layers_import_only_downward():
+    graph = import_graph()
+    upward = [f"  {a} (layer {_sim_layer(a)}) -> {b} (layer {_sim_layer(b)}), line {', '.join(map(str, lines))}"
+              for a, edges in graph.items() if _sim_layer(a) is not None for b, lines in edges.items()
+              if _sim_layer(b) is not None and _sim_layer(b) > _sim_layer(a)]
+    assert not upward, "recorders/sim imports against its layers (SIM_LAYERS):\n" + "\n".join(upward)

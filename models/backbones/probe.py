@@ -58,7 +58,7 @@ class ProbeRow:
 def probe_frames(room: str, light: str, cfg: ProbeConfig) -> tuple[np.ndarray, list[str], list[str]]:
     """Frames (uint8 (N, S, S, 3)) of ``room`` at ``light`` with their goal labels, and the room's labels."""
     from recorders.sim.config import LIGHT_LEVELS
-    from recorders.sim.room_spec import load_room
+    from recorders.sim.rooms import load_room
 
     from .views import Pose, RoomViewer
 

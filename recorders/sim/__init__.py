@@ -25,8 +25,10 @@ from .config import (  # noqa: E402
     EnvConfig,
     RewardConfig,
 )
-from .env import ObjectNavEnv, observation_dim, safe_goal  # noqa: E402
-from .room_spec import RoomSpec, RoomSpecError, available_rooms, load_room  # noqa: E402
+from .env import ObjectNavEnv, observation_dim  # noqa: E402
+from .room_spec import RoomSpec, RoomSpecError, available_rooms  # noqa: E402
+from .rooms import load_room  # noqa: E402
+from .spec_geometry import safe_goal  # noqa: E402
 
 logger = logging.getLogger(__name__)
 

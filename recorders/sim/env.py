@@ -26,7 +26,8 @@ from .mjcf import (
 )
 from .occupancy import StaticMap, static_map
 from .pursuit import PathGuide
-from .room_spec import RoomSpec, load_room
+from .rooms import load_room
+from .spec_geometry import safe_goal
 from .start_pose import closest_variant, random_start, start_yaw
 
 BASE_DIM = 9
@@ -36,18 +37,6 @@ REWARD_TERMS = ("progress", "potential", "facing", "forward", "obstacle", "bound
 
 def observation_dim(config: EnvConfig) -> int:
     return BASE_DIM + OBSTACLE_FEATURES * config.num_obstacle_clusters
-
-
-def safe_goal(target: np.ndarray, spec: RoomSpec, config: EnvConfig) -> np.ndarray:
-    """Move ``target`` toward the room centre by ``goal_clearance`` and clamp it to the bounds shrunk by
-    ``goal_margin`` (App. "Room bounds and safe goal adjustment")."""
-    center = np.asarray(spec.center)
-    offset = center - target
-    norm = float(np.linalg.norm(offset))
-    moved = target + (offset / norm) * min(config.goal_clearance, norm) if norm > 0 else target.copy()
-    x0, y0, x1, y1 = spec.bounds
-    m = config.goal_margin
-    return np.clip(moved, [x0 + m, y0 + m], [x1 - m, y1 - m])
 
 
 class ObjectNavEnv(gym.Env):

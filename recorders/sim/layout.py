@@ -3,32 +3,14 @@ on the top-down map, from the env's room spec and static map."""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from lcla_data import schema
 
-from .env import ObjectNavEnv, safe_goal
-
-
-def footprints(obj: Any) -> list[dict[str, Any]]:
-    """Top-down outlines of an object's parts in world coordinates: polygons (boxes) and circles."""
-    out = []
-    c, s = math.cos(obj.yaw), math.sin(obj.yaw)
-    for part in obj.parts:
-        px, py = obj.pos[0] + c * part.pos[0] - s * part.pos[1], obj.pos[1] + s * part.pos[0] + c * part.pos[1]
-        if part.type == "box":
-            yaw = obj.yaw + math.radians(part.euler_deg[2])
-            cy, sy = math.cos(yaw), math.sin(yaw)
-            hx, hy = part.size[0], part.size[1]
-            corners = [(px + cy * dx - sy * dy, py + sy * dx + cy * dy)
-                       for dx, dy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
-            out.append({"polygon": [[round(x, 4), round(y, 4)] for x, y in corners]})
-        else:
-            out.append({"circle": [round(px, 4), round(py, 4), part.size[0]]})
-    return out
+from .env import ObjectNavEnv
+from .spec_geometry import footprints, safe_goal
 
 
 def room_layout(env: ObjectNavEnv) -> dict[str, Any]:

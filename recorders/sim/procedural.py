@@ -26,7 +26,12 @@ import numpy as np
 
 from .catalogue import Catalogue, Category, load_catalogue
 from .config import EnvConfig
-from .room_spec import Appearance, Light, Part, RoomObject, RoomSpec, Wall
+from .geodesic import obstacle_footprints, visibility_graph
+from .mjcf import build_room_xml
+from .room_spec import Appearance, Light, Part, RoomObject, RoomSpec, RoomSpecError, Wall
+from .room_writer import room_to_toml
+from .spec_geometry import footprints, safe_goal
+from .start_pose import StartPoseError, random_start
 
 log = logging.getLogger(__name__)
 
@@ -71,10 +76,8 @@ def _r(value: float, digits: int = 4) -> float:
 
 
 def _local_footprint(parts: tuple[Part, ...]):
-    """The parts' top-down outline in the object frame (``layout.footprints``, as ``lcla-browse`` draws it)."""
+    """The parts' top-down outline in the object frame (``spec_geometry.footprints``, as ``lcla-browse`` draws it)."""
     import shapely
-
-    from .layout import footprints
 
     probe = RoomObject(name="probe", category="probe", color="plain", rgba=(0, 0, 0, 1), pos=(0.0, 0.0), yaw=0.0,
                        parts=parts)
@@ -255,8 +258,6 @@ def _draw(seed: int, rng: np.random.Generator, gen: RoomGenConfig, catalogue: Ca
 
 
 def _with_digest(spec: RoomSpec) -> RoomSpec:
-    from .room_writer import room_to_toml
-
     return replace(spec, digest=hashlib.sha256(room_to_toml(spec).encode("utf-8")).hexdigest())
 
 
@@ -264,19 +265,14 @@ def _validated(spec: RoomSpec, rng: np.random.Generator, gen: RoomGenConfig) -> 
     """The spec with a clear start, or None and why it failed."""
     import mujoco
 
-    from .env import safe_goal
-    from .geodesic import obstacle_footprints, visibility_graph
-    from .mjcf import build_room_xml
-    from .start_pose import StartPoseError, random_start
-
     cfg = EnvConfig()
     model = mujoco.MjModel.from_xml_string(build_room_xml(spec, cfg))
     import shapely
 
-    footprints = shapely.union_all(obstacle_footprints(model, cfg.obstacle_height, spec.source))
+    obstacles = shapely.union_all(obstacle_footprints(model, cfg.obstacle_height, spec.source))
     x0, y0, x1, y1 = spec.bounds
     candidates = rng.uniform((x0, y0), (x1, y1), size=(256, 2))
-    clear = shapely.distance(footprints, shapely.points(candidates)) >= gen.start_clearance
+    clear = shapely.distance(obstacles, shapely.points(candidates)) >= gen.start_clearance
     if not clear.any():
         return None, "no clear start position"
     # The start closest to the room centre among clear candidates: open floor, short routes everywhere.
@@ -332,8 +328,6 @@ def parse_procedural(room: str) -> int | None:
         return None
     text = room[len(PREFIX):]
     if not text.isdigit():
-        from .room_spec import RoomSpecError
-
         raise RoomSpecError(f"room {room!r}: expected 'procedural:<seed>' with a non-negative integer seed, "
                             f"found {text!r}")
     return int(text)

@@ -43,8 +43,8 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
     from .mjcf import build_room_xml
     from .occupancy import static_map
     from .procedural import generate_room
-    from .room_spec import load_room
     from .room_writer import room_to_toml
+    from .rooms import load_room
     from .topdown import save_top_down
 
     catalogue = load_catalogue(cfg.catalogue) if cfg.catalogue is not None else load_catalogue()

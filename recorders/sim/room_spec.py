@@ -122,13 +122,9 @@ def available_rooms() -> tuple[str, ...]:
     return tuple(sorted(p.stem for p in ROOMS_DIR.glob("*.toml")))
 
 
-def load_room(room: str | Path) -> RoomSpec:
-    """Load a room by name (``"room_a"``, ``"room_b"``), by path to a TOML spec, or generate one:
-    ``"procedural:<seed>"`` (``procedural.py``)."""
-    if isinstance(room, str) and room.startswith("procedural:"):
-        from .procedural import parse_procedural, procedural_room
-
-        return procedural_room(parse_procedural(room))
+def load_toml_room(room: str | Path) -> RoomSpec:
+    """A fixed room from its TOML spec: by name (``"room_a"``, ``"room_b"``) or by path to a ``.toml`` file.
+    ``rooms.load_room`` also generates procedural rooms."""
     path = Path(room)
     if path.suffix != ".toml":
         path = ROOMS_DIR / f"{room}.toml"
