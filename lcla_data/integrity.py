@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .cli import run_cli
 from .info import DatasetError, read_info
 
 logger = logging.getLogger(__name__)
@@ -255,8 +256,6 @@ CLI_REFERENCE_ARGS = [[]] + [[command] for command in COMMANDS]  # docs/cli.md: 
 
 
 def main(argv: list[str] | None = None) -> None:
-    from .cli import run_cli
-
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] in (["-h"], ["--help"]):
         print(USAGE)

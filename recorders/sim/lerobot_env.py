@@ -27,6 +27,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig as LeRobotEnvConfig
 
 from lcla_data import schema
+from recorders.prompts import room_prompt_set, sample_prompt
 
 from .config import EnvConfig
 from .env import ObjectNavEnv
@@ -43,8 +44,6 @@ class LeRobotNavEnv(gym.Env):
     def __init__(self, room: str = "room_a", image_size: tuple[int, int] = (224, 224), start: str = "fixed",
                  episode_seconds: float | None = None, domain_randomization: bool = False,
                  render_mode: str = "rgb_array"):
-        from recorders.prompts import room_prompt_set
-
         overrides: dict[str, Any] = {"room": room, "image_size": tuple(image_size), "start": start,
                                      "domain_randomization": domain_randomization}
         if episode_seconds is not None:
@@ -68,8 +67,6 @@ class LeRobotNavEnv(gym.Env):
                 "agent_pos": self.env.proprioception()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        from recorders.prompts import sample_prompt
-
         super().reset(seed=seed)
         # lerobot-eval passes its own bookkeeping options (``lerobot_new_rollout``); the world takes its own.
         options = {k: v for k, v in (options or {}).items() if not k.startswith("lerobot_")}
