@@ -5,7 +5,12 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export HF_HUB_OFFLINE ?= 1
 
-.PHONY: install demo demo-stock paper results test bench lint clean
+# Tests run on TEST_WORKERS pytest-xdist workers (make test TEST_WORKERS=auto: one per core; 0: no workers, in one process);
+# whole files go to one worker (--dist loadfile: module fixtures are built once, docs blocks keep their order).
+TEST_WORKERS ?= 2
+PYTEST := $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=15 --ignore=tests/benchmarks
+
+.PHONY: install demo demo-stock paper results test test-fast bench lint clean
 
 install:
 	@scripts/bootstrap.sh
@@ -22,8 +27,11 @@ paper: install  # the paper's scale on lcla-tiny; add --backbone=<snapshot> --de
 results: install  # docs/results.md: the main table at the scale 2 CPU cores finish (~2 h); resumable: rerun after a kill
 	$(VENV)/bin/lcla-demo --preset=results --output_dir=outputs/results --docs=true
 
-test: install
-	$(PY) -m pytest -q tests --ignore=tests/benchmarks
+test: install  # the whole suite (CI: .ci/run)
+	$(PYTEST) tests
+
+test-fast: install  # the developer's answer in about 2 minutes: everything but the slow and end-to-end tests
+	$(PYTEST) -m "not slow and not e2e" tests
 
 bench: install
 	$(PY) -m pytest -q -s tests/benchmarks

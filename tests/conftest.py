@@ -3,11 +3,17 @@
 Every dataset is small: 64x64 images, a random frozen expert (no training needed), 20-step episodes.
 ``shared_dataset`` records one dataset per test session (read-only for the tests that use it);
 ``record_tiny(root, **overrides)`` records another with the same tiny settings.
+
+Under pytest-xdist (``make test``: ``-n 2``) the session's expensive artefacts are built once for all workers,
+not once per worker: ``build_once(name, build)`` (a fixture) gives the directory the first worker filled.
+Markers (pyproject.toml): ``slow`` (over ~10 s on two quiet cores) and ``e2e`` (a whole command or pipeline);
+``make test-fast`` leaves both out.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -40,6 +46,35 @@ def _record_tiny(root: Path, **overrides) -> Path:
     return record_dataset(_tiny_record_config(root, **overrides))
 
 
+def _build_once(factory: pytest.TempPathFactory, name: str, build: Callable[[Path], Any]) -> Path:
+    """``directory``, filled by ``build(directory)`` once per test session. Under pytest-xdist the directory sits in
+    the session's base temp dir, which every worker shares: the first worker to ask builds it holding a file
+    lock (a crashed build leaves no ``.done`` mark, so the next asker starts again); the others wait for the
+    lock and reuse it. Without xdist it is a plain ``mktemp``."""
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        directory = factory.mktemp(name)
+        build(directory)
+        return directory
+    from filelock import FileLock
+
+    shared = factory.getbasetemp().parent  # <basetemp>/popen-gw<N>: its parent is the session's, shared
+    directory, done = shared / name, shared / f"{name}.done"
+    with FileLock(shared / f"{name}.lock"):
+        if not done.exists():
+            shutil.rmtree(directory, ignore_errors=True)
+            directory.mkdir()
+            build(directory)
+            done.touch()
+    return directory
+
+
+@pytest.fixture(scope="session")
+def build_once(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, Callable[[Path], Any]], Path]:
+    """``build_once(name, build)``: a directory ``build(directory)`` filled once for the whole test session, every
+    xdist worker included (what it holds is read-only to the tests)."""
+    return lambda name, build: _build_once(tmp_path_factory, name, build)
+
+
 @pytest.fixture(scope="session")
 def tiny_record_config() -> Callable[..., Any]:
     """``tiny_record_config(root, **overrides)``: the ``RecordConfig`` ``record_tiny`` records with. Take
@@ -54,24 +89,32 @@ def record_tiny() -> Callable[..., Path]:
 
 
 @pytest.fixture(scope="session")
-def shared_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def shared_dataset(build_once) -> Path:
     """Three 20-frame episodes of Room A, recorded once per session (read-only)."""
-    return _record_tiny(tmp_path_factory.mktemp("lcla-shared") / "tiny")
+    return build_once("lcla-shared", lambda directory: _record_tiny(directory / "tiny")) / "tiny"
 
 
 @pytest.fixture(scope="session")
-def augmented(shared_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def augmented(shared_dataset: Path, build_once) -> Path:
     """``shared_dataset`` with four augmented views per frame, made once per session (read-only)."""
     from lcla_data.augment import AugmentConfig, augment_dataset
 
-    return augment_dataset(AugmentConfig(src=shared_dataset, dst=tmp_path_factory.mktemp("lcla-aug") / "tiny_aug",
-                                         progress=False))
+    def build(directory: Path) -> None:
+        augment_dataset(AugmentConfig(src=shared_dataset, dst=directory / "tiny_aug", progress=False))
+
+    return build_once("lcla-aug", build) / "tiny_aug"
 
 
 @pytest.fixture(scope="session")
-def tiny_act(augmented: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+def tiny_act(augmented: Path, build_once) -> tuple[Path, str]:
     """(``pretrained_model`` dir, log) of a tiny stock ACT that ``lerobot-train`` trained for two steps on
     ``augmented`` (ego camera and ``observation.state`` only), once per session."""
     from stock_helpers import train_tiny_act
 
-    return train_tiny_act(augmented, tmp_path_factory.mktemp("lcla-act"))
+    def build(directory: Path) -> None:
+        model, log = train_tiny_act(augmented, directory)
+        (directory / "model.txt").write_text(str(model))
+        (directory / "train.log").write_text(log)
+
+    directory = build_once("lcla-act", build)
+    return Path((directory / "model.txt").read_text()), (directory / "train.log").read_text()

@@ -38,7 +38,7 @@ UPWARD_EXCEPTIONS = {
 ALLOWED_CYCLES: list[frozenset[str]] = []
 # recorders/sim, lowest first: a module imports only modules of its own layer or lower ones (no cycles within).
 SIM_LAYERS = (
-    ("room_spec", "catalogue", "config", "room_writer", "controllers"),  # data: specs, catalogue, world settings
+    ("room_spec", "catalogue", "config", "room_writer", "controllers"),  # data (and controllers: imports nothing)
     ("mjcf",),  # scene building
     ("occupancy", "geodesic", "spec_geometry", "start_pose", "pursuit", "topdown"),  # geometry
     ("procedural", "rooms"),  # rooms: load_room, generation, validated through geometry

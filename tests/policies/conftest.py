@@ -10,11 +10,15 @@ from policy_helpers import FAMILIES
 
 
 @pytest.fixture(scope="session")
-def backbone_dirs(tmp_path_factory) -> dict[str, Path]:
+def backbone_dirs(build_once) -> dict[str, Path]:
     from models.backbones import save_tiny_backbone
 
-    root = tmp_path_factory.mktemp("policy-backbones")
-    return {family: save_tiny_backbone(root / family, family) for family in FAMILIES}
+    def build(root: Path) -> None:
+        for family in FAMILIES:
+            save_tiny_backbone(root / family, family)
+
+    root = build_once("policy-backbones", build)
+    return {family: root / family for family in FAMILIES}
 
 
 @pytest.fixture(scope="session")
@@ -23,13 +27,15 @@ def backbone_dir(backbone_dirs) -> Path:
 
 
 @pytest.fixture(scope="session")
-def policy_dataset(tmp_path_factory, record_tiny) -> Path:
+def policy_dataset(build_once, record_tiny) -> Path:
     """An augmented recording (ego + ego_aug0..3) of the shipped default expert: 4 episodes, 80 frames."""
     from lcla_data.augment import AugmentConfig, augment_dataset
 
-    root = tmp_path_factory.mktemp("policy-data")
-    src = record_tiny(root / "rec", random_expert_seed=None, num_frames=80)
-    return augment_dataset(AugmentConfig(src=src, dst=root / "rec_aug", progress=False))
+    def build(root: Path) -> None:
+        src = record_tiny(root / "rec", random_expert_seed=None, num_frames=80)
+        augment_dataset(AugmentConfig(src=src, dst=root / "rec_aug", progress=False))
+
+    return build_once("policy-data", build) / "rec_aug"
 
 
 @pytest.fixture(scope="session")
