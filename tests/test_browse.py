@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from lcla_data.browse import BrowseConfig
@@ -46,8 +48,9 @@ def test_browse_jpeg_mode_logs_images(tmp_path, shared_dataset):
     rrd = browse(BrowseConfig(root=shared_dataset, episodes=[0], save=tmp_path / "jpeg.rrd", image_format="jpeg",
                               views="none"))
     summary = str(_store(rrd).summary())
-    line = next(x for x in summary.splitlines() if x.startswith("/camera/ego "))
-    assert "EncodedImage" in line and "rows=20" in line
+    chunks = [x for x in summary.splitlines() if x.startswith("/camera/ego ")]  # Rerun's batcher may cut several
+    assert chunks and all("EncodedImage" in x for x in chunks)
+    assert sum(int(re.search(r"rows=(\d+)", x).group(1)) for x in chunks) == 20
 
 
 def test_browse_rejects_an_out_of_range_episode(tmp_path, shared_dataset):
