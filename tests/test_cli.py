@@ -70,6 +70,8 @@ def test_run_cli_turns_an_expected_error_into_one_line_and_exit_code_1(capsys):
     ("recorders.record", ["--root", "{tmp}"], r"^lcla-record: error: .*: already exists; choose another --root"),
     ("lcla_data.augment", ["--src", "{tmp}/none"], r"^lcla-augment: error: .*none: dataset root does not exist"),
     ("lcla_data.browse", ["--root", "{tmp}", "--save", "{tmp}/x.rrd"], r"^lcla-browse: error: .*not a LeRobot"),
+    ("recorders.sim.room_cli", ["--seed", "-1", "--output", "{tmp}/rooms"],
+     r"^lcla-room: error: seed: found -1; expected a non-negative integer"),
     ("lcla_data.integrity", ["check", "--root", "{tmp}"], r"^lcla-dataset: error: .*not a LeRobot"),
     ("recorders.expert.evaluate", ["--checkpoint", "{tmp}"], r"^lcla-expert-eval: error: .*"),
     ("recorders.expert.analysis", ["--checkpoint", "{tmp}", "--output", "{tmp}/a.json"],

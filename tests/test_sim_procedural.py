@@ -179,6 +179,12 @@ def test_lcla_room_writes_a_loadable_spec_and_its_png(tmp_path):
                    "--generator.max_attempts=2"])
 
 
+def test_lcla_room_names_the_seed_flag_for_a_negative_seed_and_writes_nothing(tmp_path):
+    with pytest.raises(SystemExit, match=r"^lcla-room: error: seed: found -1; expected a non-negative integer"):
+        room_main(["--seed", "-1", f"--output={tmp_path / 'rooms'}"])
+    assert not (tmp_path / "rooms").exists()
+
+
 def test_a_procedural_room_env_passes_the_gymnasium_checker():
     from gymnasium.utils.env_checker import check_env
 

@@ -32,6 +32,8 @@ class RoomCliConfig:
 
 def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
     """Generate, write the TOML (checked to load back as the same spec) and the PNG; returns both paths."""
+    if cfg.seed < 0:  # numpy's own message ("expected non-negative integer") names no flag
+        raise ValueError(f"seed: found {cfg.seed}; expected a non-negative integer (the generator seed)")
     import dataclasses
 
     import mujoco
