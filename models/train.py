@@ -74,6 +74,7 @@ class TrainConfig:
     progress: bool = True  # tqdm progress bar
     push_to_hub: bool = False  # upload the last checkpoint's pretrained_model (and its card) to hub_repo_id
     hub_repo_id: str | None = None  # the Hub model repo for --push_to_hub, <user>/<name>
+    allow_single_view: bool = False  # train on a dataset without augmented views (one view) instead of refusing it
 
 
 class TrainError(ValueError):
@@ -82,13 +83,23 @@ class TrainError(ValueError):
 
 # ---------------------------------------------------------------------------------------------- argv
 def split_policy_args(argv: list[str]) -> tuple[list[str], list[str]]:
-    """(train args with ``--policy.type`` kept, the other ``--policy.<field>`` args as ``--<field>``)."""
+    """(train args with ``--policy.type`` kept, the other ``--policy.<field>`` args as ``--<field>``).
+
+    Both forms argparse accepts: ``--policy.hidden_dim=256`` and ``--policy.hidden_dim 256`` (every draccus
+    flag takes one value, so the argument after a ``--policy.<field>`` without ``=`` is its value)."""
     train_args, policy_args = [], []
-    for arg in argv:
-        if arg.startswith("--policy.") and not arg.startswith("--policy.type"):
-            policy_args.append("--" + arg[len("--policy."):])
-        else:
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        i += 1
+        if not arg.startswith("--policy.") or arg.split("=", 1)[0] == "--policy.type":
             train_args.append(arg)
+            continue
+        policy_args.append("--" + arg[len("--policy."):])
+        # "--policy.x 256": 256 is x's value; before another flag there is none, and draccus says so
+        if "=" not in arg and i < len(argv) and not argv[i].startswith("--"):
+            policy_args.append(argv[i])
+            i += 1
     return train_args, policy_args
 
 
@@ -111,6 +122,20 @@ def make_policy_config(policy_type: str, policy_args: list[str], device: str) ->
 
 
 # ---------------------------------------------------------------------------------------------- data
+def check_views(cfg: TrainConfig, train_views: list[str], info: dict[str, Any]) -> None:
+    """Refuse a dataset holding just one of several ``train_views`` (a raw recording: ``lcla-augment`` adds
+    the others) unless ``cfg.allow_single_view``; the paper trains on the frame and four augmented views."""
+    present = [k for k in train_views if k in info["features"]]
+    if len(train_views) < 2 or len(present) != 1:  # none present: open_dataset names the missing camera
+        return
+    if not cfg.allow_single_view:
+        raise TrainError(f"{cfg.dataset.root}: 1 of the {len(train_views)} policy.train_views ({present[0]}), no "
+                         f"augmented camera views; expected an augmented dataset: run lcla-augment "
+                         f"--src={cfg.dataset.root} first, or pass --allow_single_view=true")
+    logger.warning("%s has no augmented camera views: training on %s alone (--allow_single_view=true)",
+                   cfg.dataset.root, present[0])
+
+
 def split_episodes(total: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
     """(train, validation) episode indices; validation is at least one episode, training at least one."""
     import numpy as np
@@ -398,6 +423,7 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     else:
         policy_cfg = make_policy_config(cfg.policy.type, policy_args or [], accelerator.device.type)
     info = read_info(cfg.dataset.root)
+    check_views(cfg, policy_cfg.train_views, info)
     needs = [policy_cfg.camera, schema.ACTION, schema.STATE]
     if policy_cfg.type != "lcbc":
         needs.append(policy_cfg.latent_key)

@@ -101,3 +101,44 @@ def test_training_on_cached_features_matches_training_on_decoded_frames(trained,
     for cached, decoded in zip(rows(out / "val_log.csv"), rows(trained / "val_log.csv"), strict=True):
         for key in ("loss", "latent_mse", "action_mse"):  # the cache stores float16 features
             assert float(cached[key]) == pytest.approx(float(decoded[key]), rel=1e-3)
+
+
+@pytest.mark.parametrize("space", [False, True], ids=["equals", "space"])
+def test_policy_flags_reach_the_config_with_or_without_an_equals_sign(space):
+    from models.train import make_policy_config, split_policy_args
+
+    def flag(name, value):
+        return [f"--policy.{name}", value] if space else [f"--policy.{name}={value}"]
+
+    argv = ["--policy.type", "lclaa", *flag("hidden_dim", "256"), "--dataset.root", "data",
+            *flag("score_hidden_dim", "128"), "--epochs=2"]
+    train_args, policy_args = split_policy_args(argv)
+    assert train_args == ["--policy.type", "lclaa", "--dataset.root", "data", "--epochs=2"]
+    config = make_policy_config("lclaa", policy_args, "cpu")
+    assert (config.hidden_dim, config.score_hidden_dim) == (256, 128)
+    _, policy_args = split_policy_args(flag("hidden_dims", "[64,32]"))  # a list value, as lerobot-train writes it
+    assert make_policy_config("pela", policy_args, "cpu").hidden_dims == [64, 32]
+
+
+def test_a_policy_flag_without_its_value_ends_with_one_line(backbone_dir, policy_dataset, tmp_path):
+    args = train_args("lclaa", backbone_dir, policy_dataset, tmp_path / "out", "--policy.hidden_dim", "--epochs=1")
+    with pytest.raises(SystemExit, match=r"^lcla-train: error: --policy\.\*: not valid for policy type 'lclaa'"):
+        run(args)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_dataset_without_augmented_views_is_refused_in_one_line(backbone_dir, shared_dataset, tmp_path):
+    with pytest.raises(SystemExit) as err:
+        run(train_args("lcbc", backbone_dir, shared_dataset, tmp_path / "out", "--epochs=1"))
+    message = str(err.value)
+    assert message.startswith(f"lcla-train: error: {shared_dataset}: 1 of the 5 policy.train_views")
+    assert "run lcla-augment" in message and "--allow_single_view=true" in message and "\n" not in message
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_allow_single_view_trains_on_the_one_view_and_says_so(backbone_dir, shared_dataset, tmp_path, capsys):
+    out = tmp_path / "out"
+    run(train_args("lcbc", backbone_dir, shared_dataset, out, "--steps=1", "--allow_single_view=true"))
+    assert f"WARNING models.train: {shared_dataset} has no augmented camera views" in capsys.readouterr().err
+    assert (out / "checkpoints" / "last" / "pretrained_model" / "config.json").exists()
