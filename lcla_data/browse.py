@@ -21,9 +21,17 @@ Usage::
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import io
 import logging
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -31,6 +39,7 @@ from typing import Any, Literal
 import numpy as np
 
 from . import schema
+from .cli import CommandError, check_choices, run_cli
 from .video import VideoConfig
 
 logger = logging.getLogger(__name__)
@@ -307,7 +316,6 @@ def blueprint(camera: str = schema.DEFAULT_CAMERA, views: list[str] | None = Non
 def browse(cfg: BrowseConfig) -> Path | None:
     """Log ``cfg.episodes`` (default: all) of the dataset at ``cfg.root`` to Rerun; returns the ``.rrd`` path
     if saved."""
-    from .cli import check_choices
     from .dataset import (
         DatasetError,
         check_files,
@@ -341,9 +349,7 @@ def browse(cfg: BrowseConfig) -> Path | None:
     if cfg.spawn:
         rr.spawn()
     save = Path(cfg.save) if cfg.save else None
-    if cfg.web and save is None:
-        import tempfile
-
+    if cfg.web and save is None:  # lcla-browse passes its own temp file and removes it; here the caller does
         save = Path(tempfile.mkdtemp(prefix="lcla-browse-")) / "browse.rrd"
     if save:
         save.parent.mkdir(parents=True, exist_ok=True)
@@ -364,35 +370,98 @@ def browse(cfg: BrowseConfig) -> Path | None:
     return save
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def recording_stop_signals() -> Iterator[list[str]]:
+    """Inside: SIGINT and SIGTERM are appended (by name) to the yielded list instead of ending the process, so
+    a serving loop sees them and its cleanup runs uninterrupted; the previous handlers come back on exit."""
+    received: list[str] = []
+
+    def record(signum: int, _frame: Any) -> None:
+        received.append(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, record) for s in STOP_SIGNALS}
+    try:
+        yield received
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def stop_process_group(process: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGTERM to ``process``'s group (it leads its own session), then SIGKILL to whatever is left of it after
+    ``timeout`` seconds; returns once the leader is reaped and no process of the group remains."""
+    group = process.pid
+
+    def signal_group(signum: int) -> bool:
+        try:
+            os.killpg(group, signum)
+            return True
+        except ProcessLookupError:  # the group is empty
+            return False
+
+    signal_group(signal.SIGTERM)
+    deadline = time.monotonic() + timeout
+    try:
+        process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pass
+    while signal_group(0) and time.monotonic() < deadline:  # anything the viewer started
+        time.sleep(0.05)
+    if signal_group(signal.SIGKILL):
+        logger.warning("web viewer: still running %.0f s after SIGTERM, killed", timeout)
+    process.wait()
+
+
+def rerun_executable() -> str:
+    """The viewer binary ``python -m rerun`` runs (``$RERUN_CLI_PATH`` overrides it there too), started directly:
+    the wrapper would leave it orphaned when killed, and no Python process sits between us and the viewer."""
+    import rerun_cli
+
+    return os.environ.get("RERUN_CLI_PATH") or str(Path(rerun_cli.__file__).with_name("rerun"))
+
+
 def serve_web(rrd: Path | list[Path], host: str = "127.0.0.1", port: int = 9090) -> None:
     """Serve ``rrd`` (one file or several) in Rerun's web viewer on ``host`` (HTTP ``port``, gRPC ``port + 1``)
-    until Enter."""
-    import os
-    import signal
-    import subprocess
-    import sys
-
-    command = [sys.executable, "-m", "rerun", "--serve-web", "--bind", host, "--web-viewer-port", str(port),
+    until SIGINT (Ctrl-C) or SIGTERM, then stop the viewer and every process it started. Reads nothing from
+    stdin, so it serves under nohup or without a terminal too. Call it from the main thread (signal handlers)."""
+    command = [rerun_executable(), "--serve-web", "--bind", host, "--web-viewer-port", str(port),
                "--port", str(port + 1), *map(str, rrd if isinstance(rrd, list) else [rrd])]
-    # Its own process group: ``python -m rerun`` starts the viewer binary as a child, stopped with it.
-    process = subprocess.Popen(command, start_new_session=True)
-    try:
-        logger.info("web viewer: http://%s:%d (serving %s)", host, port, rrd)
-        input("serving the web viewer; press Enter to stop\n")
-    finally:
-        os.killpg(process.pid, signal.SIGTERM)
-        process.wait(timeout=10)
+    with recording_stop_signals() as received:  # before the viewer starts: no signal can skip its cleanup
+        # Its own session and process group: a Ctrl-C in the terminal reaches this process only, which then
+        # stops the whole group (the viewer and anything it starts).
+        process = subprocess.Popen(command, start_new_session=True, stdin=subprocess.DEVNULL)
+        try:
+            logger.info("web viewer: http://%s:%d (serving %s); stop it with Ctrl-C or SIGTERM", host, port, rrd)
+            while not received and process.poll() is None:
+                time.sleep(0.1)
+            if not received:
+                raise CommandError(f"web viewer on {host}:{port}: exited with code {process.returncode} (port {port} "
+                                   f"or {port + 1} in use?); expected it to serve until SIGINT or SIGTERM")
+            logger.info("%s: stopping the web viewer", received[0])
+        finally:
+            stop_process_group(process)
 
 
 def _browse_command(cfg: BrowseConfig) -> None:
-    path = browse(cfg)
-    if cfg.web and path is not None:
-        serve_web(path, cfg.web_host, cfg.web_port)
+    temp = None
+    if cfg.web and cfg.save is None:  # the recording the viewer serves, removed when it stops
+        temp = Path(tempfile.mkdtemp(prefix="lcla-browse-"))
+        cfg = dataclasses.replace(cfg, save=temp / "browse.rrd")
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # while logging, SIGTERM acts as Ctrl-C
+    try:
+        path = browse(cfg)
+        if cfg.web and path is not None:
+            serve_web(path, cfg.web_host, cfg.web_port)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if temp is not None:
+            shutil.rmtree(temp, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> None:
-    from .cli import run_cli
-
     run_cli("browse", BrowseConfig, _browse_command, argv)
 
 
