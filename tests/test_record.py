@@ -261,7 +261,8 @@ def test_a_kept_episode_rendered_by_its_replay_equals_one_rendered_pass(tmp_path
     from recorders.sim import EnvConfig
 
     base = tiny_record_config(tmp_path / "unused", random_expert_seed=None, stochastic=True, depth=True,
-                              env=EnvConfig(image_size=(64, 64), start="random", episode_seconds=6.0))
+                              env=EnvConfig(image_size=(64, 64), start="random", episode_seconds=6.0,
+                                            start_max_path_fraction=None))  # starts too far for 6 s: time-outs
     two_pass, one_pass = (Roller(replace(base, keep=keep).resolved(), 0) for keep in ("success", "all"))
     success = schema.OUTCOMES.index("success")
     episodes = [two_pass.episode(attempt) for attempt in range(6)]

@@ -5,15 +5,20 @@ import math
 import re
 import sys
 
+import mujoco
 import numpy as np
 import pytest
 
 from recorders.prompts import PROMPTS_PER_GOAL, room_prompt_set
-from recorders.sim import RoomSpecError, load_room, make_env
+from recorders.sim import EnvConfig, RoomSpecError, load_room, make_env
 from recorders.sim.catalogue import CATALOGUE_PATH, load_catalogue
+from recorders.sim.env import safe_goal
+from recorders.sim.geodesic import visibility_graph
+from recorders.sim.mjcf import build_room_xml
 from recorders.sim.procedural import RoomGenConfig, RoomGenerationError, generate_room
 from recorders.sim.room_cli import main as room_main
 from recorders.sim.room_writer import room_to_toml
+from recorders.sim.start_pose import random_start, reachable_distance
 
 SEEDS = range(16)
 
@@ -58,6 +63,26 @@ def test_an_env_on_a_procedural_room_reaches_every_goal(seed, rooms):
         assert info["shortest_path_length"] >= env.config.start_min_goal_distance
     obs, *_ = env.step(np.zeros(2, np.float32))
     assert obs.shape == (159,) and env.render().shape == (224, 224, 3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("first", range(0, 200, 10))
+def test_every_goal_of_200_procedural_rooms_gets_a_random_start_the_robot_can_drive_in_time(first):
+    # Ten rooms per case (about 3 s of CPU, mostly generating them): the env's sampler on each room's geodesic
+    # graph, no stepping. Without the cap 54 of these 2374 starts lie farther than 7.8 m (up to 9.3 m in Room A).
+    cfg = EnvConfig(start="random")
+    longest = 0.8 * reachable_distance(cfg)  # 0.8 x 0.65 m/s x 15 s = 7.8 m
+    lengths = []
+    for seed in range(first, first + 10):
+        spec = load_room(f"procedural:{seed}")
+        graph = visibility_graph(spec, mujoco.MjModel.from_xml_string(build_room_xml(spec, cfg)), cfg.robot_radius,
+                                 cfg.obstacle_height)
+        rng = np.random.default_rng(seed)
+        for goal in spec.goal_names:  # a room without such a start raises StartPoseError
+            start = random_start(rng, spec, goal, graph, cfg, lambda t, spec=spec: safe_goal(t, spec, cfg))
+            lengths.append((start.shortest_path_length, spec.source, goal))
+    assert len(lengths) >= 10 * 8  # 8 to 16 goals per room
+    assert [x for x in lengths if not cfg.start_min_goal_distance <= x[0] <= longest] == []
 
 
 def test_a_generated_room_round_trips_through_toml(tmp_path, rooms):
@@ -195,9 +220,10 @@ def test_recording_on_a_procedural_room_with_random_starts(tmp_path, record_tiny
     import json
 
     from lcla_data import schema
-    from recorders.sim import EnvConfig
 
-    env = EnvConfig(room="procedural:2", start="random", image_size=(64, 64), episode_seconds=20 / schema.FPS)
+    # A 20-frame episode (0.67 s) cannot reach any goal 2 m away: the test lifts the cap on the start's distance
+    env = EnvConfig(room="procedural:2", start="random", image_size=(64, 64), episode_seconds=20 / schema.FPS,
+                    start_max_path_fraction=None)
     root = record_tiny(tmp_path / "procedural", env=env, num_frames=20)  # one episode
     room = json.loads((root / schema.ROOM_META).read_text())
     prompts = json.loads((root / schema.PROMPTS_META).read_text())

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from recorders.sim import make_env
+from recorders.sim import EnvConfig, make_env
+from recorders.sim.mjcf import WHEEL_RADIUS
+from recorders.sim.start_pose import StartPoseError, max_start_distance, reachable_distance
 
 
 @pytest.fixture(scope="module")
@@ -82,10 +84,45 @@ def test_uniform_yaw_covers_all_headings():
 
 
 def test_impossible_start_constraints_fail_with_a_message():
-    env = make_env("room_b", start="random", start_min_goal_distance=50.0, start_max_tries=64)
+    env = make_env("room_b", start="random", start_min_goal_distance=50.0, start_max_tries=64,
+                   start_max_path_fraction=None)  # no cap: the room itself has no floor 50 m from a goal
     message = r"room_b\.toml: no random start for goal .*EnvConfig\.start_min_goal_distance"
     with pytest.raises(ValueError, match=message):
         env.reset(seed=0)
+
+
+def test_the_reachable_distance_is_top_wheel_speed_times_the_episode():
+    assert reachable_distance(EnvConfig()) == pytest.approx(20.0 * 0.0325 * 15.0)  # 0.65 m/s x 15 s = 9.75 m
+    assert max_start_distance(EnvConfig()) == pytest.approx(0.8 * 9.75)
+    slow = EnvConfig(wheel_velocity_limit=10.0, episode_seconds=20.0)
+    assert reachable_distance(slow) == pytest.approx(10.0 * WHEEL_RADIUS * 20.0)
+    assert reachable_distance(EnvConfig(action_scale=12.0)) == pytest.approx(12.0 * WHEEL_RADIUS * 15.0)
+    assert max_start_distance(EnvConfig(start_max_path_fraction=None)) == math.inf
+
+
+def test_room_a_random_starts_stay_within_80_percent_of_the_reachable_distance():
+    capped, uncapped = make_env("room_a", start="random"), make_env("room_a", start="random",
+                                                                     start_max_path_fraction=None)
+    longest = 0.8 * reachable_distance(capped.config)
+    for seed in (7, 13, 15):  # seeds whose uncapped start lies 8.0 to 9.1 m away: more than the robot can drive
+        _, before = uncapped.reset(seed=seed)
+        _, after = capped.reset(seed=seed)
+        assert before["shortest_path_length"] > longest >= after["shortest_path_length"]
+    _, before = uncapped.reset(seed=0)
+    _, after = capped.reset(seed=0)  # a start within the cap is the same start
+    np.testing.assert_array_equal(before["start_position"], after["start_position"])
+
+
+def test_a_minimum_goal_distance_beyond_the_cap_fails_at_once_naming_both():
+    env = make_env("room_b", start="random", episode_seconds=2.0)  # 1.3 m reachable, 1.04 m cap < the 2 m minimum
+    with pytest.raises(StartPoseError, match=r"^EnvConfig\.start_min_goal_distance: 2\.0 m is more than the longest "
+                                             r"random start allows, start_max_path_fraction 0\.8 x 1\.30 m"):
+        env.reset(seed=0)
+
+
+def test_a_cap_that_is_no_positive_share_is_rejected():
+    with pytest.raises(ValueError, match=r"EnvConfig\.start_max_path_fraction: expected a share > 0 .* found 0\.0"):
+        make_env("room_b", start_max_path_fraction=0.0)
 
 
 def test_start_clearance_below_the_robot_radius_is_rejected():

@@ -96,6 +96,9 @@ class EnvConfig:
     start_yaw: StartYaw = "toward_goal"  # toward the goal +- start_yaw_noise, or U(-pi, pi)
     start_clearance: float = 0.25  # m, random start: least distance from the robot's centre to any obstacle
     start_min_goal_distance: float = 2.0  # m, random start: least geodesic distance to the success region
+    # random start: most geodesic distance to the success region, as a share of what the robot can drive in an
+    # episode (top wheel speed x wheel radius x episode_seconds: 0.65 m/s x 15 s = 9.75 m, so 7.8 m); null: no cap
+    start_max_path_fraction: float | None = 0.8
     start_max_tries: int = 2000  # random start: candidate positions before giving up with an error
     # --- termination, App. "Termination and Truncation"
     success_distance: float = 1.5  # m
@@ -161,6 +164,9 @@ class EnvConfig:
                              f"{self.robot_radius} m; expected >= robot_radius")
         if self.path_clearance < 0:
             raise ValueError(f"EnvConfig.path_clearance: expected a distance >= 0 m, found {self.path_clearance}")
+        if self.start_max_path_fraction is not None and not self.start_max_path_fraction > 0:
+            raise ValueError("EnvConfig.start_max_path_fraction: expected a share > 0 of the reachable distance (or "
+                             f"None), found {self.start_max_path_fraction}")
         if self.start_min_goal_distance < 0 or self.start_max_tries < 1:
             raise ValueError("EnvConfig.start_min_goal_distance must be >= 0 and start_max_tries >= 1, found "
                              f"{self.start_min_goal_distance} and {self.start_max_tries}")

@@ -114,8 +114,12 @@ class ObjectNavEnv(gym.Env):
     * ``"fixed"`` (default; the appendix): the spec's start position.
     * ``"random"`` (the paper's main text): a position drawn uniformly inside the bounds and kept when the
       robot's centre is at least ``start_clearance`` (0.25 m) from every obstacle footprint and its exact
-      geodesic distance to the success region is finite (reachable) and at least
-      ``start_min_goal_distance`` (2 m); an error after ``start_max_tries`` candidates.
+      geodesic distance L to the success region is finite (reachable), at least ``start_min_goal_distance``
+      (2 m) and at most ``start_max_path_fraction`` (0.8) of the distance the robot can drive in an episode
+      (``start_pose.reachable_distance``: top wheel speed min(action_scale, wheel_velocity_limit) = 20 rad/s x
+      the 0.0325 m wheel radius = 0.65 m/s, x ``episode_seconds`` 15 s = 9.75 m, so L <= 7.8 m): every random
+      episode can be won in time (our addition; without it 5% of Room A's random starts were up to 9.3 m away,
+      95% of the reachable distance). An error after ``start_max_tries`` candidates.
 
     Of the goal's target points the one closest to the start is used (or ``options["variant"]``), moved
     0.3 m toward the room centre and clamped to the bounds with a 0.2 m margin ("safe goal"). Yaw
@@ -148,6 +152,9 @@ class ObjectNavEnv(gym.Env):
       ``obstacle_order="nearest"``, ``path_hint="pursuit"`` (``start`` stays ``"fixed"``). Expert v1's world stays
       one set of flags away: ``--env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy
       --env.path_hint none``.
+    * v1 plus ``start_max_path_fraction`` = 0.8: random starts whose geodesic exceeds 80% of the reachable
+      distance are redrawn (Room A: 50 of 969 seeded starts moved, the others unchanged; Room B: none);
+      ``start_max_path_fraction=None`` gives the earlier starts exactly.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}

@@ -284,7 +284,9 @@ def _validated(spec: RoomSpec, rng: np.random.Generator, gen: RoomGenConfig) -> 
     spec = _with_digest(replace(spec, start=(_r(pick[0], 3), _r(pick[1], 3))))
     graph = visibility_graph(spec, model, cfg.robot_radius, cfg.obstacle_height)
     start = np.asarray(spec.start)
-    probe = replace(cfg, start_max_tries=256)
+    # No cap on the start's geodesic here: it would change which candidates the generator's draws keep, hence
+    # every later draw and the rooms themselves (their digests); the env's own random starts are capped.
+    probe = replace(cfg, start_max_tries=256, start_max_path_fraction=None)
     for obj in spec.objects:
         goal = safe_goal(np.asarray(obj.targets[0]), spec, cfg)
         if not math.isfinite(graph.distance(start, goal, cfg.success_distance)):

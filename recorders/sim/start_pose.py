@@ -1,7 +1,9 @@
 """Start poses: the spec's fixed start (the appendix) or a random collision-free, reachable one (the paper's
 main text). Random positions are drawn uniformly inside the bounds and kept when the robot's centre is at
 least ``start_clearance`` from every obstacle footprint and its exact geodesic distance
-(``geodesic.py``) to the goal's success region is finite and at least ``start_min_goal_distance``."""
+(``geodesic.py``) to the goal's success region is finite, at least ``start_min_goal_distance`` and at most
+``start_max_path_fraction`` of ``reachable_distance`` (what the robot can drive in an episode at top speed),
+so every random episode can be won in time."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import numpy as np
 
 from .config import EnvConfig
 from .geodesic import VisibilityGraph
+from .mjcf import WHEEL_RADIUS
 from .room_spec import RoomSpec
 
 BATCH = 64  # candidates drawn per round (the clearance test is vectorised)
@@ -30,6 +33,20 @@ class StartPose:
     shortest_path_length: float  # exact geodesic to the success region, m
 
 
+def reachable_distance(config: EnvConfig) -> float:
+    """The farthest the robot can drive in one episode, m: both wheels at top speed (an action of 1 times
+    ``action_scale``, clamped at ``wheel_velocity_limit``) for ``episode_seconds``. Defaults: 20 rad/s x 0.0325 m
+    = 0.65 m/s, x 15 s = 9.75 m (physics v1 measures 0.644 m/s, docs/world.md)."""
+    return min(config.action_scale, config.wheel_velocity_limit) * WHEEL_RADIUS * config.episode_seconds
+
+
+def max_start_distance(config: EnvConfig) -> float:
+    """The longest geodesic a random start may have to the success region, m (inf without a cap)."""
+    if config.start_max_path_fraction is None:
+        return math.inf
+    return config.start_max_path_fraction * reachable_distance(config)
+
+
 def closest_variant(targets: np.ndarray, position: np.ndarray) -> int:
     return int(np.argmin(np.linalg.norm(targets - position, axis=1)))
 
@@ -45,6 +62,13 @@ def random_start(
 ) -> StartPose:
     """A seeded random start for ``goal``; ``goal_of`` maps a target point to its safe goal."""
     targets = np.asarray(spec.object(goal).targets, dtype=np.float64)
+    longest = max_start_distance(config)
+    if config.start_min_goal_distance > longest:
+        raise StartPoseError(
+            f"EnvConfig.start_min_goal_distance: {config.start_min_goal_distance} m is more than the longest random "
+            f"start allows, start_max_path_fraction {config.start_max_path_fraction} x {reachable_distance(config):.2f}"
+            f" m reachable in episode_seconds {config.episode_seconds} s = {longest:.2f} m; expected longer episodes, "
+            "a smaller start_min_goal_distance or a larger start_max_path_fraction (None: no cap)")
     x0, y0, x1, y1 = spec.bounds
     tried = 0
     while tried < config.start_max_tries:
@@ -55,15 +79,17 @@ def random_start(
         for position in candidates[clear]:
             v = closest_variant(targets, position) if variant is None else variant
             goal_position = goal_of(targets[v])
-            if np.linalg.norm(goal_position - position) - config.success_distance < config.start_min_goal_distance:
+            straight = np.linalg.norm(goal_position - position) - config.success_distance
+            if straight < config.start_min_goal_distance or straight > longest:
                 continue  # the geodesic is never shorter than the straight line: skip the search
             length = geodesic.distance(position, goal_position, config.success_distance)
-            if math.isfinite(length) and length >= config.start_min_goal_distance:
+            if math.isfinite(length) and config.start_min_goal_distance <= length <= longest:
                 return StartPose(position, v, goal_position, length)
     raise StartPoseError(
         f"{spec.source}: no random start for goal {goal!r} in {config.start_max_tries} tries with clearance >= "
-        f"{config.start_clearance} m and geodesic distance >= {config.start_min_goal_distance} m to the success "
-        "region; expected a room with free floor that far from the goal (lower EnvConfig.start_min_goal_distance)"
+        f"{config.start_clearance} m and geodesic distance in [{config.start_min_goal_distance}, {longest:.2f}] m to "
+        "the success region; expected a room with free floor that far from the goal (lower "
+        "EnvConfig.start_min_goal_distance, or raise start_max_path_fraction or episode_seconds)"
     )
 
 
