@@ -375,7 +375,8 @@ def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
                "backbone": backbone, "backbone_note": backbone_note, "dataset": recorded["dataset"],
                "augmented": augmented, "trained": trained, "evaluated": evaluated, "eval": eval_config,
                "stage_seconds": {k: round(v, 1) for k, v in stages.seconds.items()},
-               "analysis": analysis, "skipped_stages": stages.skipped,
+               "analysis": analysis, "analysis_episodes_per_goal": cfg.analysis_episodes_per_goal,
+               "skipped_stages": stages.skipped,
                "wall_seconds_this_run": round(time.perf_counter() - t_all, 1)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     if cfg.ship:

@@ -120,11 +120,10 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
     """The measurements of ``models.results_analysis`` as tables (SR Room A / Room B per protocol)."""
     found = summary["analysis"]
     names = list(protocols)
-    episodes = None
+    episodes = summary.get("analysis_episodes_per_goal")
     lines = []
     hint = found.get("hint")
     if hint:
-        episodes = next(iter(next(iter(hint["sr_without_hint"].values())).values()))["episodes"]
         lines += [
             "**1. The pursuit-hint slot.** Over the "
             f"{hint['frames']} recorded states, zeroing the last obstacle slot (the planner's pursuit point) moves the "
@@ -153,8 +152,9 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
         results = json.loads(Path(item["results"]).read_text())["protocols"]
         rows.append(f"| {LABEL['lclaa']} on {float(fraction):g} of the training episodes | " + " | ".join(
             _ab(results[p]["lclaa"]) for p in names if p in results) + " |")
-    lines += [f"**2. Success rates of the diagnostic agents** ({episodes or '--'} episodes per room and protocol for "
-              "the diagnostics, every goal; the main evaluation's rows for comparison)", "", header, rule, *rows, ""]
+    lines += [f"**2. Success rates of the diagnostic agents** ({episodes or '--'} episodes per goal, room and protocol "
+              "for the diagnostics (seeds eval_seed + i, the first of the main evaluation's), every goal; the main "
+              "evaluation's rows (10 per goal) for comparison)", "", header, rule, *rows, ""]
     val_rows = [f"| {LABEL.get(k, k)} | {_num(v['validation'].get('latent_cosine'))} | "
                 f"{_num(v['validation'].get('latent_mse'), 4)} | {_num(v['validation'].get('action_mse'), 4)} |"
                 for k, v in summary["trained"].items() if v.get("validation")]
