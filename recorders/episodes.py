@@ -191,6 +191,7 @@ def run_episodes(
     timings: dict[str, float] | None = None,
     workers: int = 1,
     renderers: Renderers = "shared",
+    on_record: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Play every job with ``num_envs`` envs in lockstep; one record per job, in job order.
 
@@ -210,7 +211,10 @@ def run_episodes(
     (thread seconds, not wall seconds). An episode's outcome does not depend on which group plays it.
     ``renderers="per_worker"`` gives each worker thread its own ``EgoRenderer`` instead, created (its GL context
     current in that thread, no lock) and closed by the worker itself, so two groups render at the same time
-    (the same pixels; each context costs its ~0.2 s setup, paid in parallel)."""
+    (the same pixels; each context costs its ~0.2 s setup, paid in parallel).
+
+    ``on_record(position, record)``, when given, is called as each episode ends (``position``: the job's index in
+    ``jobs``; from the thread that played it, in the order episodes end): ``lcla-eval`` writes each one as it comes."""
     if num_envs < 1:
         raise ValueError(f"num_envs: expected >= 1, found {num_envs}")
     if workers < 1:
@@ -241,13 +245,13 @@ def run_episodes(
 
     def play(w: int) -> None:
         if not own:
-            _play_group(agent, jobs, groups[w], renderer, queue, records, trace, bar, spent[w])
+            _play_group(agent, jobs, groups[w], renderer, queue, records, trace, bar, spent[w], on_record)
             return
         t0 = clock()
         mine = EgoRenderer(groups[w][0])  # its GL context is current in this thread only
         spent[w]["setup"] += clock() - t0
         try:
-            _play_group(agent, jobs, groups[w], mine, queue, records, trace, bar, spent[w])
+            _play_group(agent, jobs, groups[w], mine, queue, records, trace, bar, spent[w], on_record)
         finally:
             mine.close()
 
@@ -301,7 +305,8 @@ class _JobQueue:
 
 def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], renderer: EgoRenderer | None,
                 queue: _JobQueue, records: list[dict[str, Any] | None], trace: Callable[[EpisodeJob], bool] | None,
-                bar: Any, spent: dict[str, float]) -> None:
+                bar: Any, spent: dict[str, float],
+                on_record: Callable[[int, dict[str, Any]], None] | None = None) -> None:
     """One lockstep loop over ``envs`` until ``queue`` runs dry: ``run_episodes``' body, per worker."""
     clock = time.perf_counter
     frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
@@ -355,6 +360,8 @@ def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], renderer:
                 if tr is not None:
                     record["trace"] = tr
                 records[slot_job[k]] = record
+                if on_record is not None:
+                    on_record(slot_job[k], record)
                 if bar is not None:
                     bar.update(1)
                 launch(k)
