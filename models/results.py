@@ -168,7 +168,7 @@ def _evaluate(out: Path, name: str, path: str, preset: Preset, cfg: Any) -> dict
         max_goals=cfg.max_goals or preset.max_goals, protocols=list(cfg.protocols or preset.protocols),
         seed=cfg.eval_seed, num_envs=cfg.num_envs,
         env=EnvConfig(domain_randomization=False, image_size=preset.image_size),
-        output_dir=out / "eval" / name, progress=cfg.progress)
+        output_dir=out / "eval" / name, progress=cfg.progress, resume=True)  # a killed stage continues
     eval_cfg.policy.device = cfg.device
     run_eval(eval_cfg)
     return {"results": str(out / "eval" / name / "main" / "results.json"),

@@ -21,20 +21,12 @@ import numpy as np
 
 from recorders.episodes import Observation, StageTimer, StateAgent
 
+from .checkpoints import CheckedPolicy, check_policy, resolve_checkpoint
+
 __all__ = ["PolicyAgent", "StateAgent", "resolve_checkpoint"]
 
-def resolve_checkpoint(path: str | Path) -> Path:
-    """A ``pretrained_model`` directory as given, its parent, or an ``lcla-train`` output directory (its last
-    checkpoint)."""
-    path = Path(path)
-    if (path / "config.json").is_file():
-        return path
-    for candidate in (path / "pretrained_model", path / "checkpoints" / "last" / "pretrained_model"):
-        if candidate.is_dir():
-            return candidate
-    return path
-
 logger = logging.getLogger(__name__)
+
 
 class PolicyAgent:
     """A trained lcla policy from its ``pretrained_model`` directory (or an already built policy)."""
@@ -59,24 +51,17 @@ class PolicyAgent:
         self._reads_pooled_image = getattr(policy, "reads_pooled_image", True)
 
     @classmethod
-    def from_pretrained(cls, path: str | Path, device: str = "cpu", backbone: str | None = None) -> PolicyAgent:
-        """Load the checkpoint at ``path`` with lerobot's loader; ``backbone`` overrides the recorded one."""
-        import json
-
-        import models.policies  # noqa: F401  (registers the policy types)
-        from lcla_data.cli import CommandError
-
-        path = resolve_checkpoint(path)
-        config_file = path / "config.json"
-        if not config_file.is_file():
-            raise CommandError(f"{path}: no config.json; expected a policy checkpoint (.../pretrained_model)")
-        policy_type = json.loads(config_file.read_text()).get("type")
-        if policy_type not in ("lclaa", "pela", "lcbc"):
-            raise CommandError(f"{config_file}: policy type {policy_type!r}; expected one of lclaa, pela, lcbc")
+    def from_pretrained(cls, path: str | Path, device: str = "cpu", backbone: str | None = None,
+                        checked: CheckedPolicy | None = None) -> PolicyAgent:
+        """Load the checkpoint at ``path`` with lerobot's loader, after ``models.eval.checkpoints.check_policy``
+        (or the ``CheckedPolicy`` it already gave); ``backbone`` overrides the recorded one."""
         from lerobot.policies.factory import get_policy_class
 
-        overrides = [f"--device={device}"] + ([f"--backbone={backbone}"] if backbone else [])
-        policy = get_policy_class(policy_type).from_pretrained(path, cli_overrides=overrides)
+        checked = checked or check_policy(str(path), device, backbone)
+        if checked.kind != "lcla":
+            raise ValueError(f"{checked.path}: a {checked.kind} policy; expected an lcla checkpoint (lclaa, pela, "
+                             "lcbc)")
+        policy = get_policy_class(checked.config.type).from_pretrained(checked.directory, config=checked.config)
         return cls(policy.to(device))
 
     def reset(self) -> None:

@@ -4,37 +4,45 @@ Room A (in distribution) and Room B (unseen), under the protocols ``paper`` (the
 yaw toward the goal +-0.5 rad) and ``random`` (the main text: a random clear start). Episode i of goal g
 resets its env with seed ``seed + i`` and reads a prompt drawn from the room's prompt set with
 ``numpy.random.default_rng([seed, g, i])``. Writes, under ``output_dir/<suite>/``: ``episodes.jsonl`` (one
-line per episode), ``results.json`` (aggregates, parameter counts, inference ms) and ``table.md`` (ours
-beside the paper's).
+line per episode, written as each ends), ``results.json`` (aggregates, parameter counts, inference ms; ``complete``)
+and ``table.md`` (ours beside the paper's), beside ``eval_config.json`` (the settings). Every policy, room and flag is
+checked before the first episode (``models.eval.checkpoints``); an existing run is never overwritten, and
+``--resume=true`` continues it where it stopped (``models.eval.outputs``).
 
     lcla-eval --policies='[expert,outputs/train/lclaa,outputs/train/pela,outputs/train/lcbc]'
     lcla-eval --policy.path=outputs/train/lclaa --rooms='[room_b]' --protocols='[paper,random]' --rerun=true
     lcla-eval --suite=robustness --policies='[outputs/train/lclaa]'
     lcla-eval --suite=noise
+    lcla-eval --policies='[expert,outputs/train/lclaa]' --resume=true     # after a kill: plays the episodes left
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from recorders.episodes import run_episodes
+from recorders.metrics import summarise
 from recorders.sim.config import LIGHT_LEVELS, EnvConfig
+
+from .agents import PolicyAgent, StateAgent
+from .checkpoints import EXPERT, CheckedPolicy, check_policy
+from .jobs import PROTOCOLS, Protocol, make_jobs, protocol_env
+from .outputs import Outputs, config_record
+from .preflight import check_flags, check_run, policy_paths
+from .stock import StockPolicyAgent, run_one_at_a_time
+
+__all__ = ["EXPERT", "PROTOCOLS", "SUITES", "EvalPolicyConfig", "LclaEvalConfig", "Protocol", "evaluate_agent",
+           "exact_agent", "load_agent", "main", "make_jobs", "protocol_env", "run_eval"]
 
 logger = logging.getLogger(__name__)
 
 Suite = Literal["main", "latent-dim", "backbones", "robustness", "noise"]
-Protocol = Literal["paper", "random"]
-PROTOCOLS: dict[str, dict[str, Any]] = {
-    "paper": {"start": "fixed", "start_yaw": "toward_goal"},  # App.: fixed start, yaw toward the goal +-0.5 rad
-    "random": {"start": "random"},  # main text: "placed at a random pose" (clear, reachable, >= 2 m away)
-}
-EXPERT = "expert"
 
 
 @dataclass
@@ -70,48 +78,19 @@ class LclaEvalConfig:
     web_host: str = "127.0.0.1"  # interface the web viewer and its gRPC server listen on (0.0.0.0: all)
     web_port: int = 9090  # HTTP port of the web viewer (its gRPC server takes the next one)
     progress: bool = True  # progress bars
+    resume: bool = False  # continue the interrupted run in output_dir/<suite>/ (same settings): skip finished episodes
 
 
 # ---------------------------------------------------------------------------------------------- episodes
-def protocol_env(env: EnvConfig, room: str, protocol: str, **overrides: Any) -> EnvConfig:
-    if protocol not in PROTOCOLS:
-        raise ValueError(f"protocols: expected entries of {list(PROTOCOLS)}, found {protocol!r}")
-    return replace(env, room=room, **PROTOCOLS[protocol], **overrides)
-
-
-def make_jobs(room: str, episodes_per_goal: int, seed: int, goals: list[str] | None = None,
-              max_goals: int | None = None) -> list:
-    """Every goal x ``episodes_per_goal`` episode of ``room``, with seeds and prompts (see the module doc)."""
-    from recorders.episodes import EpisodeJob
-    from recorders.prompts import room_prompt_set, sample_prompt
-    from recorders.sim import load_room
-
-    spec = load_room(room)
-    prompts = room_prompt_set(spec)
-    jobs = []
-    unknown = sorted(set(goals or []) - set(spec.goal_names))
-    if unknown:
-        raise ValueError(f"goals: {unknown} are not goals of {room}; expected some of {list(spec.goal_names)}")
-    for g, goal in enumerate(spec.goal_names[:max_goals]):
-        if goals and goal not in goals:
-            continue
-        for i in range(episodes_per_goal):
-            rng = np.random.default_rng([seed, g, i])
-            jobs.append(EpisodeJob(goal=goal, seed=seed + i, prompt=sample_prompt(prompts, goal, rng), index=i))
-    return jobs
-
-
-def load_agent(path: str, device: str = "cpu", backbone: str | None = None):
+def load_agent(path: str, device: str = "cpu", backbone: str | None = None, checked: CheckedPolicy | None = None):
     """``expert``, ``expert:<dir>``, an lcla policy checkpoint or a stock LeRobot one (``models.eval.stock``), as
-    an agent for ``run_episodes``."""
-    from .agents import PolicyAgent, StateAgent
-    from .stock import StockPolicyAgent, is_stock_checkpoint
-
-    if path == EXPERT or path.startswith(EXPERT + ":"):
+    an agent for ``run_episodes``, after ``models.eval.checkpoints.check_policy`` (or the result it gave)."""
+    checked = checked or check_policy(path, device, backbone)
+    if checked.kind == "expert":
         return StateAgent.expert(path.split(":", 1)[1] if ":" in path else None)
-    if is_stock_checkpoint(path):
-        return StockPolicyAgent.from_pretrained(path, device=device)
-    return PolicyAgent.from_pretrained(path, device=device, backbone=backbone)
+    if checked.kind == "stock":
+        return StockPolicyAgent.from_pretrained(path, device=device, checked=checked)
+    return PolicyAgent.from_pretrained(path, device=device, backbone=backbone, checked=checked)
 
 
 def exact_agent(agent: Any, env: EnvConfig, seed: int = 0) -> Any:
@@ -140,152 +119,130 @@ def exact_agent(agent: Any, env: EnvConfig, seed: int = 0) -> Any:
 
 def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int, num_envs: int,
                    trace_episodes: int = 0, progress: bool = False, goals: list[str] | None = None,
-                   max_goals: int | None = None, workers: int = 1, renderers: str = "shared") -> dict[str, Any]:
-    """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "seconds", "episodes_per_s",
+                   max_goals: int | None = None, workers: int = 1, renderers: str = "shared",
+                   done: dict[tuple[str, int], dict[str, Any]] | None = None,
+                   on_record: Any = None) -> dict[str, Any]:
+    """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "seconds", "episodes_per_s", "played",
     "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``; ``renderers``: see
-    ``recorders.episodes.run_episodes``)."""
-    from recorders.episodes import run_episodes
-    from recorders.expert.checkpoint import check_observation_env
+    ``recorders.episodes.run_episodes``). ``done``: records of jobs finished by an interrupted run, by (goal,
+    index): not played again, but summarised with the rest (``records`` in job order). ``on_record(position,
+    record)`` is called as each episode played ends (position in the jobs played). Seconds and episodes/s are
+    those of the episodes played (``episodes_per_s`` None when none was)."""
+    from recorders.expert.checkpoint import check_observation_env  # torch: kept inside the command
     from recorders.expert.network import FrozenExpert
-    from recorders.metrics import summarise
 
     if isinstance(getattr(agent, "model", None), FrozenExpert):  # StateAgent.expert: only in the world it knows
         check_observation_env(agent.model, env)
     jobs = make_jobs(env.room, episodes_per_goal, seed, goals, max_goals)
+    done = done or {}
+    for job in jobs:
+        old = done.get((job.goal, job.index))
+        if old is not None and (old["seed"], old["prompt"]) != (job.seed, job.prompt):
+            raise ValueError(f"episodes.jsonl: the finished episode {job.goal} #{job.index} has seed {old['seed']} "
+                             f"and prompt {old['prompt']!r}; expected this run's job (seed {job.seed}, prompt "
+                             f"{job.prompt!r})")
+    pending = [j for j in jobs if (j.goal, j.index) not in done]
     traced = {(j.goal, j.index) for j in jobs[::max(1, episodes_per_goal)][:trace_episodes]}
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    if getattr(agent, "one_episode_at_a_time", False):  # stock LeRobot policies: per-episode state
-        from .stock import run_one_at_a_time
-
-        records = run_one_at_a_time(agent, jobs, env, trace=lambda j: (j.goal, j.index) in traced, progress=progress)
+    if not pending:
+        played = []
+    elif getattr(agent, "one_episode_at_a_time", False):  # stock LeRobot policies: per-episode state
+        played = run_one_at_a_time(agent, pending, env, trace=lambda j: (j.goal, j.index) in traced,
+                                   progress=progress, on_record=on_record)
     else:
-        records = run_episodes(agent, jobs, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
-                               progress=progress, timings=timings, workers=workers,
-                               renderers=renderers)
+        played = run_episodes(agent, pending, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
+                              progress=progress, timings=timings, workers=workers, renderers=renderers,
+                              on_record=on_record)
     seconds = time.perf_counter() - t0
+    by_job = {**done, **{(r["goal"], r["index"]): r for r in played}}
+    records = [by_job[(j.goal, j.index)] for j in jobs]
     goals = list(dict.fromkeys(r["goal"] for r in records))
     return {"summary": summarise(records), "per_goal": {g: summarise([r for r in records if r["goal"] == g])
                                                         for g in goals},
-            "records": records, "seconds": seconds, "episodes_per_s": len(records) / max(seconds, 1e-9),
-            "timings": timings}
+            "records": records, "seconds": seconds, "played": len(played),
+            "episodes_per_s": len(played) / max(seconds, 1e-9) if played else None, "timings": timings}
 
 
-# ---------------------------------------------------------------------------------------------- outputs
-class Outputs:
-    """``episodes.jsonl`` appended per evaluation (nothing written is lost on interrupt), ``results.json`` and
-    ``table.md`` rewritten whole (temp file, then rename) after each evaluation."""
-
-    def __init__(self, directory: Path):
-        directory.mkdir(parents=True, exist_ok=True)
-        self.directory = directory
-        self.episodes = directory / "episodes.jsonl"
-        self.episodes.write_text("")
-        self.results: dict[str, Any] = {}
-
-    def add_episodes(self, context: dict[str, Any], records: list[dict[str, Any]]) -> None:
-        with self.episodes.open("a") as f:
-            for r in records:
-                f.write(json.dumps({**context, **{k: v for k, v in r.items() if k != "trace"}}) + "\n")
-
-    def write(self, name: str, text: str) -> Path:
-        path = self.directory / name
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(text)
-        tmp.replace(path)
-        return path
-
-    def save(self, table: str) -> None:
-        self.write("results.json", json.dumps(self.results, indent=2) + "\n")
-        self.write("table.md", table)
-
-
-def _policy_paths(cfg: LclaEvalConfig) -> list[str]:
-    return list(cfg.policies) or [cfg.policy.path]
-
-
-def _check(cfg: LclaEvalConfig) -> None:
-    from lcla_data.cli import check_choices
-
-    check_choices(cfg)
-    for p in cfg.protocols:
-        if p not in PROTOCOLS:
-            raise ValueError(f"protocols: expected entries of {list(PROTOCOLS)}, found {p!r}")
-    if cfg.episodes_per_goal < 1 or cfg.num_envs < 1 or cfg.workers < 1:
-        raise ValueError(f"episodes_per_goal, num_envs and workers: expected >= 1, found {cfg.episodes_per_goal}, "
-                         f"{cfg.num_envs} and {cfg.workers}")
-
-
-def _load(cfg: LclaEvalConfig, path: str) -> Any:
-    agent = load_agent(path, cfg.policy.device, cfg.policy.backbone)
+def _load(cfg: LclaEvalConfig, checked: CheckedPolicy) -> Any:
+    agent = load_agent(checked.path, cfg.policy.device, cfg.policy.backbone, checked)
     return exact_agent(agent, cfg.env, cfg.seed) if cfg.exact_batching else agent
 
 
-def _agent_key(agent: Any) -> str:
-    return agent.name
-
-
+# ---------------------------------------------------------------------------------------------- suites
 def _run_block(cfg: LclaEvalConfig, out: Outputs, agent: Any, env: EnvConfig, context: dict[str, Any],
-               recorder: Any = None) -> dict[str, Any]:
-    result = evaluate_agent(agent, env, cfg.episodes_per_goal, cfg.seed, cfg.num_envs,
-                            cfg.rerun_episodes if recorder is not None else 0, cfg.progress, cfg.goals,
-                            cfg.max_goals, cfg.workers)
-    out.add_episodes(context, result["records"])
+               recorder: Any = None, whole: bool = False) -> dict[str, Any]:
+    """One room x protocol x condition of one agent: the episodes an interrupted run left (``whole``: all of them
+    unless it finished the block), each written to ``episodes.jsonl`` as it ends."""
+    done = out.finished(context)
+    if whole and done and len(done) < len(make_jobs(env.room, cfg.episodes_per_goal, cfg.seed, cfg.goals,
+                                                    cfg.max_goals)):
+        out.restart(context)
+        done = {}
+    with out.writer(context) as writer:
+        result = evaluate_agent(agent, env, cfg.episodes_per_goal, cfg.seed, cfg.num_envs,
+                                cfg.rerun_episodes if recorder is not None else 0, cfg.progress, cfg.goals,
+                                cfg.max_goals, cfg.workers, done=done, on_record=writer)
     if recorder is not None:
         recorder.log_rollouts(agent.name, env, [r for r in result["records"] if "trace" in r])
     s = result["summary"]
-    logger.info("%s %s: SR %.3f SPL %.3f coll %.3f timeout %.3f (%d episodes, %.2f episodes/s)",
-                agent.name, " ".join(f"{k}={v}" for k, v in context.items() if k != "policy"), s["success_rate"],
-                s["spl"], s["collision_rate"], s["timeout_rate"], s["episodes"], result["episodes_per_s"])
+    speed = (f"{result['played']} played, {result['episodes_per_s']:.2f} episodes/s" if result["played"]
+             else "all read back")
+    logger.info("%s %s: SR %.3f SPL %.3f coll %.3f timeout %.3f (%d episodes, %s)", agent.name,
+                " ".join(f"{k}={v}" for k, v in context.items() if k not in ("policy", "source")), s["success_rate"],
+                s["spl"], s["collision_rate"], s["timeout_rate"], s["episodes"], speed)
     return result
 
 
-def run_main(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[str, Any]:
-    """The main table: every policy in every room under every protocol."""
+def run_main(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy],
+             recorder: Any = None) -> dict[str, Any]:
+    """The main table: every policy in every room under every protocol. On resume, a timing no episode of this run
+    measured (a block read back whole) is the interrupted run's."""
     from .tables import main_table
 
-    tables = []
     per_protocol: dict[str, dict[str, Any]] = {}
-    for path in _policy_paths(cfg):
-        agent = _load(cfg, path)
+    for path, policy in checked.items():
+        agent = _load(cfg, policy)
         for protocol in cfg.protocols:
-            row = per_protocol.setdefault(protocol, {}).setdefault(_agent_key(agent), {"source": path})
+            before = out.previous.get("protocols", {}).get(protocol, {}).get(agent.name, {})
+            row = per_protocol.setdefault(protocol, {}).setdefault(agent.name, {"source": path})
+            row["checkpoint"] = str(policy.directory.resolve()) if policy.directory else None
             for room in cfg.rooms:
                 env = protocol_env(cfg.env, room, protocol)
-                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "room": room, "protocol": protocol},
-                                    recorder)
+                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "source": path, "room": room,
+                                                           "protocol": protocol}, recorder)
                 row[room] = result["summary"]
                 row.setdefault("per_goal", {})[room] = result["per_goal"]
-                row.setdefault("episodes_per_s", {})[room] = result["episodes_per_s"]
-            row["params"] = agent.parameter_counts()
-            row["inference_ms"] = agent.timer.per_call_ms()
-            row["inference_rows_per_call"] = agent.timer.rows / max(agent.timer.calls, 1)
-        out.results = {"suite": "main", "episodes_per_goal": cfg.episodes_per_goal, "seed": cfg.seed,
-                       "num_envs": cfg.num_envs, "protocols": per_protocol}
-        tables = [main_table(rows, protocol) for protocol, rows in per_protocol.items()]
-        out.save("\n".join(tables))
+                row.setdefault("episodes_per_s", {})[room] = (result["episodes_per_s"] if result["played"] else
+                                                              before.get("episodes_per_s", {}).get(room))
+                row["params"] = agent.parameter_counts()
+                measured = agent.timer.calls > 0
+                row["inference_ms"] = agent.timer.per_call_ms() if measured else before.get("inference_ms")
+                row["inference_rows_per_call"] = (agent.timer.rows / agent.timer.calls if measured
+                                                  else before.get("inference_rows_per_call"))
+                out.results = {"suite": "main", "episodes_per_goal": cfg.episodes_per_goal, "seed": cfg.seed,
+                               "num_envs": cfg.num_envs, "protocols": per_protocol}
+                out.save("\n".join(main_table(rows, p) for p, rows in per_protocol.items()))
     return out.results
 
 
-def run_latent_dim(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[str, Any]:
+def run_latent_dim(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy],
+                   recorder: Any = None) -> dict[str, Any]:
     """LCLAA checkpoints at different d_z (each with its matching frozen head) in Room B."""
     from .tables import latent_dim_table
 
     per_protocol: dict[str, dict[int, Any]] = {}
-    for path in _policy_paths(cfg):
-        agent = _load(cfg, path)
-        dz = int(getattr(getattr(agent, "policy", None), "config", None).latent_dim) if hasattr(agent, "policy") \
-            else None
-        if dz is None:
-            raise ValueError(f"policies: {path!r} is not an LCLAA checkpoint; the latent-dim suite compares d_z")
+    for path, policy in checked.items():
+        agent = _load(cfg, policy)
+        dz = int(policy.config.latent_dim)
         for protocol in cfg.protocols:
             env = protocol_env(cfg.env, "room_b", protocol)
-            result = _run_block(cfg, out, agent, env, {"policy": agent.name, "latent_dim": dz, "room": "room_b",
-                                                       "protocol": protocol}, recorder)
+            result = _run_block(cfg, out, agent, env, {"policy": agent.name, "source": path, "latent_dim": dz,
+                                                       "room": "room_b", "protocol": protocol}, recorder)
             per_protocol.setdefault(protocol, {})[dz] = result["summary"]
-        out.results = {"suite": "latent-dim", "protocols": {p: {str(k): v for k, v in r.items()}
-                                                            for p, r in per_protocol.items()}}
-        out.save("\n".join(latent_dim_table(r, p) for p, r in per_protocol.items()))
+            out.results = {"suite": "latent-dim", "protocols": {p: {str(k): v for k, v in r.items()}
+                                                                for p, r in per_protocol.items()}}
+            out.save("\n".join(latent_dim_table(r, p) for p, r in per_protocol.items()))
     return out.results
 
 
@@ -296,22 +253,21 @@ def _conditions(suite: str) -> dict[str, dict[str, Any]]:
             "camera_-0.2": {"camera_height_offset": -0.2}, "camera_+0.2": {"camera_height_offset": 0.2}}
 
 
-def run_robustness(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[str, Any]:
+def run_robustness(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy],
+                   recorder: Any = None) -> dict[str, Any]:
     """LCLA checkpoints (one per backbone) in Room B: ``backbones`` at the default condition, ``robustness``
     under the five light levels and camera heights -0.2 / +0.2 m. A checkpoint or backbone absent from
-    disk is skipped with one line."""
-    from .agents import resolve_checkpoint
+    disk is skipped with one line (``check_run``) and listed under ``skipped``."""
     from .tables import robustness_table
 
     per_protocol: dict[str, dict[str, Any]] = {}
-    for path in _policy_paths(cfg):
-        if path != EXPERT and not resolve_checkpoint(path).is_dir():
-            logger.warning("skipping %s: no checkpoint on disk", path)
-            continue
+    skipped = [p for p in policy_paths(cfg) if p not in checked]
+    for path, policy in checked.items():
         try:
-            agent = _load(cfg, path)
+            agent = _load(cfg, policy)
         except OSError as exc:  # a backbone snapshot missing from disk
             logger.warning("skipping %s: %s", path, " ".join(str(exc).split()))
+            skipped.append(path)
             continue
         backbone = agent.policy.backbone.family if hasattr(agent, "policy") else "privileged"
         name = f"{backbone} ({Path(str(agent.policy.config.backbone)).name})" if hasattr(agent, "policy") else path
@@ -319,28 +275,32 @@ def run_robustness(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> d
         for protocol in cfg.protocols:
             for condition, overrides in _conditions(cfg.suite).items():
                 env = protocol_env(cfg.env, "room_b", protocol, **overrides)
-                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "backbone": key,
+                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "source": path, "backbone": key,
                                                            "condition": condition, "room": "room_b",
                                                            "protocol": protocol}, recorder)
                 per_protocol.setdefault(protocol, {}).setdefault(key, {})[condition] = result["summary"]
-        out.results = {"suite": cfg.suite, "protocols": per_protocol}
-        out.save("\n".join(robustness_table(r, p) for p, r in per_protocol.items()))
+                out.results = {"suite": cfg.suite, "protocols": per_protocol, "skipped": skipped}
+                out.save("\n".join(robustness_table(r, p) for p, r in per_protocol.items()))
+    if not per_protocol:
+        raise FileNotFoundError(f"policies: every one of {policy_paths(cfg)} was skipped (absent from disk); "
+                                "expected at least one checkpoint with its backbone")
     return out.results
 
 
-def run_noise(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[str, Any]:
-    """The expert with N(0, sigma^2 I) added to its d_z = 256 latent before the frozen head, per room."""
+def run_noise(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy],
+              recorder: Any = None) -> dict[str, Any]:
+    """The expert with N(0, sigma^2 I) added to its d_z = 256 latent before the frozen head, per room. One noise
+    generator per (room, protocol, sigma) block, drawn call by call: an interrupted block is played again whole."""
     from lcla_data import schema
     from recorders.expert import load_expert
     from recorders.expert.analysis import noisy_latent_policy
     from recorders.expert.checkpoint import check_observation_env
     from recorders.expert.spec import PAPER_NOISE_SUCCESS_RATE
 
-    from .agents import StateAgent
     from .tables import noise_table
 
-    path = _policy_paths(cfg)[0]
-    expert = load_expert(path.split(":", 1)[1] if path.startswith(EXPERT + ":") else None)
+    (path,) = checked
+    expert = load_expert(path.split(":", 1)[1] if ":" in path else None)
     check_observation_env(expert, cfg.env)
     tables, results = [], {}
     for protocol in cfg.protocols:
@@ -351,8 +311,8 @@ def run_noise(cfg: LclaEvalConfig, out: Outputs, recorder: Any = None) -> dict[s
                 agent = StateAgent(noisy_latent_policy(expert, schema.DEFAULT_LATENT_DIM, sigma, rng),
                                    f"expert_noise{sigma:g}")
                 env = protocol_env(cfg.env, room, protocol)
-                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "sigma": sigma, "room": room,
-                                                           "protocol": protocol})
+                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "source": path, "sigma": sigma,
+                                                           "room": room, "protocol": protocol}, whole=True)
                 per_sigma[sigma] = result["summary"]
             results.setdefault(protocol, {})[room] = {str(k): v for k, v in per_sigma.items()}
             tables.append(noise_table(per_sigma, f"{room}, protocol {protocol}", PAPER_NOISE_SUCCESS_RATE))
@@ -366,27 +326,37 @@ SUITES = {"main": run_main, "latent-dim": run_latent_dim, "backbones": run_robus
 
 
 def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
-    """Run ``cfg.suite``; returns the aggregate results (also written under ``output_dir/<suite>/``)."""
+    """Run ``cfg.suite``; returns the aggregate results (also written under ``output_dir/<suite>/``). Everything is
+    checked before anything is written: the flags, the output directory (new or empty, or ``resume`` with the
+    same settings), every policy, room and goal. ``resume`` on a finished run returns its stored results."""
+    check_flags(cfg)
+    out = Outputs(Path(cfg.output_dir) / cfg.suite, config_record(cfg), cfg.resume)
+    if out.complete:
+        logger.info("%s: this run finished already; its stored results (nothing played)", out.directory)
+        return out.previous
+    if out.done and (cfg.rerun or cfg.web):
+        raise ValueError(f"rerun: a resumed run records only the episodes it plays, so {out.directory}'s recording "
+                         "would lose the others; expected --rerun=false --web=false with --resume=true")
+    checked = check_run(cfg)
     import torch
 
-    _check(cfg)
     torch.set_num_threads(1)  # torch's spinning threads fight llvmpipe's render threads on a few cores
-    out = Outputs(Path(cfg.output_dir) / cfg.suite)
+    out.open()
     recorder = None
     if cfg.rerun or cfg.web:
         from .rerun_log import EvalRecorder
 
         recorder = EvalRecorder(out.directory / "eval.rrd")
     try:
-        results = SUITES[cfg.suite](cfg, out, recorder)
+        results = SUITES[cfg.suite](cfg, out, checked, recorder)
     finally:
         if recorder is not None:
             recorder.close()
-    logger.info("%s\nwrote %s, %s and %s", (out.directory / "table.md").read_text(), out.episodes,
-                out.directory / "results.json", out.directory / "table.md")
     if recorder is not None:
         results["recordings"] = [str(f) for f in recorder.files]
-        out.write("results.json", json.dumps(out.results, indent=2) + "\n")
+    out.finish()
+    logger.info("%s\nwrote %s, %s and %s", (out.directory / "table.md").read_text(), out.episodes,
+                out.directory / "results.json", out.directory / "table.md")
     return results
 
 

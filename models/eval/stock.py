@@ -10,7 +10,11 @@ camera and proprioception through ``lerobot.envs.utils.preprocess_observation`` 
 
 Not batched: ``select_action`` keeps per-episode state (ACT's action queue, diffusion's observation history)
 that lerobot resets once per rollout, so ``evaluate_agent`` plays a stock agent's episodes one at a time with
-``reset()`` before each (``one_episode_at_a_time``). Same jobs, seeds, prompts and metrics as every other row.
+``reset()`` before each (``one_episode_at_a_time``) and torch seeded with the job's seed. Same jobs, seeds, prompts
+and metrics as every other row.
+
+Before anything is loaded, ``models.eval.checkpoints.check_policy`` checks the checkpoint, and that its processor
+pipelines name registered LeRobot steps only (a processor JSON may name any importable class).
 
 Timed stages: ``backbone`` is the policy's vision backbone (forward hooks on its ``backbone`` modules),
 ``adapter`` the rest of preprocessing and ``select_action``, ``head`` the postprocessor (unnormalising the
@@ -19,7 +23,6 @@ action). With action chunking the model runs once every ``n_action_steps`` steps
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -29,22 +32,11 @@ import numpy as np
 from lcla_data import schema
 from recorders.episodes import Observation, StageTimer
 
-LCLA_TYPES = ("lclaa", "pela", "lcbc")
-STOCK_PREFIX = "stock_"  # agent names (and main-table keys) of stock policies: stock_act, stock_diffusion
+from .checkpoints import LCLA_TYPES, STOCK_PREFIX, CheckedPolicy, check_policy
+
+__all__ = ["LCLA_TYPES", "STOCK_PREFIX", "STOCK_SUFFIX", "StockPolicyAgent", "run_one_at_a_time", "stock_label"]
+
 STOCK_SUFFIX = " (stock LeRobot)"  # what marks their rows in the main table
-
-
-def checkpoint_type(path: str | Path) -> str | None:
-    """The ``type`` in the checkpoint's ``config.json`` (None when there is none)."""
-    from .agents import resolve_checkpoint
-
-    config = resolve_checkpoint(path) / "config.json"
-    return json.loads(config.read_text()).get("type") if config.is_file() else None
-
-
-def is_stock_checkpoint(path: str | Path) -> bool:
-    policy_type = checkpoint_type(path)
-    return policy_type is not None and policy_type not in LCLA_TYPES
 
 
 def stock_label(key: str) -> str | None:
@@ -91,15 +83,17 @@ class StockPolicyAgent:
         self._backbone_seconds += time.perf_counter() - self._backbone_t0
 
     @classmethod
-    def from_pretrained(cls, path: str | Path, device: str = "cpu") -> StockPolicyAgent:
-        """Policy and processors as ``lerobot-eval --policy.path=<path>`` loads them, on ``device``."""
-        from lerobot.configs import PreTrainedConfig
+    def from_pretrained(cls, path: str | Path, device: str = "cpu",
+                        checked: CheckedPolicy | None = None) -> StockPolicyAgent:
+        """Policy and processors as ``lerobot-eval --policy.path=<path>`` loads them, on ``device``, after
+        ``models.eval.checkpoints.check_policy`` (or the ``CheckedPolicy`` it already gave): its processor steps
+        are registered LeRobot steps, nothing else is imported."""
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-        from .agents import resolve_checkpoint
-
-        path = resolve_checkpoint(path)
-        config = PreTrainedConfig.from_pretrained(path)
+        checked = checked or check_policy(str(path), device)
+        if checked.kind != "stock":
+            raise ValueError(f"{checked.path}: a {checked.kind} policy; expected a stock LeRobot checkpoint")
+        config, path = checked.config, checked.directory
         config.pretrained_path, config.device = path, device
         policy = get_policy_class(config.type).from_pretrained(path, config=config)
         preprocessor, postprocessor = make_pre_post_processors(
@@ -152,10 +146,14 @@ class StockPolicyAgent:
 
 
 def run_one_at_a_time(agent: StockPolicyAgent, jobs: list, env_config: Any, trace: Any = None,
-                      progress: bool = False) -> list[dict[str, Any]]:
-    """``run_episodes`` one job at a time (one env, ``agent.reset()`` before each episode), in job order."""
+                      progress: bool = False, on_record: Any = None) -> list[dict[str, Any]]:
+    """``run_episodes`` one job at a time (one env, ``agent.reset()`` before each episode), in job order. torch's
+    generator is seeded with the job's seed before each episode, so a policy that samples (diffusion's noise) plays
+    every job the same way however many ran before it (what ``lcla-eval --resume`` relies on).
+    ``on_record(position, record)`` as ``run_episodes`` calls it."""
     from recorders.episodes import run_episodes
 
+    torch = agent._torch
     agent.check_image_size(env_config.image_size)
     bar = None
     if progress:
@@ -163,8 +161,11 @@ def run_one_at_a_time(agent: StockPolicyAgent, jobs: list, env_config: Any, trac
 
         bar = tqdm(total=len(jobs), desc=f"eval {agent.name} {env_config.room}", unit="ep")
     records = []
-    for job in jobs:
+    for position, job in enumerate(jobs):
+        torch.manual_seed(job.seed)
         records += run_episodes(agent, [job], env_config, 1, trace=trace)
+        if on_record is not None:
+            on_record(position, records[-1])
         if bar is not None:
             bar.update(1)
     if bar is not None:
