@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import json
 import shlex
 from importlib import resources
-from pathlib import Path
 from typing import Any
 
 LICENSE = "apache-2.0"  # the project's licence (pyproject.toml), for code, weights and recordings alike
@@ -17,16 +15,6 @@ CARD_NAME = "README.md"
 def template(name: str) -> str:
     """The Jinja template ``hub_cards/templates/<name>``."""
     return (resources.files("hub_cards") / "templates" / name).read_text()
-
-
-def read_json(path: Path, what: str) -> dict[str, Any]:
-    """``path`` as JSON, or a one-line ``ValueError`` naming the file and what was expected."""
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: missing; expected the {what}")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc}); expected the {what}") from exc
 
 
 def expert_hash(source: str | None, random_seed: int | None = None) -> str:

@@ -14,7 +14,9 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from .common import HOMEPAGE, LICENSE, PAPER, expert_hash, flags, fmt, read_json, table, template
+from lcla_data.files import read_json
+
+from .common import HOMEPAGE, LICENSE, PAPER, expert_hash, flags, fmt, table, template
 
 logger = logging.getLogger(__name__)
 

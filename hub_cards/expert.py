@@ -7,9 +7,10 @@ import json
 from pathlib import Path
 from typing import Any
 
+from lcla_data.files import read_json
 from recorders.expert.spec import CONFIG_NAME, PAPER_LIPSCHITZ_MEAN, PAPER_NOISE_SUCCESS_RATE, PAPER_ROOM_A
 
-from .common import CARD_NAME, LICENSE, read_json
+from .common import CARD_NAME, LICENSE
 
 METRICS = (("success_rate", "Success rate"), ("spl", "SPL"), ("collision_rate", "Collision rate"))
 

@@ -6,34 +6,18 @@ from __future__ import annotations
 
 import json
 import logging
-import struct
 from pathlib import Path
 from typing import Any
 
-from .common import HOMEPAGE, LICENSE, PAPER, fmt, read_json, table, template
+from lcla_data.files import read_json, safetensors_parameters
+
+from .common import HOMEPAGE, LICENSE, PAPER, fmt, table, template
 
 logger = logging.getLogger(__name__)
 
 TINY_NAME = "lcla-tiny"
 PRETRAIN_SUMMARY = "training_summary.json"  # what lcla-pretrain-backbone writes beside the weights
 EVAL_METRICS = (("success_rate", "Success rate"), ("spl", "SPL"), ("collision_rate", "Collision rate"))
-
-
-def safetensors_parameters(path: Path) -> int:
-    """Number of parameters in a safetensors file, from its header (no tensor is read)."""
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: missing; expected the checkpoint's safetensors weights")
-    with path.open("rb") as f:
-        (size,) = struct.unpack("<Q", f.read(8))
-        header = json.loads(f.read(size))
-    total = 0
-    for name, entry in header.items():
-        if name != "__metadata__":
-            n = 1
-            for dim in entry["shape"]:
-                n *= dim
-            total += n
-    return total
 
 
 # ---------------------------------------------------------------------------------------------- backbone
@@ -124,22 +108,44 @@ def pretrained_dir(path: str | Path) -> Path:
                             "checkpoints/last/pretrained_model/; expected an lcla-train output")
 
 
-def eval_rows(results: dict[str, Any], policy_type: str, path: Path) -> dict[str, dict[str, Any]]:
-    """``{protocol: row}`` of this policy in an ``lcla-eval`` main-suite ``results.json`` (matched by its
-    source path, else by its type)."""
-    if "protocols" not in results:
-        raise ValueError(f"eval_json: expected lcla-eval's results.json with a 'protocols' field, found keys "
-                         f"{sorted(results)}")
+def _names_checkpoint(row: Any, directory: Path) -> bool:
+    """Whether an ``lcla-eval`` main-table row was evaluated from the checkpoint ``directory``: its ``checkpoint``
+    (the resolved ``pretrained_model``) or its ``source`` (the path as given, from the current directory)."""
+    if not isinstance(row, dict):
+        return False
+    if row.get("checkpoint") and Path(str(row["checkpoint"])).resolve() == directory.resolve():
+        return True
+    try:
+        return bool(row.get("source")) and pretrained_dir(str(row["source"])).resolve() == directory.resolve()
+    except FileNotFoundError:  # "expert", or a checkpoint that is gone
+        return False
+
+
+def eval_rows(results: dict[str, Any], policy_type: str, path: Path,
+              eval_json: Path | None = None) -> dict[str, dict[str, Any]]:
+    """``{protocol: row}`` of the checkpoint ``path`` in an ``lcla-eval`` main-suite ``results.json``: only a finished
+    run (``complete: true``) and only rows that name this checkpoint (never a row of another checkpoint of the same
+    type)."""
+    where = f"eval_json: {eval_json}" if eval_json is not None else "eval_json"
+    if not isinstance(results, dict) or "protocols" not in results:
+        found = sorted(results) if isinstance(results, dict) else type(results).__name__
+        raise ValueError(f"{where}: keys {found}; expected lcla-eval's results.json with a 'protocols' field")
+    if results.get("suite", "main") != "main":
+        raise ValueError(f"{where}: suite {results['suite']!r}; expected a main-suite results.json (lcla-eval "
+                         "--suite=main)")
+    if results.get("complete") is not True:
+        raise ValueError(f"{where}: complete: {json.dumps(results.get('complete'))}; expected true (an interrupted "
+                         "lcla-eval run: finish it with the same flags and --resume=true)")
     out = {}
     for protocol, rows in results["protocols"].items():
-        match = [r for r in rows.values() if isinstance(r, dict) and r.get("source")
-                 and Path(str(r["source"])).resolve() in (path.resolve(), *path.resolve().parents)]
-        row = match[0] if match else rows.get(policy_type)
-        if row is not None:
-            out[protocol] = row
+        match = [r for r in rows.values() if _names_checkpoint(r, path)]
+        if match:
+            out[protocol] = match[0]
     if not out:
-        raise ValueError(f"eval_json: no row for policy {policy_type!r} ({path}) in protocols "
-                         f"{list(results['protocols'])}")
+        sources = sorted({str(r.get("source")) for rows in results["protocols"].values() for r in rows.values()
+                          if isinstance(r, dict)})
+        raise ValueError(f"eval_json: no row for policy {policy_type!r} ({path}) in {eval_json or 'results.json'}: "
+                         f"its rows name {sources}; expected a row evaluated from this checkpoint")
     return out
 
 
@@ -158,7 +164,8 @@ def policy_card(path: str | Path, eval_json: str | Path | None = None):
     rows: dict[str, dict[str, Any]] = {}
     eval_results: list = []
     if eval_json is not None:
-        rows = eval_rows(read_json(Path(eval_json), "lcla-eval results.json"), policy_type, directory)
+        rows = eval_rows(read_json(Path(eval_json), "lcla-eval results.json"), policy_type, directory,
+                         Path(eval_json))
         for protocol, row in rows.items():
             for room in ("room_a", "room_b"):
                 summary = row.get(room) or {}

@@ -49,7 +49,7 @@ def test_policy_card_model_index_holds_the_eval_rows_of_this_policy(trained, tmp
                      "inference_ms": {"total": 3.25, "backbone": 2.0, "adapter": 1.0, "head": 0.25}},
             "expert": {"source": "expert", "room_a": {"success_rate": 1.0, "spl": 0.99, "collision_rate": 0.0}}}
     results = tmp_path / "results.json"
-    results.write_text(json.dumps({"suite": "main", "protocols": {"random": rows}}))
+    results.write_text(json.dumps({"suite": "main", "complete": True, "protocols": {"random": rows}}))
     parsed = ModelCard(policy_card(trained, results).content)
     found = {(r.dataset_type, r.metric_type): r.metric_value for r in parsed.data.eval_results}
     for room in ("room_a", "room_b"):
@@ -62,6 +62,7 @@ def test_an_eval_json_without_this_policy_is_refused_in_one_line(trained, tmp_pa
     from hub_cards.models import policy_card
 
     results = tmp_path / "results.json"
-    results.write_text(json.dumps({"suite": "main", "protocols": {"random": {"lclaa": {"source": "elsewhere"}}}}))
+    results.write_text(json.dumps({"suite": "main", "complete": True,
+                                   "protocols": {"random": {"lclaa": {"source": "elsewhere"}}}}))
     with pytest.raises(ValueError, match=r"^eval_json: no row for policy 'pela'"):
         policy_card(trained, results)
