@@ -2,7 +2,10 @@
 
 Every dataset is small: 64x64 images, a random frozen expert (no training needed), 20-step episodes.
 ``shared_dataset`` records one dataset per test session (read-only for the tests that use it);
-``record_tiny(root, **overrides)`` records another with the same tiny settings.
+``record_tiny(root, **overrides)`` records another with the same tiny settings. Checkpoints, each built once per
+session (read-only; copy one to change it): ``policy_checkpoints`` (untrained tiny lcla policies over the tiny
+``eval_backbone``), ``stock_checkpoint`` (an untrained stock ACT) and ``tiny_act`` (a stock ACT ``lerobot-train``
+trained for two steps); ``tests/tiny_checkpoints.py`` builds the first two.
 """
 
 from __future__ import annotations
@@ -75,3 +78,29 @@ def tiny_act(augmented: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple
     from stock_helpers import train_tiny_act
 
     return train_tiny_act(augmented, tmp_path_factory.mktemp("lcla-act"))
+
+
+@pytest.fixture(scope="session")
+def eval_backbone(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny real SigLIP backbone checkpoint, saved once per session (read-only)."""
+    from models.backbones import save_tiny_backbone
+
+    return save_tiny_backbone(tmp_path_factory.mktemp("eval-backbone") / "siglip", "siglip")
+
+
+@pytest.fixture(scope="session")
+def policy_checkpoints(tmp_path_factory: pytest.TempPathFactory, eval_backbone: Path) -> dict[str, Path]:
+    """``{type: pretrained_model dir}``: untrained tiny lclaa, pela and lcbc over ``eval_backbone``, as lcla-train
+    saves them (weights, config, processors); once per session, read-only (copy one to change it)."""
+    from tiny_checkpoints import save_tiny_policies
+
+    return save_tiny_policies(tmp_path_factory.mktemp("eval-policies"), eval_backbone)
+
+
+@pytest.fixture(scope="session")
+def stock_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An untrained stock LeRobot ACT ``pretrained_model`` (64x64 ego camera and ``observation.state``), saved in
+    process once per session (read-only): what ``tiny_act`` trains, without the two training steps."""
+    from tiny_checkpoints import save_tiny_stock_act
+
+    return save_tiny_stock_act(tmp_path_factory.mktemp("stock-act") / "pretrained_model")

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-# Adapter widths small enough for 2 busy CPU cores (as tests/policies/conftest.py).
-TINY_LCLAA = {"hidden_dim": 32, "num_heads": 2, "num_queries": 2, "num_blocks": 1, "score_hidden_dim": 32}
-TINY = {"lclaa": TINY_LCLAA, "lcbc": {**TINY_LCLAA, "encoder_dim": 32, "head_hidden_dim": 16},
-        "pela": {"hidden_dims": [64, 64]}}
-POLICY_TYPES = ("lclaa", "pela", "lcbc")
+from tiny_checkpoints import POLICY_TYPES, TINY, TINY_LCLAA
+
+__all__ = ["POLICY_TYPES", "TINY", "TINY_LCLAA", "short_env"]
 
 
 def short_env(steps: int = 30, **overrides):

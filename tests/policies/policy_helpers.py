@@ -5,12 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from tiny_checkpoints import POLICY_TYPES, TINY, TINY_LCLAA  # one set of tiny widths for every test
+
+__all__ = ["FAMILIES", "POLICY_TYPES", "TINY", "TINY_LCLAA", "tiny_policy_config", "tiny_policy_flags"]
+
 FAMILIES = ("siglip", "siglip2", "clip")
-# Adapter widths small enough for 2 busy CPU cores; the defaults are the paper's (benchmarks use them).
-TINY_LCLAA = {"hidden_dim": 32, "num_heads": 2, "num_queries": 2, "num_blocks": 1, "score_hidden_dim": 32}
-TINY = {"lclaa": TINY_LCLAA, "lcbc": {**TINY_LCLAA, "encoder_dim": 32, "head_hidden_dim": 16},
-        "pela": {"hidden_dims": [64, 64]}}
-POLICY_TYPES = ("lclaa", "pela", "lcbc")
 
 
 def tiny_policy_config(policy_type: str, backbone: Path | str, **overrides):
