@@ -2,7 +2,10 @@
 
 Every dataset is small: 64x64 images, a random frozen expert (no training needed), 20-step episodes.
 ``shared_dataset`` records one dataset per test session (read-only for the tests that use it);
-``record_tiny(root, **overrides)`` records another with the same tiny settings.
+``record_tiny(root, **overrides)`` records another with the same tiny settings. Checkpoints, each built once per
+session (read-only; copy one to change it): ``policy_checkpoints`` (untrained tiny lcla policies over the tiny
+``eval_backbone``), ``stock_checkpoint`` (an untrained stock ACT) and ``tiny_act`` (a stock ACT ``lerobot-train``
+trained for two steps); ``tests/tiny_checkpoints.py`` builds the first two.
 
 Under pytest-xdist (``make test``: ``-n 2``) the session's expensive artefacts are built once for all workers,
 not once per worker: ``build_once(name, build)`` (a fixture) gives the directory the first worker filled.
@@ -118,3 +121,32 @@ def tiny_act(augmented: Path, build_once) -> tuple[Path, str]:
 
     directory = build_once("lcla-act", build)
     return Path((directory / "model.txt").read_text()), (directory / "train.log").read_text()
+
+
+@pytest.fixture(scope="session")
+def eval_backbone(build_once) -> Path:
+    """A tiny real SigLIP backbone checkpoint, saved once per session (read-only)."""
+    from models.backbones import save_tiny_backbone
+
+    return build_once("eval-backbone", lambda root: save_tiny_backbone(root / "siglip", "siglip")) / "siglip"
+
+
+@pytest.fixture(scope="session")
+def policy_checkpoints(build_once, eval_backbone: Path) -> dict[str, Path]:
+    """``{type: pretrained_model dir}``: untrained tiny lclaa, pela and lcbc over ``eval_backbone``, as lcla-train
+    saves them (weights, config, processors); once per session, read-only (copy one to change it)."""
+    from tiny_checkpoints import save_tiny_policies
+
+    import models.policies  # noqa: F401  (registers the types, in every worker)
+
+    root = build_once("eval-policies", lambda directory: save_tiny_policies(directory, eval_backbone))
+    return {t: root / t / "pretrained_model" for t in ("lclaa", "pela", "lcbc")}
+
+
+@pytest.fixture(scope="session")
+def stock_checkpoint(build_once) -> Path:
+    """An untrained stock LeRobot ACT ``pretrained_model`` (64x64 ego camera and ``observation.state``), saved in
+    process once per session (read-only): what ``tiny_act`` trains, without the two training steps."""
+    from tiny_checkpoints import save_tiny_stock_act
+
+    return build_once("stock-act", lambda d: save_tiny_stock_act(d / "pretrained_model")) / "pretrained_model"
