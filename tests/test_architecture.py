@@ -164,7 +164,7 @@ def test_the_graph_resolves_relative_and_function_level_imports():
     assert "recorders.sim.config" in graph["recorders.sim.mjcf"]  # ``from .config import ...``
     assert "lcla_data.cli" in graph["lcla_data.integrity"]  # ``from .cli import run_cli`` inside main()
     assert "recorders.prompts" in graph["recorders.sim.lerobot_env"]  # absolute, inside a method
-    assert "recorders.sim" in graph["models.eval.evaluate"]  # ``from recorders.sim import load_room``: the package
+    assert "recorders.sim" in graph["models.eval.jobs"]  # ``from recorders.sim import load_room``: the package
 
 
 def test_cycles_finds_a_cycle_and_only_the_cycle():

@@ -5,7 +5,7 @@
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
+from typing import Any
 
 from lcla_data.cli import check_choices
 from recorders.sim.config import EnvConfig
@@ -13,19 +13,16 @@ from recorders.sim.config import EnvConfig
 from .checkpoints import CheckedPolicy, check_expert_world, check_policy, is_expert
 from .jobs import PROTOCOLS, make_jobs
 
-if TYPE_CHECKING:
-    from .evaluate import LclaEvalConfig
-
 logger = logging.getLogger(__name__)
 
 ROOM_B_SUITES = ("latent-dim", "backbones", "robustness")  # suites that evaluate in Room B only
 
 
-def policy_paths(cfg: LclaEvalConfig) -> list[str]:
+def policy_paths(cfg: Any) -> list[str]:
     return list(cfg.policies) or [cfg.policy.path]
 
 
-def check_flags(cfg: LclaEvalConfig) -> None:
+def check_flags(cfg: Any) -> None:
     """The flags alone (no file read): choices, counts, and no setting the suites would silently override."""
     check_choices(cfg)
     for p in cfg.protocols:
@@ -56,7 +53,7 @@ def check_flags(cfg: LclaEvalConfig) -> None:
                          "noise suite perturbs the expert's latent")
 
 
-def check_run(cfg: LclaEvalConfig) -> dict[str, CheckedPolicy]:
+def check_run(cfg: Any) -> dict[str, CheckedPolicy]:
     """Every policy path (``check_policy``), room and goal of ``cfg`` checked before the first episode:
     ``{path: CheckedPolicy}``. The backbones and robustness suites skip a checkpoint or backbone absent from
     disk (logged); a present one that fails its checks ends the run like any other."""
