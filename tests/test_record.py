@@ -112,7 +112,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _record_cli(root: Path, *extra: str) -> list[str]:
     args = [f"--root={root}", "--random_expert_seed=0", "--keep=all", "--env.image_size=[64,64]",
-            f"--env.episode_seconds={20 / schema.FPS}", "--num_frames=200", "--progress=false", "--pipeline=true"]
+            f"--env.episode_seconds={20 / schema.FPS}", "--env.start_max_path_fraction=null",  # 2 s: no start that far
+            "--num_frames=200", "--progress=false", "--pipeline=true"]
     return [sys.executable, "-m", "recorders.record", *args, *extra]
 
 

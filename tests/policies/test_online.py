@@ -34,7 +34,8 @@ def _config(tmp_path, offline_policy, policy_dataset, **overrides):
     return AlignOnlineConfig(
         policy=offline_policy, dataset=policy_dataset, output_dir=tmp_path / "online",
         online=OnlineConfig(rounds=1, frames_per_round=30, beta0=0.5, **overrides),
-        env=EnvConfig(start="random", image_size=(64, 64), episode_seconds=10 / schema.FPS),
+        env=EnvConfig(start="random", image_size=(64, 64), episode_seconds=10 / schema.FPS,
+                      start_max_path_fraction=None),  # 1 s episodes: no random start is finishable
         episodes_per_goal=1, protocols=["paper"], max_goals=1, batch_size=16, progress=False)
 
 
