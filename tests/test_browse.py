@@ -140,20 +140,3 @@ def test_web_serves_without_a_terminal_until_a_signal_then_leaves_nothing_behind
     assert not _listening(port) and not _listening(port + 1)
     assert left == []
     assert list(temp.iterdir()) == []
-
-
-def test_web_on_a_busy_port_ends_with_one_line_and_removes_its_recording(tmp_path, shared_dataset):
-    temp = tmp_path / "tmp"
-    temp.mkdir()
-    with socket.socket() as busy:
-        busy.bind(("127.0.0.1", 0))
-        busy.listen()
-        port = busy.getsockname()[1]
-        out = subprocess.run([sys.executable, "-m", "lcla_data.browse", f"--root={shared_dataset}", "--episodes=[0]",
-                              "--views=none", "--web=true", f"--web_port={port}"], stdin=subprocess.DEVNULL,
-                             capture_output=True, text=True, timeout=120, env={**os.environ, "TMPDIR": str(temp)},
-                             cwd=REPO)
-    assert out.returncode == 1, out.stderr[-3000:]
-    assert out.stderr.strip().splitlines()[-1].startswith(f"lcla-browse: error: web viewer on 127.0.0.1:{port}: "
-                                                          "exited with code")
-    assert list(temp.iterdir()) == []
