@@ -51,7 +51,7 @@ def test_the_presets_are_named_dataclasses_and_results_scales_lclaa_and_lcbc_ali
 
 def test_shipped_policy_names_resolve_to_their_folders(tmp_path, monkeypatch):
     import models.shipped as shipped
-    from models.eval.agents import resolve_checkpoint
+    from models.eval.checkpoints import resolve_checkpoint
 
     monkeypatch.setattr(shipped, "SHIPPED_POLICIES", tmp_path)
     (tmp_path / "lclaa-results").mkdir()

@@ -102,7 +102,7 @@ def test_backbones_suite_keys_rows_by_checkpoint_and_labels_siglip2_by_its_snaps
     assert "| SigLIP2 (siglip2-fixed) | default |" in table and "| 80.5 | 0.804 |" in table  # the paper's SigLIP2
     assert "| SigLIP (siglip) | default |" in table and "| 77.1 | 0.765 |" in table  # the paper's SigLIP
     lines = [json.loads(x) for x in (tmp_path / "backbones" / "episodes.jsonl").read_text().splitlines()]
-    assert {x["checkpoint"] for x in lines} == set(rows)
+    assert {x["source"] for x in lines} == set(rows)
 
 
 def test_robustness_skips_a_checkpoint_whose_backbone_is_missing(tmp_path, policy_checkpoints, caplog):
