@@ -82,7 +82,8 @@ def test_snapshot_loads_caches_trains_every_policy_and_evaluates(kind, recording
         out = tmp_path / "train" / policy_type
         lcla_train([f"--policy.type={policy_type}", f"--policy.backbone={snapshot}", *TINY[policy_type],
                     f"--dataset.root={recording}", f"--output_dir={out}", "--steps=1", "--batch_size=8",
-                    "--num_workers=0", "--progress=false", f"--cache_dir={tmp_path / 'cache'}"])
+                    "--num_workers=0", "--progress=false", f"--cache_dir={tmp_path / 'cache'}",
+                    "--allow_single_view=true"])  # the camera view only: the one cached above
         assert (out / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
     eval_out = tmp_path / "eval"
