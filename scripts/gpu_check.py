@@ -8,7 +8,8 @@ snapshot, then:
 2. LCLAA at the paper's widths over it, batch 1 and 64: backbone, adapter and head ms per step (fp32 as ``lcla-eval``
    runs it, and under bf16 autocast), beside the paper's 74.24 ms per step (RTX 4090, Isaac Sim running);
 3. training samples/s (64 frames x 5 views per step, as ``lcla-train``): features from the embedding cache (fp16 rows
-   copied to the device) and computed by the backbone every step (``--cache_views=on_the_fly``); peak GPU memory;
+   copied to the device) and computed by the backbone every step (``--cache_views=on_the_fly``), and which of the
+   two to train with (``on_the_fly`` where it is no slower: ``cache_views_choice``); peak GPU memory;
 4. one short ``lcla-record`` / ``lcla-augment`` / ``lcla-train`` / ``lcla-eval`` over that snapshot on the device.
 
 Writes ``gpu_check.json`` and ``gpu_check.md`` (``measure | value | baseline | ratio | target | verdict``) under
@@ -21,6 +22,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -154,6 +156,13 @@ def training_rate(policy: Any, frames: int, device: Any, precision: str, steps: 
     return frames * len(views) / seconds
 
 
+def cache_views_choice(cached_rate: float, on_the_fly_rate: float) -> str:
+    """``on_the_fly`` where the backbone every step trains at least as fast as features read from the cache (a fast
+    GPU: no cache to build, no disk), else ``auto`` (the cache of what fits; docs/reproducing.md "The embedding
+    cache"). The cache's rate here is from rows in memory: a cache read from disk is no faster."""
+    return "on_the_fly" if on_the_fly_rate >= cached_rate else "auto"
+
+
 # ---------------------------------------------------------------------------------------------- commands
 def run_command(name: str, args: list[str], log: Path) -> dict[str, Any]:
     """``python -m <module> args`` (an lcla-* command), its output in ``log``: exit code and seconds."""
@@ -172,10 +181,13 @@ def run_command(name: str, args: list[str], log: Path) -> dict[str, Any]:
 def short_run(cfg: GpuCheckConfig, snapshot: Path, widths: dict[str, Any]) -> list[dict[str, Any]]:
     """Record, augment, train LCLAA a few steps and evaluate one episode per room on ``cfg.device``."""
     out = cfg.output_dir / "run"
+    if out.exists():  # this script's own scratch run: the lcla-* commands refuse to overwrite a previous one
+        shutil.rmtree(out)
     data = out / "rec"
     small = cfg.size == "tiny"
     record = [f"--root={data}", f"--num_frames={cfg.record_frames}", "--keep=all", "--progress=false",
-              f"--env.episode_seconds={0.7 if small else 3}"]  # 21 or 90 steps at 30 Hz: several episodes
+              f"--env.episode_seconds={0.7 if small else 3}",  # 21 or 90 steps at 30 Hz: several episodes
+              "--env.start_max_path_fraction=null"]  # starts >= 2 m away in 3 s: none finishable, so no cap
     record += ["--env.image_size=[64,64]"] if small else []
     train = ["--policy.type=lclaa", f"--policy.backbone={snapshot}", f"--dataset.root={data}_aug",
              f"--output_dir={out / 'train'}", "--steps=3", f"--batch_size={min(cfg.train_frames, 16)}",
@@ -261,11 +273,14 @@ def gpu_check(cfg: GpuCheckConfig) -> dict[str, Any]:
             measures.append(measure(f"LCLAA step ms, batch {batch}, {precision} (paper: RTX 4090)", ms["total"],
                                     "ms", baseline=PAPER_STEP_MS))
     precision = "bf16" if bf16 else "fp32"
+    rates = {}
     for cached in (True, False):
-        rate = training_rate(policy, cfg.train_frames, device, precision, cfg.train_steps, cached)
+        rates[cached] = training_rate(policy, cfg.train_frames, device, precision, cfg.train_steps, cached)
         how = "from the embedding cache" if cached else "on the fly (backbone every step)"
-        logger.info("training %s: %.1f samples/s", how, rate)
-        measures.append(measure(f"training samples/s, {how}, {precision}", rate, "samples/s"))
+        logger.info("training %s: %.1f samples/s", how, rates[cached])
+        measures.append(measure(f"training samples/s, {how}, {precision}", rates[cached], "samples/s"))
+    measures.append(measure("lcla-train --cache_views to pass on this machine", cache_views_choice(rates[True],
+                                                                                                     rates[False])))
     if wants_cuda:  # the most the backbone, adapter, activations and optimizer state held at once
         measures.append(measure("peak GPU memory allocated (every measure above)",
                                 torch.cuda.max_memory_allocated(device) / 1e9, "GB"))
