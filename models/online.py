@@ -56,6 +56,9 @@ class AlignOnlineConfig:
 
     policy: Path = Path("outputs/results/train/lclaa")  # round 0: an lcla-train output directory or pretrained_model
     dataset: Path = Path("outputs/results/room_a_expert_aug")  # the augmented dataset round 0 trained on
+    # the embedding caches round 0 trained with (lcla-train --cache_dir; make results: outputs/results/cache):
+    # round 1 copies their rows instead of encoding the offline frames again (round k copies round k - 1's)
+    dataset_cache: Path | None = Path("outputs/results/cache")
     output_dir: Path = Path("outputs/online")  # rounds, datasets, checkpoints, online.md (resumable)
     online: OnlineConfig = field(default_factory=OnlineConfig)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random", image_size=(128, 128)))  # rollouts
@@ -164,6 +167,8 @@ def _aggregate(datasets: list[Path], dst: Path, repo_id: str) -> dict[str, Any]:
 
 
 def _train_round(cfg: AlignOnlineConfig, k: int, dataset: str, start: str) -> dict[str, Any]:
+    """Round ``k``'s training on its aggregate from ``start``'s weights; the aggregate's first episodes are round
+    ``k - 1``'s aggregate (round 1: the offline dataset), so its caches start from that round's."""
     import os
 
     import torch
@@ -175,9 +180,11 @@ def _train_round(cfg: AlignOnlineConfig, k: int, dataset: str, start: str) -> di
     resume = (out / "checkpoints" / "last").exists()
     if not resume and out.exists():
         shutil.rmtree(out)
+    prefix = cfg.dataset_cache if k == 1 else Path(cfg.output_dir) / f"round{k - 1}" / "cache"
     train_cfg = TrainConfig(dataset=TrainDatasetConfig(root=Path(dataset)), output_dir=out,
                             epochs=cfg.online.epochs_per_round, batch_size=cfg.batch_size, num_workers=0,
                             cache_dir=Path(cfg.output_dir) / f"round{k}" / "cache", seed=k, progress=cfg.progress,
+                            cache_prefix_dir=prefix,
                             save_every=cfg.save_every, resume=resume, init_from=None if resume else Path(start))
     validation = train(train_cfg, [])
     return {"checkpoint": str(out / "checkpoints" / "last" / "pretrained_model"), "validation": validation}
@@ -244,8 +251,10 @@ def run_online(cfg: AlignOnlineConfig) -> dict[str, Any]:
     out = Path(cfg.output_dir)
     stages = Stages(out / "stages")
     checkpoint = _resolve(cfg.policy)
+    # Every round's stages check this; ``online.rounds`` is left out so that more rounds extend a finished run.
+    online = {k: v for k, v in cfg.online.__dict__.items() if k != "rounds"}
     base = {"policy": checkpoint, "dataset": str(Path(cfg.dataset).resolve()), "env": cfg.env.__dict__,
-            "online": cfg.online.__dict__, "seed": cfg.seed}
+            "online": online, "seed": cfg.seed}
     eval_config = {"episodes_per_goal": cfg.episodes_per_goal, "protocols": list(cfg.protocols),
                    "seed": cfg.eval_seed, "max_goals": cfg.max_goals, "env": cfg.env.__dict__}
     rounds = [{"round": 0, "beta": None, "frames_added": 0, "checkpoint": checkpoint,

@@ -99,32 +99,31 @@ def latent_noise(validation: dict[str, dict[str, float]], out: Path, episodes_pe
     return results
 
 
-def oracle(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_goal: int, protocols: list[str],
-           seed: int, progress: bool = False) -> dict[str, Any]:
-    """The alignment loss (``models.policies.common.loss.alignment_loss``, the paper's weights) and the policies'
-    optimiser (AdamW 3e-4, weight decay 1e-4, clip 1) on an MLP from the privileged state to the expert's z."""
+def _oracle_mlp(state_dim: int, latent_dim: int) -> Any:
+    from torch import nn
+
+    widths = [state_dim, *ORACLE_HIDDEN, latent_dim]
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
+        layers += [nn.Linear(a, b)] + ([nn.GELU()] if i < len(widths) - 2 else [])
+    return nn.Sequential(*layers)
+
+
+def _fit_oracle(mlp: Any, states: Any, actor: Any, epochs: int, batch_size: int, seed: int) -> dict[str, float]:
+    """The alignment loss and the policies' optimiser on ``mlp`` (state -> z) over ``states``, ``epochs`` passes."""
     import torch
     from torch import nn
 
     from lcla_data import schema
     from models.policies.common.loss import LAMBDA_ACTION, LAMBDA_CONTRAST, alignment_loss
-    from recorders.expert import load_expert
 
-    torch.manual_seed(seed)
-    expert = load_expert(None)
-    tap, actor = schema.DEFAULT_LATENT_DIM, expert.actor
-    states = torch.from_numpy(_states(dataset))
+    tap, scale = schema.DEFAULT_LATENT_DIM, actor.obs_scale
     with torch.no_grad():
         targets = actor.encode(states, tap)
-    widths = [states.shape[1], *ORACLE_HIDDEN, tap]
-    layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
-        layers += [nn.Linear(a, b)] + ([nn.GELU()] if i < len(widths) - 2 else [])
-    mlp = nn.Sequential(*layers)
     optimizer = torch.optim.AdamW(mlp.parameters(), lr=3e-4, weight_decay=1e-4)
-    scale = actor.obs_scale
     generator = torch.Generator().manual_seed(seed)
-    losses = []
+    mlp.train()
+    loss = torch.zeros(())
     for _ in range(epochs):
         for idx in torch.randperm(len(states), generator=generator).split(batch_size):
             z_hat = mlp(states[idx] / scale)
@@ -134,16 +133,100 @@ def oracle(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_g
             loss.backward()
             nn.utils.clip_grad_norm_(mlp.parameters(), 1.0)
             optimizer.step()
-        losses.append(float(loss))
     mlp.eval()
     with torch.no_grad():
-        z_hat = mlp(states / scale)
-        cosine = float(nn.functional.cosine_similarity(z_hat, targets, dim=-1).mean())
+        cosine = float(nn.functional.cosine_similarity(mlp(states / scale), targets, dim=-1).mean())
+    return {"last_loss": float(loss), "train_latent_cosine": cosine}
+
+
+def _oracle_act(mlp: Any, actor: Any) -> Any:
+    import torch
+
+    from lcla_data import schema
 
     def act(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            return actor.act_from_latent(mlp(torch.as_tensor(obs, dtype=torch.float32) / scale), tap).numpy()
+            z = mlp(torch.as_tensor(np.asarray(obs), dtype=torch.float32) / actor.obs_scale)
+            return actor.act_from_latent(z, schema.DEFAULT_LATENT_DIM).numpy()
 
-    return {"parameters": sum(p.numel() for p in mlp.parameters()), "epochs": epochs, "last_loss": losses[-1],
-            "train_latent_cosine": cosine,
-            "sr": _eval_state_agent(act, "oracle_state_mlp", out, episodes_per_goal, protocols, seed, progress)}
+    return act
+
+
+def oracle(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_goal: int, protocols: list[str],
+           seed: int, progress: bool = False) -> dict[str, Any]:
+    """The alignment loss (``models.policies.common.loss.alignment_loss``, the paper's weights) and the policies'
+    optimiser (AdamW 3e-4, weight decay 1e-4, clip 1) on an MLP from the privileged state to the expert's z."""
+    import torch
+
+    from lcla_data import schema
+    from recorders.expert import load_expert
+
+    torch.manual_seed(seed)
+    actor = load_expert(None).actor
+    states = torch.from_numpy(_states(dataset))
+    mlp = _oracle_mlp(states.shape[1], schema.DEFAULT_LATENT_DIM)
+    fit = _fit_oracle(mlp, states, actor, epochs, batch_size, seed)
+    return {"parameters": sum(p.numel() for p in mlp.parameters()), "epochs": epochs, **fit,
+            "sr": _eval_state_agent(_oracle_act(mlp, actor), "oracle_state_mlp", out, episodes_per_goal, protocols,
+                                    seed, progress)}
+
+
+def drive_mixed(act: Any, expert: Any, beta: float, frames: int, seed: int, room: str = "room_a") -> dict[str, Any]:
+    """DAgger's data collection on the privileged state: episodes of ``room`` (random starts and goals, env seeds
+    ``seed + i``) where each step executes the expert's action with probability ``beta``, else ``act``'s, until
+    ``frames`` states are visited. Returns the visited states and the rollouts' success rate."""
+    from recorders.sim.config import EnvConfig
+    from recorders.sim.env import ObjectNavEnv
+
+    env = ObjectNavEnv(EnvConfig(room=room, start="random", domain_randomization=False))
+    rng = np.random.default_rng([seed, 2])
+    states: list[np.ndarray] = []
+    outcomes = []
+    try:
+        while len(states) < frames:
+            obs, _ = env.reset(seed=seed + len(outcomes))
+            done, info = False, {}
+            while not done:
+                states.append(np.asarray(obs, np.float32))
+                action = (expert.act(obs[None]) if rng.random() < beta else act(obs[None]))[0]
+                obs, _, terminated, truncated, info = env.step(action)
+                done = terminated or truncated
+            outcomes.append(bool(info.get("is_success")))
+    finally:
+        env.close()
+    return {"states": np.stack(states), "episodes": len(outcomes), "success_rate": float(np.mean(outcomes))}
+
+
+def oracle_online(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_goal: int,
+                  protocols: list[str], seed: int, rounds: int = 4, frames_per_round: int = 4000,
+                  beta0: float = 0.5, beta_decay: float = 0.5, epochs_per_round: int = 1,
+                  progress: bool = False) -> dict[str, Any]:
+    """``lcla-align-online``'s rounds on the oracle input (the privileged state, no images): round 0 is ``oracle``'s
+    offline MLP; round k drives it beta_k-mixed with the expert in Room A (random starts, seeds never the
+    evaluation's), labels the visited states with the frozen expert's latents, aggregates and retrains from
+    round k - 1's weights. Where perception is perfect, does on-policy alignment close the covariate shift?"""
+    import torch
+
+    from lcla_data import schema
+    from recorders.expert import load_expert
+
+    torch.manual_seed(seed)
+    expert = load_expert(None)
+    actor = expert.actor
+    states = torch.from_numpy(_states(dataset))
+    mlp = _oracle_mlp(states.shape[1], schema.DEFAULT_LATENT_DIM)
+    fit = _fit_oracle(mlp, states, actor, epochs, batch_size, seed)
+    table = [{"round": 0, "beta": None, "frames_added": 0, "aggregate_frames": len(states), **fit,
+              "sr": _eval_state_agent(_oracle_act(mlp, actor), "oracle_round0", out, episodes_per_goal, protocols,
+                                      seed, progress)}]
+    for k in range(1, rounds + 1):
+        beta = beta0 * beta_decay ** (k - 1)
+        visited = drive_mixed(_oracle_act(mlp, actor), expert, beta, frames_per_round, 2_000_000 + 100_000 * k)
+        states = torch.cat([states, torch.from_numpy(visited["states"])])
+        fit = _fit_oracle(mlp, states, actor, epochs_per_round, batch_size, seed + k)
+        table.append({"round": k, "beta": beta, "frames_added": len(visited["states"]),
+                      "aggregate_frames": len(states), "rollout_success_rate": visited["success_rate"], **fit,
+                      "sr": _eval_state_agent(_oracle_act(mlp, actor), f"oracle_round{k}", out, episodes_per_goal,
+                                              protocols, seed, progress)})
+        logger.info("oracle round %d: %s", k, table[-1])
+    return {"parameters": sum(p.numel() for p in mlp.parameters()), "rounds": table}

@@ -67,6 +67,9 @@ class TrainConfig:
     num_workers: int = 2  # DataLoader worker processes
     cache: bool = True  # read backbone features from the embedding cache (built on first use) when it fits
     cache_dir: Path | None = None  # where caches live; default $LCLA_CACHE or ~/.cache/lcla/embeddings
+    # cache_dir of a dataset whose episodes are this one's first (an aggregate that appended episodes to it, as
+    # lcla-align-online's rounds do): a new cache copies its rows (checked) and encodes only the frames after them
+    cache_prefix_dir: Path | None = None
     mixed_precision: MixedPrecision = "auto"  # auto: bf16 on a CUDA GPU, none on CPU
     log_every: int = 10  # steps between train_log.csv rows (and TensorBoard points)
     save_every: int | None = None  # steps between checkpoints besides each epoch's end (None: epoch ends only)
@@ -196,9 +199,11 @@ def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, A
         return {}
     caches = {}
     for key in views:
-        directory = None if cfg.cache_dir is None else cfg.cache_dir / key / policy.backbone.fingerprint()[:16]
+        fingerprint = policy.backbone.fingerprint()[:16]
+        directory = None if cfg.cache_dir is None else cfg.cache_dir / key / fingerprint
+        prefix = None if cfg.cache_prefix_dir is None else cfg.cache_prefix_dir / key / fingerprint
         cache = EmbeddingCache.build_or_open(cfg.dataset.root, key, policy.backbone, directory=directory,
-                                             progress=cfg.progress)
+                                             progress=cfg.progress, prefix=prefix)
         if not cache.cached:
             return {}
         caches[key] = cache

@@ -261,3 +261,58 @@ def test_bad_arguments_are_one_line_errors(dataset_root, backbone, tmp_path):
 def test_out_of_range_index_is_an_error(built):
     with pytest.raises(CacheError, match=f"frame index {len(built)} out of range"):
         built.image_features(torch.tensor([0, len(built)]))
+
+
+@pytest.fixture(scope="module")
+def doubled(dataset_root, tmp_path_factory):
+    """The tiny recording with its own episodes appended again (LeRobot's aggregation, as an on-policy round
+    appends its visited episodes to the offline data): its first frames are ``dataset_root``'s."""
+    from lcla_data.shards import merge_shards
+
+    return merge_shards([dataset_root, dataset_root], tmp_path_factory.mktemp("doubled") / "ds", "lcla/doubled")
+
+
+def test_a_prefix_cache_is_copied_and_only_the_appended_frames_are_encoded(built, doubled, backbone, monkeypatch,
+                                                                           tmp_path):
+    spy = Spy(monkeypatch, backbone, "encode_images")
+    seeded = EmbeddingCache.build_or_open(doubled, CAMERA, backbone, directory=tmp_path / "seeded", batch_size=16,
+                                          prefix=built.directory, progress=False)
+    assert spy.items == len(built) + 2  # the appended frames, and the first and last copied ones checked
+    monkeypatch.undo()
+    full = EmbeddingCache.build_or_open(doubled, CAMERA, backbone, directory=tmp_path / "full", batch_size=16,
+                                        progress=False)
+    assert len(seeded) == len(full) == 2 * len(built)
+    np.testing.assert_allclose(seeded.patches, full.patches, atol=2e-3)
+    np.testing.assert_allclose(seeded.pooled, full.pooled, atol=2e-3)
+    np.testing.assert_array_equal(seeded.patches[:len(built)], built.patches)
+
+
+def test_a_prefix_cache_whose_rows_differ_is_not_used(built, doubled, backbone, monkeypatch, tmp_path, caplog):
+    wrong = shutil.copytree(built.directory, tmp_path / "wrong")
+    patches = np.memmap(wrong / "patches.f16", dtype=np.float16, mode="r+", shape=built.patches.shape)
+    patches[-1] += 1.0  # the last copied frame is not this dataset's
+    patches.flush()
+    del patches
+    spy = Spy(monkeypatch, backbone, "encode_images")
+    with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
+        cache = EmbeddingCache.build_or_open(doubled, CAMERA, backbone, directory=tmp_path / "c", batch_size=16,
+                                             prefix=wrong, progress=False)
+    assert f"frame {len(built) - 1} differs" in caplog.text and "encoding every frame" in caplog.text
+    assert spy.items == 2 + 2 * len(built)  # the two checks, then every frame
+    np.testing.assert_allclose(cache.patches[:len(built)], built.patches, atol=2e-3)
+
+
+def test_a_prefix_cache_of_another_camera_or_an_unfinished_one_is_not_used(built, doubled, backbone, tmp_path,
+                                                                           caplog):
+    partial = shutil.copytree(built.directory, tmp_path / "partial")
+    header = json.loads((partial / "header.json").read_text())
+    (partial / "header.json").write_text(json.dumps({**header, "frames_done": 8}))
+    other = shutil.copytree(built.directory, tmp_path / "other")
+    (other / "header.json").write_text(json.dumps({**header, "camera_key": "observation.images.other"}))
+    for prefix, reason in ((partial, "incomplete (8 of"), (other, "built for camera 'observation.images.other'"),
+                           (tmp_path / "missing", "no cache there")):
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
+            cache = EmbeddingCache.build_or_open(doubled, CAMERA, backbone, directory=tmp_path / f"c-{prefix.name}",
+                                                 batch_size=16, prefix=prefix, progress=False)
+        assert reason in caplog.text and len(cache) == 2 * len(built)

@@ -202,14 +202,17 @@ class EmbeddingCache:
     @classmethod
     def build_or_open(cls, dataset: str | Path | Any, camera_key: str, backbone: Backbone,
                       directory: str | Path | None = None, batch_size: int = 32, max_bytes: int | None = None,
-                      progress: bool = True) -> EmbeddingCache:
+                      progress: bool = True, prefix: str | Path | None = None) -> EmbeddingCache:
         """The cache of ``camera_key``'s frames of ``dataset`` (a root, or a ``LeRobotDataset`` already open on all
         its episodes) under ``backbone``.
 
         Opens a complete cache, resumes a partial one, rebuilds a stale one, or builds it (``batch_size``
         frames per backbone call). ``directory``: where the cache lives (default under
         ``default_cache_root()``). ``max_bytes``: the most disk it may take; beyond it (or the free space)
-        the returned cache computes features on the fly."""
+        the returned cache computes features on the fly. ``prefix``: the directory of a complete cache (same
+        camera and backbone) of a dataset whose episodes are this one's first episodes (an aggregate that
+        appended episodes to it, as an on-policy round does): a new build copies its rows, checks them against
+        the backbone on the first and last copied frames, and encodes only the frames after them."""
         from lcla_data.dataset import DatasetError, read_info, require_features
 
         if not isinstance(batch_size, int) or batch_size < 1:
@@ -232,11 +235,12 @@ class EmbeddingCache:
         directory = Path(directory)
         with build_lock(directory):  # several processes (accelerate ranks) asking at once: one builds
             return cls._build_or_open(root, opened, camera_key, backbone, directory, info, batch_size, max_bytes,
-                                      progress)
+                                      progress, None if prefix is None else Path(prefix))
 
     @classmethod
     def _build_or_open(cls, root: Path, opened: Any, camera_key: str, backbone: Any, directory: Path,
-                       info: dict[str, Any], batch_size: int, max_bytes: int | None, progress: bool) -> EmbeddingCache:
+                       info: dict[str, Any], batch_size: int, max_bytes: int | None, progress: bool,
+                       prefix: Path | None = None) -> EmbeddingCache:
         from lcla_data.dataset import open_dataset
 
         wanted = make_header(root, dataset_fingerprint(root), int(info["total_frames"]), camera_key, backbone)
@@ -269,6 +273,8 @@ class EmbeddingCache:
             return cls(backbone)
         if opened is None:
             opened = open_dataset(root, require=[camera_key])
+        if existing is None and prefix is not None:
+            _seed_from_prefix(opened, directory, header, prefix, backbone)
         return cls._build(opened, root, directory, header, backbone, batch_size, progress)
 
     @classmethod
@@ -320,6 +326,57 @@ class EmbeddingCache:
         cache._ensure_text(root)
         logger.info("%s: embedding cache of %d frames built", directory, total)
         return cache
+
+
+PREFIX_TOLERANCE = 2e-2  # |cached - recomputed| allowed on the checked rows of a prefix (fp16 storage: ~1e-3)
+
+
+def _seed_from_prefix(dataset: Any, directory: Path, header: dict[str, Any], prefix: Path, backbone: Any) -> None:
+    """Copy a prefix cache's rows into a new cache's files and mark them done (``header["frames_done"]``), when
+    the prefix is complete, of the same camera and backbone, ends on one of ``dataset``'s episode boundaries and
+    its first and last rows equal the backbone's features of ``dataset``'s frames there; else log why and leave
+    the build to encode every frame."""
+    import torch
+
+    source = read_header(prefix)
+    total = header["dataset"]["total_frames"]
+    boundaries = {int(dataset.meta.episodes[e]["dataset_to_index"]) for e in range(dataset.meta.total_episodes)}
+    reason = None
+    if source is None:
+        reason = "no cache there"
+    elif source["frames_done"] < source["dataset"]["total_frames"]:
+        reason = f"incomplete ({source['frames_done']} of {source['dataset']['total_frames']} frames)"
+    elif source["camera_key"] != header["camera_key"] or source["backbone"] != header["backbone"]:
+        reason = f"built for camera {source['camera_key']!r} and backbone {source['backbone']['fingerprint'][:12]}"
+    elif source["frames_done"] > total or source["frames_done"] not in boundaries:
+        reason = f"its {source['frames_done']} frames do not end on an episode boundary of this dataset"
+    if reason is None:
+        rows = source["frames_done"]
+        patches, pooled = (open_array(prefix, source, name, "r") for name in ARRAYS)
+        with torch.inference_mode():
+            for row in (0, rows - 1):
+                fresh_patches, fresh_pooled = backbone.encode_images(_decode_span(dataset, header["camera_key"],
+                                                                                  (row, row + 1)))
+                error = max(float(np.abs(fresh_patches.float().cpu().numpy()[0] - patches[row]).max()),
+                            float(np.abs(fresh_pooled.float().cpu().numpy()[0] - pooled[row]).max()))
+                if error > PREFIX_TOLERANCE:
+                    reason = f"frame {row} differs from this dataset's by {error:.3g} (> {PREFIX_TOLERANCE})"
+                    break
+    if reason is not None:
+        logger.warning("%s: prefix cache %s not used (%s); encoding every frame", directory, prefix, reason)
+        return
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / HEADER).unlink(missing_ok=True)  # the header comes last
+    out_patches, out_pooled = (open_array(directory, header, name, "w+") for name in ARRAYS)
+    for first in range(0, rows, 4096):
+        stop = min(first + 4096, rows)
+        out_patches[first:stop], out_pooled[first:stop] = patches[first:stop], pooled[first:stop]
+    out_patches.flush()
+    out_pooled.flush()
+    del out_patches, out_pooled
+    header["frames_done"] = rows
+    write_json(directory / HEADER, header)
+    logger.info("%s: %d of %d frames copied from the prefix cache %s", directory, rows, total, prefix)
 
 
 SPAN = 256  # frames decoded at once (one episode, or a piece of a long one)

@@ -41,7 +41,7 @@ def _config(tmp_path, offline_policy, policy_dataset, **overrides):
 
 @pytest.mark.slow
 def test_a_round_records_the_visited_states_with_the_experts_labels_and_retrains(tmp_path, offline_policy,
-                                                                                 policy_dataset):
+                                                                                 policy_dataset, caplog):
     from lcla_data import schema
     from lcla_data.dataset import check_dataset, read_frames
     from models.online import run_online
@@ -70,6 +70,17 @@ def test_a_round_records_the_visited_states_with_the_experts_labels_and_retrains
 
     again = run_online(cfg)  # every stage finished: skipped, the same table
     assert again["table"] == result["table"]
+
+    # One more round extends the finished run: round 1 is not redone, round 2's caches start from round 1's.
+    stages = {p.name: p.read_bytes() for p in (tmp_path / "online" / "stages").iterdir()}
+    cfg.online.rounds = 2
+    with caplog.at_level("INFO", logger="models.backbones.cache"):
+        extended = run_online(cfg)
+    assert [r["round"] for r in extended["rounds"]] == [0, 1, 2] and extended["rounds"][2]["beta"] == 0.25
+    assert extended["rounds"][1]["checkpoint"] == rounds[1]["checkpoint"]
+    assert all((tmp_path / "online" / "stages" / name).read_bytes() == data for name, data in stages.items())
+    copied = rounds[1]["aggregate_frames"]
+    assert f"{copied} of {extended['rounds'][2]['aggregate_frames']} frames copied from the prefix cache" in caplog.text
 
 
 def test_room_b_is_never_a_training_room(tmp_path, offline_policy, policy_dataset):
