@@ -136,7 +136,7 @@ def _fit_oracle(mlp: Any, states: Any, actor: Any, epochs: int, batch_size: int,
     mlp.eval()
     with torch.no_grad():
         cosine = float(nn.functional.cosine_similarity(mlp(states / scale), targets, dim=-1).mean())
-    return {"last_loss": float(loss), "train_latent_cosine": cosine}
+    return {"last_loss": float(loss.detach()), "train_latent_cosine": cosine}
 
 
 def _oracle_act(mlp: Any, actor: Any) -> Any:
@@ -178,7 +178,7 @@ def drive_mixed(act: Any, expert: Any, beta: float, frames: int, seed: int, room
     from recorders.sim.config import EnvConfig
     from recorders.sim.env import ObjectNavEnv
 
-    env = ObjectNavEnv(EnvConfig(room=room, start="random", domain_randomization=False))
+    env = ObjectNavEnv(config=EnvConfig(room=room, start="random", domain_randomization=False))
     rng = np.random.default_rng([seed, 2])
     states: list[np.ndarray] = []
     outcomes = []
