@@ -74,10 +74,11 @@ def dataset_card(root: str | Path, repo_id: str | None = None):
     from huggingface_hub import DatasetCard, DatasetCardData
 
     from lcla_data import schema
-    from lcla_data.dataset import read_episodes, read_info, read_meta
+    from lcla_data.dataset import check_files, read_episodes, read_info, read_meta
 
     root = Path(root)
     info = read_info(root)
+    check_files(root, info)  # a card never claims frames its files do not hold
     room = read_meta(root, schema.ROOM_META)
     prompts = read_meta(root, schema.PROMPTS_META)
     augment = read_meta(root, schema.AUGMENT_META, required=False) or None

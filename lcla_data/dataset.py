@@ -62,7 +62,8 @@ def check_latent_widths(root: Path, info: dict[str, Any], widths: tuple[int, ...
 
 
 def check_files(root: Path, info: dict[str, Any]) -> None:
-    """Every data parquet is readable and every video listed in the episodes meta exists and decodes."""
+    """Every data parquet is readable and their rows add up to ``total_frames``, and every video listed in the
+    episodes meta exists and decodes."""
     import pyarrow.parquet as pq
 
     root = Path(root)
@@ -75,11 +76,16 @@ def check_files(root: Path, info: dict[str, Any]) -> None:
     if info["total_episodes"] > 0 and not meta_files:
         raise DatasetError(f"{episodes_dir}: no episodes parquet files, but meta/info.json lists "
                            f"{info['total_episodes']} episodes")
+    rows = 0
     for path in [*data_files, *meta_files, root / "meta" / "tasks.parquet"]:
         try:
-            pq.ParquetFile(path)
+            parquet = pq.ParquetFile(path)
         except Exception as exc:  # pyarrow raises several types for truncated or foreign files
             raise DatasetError(f"{path}: not a readable parquet file ({type(exc).__name__}: {exc})") from exc
+        rows += parquet.metadata.num_rows if path in data_files else 0
+    if rows != info["total_frames"]:
+        raise DatasetError(f"{root / 'data'}: the data files hold {rows} rows, but meta/info.json lists "
+                           f"{info['total_frames']} frames")
     video_keys = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
     if not video_keys or not meta_files:
         return

@@ -1,4 +1,4 @@
-"""``lcla-dataset``: check and repair the pointer columns of a LeRobot v3.0 dataset's ``meta/episodes``.
+"""The pointer columns of a LeRobot v3.0 dataset's ``meta/episodes``: checked and repaired (CLI: ``dataset_cli.py``).
 
 Each row of ``meta/episodes/chunk-CCC/file-FFF.parquet`` describes one episode and points at files:
 
@@ -39,12 +39,9 @@ from __future__ import annotations
 import logging
 import os
 import re
-import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .cli import run_cli
 from .info import DatasetError, read_info
 
 logger = logging.getLogger(__name__)
@@ -221,51 +218,3 @@ def repair_pointers(root: str | Path) -> int:
         logger.info("%s: rewrote the meta and data pointer columns", path)
     check_pointers(root)
     return len(pending)
-
-
-# ---------------------------------------------------------------------------------------------- CLI
-@dataclass
-class DatasetCommandConfig:
-    """``lcla-dataset check|repair`` settings."""
-
-    root: Path = Path("outputs/datasets/room_a_expert")  # the LeRobot dataset to check or repair in place
-
-
-def _check_command(cfg: DatasetCommandConfig) -> None:
-    check_pointers(cfg.root)
-    info = read_info(cfg.root)
-    logger.info("%s: ok, every meta/episodes pointer resolves (%d episodes, %d frames)", cfg.root,
-                info["total_episodes"], info["total_frames"])
-
-
-def _repair_command(cfg: DatasetCommandConfig) -> None:
-    rewritten = repair_pointers(cfg.root)
-    logger.info("%s: repaired, %d episodes file(s) rewritten; every pointer resolves", cfg.root, rewritten)
-
-
-COMMANDS = {"check": _check_command, "repair": _repair_command}
-USAGE = f"""usage: lcla-dataset {{{",".join(COMMANDS)}}} [--root PATH]
-
-  check   verify that every pointer column in meta/episodes resolves and the frame ranges agree
-  repair  rewrite the meta/episodes and data pointer columns from the files, atomically, then check
-
-Run `lcla-dataset <command> --help` for the command's options."""
-
-
-CLI_REFERENCE_ARGS = [[]] + [[command] for command in COMMANDS]  # docs/cli.md: the usage, then each command
-
-
-def main(argv: list[str] | None = None) -> None:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] in (["-h"], ["--help"]):
-        print(USAGE)
-        return
-    if not argv or argv[0] not in COMMANDS:
-        found = repr(argv[0]) if argv else "nothing"
-        raise SystemExit(f"lcla-dataset: error: expected a command, one of {list(COMMANDS)}, found {found}")
-    command = argv.pop(0)
-    run_cli("dataset", DatasetCommandConfig, COMMANDS[command], argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from lcla_data import schema
+from lcla_data.files import check_safetensors, read_json
 
 logger = logging.getLogger("models.train")  # not __name__: `python -m models.train` runs it as __main__
 
@@ -437,6 +438,8 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
         if not (start / "config.json").is_file():
             raise TrainError(f"init_from: {cfg.init_from} holds no policy checkpoint (config.json); expected an "
                              "lcla-train output directory or its pretrained_model")
+        read_json(start / "config.json", "policy's config.json (lcla-train writes it beside the weights)")
+        check_safetensors(start / "model.safetensors")  # whole, before lerobot's loader sees it
         policy_cfg = PreTrainedConfig.from_pretrained(
             start, cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"])
         policy_cfg.pretrained_path = start

@@ -162,7 +162,7 @@ def test_the_graph_resolves_relative_and_function_level_imports():
     graph = import_graph()
     assert "lcla_data.schema" in graph["lcla_data.dataset"]  # ``from . import schema``
     assert "recorders.sim.config" in graph["recorders.sim.mjcf"]  # ``from .config import ...``
-    assert "lcla_data.cli" in graph["lcla_data.integrity"]  # ``from .cli import run_cli`` inside main()
+    assert "lcla_data.integrity" in graph["lcla_data.dataset"]  # ``from .integrity import check_pointers``
     assert "recorders.prompts" in graph["recorders.sim.lerobot_env"]  # absolute, inside a method
     assert "recorders.sim" in graph["models.eval.jobs"]  # ``from recorders.sim import load_room``: the package
 

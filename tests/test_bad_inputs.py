@@ -26,9 +26,10 @@ PWNED = "pwned"  # what the crafted processor step would create in its checkpoin
 
 # ---------------------------------------------------------------------------------------------- good artefacts
 @pytest.fixture(scope="module")
-def artefacts(policy_checkpoints, stock_checkpoint, tmp_path_factory) -> dict[str, Path]:
+def artefacts(policy_checkpoints, stock_checkpoint, shared_dataset, eval_backbone, tmp_path_factory) -> dict[str, Path]:
     """The good inputs the cases spoil (read-only here: a case copies what it changes): lcla and stock checkpoints,
-    an expert checkpoint directory, a finished lcla-eval run and a finished lcla-eval run of the pela checkpoint."""
+    an expert checkpoint directory, a finished lcla-eval run and a finished lcla-eval run of the pela checkpoint,
+    a tiny recording (not augmented) and the tiny backbone the checkpoints use."""
     from models.eval.evaluate import LclaEvalConfig, run_eval
     from recorders.expert.spec import DEFAULT_CHECKPOINT
     from recorders.sim import EnvConfig
@@ -40,7 +41,8 @@ def artefacts(policy_checkpoints, stock_checkpoint, tmp_path_factory) -> dict[st
                                 env=EnvConfig(domain_randomization=False, image_size=(64, 64),
                                               episode_seconds=6 / schema.FPS), output_dir=root / name, progress=False))
     return {**policy_checkpoints, "stock": stock_checkpoint, "expert": root / "expert", "run": root / "run",
-            "pela_results": root / "pela_run" / "main" / "results.json"}
+            "pela_results": root / "pela_run" / "main" / "results.json", "dataset": shared_dataset,
+            "backbone": eval_backbone}
 
 
 def _copy(source: Path, tmp: Path, name: str) -> Path:
@@ -73,6 +75,7 @@ class Case:
     main: str  # module whose main(argv) is the command
     build: Callable[[dict[str, Path], Path], tuple[list[str], list[Path]]]
     fragment: str
+    verb: str = "eval"  # the line starts "lcla-<verb>: error: "
 
 
 def _eval_on(name: str, spoil: Callable[[Path], None] | None = None, extra: tuple[str, ...] = ()):
@@ -136,6 +139,43 @@ def _card_eval_other_checkpoint(art: dict[str, Path], tmp: Path) -> tuple[list[s
     return ["policy", f"--path={other}", f"--eval_json={results}"], [other, results, art["pela"]]
 
 
+def _first_data_file(dataset: Path) -> Path:
+    return sorted((dataset / "data").glob("chunk-*/file-*.parquet"))[0]
+
+
+def _on_dataset(argv: Callable[[Path], list[str]], spoil: Callable[[Path], None] | None = None):
+    """A case on a copy of the tiny recording (spoiled by ``spoil``): ``argv(copy)``."""
+    def build(art: dict[str, Path], tmp: Path) -> tuple[list[str], list[Path]]:
+        source = _copy(art["dataset"], tmp, "dataset")
+        if spoil is not None:
+            spoil(source)
+        return argv(source), [source]
+    return build
+
+
+def _train_on(policy_type: str, extra: tuple[str, ...] = (), dataset: str = "dataset",
+              spoil_start: Callable[[Path], None] | None = None):
+    """An lcla-train case (tiny widths) on a copy of the tiny recording, output to a fresh directory; with
+    ``spoil_start``, a warm start (--init_from) from a spoiled copy of that type's checkpoint."""
+    from tiny_checkpoints import TINY
+
+    def build(art: dict[str, Path], tmp: Path) -> tuple[list[str], list[Path]]:
+        source = _copy(art[dataset], tmp, "dataset")
+        flags = [f"--policy.{k}=[{','.join(map(str, v))}]" if isinstance(v, list) else f"--policy.{k}={v}"
+                 for k, v in TINY.get(policy_type, {}).items()]
+        argv = [f"--policy.type={policy_type}", f"--policy.backbone={art['backbone']}", *flags,
+                f"--dataset.root={source}", f"--output_dir={tmp / 'out'}", "--num_workers=0", "--cache=false",
+                "--progress=false", *extra]
+        watched = [source, tmp / "out"]
+        if spoil_start is not None:
+            start = _copy(art[policy_type], tmp, "start")
+            spoil_start(start)
+            argv += [f"--init_from={start}", "--allow_single_view=true"]
+            watched.append(start)
+        return argv, watched
+    return build
+
+
 def _spoil_episodes(main: Path) -> None:
     lines = (main / "episodes.jsonl").read_text().splitlines(keepends=True)
     (main / "episodes.jsonl").write_text("{not json\n" + "".join(lines))
@@ -193,6 +233,23 @@ CASES = [
          "complete: false; expected true"),
     Case("card-eval-json-of-another-checkpoint", "hub_cards.cli", _card_eval_other_checkpoint,
          "eval_json: no row for policy 'pela'"),
+    Case("card-dataset-data-truncated", "hub_cards.cli",
+         _on_dataset(lambda d: ["dataset", f"--root={d}"], lambda d: _truncate(_first_data_file(d))),
+         "file-000.parquet: not a readable parquet file", verb="card dataset"),
+    Case("dataset-check-data-truncated", "lcla_data.dataset_cli",
+         _on_dataset(lambda d: ["check", f"--root={d}"], lambda d: _truncate(_first_data_file(d))),
+         "file-000.parquet: not a readable parquet file", verb="dataset"),
+    Case("train-dataset-not-augmented", "models.train", _train_on("lcbc"), "run lcla-augment", verb="train"),
+    Case("train-policy-field-of-another-type", "models.train", _train_on("pela", ("--policy.num_heads=2",)),
+         "not valid for policy type 'pela'", verb="train"),
+    Case("train-init-from-config-truncated", "models.train",
+         _train_on("pela", spoil_start=lambda c: _truncate(c / "config.json")), "config.json", verb="train"),
+    Case("train-init-from-weights-truncated", "models.train",
+         _train_on("pela", spoil_start=lambda c: _truncate(c / "model.safetensors")), "model.safetensors: truncated",
+         verb="train"),
+    Case("room-negative-seed", "recorders.sim.room_cli",
+         lambda art, tmp: (["--seed", "-1", f"--output={tmp / 'rooms'}"], [tmp / "rooms"]),
+         "seed: found -1; expected a non-negative integer", verb="room"),
 ]
 
 
@@ -216,7 +273,7 @@ def test_a_bad_input_ends_in_one_line_and_changes_nothing(case, artefacts, tmp_p
         importlib.import_module(case.main).main(argv)
     message = exc.value.code
     assert isinstance(message, str), f"exit code {message!r}, expected 1 with a message"  # SystemExit(str): code 1
-    verb = "card policy" if case.main == "hub_cards.cli" else "eval"
+    verb = "card policy" if case.main == "hub_cards.cli" and case.verb == "eval" else case.verb
     assert message.startswith(f"lcla-{verb}: error: ") and "\n" not in message, message
     assert case.fragment in message, message
     assert len(message.replace(str(tmp_path), "")) < 400, message  # one short line, even for a long path

@@ -72,7 +72,7 @@ def test_run_cli_turns_an_expected_error_into_one_line_and_exit_code_1(capsys):
     ("lcla_data.browse", ["--root", "{tmp}", "--save", "{tmp}/x.rrd"], r"^lcla-browse: error: .*not a LeRobot"),
     ("recorders.sim.room_cli", ["--seed", "-1", "--output", "{tmp}/rooms"],
      r"^lcla-room: error: seed: found -1; expected a non-negative integer"),
-    ("lcla_data.integrity", ["check", "--root", "{tmp}"], r"^lcla-dataset: error: .*not a LeRobot"),
+    ("lcla_data.dataset_cli", ["check", "--root", "{tmp}"], r"^lcla-dataset: error: .*not a LeRobot"),
     ("recorders.expert.evaluate", ["--checkpoint", "{tmp}"], r"^lcla-expert-eval: error: .*"),
     ("recorders.expert.analysis", ["--checkpoint", "{tmp}", "--output", "{tmp}/a.json"],
      r"^lcla-expert-analysis: error: .*"),

@@ -104,7 +104,7 @@ def test_check_finds_a_missing_video_file(copy):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "lcla_data.integrity", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "lcla_data.dataset_cli", *args], capture_output=True, text=True,
                           timeout=120, cwd=Path(__file__).resolve().parents[1])
 
 
@@ -115,7 +115,7 @@ def test_cli_check_fails_in_one_line_and_repair_fixes(copy):
     assert out.stderr.strip().startswith("lcla-dataset: error: ") and len(out.stderr.strip().splitlines()) == 1
     assert _cli("repair", "--root", str(copy)).returncode == 0
     out = _cli("check", "--root", str(copy))
-    assert out.returncode == 0 and "ok, every meta/episodes pointer resolves (3 episodes, 60 frames)" in out.stderr
+    assert out.returncode == 0 and "every meta/episodes pointer resolves (3 episodes, 60 frames)" in out.stderr
 
 
 def test_cli_rejects_an_unknown_command_and_a_missing_root(tmp_path):
