@@ -69,6 +69,7 @@ class PipelineConfig:
     analysis: bool = True  # results preset: measure where the gap to the expert comes from (models.results_analysis)
     analysis_episodes_per_goal: int = 3  # results preset: episodes per goal, room and protocol of each analysis
     scale_fractions: list[float] = field(default_factory=lambda: [0.25, 0.5])  # results preset: LCLAA data curve
+    oracle_rounds: int = 4  # results preset: on-policy rounds of the oracle (state -> z) alignment (0: none)
     progress: bool = True  # progress bars
 
 

@@ -226,6 +226,12 @@ def _analyse(out: Path, stages: Stages, cfg: Any, preset: Preset, recorded: dict
     found["oracle"] = stages.run("analysis/oracle", {**common, "dataset": recorded["dataset"], "epochs": epochs},
                                  lambda: gap.oracle(recorded["dataset"], out, epochs, cfg.batch_size, episodes,
                                                     protocols, cfg.eval_seed, cfg.progress))
+    if cfg.oracle_rounds:
+        found["oracle_online"] = stages.run(
+            "analysis/oracle_online", {**common, "dataset": recorded["dataset"], "epochs": epochs,
+                                       "rounds": cfg.oracle_rounds},
+            lambda: gap.oracle_online(recorded["dataset"], out, epochs, cfg.batch_size, episodes, protocols,
+                                      cfg.eval_seed, rounds=cfg.oracle_rounds, progress=cfg.progress))
     if "lclaa" in trained:
         scale = {}
         for fraction in cfg.scale_fractions:

@@ -10,6 +10,8 @@ held-out seeds and on the recorded states, each a resumable stage of ``models.re
   RMSE: the SR that latent error alone would cost if it were unstructured.
 - ``oracle``: the same alignment recipe (loss, optimiser, epochs, frames) on an oracle input, the privileged
   state instead of images (an MLP state -> z): can the recipe reach the expert at all?
+- ``oracle_online``: ``lcla-align-online``'s rounds on that oracle (its own mixed rollouts labelled by the frozen
+  expert, aggregated, retrained): where perception is perfect, does on-policy alignment close the gap?
 - ``scale``: LCLAA trained on 1/4 and 1/2 of the training episodes beside the full run: is data the lever?
 """
 

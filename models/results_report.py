@@ -144,6 +144,9 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
     if oracle:
         rows.append(f"| oracle: the alignment recipe on the privileged state (MLP, {oracle['parameters'] / 1e6:.2f} M, "
                     f"train cosine {oracle['train_latent_cosine']:.3f}) | " + _sr_cells(oracle["sr"]) + " |")
+    for row in (found.get("oracle_online") or {}).get("rounds", [])[1:]:
+        rows.append(f"| oracle after on-policy round {row['round']} (beta {row['beta']:g}, {row['aggregate_frames']} "
+                    f"states) | " + _sr_cells(row["sr"]) + " |")
     for key in ("lclaa", "pela", "lcbc"):
         if key in next(iter(protocols.values()), {}):
             rows.append(f"| {LABEL[key]} (main evaluation) | " + " | ".join(_ab(protocols[p][key]) for p in names)

@@ -363,6 +363,14 @@ class RunLog:
             self.writer.close()
 
 
+def newest_checkpoint(output_dir: Path) -> Path | None:
+    """The checkpoint a resume continues from: the highest-numbered one under ``output_dir/checkpoints`` (each is
+    complete, written aside and then renamed). ``last`` links to it, except after a kill between the rename and
+    the link's update."""
+    steps = [p for p in (Path(output_dir) / "checkpoints").glob("[0-9]*") if p.is_dir() and p.name.isdigit()]
+    return max(steps, key=lambda p: int(p.name)) if steps else None
+
+
 def save_checkpoint(cfg: TrainConfig, step: int, policy: Any, preprocessor: Any, postprocessor: Any,
                     optimizer: Any, scheduler: Any, val_metrics: dict[str, float]) -> Path:
     import json
@@ -406,9 +414,15 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
                          f"{cfg.steps}")
     if cfg.save_every is not None and cfg.save_every < 1:
         raise TrainError(f"save_every: expected >= 1 steps (or None), found {cfg.save_every}")
-    last = cfg.output_dir / "checkpoints" / "last"
-    if cfg.resume and not last.exists():
-        raise TrainError(f"output_dir: nothing to resume, {last} does not exist")
+    last = newest_checkpoint(cfg.output_dir)
+    if cfg.resume and last is None:
+        raise TrainError(f"output_dir: nothing to resume, {cfg.output_dir / 'checkpoints'} holds no checkpoint")
+    if cfg.resume and (cfg.output_dir / "checkpoints" / "last").resolve() != last.resolve():
+        from lerobot.common.train_utils import update_last_checkpoint
+
+        logger.warning("%s: checkpoints/last did not point at the newest checkpoint (a kill between the rename and "
+                       "the link's update); it does now", last)
+        update_last_checkpoint(last)
     if not cfg.resume and cfg.output_dir.exists() and any(cfg.output_dir.iterdir()):
         raise TrainError(f"output_dir: {cfg.output_dir} exists and is not empty; pass --resume=true to continue "
                          "it or choose another --output_dir")
