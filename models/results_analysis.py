@@ -37,8 +37,9 @@ def _states(dataset: str) -> np.ndarray:
 
 
 def _eval_state_agent(fn: Any, name: str, out: Path, episodes_per_goal: int, protocols: list[str], seed: int,
-                      progress: bool) -> dict[str, Any]:
-    """``fn`` ((N, 159) -> (N, 2)) driven in both rooms under ``protocols``: {protocol: {room: summary}}."""
+                      progress: bool, env: Any = None, max_goals: int | None = None) -> dict[str, Any]:
+    """``fn`` ((N, 159) -> (N, 2)) driven in both rooms under ``protocols``: {protocol: {room: summary}}.
+    ``env``: the evaluation's ``EnvConfig`` (default: the main evaluation's, no domain randomisation)."""
     from models.eval.evaluate import evaluate_agent, protocol_env
     from recorders.episodes import StateAgent
     from recorders.sim.config import EnvConfig
@@ -47,9 +48,10 @@ def _eval_state_agent(fn: Any, name: str, out: Path, episodes_per_goal: int, pro
     results: dict[str, dict[str, Any]] = {}
     for protocol in protocols:
         for room in ("room_a", "room_b"):
-            env = protocol_env(EnvConfig(domain_randomization=False), room, protocol)
-            results.setdefault(protocol, {})[room] = evaluate_agent(agent, env, episodes_per_goal, seed, num_envs=8,
-                                                                    progress=progress)["summary"]
+            config = protocol_env(env or EnvConfig(domain_randomization=False), room, protocol)
+            results.setdefault(protocol, {})[room] = evaluate_agent(agent, config, episodes_per_goal, seed,
+                                                                    num_envs=8, progress=progress,
+                                                                    max_goals=max_goals)["summary"]
     return results
 
 
@@ -173,14 +175,18 @@ def oracle(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_g
                                     seed, progress)}
 
 
-def drive_mixed(act: Any, expert: Any, beta: float, frames: int, seed: int, room: str = "room_a") -> dict[str, Any]:
+def drive_mixed(act: Any, expert: Any, beta: float, frames: int, seed: int, room: str = "room_a",
+                env: Any = None) -> dict[str, Any]:
     """DAgger's data collection on the privileged state: episodes of ``room`` (random starts and goals, env seeds
     ``seed + i``) where each step executes the expert's action with probability ``beta``, else ``act``'s, until
-    ``frames`` states are visited. Returns the visited states and the rollouts' success rate."""
+    ``frames`` states are visited (``env``: the ``EnvConfig`` besides room and start, default the evaluation's).
+    Returns the visited states and the rollouts' success rate."""
+    from dataclasses import replace
+
     from recorders.sim.config import EnvConfig
     from recorders.sim.env import ObjectNavEnv
 
-    env = ObjectNavEnv(config=EnvConfig(room=room, start="random", domain_randomization=False))
+    env = ObjectNavEnv(config=replace(env or EnvConfig(domain_randomization=False), room=room, start="random"))
     rng = np.random.default_rng([seed, 2])
     states: list[np.ndarray] = []
     outcomes = []
@@ -202,7 +208,7 @@ def drive_mixed(act: Any, expert: Any, beta: float, frames: int, seed: int, room
 def oracle_online(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_goal: int,
                   protocols: list[str], seed: int, rounds: int = 4, frames_per_round: int = 4000,
                   beta0: float = 0.5, beta_decay: float = 0.5, epochs_per_round: int = 1,
-                  progress: bool = False) -> dict[str, Any]:
+                  progress: bool = False, env: Any = None, max_goals: int | None = None) -> dict[str, Any]:
     """``lcla-align-online``'s rounds on the oracle input (the privileged state, no images): round 0 is ``oracle``'s
     offline MLP; round k drives it beta_k-mixed with the expert in Room A (random starts, seeds never the
     evaluation's), labels the visited states with the frozen expert's latents, aggregates and retrains from
@@ -220,15 +226,16 @@ def oracle_online(dataset: str, out: Path, epochs: int, batch_size: int, episode
     fit = _fit_oracle(mlp, states, actor, epochs, batch_size, seed)
     table = [{"round": 0, "beta": None, "frames_added": 0, "aggregate_frames": len(states), **fit,
               "sr": _eval_state_agent(_oracle_act(mlp, actor), "oracle_round0", out, episodes_per_goal, protocols,
-                                      seed, progress)}]
+                                      seed, progress, env, max_goals)}]
     for k in range(1, rounds + 1):
         beta = beta0 * beta_decay ** (k - 1)
-        visited = drive_mixed(_oracle_act(mlp, actor), expert, beta, frames_per_round, 2_000_000 + 100_000 * k)
+        visited = drive_mixed(_oracle_act(mlp, actor), expert, beta, frames_per_round, 2_000_000 + 100_000 * k,
+                              env=env)
         states = torch.cat([states, torch.from_numpy(visited["states"])])
         fit = _fit_oracle(mlp, states, actor, epochs_per_round, batch_size, seed + k)
         table.append({"round": k, "beta": beta, "frames_added": len(visited["states"]),
                       "aggregate_frames": len(states), "rollout_success_rate": visited["success_rate"], **fit,
                       "sr": _eval_state_agent(_oracle_act(mlp, actor), f"oracle_round{k}", out, episodes_per_goal,
-                                              protocols, seed, progress)})
+                                              protocols, seed, progress, env, max_goals)})
         logger.info("oracle round %d: %s", k, table[-1])
     return {"parameters": sum(p.numel() for p in mlp.parameters()), "rounds": table}
