@@ -71,6 +71,10 @@ class AlignOnlineConfig:
     seed: int = 1_000_000  # rollout seeds of round k: seed + 100_000 k (never the offline recording's)
     device: str = "cpu"  # torch device of the policy
     progress: bool = True  # progress bars
+    # After the rounds: round 0 and the last round evaluated at the main table's size (same code, same seeds)
+    final_episodes_per_goal: int = 10  # 0: no final evaluation
+    final_protocols: list[str] = field(default_factory=lambda: ["paper", "random"])
+    ship: bool = False  # copy the last round to models/policies/checkpoints/lclaa-online (card, eval_results.json)
 
 
 class MixedDriver:
@@ -190,14 +194,15 @@ def _train_round(cfg: AlignOnlineConfig, k: int, dataset: str, start: str) -> di
     return {"checkpoint": str(out / "checkpoints" / "last" / "pretrained_model"), "validation": validation}
 
 
-def _evaluate(cfg: AlignOnlineConfig, name: str, checkpoint: str) -> dict[str, Any]:
+def _evaluate(cfg: AlignOnlineConfig, name: str, checkpoint: str, episodes_per_goal: int | None = None,
+              protocols: list[str] | None = None) -> dict[str, Any]:
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
     out = Path(cfg.output_dir) / "eval" / name
     if out.exists():  # a killed evaluation: redone
         shutil.rmtree(out)
-    eval_cfg = LclaEvalConfig(policies=[checkpoint], episodes_per_goal=cfg.episodes_per_goal,
-                              protocols=list(cfg.protocols), seed=cfg.eval_seed, output_dir=out,
+    eval_cfg = LclaEvalConfig(policies=[checkpoint], episodes_per_goal=episodes_per_goal or cfg.episodes_per_goal,
+                              protocols=list(protocols or cfg.protocols), seed=cfg.eval_seed, output_dir=out,
                               max_goals=cfg.max_goals, progress=cfg.progress,
                               env=EnvConfig(domain_randomization=False, image_size=tuple(cfg.env.image_size),
                                             episode_seconds=cfg.env.episode_seconds))
@@ -263,11 +268,82 @@ def run_online(cfg: AlignOnlineConfig) -> dict[str, Any]:
     augmented = [Path(cfg.dataset)]
     for k in range(1, cfg.online.rounds + 1):
         rounds.append(_one_round(cfg, stages, k, rounds[-1]["checkpoint"], augmented, base, eval_config))
-    table = round_table(rounds)
-    (out / "online.json").write_text(json.dumps({"rounds": rounds, "config": base}, indent=2, default=str) + "\n")
+    finals = {}
+    if cfg.final_episodes_per_goal:
+        final_config = {**eval_config, "episodes_per_goal": cfg.final_episodes_per_goal,
+                        "protocols": list(cfg.final_protocols)}
+        for row in (rounds[0], rounds[-1]) if len(rounds) > 1 else rounds[:1]:
+            name = f"final/round{row['round']}"
+            finals[row["round"]] = stages.run(
+                f"eval/{name}", {**final_config, "checkpoint": row["checkpoint"]},
+                lambda n=name, c=row["checkpoint"]: _evaluate(cfg, n.replace("/", "_"), c,
+                                                              cfg.final_episodes_per_goal, cfg.final_protocols))
+    table = round_table(rounds) + (final_table(rounds, finals, stages) if finals else "")
+    (out / "online.json").write_text(json.dumps({"rounds": rounds, "final": finals, "config": base}, indent=2,
+                                                default=str) + "\n")
     (out / "online.md").write_text(table)
     logger.info("on-policy alignment rounds:\n%s\nwrote %s", table, out / "online.md")
-    return {"rounds": rounds, "table": table}
+    shipped = ship_online(rounds[-1], finals[rounds[-1]["round"]], table) if cfg.ship and finals else None
+    return {"rounds": rounds, "table": table, "final": finals, "shipped": shipped}
+
+
+def final_table(rounds: list[dict[str, Any]], finals: dict[int, dict[str, Any]], stages: Stages) -> str:
+    """Markdown: offline round 0 and the last round at the main table's size (SR, SPL, collisions per room and
+    protocol), with the frames each was trained on and the minutes the rounds took."""
+    lines = ["", "| policy | protocol | A SR (%) | A SPL | A coll. (%) | B SR (%) | B SPL | B coll. (%) | episodes |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for k, final in finals.items():
+        label = "offline LCLA (round 0)" if k == 0 else f"LCLA-online (round {k})"
+        for protocol, row in final["summary"].items():
+            a, b = row["room_a"], row["room_b"]
+            lines.append(f"| {label} | {protocol} | {100 * a['success_rate']:.1f} | {a['spl']:.3f} | "
+                         f"{100 * a['collision_rate']:.1f} | {100 * b['success_rate']:.1f} | {b['spl']:.3f} | "
+                         f"{100 * b['collision_rate']:.1f} | {a['episodes']} + {b['episodes']} |")
+    minutes = sum(row.get("minutes", 0.0) for row in rounds)
+    added = sum(row.get("frames_added", 0) for row in rounds)
+    lines += ["", f"On-policy compute: {len(rounds) - 1} rounds, {added} frames driven and labelled, {minutes:.0f} min "
+              "(rollouts, augmentation, aggregation, caches, training and each round's small evaluation); "
+              f"final evaluations {sum(stages.seconds.get(f'eval/final/round{k}', 0.0) for k in finals) / 60:.0f} min."]
+    return "\n".join(lines) + "\n"
+
+
+SHIPPED_NAME = "lclaa-online"
+
+
+def ship_online(last: dict[str, Any], final: dict[str, Any], table: str, destination: Path | None = None) -> Path:
+    """Copy the last round's ``pretrained_model`` to ``models/policies/checkpoints/lclaa-online`` (backbone and
+    expert by their shipped names), with ``eval_results.json`` (its final evaluation, keyed ``lclaa-online``) and a
+    card whose ``model-index`` is that evaluation, the round table appended."""
+    from hub_cards import write_cards
+    from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
+
+    target = (destination or SHIPPED_POLICIES) / SHIPPED_NAME
+    tmp = target.with_name(f".tmp-{target.name}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    shutil.copytree(Path(last["checkpoint"]).resolve(), tmp)
+    config = json.loads((tmp / "config.json").read_text())
+    for key, shipped in (("backbone", "lcla-tiny"), ("expert_path", "v5")):  # shipped names, hashes kept
+        if Path(str(config.get(key, ""))).name == shipped:
+            config[key] = shipped
+    (tmp / "config.json").write_text(json.dumps(config, indent=4) + "\n")
+    results = json.loads(Path(final["results"]).read_text())
+    source = str(target.resolve())
+    protocols = {p: {SHIPPED_NAME: {**next(iter(rows.values())), "source": source, "label": "LCLA-online"}}
+                 for p, rows in results["protocols"].items()}
+    (tmp / EVAL_RESULTS).write_text(json.dumps({
+        "protocols": protocols, "episodes_per_goal": results["episodes_per_goal"], "seed": results["seed"],
+        "complete": True, "source": f"lcla-align-online, round {last['round']} (docs/online.md)"}, indent=2) + "\n")
+    if target.exists():
+        shutil.rmtree(target)
+    tmp.rename(target)
+    write_cards(policies=[target], eval_json=target / EVAL_RESULTS)
+    card = target / "README.md"
+    card.write_text(card.read_text() + "\n## On-policy alignment (lcla-align-online)\n\nThe offline LCLAA of "
+                    "`make results`, aligned on its own beta-mixed rollouts in Room A, labelled by the frozen expert "
+                    "(never Room B), round by round:\n\n" + table)
+    logger.info("shipped %s", target)
+    return target
 
 
 def _augment(dataset: str) -> dict[str, Any]:

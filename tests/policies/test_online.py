@@ -36,7 +36,8 @@ def _config(tmp_path, offline_policy, policy_dataset, **overrides):
         online=OnlineConfig(rounds=1, frames_per_round=30, beta0=0.5, **overrides),
         env=EnvConfig(start="random", image_size=(64, 64), episode_seconds=10 / schema.FPS,
                       start_max_path_fraction=None),  # 1 s episodes: no random start is finishable
-        episodes_per_goal=1, protocols=["paper"], max_goals=1, batch_size=16, progress=False)
+        episodes_per_goal=1, protocols=["paper"], max_goals=1, batch_size=16, progress=False,
+        final_episodes_per_goal=1, final_protocols=["paper"])
 
 
 @pytest.mark.slow
@@ -66,10 +67,22 @@ def test_a_round_records_the_visited_states_with_the_experts_labels_and_retrains
     assert (tmp_path / "online" / "round1" / "train" / "checkpoints" / "last" / "pretrained_model" /
             "model.safetensors").is_file()
     table = (tmp_path / "online" / "online.md").read_text()
-    assert table.count("\n") == 4 and "| 1 | 0.5 |" in table
+    assert "| 1 | 0.5 |" in table and "| offline LCLA (round 0) | paper |" in table
+    assert "| LCLA-online (round 1) | paper |" in table and set(result["final"]) == {0, 1}
 
     again = run_online(cfg)  # every stage finished: skipped, the same table
-    assert again["table"] == result["table"]
+    assert again["table"].split("On-policy compute")[0] == result["table"].split("On-policy compute")[0]
+
+    from huggingface_hub import ModelCard
+
+    from models.online import ship_online
+
+    shipped = ship_online(rounds[1], result["final"][1], result["table"], destination=tmp_path / "shipped")
+    rows = json.loads((shipped / "eval_results.json").read_text())
+    assert rows["complete"] and list(rows["protocols"]["paper"]) == ["lclaa-online"]
+    assert rows["protocols"]["paper"]["lclaa-online"]["source"] == str(shipped.resolve())
+    card = ModelCard.load(shipped / "README.md")
+    assert card.data.eval_results and "On-policy alignment" in card.text
 
     # One more round extends the finished run: round 1 is not redone, round 2's caches start from round 1's.
     stages = {p.name: p.read_bytes() for p in (tmp_path / "online" / "stages").iterdir()}
