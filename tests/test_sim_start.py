@@ -132,3 +132,31 @@ def test_start_clearance_below_the_robot_radius_is_rejected():
 
 def test_random_start_env_passes_the_gymnasium_checker():
     check_env(make_env("room_b", start="random"), skip_render_check=True)
+
+
+@pytest.mark.slow
+def test_random_starts_are_feasible_in_200_procedural_rooms():
+    """Every one of 200 unseen procedural rooms has a random start for its goals within the cap (80 % of the
+    9.75 m the robot can drive in 15 s), at the exact geodesic: SR measures the policy, not the generator."""
+    from recorders.sim.geodesic import visibility_graph
+    from recorders.sim.mjcf import build_room_xml
+    from recorders.sim.rooms import load_room
+    from recorders.sim.spec_geometry import safe_goal
+    from recorders.sim.start_pose import random_start
+
+    config = EnvConfig(start="random")
+    longest = max_start_distance(config)
+    assert longest == pytest.approx(7.8)
+    lengths = []
+    for seed in range(200):
+        spec = load_room(f"procedural:{seed}")
+        model = mujoco.MjModel.from_xml_string(build_room_xml(spec, config))
+        graph = visibility_graph(spec, model, config.robot_radius, config.obstacle_height)
+        goal = spec.goal_names[seed % len(spec.goal_names)]  # one goal per room, every goal index in turn
+        pose = random_start(np.random.default_rng(seed), spec, goal, graph, config,
+                            lambda target, s=spec: safe_goal(target, s, config))
+        assert config.start_min_goal_distance <= pose.shortest_path_length <= longest, (spec.source, goal)
+        assert graph.distance(pose.position, pose.goal_position, config.success_distance) == pytest.approx(
+            pose.shortest_path_length)
+        lengths.append(pose.shortest_path_length)
+    assert max(lengths) > 0.5 * longest  # the cap is reached for, not avoided by short rooms
