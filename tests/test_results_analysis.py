@@ -51,3 +51,8 @@ def test_oracle_rounds_add_their_visited_states_and_evaluate_each_round(shared_d
     for row in rounds:
         assert -1.0 <= row["train_latent_cosine"] <= 1.0
         assert set(row["sr"]["paper"]) == {"room_a", "room_b"} and row["sr"]["paper"]["room_a"]["episodes"] == 1
+
+    from models.online import oracle_table  # the table lcla-align-online --oracle_json writes beside its rounds
+
+    table = oracle_table({"result": result})  # as make results stores it (a stage marker)
+    assert table.count("\n| ") == 4 and "| 0 | offline | 60 |" in table and "| 2 | 0.25 |" in table
