@@ -77,8 +77,8 @@ def shipped_table(protocol: str) -> str:
     """The main table of the policies lcla ships (``models.shipped``), from their stored evaluation: what the method
     reaches at the results preset's scale, beside the demo's own tiny rows."""
     rows = shipped_rows(protocol)
-    return main_table(rows, protocol).replace("**Ours (protocol", "**Shipped policies, make results (protocol", 1) \
-        if rows else ""
+    title = "**Shipped policies, make results and lcla-align-online (protocol"
+    return main_table(rows, protocol).replace("**Ours (protocol", title, 1) if rows else ""
 
 
 def run_pipeline(cfg: PipelineConfig) -> dict:

@@ -61,3 +61,22 @@ def test_shipped_policy_names_resolve_to_their_folders(tmp_path, monkeypatch):
     assert resolve_checkpoint("lclaa-results") == tmp_path / "lclaa-results"
     assert resolve_checkpoint("nope") == shipped.Path("nope")
     assert shipped.shipped_rows("paper") == {"lclaa": {"room_a": {"success_rate": 0.5}}}
+
+
+def test_every_shipped_policy_is_whole_carries_its_evaluation_and_shows_in_the_demo_table():
+    import models.shipped as shipped
+    from lcla_data.files import check_safetensors
+    from models.demo import shipped_table
+
+    names = shipped.shipped_policy_names()
+    assert {"lclaa-results", "pela-results", "lcbc-results"} <= set(names)
+    table = shipped_table("paper")
+    for name in names:
+        folder = shipped.SHIPPED_POLICIES / name
+        check_safetensors(folder / "model.safetensors")
+        assert (folder / "README.md").is_file() and not (folder / "training_state").exists()
+        rows = json.loads((folder / shipped.EVAL_RESULTS).read_text())
+        assert rows["complete"] and rows["episodes_per_goal"] >= 10 and set(rows["protocols"]) == {"paper", "random"}
+        for row in rows["protocols"]["paper"].values():
+            assert row["source"].endswith(f"checkpoints/{name}")  # its own rows, not another checkpoint's
+            assert f"{100 * row['room_a']['success_rate']:.1f}" in table
