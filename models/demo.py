@@ -69,6 +69,7 @@ class PipelineConfig:
     analysis: bool = True  # results preset: measure where the gap to the expert comes from (models.results_analysis)
     analysis_episodes_per_goal: int = 3  # results preset: episodes per goal, room and protocol of each analysis
     scale_fractions: list[float] = field(default_factory=lambda: [0.25, 0.5])  # results preset: LCLAA data curve
+    oracle_rounds: int = 4  # results preset: on-policy rounds of the oracle (state -> z) alignment (0: none)
     progress: bool = True  # progress bars
 
 
@@ -76,8 +77,8 @@ def shipped_table(protocol: str) -> str:
     """The main table of the policies lcla ships (``models.shipped``), from their stored evaluation: what the method
     reaches at the results preset's scale, beside the demo's own tiny rows."""
     rows = shipped_rows(protocol)
-    return main_table(rows, protocol).replace("**Ours (protocol", "**Shipped policies, make results (protocol", 1) \
-        if rows else ""
+    title = "**Shipped policies, make results and lcla-align-online (protocol"
+    return main_table(rows, protocol).replace("**Ours (protocol", title, 1) if rows else ""
 
 
 def run_pipeline(cfg: PipelineConfig) -> dict:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from lcla_data import schema
+from lcla_data.files import check_safetensors, read_json
 
 logger = logging.getLogger("models.train")  # not __name__: `python -m models.train` runs it as __main__
 
@@ -69,6 +70,9 @@ class TrainConfig:
     cache: bool = True  # read backbone features from the embedding cache (built on first use) when it fits
     cache_views: CacheViews = "auto"  # cache all views, the camera view (others on the fly) or none; auto: what fits
     cache_dir: Path | None = None  # where caches live; default $LCLA_CACHE or ~/.cache/lcla/embeddings
+    # cache_dir of a dataset whose episodes are this one's first (an aggregate that appended episodes to it, as
+    # lcla-align-online's rounds do): a new cache copies its rows (checked) and encodes only the frames after them
+    cache_prefix_dir: Path | None = None
     mixed_precision: MixedPrecision = "auto"  # auto: bf16 on a CUDA GPU, none on CPU
     log_every: int = 10  # steps between train_log.csv rows (and TensorBoard points)
     save_every: int | None = None  # steps between checkpoints besides each epoch's end (None: epoch ends only)
@@ -204,8 +208,9 @@ def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, A
     logger.info("%s", plan.summary)
     caches = {}
     for key in plan.cached:
+        prefix = None if cfg.cache_prefix_dir is None else cfg.cache_prefix_dir / key / backbone.fingerprint()[:16]
         cache = EmbeddingCache.build_or_open(cfg.dataset.root, key, backbone, directory=directories[key],
-                                             progress=cfg.progress)
+                                             progress=cfg.progress, prefix=prefix)
         if not cache.cached:  # the disk filled up meanwhile: the build said so
             logger.warning("embedding cache of %s could not be built: every view on the fly (on_the_fly)", key)
             return {}
@@ -365,6 +370,14 @@ class RunLog:
             self.writer.close()
 
 
+def newest_checkpoint(output_dir: Path) -> Path | None:
+    """The checkpoint a resume continues from: the highest-numbered one under ``output_dir/checkpoints`` (each is
+    complete, written aside and then renamed). ``last`` links to it, except after a kill between the rename and
+    the link's update."""
+    steps = [p for p in (Path(output_dir) / "checkpoints").glob("[0-9]*") if p.is_dir() and p.name.isdigit()]
+    return max(steps, key=lambda p: int(p.name)) if steps else None
+
+
 def save_checkpoint(cfg: TrainConfig, step: int, policy: Any, preprocessor: Any, postprocessor: Any,
                     optimizer: Any, scheduler: Any, val_metrics: dict[str, float]) -> Path:
     import json
@@ -408,9 +421,15 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
                          f"{cfg.steps}")
     if cfg.save_every is not None and cfg.save_every < 1:
         raise TrainError(f"save_every: expected >= 1 steps (or None), found {cfg.save_every}")
-    last = cfg.output_dir / "checkpoints" / "last"
-    if cfg.resume and not last.exists():
-        raise TrainError(f"output_dir: nothing to resume, {last} does not exist")
+    last = newest_checkpoint(cfg.output_dir)
+    if cfg.resume and last is None:
+        raise TrainError(f"output_dir: nothing to resume, {cfg.output_dir / 'checkpoints'} holds no checkpoint")
+    if cfg.resume and (cfg.output_dir / "checkpoints" / "last").resolve() != last.resolve():
+        from lerobot.common.train_utils import update_last_checkpoint
+
+        logger.warning("%s: checkpoints/last did not point at the newest checkpoint (a kill between the rename and "
+                       "the link's update); it does now", last)
+        update_last_checkpoint(last)
     if not cfg.resume and cfg.output_dir.exists() and any(cfg.output_dir.iterdir()):
         raise TrainError(f"output_dir: {cfg.output_dir} exists and is not empty; pass --resume=true to continue "
                          "it or choose another --output_dir")
@@ -440,6 +459,8 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
         if not (start / "config.json").is_file():
             raise TrainError(f"init_from: {cfg.init_from} holds no policy checkpoint (config.json); expected an "
                              "lcla-train output directory or its pretrained_model")
+        read_json(start / "config.json", "policy's config.json (lcla-train writes it beside the weights)")
+        check_safetensors(start / "model.safetensors")  # whole, before lerobot's loader sees it
         policy_cfg = PreTrainedConfig.from_pretrained(
             start, cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"])
         policy_cfg.pretrained_path = start
