@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from lcla_data.files import read_json, safetensors_parameters
+from models.policy_types import POLICY_TYPES
 
 from .common import HOMEPAGE, LICENSE, PAPER, fmt, table, template
 
@@ -156,8 +157,8 @@ def policy_card(path: str | Path, eval_json: str | Path | None = None):
     directory = pretrained_dir(path)
     config = read_json(directory / "config.json", "policy config (lcla-train's pretrained_model/config.json)")
     policy_type = config.get("type")
-    if policy_type not in ("lclaa", "pela", "lcbc"):
-        raise ValueError(f"{directory / 'config.json'}: type: expected one of ['lclaa', 'pela', 'lcbc'], "
+    if policy_type not in POLICY_TYPES:
+        raise ValueError(f"{directory / 'config.json'}: type: expected one of {list(POLICY_TYPES)}, "
                          f"found {policy_type!r}")
     train_path = directory / "lcla_train_config.json"
     train = read_json(train_path, "lcla-train settings") if train_path.is_file() else {}

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Literal
 
 from models.eval.tables import main_table
+from models.policy_types import POLICY_TYPES
 from models.results import PRESETS, resolve_backbone, run_ablations, run_results
 from models.shipped import shipped_rows
 from recorders.sim.config import EnvConfig
@@ -35,7 +36,6 @@ from recorders.sim.config import EnvConfig
 logger = logging.getLogger(__name__)
 
 PresetName = Literal["demo", "paper", "results", "results-ablations"]
-POLICY_TYPES = ("lclaa", "pela", "lcbc")
 
 
 @dataclass

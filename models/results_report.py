@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from models.eval.tables import main_table
+from models.policy_types import POLICY_TYPES
 
 ROOMS = ("room_a", "room_b")
 ROOM_LABEL = {"room_a": "Room A", "room_b": "Room B (zero-shot)"}
@@ -147,7 +148,7 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
     for row in (found.get("oracle_online") or {}).get("rounds", [])[1:]:
         rows.append(f"| oracle after on-policy round {row['round']} (beta {row['beta']:g}, {row['aggregate_frames']} "
                     f"states) | " + _sr_cells(row["sr"]) + " |")
-    for key in ("lclaa", "pela", "lcbc"):
+    for key in POLICY_TYPES:
         if key in next(iter(protocols.values()), {}):
             rows.append(f"| {LABEL[key]} (main evaluation) | " + " | ".join(_ab(protocols[p][key]) for p in names)
                         + " |")

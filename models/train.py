@@ -33,10 +33,9 @@ from typing import Any, Literal
 
 from lcla_data import schema
 from lcla_data.files import check_safetensors, read_json
+from models.policy_types import PolicyType
 
 logger = logging.getLogger("models.train")  # not __name__: `python -m models.train` runs it as __main__
-
-POLICY_TYPES = ("lclaa", "pela", "lcbc")  # models.policies.POLICY_TYPES (kept here: that import is heavy)
 
 
 @dataclass
@@ -47,8 +46,7 @@ class TrainDatasetConfig:
     train_fraction: float = 1.0  # train on the first share of the training episodes (data-scale curves)
 
 
-PolicyType = Literal["lclaa", "pela", "lcbc"]  # named aliases: draccus reads no help beside a quoted annotation
-MixedPrecision = Literal["auto", "no", "fp16", "bf16"]
+MixedPrecision = Literal["auto", "no", "fp16", "bf16"]  # named: draccus reads no help beside a quoted annotation
 
 
 @dataclass

@@ -135,12 +135,12 @@ def eval_backbone(build_once) -> Path:
 def policy_checkpoints(build_once, eval_backbone: Path) -> dict[str, Path]:
     """``{type: pretrained_model dir}``: untrained tiny lclaa, pela and lcbc over ``eval_backbone``, as lcla-train
     saves them (weights, config, processors); once per session, read-only (copy one to change it)."""
-    from tiny_checkpoints import save_tiny_policies
+    from tiny_checkpoints import POLICY_TYPES, save_tiny_policies
 
     import models.policies  # noqa: F401  (registers the types, in every worker)
 
     root = build_once("eval-policies", lambda directory: save_tiny_policies(directory, eval_backbone))
-    return {t: root / t / "pretrained_model" for t in ("lclaa", "pela", "lcbc")}
+    return {t: root / t / "pretrained_model" for t in POLICY_TYPES}
 
 
 @pytest.fixture(scope="session")

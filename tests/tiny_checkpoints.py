@@ -6,11 +6,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from models.policy_types import POLICY_TYPES
+
 # Adapter widths small enough for 2 busy CPU cores; the defaults are the paper's (benchmarks use them).
 TINY_LCLAA = {"hidden_dim": 32, "num_heads": 2, "num_queries": 2, "num_blocks": 1, "score_hidden_dim": 32}
 TINY = {"lclaa": TINY_LCLAA, "lcbc": {**TINY_LCLAA, "encoder_dim": 32, "head_hidden_dim": 16},
         "pela": {"hidden_dims": [64, 64]}}
-POLICY_TYPES = ("lclaa", "pela", "lcbc")
 STOCK_ACT_IMAGE_SIZE = (64, 64)
 
 

@@ -23,13 +23,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 from lcla_data.files import check_safetensors, read_json
+from models.policy_types import POLICY_TYPES
 from models.shipped import policy_dir
 from recorders.expert.spec import WEIGHTS_NAME, checkpoint_dir
 
 logger = logging.getLogger(__name__)
 
 EXPERT = "expert"
-LCLA_TYPES = ("lclaa", "pela", "lcbc")  # lcla's policy types; any other registered LeRobot type is a stock policy
+LCLA_TYPES = POLICY_TYPES  # lcla's policy types; any other registered LeRobot type is a stock policy
 STOCK_PREFIX = "stock_"  # agent names (and main-table keys) of stock policies: stock_act, stock_diffusion
 PROCESSOR_FILES = ("policy_preprocessor.json", "policy_postprocessor.json")  # lerobot's default pipeline names
 PolicyKind = Literal["expert", "lcla", "stock"]

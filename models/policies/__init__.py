@@ -5,10 +5,10 @@ Each follows ``lerobot/policies/act``'s layout: ``configuration_<name>.py`` (the
 ``common/`` holds what they share: the frozen backbone/expert handling, the alignment loss, view folding.
 """
 
+from models.policy_types import POLICY_TYPES
+
 from .lcbc.configuration_lcbc import LCBCConfig
 from .lclaa.configuration_lclaa import LCLAAConfig
 from .pela.configuration_pela import PELAConfig
-
-POLICY_TYPES: tuple[str, ...] = ("lclaa", "pela", "lcbc")
 
 __all__ = ["POLICY_TYPES", "LCBCConfig", "LCLAAConfig", "PELAConfig"]

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from models.policy_types import POLICY_TYPES
+
 PAPER_MS = {"lclaa": 74.24, "pela": 69.06, "lcbc": 75.41, "expert": 5.00}
 STEPS = 60  # control steps per episode (2 s): enough to time, short enough for a busy 2-core machine
 REPEATS = 3  # interleaved repeats of the three runs; medians are quoted
@@ -45,7 +47,7 @@ def _policies(tmp_path: Path) -> dict[str, object]:
                               num_layers=6, num_heads=3)
     backbone = load_backbone(path)
     agents = {}
-    for policy_type in ("lclaa", "pela", "lcbc"):
+    for policy_type in POLICY_TYPES:
         config = PreTrainedConfig.get_choice_class(policy_type)(backbone=str(path), device="cpu")
         agents[policy_type] = PolicyAgent(get_policy_class(policy_type)(config, backbone=backbone))
     return agents
