@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from . import schema
+from .files import read_json
 from .info import DatasetError, read_info
 from .integrity import check_pointers
 
@@ -238,10 +239,7 @@ def read_meta(root: str | Path, name: str, required: bool = True) -> dict[str, A
         if required:
             raise DatasetError(f"{path}: missing; is {root} an lcla dataset (written by lcla-record)?")
         return {}
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{path}: not valid JSON ({exc})") from exc
+    return read_json(path, f"lcla dataset's {name} (written by lcla-record)", DatasetError)
 
 
 def check_dataset_expert(root: str | Path, weights_hash: str, what: str = "the expert loaded") -> None:

@@ -21,14 +21,18 @@ DTYPE_BYTES = {"BOOL": 1, "U8": 1, "I8": 1, "F8_E5M2": 1, "F8_E4M3": 1, "F8_E8M0
 MAX_HEADER_BYTES = 100_000_000  # the safetensors library's own limit on the JSON header
 
 
-def read_json(path: Path, what: str) -> Any:
-    """``path`` as JSON, or a one-line error naming the file and what was expected."""
+def read_json(path: str | Path, what: str, error: type[ValueError] = ValueError) -> Any:
+    """``path`` as JSON, or a one-line error naming the file and what was expected: ``FileNotFoundError`` when it
+    is missing, ``error`` (a ``ValueError`` subclass: ``DatasetError``, ``ExpertCheckpointError``, ...) when it is
+    not valid JSON. The one JSON reader for artefacts a user hands over; a caller with its own missing-file
+    message checks ``is_file()`` first."""
+    path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: missing; expected the {what}")
     try:
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc}); expected the {what}") from exc
+        raise error(f"{path}: not valid JSON ({exc}); expected the {what}") from exc
 
 
 def check_safetensors(path: Path) -> dict[str, dict[str, Any]]:

@@ -4,9 +4,10 @@ error every lcla dataset reader raises. The lowest layer of ``lcla_data``'s data
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
+
+from .files import read_json
 
 
 class DatasetError(ValueError):
@@ -20,10 +21,7 @@ def read_info(root: Path) -> dict[str, Any]:
         raise DatasetError(f"{root}: dataset root does not exist or is not a directory")
     if not info_path.is_file():
         raise DatasetError(f"{root}: not a LeRobot dataset (missing {info_path})")
-    try:
-        info = json.loads(info_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{info_path}: not valid JSON ({exc})") from exc
+    info = read_json(info_path, "LeRobot dataset's info (meta/info.json)", DatasetError)
     version = info.get("codebase_version")
     if not isinstance(version, str) or not version.startswith("v3"):
         raise DatasetError(f"{info_path}: field 'codebase_version' is {version!r}, expected a v3.x LeRobot dataset")

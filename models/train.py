@@ -519,9 +519,8 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
                disable=not (cfg.progress and is_main))
     metrics: dict[str, float] = {}
     if cfg.resume:  # the checkpoint's validation, until the next epoch's end replaces it
-        import json
-
-        metrics = json.loads((last / "pretrained_model" / "lcla_train_config.json").read_text()).get("validation", {})
+        metrics = read_json(last / "pretrained_model" / "lcla_train_config.json",
+                            "lcla-train settings of the checkpoint to resume").get("validation", {})
 
     def checkpoint(epoch_end: bool) -> None:
         nonlocal metrics

@@ -1,6 +1,7 @@
 """Expert checkpoints: safetensors + JSON, bit-identical round trips, clear errors on mismatches."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +104,14 @@ def test_a_config_missing_a_field_is_refused_naming_it(saved):
     del config["latent_taps"]
     (path / CONFIG_NAME).write_text(json.dumps(config))
     with pytest.raises(ExpertCheckpointError, match=r"missing field 'latent_taps'"):
+        load_expert(path)
+
+
+def test_a_config_that_is_not_json_is_refused_in_one_line_naming_the_file(saved):
+    _, path = saved
+    (path / CONFIG_NAME).write_text('{"format_version": 1,')  # cut short
+    file = re.escape(str(path / CONFIG_NAME))
+    with pytest.raises(ExpertCheckpointError, match=rf"^{file}: not valid JSON \(.*\); expected the expert checkpoint"):
         load_expert(path)
 
 

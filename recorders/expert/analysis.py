@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from lcla_data.files import read_json
 from recorders.sim.config import EnvConfig
 
 from .evaluate import evaluate_policy
@@ -147,7 +148,7 @@ def format_table(report: dict[str, Any]) -> str:
 
 def analyse(cfg: AnalysisConfig) -> dict[str, Any]:
     """Run the analysis, write ``cfg.output`` and, with ``update_card``, store it with the checkpoint."""
-    from .checkpoint import CONFIG_NAME, checkpoint_dir
+    from .checkpoint import CONFIG_NAME, ExpertCheckpointError, checkpoint_dir
 
     directory = checkpoint_dir(cfg.checkpoint)
     report = run_analysis(cfg)
@@ -157,7 +158,7 @@ def analyse(cfg: AnalysisConfig) -> dict[str, Any]:
     if cfg.update_card:
         from hub_cards.expert import write_card
 
-        config = json.loads((directory / CONFIG_NAME).read_text())
+        config = read_json(directory / CONFIG_NAME, "expert checkpoint config", ExpertCheckpointError)
         config["analysis"] = {**report, "table": format_table(report)}
         (directory / CONFIG_NAME).write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
         write_card(directory)

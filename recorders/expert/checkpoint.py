@@ -17,6 +17,8 @@ import numpy as np
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from lcla_data.files import read_json
+
 from .network import ExpertActor, FrozenExpert
 from .spec import (
     ACTION_DIM,
@@ -143,10 +145,7 @@ def load_expert(
                     if directory == DEFAULT_CHECKPOINT
                     else f" (a directory, or a shipped expert's name: {', '.join(shipped_names())})")
             raise FileNotFoundError(f"expert checkpoint file not found: {path}{hint}")
-    try:
-        config = json.loads(config_path.read_text())
-    except json.JSONDecodeError as err:
-        raise ExpertCheckpointError(f"{config_path}: not valid JSON ({err})") from err
+    config = read_json(config_path, "expert checkpoint config (lcla-train-expert writes it)", ExpertCheckpointError)
     version = _require(config, "format_version", config_path)
     if version != FORMAT_VERSION:
         raise ExpertCheckpointError(f"{config_path}: field 'format_version' is {version}, expected {FORMAT_VERSION}")
@@ -217,7 +216,8 @@ def check_observation_env(expert: FrozenExpert, env: Any) -> None:
 def observation_env_flags(directory: str | Path | None = None) -> str:
     """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts;
     ``directory`` as ``load_expert`` takes it)."""
-    return config_env_flags(json.loads((checkpoint_dir(directory) / CONFIG_NAME).read_text()))
+    return config_env_flags(read_json(checkpoint_dir(directory) / CONFIG_NAME, "expert checkpoint config",
+                                      ExpertCheckpointError))
 
 
 def config_env_flags(config: dict[str, Any]) -> str:

@@ -14,6 +14,8 @@ from safetensors.torch import load_file, save_file
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from lcla_data.files import read_json
+
 from .network import LATENT_TAPS, default_obs_scale
 
 POLICY_NAME = "policy.safetensors"
@@ -68,7 +70,7 @@ def load_training_state(model: Any, directory: Path) -> dict[str, Any]:
         if not (directory / name).is_file():
             raise FileNotFoundError(f"resume: {directory / name} not found (expected a training checkpoint)")
     model.policy.load_state_dict(load_file(str(directory / POLICY_NAME)), strict=True)
-    state = json.loads((directory / STATE_NAME).read_text())
+    state = read_json(directory / STATE_NAME, "training state of an lcla-train-expert checkpoint")
     flat = load_file(str(directory / OPTIMIZER_NAME))
     slots: dict[int, dict[str, torch.Tensor]] = {}
     for key, value in flat.items():

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from lcla_data.cli import check_choices, run_cli
+from lcla_data.files import read_json
 from recorders.sim import make_env
 
 from .dagger import build_labelling_envs, run_dagger, validate_dagger
@@ -148,7 +149,7 @@ def export(cfg: TrainConfig, source: Path, target: Path) -> None:
     (``cfg.env``'s physics and observation fields, no colour randomisation)."""
     from hub_cards.expert import write_card
 
-    from .checkpoint import CONFIG_NAME, WEIGHTS_NAME, check_observation_env, load_expert
+    from .checkpoint import CONFIG_NAME, WEIGHTS_NAME, ExpertCheckpointError, check_observation_env, load_expert
 
     expert = load_expert(source)
     evaluation: dict[str, Any] = {}
@@ -161,7 +162,7 @@ def export(cfg: TrainConfig, source: Path, target: Path) -> None:
         logger.info("export: %s\n%s", room, result.table())
     target.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(source / WEIGHTS_NAME, target / WEIGHTS_NAME)
-    config = json.loads((source / CONFIG_NAME).read_text())
+    config = read_json(source / CONFIG_NAME, "expert checkpoint config", ExpertCheckpointError)
     config["evaluation"] = evaluation
     config["export_command"] = command_line()
     (target / CONFIG_NAME).write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
