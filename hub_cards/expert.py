@@ -3,7 +3,6 @@ what is in the files, how it was made, how it scores (also as ``model-index`` me
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -19,20 +18,6 @@ def _row(room: str, ev: dict[str, Any]) -> str:
     o = ev["overall"]
     return (f"| {room} | {ev['episodes_per_goal']} x {len(ev['per_goal'])} | {o['success_rate']:.3f} | "
             f"{o['spl']:.3f} | {o['collision_rate']:.3f} | {o['timeout_rate']:.3f} |")
-
-
-ACCEPTANCE_ROWS = (("room_a", "fixed"), ("room_a", "random"), ("room_b", "fixed"), ("room_b", "random"),
-                   ("procedural", "random"))
-
-
-def load_acceptance(directory: Path) -> dict[str, Any]:
-    """The JSON files ``scripts/expert_acceptance.sh`` writes (``<room>_<start>.json``), keyed like them."""
-    rows = {}
-    for room, start in ACCEPTANCE_ROWS:
-        path = Path(directory) / f"{room}_{start}.json"
-        if path.is_file():
-            rows[f"{room}_{start}"] = json.loads(path.read_text())
-    return rows
 
 
 def acceptance_lines(rows: dict[str, Any]) -> list[str]:

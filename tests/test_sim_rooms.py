@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from recorders.sim import ENV_IDS, EnvConfig, RoomSpecError, load_room, make_env, make_vec_env
+from recorders.sim import ENV_IDS, EnvConfig, RoomSpecError, load_room, make_env
 from recorders.sim.mjcf import build_room_xml
 from recorders.sim.occupancy import compute_static_map
 from recorders.sim.room_spec import ROOMS_DIR
@@ -54,7 +54,7 @@ def test_gymnasium_ids_and_vector_env():
     env = gym.make(ENV_IDS["room_b"])
     obs, _ = env.reset(seed=0)
     assert obs.shape == (159,) and env.unwrapped.spec_room.name == "room_b"
-    vec = make_vec_env("room_a", num_envs=3)
+    vec = gym.make_vec(ENV_IDS["room_a"], num_envs=3, vectorization_mode="sync")
     obs, _ = vec.reset(seed=[0, 1, 2])
     assert obs.shape == (3, 159)
     obs, reward, terminated, truncated, _ = vec.step(np.zeros((3, 2), np.float32))

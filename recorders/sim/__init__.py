@@ -65,18 +65,8 @@ def make_env(room: str | EnvConfig = "room_a", **kwargs) -> ObjectNavEnv:
     return ObjectNavEnv(room=room, **kwargs)
 
 
-def make_vec_env(room: str = "room_a", num_envs: int = 16, vectorization_mode: str = "sync", **kwargs):
-    """A gymnasium vector env of ``num_envs`` copies (``"sync"`` or ``"async"`` subprocesses)."""
-    if vectorization_mode not in ("sync", "async"):
-        raise ValueError(f"vectorization_mode: expected 'sync' or 'async', found {vectorization_mode!r}")
-    env_fns = [lambda: ObjectNavEnv(room=room, **kwargs) for _ in range(num_envs)]
-    if vectorization_mode == "async":
-        return gym.vector.AsyncVectorEnv(env_fns, context="spawn")
-    return gym.vector.SyncVectorEnv(env_fns)
-
-
 __all__ = [
     "CAMERA_HEIGHT_OFFSETS", "ENV_IDS", "LIGHT_LEVELS", "RENDER_PRESETS", "V0_ENV_IDS", "V0_WORLD", "EnvConfig",
     "ObjectNavEnv", "RewardConfig", "RoomSpec", "RoomSpecError", "available_rooms", "load_room", "make_env",
-    "make_vec_env", "observation_dim", "safe_goal",
+    "observation_dim", "safe_goal",
 ]

@@ -28,7 +28,6 @@ from .frozen import (
     check_identity,
     load_frozen_backbone,
     load_frozen_expert,
-    tensors_hash,
 )
 from .views import TEXT_KEY, TEXT_POOLED_KEY, fold_views, patches_key, pooled_key, present_views, task_list
 
@@ -126,9 +125,6 @@ class LCLACommonPolicy(PreTrainedPolicy):
                 self.expert._apply(fn, recurse)
             self._text_memo.clear()
         return self
-
-    def adapter_hash(self) -> str:
-        return tensors_hash(self)
 
     def num_adapter_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
