@@ -1,7 +1,7 @@
 """``lcla-demo``: the whole pipeline on the embedded defaults, small enough for 2 CPU cores (``make demo``).
 
-1. record + augment (``recorders.demo``: the shipped expert drives ``num_frames`` frames, four augmented
-   views per frame, one browsed episode and the top-down maps),
+1. record + augment (``record_demo``, a plain function: the shipped expert drives ``num_frames`` frames of Room A
+   from random starts, four augmented views per frame, one browsed episode and the top-down maps),
 2. backbone: the shipped ``lcla-tiny`` when it is on disk, else a tiny *untrained* SigLIP built with
    ``models.backbones.tiny`` (logged as such: its results show the plumbing, not the paper's numbers),
 3. train LCLAA, PELA and LCBC on the augmented recording (``lcla-train``, cached embeddings),
@@ -23,19 +23,29 @@ import logging
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
+from lcla_data import schema
+from lcla_data.augment import AugmentConfig, augment_dataset
+from lcla_data.browse import BrowseConfig, browse
+from lcla_data.dataset import read_frames
 from models.eval.tables import main_table
 from models.policy_types import POLICY_TYPES
 from models.results import PRESETS, resolve_backbone, run_ablations, run_results
 from models.shipped import shipped_rows
+from recorders.expert.spec import DEFAULT_CHECKPOINT
+from recorders.record import RecordConfig, record_dataset
+from recorders.sim import make_env
 from recorders.sim.config import EnvConfig
+from recorders.sim.topdown import save_top_down
 
 logger = logging.getLogger(__name__)
 
 PresetName = Literal["demo", "paper", "results", "results-ablations"]
+DATASET, AUGMENTED, RECORDING = "room_a_expert", "room_a_expert_aug", "room_a_episode0.rrd"  # under output_dir
 
 
 @dataclass
@@ -73,6 +83,95 @@ class PipelineConfig:
     progress: bool = True  # progress bars
 
 
+def _size_mb(path: Path) -> float:
+    if path.is_file():
+        return path.stat().st_size / 1e6
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) / 1e6
+
+
+def recorded_paths(root: Path) -> tuple[list[Any], list[Any], list[int]]:
+    """Per-episode (T, 2) robot paths, goal positions and outcomes from a recorded dataset."""
+    import numpy as np
+
+    data = read_frames(root, ["episode_index", schema.ROBOT_POSE, schema.GOAL_POSITION, schema.EPISODE_OUTCOME])
+    episode, pose, goal = data["episode_index"], data[schema.ROBOT_POSE], data[schema.GOAL_POSITION]
+    outcome = data[schema.EPISODE_OUTCOME].reshape(len(episode), -1)[:, 0]
+    paths, goals, outcomes = [], [], []
+    for ep in np.unique(episode):
+        rows = episode == ep
+        paths.append(pose[rows, :2])
+        goals.append(goal[rows][0])
+        outcomes.append(int(outcome[rows][0]))
+    return paths, goals, outcomes
+
+
+def record_demo(out: Path, num_frames: int, env: EnvConfig, seed: int = 0, progress: bool = True,
+                browse_episodes: Sequence[int] = (0,)) -> dict[str, Any]:
+    """The demo's data: the shipped default expert records ``num_frames`` frames in ``env`` (the demo uses random
+    starts in Room A) into ``out/room_a_expert``, four augmented views per frame into ``out/room_a_expert_aug``,
+    ``browse_episodes`` into a Rerun ``.rrd`` and top-down PNGs of Room A (with the recorded paths) and Room B.
+    A rerun replaces these outputs and touches nothing else in ``out``; returns what was written, with sizes,
+    outcomes and each step's seconds."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in (DATASET, AUGMENTED, f"{DATASET}.partial", RECORDING):
+        target = out / name
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    logger.info("[1/4] recording %d frames with the shipped default expert (%s)", num_frames, DEFAULT_CHECKPOINT.name)
+    dataset = record_dataset(RecordConfig(
+        root=out / DATASET, repo_id="lcla/demo_room_a_expert", preset="demo", num_frames=num_frames,
+        seed=seed, env=replace(env, image_size=tuple(env.image_size)), progress=progress,
+    ))
+    timings["record"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    logger.info("[2/4] augmenting: %d views per frame", schema.NUM_AUGMENTED_VIEWS)
+    augmented = augment_dataset(AugmentConfig(src=dataset, dst=out / AUGMENTED, seed=seed, progress=progress))
+    timings["augment"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    logger.info("[3/4] browsing episodes %s into %s", list(browse_episodes), out / RECORDING)
+    recording = browse(BrowseConfig(root=augmented, episodes=list(browse_episodes), save=out / RECORDING))
+    timings["browse"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    logger.info("[4/4] top-down maps")
+    paths, goals, outcomes = recorded_paths(dataset)
+    env_a = make_env("room_a")
+    map_a = save_top_down(out / "room_a_top_down.png", env_a.spec_room, env_a.map, paths, goals,
+                          env_a.config.success_distance)
+    env_b = make_env("room_b")
+    map_b = save_top_down(out / "room_b_top_down.png", env_b.spec_room, env_b.map)
+    timings["maps"] = time.perf_counter() - t0
+
+    frames = sum(len(p) for p in paths)
+    counts = {name: outcomes.count(i) for i, name in enumerate(schema.OUTCOMES)}
+    recorded = {
+        "frames": frames,
+        "episodes": len(paths),
+        "outcomes": counts,
+        "dataset": str(dataset), "dataset_mb": round(_size_mb(dataset), 2),
+        "augmented": str(augmented), "augmented_mb": round(_size_mb(augmented), 2),
+        "recording": str(recording), "recording_mb": round(_size_mb(Path(recording)), 2),
+        "maps": [str(map_a), str(map_b)],
+        "seconds": {k: round(v, 1) for k, v in timings.items()},
+    }
+    logger.info("recorded %d frames in %d episodes (%s) -> %s (%s MB)", frames, len(paths), counts, dataset,
+                recorded["dataset_mb"])
+    logger.info("augmented dataset -> %s (%s MB)", augmented, recorded["augmented_mb"])
+    logger.info("Rerun recording -> %s (%s MB); open it with: rerun %s", recording, recorded["recording_mb"],
+                recording)
+    logger.info("top-down maps -> %s, %s", map_a, map_b)
+    logger.info("stage times (s): %s", ", ".join(f"{k} {v:.1f}" for k, v in timings.items()))
+    return recorded
+
+
 def shipped_table(protocol: str) -> str:
     """The main table of the policies lcla ships (``models.shipped``), from their stored evaluation: what the method
     reaches at the results preset's scale, beside the demo's own tiny rows."""
@@ -83,8 +182,6 @@ def shipped_table(protocol: str) -> str:
 
 def run_pipeline(cfg: PipelineConfig) -> dict:
     """Record, augment, train and evaluate under ``cfg.output_dir``; returns the summary."""
-    from dataclasses import replace
-
     from lcla_data.cli import check_choices
 
     check_choices(cfg)
@@ -112,12 +209,10 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
-    from recorders.demo import DemoConfig, run_demo
-
-    logger.info("[1/4] record %d frames and augment (recorders.demo)", frames)
+    logger.info("[1/4] record %d frames and augment (record_demo)", frames)
     t0 = time.perf_counter()
-    env = replace(DemoConfig().env, image_size=image_size)  # the demo preset's world: random starts
-    recorded = run_demo(DemoConfig(output_dir=out, num_frames=frames, env=env, seed=cfg.seed, progress=cfg.progress))
+    env = EnvConfig(start="random", image_size=image_size)  # the demo preset's world: random starts
+    recorded = record_demo(out, frames, env, seed=cfg.seed, progress=cfg.progress)
     timings.update({f"record/{k}": v for k, v in recorded["seconds"].items()})
     timings["record+augment"] = time.perf_counter() - t0
 

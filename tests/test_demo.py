@@ -1,17 +1,18 @@
-"""``lcla-demo`` records, augments, browses and draws maps; a second run replaces its own outputs."""
+"""``lcla-demo``'s recording half (``models.demo.record_demo``) records, augments, browses and draws maps; a second
+run replaces its own outputs."""
 
 import json
 
 from lcla_data import schema
 from lcla_data.integrity import pointer_problems
-from recorders.demo import AUGMENTED, DATASET, RECORDING, main
+from models.demo import AUGMENTED, DATASET, RECORDING, record_demo
+from recorders.sim import EnvConfig
 
 
-def test_demo_runs_end_to_end_and_reruns_in_place(tmp_path):
+def test_demo_recording_runs_end_to_end_and_reruns_in_place(tmp_path):
     out = tmp_path / "demo"
-    args = ["--output_dir", str(out), "--num_frames", "40", "--env.image_size", "[64,64]", "--progress", "false"]
-    main(args)
-    first = json.loads((out / "summary.json").read_text())
+    env = EnvConfig(start="random", image_size=(64, 64))
+    first = record_demo(out, 40, env, progress=False)
     assert first["frames"] >= 40 and first["outcomes"]["success"] == first["episodes"]
     assert (out / RECORDING).stat().st_size > 0
     assert (out / "room_a_top_down.png").exists() and (out / "room_b_top_down.png").exists()
@@ -20,6 +21,5 @@ def test_demo_runs_end_to_end_and_reruns_in_place(tmp_path):
     assert schema.ROBOT_STATE in info["features"]
     assert pointer_problems(out / DATASET) == [] and pointer_problems(out / AUGMENTED) == []
 
-    main(args)  # the dataset roots already exist: the demo replaces them instead of failing
-    second = json.loads((out / "summary.json").read_text())
+    second = record_demo(out, 40, env, progress=False)  # the dataset roots exist: replaced instead of failing
     assert second["frames"] == first["frames"] and (out / DATASET / "meta" / "info.json").exists()
