@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from lcla_data.files import read_json
+from recorders.expert.hyperparameters import nested_training_config
 from recorders.expert.spec import CONFIG_NAME, PAPER_LIPSCHITZ_MEAN, PAPER_NOISE_SUCCESS_RATE, PAPER_ROOM_A
 
 from .common import CARD_NAME, LICENSE
@@ -75,15 +76,16 @@ def write_card(directory: Path) -> Path:
 
 
 def _warm_start(hp: dict[str, Any]) -> str:
-    """The warm start in words, from the training config ``hp``."""
-    bc = f"behaviour cloning of the geodesic planner, {hp['warm_start_episodes_per_goal']} episodes per goal"
-    if hp.get("warm_start") != "dagger":
+    """The warm start in words, from the (nested) training config ``hp``."""
+    warm, dagger = hp.get("warm_start", {}), hp.get("dagger", {})
+    bc = f"behaviour cloning of the geodesic planner, {warm['episodes_per_goal']} episodes per goal"
+    if warm.get("method") != "dagger":
         return bc + "."
-    return (f"{bc} (round 0), then up to {hp['dagger_iterations']} DAgger rounds: student rollouts "
-            f"({hp['dagger_episodes_per_goal']} per goal in the base room, {hp['dagger_episodes_procedural']} in "
-            f"the procedural rooms per round; a step is the planner's with probability {hp['dagger_beta']} x "
-            f"{hp['dagger_beta_decay']}^(round - 1)), every visited state labelled with the planner's action "
-            f"(clipped to +-{hp.get('warm_start_label_clip', 1.0)}), aggregated, refit {hp['dagger_epochs']} epochs.")
+    return (f"{bc} (round 0), then up to {dagger['iterations']} DAgger rounds: student rollouts "
+            f"({dagger['episodes_per_goal']} per goal in the base room, {dagger['episodes_procedural']} in "
+            f"the procedural rooms per round; a step is the planner's with probability {dagger['beta']} x "
+            f"{dagger['beta_decay']}^(round - 1)), every visited state labelled with the planner's action "
+            f"(clipped to +-{warm.get('label_clip', 1.0)}), aggregated, refit {dagger['epochs']} epochs.")
 
 
 def _body(directory: Path, config: dict[str, Any]) -> str:
@@ -91,7 +93,7 @@ def _body(directory: Path, config: dict[str, Any]) -> str:
 
     arch, training = config["architecture"], config.get("training", {})
     evaluation = config.get("evaluation", {})
-    hp = training.get("config", {})
+    hp = nested_training_config(training.get("config", {}))  # the shipped experts store the flat form
     lines = [
         f"# LCLA privileged expert: {config.get('env_config', {}).get('room', '?')}",
         "",
@@ -121,11 +123,11 @@ def _body(directory: Path, config: dict[str, Any]) -> str:
            f"evaluation of a {hp.get('total_timesteps', 0):,}-step run, every {hp.get('eval_every', 0):,} steps, "
            f"{hp.get('eval_episodes_per_goal', '?')} episodes per goal), {hp.get('num_envs', '?')} envs, "
            if hp.get("total_timesteps", 1) else "no PPO fine-tune, ")
-        + f"seed {hp.get('seed', '?')}, gamma {hp.get('gamma', '?')}.",
+        + f"seed {hp.get('seed', '?')}, gamma {hp.get('ppo', {}).get('gamma', '?')}.",
         f"- Objective: the env's reward{' minus the facing maximum per step' if hp.get('subtract_max_facing') else ''}"
         f"{', minus ' + str(hp.get('collision_penalty')) + ' on a collision' if hp.get('collision_penalty') else ''}"
         " (training envs only; evaluation uses the paper's reward and terminations). Warm start: "
-        + (_warm_start(hp) if hp.get("warm_start_episodes_per_goal") else "none (PPO from scratch)."),
+        + (_warm_start(hp) if hp.get("warm_start", {}).get("episodes_per_goal") else "none (PPO from scratch)."),
         f"- Training wall time (to the exported checkpoint): {training.get('wall_seconds', 0) / 60:.1f} min "
         "on 2 shared CPU cores (torch 1 thread).",
         "",

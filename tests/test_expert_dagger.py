@@ -1,4 +1,5 @@
-"""DAgger on the geodesic planner (TrainConfig.warm_start = "dagger"): student rollouts labelled by the planner."""
+"""DAgger on the geodesic planner (TrainConfig.warm_start.method = "dagger"): student rollouts labelled by the
+planner."""
 
 import json
 import re
@@ -9,6 +10,7 @@ import pytest
 from recorders.expert import load_expert
 from recorders.expert.dagger import build_labelling_envs, dagger_round, round_beta, validate_dagger
 from recorders.expert.evaluate import evaluate_policy
+from recorders.expert.hyperparameters import DaggerConfig, WarmStartConfig
 from recorders.expert.network import FrozenExpert
 from recorders.expert.train import TrainConfig, export, train
 from recorders.sim import EnvConfig
@@ -16,11 +18,13 @@ from recorders.sim import EnvConfig
 WORLD = dict(start="random", physics="v1", clip_obstacle_features=True, domain_randomization=False)
 
 
-def tiny_config(out=None, **kw) -> TrainConfig:
+def tiny_config(out=None, warm_start=None, dagger=None, **kw) -> TrainConfig:
+    """A DAgger run small enough for a test; ``warm_start`` / ``dagger``: fields of those sub-configs to change."""
+    warm = dict(method="dagger", episodes_per_goal=1, episodes_per_goal_procedural=0, epochs=2, label_clip=0.5)
+    rounds = dict(iterations=1, episodes_per_goal=0, episodes_procedural=3, beta=0.0, epochs=1)
     base = dict(env=EnvConfig(room="procedural:3", **WORLD), procedural_rooms=1, procedural_seed=7,
-                warm_start="dagger", warm_start_episodes_per_goal=1, warm_start_episodes_per_goal_procedural=0,
-                warm_start_epochs=2, warm_start_label_clip=0.5, dagger_iterations=1, dagger_episodes_per_goal=0,
-                dagger_episodes_procedural=3, dagger_beta=0.0, dagger_epochs=1, total_timesteps=0, num_envs=2,
+                warm_start=WarmStartConfig(**{**warm, **(warm_start or {})}),
+                dagger=DaggerConfig(**{**rounds, **(dagger or {})}), total_timesteps=0, num_envs=2,
                 base_room_envs=1, eval_rooms=("procedural:7",), eval_episodes_per_goal=1, progress_bar=False, seed=3)
     if out is not None:
         base["output_dir"] = out
@@ -52,7 +56,7 @@ def test_a_dagger_round_labels_the_states_the_student_visited_with_the_planners_
 
 
 def test_beta_mixes_planner_steps_in_and_decays_per_round():
-    cfg = tiny_config(dagger_beta=0.5, dagger_beta_decay=0.5)
+    cfg = tiny_config(dagger=dict(beta=0.5, beta_decay=0.5))
     assert [round_beta(cfg, i) for i in (1, 2, 3)] == [0.5, 0.25, 0.125]
     built = build_labelling_envs(cfg)
     calls = []
@@ -74,7 +78,7 @@ def test_dagger_training_aggregates_rounds_and_exports_the_selected_round(tmp_pa
         assert expert.act(np.zeros(159, np.float32)).shape == (2,)
     config = json.loads((chosen / "config.json").read_text())
     assert config["training"]["algorithm"] == "DAgger on the geodesic planner"
-    assert config["training"]["config"]["warm_start"] == "dagger"
+    assert config["training"]["config"]["warm_start"]["method"] == "dagger"
     selected = load_expert(out / f"expert_dagger_{log['chosen_round']}")
     state = np.random.default_rng(0).normal(size=(8, 159)).astype(np.float32)
     np.testing.assert_array_equal(load_expert(chosen).act(state), selected.act(state))
@@ -87,22 +91,22 @@ def test_dagger_training_aggregates_rounds_and_exports_the_selected_round(tmp_pa
     assert card["overall"] == expected.overall and (tmp_path / "exported" / "README.md").is_file()
 
 
-@pytest.mark.parametrize(("field", "value", "expected"), [
-    ("dagger_beta", 1.5, "a probability in [0, 1]"),
-    ("dagger_beta_decay", -0.1, "a factor in [0, 1]"),
-    ("dagger_iterations", -1, "an integer >= 0"),
-    ("dagger_epochs", 0, "an integer >= 1"),
-    ("warm_start_label_clip", 0.0, "a positive bound"),
-    ("warm_start_episodes_per_goal", 0, "needs the BC round"),
+@pytest.mark.parametrize(("group", "field", "value", "expected"), [
+    ("dagger", "beta", 1.5, "a probability in [0, 1]"),
+    ("dagger", "beta_decay", -0.1, "a factor in [0, 1]"),
+    ("dagger", "iterations", -1, "an integer >= 0"),
+    ("dagger", "epochs", 0, "an integer >= 1"),
+    ("warm_start", "label_clip", 0.0, "a positive bound"),
+    ("warm_start", "episodes_per_goal", 0, "needs the BC round"),
 ])
-def test_bad_dagger_settings_name_the_field(field, value, expected):
-    with pytest.raises(ValueError, match=rf"TrainConfig\.{field}: .*{re.escape(expected)}"):
-        validate_dagger(tiny_config(**{field: value}))
+def test_bad_dagger_settings_name_the_field(group, field, value, expected):
+    with pytest.raises(ValueError, match=rf"TrainConfig\.{group}\.{field}: .*{re.escape(expected)}"):
+        validate_dagger(tiny_config(**{group: {field: value}}))
 
 
 def test_an_unknown_warm_start_fails_before_any_work(tmp_path):
-    with pytest.raises(ValueError, match=r"warm_start: expected one of \['bc', 'dagger'\], found 'dagr'"):
-        train(tiny_config(tmp_path / "x", warm_start="dagr"))
+    with pytest.raises(ValueError, match=r"warm_start\.method: expected one of \['bc', 'dagger'\], found 'dagr'"):
+        train(tiny_config(tmp_path / "x", warm_start=dict(method="dagr")))
     assert not (tmp_path / "x").exists()
 
 

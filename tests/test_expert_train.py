@@ -10,15 +10,16 @@ from safetensors.torch import load_file
 
 from recorders.expert import load_expert
 from recorders.expert.evaluate import evaluate_policy, scripted_policy
+from recorders.expert.hyperparameters import PPOConfig, WarmStartConfig
 from recorders.expert.train import TrainConfig, train
 from recorders.sim.controllers import steer, wrap_angle
 
 
-def small_config(out, **kw) -> TrainConfig:
-    base = dict(total_timesteps=2048, num_envs=4, n_steps=256, batch_size=256, n_epochs=2, eval_every=1024,
-                eval_episodes_per_goal=1, final_eval_episodes_per_goal=1, final_eval_rooms=("room_a",),
-                output_dir=out, progress_bar=False, seed=1, warm_start_episodes_per_goal=0, procedural_rooms=0,
-                eval_rooms=("room_a",))
+def small_config(out, n_epochs: int = 2, **kw) -> TrainConfig:
+    base = dict(total_timesteps=2048, num_envs=4, ppo=PPOConfig(n_steps=256, batch_size=256, n_epochs=n_epochs),
+                eval_every=1024, eval_episodes_per_goal=1, final_eval_episodes_per_goal=1, final_eval_rooms=("room_a",),
+                output_dir=out, progress_bar=False, seed=1, warm_start=WarmStartConfig(episodes_per_goal=0),
+                procedural_rooms=0, eval_rooms=("room_a",))
     base.update(kw)
     return TrainConfig(**base)
 
@@ -38,7 +39,7 @@ def test_short_ppo_run_writes_a_loadable_expert_with_its_provenance(run):
     assert expert.act(np.zeros((2, 159), np.float32)).shape == (2, 2)
     config = json.loads((exported / "config.json").read_text())
     assert config["training"]["num_timesteps"] >= 1024
-    assert config["training"]["config"]["gamma"] == TrainConfig().gamma
+    assert config["training"]["config"]["ppo"]["gamma"] == TrainConfig().ppo.gamma
     assert config["env_config"]["room"] == "room_a" and config["env_config"]["action_scale"] == 40.0
     assert set(config["evaluation"]) == {"room_a"}
     assert "success_rate" in config["evaluation"]["room_a"]["overall"]
@@ -139,7 +140,7 @@ def test_paper_reward_at_gamma_099_pays_more_for_hovering_near_the_goal_than_suc
 
 
 def test_training_objective_pays_more_for_succeeding_than_hovering():
-    gamma = TrainConfig().gamma
+    gamma = TrainConfig().ppo.gamma
     succeed, _, _ = _drive("black_tv", wrap=True)
     hover, switch, _ = _drive("black_tv", hover_inside=1.7, wrap=True)
     tail = hover[-1] * gamma ** (len(hover) - switch) / (1 - gamma)
@@ -155,7 +156,7 @@ def test_paper_reward_prefers_crashing_into_the_coffee_table_and_the_training_ob
         assert _discounted(crash, gamma) > _discounted(detour, gamma)
     crash_w, _, _ = _drive("brown_shelf", wrap=True)
     detour_w, _, _ = _drive("brown_shelf", waypoints=[(3.5, 0.9)], wrap=True)
-    gamma = TrainConfig().gamma
+    gamma = TrainConfig().ppo.gamma
     assert _discounted(detour_w, gamma) > _discounted(crash_w, gamma)
 
 
@@ -222,7 +223,7 @@ def test_warm_start_fits_the_actor_to_the_planner_and_the_critic_to_returns(tmp_
     from recorders.expert.train import make_training_env
 
     cfg = small_config(tmp_path, num_envs=1)
-    demos = collect_demonstrations("room_a", 1, 0.0, 0, lambda env: wrap_training_reward(cfg, env), cfg.gamma)
+    demos = collect_demonstrations("room_a", 1, 0.0, 0, lambda env: wrap_training_reward(cfg, env), cfg.ppo.gamma)
     assert demos["success_rate"] == 1.0 and len(demos["obs"]) == len(demos["actions"]) == len(demos["returns"])
     venv = make_training_env(cfg)
     model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs((64, 64), -1.0, True), seed=0, device="cpu")

@@ -35,7 +35,7 @@ class TrainingCallback(BaseCallback):
             from tqdm import tqdm
             self.bar = tqdm(total=self.cfg.total_timesteps, initial=self.model.num_timesteps, unit="step",
                             desc="ppo", mininterval=1.0 if sys.stderr.isatty() else 30.0, smoothing=0.05)
-        if self.model.num_timesteps == 0 and self.cfg.warm_start_episodes_per_goal > 0:
+        if self.model.num_timesteps == 0 and self.cfg.warm_start.episodes_per_goal > 0:
             self.evaluate_and_checkpoint(candidate=False)  # the cloned actor, before any PPO update
 
     def _on_step(self) -> bool:

@@ -1,12 +1,12 @@
-"""DAgger on the geodesic planner (``TrainConfig.warm_start = "dagger"``): the warm start after one-shot cloning.
+"""DAgger on the geodesic planner (``TrainConfig.warm_start.method = "dagger"``): the warm start after one-shot cloning.
 
 Round 0 is the BC warm start (planner demonstrations, ``collect_warm_start``). Each round i >= 1 rolls out the
 current student (the SB3 actor's mean action, clipped, as the frozen expert acts), each step replaced with
-probability beta_i by the planner's noisy action, in Room A (``dagger_episodes_per_goal`` per goal) and in random
-(room, goal) pairs of the procedural training rooms (``dagger_episodes_procedural``); every visited state is
+probability beta_i by the planner's noisy action, in Room A (``dagger.episodes_per_goal`` per goal) and in random
+(room, goal) pairs of the procedural training rooms (``dagger.episodes_procedural``); every visited state is
 labelled with the planner's action from that state (``labelled_episodes``: the planner replans from the pose, it
 keeps no path state); the labels are aggregated with all earlier rounds' and the actor refit by MSE
-(``warm_start``, ``dagger_epochs`` epochs, from the current weights). Each round is evaluated on ``eval_rooms``
+(``warm_start``, ``dagger.epochs`` epochs, from the current weights). Each round is evaluated on ``eval_rooms``
 and saved as ``output_dir/expert_dagger_<i>``; ``dagger.json`` logs every round.
 """
 
@@ -35,24 +35,26 @@ logger = logging.getLogger(__name__)
 
 def validate_dagger(cfg: TrainConfig) -> None:
     """Raise a ``ValueError`` naming the ``TrainConfig`` field whose warm-start / DAgger value is out of range."""
+    warm, dagger = cfg.warm_start, cfg.dagger
     checks = [
-        ("warm_start_label_clip", cfg.warm_start_label_clip > 0, "a positive bound"),
-        ("dagger_iterations", cfg.dagger_iterations >= 0, "an integer >= 0"),
-        ("dagger_episodes_per_goal", cfg.dagger_episodes_per_goal >= 0, "an integer >= 0"),
-        ("dagger_episodes_procedural", cfg.dagger_episodes_procedural >= 0, "an integer >= 0"),
-        ("dagger_beta", 0.0 <= cfg.dagger_beta <= 1.0, "a probability in [0, 1]"),
-        ("dagger_beta_decay", 0.0 <= cfg.dagger_beta_decay <= 1.0, "a factor in [0, 1]"),
-        ("dagger_epochs", cfg.dagger_epochs >= 1, "an integer >= 1"),
-        ("dagger_max_minutes", cfg.dagger_max_minutes >= 0, "minutes >= 0 (0: no limit)"),
+        ("warm_start.label_clip", warm.label_clip, warm.label_clip > 0, "a positive bound"),
+        ("dagger.iterations", dagger.iterations, dagger.iterations >= 0, "an integer >= 0"),
+        ("dagger.episodes_per_goal", dagger.episodes_per_goal, dagger.episodes_per_goal >= 0, "an integer >= 0"),
+        ("dagger.episodes_procedural", dagger.episodes_procedural, dagger.episodes_procedural >= 0,
+         "an integer >= 0"),
+        ("dagger.beta", dagger.beta, 0.0 <= dagger.beta <= 1.0, "a probability in [0, 1]"),
+        ("dagger.beta_decay", dagger.beta_decay, 0.0 <= dagger.beta_decay <= 1.0, "a factor in [0, 1]"),
+        ("dagger.epochs", dagger.epochs, dagger.epochs >= 1, "an integer >= 1"),
+        ("dagger.max_minutes", dagger.max_minutes, dagger.max_minutes >= 0, "minutes >= 0 (0: no limit)"),
     ]
-    for name, ok, expected in checks:
+    for name, value, ok, expected in checks:
         if not ok:
-            raise ValueError(f"TrainConfig.{name}: expected {expected}, found {getattr(cfg, name)!r}")
-    if cfg.warm_start == "dagger" and cfg.warm_start_episodes_per_goal <= 0:
-        raise ValueError("TrainConfig.warm_start_episodes_per_goal: warm_start 'dagger' needs the BC round's "
-                         f"planner episodes (> 0), found {cfg.warm_start_episodes_per_goal}")
-    if cfg.warm_start == "dagger" and cfg.dagger_episodes_per_goal == 0 and cfg.dagger_episodes_procedural == 0:
-        raise ValueError("TrainConfig.dagger_episodes_per_goal: both it and dagger_episodes_procedural are 0; "
+            raise ValueError(f"TrainConfig.{name}: expected {expected}, found {value!r}")
+    if warm.method == "dagger" and warm.episodes_per_goal <= 0:
+        raise ValueError("TrainConfig.warm_start.episodes_per_goal: warm_start.method 'dagger' needs the BC round's "
+                         f"planner episodes (> 0), found {warm.episodes_per_goal}")
+    if warm.method == "dagger" and dagger.episodes_per_goal == 0 and dagger.episodes_procedural == 0:
+        raise ValueError("TrainConfig.dagger.episodes_per_goal: both it and dagger.episodes_procedural are 0; "
                          "expected student episodes in at least one")
 
 
@@ -63,13 +65,13 @@ def build_labelling_envs(cfg: TrainConfig) -> list[tuple[str, Any, Any]]:
     built = []
     for room in training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed):
         env = wrap_training_reward(cfg, make_env(cfg.env.with_overrides(room=room)))
-        built.append((room, env, GeodesicPlanner(env, clearance=cfg.warm_start_clearance)))
+        built.append((room, env, GeodesicPlanner(env, clearance=cfg.warm_start.clearance)))
     return built
 
 
 def round_beta(cfg: TrainConfig, round_index: int) -> float:
-    """beta of DAgger round ``round_index`` >= 1: ``dagger_beta * dagger_beta_decay ** (round_index - 1)``."""
-    return float(cfg.dagger_beta * cfg.dagger_beta_decay ** (round_index - 1))
+    """beta of DAgger round ``round_index`` >= 1: ``dagger.beta * dagger.beta_decay ** (round_index - 1)``."""
+    return float(cfg.dagger.beta * cfg.dagger.beta_decay ** (round_index - 1))
 
 
 def dagger_round(cfg: TrainConfig, built: list[tuple[str, Any, Any]], student: Any, round_index: int) -> dict:
@@ -81,22 +83,21 @@ def dagger_round(cfg: TrainConfig, built: list[tuple[str, Any, Any]], student: A
     rng = np.random.default_rng(seed)
     base_room, base_env, base_planner = built[0]
     parts = []
-    if cfg.dagger_episodes_per_goal > 0:
+    warm, dagger, gamma = cfg.warm_start, cfg.dagger, cfg.ppo.gamma
+    if dagger.episodes_per_goal > 0:
         goals = base_env.unwrapped.spec_room.goal_names
-        jobs = [(g, seed + i, cfg.warm_start_noise) for g in goals for i in range(cfg.dagger_episodes_per_goal)]
-        parts.append(labelled_episodes(base_env, base_planner, jobs, rng, cfg.gamma, student, beta,
-                                       cfg.warm_start_label_clip))
+        jobs = [(g, seed + i, warm.noise) for g in goals for i in range(dagger.episodes_per_goal)]
+        parts.append(labelled_episodes(base_env, base_planner, jobs, rng, gamma, student, beta, warm.label_clip))
     procedural = built[1:]
-    if procedural and cfg.dagger_episodes_procedural > 0:
-        picks = rng.integers(len(procedural), size=cfg.dagger_episodes_procedural)
+    if procedural and dagger.episodes_procedural > 0:
+        picks = rng.integers(len(procedural), size=dagger.episodes_procedural)
         for k in np.unique(picks):
             _, env, planner = procedural[k]
             goals = env.unwrapped.spec_room.goal_names
             n = int((picks == k).sum())
-            jobs = [(goals[int(rng.integers(len(goals)))], seed + 1000 * (int(k) + 1) + i, cfg.warm_start_noise)
+            jobs = [(goals[int(rng.integers(len(goals)))], seed + 1000 * (int(k) + 1) + i, warm.noise)
                     for i in range(n)]
-            parts.append(labelled_episodes(env, planner, jobs, rng, cfg.gamma, student, beta,
-                                           cfg.warm_start_label_clip))
+            parts.append(labelled_episodes(env, planner, jobs, rng, gamma, student, beta, warm.label_clip))
     out = {key: np.concatenate([p[key] for p in parts]) for key in ("obs", "actions", "returns")}
     episodes = [p["episodes"] for p in parts]
     out["success_rate"] = float(np.average([p["success_rate"] for p in parts], weights=episodes))
@@ -120,7 +121,7 @@ def evaluate_student(cfg: TrainConfig, act: Any) -> dict[str, dict[str, float]]:
 
 def run_dagger(cfg: TrainConfig, policy: Any, demos: dict[str, np.ndarray], built: list[tuple[str, Any, Any]],
                started: float) -> dict[str, Any]:
-    """DAgger rounds 1..``dagger_iterations`` on ``policy`` (already fit to ``demos``, round 0). Leaves the
+    """DAgger rounds 1..``dagger.iterations`` on ``policy`` (already fit to ``demos``, round 0). Leaves the
     selected round's weights in ``policy``; returns the log (also ``output_dir/dagger.json``)."""
     from .checkpoint import actor_from_sb3_policy, save_expert
     from .network import FrozenExpert
@@ -138,20 +139,20 @@ def run_dagger(cfg: TrainConfig, policy: Any, demos: dict[str, np.ndarray], buil
 
     history = [snapshot(0, {"planner_success": float(demos["success_rate"])})]
     states = [copy.deepcopy(policy.state_dict())]
-    for i in range(1, cfg.dagger_iterations + 1):
-        if cfg.dagger_max_minutes and (time.time() - started) / 60 >= cfg.dagger_max_minutes:
-            logger.info("dagger: %.1f min >= dagger_max_minutes; stopping before round %d", cfg.dagger_max_minutes, i)
+    for i in range(1, cfg.dagger.iterations + 1):
+        if cfg.dagger.max_minutes and (time.time() - started) / 60 >= cfg.dagger.max_minutes:
+            logger.info("dagger: %.1f min >= dagger.max_minutes; stopping before round %d", cfg.dagger.max_minutes, i)
             break
         student = FrozenExpert(actor_from_sb3_policy(policy)).act
         new = dagger_round(cfg, built, student, i)
         demos = {key: np.concatenate([demos[key], new[key]]) for key in ("obs", "actions", "returns")}
-        fit = warm_start(policy, demos, cfg.dagger_epochs, cfg.seed + i)
+        fit = warm_start(policy, demos, cfg.dagger.epochs, cfg.seed + i)
         history.append(snapshot(i, {"beta": new["beta"], "episodes": new["episodes"], "new_samples": len(new["obs"]),
                                     "rollout_success": new["success_rate"],
                                     "student_fraction": new["student_fraction"], "fit": fit}))
         states.append(copy.deepcopy(policy.state_dict()))
     keys = [(h["eval"]["mean"]["success_rate"], h["eval"]["mean"]["spl"]) for h in history]
-    chosen = max(range(len(keys)), key=lambda k: (keys[k], k)) if cfg.dagger_select else len(history) - 1
+    chosen = max(range(len(keys)), key=lambda k: (keys[k], k)) if cfg.dagger.select else len(history) - 1
     policy.load_state_dict(states[chosen])
     log = {"rounds": history, "chosen_round": chosen}
     (cfg.output_dir / "dagger.json").write_text(json.dumps(log, indent=2) + "\n")

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from recorders.sim import make_env
 
 from .dagger import build_labelling_envs, run_dagger, validate_dagger
 from .evaluate import evaluate_policy
+from .hyperparameters import renamed_flags
 from .objective import wrap_training_reward
 from .room_pool import RoomPoolEnv, split_rooms, training_rooms
 from .train_config import TrainConfig, command_line, expert_config, run_commit
@@ -61,21 +63,22 @@ def make_training_env(cfg: TrainConfig) -> Any:
 
 
 def collect_warm_start(cfg: TrainConfig, built: list[tuple[str, Any, Any]] | None = None) -> dict:
-    """Planner demonstrations over the training rooms (``env.room``: ``warm_start_episodes_per_goal`` per
-    goal; each procedural room: ``warm_start_episodes_per_goal_procedural``), concatenated. ``built``: the
+    """Planner demonstrations over the training rooms (``env.room``: ``warm_start.episodes_per_goal`` per
+    goal; each procedural room: ``warm_start.episodes_per_goal_procedural``), concatenated. ``built``: the
     rooms' envs and planners (``dagger.build_labelling_envs``), else each room is built here."""
     import numpy as np
 
     from .planner import collect_demonstrations
 
+    warm = cfg.warm_start
     parts = []
     for k, room in enumerate(training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed)):
-        episodes = cfg.warm_start_episodes_per_goal if k == 0 else cfg.warm_start_episodes_per_goal_procedural
+        episodes = warm.episodes_per_goal if k == 0 else warm.episodes_per_goal_procedural
         if episodes > 0:
             parts.append(collect_demonstrations(
-                cfg.env.with_overrides(room=room), episodes, cfg.warm_start_noise, cfg.seed + 50_000 + 1000 * k,
-                lambda env: wrap_training_reward(cfg, env), cfg.gamma, clearance=cfg.warm_start_clearance,
-                label_clip=cfg.warm_start_label_clip, built=None if built is None else built[k][1:]))
+                cfg.env.with_overrides(room=room), episodes, warm.noise, cfg.seed + 50_000 + 1000 * k,
+                lambda env: wrap_training_reward(cfg, env), cfg.ppo.gamma, clearance=warm.clearance,
+                label_clip=warm.label_clip, built=None if built is None else built[k][1:]))
     demos = {key: np.concatenate([p[key] for p in parts]) for key in ("obs", "actions", "returns")}
     weights = [len(p["obs"]) for p in parts]
     demos["success_rate"] = np.float32(np.average([p["success_rate"] for p in parts], weights=weights))
@@ -101,22 +104,23 @@ def train(cfg: TrainConfig) -> Path:
     torch.set_num_threads(cfg.torch_threads)
     started = time.time()
     venv = make_training_env(cfg)
-    lr0, lr1 = cfg.learning_rate, cfg.learning_rate * cfg.lr_final_fraction
+    ppo = cfg.ppo
+    lr0, lr1 = ppo.learning_rate, ppo.learning_rate * ppo.lr_final_fraction
     model = PPO(
         "MlpPolicy", venv, learning_rate=lambda progress: lr1 + (lr0 - lr1) * progress,
-        n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
-        gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
-        max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl,
-        policy_kwargs=policy_kwargs(tuple(cfg.critic_dims), cfg.log_std_init, cfg.ortho_init),
+        n_steps=ppo.n_steps, batch_size=ppo.batch_size, n_epochs=ppo.n_epochs, gamma=ppo.gamma,
+        gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range, ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef,
+        max_grad_norm=ppo.max_grad_norm, target_kl=ppo.target_kl,
+        policy_kwargs=policy_kwargs(tuple(ppo.critic_dims), ppo.log_std_init, ppo.ortho_init),
         seed=cfg.seed, device=cfg.device, verbose=0,
     )
     best: dict[str, Any] = {}
-    if cfg.warm_start_episodes_per_goal > 0 and not cfg.resume:
+    if cfg.warm_start.episodes_per_goal > 0 and not cfg.resume:
         from .planner import warm_start
 
-        built = build_labelling_envs(cfg) if cfg.warm_start == "dagger" else None
+        built = build_labelling_envs(cfg) if cfg.warm_start.method == "dagger" else None
         demos = collect_warm_start(cfg, built)
-        warm_start(model.policy, demos, cfg.warm_start_epochs, cfg.seed)
+        warm_start(model.policy, demos, cfg.warm_start.epochs, cfg.seed)
         if built is not None:
             run_dagger(cfg, model.policy, demos, built, started)
             for _, env, _ in built:
@@ -194,6 +198,10 @@ def run(cfg: TrainConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
+    renamed = renamed_flags(list(sys.argv[1:] if argv is None else argv))
+    if renamed:  # a flag of the flat form before the nesting: say its new name, as a bad flag ends (code 2)
+        sys.stderr.write(f"lcla-train-expert: error: {renamed}\n")
+        raise SystemExit(2)
     run_cli("train-expert", TrainConfig, run, argv)
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from recorders.expert import FrozenExpert
+from recorders.expert.hyperparameters import PPOConfig
 from recorders.expert.train import TrainConfig, make_training_env
 from recorders.sim import make_env
 
@@ -61,7 +62,8 @@ def test_ppo_training_throughput_next_to_bare_env_stepping(tmp_path, bench):
     from recorders.expert.sb3_io import policy_kwargs
 
     torch.set_num_threads(1)
-    cfg = TrainConfig(output_dir=tmp_path, num_envs=16, n_steps=128, batch_size=1024, progress_bar=False)
+    cfg = TrainConfig(output_dir=tmp_path, num_envs=16, ppo=PPOConfig(n_steps=128, batch_size=1024), progress_bar=False)
+    hp = cfg.ppo
     venv = make_training_env(cfg)
     venv.reset()
     rng = np.random.default_rng(0)
@@ -71,15 +73,15 @@ def test_ppo_training_throughput_next_to_bare_env_stepping(tmp_path, bench):
         venv.step(rng.uniform(-1, 1, (cfg.num_envs, 2)).astype(np.float32))
     bare = steps * cfg.num_envs / (time.perf_counter() - t0)
 
-    model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
-                gamma=cfg.gamma, policy_kwargs=policy_kwargs(cfg.critic_dims, cfg.log_std_init, True),
+    model = PPO("MlpPolicy", venv, n_steps=hp.n_steps, batch_size=hp.batch_size, n_epochs=hp.n_epochs,
+                gamma=hp.gamma, policy_kwargs=policy_kwargs(hp.critic_dims, hp.log_std_init, True),
                 seed=0, device="cpu", verbose=0)
-    total = 3 * cfg.n_steps * cfg.num_envs
+    total = 3 * hp.n_steps * cfg.num_envs
     t0 = time.perf_counter()
     model.learn(total_timesteps=total)
     ppo = total / (time.perf_counter() - t0)
     venv.close()
     bench.row("PPO training", ppo, "env steps/s", baseline=bare, baseline_name=f"bare stepping, {cfg.num_envs} envs",
               min_ratio=0.3, target=">= 3,000 env steps/s")
-    bench.note(f"n_steps {cfg.n_steps}, batch {cfg.batch_size}, n_epochs {cfg.n_epochs}, {total} PPO steps")
+    bench.note(f"n_steps {hp.n_steps}, batch {hp.batch_size}, n_epochs {hp.n_epochs}, {total} PPO steps")
     bench.finish()
