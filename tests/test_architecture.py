@@ -34,6 +34,7 @@ UPWARD_EXCEPTIONS = {
     ("models.train", "hub_cards.models"): "lcla-train --push_to_hub uploads the policy with its card",
     ("models.demo", "hub_cards"): "lcla-demo ends by writing every card of its run (write_cards)",
     ("models.results", "hub_cards"): "make results ships its policies with their cards (write_cards)",
+    ("models.online", "hub_cards"): "lcla-align-online --ship ships its last round with its card (write_cards)",
 }
 # Import cycles not cut yet: each a set of modules (a strongly connected component). Only ever shrinks.
 ALLOWED_CYCLES: list[frozenset[str]] = []
