@@ -33,10 +33,9 @@ from typing import Any, Literal
 
 from lcla_data import schema
 from lcla_data.files import check_safetensors, read_json
+from models.policy_types import PolicyType
 
 logger = logging.getLogger("models.train")  # not __name__: `python -m models.train` runs it as __main__
-
-POLICY_TYPES = ("lclaa", "pela", "lcbc")  # models.policies.POLICY_TYPES (kept here: that import is heavy)
 
 
 @dataclass
@@ -47,8 +46,7 @@ class TrainDatasetConfig:
     train_fraction: float = 1.0  # train on the first share of the training episodes (data-scale curves)
 
 
-PolicyType = Literal["lclaa", "pela", "lcbc"]  # named aliases: draccus reads no help beside a quoted annotation
-MixedPrecision = Literal["auto", "no", "fp16", "bf16"]
+MixedPrecision = Literal["auto", "no", "fp16", "bf16"]  # named: draccus reads no help beside a quoted annotation
 CacheViews = Literal["auto", "all", "camera", "on_the_fly"]  # models.backbones.cache.plan_caches
 
 
@@ -528,9 +526,8 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
                disable=not (cfg.progress and is_main))
     metrics: dict[str, float] = {}
     if cfg.resume:  # the checkpoint's validation, until the next epoch's end replaces it
-        import json
-
-        metrics = json.loads((last / "pretrained_model" / "lcla_train_config.json").read_text()).get("validation", {})
+        metrics = read_json(last / "pretrained_model" / "lcla_train_config.json",
+                            "lcla-train settings of the checkpoint to resume").get("validation", {})
 
     def checkpoint(epoch_end: bool) -> None:
         nonlocal metrics
