@@ -46,6 +46,8 @@ def test_a_gpu_command_parses_as_written(line, command, monkeypatch, capsys):
 
     monkeypatch.setattr(lcla_data.cli, "run_cli", parse_only)
     module = importlib.import_module(SCRIPTS[words[0]].split(":")[0])
+    if hasattr(module, "run_cli"):  # imported at the module's top: patched where main() looks it up (else it runs)
+        monkeypatch.setattr(module, "run_cli", parse_only)
     monkeypatch.setattr(sys, "argv", words)
     try:
         module.main(words[1:])
