@@ -33,6 +33,8 @@ from typing import Any, Literal
 
 from lcla_data import schema
 from lcla_data.files import check_safetensors, read_json
+from lcla_data.hub import check_can_push, push_folder
+from lcla_data.info import read_info
 from models.policy_types import PolicyType
 
 logger = logging.getLogger("models.train")  # not __name__: `python -m models.train` runs it as __main__
@@ -396,15 +398,8 @@ def save_checkpoint(cfg: TrainConfig, step: int, policy: Any, preprocessor: Any,
 
 def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, float]:
     """Train; returns the last validation metrics."""
-    import torch
-    from accelerate import Accelerator
-    from accelerate.utils import set_seed
-    from lerobot.policies.factory import make_policy, make_pre_post_processors
-    from tqdm import tqdm
-
-    from lcla_data.dataset import open_dataset, read_info
-    from lcla_data.hub import check_can_push
-
+    # Every check that needs no heavy library runs before torch, accelerate and lerobot are imported.
+    read_info(cfg.dataset.root)  # a usable dataset root, or one line naming what is wrong
     if cfg.push_to_hub:
         check_can_push(cfg.hub_repo_id)  # before any work: offline fails in one line, not after training
     if cfg.epochs < 1 or cfg.batch_size < 1 or (cfg.steps is not None and cfg.steps < 1):
@@ -424,6 +419,14 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     if not cfg.resume and cfg.output_dir.exists() and any(cfg.output_dir.iterdir()):
         raise TrainError(f"output_dir: {cfg.output_dir} exists and is not empty; pass --resume=true to continue "
                          "it or choose another --output_dir")
+
+    import torch
+    from accelerate import Accelerator
+    from accelerate.utils import set_seed
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from tqdm import tqdm
+
+    from lcla_data.dataset import open_dataset
 
     mixed = cfg.mixed_precision
     if mixed == "auto":
@@ -573,7 +576,6 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
 def push_policy(cfg: TrainConfig) -> None:
     """Write the card of the last checkpoint and upload its ``pretrained_model`` to ``cfg.hub_repo_id``."""
     from hub_cards.models import policy_card
-    from lcla_data.hub import push_folder
 
     pretrained = cfg.output_dir / "checkpoints" / "last" / "pretrained_model"
     policy_card(pretrained).save(pretrained / "README.md")

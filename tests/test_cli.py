@@ -1,5 +1,6 @@
 """Every ``lcla-*`` console script answers ``--help`` and keeps heavy imports inside its commands."""
 
+import json
 import subprocess
 import sys
 import tomllib
@@ -139,3 +140,21 @@ def test_every_config_field_has_a_one_line_help():
         entries = re.split(r"\n  (?=--)", options)
         missing = [e.split()[0] for e in entries if e.strip().startswith("--") and len(e.split()) < 3]
         assert not missing, f"{module}: fields without help: {missing}"
+
+
+@pytest.mark.parametrize(("module", "args", "message"), [
+    ("models.train", ["--dataset.root={tmp}/none", "--output_dir={tmp}/out"], "dataset root does not exist"),
+    ("models.eval.evaluate", ["--policies=[{tmp}/none]", "--output_dir={tmp}/out"], "no config.json"),
+    ("hub_cards.cli", ["policy", "--path={tmp}/none"], "none"),
+    ("lcla_data.dataset_cli", ["check", "--root={tmp}/none"], "none"),
+])
+def test_a_bad_input_is_refused_before_any_heavy_import(module, args, message, tmp_path):
+    """The one-line refusal comes from checks that need no torch, lerobot or transformers (seconds, not 10-30 s)."""
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    code = (f"import json, sys\nfrom {module} import main\ntry:\n    main({argv!r})\nexcept SystemExit as exc:\n"
+            f"    print(json.dumps([str(exc.code), [m for m in {HEAVY!r} if m in sys.modules]]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    refusal, heavy = json.loads(out.stdout.strip().splitlines()[-1])
+    assert "error:" in refusal and message in refusal, refusal
+    assert heavy == [], f"{module} imported {heavy} before refusing"
