@@ -74,7 +74,7 @@ class AlignOnlineConfig:
     progress: bool = True  # progress bars
     # After the rounds: round 0 and the last round evaluated at the main table's size (same code, same seeds)
     final_episodes_per_goal: int = 10  # 0: no final evaluation
-    final_protocols: list[str] = field(default_factory=lambda: ["paper", "random"])
+    final_protocols: list[str] = field(default_factory=lambda: ["paper", "random"])  # the final evaluation's protocols
     ship: bool = False  # copy the last round to models/policies/checkpoints/lclaa-online (card, eval_results.json)
     # the oracle's on-policy rounds (make results' stages/analysis__oracle_online.json, or
     # models.results_analysis.oracle_online's result): their table goes into online.md beside the image rounds

@@ -399,9 +399,9 @@ def save_checkpoint(cfg: TrainConfig, step: int, policy: Any, preprocessor: Any,
 def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, float]:
     """Train; returns the last validation metrics."""
     # Every check that needs no heavy library runs before torch, accelerate and lerobot are imported.
-    read_info(cfg.dataset.root)  # a usable dataset root, or one line naming what is wrong
     if cfg.push_to_hub:
         check_can_push(cfg.hub_repo_id)  # before any work: offline fails in one line, not after training
+    read_info(cfg.dataset.root)  # a usable dataset root, or one line naming what is wrong
     if cfg.epochs < 1 or cfg.batch_size < 1 or (cfg.steps is not None and cfg.steps < 1):
         raise TrainError(f"epochs, batch_size and steps must be >= 1; found {cfg.epochs}, {cfg.batch_size}, "
                          f"{cfg.steps}")
