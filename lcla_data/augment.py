@@ -22,19 +22,28 @@ kernels, so the threads share the cores) while the main thread decodes the next 
 its rows; each view is one continuous video per ``video_files_size_in_mb`` (no re-concatenation per
 episode).
 
+With ``--executor.tasks`` N > 1 (or a cluster executor, ``lcla_data.engine``) the selected episodes are cut into
+N contiguous ranges, one engine task each: task ``i`` augments its range into ``<dst>.partial/shard-XX`` (a
+dataset of its own, written as above), and once all are complete the shards are published as one dataset by
+renaming their files (``lcla_data.shards.publish_shards``, as ``lcla-record`` publishes its shards). Views are
+seeded per source episode, so the frames are those of a one-task run. A task killed mid-way is redone from the
+start of its range by the next ``--resume true``; finished ranges are skipped.
+
 Usage::
 
     lcla-augment --src outputs/datasets/room_a_demo --dst outputs/datasets/room_a_demo_aug
+    lcla-augment --src outputs/datasets/room_a_paper --executor.tasks 64 --executor.type slurm
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import shutil
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +61,9 @@ from .dataset import (
     video_file,
     write_meta,
 )
+from .engine import ExecutorConfig, Stage, clear_engine_dir, engine_dir, run_stage
 from .integrity import EPISODES_DIR, episodes_files
+from .shards import publish_shards
 from .video import BufferedVideoEncoder, VideoConfig, add_video_stream, decode_frames, encode_frames
 
 logger = logging.getLogger(__name__)
@@ -94,6 +105,9 @@ class AugmentConfig:
     episodes: list[int] | None = None  # a subset of episodes, renumbered from 0 (None: all)
     video: VideoConfig = field(default_factory=VideoConfig)  # encoding of the views
     progress: bool = True  # progress bar in views/s
+    resume: bool = False  # continue an interrupted run of several tasks (same settings): finished ranges are kept
+    # where the frames are augmented: --executor.tasks N > 1 or a cluster cuts the episodes into N ranges
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
 
 
 # ------------------------------------------------------------------------------------------ transforms
@@ -528,9 +542,107 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
     return dst
 
 
+# ---------------------------------------------------------------------------------------------- engine
+PLAN_FIELDS = ("src", "num_views", "seed", "camera", "episodes", "video")  # a --resume must repeat them
+
+
+def _destination(cfg: AugmentConfig) -> Path:
+    src = Path(cfg.src).resolve()
+    return Path(cfg.dst).resolve() if cfg.dst is not None else src.with_name(src.name + "_aug")
+
+
+def _ranges(selected: list[int], tasks: int) -> list[list[int]]:
+    """``selected`` cut into ``tasks`` contiguous ranges of as equal frame counts as whole episodes allow (by count
+    of episodes: a recording's episodes are of similar length)."""
+    return [selected[len(selected) * i // tasks:len(selected) * (i + 1) // tasks] for i in range(tasks)]
+
+
+@dataclass
+class AugmentRange:
+    """The engine task of ``lcla-augment``: task ``rank`` augments its range of the selected episodes into
+    ``<dst>.partial/shard-<rank>`` (``augment_dataset`` of that range, which writes it whole or not at all)."""
+
+    cfg: AugmentConfig  # src and dst absolute
+    ranges: list[list[int]]
+
+    def __call__(self, rank: int, world_size: int) -> None:
+        if world_size != len(self.ranges):
+            raise ValueError(f"augment: the engine runs {world_size} tasks; this run has {len(self.ranges)} ranges")
+        shard = _destination(self.cfg).with_name(_destination(self.cfg).name + ".partial") / f"shard-{rank:02d}"
+        if (shard / "meta" / "info.json").is_file():  # renamed into place, then killed before its completion file
+            return
+        augment_dataset(replace(self.cfg, dst=shard, episodes=self.ranges[rank], progress=False,
+                                executor=ExecutorConfig()))
+
+
+@dataclass
+class PublishAugmented:
+    """The engine's ``finish`` of ``lcla-augment``: the ranges' shards published as one dataset at ``dst``."""
+
+    cfg: AugmentConfig
+    tasks: int
+    selected: list[int]
+    started: float
+
+    def __call__(self) -> Path:
+        src, dst = Path(self.cfg.src), _destination(self.cfg)
+        work = dst.with_name(dst.name + ".partial")
+        shards = [work / f"shard-{i:02d}" for i in range(self.tasks)]
+        merged = publish_shards([s for s in shards if (s / "meta" / "info.json").is_file()], work / "merged")
+        for name in (schema.PROMPTS_META, schema.ROOM_META):
+            payload = read_meta(src, name, required=False)
+            if payload:
+                write_meta(merged, name, payload)
+        first = read_meta(shards[0], schema.AUGMENT_META)
+        write_meta(merged, schema.AUGMENT_META, {
+            **first, "source": str(src), "episodes": self.selected, "tasks": self.tasks,
+            "wall_seconds": round(time.time() - self.started, 2)})
+        check_dataset(merged)
+        merged.rename(dst)
+        shutil.rmtree(work)
+        return dst
+
+
+def augment_on_engine(cfg: AugmentConfig) -> Path:
+    """``augment_dataset`` as ``cfg.executor.tasks`` engine tasks of contiguous episode ranges and their publish
+    (module doc). Returns ``dst`` (on Slurm: where the publishing job will write it)."""
+    cfg = replace(cfg, src=Path(cfg.src).resolve(), dst=_destination(cfg))
+    check_choices(cfg)
+    src, dst = Path(cfg.src), Path(cfg.dst)
+    work = dst.with_name(dst.name + ".partial")
+    if dst.exists():
+        raise FileExistsError(f"{dst}: already exists; choose another --dst or remove it")
+    check_dataset(src)
+    count = len(read_episodes(src))
+    selected = list(cfg.episodes) if cfg.episodes is not None else list(range(count))
+    bad = [e for e in selected if not 0 <= e < count]
+    tasks = cfg.executor.tasks or 1
+    if bad or len(selected) < tasks:
+        raise DatasetError(f"{src}: episodes {selected} out of range, or fewer than --executor.tasks {tasks}; the "
+                           f"dataset has {count} episodes")
+    plan = json.loads(json.dumps({k: getattr(cfg, k) for k in PLAN_FIELDS} | {"tasks": tasks}, default=str))
+    logs = engine_dir(cfg.executor, work, dst)
+    if work.exists():
+        old = read_meta(work, "plan.json", required=False) or {}
+        if not cfg.resume:
+            raise FileExistsError(f"{work}: an interrupted run is there; continue it with --resume true (same "
+                                  "settings) or remove it")
+        if old != plan:
+            raise ValueError(f"{work / 'plan.json'}: --resume with different settings: recorded {old}, now {plan}")
+    else:
+        clear_engine_dir(logs)
+    write_meta(work, "plan.json", plan)
+    stage = Stage("augment", AugmentRange(cfg, _ranges(selected, tasks)), tasks,
+                  PublishAugmented(cfg, tasks, selected, time.time()))
+    run_stage(stage, cfg.executor, logs, "augment")
+    return dst
+
+
 def _augment_command(cfg: AugmentConfig) -> Path:
-    dst = augment_dataset(cfg)
-    logger.info("wrote %s", dst)
+    engine = cfg.executor.type != "local" or (cfg.executor.tasks or 1) > 1
+    dst = augment_on_engine(cfg) if engine else augment_dataset(cfg)
+    if dst.is_dir():
+        logger.info("wrote %s", dst)
     return dst
 
 

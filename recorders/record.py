@@ -14,12 +14,18 @@ file indices (``publish_shards``): no video file is copied, and only the data fi
 the first are rewritten (renumbered). ``--resume`` continues a killed run, also one killed after the
 last frame or during publishing.
 
+Each shard is one task of the engine (``lcla_data.engine``, datatrove's executors): ``--executor.type local``
+(the default) runs min(shards, cores) at a time on this machine, ``slurm`` submits them as a job array and the
+publish as a job after it, ``ray`` runs them on a Ray cluster. A shard whose task was killed is rerun by the next
+``--resume true`` from its last committed episode; datatrove's completion files skip the finished ones.
+
 Usage::
 
     lcla-record --preset demo --root outputs/datasets/room_a_demo
     lcla-record --preset paper --root outputs/datasets/room_a_paper   # 2 shard workers on >= 2 cores
     lcla-record --env.room room_b --env.image_size "[128,128]" --video.crf 20 --root outputs/datasets/room_b
     lcla-record --preset demo --resume true     # after a crash or kill
+    lcla-record --preset paper --num_workers 64 --executor.type slurm --executor.slurm.partition cpu
 """
 
 from __future__ import annotations
@@ -30,18 +36,19 @@ import logging
 import math
 import shutil
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from lcla_data import schema
 from lcla_data.cli import CommandError, run_cli
 from lcla_data.dataset import check_dataset, write_meta
+from lcla_data.engine import Stage, clear_engine_dir, engine_dir, run_stage
 from lcla_data.hub import check_can_push, push_folder
 from lcla_data.shards import ShardWriter, publish_one_shard, publish_shards, read_progress
 from recorders.prompts import room_prompt_set
 from recorders.record_config import RecordConfig
-from recorders.rollout import Driver, episode_stream, exit_with_parent, load_expert_for
+from recorders.rollout import Driver, episode_stream, load_expert_for
 from recorders.sim import make_env
 from recorders.sim.layout import room_layout
 
@@ -117,12 +124,91 @@ SHARD_WORKER_PRELOAD = ("torch", "lerobot.datasets.lerobot_dataset", "recorders.
                         "lcla_data.shards")  # imported once by the forkserver the shard workers fork from
 
 
-def _shard_worker(cfg: RecordConfig, shard: int, shard_root: Path, target: int) -> None:
-    exit_with_parent()
-    record_shard(cfg, shard, Path(shard_root), target)
+def shard_root(work: Path, shard: int) -> Path:
+    return work / f"shard-{shard:02d}"
 
 
-# ---------------------------------------------------------------------------------------------- driver
+@dataclass
+class RecordShards:
+    """The engine task of ``lcla-record`` (``lcla_data.engine``): task ``rank`` records shard ``rank`` into
+    ``<root>.partial/shard-<rank>`` until it holds its target frames. Always with ``resume``: a shard found there
+    is this run's own, left by a killed attempt of the task, and is continued from its last committed episode."""
+
+    cfg: RecordConfig  # resolved, root absolute
+    targets: list[int]  # kept frames per shard
+
+    def __call__(self, rank: int, world_size: int) -> None:
+        if world_size != len(self.targets):
+            raise ValueError(f"record: the engine runs {world_size} tasks; this recording has {len(self.targets)} "
+                             "shards")
+        work = partial_dir(self.cfg.root)
+        started = time.time()
+        result = record_shard(replace(self.cfg, resume=True), rank, shard_root(work, rank), self.targets[rank])
+        write_meta(work, f"tasks/shard-{rank:02d}.json", {**result, "started": started, "ended": time.time()})
+
+
+@dataclass
+class PublishRecording:
+    """The engine's ``finish`` of ``lcla-record``, once every shard is complete (in the driver, or the Slurm job after
+    the shards'): the shards published as one dataset at ``root`` with the lcla meta, then ``<root>.partial``
+    removed. Every step can be stopped and redone (``recorded.json`` first, then the publish)."""
+
+    cfg: RecordConfig
+    expert: dict[str, Any]
+
+    def __call__(self) -> Path:
+        cfg = self.cfg
+        root, work, n = cfg.root, partial_dir(cfg.root), cfg.num_workers
+        shard_roots = [shard_root(work, i) for i in range(n)]
+        recorded_path = work / "recorded.json"  # written once every shard is complete: a resume only publishes
+        if recorded_path.is_file():
+            recorded = json.loads(recorded_path.read_text())
+        else:
+            recorded = _collect_shards(work, n)
+            write_meta(work, recorded_path.name, recorded)
+        results, elapsed = recorded["shards"], recorded["wall_seconds"]
+
+        t_publish = time.perf_counter()
+        if n == 1:  # moved into place, not copied: data and videos stay where the shard wrote them
+            merged = publish_one_shard(shard_roots[0])
+        else:  # the shards' files renamed into one dataset (a publish stopped by a kill is finished)
+            merged = publish_shards(shard_roots, work / "merged")
+        env = make_env(replace(cfg.env, image_size=(16, 16)))  # geometry only: no frame is rendered
+        write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
+        write_meta(merged, schema.ROOM_META, {
+            "format_version": schema.LCLA_FORMAT_VERSION, "repo_id": cfg.repo_id, **room_layout(env),
+            "camera": cfg.camera, "image_size": list(cfg.env.image_size),
+            "depth": {"key": schema.depth_key(cfg.camera), "max_m": schema.DEPTH_MAX_M} if cfg.depth else None,
+            "latent_dims": list(schema.LATENT_DIMS),
+            "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
+            "expert": self.expert,  # its weights_hash = a policy's expert_hash; check_dataset_expert compares
+            "recording": {**_plan(cfg), "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
+                          "wall_seconds": elapsed},
+        })
+        check_dataset(merged)  # refuse to publish a dataset LeRobot cannot read
+        merged.rename(root)
+        shutil.rmtree(work)
+        logger.info("%s: recorded in %.1f s, published in %.1f s (%s)", root, elapsed,
+                    time.perf_counter() - t_publish,
+                    "one shard moved into place" if n == 1 else f"{n} shards moved into place")
+        return root
+
+
+def _collect_shards(work: Path, n: int) -> dict[str, Any]:
+    """Per shard: episodes, frames and counters (from its last commit); ``wall_seconds``: from the first task's start
+    to the last one's end, as their result files give them (the invocations that completed them)."""
+    results, spans = [], []
+    for i in range(n):
+        progress = read_progress(shard_root(work, i)) or {"episodes": 0, "frames": 0, "extra": {}}
+        results.append({"shard": i, "episodes": progress["episodes"], "frames": progress["frames"],
+                        **progress["extra"]})
+        task = work / "tasks" / f"shard-{i:02d}.json"
+        if task.is_file():
+            spans.append(json.loads(task.read_text()))
+    wall = max(t["ended"] for t in spans) - min(t["started"] for t in spans) if spans else 0.0
+    return {"shards": results, "wall_seconds": round(wall, 2)}
+
+
 def _expert_summary(cfg: RecordConfig) -> dict[str, Any]:
     """The expert's config fields and ``weights_hash`` for ``meta/lcla_room.json``, checked against the schema."""
     expert = load_expert_for(cfg)
@@ -134,9 +220,9 @@ def _expert_summary(cfg: RecordConfig) -> dict[str, Any]:
 
 
 def _expert_meta(cfg: RecordConfig) -> dict[str, Any]:
-    """``_expert_summary``. With several shard workers it runs in a short-lived process: this one only waits for
-    the workers and publishes, and never holds torch (~700 MB resident) beside them."""
-    if cfg.num_workers == 1:
+    """``_expert_summary``. When several shards run on this machine it runs in a short-lived process: this one only
+    waits for the workers and publishes, and never holds torch (~700 MB resident) beside them."""
+    if cfg.num_workers == 1 or cfg.executor.type != "local":
         return _expert_summary(cfg)
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
@@ -150,15 +236,19 @@ def partial_dir(root: Path) -> Path:
 
 
 def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
-    """Record (or resume) the dataset ``config.root`` and return its path.
+    """Record (or resume) the dataset ``config.root`` and return its path (on Slurm: where the finishing job
+    will publish it; the command returns once the jobs are submitted).
 
     ``driver`` (on-policy data, ``models.online``): ``driver(image, task, state, expert_action) -> action`` chooses
     the action executed at each step (a learner, or a mixture of it and the expert) while every frame keeps the
-    frozen expert's latents and action as its labels; it runs in this process (one shard, no pipeline), renders
-    every step and keeps every episode (``keep="all"``: the learner's failures are the states DAgger needs)."""
+    frozen expert's latents and action as its labels; it runs in this process (one shard, no pipeline, no engine:
+    a live policy does not travel), renders every step and keeps every episode (``keep="all"``: the learner's
+    failures are the states DAgger needs)."""
     if driver is not None:
-        config = replace(config, num_workers=1, pipeline=False, keep="all")
+        config = replace(config, num_workers=1, pipeline=False, keep="all",
+                         executor=replace(config.executor, type="local", tasks=None, workers=None))
     cfg = config.resolved()
+    cfg = replace(cfg, root=cfg.root.resolve())  # tasks may run elsewhere (another cwd, a cluster node)
     root, work = cfg.root, partial_dir(cfg.root)
     if root.exists():
         if cfg.resume and (root / "meta" / "info.json").is_file():
@@ -166,9 +256,14 @@ def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
             logger.info("%s: already complete; nothing to resume", root)
             return root
         raise FileExistsError(f"{root}: already exists; choose another --root or remove it")
+    if cfg.push_to_hub and cfg.executor.type == "slurm":
+        raise ValueError("push_to_hub: a Slurm run publishes the dataset in a later job; expected --push_to_hub "
+                         "false with --executor.type slurm (push the finished dataset with lcla-record's "
+                         "--resume true --push_to_hub true once it is there)")
     expert = _expert_meta(cfg)  # fail on a missing or mismatched expert before writing anything
     plan = _plan(cfg)
     plan_path = work / "plan.json"
+    logs = engine_dir(cfg.executor, work, root)
     if work.exists():
         if not cfg.resume:
             raise FileExistsError(f"{work}: an interrupted run is there; continue it with --resume true "
@@ -177,109 +272,74 @@ def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
         diff = {k: (old.get(k), plan[k]) for k in plan if old.get(k) != plan[k]}
         if diff:
             raise ValueError(f"{plan_path}: --resume with different settings {{field: (recorded, now)}} = {diff}")
+    else:
+        clear_engine_dir(logs)
     work.mkdir(parents=True, exist_ok=True)
     plan_path.write_text(json.dumps(plan, indent=1))
 
     n = cfg.num_workers
     targets = [cfg.num_frames // n + (1 if i < cfg.num_frames % n else 0) for i in range(n)]
-    shard_roots = [work / f"shard-{i:02d}" for i in range(n)]
-    recorded_path = work / "recorded.json"  # written once every shard is complete: a resume only publishes
-    if recorded_path.is_file():
-        recorded = json.loads(recorded_path.read_text())
-    else:
-        t0 = time.perf_counter()
-        results = _run_shards(cfg, shard_roots, targets, driver)
-        recorded = {"shards": results, "wall_seconds": round(time.perf_counter() - t0, 2)}
-        write_meta(work, recorded_path.name, recorded)
-    results, elapsed = recorded["shards"], recorded["wall_seconds"]
-
-    t_publish = time.perf_counter()
-    if n == 1:  # moved into place, not copied: data and videos stay where the shard wrote them
-        merged = publish_one_shard(shard_roots[0])
-    else:  # the shards' files renamed into one dataset (a publish stopped by a kill is finished)
-        merged = publish_shards(shard_roots, work / "merged")
-    env = make_env(replace(cfg.env, image_size=(16, 16)))  # geometry only: no frame is rendered
-    write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
-    write_meta(merged, schema.ROOM_META, {
-        "format_version": schema.LCLA_FORMAT_VERSION, "repo_id": cfg.repo_id, **room_layout(env),
-        "camera": cfg.camera, "image_size": list(cfg.env.image_size),
-        "depth": {"key": schema.depth_key(cfg.camera), "max_m": schema.DEPTH_MAX_M} if cfg.depth else None,
-        "latent_dims": list(schema.LATENT_DIMS),
-        "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
-        "expert": expert,  # its weights_hash = a policy's expert_hash; check_dataset_expert compares
-        "recording": {**plan, "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
-                      "wall_seconds": elapsed},
-    })
-    check_dataset(merged)  # refuse to publish a dataset LeRobot cannot read
-    merged.rename(root)
-    shutil.rmtree(work)
-    logger.info("%s: recorded in %.1f s, published in %.1f s (%s)", root, elapsed, time.perf_counter() - t_publish,
-                "one shard moved into place" if n == 1 else f"{n} shards moved into place")
-    return root
+    publish = PublishRecording(cfg, expert)
+    if (work / "recorded.json").is_file():  # every shard was complete: only the publish is left
+        return publish()
+    if driver is not None:
+        started = time.time()
+        result = record_shard(cfg, 0, shard_root(work, 0), targets[0], driver=driver,
+                              report=_ProgressBar(cfg, [shard_root(work, 0)], targets).report)
+        write_meta(work, "tasks/shard-00.json", {**result, "started": started, "ended": time.time()})
+        return publish()
+    return _run_shards(cfg, targets, publish, logs)
 
 
-def _run_shards(cfg: RecordConfig, shard_roots: list[Path], targets: list[int],
-                driver: Driver | None = None) -> list[dict[str, Any]]:
-    from tqdm import tqdm
+class _ProgressBar:
+    """The recording's progress bar in the driver: frames kept and episodes kept/discarded, summed over the shards'
+    last commits (``poll``, from the engine's watchdog thread) or reported by an in-process shard (``report``)."""
 
-    bar = tqdm(total=sum(targets), unit="frame", desc=f"record {cfg.env.room}", disable=not cfg.progress,
-               dynamic_ncols=True)
-    seen = {i: 0 for i in range(len(shard_roots))}
+    def __init__(self, cfg: RecordConfig, shard_roots: list[Path], targets: list[int]):
+        from tqdm import tqdm
 
-    def report(shard: int, progress: dict[str, Any]) -> None:
-        frames = sum(seen.values()) - seen[shard] + progress["frames"]
-        bar.update(frames - bar.n)
-        seen[shard] = progress["frames"]
-        attempts = sum(int((read_progress(r) or {}).get("extra", {}).get("attempts", 0)) if i != shard
-                       else progress["extra"]["attempts"] for i, r in enumerate(shard_roots))
-        kept = sum(int((read_progress(r) or {}).get("episodes", 0)) if i != shard else progress["episodes"]
-                   for i, r in enumerate(shard_roots))
-        bar.set_postfix(kept=kept, discarded=attempts - kept)
+        self.shard_roots = shard_roots
+        self.bar = tqdm(total=sum(targets), unit="frame", desc=f"record {cfg.env.room}", disable=not cfg.progress,
+                        dynamic_ncols=True)
 
+    def report(self, shard: int, progress: dict[str, Any]) -> None:
+        self._show({shard: progress})
+
+    def poll(self) -> None:
+        self._show({})
+
+    def _show(self, fresh: dict[int, dict[str, Any]]) -> None:
+        progress = [fresh.get(i) or read_progress(r) or {"frames": 0, "episodes": 0, "extra": {}}
+                    for i, r in enumerate(self.shard_roots)]
+        frames = sum(int(p["frames"]) for p in progress)
+        self.bar.update(frames - self.bar.n)
+        kept = sum(int(p["episodes"]) for p in progress)
+        attempts = sum(int(p.get("extra", {}).get("attempts", 0)) for p in progress)
+        self.bar.set_postfix(kept=kept, discarded=attempts - kept)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _run_shards(cfg: RecordConfig, targets: list[int], publish: PublishRecording, logs: Path) -> Path:
+    """The shards as tasks of the engine (``--executor``), then ``publish`` once all are complete; returns the root."""
+    work = partial_dir(cfg.root)
+    bar = _ProgressBar(cfg, [shard_root(work, i) for i in range(len(targets))], targets)
+    stage = Stage("record", RecordShards(cfg, targets), len(targets), publish, progress=bar.poll,
+                  preload=SHARD_WORKER_PRELOAD)
     try:
-        if len(shard_roots) == 1:
-            return [record_shard(cfg, 0, shard_roots[0], targets[0], report, driver)]
-        import multiprocessing as mp
-
-        # Plain processes, not a Pool: a shard worker starts its own rollout process (pipeline). Forked from a
-        # forkserver that has imported torch and LeRobot's writer once: those ~470 MB of heap are shared by the
-        # workers copy-on-write instead of imported in each (spawn), and no worker inherits the driver's state.
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(list(SHARD_WORKER_PRELOAD))
-        workers = [ctx.Process(target=_shard_worker, args=(cfg, i, r, t), name=f"lcla-shard-{i}")
-                   for i, (r, t) in enumerate(zip(shard_roots, targets, strict=True))]
-        for w in workers:
-            w.start()
-        try:
-            while any(w.is_alive() for w in workers):
-                time.sleep(0.5)
-                for i, r in enumerate(shard_roots):
-                    progress = read_progress(r)
-                    if progress is not None and progress["commit"] >= 0:
-                        report(i, progress)
-        finally:
-            for w in workers:
-                if w.is_alive():
-                    w.terminate()
-                w.join()
-        failed = [(i, w.exitcode) for i, w in enumerate(workers) if w.exitcode != 0]
-        if failed:
-            raise CommandError(f"shard worker(s) failed (shard, exit code): {failed}; see the traceback above, "
-                               "fix the cause and continue with --resume true")
-        results = []
-        for i, r in enumerate(shard_roots):
-            progress = read_progress(r) or {"episodes": 0, "frames": 0, "extra": {}}
-            results.append({"shard": i, "episodes": progress["episodes"], "frames": progress["frames"],
-                            **progress["extra"]})
-        return results
+        run_stage(stage, cfg.executor, logs, "record")
     finally:
         bar.close()
+    return cfg.root
 
 
 def _record_command(cfg: RecordConfig) -> Path:
     if cfg.push_to_hub:
         check_can_push(cfg.repo_id)  # before any work: offline fails in one line, not after the recording
     root = record_dataset(cfg)
+    if not (root / "meta" / "info.json").is_file():  # submitted to Slurm, or a dry run: published later
+        return root
     info = json.loads((root / "meta" / "info.json").read_text())
     logger.info("wrote %s: %d episodes, %d frames", root, info["total_episodes"], info["total_frames"])
     if cfg.push_to_hub:

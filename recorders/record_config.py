@@ -10,6 +10,7 @@ from typing import Any, Literal
 
 from lcla_data import schema
 from lcla_data.cli import check_choices
+from lcla_data.engine import ExecutorConfig, local_workers
 from lcla_data.video import VideoConfig
 from recorders.sim.config import EnvConfig
 
@@ -44,7 +45,9 @@ class RecordConfig:
     noise_std: float = 0.1  # std of that noise, in action units ([-1, 1] wheel commands)
     keep: Keep = "success"  # keep successful episodes only, or every episode
     seed: int = 0  # base env seed
-    num_workers: int | None = None  # parallel shard processes (None: 2 with --preset paper on >= 2 cores, else 1)
+    # shards of episodes, one engine task each (None: --executor.tasks, else 2 with --preset paper on >= 2 cores,
+    # else 1); on this machine min(shards, cores) record at once (--executor.workers); the shard count sets seeds
+    num_workers: int | None = None
     resume: bool = False  # continue a killed run: keep committed episodes, drop the partial one
     max_attempts: int | None = None  # episodes per shard before giving up (None: 20 + 20 per 150 frames needed)
     progress: bool = True  # progress bar with frames/s and episodes kept/discarded
@@ -53,6 +56,8 @@ class RecordConfig:
     pipeline: bool | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # free-form, stored in meta/lcla_room.json
     push_to_hub: bool = False  # upload the finished dataset (and its card) to the Hub as repo_id (needs a token)
+    # where the shards run: local (this machine, the default), slurm or ray (lcla_data.engine, docs/scaling.md)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
 
     def resolved(self) -> RecordConfig:
         """A copy with the preset applied and every field checked."""
@@ -60,7 +65,12 @@ class RecordConfig:
         num_frames = self.num_frames or PRESETS.get(self.preset or "", DEFAULT_NUM_FRAMES)
         env = replace(self.env, image_size=tuple(self.env.image_size))
         env.validate()
-        num_workers = self.num_workers
+        self.executor.validate()
+        tasks = self.executor.tasks
+        if tasks is not None and self.num_workers is not None and tasks != self.num_workers:
+            raise ValueError(f"executor.tasks: found {tasks} beside --num_workers {self.num_workers}; both are the "
+                             "number of shards: expected one of them, or the same value")
+        num_workers = self.num_workers or tasks
         if num_workers is None:
             num_workers = PAPER_WORKERS if self.preset == "paper" and (os.cpu_count() or 1) >= PAPER_WORKERS else 1
         out = replace(self, root=Path(self.root), num_frames=num_frames, env=env, num_workers=num_workers)
@@ -68,6 +78,11 @@ class RecordConfig:
             raise ValueError(f"num_workers: expected >= 1, found {num_workers}")
         if num_frames < 1:
             raise ValueError(f"num_frames: expected >= 1, found {num_frames}")
-        if out.pipeline is None:
-            out.pipeline = (os.cpu_count() or 1) >= 2 * out.num_workers
+        if out.pipeline is None:  # a producer process per shard where each has a second core for it
+            if self.executor.pin:
+                out.pipeline = False  # a pinned task has one core
+            elif self.executor.type == "local":
+                out.pipeline = (os.cpu_count() or 1) >= 2 * local_workers(self.executor, num_workers)
+            else:
+                out.pipeline = self.executor.cpus_per_task >= 2
         return out

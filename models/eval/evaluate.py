@@ -26,15 +26,17 @@ from typing import Any, Literal
 
 import numpy as np
 
+from lcla_data.engine import ExecutorConfig
 from recorders.episodes import run_episodes
 from recorders.metrics import summarise
 from recorders.sim.config import LIGHT_LEVELS, EnvConfig
 
 from .agents import PolicyAgent, StateAgent
 from .checkpoints import EXPERT, CheckedPolicy, check_policy
+from .distributed import run_distributed
 from .jobs import PROTOCOLS, Protocol, make_jobs, protocol_env
 from .outputs import Outputs, config_record
-from .preflight import check_flags, check_run, policy_paths
+from .preflight import check_flags, check_run, policy_paths, uses_engine
 from .stock import StockPolicyAgent, run_one_at_a_time
 
 __all__ = ["EXPERT", "PROTOCOLS", "SUITES", "EvalPolicyConfig", "LclaEvalConfig", "Protocol", "evaluate_agent",
@@ -79,6 +81,9 @@ class LclaEvalConfig:
     web_port: int = 9090  # HTTP port of the web viewer (its gRPC server takes the next one)
     progress: bool = True  # progress bars
     resume: bool = False  # continue the interrupted run in output_dir/<suite>/ (same settings): skip finished episodes
+    # where the episodes are played: --executor.tasks N > 1 or a cluster (slurm, ray) cuts the run into N engine
+    # tasks of (policy, room, protocol, goal) job groups, merged into one results.json (models.eval.distributed)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
 
 
 # ---------------------------------------------------------------------------------------------- episodes
@@ -121,13 +126,14 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
                    trace_episodes: int = 0, progress: bool = False, goals: list[str] | None = None,
                    max_goals: int | None = None, workers: int = 1, renderers: str = "shared",
                    done: dict[tuple[str, int], dict[str, Any]] | None = None,
-                   on_record: Any = None) -> dict[str, Any]:
+                   on_record: Any = None, share: Any = None) -> dict[str, Any]:
     """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "seconds", "episodes_per_s", "played",
     "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``; ``renderers``: see
     ``recorders.episodes.run_episodes``). ``done``: records of jobs finished by an interrupted run, by (goal,
     index): not played again, but summarised with the rest (``records`` in job order). ``on_record(position,
     record)`` is called as each episode played ends (position in the jobs played). Seconds and episodes/s are
-    those of the episodes played (``episodes_per_s`` None when none was)."""
+    those of the episodes played (``episodes_per_s`` None when none was). ``share`` (a task of a distributed run,
+    ``models.eval.distributed.JobShare``): play only its jobs; ``records`` then holds those only."""
     from recorders.expert.checkpoint import check_observation_env  # torch: kept inside the command
     from recorders.expert.network import FrozenExpert
 
@@ -141,7 +147,8 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
             raise ValueError(f"episodes.jsonl: the finished episode {job.goal} #{job.index} has seed {old['seed']} "
                              f"and prompt {old['prompt']!r}; expected this run's job (seed {job.seed}, prompt "
                              f"{job.prompt!r})")
-    pending = [j for j in jobs if (j.goal, j.index) not in done]
+    mine = share.take(jobs) if share is not None else None
+    pending = [j for j in jobs if (j.goal, j.index) not in done and (mine is None or (j.goal, j.index) in mine)]
     traced = {(j.goal, j.index) for j in jobs[::max(1, episodes_per_goal)][:trace_episodes]}
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -156,7 +163,7 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
                               on_record=on_record)
     seconds = time.perf_counter() - t0
     by_job = {**done, **{(r["goal"], r["index"]): r for r in played}}
-    records = [by_job[(j.goal, j.index)] for j in jobs]
+    records = [by_job[(j.goal, j.index)] for j in jobs if mine is None or (j.goal, j.index) in by_job]
     goals = list(dict.fromkeys(r["goal"] for r in records))
     return {"summary": summarise(records), "per_goal": {g: summarise([r for r in records if r["goal"] == g])
                                                         for g in goals},
@@ -182,7 +189,9 @@ def _run_block(cfg: LclaEvalConfig, out: Outputs, agent: Any, env: EnvConfig, co
     with out.writer(context) as writer:
         result = evaluate_agent(agent, env, cfg.episodes_per_goal, cfg.seed, cfg.num_envs,
                                 cfg.rerun_episodes if recorder is not None else 0, cfg.progress, cfg.goals,
-                                cfg.max_goals, cfg.workers, done=done, on_record=writer)
+                                cfg.max_goals, cfg.workers, done=done, on_record=writer, share=out.share)
+    if out.adopted:  # the merge of a distributed run: its tasks' lines, in this run's job order
+        out.write_block(context, result["records"])
     if recorder is not None:
         recorder.log_rollouts(agent.name, env, [r for r in result["records"] if "trace" in r])
     s = result["summary"]
@@ -338,6 +347,8 @@ def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
         raise ValueError(f"rerun: a resumed run records only the episodes it plays, so {out.directory}'s recording "
                          "would lose the others; expected --rerun=false --web=false with --resume=true")
     checked = check_run(cfg)
+    if uses_engine(cfg):  # engine tasks and their merge (models.eval.distributed)
+        return run_distributed(cfg, out, SUITES[cfg.suite]) or {}
     import torch
 
     torch.set_num_threads(1)  # torch's spinning threads fight llvmpipe's render threads on a few cores

@@ -33,7 +33,7 @@ EPISODES, RESULTS, TABLE, RUN_CONFIG = "episodes.jsonl", "results.json", "table.
 # Settings a resumed run may change: they decide how it runs (speed, logging, viewers), not which episodes it plays
 # or what they measure (num_envs and workers change no outcome: docs/eval.md "Batched").
 RUN_ONLY_FIELDS = ("resume", "progress", "web", "web_host", "web_port", "rerun", "rerun_episodes", "num_envs",
-                   "workers", "output_dir")
+                   "workers", "output_dir", "executor")
 
 
 def config_record(cfg: Any) -> dict[str, Any]:
@@ -84,6 +84,9 @@ class Outputs:
         self.done: list[dict[str, Any]] = []  # its episode lines, read back
         self._ends: list[int] = []  # byte offset after each of those lines
         self.resumed = False
+        self.share: Any = None  # a task of a distributed run: the jobs it plays (models.eval.distributed.JobShare)
+        self.adopted = False  # the merge of a distributed run: done holds its tasks' lines (adopt)
+        self.adopted_written: list[dict[str, Any]] = []
         if self.directory.exists() and not self.directory.is_dir():
             raise NotADirectoryError(f"{self.directory}: a file; expected an output directory")
         entries = sorted(p.name for p in self.directory.iterdir()) if self.directory.is_dir() else []
@@ -115,10 +118,28 @@ class Outputs:
         """The run in the directory finished already (its ``results.json`` says ``complete: true``)."""
         return self.previous.get("complete") is True
 
+    def adopt(self, lines: list[dict[str, Any]], previous: dict[str, Any]) -> None:
+        """The merge of a distributed run (``models.eval.distributed``): its tasks' episode lines are this run's
+        finished episodes, written again to ``episodes.jsonl`` block by block in job order (``write_block``), and
+        ``previous`` holds the tasks' timings."""
+        self.done, self._ends, self.previous, self.adopted = list(lines), [], previous, True
+
+    def write_block(self, context: dict[str, Any], records: list[dict[str, Any]]) -> None:
+        """Append one block's read-back records (in job order) to ``episodes.jsonl``, as ``EpisodeWriter`` writes
+        them (the merge of a distributed run)."""
+        with self.episodes.open("a") as f:
+            for r in records:
+                line = {**context, **{k: v for k, v in r.items() if k != "trace"}}
+                f.write(json.dumps(line) + "\n")
+                self.adopted_written.append(line)
+
     def open(self) -> None:
         """Create the directory and ``eval_config.json`` (a new run), or drop a half-written last episode line (a
-        resumed one)."""
+        resumed one), or empty ``episodes.jsonl`` (a merge: written again whole)."""
         self.directory.mkdir(parents=True, exist_ok=True)
+        if self.adopted:
+            self.episodes.write_text("")
+            return
         if not self.resumed:
             self.write(RUN_CONFIG, json.dumps(self.config, indent=2) + "\n")
             self.episodes.write_text("")
@@ -175,7 +196,8 @@ class Outputs:
     def finish(self) -> None:
         """``results.json`` with ``complete: true``: every episode of the run is in ``episodes.jsonl``."""
         self.results["complete"] = True
-        self.results["resumed_episodes"] = len(self.done)  # read back from an interrupted run (0: one process)
+        # read back from an interrupted run (0: one process, and a merge: its tasks' episodes are this run's own)
+        self.results["resumed_episodes"] = 0 if self.adopted else len(self.done)
         self.write(RESULTS, json.dumps(self.results, indent=2) + "\n")
 
 

@@ -22,9 +22,24 @@ def policy_paths(cfg: Any) -> list[str]:
     return list(cfg.policies) or [cfg.policy.path]
 
 
+def uses_engine(cfg: Any) -> bool:
+    """Whether ``cfg`` runs as engine tasks (more than one task, or a cluster executor) rather than in this process
+    (``models.eval.distributed``)."""
+    return cfg.executor.type != "local" or (cfg.executor.tasks or 1) > 1
+
+
 def check_flags(cfg: Any) -> None:
     """The flags alone (no file read): choices, counts, and no setting the suites would silently override."""
     check_choices(cfg)
+    cfg.executor.validate()
+    if uses_engine(cfg) and cfg.suite == "noise":
+        raise ValueError(f"executor: found {cfg.executor.type} with {cfg.executor.tasks} task(s); the noise suite "
+                         "draws its latent noise call by call over a whole block, so its episodes cannot be split "
+                         "between "
+                         "tasks: expected the default local executor with one task")
+    if uses_engine(cfg) and (cfg.rerun or cfg.web):
+        raise ValueError("rerun: the Rerun recording is written by one process; expected --rerun=false --web=false "
+                         "with --executor.tasks > 1 or a cluster executor")
     for p in cfg.protocols:
         if p not in PROTOCOLS:
             raise ValueError(f"protocols: expected entries of {list(PROTOCOLS)}, found {p!r}")
