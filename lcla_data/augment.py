@@ -639,7 +639,7 @@ def augment_on_engine(cfg: AugmentConfig) -> Path:
 
 
 def _augment_command(cfg: AugmentConfig) -> Path:
-    engine = cfg.executor.type != "local" or (cfg.executor.tasks or 1) > 1
+    engine = cfg.executor.type != "local" or (cfg.executor.tasks or 1) > 1 or cfg.executor.pin
     dst = augment_on_engine(cfg) if engine else augment_dataset(cfg)
     if dst.is_dir():
         logger.info("wrote %s", dst)

@@ -264,8 +264,9 @@ def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
     plan = _plan(cfg)
     plan_path = work / "plan.json"
     logs = engine_dir(cfg.executor, work, root)
+    untouched = work.is_dir() and {p.name for p in work.iterdir()} <= {plan_path.name}  # a dry run's, or no shard yet
     if work.exists():
-        if not cfg.resume:
+        if not cfg.resume and not untouched:
             raise FileExistsError(f"{work}: an interrupted run is there; continue it with --resume true "
                                   "(same settings) or remove it")
         old = json.loads(plan_path.read_text()) if plan_path.is_file() else {}

@@ -25,7 +25,7 @@ DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
 SHELL_FENCES = ("```bash", "```sh", "```shell", "```console")
 MARKER = re.compile(r"^<!--\s*(run|skip)(?::\s*(.*?))?\s*-->$")
-SKIP_REASONS = ("gpu", "hub", "bootstrap", "placeholder", "interactive")
+SKIP_REASONS = ("gpu", "hub", "bootstrap", "placeholder", "interactive", "cluster")
 TIMEOUT_S = 240
 
 

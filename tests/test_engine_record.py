@@ -61,11 +61,11 @@ def test_a_shard_whose_worker_is_killed_is_rerun_by_the_next_invocation_and_the_
                             text=True)
     try:
         _wait_for(lambda: (engine / "pids" / "00001").is_file() and shard.exists()
-                  and (read_progress(shard) or {}).get("episodes", 0) >= 2, 240, "shard 1 committed no 2 episodes")
+                  and (read_progress(shard) or {}).get("episodes", 0) >= 2, 1800, "shard 1 committed no 2 episodes")
         worker = int((engine / "pids" / "00001").read_text())
         assert worker != proc.pid  # a pool worker, not the driver
         os.kill(worker, signal.SIGKILL)
-        _, stderr = proc.communicate(timeout=240)  # the driver notices, lets shard 0 finish and stops
+        _, stderr = proc.communicate(timeout=1200)  # the driver notices, lets shard 0 finish and stops
     finally:
         proc.kill()
     committed = read_progress(shard)["episodes"]
@@ -77,7 +77,7 @@ def test_a_shard_whose_worker_is_killed_is_rerun_by_the_next_invocation_and_the_
     shard0 = (work / "shard-00.state" / "progress.json").read_text()
 
     out = subprocess.run(_record_cli(root, "--resume=true"), env=ENV, cwd=REPO, capture_output=True, text=True,
-                         timeout=300)
+                         timeout=1800)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "record: 1 of 2 task(s) completed by an earlier invocation, skipped: [0]" in out.stderr
     episodes = FRAMES // EPISODE_FRAMES

@@ -23,9 +23,9 @@ def policy_paths(cfg: Any) -> list[str]:
 
 
 def uses_engine(cfg: Any) -> bool:
-    """Whether ``cfg`` runs as engine tasks (more than one task, or a cluster executor) rather than in this process
-    (``models.eval.distributed``)."""
-    return cfg.executor.type != "local" or (cfg.executor.tasks or 1) > 1
+    """Whether ``cfg`` runs as engine tasks (more than one task, a cluster executor, or pinned tasks) rather than in
+    this process (``models.eval.distributed``)."""
+    return cfg.executor.type != "local" or (cfg.executor.tasks or 1) > 1 or cfg.executor.pin
 
 
 def check_flags(cfg: Any) -> None:

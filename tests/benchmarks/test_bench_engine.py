@@ -1,0 +1,143 @@
+"""Engine scaling benchmark: the unit a cluster scales by, a worker pinned to one core (``--executor.pin true``:
+its process on one free core, torch, BLAS, OpenMP and llvmpipe at one thread each), 2 pinned workers against 1
+on the same per-worker work (weak scaling), for recording (frames/s) and evaluation (episodes/s); and the default
+on one machine (``lcla-record`` with one shard through the engine's local executor) against the same recording
+without the engine (``record_shard`` and ``publish_one_shard`` called directly: the path before the engine).
+
+Why pinned: on two cores, two unpinned shard workers recorded at 0.75x the frames/s of one (55.5 vs 74.5 on a
+quiet AMD EPYC machine): one worker's llvmpipe and torch already spread over both cores. Targets (issue 24):
+2 pinned workers >= 1.7x one pinned worker for both; the default >= 0.9x the engine-free path (no slower, to
+machine noise). Every measurement runs in its own process (a pinned process stays pinned), interleaved over
+``REPEATS``; medians are quoted. Each run also gives the per-task start-up and the publish/merge time, from which
+the table projects a 64-core node (info rows: start-up and publish do not shrink with more workers).
+
+Needs 2 quiet cores; on a loaded machine the ratios measure the load. A smoke run (tiny sizes, numbers
+meaningless): ``LCLA_BENCH_ENGINE_SMOKE=1``.
+
+    MUJOCO_GL=egl HF_HUB_OFFLINE=1 python -m pytest -q -s tests/benchmarks/test_bench_engine.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from lcla_data.schema import FPS
+
+REPO = Path(__file__).resolve().parents[2]
+SMOKE = os.environ.get("LCLA_BENCH_ENGINE_SMOKE") == "1"
+EPISODE_FRAMES = 20 if SMOKE else 150  # the random expert's episodes run to the time limit: fixed lengths
+FRAMES_PER_WORKER = 40 if SMOKE else 900
+SIZE = 64 if SMOKE else 224
+EVAL_EPISODES_PER_WORKER = 4 if SMOKE else 36  # expert episodes (a goal group is 2 or 6 of them)
+EVAL_STEPS = 20 if SMOKE else 150
+REPEATS = 1 if SMOKE else 3
+PAPER_FRAMES = 52_000
+CORES = 64
+
+
+def _run(args: list[str]) -> float:
+    """Run ``args`` as a subprocess; its wall seconds."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+    t0 = time.perf_counter()
+    out = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=3600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return time.perf_counter() - t0
+
+
+def _record(root: Path, workers: int, pin: bool) -> dict[str, float]:
+    """``lcla-record`` of ``workers`` shards of ``FRAMES_PER_WORKER`` frames: frames/s of the recording (first task's
+    start to the last one's end) and of the whole command, and the seconds outside the recording (process start,
+    expert check, publish)."""
+    frames = workers * FRAMES_PER_WORKER
+    wall = _run([sys.executable, "-m", "recorders.record", f"--root={root}", "--random_expert_seed=0", "--keep=all",
+                 f"--env.image_size=[{SIZE},{SIZE}]", f"--env.episode_seconds={EPISODE_FRAMES / FPS}",
+                 "--env.start_max_path_fraction=null", f"--num_frames={frames}", f"--num_workers={workers}",
+                 "--progress=false", f"--executor.pin={str(pin).lower()}"])
+    recording = json.loads((root / "meta" / "lcla_room.json").read_text())["recording"]
+    return {"frames_per_s": frames / recording["wall_seconds"], "end_to_end": frames / wall,
+            "outside_s": wall - recording["wall_seconds"]}
+
+
+ENGINE_FREE = """
+import sys, time
+from pathlib import Path
+from recorders.record import RecordConfig, record_shard
+from recorders.sim import EnvConfig
+from lcla_data.shards import publish_one_shard
+root, frames, size, seconds = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+cfg = RecordConfig(root=root, num_frames=frames, random_expert_seed=0, keep="all", progress=False,
+                   env=EnvConfig(image_size=(size, size), episode_seconds=seconds, start="random",
+                                 start_max_path_fraction=None)).resolved()
+record_shard(cfg, 0, root, frames)
+publish_one_shard(root)
+"""
+
+
+def _record_engine_free(root: Path) -> float:
+    """End-to-end frames/s of one shard recorded and published without the engine (today's best single process:
+    the pipelined producer where there are 2 cores, as the default resolves it)."""
+    wall = _run([sys.executable, "-c", ENGINE_FREE, str(root), str(FRAMES_PER_WORKER), str(SIZE),
+                 str(EPISODE_FRAMES / FPS)])
+    return FRAMES_PER_WORKER / wall
+
+
+def _eval(out: Path, tasks: int, pin: bool = True) -> dict[str, float]:
+    """``lcla-eval`` of the expert on ``tasks`` x ``EVAL_EPISODES_PER_WORKER`` episodes (room_a, the paper protocol):
+    episodes/s of the whole command (task start-up and the merge included)."""
+    goals = 2 * tasks
+    per_goal = EVAL_EPISODES_PER_WORKER // 2
+    executor = [f"--executor.tasks={tasks}", f"--executor.workers={tasks}", "--executor.pin=true"] if pin else []
+    wall = _run([sys.executable, "-m", "models.eval.evaluate", "--policies=[expert]", "--rooms=[room_a]",
+                 f"--max_goals={goals}", f"--episodes_per_goal={per_goal}", f"--output_dir={out}",
+                 f"--env.episode_seconds={EVAL_STEPS / FPS}", "--progress=false", *executor])
+    return {"episodes_per_s": goals * per_goal / wall, "wall_s": wall}
+
+
+def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
+    runs: dict[str, list[dict[str, float]]] = {k: [] for k in ("rec1", "rec2", "default", "free", "ev1", "ev2",
+                                                               "ev_default")}
+    for i in range(REPEATS):  # interleaved: slow drifts of the machine's load hit every configuration alike
+        runs["rec1"].append(_record(tmp_path / f"rec1_{i}", 1, pin=True))
+        runs["rec2"].append(_record(tmp_path / f"rec2_{i}", 2, pin=True))
+        runs["default"].append(_record(tmp_path / f"default_{i}", 1, pin=False))
+        runs["free"].append({"end_to_end": _record_engine_free(tmp_path / f"free_{i}")})
+        runs["ev1"].append(_eval(tmp_path / f"ev1_{i}", 1))
+        runs["ev2"].append(_eval(tmp_path / f"ev2_{i}", 2))
+        runs["ev_default"].append(_eval(tmp_path / f"ev_default_{i}", 1, pin=False))
+
+    def median(key: str, field: str) -> float:
+        return statistics.median(r[field] for r in runs[key])
+
+    rec1, rec2 = median("rec1", "frames_per_s"), median("rec2", "frames_per_s")
+    ev1, ev2 = median("ev1", "episodes_per_s"), median("ev2", "episodes_per_s")
+    bench.row("record, 2 pinned workers", rec2, "frames/s", baseline=rec1, baseline_name="1 pinned worker",
+              min_ratio=1.7)
+    bench.row("eval (expert), 2 pinned tasks", ev2, "episodes/s", baseline=ev1, baseline_name="1 pinned task",
+              min_ratio=1.7)
+    bench.row("record default (engine, local, 1 shard), end to end", median("default", "end_to_end"), "frames/s",
+              baseline=median("free", "end_to_end"), baseline_name="same shard without the engine", min_ratio=0.9)
+    bench.row("eval, 2 pinned tasks vs the one-process default", ev2, "episodes/s",
+              baseline=median("ev_default", "episodes_per_s"), baseline_name="one process, 2 env threads")
+
+    # 64 cores: a task's recording rate stays rec1 x (the 2-worker efficiency); start-up and publish do not shrink.
+    efficiency = rec2 / (2 * rec1)
+    outside_s = median("rec1", "outside_s")  # process start, expert check, one task's start-up, publish
+    publish_per_frame = max(0.0, median("rec2", "outside_s") - outside_s) / FRAMES_PER_WORKER  # the extra shard
+    one = PAPER_FRAMES / rec1 + outside_s
+    many = PAPER_FRAMES / (CORES * rec1 * efficiency) + outside_s + publish_per_frame * PAPER_FRAMES
+    bench.row(f"paper recording ({PAPER_FRAMES} frames) on 1 pinned worker, projected", one, "s")
+    bench.row(f"paper recording on {CORES} pinned workers, projected", many, "s", baseline=one,
+              baseline_name="1 pinned worker", target=f"speed-up {one / many:.1f}x of {CORES}")
+    bench.note(f"per run outside the recording (process start, expert check, task start-up, publish): "
+               f"{outside_s:.1f} s with 1 shard, {median('rec2', 'outside_s'):.1f} s with 2; 2-worker efficiency "
+               f"{efficiency:.2f}; eval wall {median('ev1', 'wall_s'):.1f} s (1 task) vs {median('ev2', 'wall_s'):.1f} "
+               f"s (2 tasks) for {EVAL_EPISODES_PER_WORKER} episodes per task")
+    bench.note(f"{SIZE}x{SIZE}, {EPISODE_FRAMES}-frame episodes, {FRAMES_PER_WORKER} frames per worker, "
+               f"{REPEATS} repeats, load average {os.getloadavg()[0]:.1f} at the end" + (" (SMOKE)" if SMOKE else ""))
+    bench.finish()
