@@ -31,7 +31,9 @@ if os.environ.get(LOG_LEVEL_ENV, "INFO").upper() != "DEBUG":
     datatrove_logger.disable("datatrove")
 
 PIDS_DIR = "pids"  # <logging_dir>/pids/<rank>: the pid of the process running that task
-CORE_LOCKS = Path("/dev/shm" if os.path.isdir("/dev/shm") else tempfile.gettempdir()) / "lcla-cores"
+CORE_LOCKS_ENV = "LCLA_CORE_LOCKS"  # where the per-core lock files live (one directory per machine)
+CORE_LOCKS = Path(os.environ.get(CORE_LOCKS_ENV) or Path("/dev/shm" if os.path.isdir("/dev/shm")
+                                                         else tempfile.gettempdir()) / "lcla-cores")
 SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
                      "LP_NUM_THREADS")  # LP_: Mesa llvmpipe's render threads, read when a GL context is made
 _held_locks: list[int] = []  # the lock of the core this process holds, open for its lifetime

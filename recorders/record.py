@@ -325,7 +325,8 @@ class _ProgressBar:
 def _run_shards(cfg: RecordConfig, targets: list[int], publish: PublishRecording, logs: Path) -> Path:
     """The shards as tasks of the engine (``--executor``), then ``publish`` once all are complete; returns the root."""
     work = partial_dir(cfg.root)
-    bar = _ProgressBar(cfg, [shard_root(work, i) for i in range(len(targets))], targets)
+    shown = cfg.progress and cfg.executor.type != "slurm"  # Slurm: the command returns once the jobs are queued
+    bar = _ProgressBar(replace(cfg, progress=shown), [shard_root(work, i) for i in range(len(targets))], targets)
     stage = Stage("record", RecordShards(cfg, targets), len(targets), publish, progress=bar.poll,
                   preload=SHARD_WORKER_PRELOAD)
     try:

@@ -105,3 +105,36 @@ def test_image_stats_match_lerobot_s_running_estimate():
     np.testing.assert_allclose(ours["std"], theirs["std"], rtol=1e-3)
     for key in ("q01", "q10", "q50", "q90", "q99"):
         np.testing.assert_allclose(ours[key], theirs[key], atol=1.0)
+
+
+@pytest.mark.slow
+def test_two_engine_tasks_write_the_episodes_and_views_of_one_process(shared_dataset, augmented, tmp_path):
+    """``--executor.tasks 2``: two ranges of episodes augmented as datatrove tasks (the local executor, one at a
+    time) and published as one dataset hold what the one-process run holds."""
+    import json
+
+    from lerobot.datasets import LeRobotDataset
+
+    from lcla_data.augment import AugmentConfig, main
+    from lcla_data.engine import ExecutorConfig
+    from lcla_data.integrity import pointer_problems
+
+    dst = tmp_path / "two"
+    main([f"--src={shared_dataset}", f"--dst={dst}", "--progress=false", "--executor.tasks=2",
+          "--executor.workers=1"])
+    one, two = LeRobotDataset("lcla/aug", root=augmented), LeRobotDataset("lcla/two", root=dst)
+    assert two.num_episodes == one.num_episodes == 3 and len(two) == len(one) and pointer_problems(dst) == []
+    for i in (0, 19, 20, 45, len(one) - 1):  # both sides of the ranges' boundary (episodes [0] and [1, 2])
+        a, b = one[i], two[i]
+        for key in (schema.STATE, schema.latent_key(256), "index", "episode_index", "frame_index"):
+            assert torch.equal(a[key], b[key]), key
+        assert a["task"] == b["task"]
+        for key in (schema.augmented_key(v) for v in range(4)):
+            assert (a[key] - b[key]).abs().mean() < 0.02  # the same views, up to the codec's context
+    meta = json.loads((dst / schema.AUGMENT_META).read_text())
+    assert meta["episodes"] == [0, 1, 2] and meta["tasks"] == 2
+    assert not dst.with_name("two.partial").exists()
+    with pytest.raises(FileExistsError, match="already exists"):
+        from lcla_data.augment import augment_on_engine
+
+        augment_on_engine(AugmentConfig(src=shared_dataset, dst=dst, executor=ExecutorConfig(tasks=2)))
