@@ -180,7 +180,7 @@ def incomplete_ranks(logging_dir: Path, tasks: int) -> list[int]:
 def _check_complete(stage: Stage, logging_dir: Path, verb: str) -> None:
     left = incomplete_ranks(logging_dir, stage.tasks)
     if left:
-        raise CommandError(f"{stage.name}: task(s) {left} of {stage.tasks} did not complete (logs: "
+        raise CommandError(f"{stage.name}: task(s) {left} of {stage.tasks} did not complete (datatrove's logs: "
                            f"{logging_dir / 'logs'}); run the same lcla-{verb} command again with --resume true: "
                            "it runs only those")
 
@@ -193,6 +193,10 @@ class _TaskLost(Exception):
 def _run_local(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: str) -> StageResult:
     from datatrove.executor import LocalPipelineExecutor
 
+    from .engine_step import QUIET_ENV, quiet_datatrove
+
+    os.environ[QUIET_ENV] = "1"  # inherited by the pool's forkserver and workers
+    quiet_datatrove()
     workers = local_workers(executor, stage.tasks)
     if workers > 1 and stage.preload:
         import multiprocess
@@ -212,9 +216,8 @@ def _run_local(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: 
             pass
     if watchdog.lost:
         raise CommandError(f"{stage.name}: the worker(s) of task(s) {watchdog.lost} died mid-task (killed: SIGKILL or "
-                           f"the OOM killer; logs: {logging_dir / 'logs'}); every other task finished. Run the same "
-                           f"lcla-{verb} command again with --resume true: it reruns only those, from what they "
-                           "had committed")
+                           f"the OOM killer); every other task finished. Run the same lcla-{verb} command again with "
+                           "--resume true: it reruns only those, from what they had committed")
     _check_complete(stage, logging_dir, verb)
     return StageResult(submitted=False, value=stage.finish())
 

@@ -24,11 +24,20 @@ from .cli import LOG_LEVEL_ENV, configure_logging
 
 logger = logging.getLogger(__name__)
 
-# datatrove logs through loguru to stderr (each task's start, its pipeline, a stats table): lcla's own lines and
-# progress bars say what a run does; LCLA_LOG_LEVEL=DEBUG shows datatrove's too. Set wherever a task runs (this
-# module is imported in each pool worker and cluster task before its first line).
-if os.environ.get(LOG_LEVEL_ENV, "INFO").upper() != "DEBUG":
-    datatrove_logger.disable("datatrove")
+QUIET_ENV = "LCLA_QUIET_DATATROVE"  # set by the local driver: its pool workers inherit it
+
+
+def quiet_datatrove() -> None:
+    """datatrove logs through loguru to stderr (each task's start, its pipeline, a stats table): on this machine
+    lcla's own lines and progress bars say what a run does, so the local executor turns datatrove's off, in the
+    driver and (``QUIET_ENV``) in its pool workers; ``LCLA_LOG_LEVEL=DEBUG`` keeps them. Cluster tasks keep them
+    (their job logs)."""
+    if os.environ.get(LOG_LEVEL_ENV, "INFO").upper() != "DEBUG":
+        datatrove_logger.disable("datatrove")
+
+
+if os.environ.get(QUIET_ENV) == "1":  # this module is imported in each pool worker before its task's first line
+    quiet_datatrove()
 
 PIDS_DIR = "pids"  # <logging_dir>/pids/<rank>: the pid of the process running that task
 CORE_LOCKS_ENV = "LCLA_CORE_LOCKS"  # where the per-core lock files live (one directory per machine)

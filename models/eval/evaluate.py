@@ -14,6 +14,10 @@ checked before the first episode (``models.eval.checkpoints``); an existing run 
     lcla-eval --suite=robustness --policies='[outputs/train/lclaa]'
     lcla-eval --suite=noise
     lcla-eval --policies='[expert,outputs/train/lclaa]' --resume=true     # after a kill: plays the episodes left
+    lcla-eval --policies='[expert]' --executor.tasks=72 --executor.type=slurm   # engine tasks, merged (docs/scaling.md)
+
+With ``--executor.tasks`` above 1 or a cluster executor the episodes are played by engine tasks and merged into the
+``results.json`` of a one-process run (``models.eval.distributed``).
 """
 
 from __future__ import annotations
