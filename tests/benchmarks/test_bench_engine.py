@@ -66,22 +66,29 @@ def _record(root: Path, workers: int, pin: bool) -> dict[str, float]:
 
 ENGINE_FREE = """
 import sys, time
+from dataclasses import replace
 from pathlib import Path
-from recorders.record import RecordConfig, record_shard
+from lcla_data.dataset import write_meta
+from recorders.record import (PublishRecording, RecordConfig, _expert_meta, partial_dir, record_shard,
+                              shard_root)
 from recorders.sim import EnvConfig
-from lcla_data.shards import publish_one_shard
-root, frames, size, seconds = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+root, frames, size, seconds = Path(sys.argv[1]).resolve(), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 cfg = RecordConfig(root=root, num_frames=frames, random_expert_seed=0, keep="all", progress=False,
                    env=EnvConfig(image_size=(size, size), episode_seconds=seconds, start="random",
                                  start_max_path_fraction=None)).resolved()
-record_shard(cfg, 0, root, frames)
-publish_one_shard(root)
+expert = _expert_meta(cfg)
+work = partial_dir(root)
+started = time.time()
+result = record_shard(cfg, 0, shard_root(work, 0), frames)
+write_meta(work, "tasks/shard-00.json", {**result, "started": started, "ended": time.time()})
+PublishRecording(cfg, expert)()
 """
 
 
 def _record_engine_free(root: Path) -> float:
-    """End-to-end frames/s of one shard recorded and published without the engine (today's best single process:
-    the pipelined producer where there are 2 cores, as the default resolves it)."""
+    """End-to-end frames/s of one shard recorded and published without the engine: ``lcla-record``'s one-shard path
+    (expert check, ``record_shard``, ``PublishRecording``) called directly, as it ran before the engine (today's
+    best single process: the pipelined producer where there are 2 cores, as the default resolves it)."""
     wall = _run([sys.executable, "-c", ENGINE_FREE, str(root), str(FRAMES_PER_WORKER), str(SIZE),
                  str(EPISODE_FRAMES / FPS)])
     return FRAMES_PER_WORKER / wall

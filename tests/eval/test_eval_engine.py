@@ -38,7 +38,8 @@ def test_two_local_tasks_merge_into_the_results_and_episodes_of_one_process(tmp_
 
     # one env, one worker: every policy call has one row, so its rounding is the same however the run is cut
     cfg = LclaEvalConfig(policies=["expert"], episodes_per_goal=2, max_goals=2, rooms=["room_a", "room_b"],
-                         protocols=["paper", "random"], num_envs=1, workers=1, env=short_env(6), progress=False,
+                         protocols=["paper", "random"], num_envs=1, workers=1, progress=False,
+                         env=short_env(6, start_max_path_fraction=None),  # 6 steps: no start that far
                          output_dir=tmp_path / "one")
     one = run_eval(cfg)
     two = run_eval(replace(cfg, output_dir=tmp_path / "two", executor=ExecutorConfig(tasks=2, workers=2)))
