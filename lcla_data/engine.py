@@ -33,6 +33,7 @@ import shlex
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -190,6 +191,25 @@ class _TaskLost(Exception):
     pass
 
 
+_watch_forks = False  # while a local run goes: a process forked from this one exits when this one is gone
+_fork_hook = False
+
+
+def _exit_with_parent_after_fork() -> None:
+    """``os.register_at_fork`` hook: datatrove's local executor forks a ``multiprocess.Manager`` server from the
+    driver, which would otherwise outlive a SIGKILLed driver for ever (~300 MB resident each)."""
+    if not _watch_forks:
+        return
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True, name="lcla-exit-with-parent").start()
+
+
 def _run_local(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: str) -> StageResult:
     from datatrove.executor import LocalPipelineExecutor
 
@@ -208,12 +228,20 @@ def _run_local(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: 
             p.unlink()
     run = LocalPipelineExecutor(pipeline=[_step(stage, logging_dir, executor.pin, os.getpid())], tasks=stage.tasks,
                                 workers=workers, logging_dir=str(logging_dir), start_method="forkserver")
+    global _watch_forks, _fork_hook
+    if not _fork_hook:
+        os.register_at_fork(after_in_child=_exit_with_parent_after_fork)
+        _fork_hook = True
     watchdog = _Watchdog(stage, logging_dir, workers > 1)
-    with watchdog:
-        try:
-            run.run()
-        except _TaskLost:
-            pass
+    _watch_forks = True
+    try:
+        with watchdog:
+            try:
+                run.run()
+            except _TaskLost:
+                pass
+    finally:
+        _watch_forks = False
     if watchdog.lost:
         raise CommandError(f"{stage.name}: the worker(s) of task(s) {watchdog.lost} died mid-task (killed: SIGKILL or "
                            f"the OOM killer); every other task finished. Run the same lcla-{verb} command again with "

@@ -117,6 +117,18 @@ def _record_cli(root: Path, *extra: str) -> list[str]:
     return [sys.executable, "-m", "recorders.record", *args, *extra]
 
 
+def _processes_of(root: Path) -> list[int]:
+    """Processes whose command line names ``root`` (forks of the recorder carry its arguments)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and f"--root={root}".encode() in (proc / "cmdline").read_bytes():
+                found.append(int(proc.name))
+        except OSError:
+            continue
+    return found
+
+
 def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
     from lcla_data.dataset import open_dataset
     from lcla_data.shards import read_progress
@@ -139,6 +151,10 @@ def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
         proc.wait(timeout=30)
     finally:
         proc.kill()
+    deadline = time.time() + 60
+    while _processes_of(root) and time.time() < deadline:  # its helpers (rollout producer, engine manager) exit
+        time.sleep(0.5)
+    assert not _processes_of(root), "a process of the killed run outlived it"
     assert not root.exists()  # the dataset is published only when complete
     committed = read_progress(shard)["episodes"]
     assert 3 <= committed < 10
