@@ -136,12 +136,12 @@ def merged_timings(per_task: list[tuple[dict[str, Any], list[dict[str, Any]]]]) 
                 episodes = seconds = 0.0
                 for task_row, task in rows:
                     rate = task_row.get("episodes_per_s", {}).get(room)
-                    count = _count(lines_of[id(task)], name, protocol, room)
+                    count = _count(lines_of[id(task)], task_row, name, protocol, room)
                     if rate and count:
                         episodes, seconds = episodes + count, seconds + count / rate
                 row["episodes_per_s"][room] = episodes / seconds if seconds else None
             for task_row, task in rows:
-                count = sum(_count(lines_of[id(task)], name, protocol, room)
+                count = sum(_count(lines_of[id(task)], task_row, name, protocol, room)
                             for room in task_row.get("episodes_per_s", {}))
                 if task_row.get("inference_ms") and count:
                     weights.append((count, task_row))
@@ -154,10 +154,13 @@ def merged_timings(per_task: list[tuple[dict[str, Any], list[dict[str, Any]]]]) 
     return merged
 
 
-def _count(lines: list[dict[str, Any]], name: str, protocol: str, room: str) -> int:
-    """A task's episode lines of (policy, protocol, room)."""
-    return sum(1 for line in lines if (line.get("policy"), line.get("protocol"), line.get("room")) == (name, protocol,
-                                                                                                       room))
+def _count(lines: list[dict[str, Any]], row: dict[str, Any], key: str, protocol: str, room: str) -> int:
+    """A task's episode lines of the main-table row ``key`` (its policy name, or ``<name>:<path>`` where two
+    checkpoints share a name: matched by the row's ``policy`` and ``source``) in ``protocol`` and ``room``."""
+    policy, source = row.get("policy", key), row.get("source")
+    return sum(1 for line in lines if (line.get("policy"), line.get("protocol"), line.get("room")) == (policy, protocol,
+                                                                                                       room)
+               and (source is None or line.get("source") == source))
 
 
 def run_distributed(cfg: Any, out: Outputs, suite: Callable[..., dict[str, Any]]) -> dict[str, Any] | None:

@@ -121,3 +121,17 @@ def test_a_checkpoint_label_is_its_run_directory(path, label):
     from models.eval.evaluate import _checkpoint_label
 
     assert _checkpoint_label(path) == label
+
+
+def test_a_distributed_run_times_two_checkpoints_of_one_policy_apart():
+    from models.eval.distributed import merged_timings
+
+    def task(rate, ms, source):
+        row = {"policy": "lclaa", "source": source, "episodes_per_s": {"room_a": rate},
+               "inference_ms": {"total": ms}, "inference_rows_per_call": 8.0}
+        lines = [{"policy": "lclaa", "source": source, "protocol": "paper", "room": "room_a"}] * 2
+        return {"protocols": {"paper": {f"lclaa:{source}": row}}}, lines
+
+    merged = merged_timings([task(2.0, 10.0, "a"), task(4.0, 30.0, "b")])["protocols"]["paper"]
+    assert merged["lclaa:a"]["episodes_per_s"]["room_a"] == pytest.approx(2.0)  # its own episodes only
+    assert merged["lclaa:b"]["inference_ms"]["total"] == pytest.approx(30.0)
