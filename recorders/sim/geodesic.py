@@ -16,6 +16,10 @@ reachability, procedural-room validation and the warm-start planner all use it.
   straight segment to its nearest point of the region (per connected piece of it) when that segment is
   free. One multi-source Dijkstra per goal gives every node's distance to the region; a query from a
   start is then ``min(direct leg, |s - v| + D(v) over visible nodes v)``.
+* Query cost: the path hint runs one or more queries every env step, so each answers as shapely would
+  (``covers``, ``shortest_line``) from cheaper exact tests (``visibility.py``), and a query near the last one of
+  its goal scans only the nodes that can still come first (``_via_node``). Equality with the former
+  all-shapely query: ``tests/test_sim_geodesic_reference.py``.
 
 Built graphs are cached in memory per room fingerprint (``RoomSpec.digest``), inflation and obstacle
 height; per-goal distance fields per goal and radius.
@@ -25,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -32,10 +37,13 @@ import numpy as np
 from .mjcf import OBSTACLE
 from .occupancy import cache_dir, cache_key, cached_arrays
 from .room_spec import RoomSpec
+from .visibility import TOL, FreeSpace, RegionPiece
 
 ARC_SEGMENTS = 8  # chords per quarter circle (inflated corners, cylinder footprints): sagitta 0.6 mm at 0.12 m
 DOMAIN_MARGIN = 0.5  # m beyond the bounds (the occupancy grid's margin), so the walls close the room
 _EPS = 1e-9  # csgraph drops zero-weight edges; sources in the region start at this cost
+COHERENCE_MARGIN = 0.1  # m: a full node scan keeps the nodes whose key is within this of the answer's
+SCAN_WINDOW = 1.0  # m: a full scan looks first at the nodes whose key is within this of the least
 
 
 def obstacle_footprints(model: mujoco.MjModel, obstacle_height: float, source: str = "model") -> list:
@@ -83,7 +91,9 @@ class VisibilityGraph:
     prev: np.ndarray  # (N, 2) each node's neighbour before it on its ring
     next: np.ndarray  # (N, 2) and after it
     graph: object  # scipy.sparse csr (N, N), symmetric Euclidean edge lengths
-    _fields: dict = field(default_factory=dict, repr=False)
+    _fields: dict = field(default_factory=dict, repr=False)  # GoalField per (goal, radius)
+    _last_field: tuple | None = field(default=None, repr=False)  # the last one asked for, by exact key
+    _space: FreeSpace | None = field(default=None, repr=False)
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -151,23 +161,24 @@ class VisibilityGraph:
 
         return shapely.distance(self.obstacles, shapely.points(np.atleast_2d(np.asarray(points, np.float64))))
 
-    def _visible(self, origin: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        import shapely
+    def _free_space(self) -> FreeSpace:
+        """Components and segment tests of free space (``visibility.py``), built on first use."""
+        if self._space is None:
+            self._space = FreeSpace(self.free, self.nodes, self.prev, self.next)
+        return self._space
 
-        if len(targets) == 0:
-            return np.zeros(0, bool)
-        lines = shapely.linestrings(np.stack([np.broadcast_to(origin, targets.shape), targets], axis=1))
-        return shapely.covers(self.free, lines)
-
-    def _goal_field(self, goal: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, object, np.ndarray]:
-        """Per node: distance to the region, predecessor toward it (-1: the last leg), region pieces,
-        last-leg end points."""
+    def _goal_field(self, goal: np.ndarray, radius: float) -> GoalField:
+        """The goal's side of every query (``GoalField``), computed once per goal and radius."""
         import shapely
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import dijkstra
 
-        key = (round(float(goal[0]), 6), round(float(goal[1]), 6), round(float(radius), 6))
+        exact = (float(goal[0]), float(goal[1]), float(radius))
+        if self._last_field is not None and self._last_field[0] == exact:
+            return self._last_field[1]
+        key = (round(exact[0], 6), round(exact[1], 6), round(exact[2], 6))
         if key in self._fields:
+            self._last_field = (exact, self._fields[key])
             return self._fields[key]
         disc = shapely.Point(goal).buffer(radius, quad_segs=64)
         region = self.free.intersection(disc)
@@ -185,7 +196,14 @@ class VisibilityGraph:
         ).tocsr()
         dist, pred = dijkstra(full, directed=False, indices=n, return_predecessors=True)
         dist = np.where(dist[:n] <= _EPS * 2, 0.0, dist[:n])
-        self._fields[key] = (dist, pred[:n], pieces, end)
+        space = self._free_space()
+        reachable = {}
+        for component in range(space.groups):
+            ids = np.nonzero(np.isfinite(dist) & (space.node_component == component))[0]
+            reachable[component] = _Nodes(ids, self.nodes[ids], self.prev[ids], self.next[ids], dist[ids])
+        self._fields[key] = GoalField(dist, pred[:n], [RegionPiece(p, space.piece_component(p)) for p in pieces],
+                                      end, reachable)
+        self._last_field = (exact, self._fields[key])
         return self._fields[key]
 
     def _last_leg(self, points: np.ndarray, pieces: list, tangent: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -218,62 +236,179 @@ class VisibilityGraph:
         return self.path(start, goal, radius)[1]
 
     def path(self, start: np.ndarray, goal: np.ndarray, radius: float) -> tuple[np.ndarray, float]:
-        """The shortest path as an (M, 2) polyline from ``start`` to the region, and its length."""
+        """The shortest path as an (M, 2) polyline from ``start`` to the region, and its length.
+
+        A start inside the inflated obstacles is first moved to its nearest free point. Then the path is the
+        straight leg to the nearest point of a region piece if that is free (``_direct_leg``), else through the
+        visible node v with the least |start - v| + D(v) (``_via_node``)."""
         import shapely
 
         start = np.asarray(start, dtype=np.float64)
         goal = np.asarray(goal, dtype=np.float64)
-        dist, pred, pieces, end = self._goal_field(goal, radius)
+        field = self._goal_field(goal, radius)
+        space = self._free_space()
         prefix = [start]
         extra = 0.0
-        if not self.is_free(start)[0]:
-            boundary = shapely.shortest_line(shapely.Point(start), self.free)
-            if boundary is None or boundary.is_empty:
+        component = space.component(start)
+        if component < 0:  # inside the inflated obstacles: first to the nearest free point
+            boundary = shapely.shortest_line(shapely.points(start), self.free)
+            if boundary is None or shapely.is_empty(boundary):
                 return np.asarray(prefix), math.inf
-            snapped = np.asarray(boundary.coords[-1])
+            snapped = shapely.get_coordinates(boundary)[-1]
             extra = float(np.linalg.norm(snapped - start))
             start = snapped
             prefix.append(start)
-        direct, direct_end = self._last_leg(start[None], pieces)
-        best, via = float(direct[0]), -1
-        if len(self.nodes):
-            reach = np.isfinite(dist)
-            gaps = np.linalg.norm(self.nodes - start, axis=1)
-            # Only nodes that could beat the direct leg, and whose segment is tangent at the node.
-            cand = np.nonzero(reach & (gaps + dist < best) & self._tangent_at_nodes(start))[0]
-            order = cand[np.argsort(gaps[cand] + dist[cand])]
-            # Best first: the optimum is the first visible candidate, usually among the first few.
-            for lo, hi in ((0, 8), (8, 64), (64, len(order))):
-                block = order[lo:hi]
-                if not len(block):
-                    break
-                visible = self._visible(start, self.nodes[block])
-                if visible.any():
-                    first = block[int(np.argmax(visible))]
-                    best, via = float(gaps[first] + dist[first]), int(first)
-                    break
+            component = space.component(start)  # -1: rounding left it just outside, and nothing is reached
+        best, direct_end = self._direct_leg(start, field, component)
+        via = -1
+        if len(self.nodes) and component >= 0:
+            best, via = self._via_node(start, field, component, best)
         if not math.isfinite(best):
             return np.asarray(prefix), math.inf
         points = list(prefix)
         if via < 0:
-            points.append(direct_end[0])
+            points.append(direct_end)
         else:
             node = via
             while node >= 0 and node < len(self.nodes):
                 points.append(self.nodes[node])
-                parent = pred[node]
+                parent = field.pred[node]
                 if parent == len(self.nodes) or parent < 0:
-                    points.append(end[node])
+                    points.append(field.end[node])
                     break
                 node = parent
         return np.asarray(points), best + extra
 
-    def _tangent_at_nodes(self, origin: np.ndarray) -> np.ndarray:
-        """Nodes v for which the segment origin->v is tangent at v (both ring neighbours on one side)."""
-        d = self.nodes - origin
-        side_a = _cross(d, self.prev - self.nodes)
-        side_b = _cross(d, self.next - self.nodes)
-        return side_a * side_b >= -1e-12
+    def _direct_leg(self, start: np.ndarray, field: GoalField, component: int) -> tuple[float, np.ndarray | None]:
+        """The shortest free straight leg to a region piece's nearest point: its length (inf if none) and end.
+
+        A leg found free keeps its clearance c from the boundary: a leg whose ends are both within c of that
+        one's lies in the capsule of radius c around it, in free space (no segment test)."""
+        segments = self._free_space().segments
+        leg, leg_end = math.inf, None
+        x, y = float(start[0]), float(start[1])
+        for i, piece in enumerate(field.pieces):
+            if component >= 0 and piece.component >= 0 and piece.component != component:
+                continue  # in another component of free space: no free segment reaches it, nor is start in it
+            if component < 0 and not piece.may_cover(x, y):
+                continue  # a start outside free space reaches only a piece it lies in
+            nearest = piece.nearest(start)
+            ex, ey = float(nearest[0]), float(nearest[1])
+            dx, dy = ex - x, ey - y
+            length = math.sqrt(dx * dx + dy * dy)
+            if length >= leg:
+                continue
+            if length < 1e-12:
+                free = True
+            elif component < 0:
+                free = False  # a start outside free space reaches nothing: covers needs the whole segment
+            else:
+                free = False
+                known = field.free_leg
+                if known is not None and known[0] == i:
+                    _, kx, ky, kex, key_, clearance = known
+                    free = max((x - kx) ** 2 + (y - ky) ** 2, (ex - kex) ** 2 + (ey - key_) ** 2) < clearance
+                if not free and segments.first_free(start, nearest[None], key=-1 - i) == 0:
+                    free = True
+                    c = segments.clearance(start, nearest) - TOL
+                    field.free_leg = (i, x, y, ex, ey, c * c) if c > 0 else None
+            if free:
+                leg, leg_end = length, nearest
+        return leg, leg_end
+
+    def _via_node(self, start: np.ndarray, field: GoalField, component: int, best: float) -> tuple[float, int]:
+        """``min(best, |start - v| + D(v))`` over the nodes v visible from ``start`` (and tangent there) and the
+        node that attains it (-1: ``best``). The answer is the first visible node in order of |start - v| + D(v).
+
+        Coherence: a full scan at ``a`` keeps the nodes with ``key(v, a) < bound`` (the value at ``a`` plus
+        ``COHERENCE_MARGIN``; after a straight leg at most the least key, so that none is kept). Keys are
+        1-Lipschitz in the start, so from any later start every node that precedes the answer (key below the
+        value) is among them while ``value + |start - a| <= bound``: scanning those alone gives the full scan's
+        answer, and all nodes are scanned again only when that bound fails. Along the path the value falls as
+        fast as the robot moves, so the bound holds for long."""
+        anchor = field.anchor
+        if anchor is not None and anchor.component == component:
+            moved = math.dist(start, anchor.origin)
+            if len(anchor.nodes.index):
+                value, via, _ = self._scan(start, anchor.nodes, best)
+            else:
+                value, via = best, -1
+            if value + moved + 1e-9 <= anchor.bound:
+                return value, via
+        nodes = field.reachable[component]
+        if not len(nodes.index):
+            return best, -1
+        keys = np.linalg.norm(nodes.xy - start, axis=1) + nodes.dist
+        # First the nodes within SCAN_WINDOW of the least key: the answer when it lies among them, or when no
+        # node beyond them could come before the straight leg.
+        limit = float(keys.min()) + SCAN_WINDOW
+        window = np.nonzero(keys < limit)[0]
+        scanned = _Nodes(*(array[window] for array in nodes))
+        value, via, _ = self._scan(start, scanned, best, keys[window])
+        if via < 0 and best > limit:
+            scanned, limit = nodes, math.inf
+            value, via, _ = self._scan(start, nodes, best, keys)
+        else:
+            keys = keys[window]
+        if math.isfinite(value):
+            bound = min(value + COHERENCE_MARGIN, limit)
+            if via < 0:  # the straight leg: no node below the least key, none to scan until then
+                bound = min(bound, float(keys.min()))
+            near = np.nonzero(keys < bound)[0]
+            field.anchor = _Anchor(start.copy(), component, bound, _Nodes(*(array[near] for array in scanned)))
+        return value, via
+
+    def _scan(self, start: np.ndarray, nodes: _Nodes, best: float, keys: np.ndarray | None = None
+              ) -> tuple[float, int, np.ndarray]:
+        """First visible tangent node of ``nodes`` in order of key = |start - v| + D(v), among keys below
+        ``best``: (its key, its index; or ``best``, -1) and every node's key."""
+        if keys is None:
+            keys = np.linalg.norm(nodes.xy - start, axis=1) + nodes.dist
+        cand = np.nonzero(keys < best)[0]
+        if len(cand):
+            d = nodes.xy[cand] - start  # tangent at v: both ring neighbours on one side of start -> v
+            xy = nodes.xy[cand]
+            cand = cand[_cross(d, nodes.prev[cand] - xy) * _cross(d, nodes.next[cand] - xy) >= -1e-12]
+        if not len(cand):
+            return best, -1, keys
+        order = cand[np.argsort(keys[cand])]
+        first = self._free_space().segments.first_free(start, nodes.xy[order], nodes.index[order])
+        if first < 0:
+            return best, -1, keys
+        return float(keys[order[first]]), int(nodes.index[order[first]]), keys
+
+
+class _Nodes(NamedTuple):
+    """A subset of the graph's nodes with their ring neighbours and distances to one goal's region."""
+
+    index: np.ndarray  # (K,) into VisibilityGraph.nodes
+    xy: np.ndarray  # (K, 2)
+    prev: np.ndarray  # (K, 2)
+    next: np.ndarray  # (K, 2)
+    dist: np.ndarray  # (K,) D(v), finite
+
+
+class _Anchor(NamedTuple):
+    """The last full scan of a goal field: where, in which component, and the nodes that can matter near it."""
+
+    origin: np.ndarray
+    component: int
+    bound: float  # value at origin + COHERENCE_MARGIN (or less)
+    nodes: _Nodes  # those with key(v, origin) < bound
+
+
+@dataclass
+class GoalField:
+    """One goal's precomputed side of every query, from one multi-source Dijkstra, and the last answers' caches
+    (answers do not depend on them)."""
+
+    dist: np.ndarray  # (N,) each node's path length to the region (inf: unreachable)
+    pred: np.ndarray  # (N,) the next node toward it (N or -1: the node's last leg)
+    pieces: list[RegionPiece]  # the region's connected pieces (free space within radius of the goal)
+    end: np.ndarray  # (N, 2) each node's last-leg end point
+    reachable: dict[int, _Nodes]  # per free-space component, its nodes with a finite dist
+    anchor: _Anchor | None = None  # the last full node scan
+    free_leg: tuple | None = None  # the last straight leg found free: piece, start, end, squared clearance
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
