@@ -32,14 +32,16 @@ def clearance_levels(clearance: float) -> tuple[float, ...]:
 
 def point_along(path: np.ndarray, distance: float) -> np.ndarray:
     """The point ``distance`` metres along the polyline ``path`` (its end if it is shorter)."""
-    seg = np.diff(path, axis=0)
-    lengths = np.linalg.norm(seg, axis=1)
-    cumulative = np.cumsum(lengths)
-    i = int(np.searchsorted(cumulative, distance))
-    if i >= len(seg):
-        return path[-1]
-    before = cumulative[i] - lengths[i]
-    return path[i] + seg[i] * ((distance - before) / max(lengths[i], 1e-12))
+    points = np.asarray(path, dtype=np.float64).tolist()  # a few points: plain floats beat numpy here
+    travelled = 0.0
+    for (ax, ay), (bx, by) in zip(points[:-1], points[1:], strict=True):
+        dx, dy = bx - ax, by - ay
+        length = math.sqrt(dx * dx + dy * dy)
+        if travelled + length >= distance:
+            f = (distance - travelled) / max(length, 1e-12)
+            return np.array([ax + dx * f, ay + dy * f])
+        travelled += length
+    return np.asarray(path[-1])
 
 
 class PathGuide:
