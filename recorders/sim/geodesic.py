@@ -200,7 +200,7 @@ class VisibilityGraph:
         reachable = {}
         for component in range(space.groups):
             ids = np.nonzero(np.isfinite(dist) & (space.node_component == component))[0]
-            reachable[component] = _Nodes(ids, self.nodes[ids], self.prev[ids], self.next[ids], dist[ids])
+            reachable[component] = _Nodes.of(ids, self.nodes, self.prev, self.next, dist)
         self._fields[key] = GoalField(dist, pred[:n], [RegionPiece(p, space.piece_component(p)) for p in pieces],
                                       end, reachable)
         self._last_field = (exact, self._fields[key])
@@ -338,12 +338,12 @@ class VisibilityGraph:
         nodes = field.reachable[component]
         if not len(nodes.index):
             return best, -1
-        keys = np.linalg.norm(nodes.xy - start, axis=1) + nodes.dist
+        keys = nodes.keys(start)
         # First the nodes within SCAN_WINDOW of the least key: the answer when it lies among them, or when no
         # node beyond them could come before the straight leg.
         limit = float(keys.min()) + SCAN_WINDOW
         window = np.nonzero(keys < limit)[0]
-        scanned = _Nodes(*(array[window] for array in nodes))
+        scanned = nodes.subset(window)
         value, via, _ = self._scan(start, scanned, best, keys[window])
         if via < 0 and best > limit:
             scanned, limit = nodes, math.inf
@@ -355,7 +355,7 @@ class VisibilityGraph:
             if via < 0:  # the straight leg: no node below the least key, none to scan until then
                 bound = min(bound, float(keys.min()))
             near = np.nonzero(keys < bound)[0]
-            field.anchor = _Anchor(start.copy(), component, bound, _Nodes(*(array[near] for array in scanned)))
+            field.anchor = _Anchor(start.copy(), component, bound, scanned.subset(near))
         return value, via
 
     def _scan(self, start: np.ndarray, nodes: _Nodes, best: float, keys: np.ndarray | None = None
@@ -363,12 +363,13 @@ class VisibilityGraph:
         """First visible tangent node of ``nodes`` in order of key = |start - v| + D(v), among keys below
         ``best``: (its key, its index; or ``best``, -1) and every node's key."""
         if keys is None:
-            keys = np.linalg.norm(nodes.xy - start, axis=1) + nodes.dist
+            keys = nodes.keys(start)
         cand = np.nonzero(keys < best)[0]
-        if len(cand):
-            d = nodes.xy[cand] - start  # tangent at v: both ring neighbours on one side of start -> v
-            xy = nodes.xy[cand]
-            cand = cand[_cross(d, nodes.prev[cand] - xy) * _cross(d, nodes.next[cand] - xy) >= -1e-12]
+        if len(cand):  # tangent at v: both ring neighbours on one side of start -> v
+            dx, dy = nodes.x[cand] - start[0], nodes.y[cand] - start[1]
+            side_prev = dx * nodes.to_prev_y[cand] - dy * nodes.to_prev_x[cand]
+            side_next = dx * nodes.to_next_y[cand] - dy * nodes.to_next_x[cand]
+            cand = cand[side_prev * side_next >= -1e-12]
         if not len(cand):
             return best, -1, keys
         order = cand[np.argsort(keys[cand])]
@@ -379,13 +380,32 @@ class VisibilityGraph:
 
 
 class _Nodes(NamedTuple):
-    """A subset of the graph's nodes with their ring neighbours and distances to one goal's region."""
+    """A subset of the graph's nodes with their ring neighbours and distances to one goal's region, as the
+    columns a scan reads (the values the former ``norm`` and ``_cross`` computed, bit for bit)."""
 
     index: np.ndarray  # (K,) into VisibilityGraph.nodes
     xy: np.ndarray  # (K, 2)
-    prev: np.ndarray  # (K, 2)
-    next: np.ndarray  # (K, 2)
+    x: np.ndarray  # (K,)
+    y: np.ndarray
+    to_prev_x: np.ndarray  # (K,) prev - node
+    to_prev_y: np.ndarray
+    to_next_x: np.ndarray  # (K,) next - node
+    to_next_y: np.ndarray
     dist: np.ndarray  # (K,) D(v), finite
+
+    @classmethod
+    def of(cls, ids: np.ndarray, nodes: np.ndarray, prev: np.ndarray, nxt: np.ndarray, dist: np.ndarray) -> _Nodes:
+        xy, to_prev, to_next = nodes[ids], prev[ids] - nodes[ids], nxt[ids] - nodes[ids]
+        return cls(ids, xy, xy[:, 0].copy(), xy[:, 1].copy(), to_prev[:, 0].copy(), to_prev[:, 1].copy(),
+                   to_next[:, 0].copy(), to_next[:, 1].copy(), dist[ids])
+
+    def subset(self, rows: np.ndarray) -> _Nodes:
+        return _Nodes(*(column[rows] for column in self))
+
+    def keys(self, start: np.ndarray) -> np.ndarray:
+        """|start - v| + D(v)."""
+        dx, dy = self.x - start[0], self.y - start[1]
+        return np.sqrt(dx * dx + dy * dy) + self.dist
 
 
 class _Anchor(NamedTuple):
