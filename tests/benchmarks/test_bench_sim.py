@@ -1,10 +1,14 @@
 """World benchmark: env steps/s and rendered frames/s next to raw MuJoCo on the same scene.
 
 Targets (issue "world"): >= 5,000 env steps/s per core without rendering; >= 300 frames/s at 224x224
-in the ``fast`` preset and >= 50% of the raw ``mj_step`` + ``Renderer`` limit. Medians of several
-repeats; the ratio to raw MuJoCo on the same trajectory is the target that fails (``reporting``).
+in the ``fast`` preset and >= 50% of the raw ``mj_step`` + ``Renderer`` limit. Issue "the env step, which
+every rollout pays": with the default path hint (``path_hint="pursuit"``) >= 0.4 x raw ``mj_step`` (x the
+env's substeps). The same env without the hint is shown beside it: the rest of the step, which bounds that
+ratio. Medians of several repeats; the ratio to raw MuJoCo on the same trajectory is the target that fails
+(``reporting``).
 """
 
+import os
 import statistics
 import time
 
@@ -19,16 +23,27 @@ REPEATS = 5
 
 
 def _median_rate(fn, n: int) -> float:
-    rates = []
+    return _median_rates([fn], n)[0]
+
+
+def _median_rates(fns, n: int) -> list[float]:
+    """Median rates of ``fns``, run in turn in each repeat so that they share the machine's load."""
+    rates = [[] for _ in fns]
     for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        fn(n)
-        rates.append(n / (time.perf_counter() - t0))
-    return statistics.median(rates)
+        for fn, out in zip(fns, rates, strict=True):
+            t0 = time.perf_counter()
+            fn(n)
+            out.append(n / (time.perf_counter() - t0))
+    return [statistics.median(r) for r in rates]
+
+
+STEP_RATIO = 0.4  # env steps / raw mj_step x substeps, hint on (issue "the env step, which every rollout pays")
 
 
 def test_env_step_and_render_throughput(bench):
     env = make_env("room_a", render_preset="fast", image_size=(224, 224))
+    assert env.unwrapped.config.path_hint == "pursuit"  # the default world: the hint every rollout pays for
+    unhinted = make_env("room_a", path_hint="none")
     obs, _ = env.reset(seed=0)
     state = {"obs": obs}
 
@@ -75,14 +90,30 @@ def test_env_step_and_render_throughput(bench):
 
     env.reset(seed=0)
     state["obs"], _ = env.reset(seed=0)
+
+    def unhinted_steps(n):
+        obs = state["unhinted"]
+        for _ in range(n):
+            obs, _, term, trunc, _ = unhinted.step(heading_controller(obs))  # same actions: the hint is not read
+            if term or trunc:
+                obs, _ = unhinted.reset()
+        state["unhinted"] = obs
+
     env_frames(20)
     raw_frames(20)
-    step_rate, raw_step_rate = _median_rate(env_steps, 2000), _median_rate(raw_steps, 2000)
+    state["unhinted"], _ = unhinted.reset(seed=0)
+    step_rate, raw_step_rate, unhinted_rate = _median_rates([env_steps, raw_steps, unhinted_steps], 2000)
     frame_rate, raw_frame_rate = _median_rate(env_frames, 200), _median_rate(raw_frames, 200)
     renderer.close()
     env.close()
+    unhinted.close()
     bench.row("env steps/s (no render)", step_rate, "steps/s", baseline=raw_step_rate,
-              baseline_name=f"raw mj_step x{nstep}", target=">= 5,000 steps/s")
+              baseline_name=f"raw mj_step x{nstep}", min_ratio=STEP_RATIO, target=">= 5,000 steps/s")
+    bench.row("env steps/s, path_hint none", unhinted_rate, "steps/s", baseline=raw_step_rate,
+              baseline_name=f"raw mj_step x{nstep}")
+    bench.note(f"the hint costs {1e6 / step_rate - 1e6 / unhinted_rate:.0f} us a step; the env without it "
+               f"{1e6 / unhinted_rate - 1e6 / raw_step_rate:.0f} us beyond raw mj_step; load average "
+               f"{os.getloadavg()[0]:.1f}")
     bench.row("env frames/s 224x224 fast", frame_rate, "frames/s", baseline=raw_frame_rate,
               baseline_name="raw step+render", min_ratio=0.5, target=">= 300 frames/s")
     bench.finish()
