@@ -112,7 +112,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _record_cli(root: Path, *extra: str) -> list[str]:
     args = [f"--root={root}", "--random_expert_seed=0", "--keep=all", "--env.image_size=[64,64]",
-            f"--env.episode_seconds={20 / schema.FPS}", "--num_frames=200", "--progress=false", "--pipeline=true"]
+            f"--env.episode_seconds={20 / schema.FPS}", "--env.start_max_path_fraction=null",  # 2 s: no start that far
+            "--num_frames=200", "--progress=false", "--pipeline=true"]
     return [sys.executable, "-m", "recorders.record", *args, *extra]
 
 
@@ -204,7 +205,6 @@ def test_one_shard_is_moved_into_place_not_copied(tmp_path, record_tiny, monkeyp
 
 
 def test_a_run_stopped_after_the_last_frame_resumes_without_recording_again(tmp_path, record_tiny, monkeypatch):
-    import lcla_data.shards
     import recorders.record
     from lcla_data.dataset import open_dataset
 
@@ -213,7 +213,7 @@ def test_a_run_stopped_after_the_last_frame_resumes_without_recording_again(tmp_
 
     root = tmp_path / "stopped"
     with monkeypatch.context() as patch:
-        patch.setattr(lcla_data.shards, "publish_one_shard", killed)
+        patch.setattr(recorders.record, "publish_one_shard", killed)
         with pytest.raises(KeyboardInterrupt):
             record_tiny(root, num_frames=40)
     work = root.with_name("stopped.partial")
@@ -261,7 +261,8 @@ def test_a_kept_episode_rendered_by_its_replay_equals_one_rendered_pass(tmp_path
     from recorders.sim import EnvConfig
 
     base = tiny_record_config(tmp_path / "unused", random_expert_seed=None, stochastic=True, depth=True,
-                              env=EnvConfig(image_size=(64, 64), start="random", episode_seconds=6.0))
+                              env=EnvConfig(image_size=(64, 64), start="random", episode_seconds=6.0,
+                                            start_max_path_fraction=None))  # starts too far for 6 s: time-outs
     two_pass, one_pass = (Roller(replace(base, keep=keep).resolved(), 0) for keep in ("success", "all"))
     success = schema.OUTCOMES.index("success")
     episodes = [two_pass.episode(attempt) for attempt in range(6)]

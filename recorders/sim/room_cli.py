@@ -32,6 +32,8 @@ class RoomCliConfig:
 
 def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
     """Generate, write the TOML (checked to load back as the same spec) and the PNG; returns both paths."""
+    if cfg.seed < 0:  # numpy's own message ("expected non-negative integer") names no flag
+        raise ValueError(f"seed: found {cfg.seed}; expected a non-negative integer (the generator seed)")
     import dataclasses
 
     import mujoco
@@ -43,8 +45,8 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
     from .mjcf import build_room_xml
     from .occupancy import static_map
     from .procedural import generate_room
-    from .room_spec import load_room
     from .room_writer import room_to_toml
+    from .rooms import load_room
     from .topdown import save_top_down
 
     catalogue = load_catalogue(cfg.catalogue) if cfg.catalogue is not None else load_catalogue()
