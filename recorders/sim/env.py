@@ -33,6 +33,7 @@ from .start_pose import closest_variant, random_start, start_yaw
 BASE_DIM = 9
 OBSTACLE_FEATURES = 3
 REWARD_TERMS = ("progress", "potential", "facing", "forward", "obstacle", "boundary", "success")
+REWARD_KEYS = tuple(f"reward_{term}" for term in REWARD_TERMS)  # their names in ``info``
 
 
 def observation_dim(config: EnvConfig) -> int:
@@ -177,6 +178,9 @@ class ObjectNavEnv(gym.Env):
             raise ValueError(f"{self.spec_room.source}: start {list(self.spec_room.start)} is inside an obstacle "
                              f"(inflated by the robot radius {config.robot_radius} m); expected free floor")
         self._clusters = np.asarray(self.map.clusters, dtype=np.float64)
+        self._cluster_x, self._cluster_y = (np.ascontiguousarray(column) for column in self._clusters.T)
+        self._feature_work = np.zeros((OBSTACLE_FEATURES, len(self._clusters)))  # the features before slot order
+        self._work_column = np.zeros(len(self._clusters))
         # The planner's pursuit point, the optional path hint of the last obstacle slot (pursuit.py)
         self.path_guide: PathGuide | None = None
         if config.path_hint == "pursuit":
@@ -189,8 +193,12 @@ class ObjectNavEnv(gym.Env):
         self._wheel_qvel = np.array(
             [m.jnt_dofadr[m.joint(LEFT_WHEEL_JOINT).id], m.jnt_dofadr[m.joint(RIGHT_WHEEL_JOINT).id]]
         )
+        self._wheel_dofs = tuple(self._wheel_qvel.tolist())
         self._obstacle_geom = (m.geom_conaffinity & OBSTACLE) != 0
         self._robot_geom = m.body_rootid[m.geom_bodyid] == self._robot_body
+        # geom pair (either order) -> a robot geom touching an obstacle geom
+        robot_obstacle = self._robot_geom[:, None] & self._obstacle_geom[None, :]
+        self._robot_obstacle_pair = robot_obstacle | robot_obstacle.T
         self._camera = m.camera(EGO_CAMERA).id
         self._camera_pos0 = m.cam_pos[self._camera].copy()
         self._light_diffuse0 = m.light_diffuse.copy()
@@ -264,7 +272,7 @@ class ObjectNavEnv(gym.Env):
 
         self._steps = 0
         self._path_length = 0.0
-        self._prev_xy = d.qpos[0:2].copy()
+        self._prev_xy = (float(d.qpos[0]), float(d.qpos[1]))
         self._prev_distance = float(np.linalg.norm(self.goal_position - self._prev_xy))
         if self._shortest is None:  # the fixed start: one geodesic per goal variant, memoised
             key = (goal, variant)
@@ -291,18 +299,19 @@ class ObjectNavEnv(gym.Env):
         return obs, info
 
     def step(self, action):
-        cfg, m, d = self.config, self.model, self.data
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
-        limit = cfg.wheel_velocity_limit
-        d.ctrl[0] = min(max(a[0] * cfg.action_scale, -limit), limit)
-        d.ctrl[1] = min(max(a[1] * cfg.action_scale, -limit), limit)
-        mujoco.mj_step(m, d, nstep=self._nstep)
+        cfg, d = self.config, self.data
+        left, right = np.asarray(action, dtype=np.float64).reshape(2).tolist()
+        scale, limit = cfg.action_scale, cfg.wheel_velocity_limit  # clip to the box, scale, clamp to the limit
+        d.ctrl[0] = min(max(min(max(left, -1.0), 1.0) * scale, -limit), limit)
+        d.ctrl[1] = min(max(min(max(right, -1.0), 1.0) * scale, -limit), limit)
+        mujoco.mj_step(self.model, d, nstep=self._nstep)
         self._steps += 1
 
-        xy = d.qpos[0:2]
-        self._path_length += math.hypot(xy[0] - self._prev_xy[0], xy[1] - self._prev_xy[1])
-        self._prev_xy[:] = xy
         obs = self._observation()
+        x, y = self._xy
+        px, py = self._prev_xy
+        self._path_length += math.hypot(x - px, y - py)
+        self._prev_xy = (x, y)
         distance, bearing = self._distance, self._bearing
         collision = self._hard_collision()
         success = distance < cfg.success_distance and abs(bearing) < cfg.success_heading
@@ -312,7 +321,7 @@ class ObjectNavEnv(gym.Env):
 
         terminated = bool(success or collision)
         truncated = bool(not terminated and self._steps >= cfg.max_episode_steps)
-        info: dict[str, Any] = {f"reward_{k}": v for k, v in terms.items()}
+        info: dict[str, Any] = dict(zip(REWARD_KEYS, terms.values(), strict=True))
         info.update(distance_to_goal=distance, heading_error=bearing, goal=self.goal_name)
         info[ROBOT_STATE] = self.proprioception()
         if terminated or truncated:
@@ -325,7 +334,7 @@ class ObjectNavEnv(gym.Env):
                 shortest_path_length=shortest,
                 spl=spl(success, shortest, self._path_length),
                 episode_steps=self._steps,
-                final_geodesic_distance=0.0 if success else self._geodesic_to_goal(xy),
+                final_geodesic_distance=0.0 if success else self._geodesic_to_goal(np.array(self._xy)),
             )
         return obs, reward, terminated, truncated, info
 
@@ -362,49 +371,68 @@ class ObjectNavEnv(gym.Env):
     # ------------------------------------------------------------------ state and reward
     def robot_pose(self) -> np.ndarray:
         """(x, y, yaw) in the world frame."""
-        q = self.data.qpos
-        yaw = math.atan2(2 * (q[3] * q[6] + q[4] * q[5]), 1 - 2 * (q[5] ** 2 + q[6] ** 2))
-        return np.array([q[0], q[1], yaw])
+        return np.array(self._pose())
+
+    def _pose(self) -> tuple[float, float, float]:
+        x, y, _, qw, qx, qy, qz = self.data.qpos[0:7].tolist()
+        return x, y, math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy ** 2 + qz ** 2))
 
     def proprioception(self) -> np.ndarray:
         """The robot's own measurements at the latest observation, ``float32 (4,)`` in
         ``ROBOT_STATE_NAMES`` order (see the Observation Space section)."""
-        return self._obs_buffer[self._proprioception_index].copy()
+        return self._obs_buffer[self._proprioception_index]  # a new array (fancy indexing copies)
 
     def _observation(self) -> np.ndarray:
-        cfg, d = self.config, self.data
-        x, y, yaw = self.robot_pose()
+        # Every step pays for this: plain floats for the scalars, one numpy pass per column for the clusters
+        # (the same operations in the same order as the formulas above, so the same bits).
+        cfg = self.config
+        x, y, yaw = self._pose()
         c, s = math.cos(yaw), math.sin(yaw)
-        gx_w, gy_w = self.goal_position[0] - x, self.goal_position[1] - y
+        goal_x, goal_y = self.goal_position.tolist()
+        gx_w, gy_w = goal_x - x, goal_y - y
         gx, gy = c * gx_w + s * gy_w, -s * gx_w + c * gy_w  # world -> body
         bearing = math.atan2(gy, gx)
-        vx_w, vy_w = d.qvel[0], d.qvel[1]
+        qvel = self.data.qvel.tolist()
+        vx_w, vy_w = qvel[0], qvel[1]
+        left, right = self._wheel_dofs
         obs = self._obs_buffer
         obs[0:9] = (
             gx, gy, math.sin(bearing), math.cos(bearing),
             c * vx_w + s * vy_w, -s * vx_w + c * vy_w,
-            d.qvel[5],  # free joint angular velocity is in the body frame
-            d.qvel[self._wheel_qvel[0]], d.qvel[self._wheel_qvel[1]],
+            qvel[5],  # free joint angular velocity is in the body frame
+            qvel[left], qvel[right],
         )
-        rel = self._clusters - (x, y)
-        dist = np.sqrt(np.einsum("ij,ij->i", rel, rel))
-        feats = obs[BASE_DIM:].reshape(-1, OBSTACLE_FEATURES)
+        # Cluster k relative to the robot, in the world frame (rx, ry) and the body frame (columns of ``work``).
+        rx, ry, tmp, work = self._cluster_x - x, self._cluster_y - y, self._work_column, self._feature_work
+        dist = np.multiply(rx, rx)
+        dist += np.multiply(ry, ry, out=tmp)
+        np.sqrt(dist, out=dist)
         inv = 1.0 / cfg.obstacle_max_distance
-        feats[:, 0] = (c * rel[:, 0] + s * rel[:, 1]) * inv
-        feats[:, 1] = (-s * rel[:, 0] + c * rel[:, 1]) * inv
-        feats[:, 2] = dist * inv
-        if cfg.obstacle_order == "nearest":  # slot k = the k-th nearest cluster (stable: ties keep the xy order)
-            feats[:] = feats[np.argsort(dist, kind="stable")]
+        body_x, body_y, scaled = work
+        np.multiply(rx, c, out=body_x)
+        body_x += np.multiply(ry, s, out=tmp)
+        body_x *= inv
+        np.multiply(ry, c, out=body_y)
+        body_y -= np.multiply(rx, s, out=tmp)
+        body_y *= inv
+        np.multiply(dist, inv, out=scaled)
         if cfg.clip_obstacle_features:  # beyond d_max every feature saturates (the paper is silent; issue 8)
-            np.clip(feats, -1.0, 1.0, out=feats)
+            np.minimum(np.maximum(work, -1.0, out=work), 1.0, out=work)
+        feats = obs[BASE_DIM:].reshape(-1, OBSTACLE_FEATURES)
+        if cfg.obstacle_order == "nearest":  # slot k = the k-th nearest cluster (stable: ties keep the xy order)
+            feats[:] = work.T[np.argsort(dist, kind="stable")]
+        else:
+            feats[:] = work.T
         if self.path_guide is not None:  # the last slot: the pursuit point's direction and the path's length
             target, length = self.path_guide.target(np.array([x, y]), self.goal_position)
-            tx_w, ty_w = target[0] - x, target[1] - y
+            target_x, target_y = target.tolist()
+            tx_w, ty_w = target_x - x, target_y - y
             tx, ty = c * tx_w + s * ty_w, -s * tx_w + c * ty_w
             norm = math.hypot(tx, ty)
             if norm < 1e-9:  # the robot stands on the target: point at the goal
                 tx, ty, norm = gx, gy, max(math.hypot(gx, gy), 1e-9)
             feats[-1] = (tx / norm, ty / norm, min(length * inv, 1.0))
+        self._xy = (x, y)
         self._distance = math.hypot(gx, gy)
         self._bearing = bearing
         self._cluster_distance = dist  # in the xy order of self._clusters and self._penalized (the reward's)
@@ -413,11 +441,12 @@ class ObjectNavEnv(gym.Env):
     def _reward_terms(self, distance: float, bearing: float, success: bool) -> dict[str, float]:
         r, d = self.config.reward, self.data
         facing = math.cos(bearing)  # <h, g>
-        speed = math.hypot(d.qvel[0], d.qvel[1])
+        vx, vy = d.qvel[0:2].tolist()
+        speed = math.hypot(vx, vy)
         dist = self._cluster_distance
-        mask = self._penalized & (dist >= r.obstacle_robot_exclusion)
-        d_min = float(dist[mask].min()) if mask.any() else math.inf
-        x, y = d.qpos[0], d.qpos[1]
+        counted = self._penalized & (dist >= r.obstacle_robot_exclusion)
+        d_min = float(np.minimum.reduce(dist, where=counted, initial=math.inf))  # inf when none counts
+        x, y = d.qpos[0:2].tolist()
         x0, y0, x1, y1 = self.spec_room.bounds
         out_of_bounds = not (x0 <= x <= x1 and y0 <= y <= y1)
         scale = self.config.control_dt if self.config.reward_scale_by_dt else 1.0
@@ -435,18 +464,16 @@ class ObjectNavEnv(gym.Env):
 
     def _hard_collision(self) -> bool:
         d = self.data
-        if d.ncon == 0:
+        ncon = d.ncon
+        if ncon == 0:
             return False
-        geoms = d.contact.geom[: d.ncon]
-        candidates = np.nonzero(
-            (self._robot_geom[geoms[:, 0]] & self._obstacle_geom[geoms[:, 1]])
-            | (self._robot_geom[geoms[:, 1]] & self._obstacle_geom[geoms[:, 0]])
-        )[0]
-        if candidates.size == 0:
+        geoms = d.contact.geom[:ncon]
+        candidates = self._robot_obstacle_pair[geoms[:, 0], geoms[:, 1]]  # contacts between the robot and an obstacle
+        if not candidates.any():
             return False
         force = np.zeros(6)
-        for i in candidates:
-            mujoco.mj_contactForce(self.model, d, int(i), force)
+        for i in np.flatnonzero(candidates).tolist():
+            mujoco.mj_contactForce(self.model, d, i, force)
             if np.linalg.norm(force[:3]) > self.config.collision_force_threshold:
                 return True
         return False
