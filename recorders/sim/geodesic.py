@@ -241,8 +241,6 @@ class VisibilityGraph:
         A start inside the inflated obstacles is first moved to its nearest free point. Then the path is the
         straight leg to the nearest point of a region piece if that is free (``_direct_leg``), else through the
         visible node v with the least |start - v| + D(v) (``_via_node``)."""
-        import shapely
-
         start = np.asarray(start, dtype=np.float64)
         goal = np.asarray(goal, dtype=np.float64)
         field = self._goal_field(goal, radius)
@@ -251,6 +249,8 @@ class VisibilityGraph:
         extra = 0.0
         component = space.component(start)
         if component < 0:  # inside the inflated obstacles: first to the nearest free point
+            import shapely
+
             boundary = shapely.shortest_line(shapely.points(start), self.free)
             if boundary is None or shapely.is_empty(boundary):
                 return np.asarray(prefix), math.inf
@@ -265,19 +265,13 @@ class VisibilityGraph:
             best, via = self._via_node(start, field, component, best)
         if not math.isfinite(best):
             return np.asarray(prefix), math.inf
-        points = list(prefix)
         if via < 0:
-            points.append(direct_end)
-        else:
-            node = via
-            while node >= 0 and node < len(self.nodes):
-                points.append(self.nodes[node])
-                parent = field.pred[node]
-                if parent == len(self.nodes) or parent < 0:
-                    points.append(field.end[node])
-                    break
-                node = parent
-        return np.asarray(points), best + extra
+            return np.array([*prefix, direct_end]), best + extra
+        chain = field.chain(via, self.nodes)
+        points = np.empty((len(prefix) + len(chain), 2))
+        points[: len(prefix)] = prefix
+        points[len(prefix):] = chain
+        return points, best + extra
 
     def _direct_leg(self, start: np.ndarray, field: GoalField, component: int) -> tuple[float, np.ndarray | None]:
         """The shortest free straight leg to a region piece's nearest point: its length (inf if none) and end.
@@ -330,7 +324,7 @@ class VisibilityGraph:
         if anchor is not None and anchor.component == component:
             moved = math.dist(start, anchor.origin)
             if len(anchor.nodes.index):
-                value, via, _ = self._scan(start, anchor.nodes, best)
+                value, via = self._scan(start, anchor.nodes, best)
             else:
                 value, via = best, -1
             if value + moved + 1e-9 <= anchor.bound:
@@ -344,10 +338,10 @@ class VisibilityGraph:
         limit = float(keys.min()) + SCAN_WINDOW
         window = np.nonzero(keys < limit)[0]
         scanned = nodes.subset(window)
-        value, via, _ = self._scan(start, scanned, best, keys[window])
+        value, via = self._scan(start, scanned, best)
         if via < 0 and best > limit:
             scanned, limit = nodes, math.inf
-            value, via, _ = self._scan(start, nodes, best, keys)
+            value, via = self._scan(start, nodes, best)
         else:
             keys = keys[window]
         if math.isfinite(value):
@@ -358,25 +352,22 @@ class VisibilityGraph:
             field.anchor = _Anchor(start.copy(), component, bound, scanned.subset(near))
         return value, via
 
-    def _scan(self, start: np.ndarray, nodes: _Nodes, best: float, keys: np.ndarray | None = None
-              ) -> tuple[float, int, np.ndarray]:
+    def _scan(self, start: np.ndarray, nodes: _Nodes, best: float) -> tuple[float, int]:
         """First visible tangent node of ``nodes`` in order of key = |start - v| + D(v), among keys below
-        ``best``: (its key, its index; or ``best``, -1) and every node's key."""
-        if keys is None:
-            keys = nodes.keys(start)
-        cand = np.nonzero(keys < best)[0]
-        if len(cand):  # tangent at v: both ring neighbours on one side of start -> v
-            dx, dy = nodes.x[cand] - start[0], nodes.y[cand] - start[1]
-            side_prev = dx * nodes.to_prev_y[cand] - dy * nodes.to_prev_x[cand]
-            side_next = dx * nodes.to_next_y[cand] - dy * nodes.to_next_x[cand]
-            cand = cand[side_prev * side_next >= -1e-12]
+        ``best``: (its key, its index; or ``best``, -1)."""
+        dx, dy = nodes.x - start[0], nodes.y - start[1]
+        keys = np.sqrt(dx * dx + dy * dy)
+        keys += nodes.dist
+        # tangent at v: both ring neighbours on one side of start -> v
+        side = (dx * nodes.to_prev_y - dy * nodes.to_prev_x) * (dx * nodes.to_next_y - dy * nodes.to_next_x)
+        cand = np.flatnonzero((keys < best) & (side >= -1e-12))
         if not len(cand):
-            return best, -1, keys
+            return best, -1
         order = cand[np.argsort(keys[cand])]
         first = self._free_space().segments.first_free(start, nodes.xy[order], nodes.index[order])
         if first < 0:
-            return best, -1, keys
-        return float(keys[order[first]]), int(nodes.index[order[first]]), keys
+            return best, -1
+        return float(keys[order[first]]), int(nodes.index[order[first]])
 
 
 class _Nodes(NamedTuple):
@@ -429,6 +420,23 @@ class GoalField:
     reachable: dict[int, _Nodes]  # per free-space component, its nodes with a finite dist
     anchor: _Anchor | None = None  # the last full node scan
     free_leg: tuple | None = None  # the last straight leg found free: piece, start, end, squared clearance
+    _chains: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def chain(self, node: int, nodes: np.ndarray) -> np.ndarray:
+        """The path's points from ``node`` on: the node, its successors toward the region and its last leg's end
+        (an (M, 2) array, built once per node)."""
+        points = self._chains.get(node)
+        if points is None:
+            rows, n, at = [], len(nodes), node
+            while 0 <= at < n:
+                rows.append(nodes[at])
+                parent = self.pred[at]
+                if parent == n or parent < 0:
+                    rows.append(self.end[at])
+                    break
+                at = parent
+            points = self._chains[node] = np.asarray(rows)
+        return points
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:

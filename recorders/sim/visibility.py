@@ -1,8 +1,8 @@
 """Fast exact queries on free space for the geodesic (``geodesic.VisibilityGraph.path``), which the path hint
 runs every env step: each gives shapely's answer, from cheaper tests where they decide and from shapely where not.
 
-``FreeSpace``: which connected component covers a point (``shapely.covers``; a ball of known clearance around
-the last point answers for points inside it). ``RegionPiece``: the nearest point of a piece of the success
+``FreeSpace``: which connected component covers a point (``shapely.covers``; the ball of the last point's
+clearance from the boundary answers for points inside it). ``RegionPiece``: the nearest point of a piece of the success
 region (``shapely.shortest_line``), the foot on the chord found last while that chord provably holds it.
 ``FreeSegments``: whether a segment lies in free space (``shapely.covers(free, segment)``, which costs
 milliseconds for a segment that crosses the ~1,000-vertex boundary), from these tests:
@@ -29,8 +29,8 @@ import numpy as np
 
 TOL = 1e-9  # m: a point this far from a line is on a definite side of it
 NODE_GAP = 1e-7  # m: a segment to a node is tested for contact up to this short of the node
-BLOCKS = ((0, 8), (8, 64))  # targets tested together, best first (then all the rest)
-BALL_RADII = (0.1, 0.02)  # m: clearances tried for the ball around a point whose component is known
+HALF_PLANE_MARGIN = 1e-9  # rad: how far past a right angle from the start's direction a piece's vertex must lie
+BLOCK_ENDS = (1, 8, 64, math.inf)  # targets tested together: the first alone (usually the answer), then blocks
 
 
 class FreeSegments:
@@ -89,35 +89,48 @@ class FreeSegments:
         """The first ``k`` in order with segment ``origin -> targets[k]`` in free space (``shapely.covers``), -1
         if none. ``origin`` must be covered by free space. With ``nodes`` (their indices into the graph's
         nodes) the targets are those nodes; other targets remember their blocking edge under ``key`` (< 0)."""
-        import shapely
-
         ox, oy = float(origin[0]), float(origin[1])
-        for lo, hi in (*BLOCKS, (BLOCKS[-1][1], len(targets))):
-            points = targets[lo:hi].tolist()
-            if not points:
+        points = targets.tolist()
+        ids = [key] * len(points) if nodes is None else nodes.tolist()
+        lo = 0
+        for hi in BLOCK_ENDS:
+            block = range(lo, min(hi, len(points)))
+            if not block:
                 break
-            ids = [key] * len(points) if nodes is None else nodes[lo:hi].tolist()
+            lo = hi
             # a target whose remembered edge (or one next to it) still blocks it needs no shapely call
-            open_ = [j for j, ((tx, ty), target) in enumerate(zip(points, ids, strict=True))
-                     if not self._crossed_again(ox, oy, tx, ty, target)]
+            open_ = [j for j in block if not self._crossed_again(ox, oy, *points[j], ids[j])]
             if not open_:
                 continue
-            ends = np.array([points[j] for j in open_])
-            if nodes is not None:  # stop NODE_GAP short of the node
-                d = ends - origin
-                length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-                ends = ends - d * (NODE_GAP / np.maximum(length, NODE_GAP))[:, None]
-            lines = shapely.linestrings(np.stack([np.broadcast_to(origin, ends.shape), ends], axis=1))
-            touches = shapely.intersects(self.boundary, lines).tolist()
-            for i, j in enumerate(open_):
+            touches = self._touches(ox, oy, [points[j] for j in open_], nodes is not None)
+            for j, touch in zip(open_, touches, strict=True):
                 (tx, ty), target = points[j], ids[j]
-                if not touches[i] and (nodes is None or self._arrives_free(ox, oy, target)):
-                    return lo + j
-                if touches[i] and self._blocked(origin, tx, ty, target):
+                if not touch and (nodes is None or self._arrives_free(ox, oy, target)):
+                    return j
+                if touch and self._blocked(ox, oy, tx, ty, target):
                     continue
-                if shapely.covers(self.free, shapely.linestrings([[ox, oy], [tx, ty]])):
-                    return lo + j
+                if self._covers(ox, oy, tx, ty):
+                    return j
         return -1
+
+    def _touches(self, ox: float, oy: float, ends: list, to_nodes: bool) -> list[bool]:
+        """Whether each segment ``origin -> end`` meets the boundary (``intersects``), one shapely call; a segment
+        to a node stops ``NODE_GAP`` short of it."""
+        import shapely
+
+        coords = []
+        for ex, ey in ends:
+            if to_nodes:
+                dx, dy = ex - ox, ey - oy
+                shrink = NODE_GAP / max(math.sqrt(dx * dx + dy * dy), NODE_GAP)
+                ex, ey = ex - dx * shrink, ey - dy * shrink
+            coords.append(((ox, oy), (ex, ey)))
+        return shapely.intersects(self.boundary, shapely.linestrings(coords)).tolist()
+
+    def _covers(self, ox: float, oy: float, tx: float, ty: float) -> bool:
+        import shapely
+
+        return bool(shapely.covers(self.free, shapely.linestrings([[ox, oy], [tx, ty]])))
 
     def clearance(self, origin: np.ndarray, target: np.ndarray) -> float:
         """Distance from the segment to the boundary, m."""
@@ -152,17 +165,16 @@ class FreeSegments:
             ahead, behind = self._next_edge[ahead], self._prev_edge[behind]
         return False
 
-    def _blocked(self, origin: np.ndarray, tx: float, ty: float, target: int) -> bool:
+    def _blocked(self, ox: float, oy: float, tx: float, ty: float, target: int) -> bool:
         """Whether the segment crosses a plain edge (so it leaves free space), among the edges whose boxes it
         meets; the edge is remembered for ``target`` (a node index, or a negative key)."""
         import shapely
 
-        ox, oy = float(origin[0]), float(origin[1])
         near = self._tree.query(shapely.linestrings([[ox, oy], [tx, ty]]))
         if not len(near):
             return False
-        a, e, q = self._a[near], self._d[near], np.array([tx, ty])
-        d = q - origin
+        a, e = self._a[near], self._d[near]
+        d = np.array([tx - ox, ty - oy])
         o1 = d[0] * (a[:, 1] - oy) - d[1] * (a[:, 0] - ox)  # the edges' ends against the segment's line
         o2 = d[0] * (a[:, 1] + e[:, 1] - oy) - d[1] * (a[:, 0] + e[:, 0] - ox)
         o3 = e[:, 0] * (oy - a[:, 1]) - e[:, 1] * (ox - a[:, 0])  # the segment's ends against the edges' lines
@@ -220,10 +232,9 @@ class FreeSpace:
         if not inside.any():
             return -1
         component = int(np.argmax(inside)) if self.groups > 1 else 0
-        for radius in BALL_RADII:  # a ball around the point clear of the boundary answers for points inside it
-            if not shapely.dwithin(self.segments.boundary, geometry, radius):
-                self._ball = (x, y, (radius - TOL) ** 2, component)
-                break
+        # the ball around the point clear of the boundary answers for the points inside it
+        clearance = float(shapely.distance(self.segments.boundary, geometry)) - TOL
+        self._ball = (x, y, clearance * clearance, component) if clearance > 0 else None
         return component
 
     def piece_component(self, piece) -> int:
@@ -240,8 +251,9 @@ class RegionPiece:
     ``nearest`` is ``shapely.shortest_line(start, piece)``'s far end. The robot moves little between steps,
     so the place on the outer ring found last (a vertex or a chord's interior) and its neighbours are tried
     first, each with a test that proves it holds the nearest point: a chord's foot when the start is strictly
-    on one side of the chord's line and the whole piece on the other; a vertex when the whole piece lies in
-    the wedge of its two chords and the start strictly beyond both (then every point of the piece is farther).
+    on one side of the chord's line and the whole piece on the other; a vertex when the start is strictly beyond
+    both its chords and the whole piece lies in the wedge of the two, or else (a piece that is not convex) in the
+    half-plane beyond the vertex as seen from the start (then every other point of the piece is farther).
     GEOS computes the same point by the same formula."""
 
     def __init__(self, geometry, component: int):
@@ -253,6 +265,7 @@ class RegionPiece:
         self._bounds = geometry.bounds
         self._behind: dict[int, int] = {}  # chord -> the side of its line holding the piece: +1 left, -1 right, 0
         self._wedge: dict[int, bool] = {}  # vertex -> the piece lies in the wedge of its two chords
+        self._spokes: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # vertex -> every vertex - it, |.|
         self._last = -1  # the place found last: 2k is vertex k of the outer ring, 2k + 1 the chord from k to k + 1
 
     def may_cover(self, x: float, y: float) -> bool:
@@ -317,4 +330,16 @@ class RegionPiece:
             inside_u = np.sign(turn) * (u[0] * rel[:, 1] - u[1] * rel[:, 0]) >= -scale
             inside_v = np.sign(turn) * (rel[:, 0] * v[1] - rel[:, 1] * v[0]) >= -scale
             wedge = self._wedge[k] = bool(turn != 0 and np.all(inside_u & inside_v))
-        return (wx, wy) if wedge else None
+        if wedge:
+            return wx, wy
+        # Every vertex q in the closed half-plane (q - w).(s - w) <= 0 (by a margin, but for w itself): then the open
+        # ball around s through w misses the piece, and every point of it but w is strictly farther.
+        spokes = self._spokes.get(k)
+        if spokes is None:
+            rel = self._vertices - (wx, wy)
+            spokes = self._spokes[k] = (rel[:, 0].copy(), rel[:, 1].copy(), HALF_PLANE_MARGIN * np.hypot(*rel.T))
+        rel_x, rel_y, margin = spokes
+        beyond = rel_x * sx
+        beyond += rel_y * sy
+        beyond += margin * reach
+        return (wx, wy) if bool((beyond <= 0.0).all()) else None
