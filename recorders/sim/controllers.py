@@ -19,7 +19,10 @@ def steer(bearing: np.ndarray | float, forward: float = 0.5, gain: float = 0.8, 
     bearing = np.asarray(bearing, np.float64)
     speed = forward * np.maximum(0.0, np.cos(bearing)) ** slow_turns
     turn = gain * bearing
-    return np.clip(np.stack([speed - turn, speed + turn], axis=-1), -1.0, 1.0).astype(np.float32)
+    wheels = np.empty((*bearing.shape, 2))  # [speed - turn, speed + turn] clipped: np.clip's result, fewer calls
+    np.subtract(speed, turn, out=wheels[..., 0])
+    np.add(speed, turn, out=wheels[..., 1])
+    return np.minimum(np.maximum(wheels, -1.0, out=wheels), 1.0, out=wheels).astype(np.float32)
 
 
 def goal_bearing(obs: np.ndarray) -> np.ndarray:
