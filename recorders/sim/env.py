@@ -420,7 +420,7 @@ class ObjectNavEnv(gym.Env):
             np.minimum(np.maximum(work, -1.0, out=work), 1.0, out=work)
         feats = obs[BASE_DIM:].reshape(-1, OBSTACLE_FEATURES)
         if cfg.obstacle_order == "nearest":  # slot k = the k-th nearest cluster (stable: ties keep the xy order)
-            feats[:] = work.T[np.argsort(dist, kind="stable")]
+            feats[:] = work.T[dist.argsort(kind="stable")]
         else:
             feats[:] = work.T
         if self.path_guide is not None:  # the last slot: the pursuit point's direction and the path's length
@@ -469,10 +469,10 @@ class ObjectNavEnv(gym.Env):
             return False
         geoms = d.contact.geom[:ncon]
         candidates = self._robot_obstacle_pair[geoms[:, 0], geoms[:, 1]]  # contacts between the robot and an obstacle
-        if not candidates.any():
+        if not np.count_nonzero(candidates):  # the C call; ndarray.any goes through a Python wrapper
             return False
         force = np.zeros(6)
-        for i in np.flatnonzero(candidates).tolist():
+        for i in candidates.nonzero()[0].tolist():
             mujoco.mj_contactForce(self.model, d, i, force)
             if np.linalg.norm(force[:3]) > self.config.collision_force_threshold:
                 return True

@@ -169,10 +169,6 @@ class VisibilityGraph:
 
     def _goal_field(self, goal: np.ndarray, radius: float) -> GoalField:
         """The goal's side of every query (``GoalField``), computed once per goal and radius."""
-        import shapely
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import dijkstra
-
         exact = (float(goal[0]), float(goal[1]), float(radius))
         if self._last_field is not None and self._last_field[0] == exact:
             return self._last_field[1]
@@ -180,6 +176,10 @@ class VisibilityGraph:
         if key in self._fields:
             self._last_field = (exact, self._fields[key])
             return self._fields[key]
+        import shapely  # below the cache look-ups: every path query starts here
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
         disc = shapely.Point(goal).buffer(radius, quad_segs=64)
         region = self.free.intersection(disc)
         pieces = [g for g in getattr(region, "geoms", [region]) if not g.is_empty]
@@ -360,10 +360,10 @@ class VisibilityGraph:
         keys += nodes.dist
         # tangent at v: both ring neighbours on one side of start -> v
         side = (dx * nodes.to_prev_y - dy * nodes.to_prev_x) * (dx * nodes.to_next_y - dy * nodes.to_next_x)
-        cand = np.flatnonzero((keys < best) & (side >= -1e-12))
+        cand = ((keys < best) & (side >= -1e-12)).nonzero()[0]
         if not len(cand):
             return best, -1
-        order = cand[np.argsort(keys[cand])]
+        order = cand[keys[cand].argsort()]
         first = self._free_space().segments.first_free(start, nodes.xy[order], nodes.index[order])
         if first < 0:
             return best, -1

@@ -182,7 +182,7 @@ class FreeSegments:
         seg, edg = TOL * math.hypot(d[0], d[1]), TOL * np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2)
         proper = ((o1 * o2 < 0) & (o3 * o4 < 0) & (np.abs(o1) > seg) & (np.abs(o2) > seg) & (np.abs(o3) > edg)
                   & (np.abs(o4) > edg) & self._plain_mask[near])
-        if not proper.any():
+        if not np.count_nonzero(proper):
             return False
         self._blocker[target] = int(near[int(np.argmax(proper))])
         return True
@@ -229,7 +229,7 @@ class FreeSpace:
             return ball[3]
         geometry = shapely.points(point)
         inside = shapely.covers(self.polygons, geometry)
-        if not inside.any():
+        if not np.count_nonzero(inside):
             return -1
         component = int(np.argmax(inside)) if self.groups > 1 else 0
         # the ball around the point clear of the boundary answers for the points inside it
@@ -342,4 +342,4 @@ class RegionPiece:
         beyond = rel_x * sx
         beyond += rel_y * sy
         beyond += margin * reach
-        return (wx, wy) if bool((beyond <= 0.0).all()) else None
+        return (wx, wy) if np.count_nonzero(beyond <= 0.0) == len(beyond) else None
