@@ -99,10 +99,16 @@ def test_env_step_and_render_throughput(bench):
                 obs, _ = unhinted.reset()
         state["unhinted"] = obs
 
+    def policy_calls(n):  # the loop's own policy, which both env rates include and the raw one does not
+        obs = state["obs"]
+        for _ in range(n):
+            heading_controller(obs)
+
     env_frames(20)
     raw_frames(20)
     state["unhinted"], _ = unhinted.reset(seed=0)
-    step_rate, raw_step_rate, unhinted_rate = _median_rates([env_steps, raw_steps, unhinted_steps], 2000)
+    step_rate, raw_step_rate, unhinted_rate, policy_rate = _median_rates(
+        [env_steps, raw_steps, unhinted_steps, policy_calls], 2000)
     frame_rate, raw_frame_rate = _median_rate(env_frames, 200), _median_rate(raw_frames, 200)
     renderer.close()
     env.close()
@@ -112,8 +118,8 @@ def test_env_step_and_render_throughput(bench):
     bench.row("env steps/s, path_hint none", unhinted_rate, "steps/s", baseline=raw_step_rate,
               baseline_name=f"raw mj_step x{nstep}")
     bench.note(f"the hint costs {1e6 / step_rate - 1e6 / unhinted_rate:.0f} us a step; the env without it "
-               f"{1e6 / unhinted_rate - 1e6 / raw_step_rate:.0f} us beyond raw mj_step; load average "
-               f"{os.getloadavg()[0]:.1f}")
+               f"{1e6 / unhinted_rate - 1e6 / raw_step_rate:.0f} us beyond raw mj_step ({1e6 / raw_step_rate:.0f} us), "
+               f"the loop's policy {1e6 / policy_rate:.0f} us of that; load average {os.getloadavg()[0]:.1f}")
     bench.row("env frames/s 224x224 fast", frame_rate, "frames/s", baseline=raw_frame_rate,
               baseline_name="raw step+render", min_ratio=0.5, target=">= 300 frames/s")
     bench.finish()
