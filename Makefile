@@ -39,8 +39,9 @@ test-fast: install  # the developer's answer in about 2 minutes: everything but 
 bench: install
 	$(PY) -m pytest -q -s tests/benchmarks
 
-lint: install
+lint: install  # ruff's linter and formatter (CI runs it before the suite: .ci/run)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache

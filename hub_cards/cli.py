@@ -60,8 +60,12 @@ class PolicyCardConfig(HubConfig):
     output: Path | None = None  # where the card goes (None: <pretrained_model>/README.md)
 
 
-CONFIGS = {"dataset": DatasetCardConfig, "expert": ExpertCardConfig, "backbone": BackboneCardConfig,
-           "policy": PolicyCardConfig}
+CONFIGS = {
+    "dataset": DatasetCardConfig,
+    "expert": ExpertCardConfig,
+    "backbone": BackboneCardConfig,
+    "policy": PolicyCardConfig,
+}
 CLI_REFERENCE_ARGS = [[kind] for kind in CONFIGS]  # docs/cli.md renders each kind's --help
 
 

@@ -48,7 +48,12 @@ def flags(values: dict[str, Any], prefix: str = "") -> list[str]:
         elif value is None:
             continue
         else:
-            text = ("[" + ",".join(str(v) for v in value) + "]" if isinstance(value, list | tuple)
-                    else str(value).lower() if isinstance(value, bool) else str(value))
+            text = (
+                "[" + ",".join(str(v) for v in value) + "]"
+                if isinstance(value, list | tuple)
+                else str(value).lower()
+                if isinstance(value, bool)
+                else str(value)
+            )
             out += [f"--{prefix}{key}", shlex.quote(text)]
     return out

@@ -20,8 +20,18 @@ from .common import HOMEPAGE, LICENSE, PAPER, expert_hash, flags, fmt, table, te
 
 logger = logging.getLogger(__name__)
 
-RECORD_FLAGS = ("repo_id", "num_frames", "seed", "keep", "num_workers", "stochastic", "noise_std", "camera",
-                "expert", "random_expert_seed")
+RECORD_FLAGS = (
+    "repo_id",
+    "num_frames",
+    "seed",
+    "keep",
+    "num_workers",
+    "stochastic",
+    "noise_std",
+    "camera",
+    "expert",
+    "random_expert_seed",
+)
 
 
 def _changed(found: dict[str, Any], default: dict[str, Any]) -> dict[str, Any]:
@@ -47,8 +57,10 @@ def record_command(root: Path, recording: dict[str, Any]) -> str:
     if top.get("random_expert_seed") is None:
         top.pop("random_expert_seed", None)
     default = RecordConfig()  # its env and video defaults (a flag changes one field of them: lcla_data.cli)
-    nested = {"env": _changed(recording.get("env", {}), asdict(default.env)),
-              "video": _changed(recording.get("video", {}), asdict(default.video))}
+    nested = {
+        "env": _changed(recording.get("env", {}), asdict(default.env)),
+        "video": _changed(recording.get("video", {}), asdict(default.video)),
+    }
     return shlex.join(["lcla-record", "--root", root.name]) + " " + " ".join(flags({**top, **nested}))
 
 
@@ -61,11 +73,25 @@ def _stats_rows(stats: dict[str, Any], features: dict[str, Any]) -> list[list[An
         mean, std = s.get("mean"), s.get("std")
         lo, hi = s.get("min"), s.get("max")
         if len(mean) > 4:  # a wide vector: one summary number per statistic
-            rows.append([f"`{key}` ({len(mean)} dims, averaged)", fmt(sum(mean) / len(mean)),
-                         fmt(sum(std) / len(std)), fmt(min(lo)), fmt(max(hi))])
+            rows.append(
+                [
+                    f"`{key}` ({len(mean)} dims, averaged)",
+                    fmt(sum(mean) / len(mean)),
+                    fmt(sum(std) / len(std)),
+                    fmt(min(lo)),
+                    fmt(max(hi)),
+                ]
+            )
         else:
-            rows.append([f"`{key}`", ", ".join(fmt(v) for v in mean), ", ".join(fmt(v) for v in std),
-                         ", ".join(fmt(v) for v in lo), ", ".join(fmt(v) for v in hi)])
+            rows.append(
+                [
+                    f"`{key}`",
+                    ", ".join(fmt(v) for v in mean),
+                    ", ".join(fmt(v) for v in std),
+                    ", ".join(fmt(v) for v in lo),
+                    ", ".join(fmt(v) for v in hi),
+                ]
+            )
     return rows
 
 
@@ -98,22 +124,36 @@ def dataset_card(root: str | Path, repo_id: str | None = None):
             outcomes[outcome_names[int(value)]] += 1
     expert = room.get("expert", {})
     source = recording.get("expert")
-    features = [[f"`{k}`", f["dtype"], "x".join(map(str, f["shape"])), schema_note(k)]
-                for k, f in info["features"].items()]
-    goals = [[g["index"], g["name"], g["label"], len(prompts["goals"].get(g["name"], {}).get("prompts", []))]
-             for g in room.get("goals", [])]
+    features = [
+        [f"`{k}`", f["dtype"], "x".join(map(str, f["shape"])), schema_note(k)] for k, f in info["features"].items()
+    ]
+    goals = [
+        [g["index"], g["name"], g["label"], len(prompts["goals"].get(g["name"], {}).get("prompts", []))]
+        for g in room.get("goals", [])
+    ]
     prompt_rows = [[goal, p["kind"], p["text"]] for goal, spec in prompts["goals"].items() for p in spec["prompts"]]
     repo = repo_id or room.get("repo_id") or info.get("repo_id")
     card_data = DatasetCardData(
-        license=LICENSE, pretty_name=f"lcla {room['room']} expert recording", task_categories=["robotics"],
+        license=LICENSE,
+        pretty_name=f"lcla {room['room']} expert recording",
+        task_categories=["robotics"],
         tags=["LeRobot", "lcla", "vision-language-navigation", "mujoco", room["room"]],
         configs=[{"config_name": "default", "data_files": "data/*/*.parquet"}],
     )
     values = {
-        "repo_id": repo, "room": room["room"], "info": info, "env": env, "recording": recording,
-        "start": env.get("start", "?"), "fps": info["fps"], "camera": room.get("camera"),
-        "image_size": room.get("image_size"), "latent_dims": room.get("latent_dims"),
-        "action_tap": room.get("action_tap"), "outcomes": outcomes, "augment": augment,
+        "repo_id": repo,
+        "room": room["room"],
+        "info": info,
+        "env": env,
+        "recording": recording,
+        "start": env.get("start", "?"),
+        "fps": info["fps"],
+        "camera": room.get("camera"),
+        "image_size": room.get("image_size"),
+        "latent_dims": room.get("latent_dims"),
+        "action_tap": room.get("action_tap"),
+        "outcomes": outcomes,
+        "augment": augment,
         "expert_source": expert.get("source", "?"),
         "expert_hash": expert.get("weights_hash") or expert_hash(source, recording.get("random_expert_seed")),
         "expert_architecture": expert.get("architecture", {}),
@@ -122,7 +162,10 @@ def dataset_card(root: str | Path, repo_id: str | None = None):
         "prompts_table": table(["goal", "kind", "prompt"], prompt_rows),
         "stats_table": table(["feature", "mean", "std", "min", "max"], _stats_rows(stats, info["features"])),
         "record_command": record_command(root, recording) if recording else "?",
-        "wall_seconds": recording.get("wall_seconds"), "license": LICENSE, "paper": PAPER, "url": HOMEPAGE,
+        "wall_seconds": recording.get("wall_seconds"),
+        "license": LICENSE,
+        "paper": PAPER,
+        "url": HOMEPAGE,
         "info_json": json.dumps({k: v for k, v in info.items() if k != "features"}, indent=2),
     }
     return DatasetCard.from_template(card_data, template_str=template("dataset_card.md"), **values)
@@ -139,8 +182,11 @@ def schema_note(key: str) -> str:
         "observation.state": "proprioception",
         "action": "wheel commands in [-1, 1] (the expert's deterministic action)",
         "robot.pose": "x, y, yaw in the world frame",
-        "goal.index": "index into the room's goals", "goal.position": "goal position (x, y)",
-        "goal.variant": "which instance of the goal object", "episode.seed": "the env seed of the episode",
-        "episode.outcome": "success / collision / timeout index", "episode.path_length": "metres driven",
+        "goal.index": "index into the room's goals",
+        "goal.position": "goal position (x, y)",
+        "goal.variant": "which instance of the goal object",
+        "episode.seed": "the env seed of the episode",
+        "episode.outcome": "success / collision / timeout index",
+        "episode.path_length": "metres driven",
         "episode.shortest_path_length": "exact geodesic from the start (SPL)",
     }.get(key, "LeRobot bookkeeping")

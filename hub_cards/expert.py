@@ -17,29 +17,41 @@ METRICS = (("success_rate", "Success rate"), ("spl", "SPL"), ("collision_rate", 
 
 def _row(room: str, ev: dict[str, Any]) -> str:
     o = ev["overall"]
-    return (f"| {room} | {ev['episodes_per_goal']} x {len(ev['per_goal'])} | {o['success_rate']:.3f} | "
-            f"{o['spl']:.3f} | {o['collision_rate']:.3f} | {o['timeout_rate']:.3f} |")
+    return (
+        f"| {room} | {ev['episodes_per_goal']} x {len(ev['per_goal'])} | {o['success_rate']:.3f} | "
+        f"{o['spl']:.3f} | {o['collision_rate']:.3f} | {o['timeout_rate']:.3f} |"
+    )
 
 
 def acceptance_lines(rows: dict[str, Any]) -> list[str]:
     """Markdown table: per room and start mode SR, SPL, collisions and the goals that failed (n failed / n)."""
-    out = ["| room | start | episodes | SR | SPL | collision | failures (goal: failed / episodes) |",
-           "|---|---|---|---|---|---|---|"]
+    out = [
+        "| room | start | episodes | SR | SPL | collision | failures (goal: failed / episodes) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for key, ev in rows.items():
         room, start = key.rsplit("_", 1)
         o = ev["overall"]
         if "per_goal" in ev:  # one room
             n = ev["episodes_per_goal"]
             episodes = f"{n} x {len(ev['per_goal'])}"
-            fails = [f"{g}: {round((1 - m['success_rate']) * m['episodes'])}/{m['episodes']}"
-                     for g, m in ev["per_goal"].items() if m["success_rate"] < 1]
+            fails = [
+                f"{g}: {round((1 - m['success_rate']) * m['episodes'])}/{m['episodes']}"
+                for g, m in ev["per_goal"].items()
+                if m["success_rate"] < 1
+            ]
         else:  # procedural rooms
             episodes = f"{ev['rooms']} rooms, {ev['episodes']}"
             fails = [f"{f['room'].split(':')[1]}/{f['goal']}" for f in ev["failures"]]
-            fails = [f"{len(fails)} (room, goal) pairs below SR 1" + (": " + ", ".join(fails[:12]) if fails else "")
-                     + (" ..." if len(fails) > 12 else "")]
-        out.append(f"| {room} | {start} | {episodes} | {o['success_rate']:.3f} | {o['spl']:.3f} | "
-                   f"{o['collision_rate']:.3f} | {', '.join(fails) or '-'} |")
+            fails = [
+                f"{len(fails)} (room, goal) pairs below SR 1"
+                + (": " + ", ".join(fails[:12]) if fails else "")
+                + (" ..." if len(fails) > 12 else "")
+            ]
+        out.append(
+            f"| {room} | {start} | {episodes} | {o['success_rate']:.3f} | {o['spl']:.3f} | "
+            f"{o['collision_rate']:.3f} | {', '.join(fails) or '-'} |"
+        )
     return out
 
 
@@ -47,10 +59,20 @@ def eval_results(evaluation: dict[str, Any]) -> list:
     """``{room: {"overall": {metric: value}}}`` as ``huggingface_hub.EvalResult`` rows (``model-index``)."""
     from huggingface_hub import EvalResult
 
-    return [EvalResult(task_type="robotics", task_name="Object navigation", dataset_type=f"lcla/{room}",
-                       dataset_name=f"lcla {room}", metric_type=key, metric_name=name,
-                       metric_value=float(ev["overall"][key]))
-            for room, ev in evaluation.items() for key, name in METRICS if key in ev.get("overall", {})]
+    return [
+        EvalResult(
+            task_type="robotics",
+            task_name="Object navigation",
+            dataset_type=f"lcla/{room}",
+            dataset_name=f"lcla {room}",
+            metric_type=key,
+            metric_name=name,
+            metric_value=float(ev["overall"][key]),
+        )
+        for room, ev in evaluation.items()
+        for key, name in METRICS
+        if key in ev.get("overall", {})
+    ]
 
 
 def expert_card(directory: str | Path):
@@ -61,10 +83,14 @@ def expert_card(directory: str | Path):
     config = read_json(directory / CONFIG_NAME, "expert checkpoint config (lcla-train-expert --export_dir)")
     room = config.get("env_config", {}).get("room", "?")
     evaluation = config.get("evaluation", {})
-    data = ModelCardData(license=LICENSE, library_name="lcla", pipeline_tag="robotics",
-                         tags=["lcla", "ppo", "privileged-expert", "mujoco", "vision-language-navigation"],
-                         model_name=f"lcla-expert-{room}",
-                         eval_results=eval_results(evaluation) or None)
+    data = ModelCardData(
+        license=LICENSE,
+        library_name="lcla",
+        pipeline_tag="robotics",
+        tags=["lcla", "ppo", "privileged-expert", "mujoco", "vision-language-navigation"],
+        model_name=f"lcla-expert-{room}",
+        eval_results=eval_results(evaluation) or None,
+    )
     return ModelCard(f"---\n{data.to_yaml()}\n---\n\n{_body(directory, config)}")
 
 
@@ -81,11 +107,13 @@ def _warm_start(hp: dict[str, Any]) -> str:
     bc = f"behaviour cloning of the geodesic planner, {warm['episodes_per_goal']} episodes per goal"
     if warm.get("method") != "dagger":
         return bc + "."
-    return (f"{bc} (round 0), then up to {dagger['iterations']} DAgger rounds: student rollouts "
-            f"({dagger['episodes_per_goal']} per goal in the base room, {dagger['episodes_procedural']} in "
-            f"the procedural rooms per round; a step is the planner's with probability {dagger['beta']} x "
-            f"{dagger['beta_decay']}^(round - 1)), every visited state labelled with the planner's action "
-            f"(clipped to +-{warm.get('label_clip', 1.0)}), aggregated, refit {dagger['epochs']} epochs.")
+    return (
+        f"{bc} (round 0), then up to {dagger['iterations']} DAgger rounds: student rollouts "
+        f"({dagger['episodes_per_goal']} per goal in the base room, {dagger['episodes_procedural']} in "
+        f"the procedural rooms per round; a step is the planner's with probability {dagger['beta']} x "
+        f"{dagger['beta_decay']}^(round - 1)), every visited state labelled with the planner's action "
+        f"(clipped to +-{warm.get('label_clip', 1.0)}), aggregated, refit {dagger['epochs']} epochs."
+    )
 
 
 def _body(directory: Path, config: dict[str, Any]) -> str:
@@ -114,15 +142,21 @@ def _body(directory: Path, config: dict[str, Any]) -> str:
         "",
         "```bash",
         training.get("command", "?"),
-        *([f"# then evaluated and copied here with\n{config['export_command']}"]
-          if config.get("export_command") else []),
+        *(
+            [f"# then evaluated and copied here with\n{config['export_command']}"]
+            if config.get("export_command")
+            else []
+        ),
         "```",
         "",
         f"- Commit: `{training.get('git_commit', '?')}`; {training.get('algorithm', 'PPO')}, "
-        + (f"{training.get('num_timesteps', '?'):,} PPO env steps at the exported checkpoint (best training "
-           f"evaluation of a {hp.get('total_timesteps', 0):,}-step run, every {hp.get('eval_every', 0):,} steps, "
-           f"{hp.get('eval_episodes_per_goal', '?')} episodes per goal), {hp.get('num_envs', '?')} envs, "
-           if hp.get("total_timesteps", 1) else "no PPO fine-tune, ")
+        + (
+            f"{training.get('num_timesteps', '?'):,} PPO env steps at the exported checkpoint (best training "
+            f"evaluation of a {hp.get('total_timesteps', 0):,}-step run, every {hp.get('eval_every', 0):,} steps, "
+            f"{hp.get('eval_episodes_per_goal', '?')} episodes per goal), {hp.get('num_envs', '?')} envs, "
+            if hp.get("total_timesteps", 1)
+            else "no PPO fine-tune, "
+        )
         + f"seed {hp.get('seed', '?')}, gamma {hp.get('ppo', {}).get('gamma', '?')}.",
         f"- Objective: the env's reward{' minus the facing maximum per step' if hp.get('subtract_max_facing') else ''}"
         f"{', minus ' + str(hp.get('collision_penalty')) + ' on a collision' if hp.get('collision_penalty') else ''}"
@@ -143,10 +177,16 @@ def _body(directory: Path, config: dict[str, Any]) -> str:
         "",
     ]
     for room, ev in evaluation.items():
-        lines += [f"<details><summary>{room} per goal</summary>", "", "| goal | SR | SPL | collision |",
-                  "|---|---|---|---|"]
-        lines += [f"| {g} | {m['success_rate']:.3f} | {m['spl']:.3f} | {m['collision_rate']:.3f} |"
-                  for g, m in ev["per_goal"].items()]
+        lines += [
+            f"<details><summary>{room} per goal</summary>",
+            "",
+            "| goal | SR | SPL | collision |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {g} | {m['success_rate']:.3f} | {m['spl']:.3f} | {m['collision_rate']:.3f} |"
+            for g, m in ev["per_goal"].items()
+        ]
         lines += ["", "</details>", ""]
     for title, rows in config.get("acceptance", {}).items():
         lines += [f"## {title}", "", *acceptance_lines(rows), ""]
@@ -155,9 +195,17 @@ def _body(directory: Path, config: dict[str, Any]) -> str:
     analysis = config.get("analysis")
     if analysis:
         noise = PAPER_NOISE_SUCCESS_RATE
-        lines += ["## Latent analysis (`lcla-expert-analysis`)", "",
-                  f"Rollout latents: {analysis['config']['rollout_episodes_per_goal']} episodes per goal in "
-                  f"{analysis['room']}. Paper: Lipschitz about {PAPER_LIPSCHITZ_MEAN} averaged over experts; SR "
-                  f"{' / '.join(f'{v * 100:g}%' for v in noise.values())} at sigma {' / '.join(noise)}.", "",
-                  "```", f"# {analysis.get('command', '')}", analysis["table"], "```", ""]
+        lines += [
+            "## Latent analysis (`lcla-expert-analysis`)",
+            "",
+            f"Rollout latents: {analysis['config']['rollout_episodes_per_goal']} episodes per goal in "
+            f"{analysis['room']}. Paper: Lipschitz about {PAPER_LIPSCHITZ_MEAN} averaged over experts; SR "
+            f"{' / '.join(f'{v * 100:g}%' for v in noise.values())} at sigma {' / '.join(noise)}.",
+            "",
+            "```",
+            f"# {analysis.get('command', '')}",
+            analysis["table"],
+            "```",
+            "",
+        ]
     return "\n".join(lines)

@@ -82,7 +82,8 @@ ERASE_P, ERASE_SCALE, ERASE_RATIO, ERASE_VALUE = 0.3, (0.02, 0.12), (0.3, 3.3), 
 RECIPE = {
     "crop": {"scale": CROP_SCALE, "ratio": CROP_RATIO},
     "colour_jitter": {"p": JITTER_P, "brightness": BRIGHTNESS, "saturation": SATURATION, "hue": HUE},
-    "contrast": {"p": CONTRAST_P, "contrast": CONTRAST}, "sharpness": {"p": SHARPNESS_P, "factor": SHARPNESS},
+    "contrast": {"p": CONTRAST_P, "contrast": CONTRAST},
+    "sharpness": {"p": SHARPNESS_P, "factor": SHARPNESS},
     "blur": {"p": BLUR_P, "kernel": BLUR_KERNEL, "sigma": BLUR_SIGMA},
     "perspective": {"p": PERSPECTIVE_P, "distortion": PERSPECTIVE},
     "noise": {"p": NOISE_P, "sigma": NOISE_SIGMA, "shift": NOISE_SHIFT},
@@ -144,7 +145,8 @@ def _sampling_grid(g, n: int, h: int, w: int):
     left = torch.floor(torch.rand(n, generator=g, dtype=torch.float64) * (w - cw + 1))
     distort = torch.rand(n, generator=g) < PERSPECTIVE_P  # corners move inwards by up to 25% of half the size
     offsets = torch.rand((n, 4, 2), generator=g, dtype=torch.float64) * torch.tensor(
-        [PERSPECTIVE * (w // 2), PERSPECTIVE * (h // 2)], dtype=torch.float64)
+        [PERSPECTIVE * (w // 2), PERSPECTIVE * (h // 2)], dtype=torch.float64
+    )
 
     # The crop in grid_sample's [-1, 1] coordinates (align_corners=False): source = scale * output + shift,
     # separately in x and y, for an output pixel centre at (2 i + 1) / size - 1.
@@ -161,17 +163,30 @@ def _sampling_grid(g, n: int, h: int, w: int):
         # The homography taking an output pixel (an end point) to the distorted image's pixel (its start point).
         x, y, xs, ys = end[..., 0], end[..., 1], start[..., 0], start[..., 1]
         one, zero = torch.ones_like(x), torch.zeros_like(x)
-        rows = torch.cat([torch.stack([x, y, one, zero, zero, zero, -x * xs, -y * xs], -1),
-                          torch.stack([zero, zero, zero, x, y, one, -x * ys, -y * ys], -1)], 1)
+        rows = torch.cat(
+            [
+                torch.stack([x, y, one, zero, zero, zero, -x * xs, -y * xs], -1),
+                torch.stack([zero, zero, zero, x, y, one, -x * ys, -y * ys], -1),
+            ],
+            1,
+        )
         c = torch.linalg.solve(rows, torch.cat([xs, ys], 1))[:, :, None, None]
         # Evaluated on a coarse lattice and interpolated (a mild homography is smooth: well under 0.1 px off).
-        cy, cx = torch.meshgrid(torch.linspace(0, h - 1, PERSPECTIVE_LATTICE, dtype=torch.float64),
-                                torch.linspace(0, w - 1, PERSPECTIVE_LATTICE, dtype=torch.float64), indexing="ij")
+        cy, cx = torch.meshgrid(
+            torch.linspace(0, h - 1, PERSPECTIVE_LATTICE, dtype=torch.float64),
+            torch.linspace(0, w - 1, PERSPECTIVE_LATTICE, dtype=torch.float64),
+            indexing="ij",
+        )
         den = c[:, 6] * cx + c[:, 7] * cy + 1
         px, py = (c[:, 0] * cx + c[:, 1] * cy + c[:, 2]) / den, (c[:, 3] * cx + c[:, 4] * cy + c[:, 5]) / den
         sc, sh = scale[idx, 0, 0].double(), shift[idx, 0, 0].double()
-        coarse = torch.stack([sc[:, 0, None, None] * ((2 * px + 1) / w - 1) + sh[:, 0, None, None],
-                              sc[:, 1, None, None] * ((2 * py + 1) / h - 1) + sh[:, 1, None, None]], 1).float()
+        coarse = torch.stack(
+            [
+                sc[:, 0, None, None] * ((2 * px + 1) / w - 1) + sh[:, 0, None, None],
+                sc[:, 1, None, None] * ((2 * py + 1) / h - 1) + sh[:, 1, None, None],
+            ],
+            1,
+        ).float()
         grid[idx] = F.interpolate(coarse, size=(h, w), mode="bilinear", align_corners=True).permute(0, 2, 3, 1)
     return grid
 
@@ -193,7 +208,11 @@ def _colour_maps(g, n: int):
     yiq = torch.tensor(_RGB_TO_YIQ, dtype=torch.float64)
     rotation = eye.repeat(n, 1, 1)
     rotation[:, 1, 1], rotation[:, 1, 2], rotation[:, 2, 1], rotation[:, 2, 2] = (
-        torch.cos(hue), -torch.sin(hue), torch.sin(hue), torch.cos(hue))
+        torch.cos(hue),
+        -torch.sin(hue),
+        torch.sin(hue),
+        torch.cos(hue),
+    )
     matrix = torch.linalg.inv(yiq) @ rotation @ yiq @ saturation * b[:, None, None]
     return matrix.to(torch.float32), c.to(torch.float32)
 
@@ -205,7 +224,7 @@ def _blur(x, sigma):
 
     b, ch, h, w = x.shape
     t = torch.arange(BLUR_KERNEL, dtype=torch.float32) - BLUR_KERNEL // 2
-    kernel = torch.exp(-(t ** 2) / (2 * sigma.float()[:, None] ** 2))
+    kernel = torch.exp(-(t**2) / (2 * sigma.float()[:, None] ** 2))
     kernel = (kernel / kernel.sum(1, keepdim=True)).repeat_interleave(ch, 0)  # (b * 3, k)
     pad = BLUR_KERNEL // 2
     flat = F.pad(x.reshape(1, b * ch, h, w), (pad, pad, pad, pad), mode="reflect")
@@ -269,10 +288,10 @@ def _one_view(frames, g, channels_last: bool):
         if len(idx):
             x[idx] = _blur(x[idx], sigma[z][idx])
         for i in noise[z].nonzero()[:, 0].tolist():  # a window of the view's noise field, at a random offset
-            x[i].add_(field[:, ny[a + i]:ny[a + i] + h, nx[a + i]:nx[a + i] + w], alpha=NOISE_SIGMA * 255)
+            x[i].add_(field[:, ny[a + i] : ny[a + i] + h, nx[a + i] : nx[a + i] + w], alpha=NOISE_SIGMA * 255)
         for i in erase[z].nonzero()[:, 0].tolist():
             k = a + i
-            x[i, :, et[k]:et[k] + eh[k], el[k]:el[k] + ew[k]] = ERASE_VALUE * 255 + 0.5
+            x[i, :, et[k] : et[k] + eh[k], el[k] : el[k] + ew[k]] = ERASE_VALUE * 255 + 0.5
         x.clamp_(*bounds)  # once, after every step (torchvision clamps after each; alike but at saturated pixels)
         out[z] = x.permute(0, 2, 3, 1) if channels_last else x  # the cast to uint8 truncates: rounds
     return out
@@ -311,8 +330,9 @@ class _ViewStream:
         self.file += 1
         if self.file == self.info["chunks_size"]:
             self.chunk, self.file = self.chunk + 1, 0
-        self.path = self.root / self.info["video_path"].format(video_key=self.key, chunk_index=self.chunk,
-                                                               file_index=self.file)
+        self.path = self.root / self.info["video_path"].format(
+            video_key=self.key, chunk_index=self.chunk, file_index=self.file
+        )
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.container = av.open(str(self.path), "w")
         self.stream = add_video_stream(self.container, self.encoder, self.info["fps"], size, threads=1)
@@ -327,11 +347,16 @@ class _ViewStream:
         self.frames += len(frames)
         stats = BufferedVideoEncoder._stats(list(frames) if len(frames) > 1 else [frames[0]] * 2)
         fps = self.info["fps"]
-        return {f"videos/{self.key}/chunk_index": self.chunk, f"videos/{self.key}/file_index": self.file,
-                f"videos/{self.key}/from_timestamp": start / fps,
-                f"videos/{self.key}/to_timestamp": (start + len(frames)) / fps,
-                **{f"stats/{self.key}/{k}": (v.tolist() if k == "count" else (v.reshape(-1, 1, 1) / 255.0).tolist())
-                   for k, v in stats.items()}}
+        return {
+            f"videos/{self.key}/chunk_index": self.chunk,
+            f"videos/{self.key}/file_index": self.file,
+            f"videos/{self.key}/from_timestamp": start / fps,
+            f"videos/{self.key}/to_timestamp": (start + len(frames)) / fps,
+            **{
+                f"stats/{self.key}/{k}": (v.tolist() if k == "count" else (v.reshape(-1, 1, 1) / 255.0).tolist())
+                for k, v in stats.items()
+            },
+        }
 
     def submit(self, frames, seed: list[int], view: int) -> Future:
         """Compute view ``view`` of an episode's uint8 (n, 3, h, w) frames and encode it after the previous
@@ -374,8 +399,9 @@ class _DataWriter:
         import pyarrow as pa
         import pyarrow.compute as pc
 
-        path = self.src / self.info["data_path"].format(chunk_index=row["data/chunk_index"],
-                                                        file_index=row["data/file_index"])
+        path = self.src / self.info["data_path"].format(
+            chunk_index=row["data/chunk_index"], file_index=row["data/file_index"]
+        )
         table = self._source_table(path)
         table = table.filter(pc.equal(table["episode_index"], row["episode_index"])).sort_by("index")
         n = len(table)
@@ -387,8 +413,12 @@ class _DataWriter:
             self.flush()
         self.parts.append(table)
         self.bytes += table.nbytes
-        out = {"data/chunk_index": self.chunk, "data/file_index": self.file,
-               "dataset_from_index": self.frames, "dataset_to_index": self.frames + n}
+        out = {
+            "data/chunk_index": self.chunk,
+            "data/file_index": self.file,
+            "dataset_from_index": self.frames,
+            "dataset_to_index": self.frames + n,
+        }
         self.frames += n
         return out
 
@@ -412,14 +442,21 @@ def _index_stats(row: dict[str, Any], episode: int, start: int, features: dict[s
     from lerobot.datasets.compute_stats import compute_episode_stats
 
     n = int(row["length"])
-    stats = compute_episode_stats({"episode_index": np.full(n, episode), "index": np.arange(start, start + n)},
-                                  {k: features[k] for k in ("episode_index", "index")})
-    return {f"stats/{k}/{s}": np.asarray(v).tolist() for k, kv in stats.items() for s, v in kv.items()
-            if f"stats/{k}/{s}" in row}
+    stats = compute_episode_stats(
+        {"episode_index": np.full(n, episode), "index": np.arange(start, start + n)},
+        {k: features[k] for k in ("episode_index", "index")},
+    )
+    return {
+        f"stats/{k}/{s}": np.asarray(v).tolist()
+        for k, kv in stats.items()
+        for s, v in kv.items()
+        if f"stats/{k}/{s}" in row
+    }
 
 
-def _write_meta(src: Path, work: Path, info: dict[str, Any], rows: list[dict[str, Any]], view_keys: list[str],
-                video: VideoConfig) -> None:
+def _write_meta(
+    src: Path, work: Path, info: dict[str, Any], rows: list[dict[str, Any]], view_keys: list[str], video: VideoConfig
+) -> None:
     """``meta/episodes``, ``info.json``, ``stats.json`` and ``tasks.parquet`` of the augmented dataset."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -438,16 +475,19 @@ def _write_meta(src: Path, work: Path, info: dict[str, Any], rows: list[dict[str
     path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(table, path, compression="snappy")
 
-    stats = [unflatten_dict({k.removeprefix("stats/"): np.asarray(v) for k, v in r.items() if k.startswith("stats/")})
-             for r in rows]
+    stats = [
+        unflatten_dict({k.removeprefix("stats/"): np.asarray(v) for k, v in r.items() if k.startswith("stats/")})
+        for r in rows
+    ]
     write_stats(aggregate_stats(stats), work)
     shutil.copy2(src / "meta" / "tasks.parquet", work / "meta" / "tasks.parquet")
     camera = info["features"]
     for key in view_keys:
         first = work / info["video_path"].format(video_key=key, chunk_index=0, file_index=0)
         camera[key]["info"] = {**get_video_info(first, video_encoder=video.rgb_encoder()), "is_depth_map": False}
-    info.update(total_episodes=len(rows), total_frames=int(sum(r["length"] for r in rows)),
-                splits={"train": f"0:{len(rows)}"})
+    info.update(
+        total_episodes=len(rows), total_frames=int(sum(r["length"] for r in rows)), splits={"train": f"0:{len(rows)}"}
+    )
     write_meta(work, "meta/info.json", info)
 
 
@@ -470,21 +510,29 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
     source_info = read_info(src)
     require_features(src, source_info, [key])
     if source_info["features"][key]["dtype"] != "video":
-        raise DatasetError(f"{src / 'meta' / 'info.json'}: feature {key!r} has dtype "
-                           f"{source_info['features'][key]['dtype']!r}, expected 'video'")
+        raise DatasetError(
+            f"{src / 'meta' / 'info.json'}: feature {key!r} has dtype "
+            f"{source_info['features'][key]['dtype']!r}, expected 'video'"
+        )
     check_dataset(src)
     episodes = read_episodes(src)
     selected = list(cfg.episodes) if cfg.episodes is not None else list(range(len(episodes)))
     bad = [e for e in selected if not 0 <= e < len(episodes)]
     if bad or not selected:
-        raise DatasetError(f"{src}: episodes {selected} out of range or empty; the dataset has "
-                           f"{len(episodes)} episodes")
+        raise DatasetError(
+            f"{src}: episodes {selected} out of range or empty; the dataset has {len(episodes)} episodes"
+        )
 
     view_keys = [schema.augmented_key(v, camera) for v in range(num_views)]
-    info = {**source_info, "data_files_size_in_mb": DEFAULT_DATA_FILE_SIZE_IN_MB,
-            "video_files_size_in_mb": DEFAULT_VIDEO_FILE_SIZE_IN_MB,
-            "features": {**source_info["features"], **{k: {kk: vv for kk, vv in source_info["features"][key].items()
-                                                           if kk != "info"} for k in view_keys}}}
+    info = {
+        **source_info,
+        "data_files_size_in_mb": DEFAULT_DATA_FILE_SIZE_IN_MB,
+        "video_files_size_in_mb": DEFAULT_VIDEO_FILE_SIZE_IN_MB,
+        "features": {
+            **source_info["features"],
+            **{k: {kk: vv for kk, vv in source_info["features"][key].items() if kk != "info"} for k in view_keys},
+        },
+    }
     fps = int(info["fps"])
     work = dst.with_name(dst.name + ".partial")
     shutil.rmtree(work, ignore_errors=True)
@@ -525,10 +573,20 @@ def augment_dataset(cfg: AugmentConfig) -> Path:
             payload = read_meta(src, name, required=False)
             if payload:
                 write_meta(work, name, payload)
-        write_meta(work, schema.AUGMENT_META, {
-            "source": str(src), "num_views": num_views, "seed": seed, "camera": camera, "view_keys": view_keys,
-            "episodes": selected, "transform": RECIPE, "wall_seconds": round(time.perf_counter() - t0, 2),
-        })
+        write_meta(
+            work,
+            schema.AUGMENT_META,
+            {
+                "source": str(src),
+                "num_views": num_views,
+                "seed": seed,
+                "camera": camera,
+                "view_keys": view_keys,
+                "episodes": selected,
+                "transform": RECIPE,
+                "wall_seconds": round(time.perf_counter() - t0, 2),
+            },
+        )
         check_dataset(work)  # files, meta/episodes pointers (lcla_data.integrity) and LeRobot's metadata loader
     except BaseException:
         for stream in streams:
@@ -554,7 +612,7 @@ def _destination(cfg: AugmentConfig) -> Path:
 def _ranges(selected: list[int], tasks: int) -> list[list[int]]:
     """``selected`` cut into ``tasks`` contiguous ranges of as equal frame counts as whole episodes allow (by count
     of episodes: a recording's episodes are of similar length)."""
-    return [selected[len(selected) * i // tasks:len(selected) * (i + 1) // tasks] for i in range(tasks)]
+    return [selected[len(selected) * i // tasks : len(selected) * (i + 1) // tasks] for i in range(tasks)]
 
 
 @dataclass
@@ -571,8 +629,9 @@ class AugmentRange:
         shard = _destination(self.cfg).with_name(_destination(self.cfg).name + ".partial") / f"shard-{rank:02d}"
         if (shard / "meta" / "info.json").is_file():  # renamed into place, then killed before its completion file
             return
-        augment_dataset(replace(self.cfg, dst=shard, episodes=self.ranges[rank], progress=False,
-                                executor=ExecutorConfig()))
+        augment_dataset(
+            replace(self.cfg, dst=shard, episodes=self.ranges[rank], progress=False, executor=ExecutorConfig())
+        )
 
 
 @dataclass
@@ -594,9 +653,17 @@ class PublishAugmented:
             if payload:
                 write_meta(merged, name, payload)
         first = read_meta(shards[0], schema.AUGMENT_META)
-        write_meta(merged, schema.AUGMENT_META, {
-            **first, "source": str(src), "episodes": self.selected, "tasks": self.tasks,
-            "wall_seconds": round(time.time() - self.started, 2)})
+        write_meta(
+            merged,
+            schema.AUGMENT_META,
+            {
+                **first,
+                "source": str(src),
+                "episodes": self.selected,
+                "tasks": self.tasks,
+                "wall_seconds": round(time.time() - self.started, 2),
+            },
+        )
         check_dataset(merged)
         merged.rename(dst)
         shutil.rmtree(work)
@@ -618,22 +685,29 @@ def augment_on_engine(cfg: AugmentConfig) -> Path:
     bad = [e for e in selected if not 0 <= e < count]
     tasks = cfg.executor.tasks or 1
     if bad or len(selected) < tasks:
-        raise DatasetError(f"{src}: episodes {selected} out of range, or fewer than --executor.tasks {tasks}; the "
-                           f"dataset has {count} episodes")
+        raise DatasetError(
+            f"{src}: episodes {selected} out of range, or fewer than --executor.tasks {tasks}; the "
+            f"dataset has {count} episodes"
+        )
     plan = json.loads(json.dumps({k: getattr(cfg, k) for k in PLAN_FIELDS} | {"tasks": tasks}, default=str))
     logs = engine_dir(cfg.executor, work, dst)
     if work.exists():
         old = read_meta(work, "plan.json", required=False) or {}
         if not cfg.resume:
-            raise FileExistsError(f"{work}: an interrupted run is there; continue it with --resume true (same "
-                                  "settings) or remove it")
+            raise FileExistsError(
+                f"{work}: an interrupted run is there; continue it with --resume true (same settings) or remove it"
+            )
         if old != plan:
             raise ValueError(f"{work / 'plan.json'}: --resume with different settings: recorded {old}, now {plan}")
     else:
         clear_engine_dir(logs)
     write_meta(work, "plan.json", plan)
-    stage = Stage("augment", AugmentRange(cfg, _ranges(selected, tasks)), tasks,
-                  PublishAugmented(cfg, tasks, selected, time.time()))
+    stage = Stage(
+        "augment",
+        AugmentRange(cfg, _ranges(selected, tasks)),
+        tasks,
+        PublishAugmented(cfg, tasks, selected, time.time()),
+    )
     run_stage(stage, cfg.executor, logs, "augment")
     return dst
 

@@ -46,8 +46,12 @@ from .video import VideoConfig, decode_frames
 logger = logging.getLogger(__name__)
 
 BROWSE_FEATURES = (schema.ACTION, schema.ROBOT_POSE, schema.GOAL_INDEX, schema.GOAL_POSITION, *schema.LATENT_KEYS)
-EPISODE_FEATURES = (schema.EPISODE_OUTCOME, schema.EPISODE_PATH_LENGTH, schema.EPISODE_SHORTEST_PATH,
-                    schema.EPISODE_SEED)
+EPISODE_FEATURES = (
+    schema.EPISODE_OUTCOME,
+    schema.EPISODE_PATH_LENGTH,
+    schema.EPISODE_SHORTEST_PATH,
+    schema.EPISODE_SEED,
+)
 
 
 def rerun_video() -> VideoConfig:
@@ -118,11 +122,20 @@ def _circle(x: float, y: float, r: float, n: int = 48) -> np.ndarray:
 def log_room(rr, room: dict[str, Any]) -> None:
     """The static top-down map under ``map/``: x right, y up (world frame), metres."""
     x0, y0, x1, y1 = room["bounds"]
-    rr.log("map/bounds", rr.LineStrips2D([[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]],
-                                         colors=[[120, 120, 120]], radii=0.01), static=True)
-    rr.log("map/walls", rr.LineStrips2D([[w["from"], w["to"]] for w in room["walls"]],
-                                        radii=[w["thickness"] / 2 for w in room["walls"]],
-                                        colors=[[60, 60, 60]]), static=True)
+    rr.log(
+        "map/bounds",
+        rr.LineStrips2D([[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]], colors=[[120, 120, 120]], radii=0.01),
+        static=True,
+    )
+    rr.log(
+        "map/walls",
+        rr.LineStrips2D(
+            [[w["from"], w["to"]] for w in room["walls"]],
+            radii=[w["thickness"] / 2 for w in room["walls"]],
+            colors=[[60, 60, 60]],
+        ),
+        static=True,
+    )
     for group, color_of in (("objects", lambda o: _rgb(o["rgba"])), ("clutter", lambda o: [150, 150, 150])):
         strips, colors, labels = [], [], []
         for obj in room[group]:
@@ -133,16 +146,29 @@ def log_room(rr, room: dict[str, Any]) -> None:
                 colors.append(color_of(obj))
                 labels.append(None)
             labels[-1] = obj["label"]  # one label per object
-        rr.log(f"map/{group}", rr.LineStrips2D(strips, colors=colors, radii=0.015,
-                                               labels=[lbl or "" for lbl in labels]), static=True)
-    rr.log("map/obstacle_clusters", rr.Points2D(room["obstacle_clusters"], radii=0.04, colors=[[230, 120, 30]]),
-           static=True)
-    rr.log("map/start", rr.Points2D([room["start"]], radii=0.08, colors=[[0, 160, 255]], labels=["start"]),
-           static=True)
+        rr.log(
+            f"map/{group}",
+            rr.LineStrips2D(strips, colors=colors, radii=0.015, labels=[lbl or "" for lbl in labels]),
+            static=True,
+        )
+    rr.log(
+        "map/obstacle_clusters",
+        rr.Points2D(room["obstacle_clusters"], radii=0.04, colors=[[230, 120, 30]]),
+        static=True,
+    )
+    rr.log("map/start", rr.Points2D([room["start"]], radii=0.08, colors=[[0, 160, 255]], labels=["start"]), static=True)
 
 
-def log_camera(rr, entity: str, episode: int, frames: np.ndarray, frame_index: np.ndarray, seconds: np.ndarray,
-                fps: int, cfg: BrowseConfig) -> None:
+def log_camera(
+    rr,
+    entity: str,
+    episode: int,
+    frames: np.ndarray,
+    frame_index: np.ndarray,
+    seconds: np.ndarray,
+    fps: int,
+    cfg: BrowseConfig,
+) -> None:
     times = [rr.TimeColumn("frame", sequence=frame_index), rr.TimeColumn("time", duration=seconds)]
     if cfg.image_format == "video":
         # One asset per camera and episode, referenced by path: several episodes can share a camera entity.
@@ -150,8 +176,11 @@ def log_camera(rr, entity: str, episode: int, frames: np.ndarray, frame_index: n
         asset = rr.AssetVideo(contents=encode_mp4(frames, fps, cfg.video), media_type="video/mp4")
         rr.log(asset_path, asset, static=True)
         stamps = asset.read_frame_timestamps_nanos()
-        rr.send_columns(entity, indexes=times, columns=rr.VideoFrameReference.columns(
-            timestamp=stamps, video_reference=[asset_path] * len(stamps)))
+        rr.send_columns(
+            entity,
+            indexes=times,
+            columns=rr.VideoFrameReference.columns(timestamp=stamps, video_reference=[asset_path] * len(stamps)),
+        )
         return
     for i, image in enumerate(frames):
         rr.set_time("frame", sequence=int(frame_index[i]))
@@ -159,16 +188,18 @@ def log_camera(rr, entity: str, episode: int, frames: np.ndarray, frame_index: n
         rr.log(entity, rr.Image(image).compress(jpeg_quality=cfg.jpeg_quality))
 
 
-def _episode_cameras(root: Path, info: dict[str, Any], episode: dict[str, Any], cfg: BrowseConfig) -> dict[
-        str, np.ndarray]:
+def _episode_cameras(
+    root: Path, info: dict[str, Any], episode: dict[str, Any], cfg: BrowseConfig
+) -> dict[str, np.ndarray]:
     """Camera name -> (N, H, W, 3) frames: the camera, then its stored or computed augmented views."""
     from .dataset import video_file
 
     fps, n = int(info["fps"]), int(episode["length"])
 
     def frames_of(key: str) -> np.ndarray:
-        return decode_frames(video_file(root, info, episode, key), float(episode[f"videos/{key}/from_timestamp"]),
-                             n, fps)
+        return decode_frames(
+            video_file(root, info, episode, key), float(episode[f"videos/{key}/from_timestamp"]), n, fps
+        )
 
     cams = {cfg.camera: frames_of(schema.image_key(cfg.camera))}
     stored = [k for k in (schema.augmented_key(v, cfg.camera) for v in range(cfg.num_views)) if k in info["features"]]
@@ -180,8 +211,15 @@ def _episode_cameras(root: Path, info: dict[str, Any], episode: dict[str, Any], 
         import torch
 
         torch.set_num_threads(1)
-        views = augment_views(torch.from_numpy(cams[cfg.camera]).permute(0, 3, 1, 2).contiguous(),
-                              cfg.num_views, [cfg.seed, int(episode["episode_index"])]).permute(0, 1, 3, 4, 2).numpy()
+        views = (
+            augment_views(
+                torch.from_numpy(cams[cfg.camera]).permute(0, 3, 1, 2).contiguous(),
+                cfg.num_views,
+                [cfg.seed, int(episode["episode_index"])],
+            )
+            .permute(0, 1, 3, 4, 2)
+            .numpy()
+        )
         for v in range(cfg.num_views):
             cams[f"{cfg.camera}_aug{v}"] = views[:, v]
     return cams
@@ -194,8 +232,9 @@ def _log_series(rr, data: dict[str, np.ndarray], times: list) -> None:
         rr.send_columns(f"action/{side}", indexes=times, columns=rr.Scalars.columns(scalars=action[:, i]))
     for dim in schema.LATENT_DIMS:
         z = data[schema.latent_key(dim)].astype(np.float64)
-        rr.send_columns(f"latent/norm/{dim}", indexes=times,
-                        columns=rr.Scalars.columns(scalars=np.linalg.norm(z, axis=1)))
+        rr.send_columns(
+            f"latent/norm/{dim}", indexes=times, columns=rr.Scalars.columns(scalars=np.linalg.norm(z, axis=1))
+        )
         for i in range(4):  # a few channels of each tap next to its norm
             rr.send_columns(f"latent/z{dim}/{i}", indexes=times, columns=rr.Scalars.columns(scalars=z[:, i]))
 
@@ -207,8 +246,10 @@ def set_time(rr, frame: int, seconds: float) -> None:
 
 def log_goal_and_prompt(rr, ep: int, goal_name: str, prompt: str, goal: np.ndarray, room: dict[str, Any]) -> None:
     rr.log("map/goal", rr.Points2D([goal], radii=0.1, colors=[[0, 200, 0]], labels=[goal_name]))
-    rr.log("map/success_radius", rr.LineStrips2D([_circle(*goal, room["success_distance"])], colors=[[0, 200, 0]],
-                                                 radii=0.01))
+    rr.log(
+        "map/success_radius",
+        rr.LineStrips2D([_circle(*goal, room["success_distance"])], colors=[[0, 200, 0]], radii=0.01),
+    )
     rr.log("prompt", rr.TextDocument(f"episode {ep}: {prompt}\n\ngoal: {goal_name}"))
 
 
@@ -224,14 +265,26 @@ def log_trajectory(rr, pose: np.ndarray, frame_index: np.ndarray, seconds: np.nd
 def _log_outcome(rr, ep: int, goal_name: str, data: dict[str, np.ndarray]) -> None:
     code = int(data[schema.EPISODE_OUTCOME][0])
     outcome = schema.OUTCOMES[code] if 0 <= code < len(schema.OUTCOMES) else f"unknown ({code})"
-    rr.log("outcome", rr.TextLog(
-        f"episode {ep} ({goal_name}, seed {int(data[schema.EPISODE_SEED][0])}): {outcome}; path "
-        f"{float(data[schema.EPISODE_PATH_LENGTH][0]):.2f} m, geodesic "
-        f"{float(data[schema.EPISODE_SHORTEST_PATH][0]):.2f} m, {len(data['index'])} frames"))
+    rr.log(
+        "outcome",
+        rr.TextLog(
+            f"episode {ep} ({goal_name}, seed {int(data[schema.EPISODE_SEED][0])}): {outcome}; path "
+            f"{float(data[schema.EPISODE_PATH_LENGTH][0]):.2f} m, geodesic "
+            f"{float(data[schema.EPISODE_SHORTEST_PATH][0]):.2f} m, {len(data['index'])} frames"
+        ),
+    )
 
 
-def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], room: dict[str, Any],
-                prompts: dict[str, Any], tasks: dict[int, str], cfg: BrowseConfig) -> None:
+def log_episode(
+    rr,
+    root: Path,
+    info: dict[str, Any],
+    episode: dict[str, Any],
+    room: dict[str, Any],
+    prompts: dict[str, Any],
+    tasks: dict[int, str],
+    cfg: BrowseConfig,
+) -> None:
     """One episode: its cameras, action and latent series, goal, prompt, trajectory and outcome."""
     from .dataset import read_frames
 
@@ -242,8 +295,10 @@ def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], r
     data = read_frames(root, columns, start, stop)
     ep = int(episode["episode_index"])
     if len(data["index"]) != stop - start:
-        raise ValueError(f"{root / 'data'}: episode {ep} lists frames {start}..{stop - 1} "
-                         f"but the parquet files hold {len(data['index'])} of them")
+        raise ValueError(
+            f"{root / 'data'}: episode {ep} lists frames {start}..{stop - 1} "
+            f"but the parquet files hold {len(data['index'])} of them"
+        )
     frame_index = data["index"].astype(np.int64)
     seconds = frame_index / fps
     times = [rr.TimeColumn("frame", sequence=frame_index), rr.TimeColumn("time", duration=seconds)]
@@ -253,8 +308,9 @@ def log_episode(rr, root: Path, info: dict[str, Any], episode: dict[str, Any], r
     goal_names = list(prompts.get("goals", {})) or [g["name"] for g in room["goals"]]
     goal_name = goal_names[int(data[schema.GOAL_INDEX][0])]
     set_time(rr, int(frame_index[0]), float(seconds[0]))
-    log_goal_and_prompt(rr, ep, goal_name, tasks.get(int(data["task_index"][0]), "?"),
-                         data[schema.GOAL_POSITION][0].astype(float), room)
+    log_goal_and_prompt(
+        rr, ep, goal_name, tasks.get(int(data["task_index"][0]), "?"), data[schema.GOAL_POSITION][0].astype(float), room
+    )
     log_trajectory(rr, data[schema.ROBOT_POSE].astype(float), frame_index, seconds)
     if schema.EPISODE_OUTCOME in data:
         _log_outcome(rr, ep, goal_name, data)
@@ -272,11 +328,17 @@ def blueprint(camera: str = schema.DEFAULT_CAMERA, views: list[str] | None = Non
     if evaluation:
         side.insert(0, rrb.Spatial2DView(name="attention (alpha)", origin="attention"))
     cameras = rrb.Horizontal(main, rrb.Vertical(*side), column_shares=[3, 1]) if side else main
-    plots = [rrb.TimeSeriesView(name="actions", origin="action"),
-             rrb.TimeSeriesView(name="latent norms" + (" and ||z_hat - z||" if evaluation else ""), origin="latent",
-                                contents=["+ latent/norm/**", "+ latent/error/**"])]
-    text = rrb.Horizontal(rrb.TextDocumentView(name="prompt", origin="prompt"),
-                          rrb.TextLogView(name="outcome", origin="outcome"))
+    plots = [
+        rrb.TimeSeriesView(name="actions", origin="action"),
+        rrb.TimeSeriesView(
+            name="latent norms" + (" and ||z_hat - z||" if evaluation else ""),
+            origin="latent",
+            contents=["+ latent/norm/**", "+ latent/error/**"],
+        ),
+    ]
+    text = rrb.Horizontal(
+        rrb.TextDocumentView(name="prompt", origin="prompt"), rrb.TextLogView(name="outcome", origin="outcome")
+    )
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(cameras, rrb.Spatial2DView(name="map", origin="map"), row_shares=[1, 1]),
@@ -330,8 +392,13 @@ def browse(cfg: BrowseConfig) -> Path | None:
         rr.save(save)
     t0 = time.perf_counter()
     stored = [k for k in (schema.augmented_key(v, cfg.camera) for v in range(cfg.num_views)) if k in info["features"]]
-    views = [] if cfg.views == "none" or (cfg.views == "stored" and not stored) else [
-        f"{cfg.camera}_aug{v}" for v in range(len(stored) if stored and cfg.views != "computed" else cfg.num_views)]
+    views = (
+        []
+        if cfg.views == "none" or (cfg.views == "stored" and not stored)
+        else [
+            f"{cfg.camera}_aug{v}" for v in range(len(stored) if stored and cfg.views != "computed" else cfg.num_views)
+        ]
+    )
     rr.send_blueprint(blueprint(cfg.camera, views))
     log_room(rr, room)
     tasks = read_tasks(root)
@@ -339,8 +406,13 @@ def browse(cfg: BrowseConfig) -> Path | None:
         log_episode(rr, root, info, table[e], room, prompts, tasks, cfg)
     if save and not cfg.spawn:
         rr.disconnect()
-    logger.info("logged %d episode(s) of %s in %.2f s%s", len(selected), root, time.perf_counter() - t0,
-                f" to {save} ({save.stat().st_size / 1e6:.2f} MB)" if save and save.exists() else "")
+    logger.info(
+        "logged %d episode(s) of %s in %.2f s%s",
+        len(selected),
+        root,
+        time.perf_counter() - t0,
+        f" to {save} ({save.stat().st_size / 1e6:.2f} MB)" if save and save.exists() else "",
+    )
     return save
 
 
@@ -401,8 +473,17 @@ def serve_web(rrd: Path | list[Path], host: str = "127.0.0.1", port: int = 9090)
     """Serve ``rrd`` (one file or several) in Rerun's web viewer on ``host`` (HTTP ``port``, gRPC ``port + 1``)
     until SIGINT (Ctrl-C) or SIGTERM, then stop the viewer and every process it started. Reads nothing from
     stdin, so it serves under nohup or without a terminal too. Call it from the main thread (signal handlers)."""
-    command = [rerun_executable(), "--serve-web", "--bind", host, "--web-viewer-port", str(port),
-               "--port", str(port + 1), *map(str, rrd if isinstance(rrd, list) else [rrd])]
+    command = [
+        rerun_executable(),
+        "--serve-web",
+        "--bind",
+        host,
+        "--web-viewer-port",
+        str(port),
+        "--port",
+        str(port + 1),
+        *map(str, rrd if isinstance(rrd, list) else [rrd]),
+    ]
     with recording_stop_signals() as received:  # before the viewer starts: no signal can skip its cleanup
         # Its own session and process group: a Ctrl-C in the terminal reaches this process only, which then
         # stops the whole group (the viewer and anything it starts).
@@ -412,8 +493,10 @@ def serve_web(rrd: Path | list[Path], host: str = "127.0.0.1", port: int = 9090)
             while not received and process.poll() is None:
                 time.sleep(0.1)
             if not received:
-                raise CommandError(f"web viewer on {host}:{port}: exited with code {process.returncode} (port {port} "
-                                   f"or {port + 1} in use?); expected it to serve until SIGINT or SIGTERM")
+                raise CommandError(
+                    f"web viewer on {host}:{port}: exited with code {process.returncode} (port {port} "
+                    f"or {port + 1} in use?); expected it to serve until SIGINT or SIGTERM"
+                )
             logger.info("%s: stopping the web viewer", received[0])
         finally:
             stop_process_group(process)

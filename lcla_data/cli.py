@@ -101,8 +101,13 @@ def parse_config[T](verb: str, config_class: type[T], argv: Sequence[str] | None
         raise SystemExit(2) from exc
 
 
-def run_cli[T](verb: str, config_class: type[T], command: Callable[[T], Any], argv: Sequence[str] | None = None,
-            expected: tuple[type[BaseException], ...] = ()) -> Any:
+def run_cli[T](
+    verb: str,
+    config_class: type[T],
+    command: Callable[[T], Any],
+    argv: Sequence[str] | None = None,
+    expected: tuple[type[BaseException], ...] = (),
+) -> Any:
     """Parse ``config_class`` from ``argv``, configure logging and return ``command(cfg)``; an error in
     ``EXPECTED_ERRORS + (CommandError,) + expected`` exits with ``lcla-<verb>: error: ...`` and code 1."""
     cfg = parse_config(verb, config_class, argv)

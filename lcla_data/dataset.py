@@ -71,12 +71,14 @@ def check_files(root: Path, info: dict[str, Any]) -> None:
     episodes_dir = root / "meta" / "episodes"
     data_files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
     if info["total_frames"] > 0 and not data_files:
-        raise DatasetError(f"{root / 'data'}: no data parquet files, but meta/info.json lists "
-                           f"{info['total_frames']} frames")
+        raise DatasetError(
+            f"{root / 'data'}: no data parquet files, but meta/info.json lists {info['total_frames']} frames"
+        )
     meta_files = sorted(episodes_dir.glob("chunk-*/file-*.parquet"))
     if info["total_episodes"] > 0 and not meta_files:
-        raise DatasetError(f"{episodes_dir}: no episodes parquet files, but meta/info.json lists "
-                           f"{info['total_episodes']} episodes")
+        raise DatasetError(
+            f"{episodes_dir}: no episodes parquet files, but meta/info.json lists {info['total_episodes']} episodes"
+        )
     rows = 0
     for path in [*data_files, *meta_files, root / "meta" / "tasks.parquet"]:
         try:
@@ -85,8 +87,9 @@ def check_files(root: Path, info: dict[str, Any]) -> None:
             raise DatasetError(f"{path}: not a readable parquet file ({type(exc).__name__}: {exc})") from exc
         rows += parquet.metadata.num_rows if path in data_files else 0
     if rows != info["total_frames"]:
-        raise DatasetError(f"{root / 'data'}: the data files hold {rows} rows, but meta/info.json lists "
-                           f"{info['total_frames']} frames")
+        raise DatasetError(
+            f"{root / 'data'}: the data files hold {rows} rows, but meta/info.json lists {info['total_frames']} frames"
+        )
     video_keys = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
     if not video_keys or not meta_files:
         return
@@ -111,8 +114,10 @@ def check_files(root: Path, info: dict[str, Any]) -> None:
             except Exception as exc:
                 raise DatasetError(f"{path}: not a readable video file ({type(exc).__name__}: {exc})") from exc
             if packets != frames:
-                raise DatasetError(f"{path}: holds {packets} video frames, expected {frames} (the episodes "
-                                   f"meta lists {frames} frames of {key!r} in this file); truncated or corrupt")
+                raise DatasetError(
+                    f"{path}: holds {packets} video frames, expected {frames} (the episodes "
+                    f"meta lists {frames} frames of {key!r} in this file); truncated or corrupt"
+                )
 
 
 # ------------------------------------------------------------------------ reading without LeRobot
@@ -151,14 +156,16 @@ def read_frames(root: str | Path, columns: list[str], start: int = 0, stop: int 
     if stop is not None:
         where = where & (pc.field("index") < stop)
     table = pads.dataset(files, format="parquet").to_table(columns=wanted, filter=where).sort_by("index")
-    return {c: np.stack(table.column(c).to_numpy(zero_copy_only=False)) if len(table) else np.empty((0,))
-            for c in wanted}
+    return {
+        c: np.stack(table.column(c).to_numpy(zero_copy_only=False)) if len(table) else np.empty((0,)) for c in wanted
+    }
 
 
 def video_file(root: str | Path, info: dict[str, Any], episode: dict[str, Any], key: str) -> Path:
     """The video file holding camera ``key`` of ``episode`` (a row of ``read_episodes``)."""
-    return Path(root) / info["video_path"].format(video_key=key, chunk_index=episode[f"videos/{key}/chunk_index"],
-                                                  file_index=episode[f"videos/{key}/file_index"])
+    return Path(root) / info["video_path"].format(
+        video_key=key, chunk_index=episode[f"videos/{key}/chunk_index"], file_index=episode[f"videos/{key}/file_index"]
+    )
 
 
 def open_dataset(
@@ -187,8 +194,10 @@ def open_dataset(
     if episodes is not None:
         bad = [e for e in episodes if not 0 <= e < info["total_episodes"]]
         if bad:
-            raise DatasetError(f"{root}: episode(s) {bad} out of range; the dataset has "
-                               f"{info['total_episodes']} episodes (0..{info['total_episodes'] - 1})")
+            raise DatasetError(
+                f"{root}: episode(s) {bad} out of range; the dataset has "
+                f"{info['total_episodes']} episodes (0..{info['total_episodes'] - 1})"
+            )
     try:
         return LeRobotDataset(repo_id, root=root, episodes=episodes, **kwargs)
     except Exception as exc:
@@ -228,8 +237,9 @@ def check_dataset(root: str | Path) -> None:
         try:
             cast_table_to_features(pq.ParquetFile(path).read_row_group(0).slice(0, 1), features)
         except Exception as exc:
-            raise DatasetError(f"{path}: does not match the features of meta/info.json "
-                               f"({type(exc).__name__}: {exc})") from exc
+            raise DatasetError(
+                f"{path}: does not match the features of meta/info.json ({type(exc).__name__}: {exc})"
+            ) from exc
 
 
 def read_meta(root: str | Path, name: str, required: bool = True) -> dict[str, Any]:

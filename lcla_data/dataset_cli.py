@@ -30,8 +30,12 @@ class DatasetCommandConfig:
 def _check_command(cfg: DatasetCommandConfig) -> None:
     check_dataset(cfg.root)
     info = read_info(cfg.root)
-    logger.info("%s: ok, every file whole and every meta/episodes pointer resolves (%d episodes, %d frames)",
-                cfg.root, info["total_episodes"], info["total_frames"])
+    logger.info(
+        "%s: ok, every file whole and every meta/episodes pointer resolves (%d episodes, %d frames)",
+        cfg.root,
+        info["total_episodes"],
+        info["total_frames"],
+    )
 
 
 def _repair_command(cfg: DatasetCommandConfig) -> None:

@@ -93,8 +93,10 @@ class ExecutorConfig:
         if self.workers is not None and self.workers < 1:
             raise ValueError(f"{prefix}workers: expected >= 1, found {self.workers}")
         if self.cpus_per_task < 1 or self.mem_per_cpu_gb < 1:
-            raise ValueError(f"{prefix}cpus_per_task and mem_per_cpu_gb: expected >= 1, found {self.cpus_per_task} "
-                             f"and {self.mem_per_cpu_gb}")
+            raise ValueError(
+                f"{prefix}cpus_per_task and mem_per_cpu_gb: expected >= 1, found {self.cpus_per_task} "
+                f"and {self.mem_per_cpu_gb}"
+            )
         if self.dry_run and self.type == "local":
             raise ValueError(f"{prefix}dry_run: writes a cluster's job scripts; expected --executor.type slurm or ray")
 
@@ -138,8 +140,7 @@ def engine_dir(executor: ExecutorConfig, work: Path, target: Path) -> Path:
     if executor.logging_dir is not None:
         return Path(executor.logging_dir).resolve()
     target = Path(target).resolve()
-    return (Path(work).resolve() / "engine" if executor.type == "local"
-            else target.with_name(target.name + ".engine"))
+    return Path(work).resolve() / "engine" if executor.type == "local" else target.with_name(target.name + ".engine")
 
 
 def clear_engine_dir(path: Path) -> None:
@@ -158,8 +159,13 @@ def run_stage(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: s
     logging_dir = Path(executor.logging_dir or logging_dir).resolve()
     left = incomplete_ranks(logging_dir, stage.tasks)
     if len(left) < stage.tasks:
-        logger.info("%s: %d of %d task(s) completed by an earlier invocation, skipped: %s", stage.name,
-                    stage.tasks - len(left), stage.tasks, sorted(set(range(stage.tasks)) - set(left)))
+        logger.info(
+            "%s: %d of %d task(s) completed by an earlier invocation, skipped: %s",
+            stage.name,
+            stage.tasks - len(left),
+            stage.tasks,
+            sorted(set(range(stage.tasks)) - set(left)),
+        )
     if executor.type == "slurm":
         return _run_slurm(stage, executor, logging_dir, verb)
     if executor.type == "ray":
@@ -181,9 +187,11 @@ def incomplete_ranks(logging_dir: Path, tasks: int) -> list[int]:
 def _check_complete(stage: Stage, logging_dir: Path, verb: str) -> None:
     left = incomplete_ranks(logging_dir, stage.tasks)
     if left:
-        raise CommandError(f"{stage.name}: task(s) {left} of {stage.tasks} did not complete (datatrove's logs: "
-                           f"{logging_dir / 'logs'}); run the same lcla-{verb} command again with --resume true: "
-                           "it runs only those")
+        raise CommandError(
+            f"{stage.name}: task(s) {left} of {stage.tasks} did not complete (datatrove's logs: "
+            f"{logging_dir / 'logs'}); run the same lcla-{verb} command again with --resume true: "
+            "it runs only those"
+        )
 
 
 # ---------------------------------------------------------------------------------------------- local
@@ -226,8 +234,13 @@ def _run_local(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: 
     if pids.is_dir():  # pids of an earlier invocation's tasks: not ours to watch
         for p in pids.iterdir():
             p.unlink()
-    run = LocalPipelineExecutor(pipeline=[_step(stage, logging_dir, executor.pin, os.getpid())], tasks=stage.tasks,
-                                workers=workers, logging_dir=str(logging_dir), start_method="forkserver")
+    run = LocalPipelineExecutor(
+        pipeline=[_step(stage, logging_dir, executor.pin, os.getpid())],
+        tasks=stage.tasks,
+        workers=workers,
+        logging_dir=str(logging_dir),
+        start_method="forkserver",
+    )
     global _watch_forks, _fork_hook
     if not _fork_hook:
         os.register_at_fork(after_in_child=_exit_with_parent_after_fork)
@@ -243,9 +256,11 @@ def _run_local(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: 
     finally:
         _watch_forks = False
     if watchdog.lost:
-        raise CommandError(f"{stage.name}: the worker(s) of task(s) {watchdog.lost} died mid-task (killed: SIGKILL or "
-                           f"the OOM killer); every other task finished. Run the same lcla-{verb} command again with "
-                           "--resume true: it reruns only those, from what they had committed")
+        raise CommandError(
+            f"{stage.name}: the worker(s) of task(s) {watchdog.lost} died mid-task (killed: SIGKILL or "
+            f"the OOM killer); every other task finished. Run the same lcla-{verb} command again with "
+            "--resume true: it reruns only those, from what they had committed"
+        )
     _check_complete(stage, logging_dir, verb)
     return StageResult(submitted=False, value=stage.finish())
 
@@ -266,6 +281,7 @@ class _Watchdog:
     def __enter__(self) -> _Watchdog:
         can_interrupt = threading.current_thread() is threading.main_thread()
         if self.watch_workers and can_interrupt:
+
             def raise_lost(*_: Any) -> None:
                 raise _TaskLost
 
@@ -347,18 +363,38 @@ def slurm_executors(stage: Stage, executor: ExecutorConfig, logging_dir: Path, v
     from datatrove.executor import SlurmPipelineExecutor
 
     s = executor.slurm
-    common = {"time": s.time, "partition": s.partition, "cpus_per_task": executor.cpus_per_task,
-              "mem_per_cpu_gb": executor.mem_per_cpu_gb, "qos": s.qos, "env_command": s.env_command,
-              "venv_path": _venv_activate(executor), "sbatch_args": dict(s.sbatch_args),
-              "max_array_size": s.max_array_size, "requeue": True}
+    common = {
+        "time": s.time,
+        "partition": s.partition,
+        "cpus_per_task": executor.cpus_per_task,
+        "mem_per_cpu_gb": executor.mem_per_cpu_gb,
+        "qos": s.qos,
+        "env_command": s.env_command,
+        "venv_path": _venv_activate(executor),
+        "sbatch_args": dict(s.sbatch_args),
+        "max_array_size": s.max_array_size,
+        "requeue": True,
+    }
     name = s.job_name or f"lcla-{verb}"
-    tasks = SlurmPipelineExecutor(pipeline=[_step(stage, logging_dir, executor.pin)], tasks=stage.tasks,
-                                  workers=executor.workers or -1, job_name=name, logging_dir=str(logging_dir),
-                                  slurm_logs_folder=str(logging_dir / "slurm_logs"), **common)
+    tasks = SlurmPipelineExecutor(
+        pipeline=[_step(stage, logging_dir, executor.pin)],
+        tasks=stage.tasks,
+        workers=executor.workers or -1,
+        job_name=name,
+        logging_dir=str(logging_dir),
+        slurm_logs_folder=str(logging_dir / "slurm_logs"),
+        **common,
+    )
     finish_dir = logging_dir / "finish"
-    finish = SlurmPipelineExecutor(pipeline=[_step(stage, finish_dir, False, task=_Finish(stage.finish))], tasks=1,
-                                   job_name=f"{name}-finish", logging_dir=str(finish_dir), depends=tasks,
-                                   slurm_logs_folder=str(finish_dir / "slurm_logs"), **common)
+    finish = SlurmPipelineExecutor(
+        pipeline=[_step(stage, finish_dir, False, task=_Finish(stage.finish))],
+        tasks=1,
+        job_name=f"{name}-finish",
+        logging_dir=str(finish_dir),
+        depends=tasks,
+        slurm_logs_folder=str(finish_dir / "slurm_logs"),
+        **common,
+    )
     return tasks, finish
 
 
@@ -389,24 +425,41 @@ def _run_slurm(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: 
         slurm.launch_slurm_job = submit
     files = [logging_dir / "launch_script.slurm", logging_dir / "finish" / "launch_script.slurm", *scripts]
     if executor.dry_run:
-        logger.info("%s: dry run; job scripts written (nothing submitted): %s", stage.name,
-                    ", ".join(str(f) for f in files if f.is_file()))
+        logger.info(
+            "%s: dry run; job scripts written (nothing submitted): %s",
+            stage.name,
+            ", ".join(str(f) for f in files if f.is_file()),
+        )
     else:
-        logger.info("%s: submitted %d task(s) as Slurm job %s and the finishing job %s after them; logs in %s. "
-                    "Unfinished tasks: run the same command again with --resume true", stage.name,
-                    len(tasks.get_incomplete_ranks()), tasks.job_id, finish.job_id, logging_dir)
+        logger.info(
+            "%s: submitted %d task(s) as Slurm job %s and the finishing job %s after them; logs in %s. "
+            "Unfinished tasks: run the same command again with --resume true",
+            stage.name,
+            len(tasks.get_incomplete_ranks()),
+            tasks.job_id,
+            finish.job_id,
+            logging_dir,
+        )
     return StageResult(submitted=True, files=[f for f in files if f.is_file()], job_ids=ids)
 
 
 # ---------------------------------------------------------------------------------------------- ray
 def ray_task_spec(executor: ExecutorConfig, tasks: int) -> dict[str, Any]:
     """The options each task is submitted to Ray with (``RayPipelineExecutor``'s, from ``--executor.*``)."""
-    remote = {"num_cpus": executor.cpus_per_task, "num_gpus": executor.ray.gpus_per_task,
-              "memory": int(executor.mem_per_cpu_gb * executor.cpus_per_task * 1024 ** 3)}
+    remote = {
+        "num_cpus": executor.cpus_per_task,
+        "num_gpus": executor.ray.gpus_per_task,
+        "memory": int(executor.mem_per_cpu_gb * executor.cpus_per_task * 1024**3),
+    }
     if executor.ray.resources:
         remote["resources"] = dict(executor.ray.resources)
-    return {"address": executor.ray.address, "tasks": tasks, "workers": executor.workers or tasks,
-            "time_s": executor.ray.time_s, "remote_options": remote}
+    return {
+        "address": executor.ray.address,
+        "tasks": tasks,
+        "workers": executor.workers or tasks,
+        "time_s": executor.ray.time_s,
+        "remote_options": remote,
+    }
 
 
 def ray_executor(stage: Stage, executor: ExecutorConfig, logging_dir: Path) -> Any:
@@ -414,11 +467,17 @@ def ray_executor(stage: Stage, executor: ExecutorConfig, logging_dir: Path) -> A
 
     spec = ray_task_spec(executor, stage.tasks)
     extra = {"resources": spec["remote_options"]["resources"]} if "resources" in spec["remote_options"] else None
-    return RayPipelineExecutor(pipeline=[_step(stage, logging_dir, executor.pin)], tasks=stage.tasks,
-                               workers=spec["workers"], logging_dir=str(logging_dir),
-                               cpus_per_task=executor.cpus_per_task, mem_per_cpu_gb=executor.mem_per_cpu_gb,
-                               gpus_per_task=executor.ray.gpus_per_task, ray_remote_kwargs=extra,
-                               time=executor.ray.time_s)
+    return RayPipelineExecutor(
+        pipeline=[_step(stage, logging_dir, executor.pin)],
+        tasks=stage.tasks,
+        workers=spec["workers"],
+        logging_dir=str(logging_dir),
+        cpus_per_task=executor.cpus_per_task,
+        mem_per_cpu_gb=executor.mem_per_cpu_gb,
+        gpus_per_task=executor.ray.gpus_per_task,
+        ray_remote_kwargs=extra,
+        time=executor.ray.time_s,
+    )
 
 
 def _run_ray(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: str) -> StageResult:
@@ -427,14 +486,18 @@ def _run_ray(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: st
     run = ray_executor(stage, executor, logging_dir)
     if executor.dry_run:
         logging_dir.mkdir(parents=True, exist_ok=True)
-        spec = {**ray_task_spec(executor, stage.tasks), "ranks_to_run": incomplete_ranks(logging_dir, stage.tasks),
-                "command": f"lcla-{verb} " + " ".join(shlex.quote(a) for a in sys.argv[1:]
-                                                       if not a.startswith("--executor.dry_run"))}
+        spec = {
+            **ray_task_spec(executor, stage.tasks),
+            "ranks_to_run": incomplete_ranks(logging_dir, stage.tasks),
+            "command": f"lcla-{verb} "
+            + " ".join(shlex.quote(a) for a in sys.argv[1:] if not a.startswith("--executor.dry_run")),
+        }
         (logging_dir / "ray_task_spec.json").write_text(json.dumps(spec, indent=2) + "\n")
         with open(logging_dir / "executor.pik", "wb") as f:
             dill.dump(run, f)
-        logger.info("%s: dry run; Ray task spec written (nothing submitted): %s", stage.name,
-                    logging_dir / "ray_task_spec.json")
+        logger.info(
+            "%s: dry run; Ray task spec written (nothing submitted): %s", stage.name, logging_dir / "ray_task_spec.json"
+        )
         return StageResult(submitted=True, files=[logging_dir / "ray_task_spec.json", logging_dir / "executor.pik"])
     import ray
 

@@ -41,10 +41,17 @@ if os.environ.get(QUIET_ENV) == "1":  # this module is imported in each pool wor
 
 PIDS_DIR = "pids"  # <logging_dir>/pids/<rank>: the pid of the process running that task
 CORE_LOCKS_ENV = "LCLA_CORE_LOCKS"  # where the per-core lock files live (one directory per machine)
-CORE_LOCKS = Path(os.environ.get(CORE_LOCKS_ENV) or Path("/dev/shm" if os.path.isdir("/dev/shm")
-                                                         else tempfile.gettempdir()) / "lcla-cores")
-SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-                     "LP_NUM_THREADS")  # LP_: Mesa llvmpipe's render threads, read when a GL context is made
+CORE_LOCKS = Path(
+    os.environ.get(CORE_LOCKS_ENV)
+    or Path("/dev/shm" if os.path.isdir("/dev/shm") else tempfile.gettempdir()) / "lcla-cores"
+)
+SINGLE_THREAD_ENV = (
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "LP_NUM_THREADS",
+)  # LP_: Mesa llvmpipe's render threads, read when a GL context is made
 _held_locks: list[int] = []  # the lock of the core this process holds, open for its lifetime
 
 
@@ -77,8 +84,10 @@ def pin_to_one_core() -> int | None:
             except OSError:  # a thread that ended meanwhile
                 pass
         return core
-    logger.warning("pin: every core of %s is held by another pinned task; running unpinned (one thread each)",
-                   sorted(os.sched_getaffinity(0)))
+    logger.warning(
+        "pin: every core of %s is held by another pinned task; running unpinned (one thread each)",
+        sorted(os.sched_getaffinity(0)),
+    )
     return None
 
 
@@ -113,8 +122,14 @@ class LclaStep(PipelineStep):
     name = "lcla task"
     type = "lcla"
 
-    def __init__(self, task: Callable[[int, int], Any], label: str, logging_dir: str | None = None,
-                 pin: bool = False, driver_pid: int | None = None):
+    def __init__(
+        self,
+        task: Callable[[int, int], Any],
+        label: str,
+        logging_dir: str | None = None,
+        pin: bool = False,
+        driver_pid: int | None = None,
+    ):
         self.name = label  # before PipelineStep's __init__: its stats are named after the step
         super().__init__()
         self.task = task

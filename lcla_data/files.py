@@ -16,8 +16,26 @@ from pathlib import Path
 from typing import Any
 
 # Bytes per element of each safetensors dtype; a dtype not listed (sub-byte ones) skips the per-tensor size check.
-DTYPE_BYTES = {"BOOL": 1, "U8": 1, "I8": 1, "F8_E5M2": 1, "F8_E4M3": 1, "F8_E8M0": 1, "I16": 2, "U16": 2, "F16": 2,
-               "BF16": 2, "I32": 4, "U32": 4, "F32": 4, "I64": 8, "U64": 8, "F64": 8, "C64": 8, "C128": 16}
+DTYPE_BYTES = {
+    "BOOL": 1,
+    "U8": 1,
+    "I8": 1,
+    "F8_E5M2": 1,
+    "F8_E4M3": 1,
+    "F8_E8M0": 1,
+    "I16": 2,
+    "U16": 2,
+    "F16": 2,
+    "BF16": 2,
+    "I32": 4,
+    "U32": 4,
+    "F32": 4,
+    "I64": 8,
+    "U64": 8,
+    "F64": 8,
+    "C64": 8,
+    "C128": 16,
+}
 MAX_HEADER_BYTES = 100_000_000  # the safetensors library's own limit on the JSON header
 
 
@@ -45,18 +63,22 @@ def check_safetensors(path: Path) -> dict[str, dict[str, Any]]:
     with path.open("rb") as f:
         head = f.read(8)
         if len(head) < 8:
-            raise ValueError(f"{path}: {size} bytes; expected a safetensors file (8-byte header length, header, "
-                             "tensors)")
+            raise ValueError(
+                f"{path}: {size} bytes; expected a safetensors file (8-byte header length, header, tensors)"
+            )
         (length,) = struct.unpack("<Q", head)
         if length > MAX_HEADER_BYTES or 8 + length > size:
-            raise ValueError(f"{path}: truncated or not safetensors: {size} bytes, its first 8 bytes announce a "
-                             f"{length}-byte header; expected a complete safetensors file (copy or save it again)")
+            raise ValueError(
+                f"{path}: truncated or not safetensors: {size} bytes, its first 8 bytes announce a "
+                f"{length}-byte header; expected a complete safetensors file (copy or save it again)"
+            )
         raw = f.read(length)
     try:
         header = json.loads(raw)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: the safetensors header is not valid JSON ({exc}); expected a safetensors "
-                         "file") from exc
+        raise ValueError(
+            f"{path}: the safetensors header is not valid JSON ({exc}); expected a safetensors file"
+        ) from exc
     if not isinstance(header, dict):
         raise ValueError(f"{path}: the safetensors header is a {type(header).__name__}; expected a JSON object")
     tensors = {k: v for k, v in header.items() if k != "__metadata__"}
@@ -66,24 +88,31 @@ def check_safetensors(path: Path) -> dict[str, dict[str, Any]]:
             dtype, shape, (begin, end) = entry["dtype"], [int(d) for d in entry["shape"]], entry["data_offsets"]
             begin, end = int(begin), int(end)
         except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"{path}: tensor {name!r}: header entry {entry!r}; expected dtype, shape and "
-                             "data_offsets [begin, end]") from exc
+            raise ValueError(
+                f"{path}: tensor {name!r}: header entry {entry!r}; expected dtype, shape and data_offsets [begin, end]"
+            ) from exc
         needed = math.prod(shape) * DTYPE_BYTES[dtype] if dtype in DTYPE_BYTES else None
         if begin < 0 or end < begin or (needed is not None and end - begin != needed):
-            raise ValueError(f"{path}: tensor {name!r} spans bytes [{begin}, {end}), its {dtype} shape {shape} "
-                             f"needs {needed}; expected a safetensors file whose header fits its tensors")
+            raise ValueError(
+                f"{path}: tensor {name!r} spans bytes [{begin}, {end}), its {dtype} shape {shape} "
+                f"needs {needed}; expected a safetensors file whose header fits its tensors"
+            )
         spans.append((begin, end, name))
     position = 0
     for begin, end, name in sorted(spans):
         if begin != position:
-            raise ValueError(f"{path}: tensor {name!r} starts at data byte {begin}, the tensors before it end at "
-                             f"{position}; expected tensors that tile the data without gaps or overlaps")
+            raise ValueError(
+                f"{path}: tensor {name!r} starts at data byte {begin}, the tensors before it end at "
+                f"{position}; expected tensors that tile the data without gaps or overlaps"
+            )
         position = end
     data = size - 8 - length
     if position != data:
         found = "truncated" if position > data else f"{data - position} bytes after the last tensor"
-        raise ValueError(f"{path}: {found}: {size} bytes, its header describes {8 + length + position}; expected "
-                         "a complete safetensors file (copy or save it again)")
+        raise ValueError(
+            f"{path}: {found}: {size} bytes, its header describes {8 + length + position}; expected "
+            "a complete safetensors file (copy or save it again)"
+        )
     return tensors
 
 

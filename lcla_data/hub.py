@@ -33,12 +33,15 @@ def check_can_push(repo_id: str | None) -> None:
         raise CommandError("push_to_hub: no Hub repo id given; pass --hub_repo_id <user>/<name>")
     if hub_offline():
         value = os.environ.get("HF_HUB_OFFLINE", "1")
-        raise CommandError(f"push_to_hub: HF_HUB_OFFLINE={value} (offline), cannot push to {repo_id}; unset it "
-                           "(the Makefile sets it) or drop --push_to_hub")
+        raise CommandError(
+            f"push_to_hub: HF_HUB_OFFLINE={value} (offline), cannot push to {repo_id}; unset it "
+            "(the Makefile sets it) or drop --push_to_hub"
+        )
 
 
-def push_folder(folder: Path, repo_id: str, repo_type: RepoType, message: str,
-                allow_patterns: list[str] | None = None) -> str:
+def push_folder(
+    folder: Path, repo_id: str, repo_type: RepoType, message: str, allow_patterns: list[str] | None = None
+) -> str:
     """Create ``repo_id`` if needed and upload ``folder`` (only ``allow_patterns`` when given); returns the
     commit URL."""
     from huggingface_hub import HfApi
@@ -46,8 +49,14 @@ def push_folder(folder: Path, repo_id: str, repo_type: RepoType, message: str,
     check_can_push(repo_id)
     api = HfApi()
     api.create_repo(repo_id, repo_type=repo_type, exist_ok=True)
-    info = api.upload_folder(folder_path=str(folder), repo_id=repo_id, repo_type=repo_type, commit_message=message,
-                              allow_patterns=allow_patterns)
-    logger.info("pushed %s to https://huggingface.co/%s%s", folder, "datasets/" if repo_type == "dataset" else "",
-                repo_id)
+    info = api.upload_folder(
+        folder_path=str(folder),
+        repo_id=repo_id,
+        repo_type=repo_type,
+        commit_message=message,
+        allow_patterns=allow_patterns,
+    )
+    logger.info(
+        "pushed %s to https://huggingface.co/%s%s", folder, "datasets/" if repo_type == "dataset" else "", repo_id
+    )
     return str(info)

@@ -86,11 +86,17 @@ def _data_episodes(root: Path) -> dict[Path, dict[int, tuple[int, int, int]]]:
     out: dict[Path, dict[int, tuple[int, int, int]]] = {}
     for path in sorted((Path(root) / "data").glob("chunk-*/file-*.parquet")):
         table = pq.read_table(path, columns=["episode_index", "index"])
-        grouped = table.group_by("episode_index").aggregate([("index", "count"), ("index", "min"),
-                                                             ("index", "max")])
-        out[path] = {int(e): (int(n), int(lo), int(hi)) for e, n, lo, hi in zip(
-            grouped["episode_index"].to_pylist(), grouped["index_count"].to_pylist(),
-            grouped["index_min"].to_pylist(), grouped["index_max"].to_pylist(), strict=True)}
+        grouped = table.group_by("episode_index").aggregate([("index", "count"), ("index", "min"), ("index", "max")])
+        out[path] = {
+            int(e): (int(n), int(lo), int(hi))
+            for e, n, lo, hi in zip(
+                grouped["episode_index"].to_pylist(),
+                grouped["index_count"].to_pylist(),
+                grouped["index_min"].to_pylist(),
+                grouped["index_max"].to_pylist(),
+                strict=True,
+            )
+        }
     return out
 
 
@@ -104,8 +110,10 @@ def pointer_problems(root: str | Path) -> list[str]:
     rows = _read_episodes(root)
     problems: list[str] = []
     if len(rows) != info["total_episodes"]:
-        problems.append(f"{root / EPISODES_DIR}: holds {len(rows)} episode rows, expected "
-                        f"{info['total_episodes']} (meta/info.json total_episodes)")
+        problems.append(
+            f"{root / EPISODES_DIR}: holds {len(rows)} episode rows, expected "
+            f"{info['total_episodes']} (meta/info.json total_episodes)"
+        )
     frames = 0
     data = _data_episodes(root)
     video_keys = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
@@ -117,43 +125,60 @@ def pointer_problems(root: str | Path) -> list[str]:
         if ep != position:
             problems.append(f"{where}: row {position} in file order has episode_index {ep}, expected {position}")
         if (row.get(META_POINTER[0]), row.get(META_POINTER[1])) != (chunk, file):
-            problems.append(f"{where}: columns {list(META_POINTER)} are "
-                            f"{[row.get(META_POINTER[0]), row.get(META_POINTER[1])]}, expected [{chunk}, {file}] "
-                            "(the file holding the row)")
+            problems.append(
+                f"{where}: columns {list(META_POINTER)} are "
+                f"{[row.get(META_POINTER[0]), row.get(META_POINTER[1])]}, expected [{chunk}, {file}] "
+                "(the file holding the row)"
+            )
         start, stop, length = row["dataset_from_index"], row["dataset_to_index"], row["length"]
         if start != frames or stop - start != length:
-            problems.append(f"{where}: dataset_from_index..dataset_to_index is {start}..{stop} with length "
-                            f"{length}, expected {frames}..{frames + length}")
+            problems.append(
+                f"{where}: dataset_from_index..dataset_to_index is {start}..{stop} with length "
+                f"{length}, expected {frames}..{frames + length}"
+            )
         frames += length
         data_path = root / info["data_path"].format(chunk_index=row[DATA_POINTER[0]], file_index=row[DATA_POINTER[1]])
         if not data_path.is_file():
-            problems.append(f"{where}: columns {list(DATA_POINTER)} = {[row[c] for c in DATA_POINTER]} point at "
-                            f"{data_path}, which does not exist")
+            problems.append(
+                f"{where}: columns {list(DATA_POINTER)} = {[row[c] for c in DATA_POINTER]} point at "
+                f"{data_path}, which does not exist"
+            )
         elif (held := data.get(data_path, {}).get(ep)) != (length, start, stop - 1):
-            problems.append(f"{where}: {data_path} holds (rows, first index, last index) = {held} of this "
-                            f"episode, expected ({length}, {start}, {stop - 1})")
+            problems.append(
+                f"{where}: {data_path} holds (rows, first index, last index) = {held} of this "
+                f"episode, expected ({length}, {start}, {stop - 1})"
+            )
         for key in video_keys:
             columns = _video_pointer(key)
-            video = root / info["video_path"].format(video_key=key, chunk_index=row[columns[0]],
-                                                     file_index=row[columns[1]])
+            video = root / info["video_path"].format(
+                video_key=key, chunk_index=row[columns[0]], file_index=row[columns[1]]
+            )
             if not video.is_file():
-                problems.append(f"{where}: columns {list(columns)} = {[row[c] for c in columns]} point at {video}, "
-                                "which does not exist")
+                problems.append(
+                    f"{where}: columns {list(columns)} = {[row[c] for c in columns]} point at {video}, "
+                    "which does not exist"
+                )
                 continue
             t0, t1 = row[f"videos/{key}/from_timestamp"], row[f"videos/{key}/to_timestamp"]
             if abs((t1 - t0) - length / info["fps"]) > 1.0 / info["fps"] + TIMESTAMP_TOLERANCE_S:
-                problems.append(f"{where}: {key} spans {t0:.4f}..{t1:.4f} s in {video}, expected "
-                                f"{length / info['fps']:.4f} s ({length} frames at {info['fps']} fps)")
+                problems.append(
+                    f"{where}: {key} spans {t0:.4f}..{t1:.4f} s in {video}, expected "
+                    f"{length / info['fps']:.4f} s ({length} frames at {info['fps']} fps)"
+                )
             spans.setdefault(video, []).append((t0, t1, ep))
     if frames != info["total_frames"]:
-        problems.append(f"{root / EPISODES_DIR}: episode lengths sum to {frames}, expected {info['total_frames']} "
-                        "(meta/info.json total_frames)")
+        problems.append(
+            f"{root / EPISODES_DIR}: episode lengths sum to {frames}, expected {info['total_frames']} "
+            "(meta/info.json total_frames)"
+        )
     for video, episodes in spans.items():
         episodes.sort()
         for (_, end, a), (begin, _, b) in zip(episodes, episodes[1:], strict=False):
             if begin < end - TIMESTAMP_TOLERANCE_S:
-                problems.append(f"{video}: episodes {a} and {b} overlap (episode {a} ends at {end:.4f} s, "
-                                f"episode {b} starts at {begin:.4f} s)")
+                problems.append(
+                    f"{video}: episodes {a} and {b} overlap (episode {a} ends at {end:.4f} s, "
+                    f"episode {b} starts at {begin:.4f} s)"
+                )
     return problems
 
 
@@ -194,8 +219,10 @@ def repair_pointers(root: str | Path) -> int:
             if missing:
                 raise DatasetError(f"{path}: episode(s) {missing[:5]} are in no data file under {root / 'data'}")
             wanted = {
-                META_POINTER[0]: [chunk] * len(episodes), META_POINTER[1]: [file] * len(episodes),
-                DATA_POINTER[0]: [holder[e][0] for e in episodes], DATA_POINTER[1]: [holder[e][1] for e in episodes],
+                META_POINTER[0]: [chunk] * len(episodes),
+                META_POINTER[1]: [file] * len(episodes),
+                DATA_POINTER[0]: [holder[e][0] for e in episodes],
+                DATA_POINTER[1]: [holder[e][1] for e in episodes],
             }
             if all(table.column(c).to_pylist() == v for c, v in wanted.items()):
                 continue

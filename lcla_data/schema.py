@@ -24,8 +24,15 @@ NUM_OBSTACLE_CLUSTERS = 50  # K obstacle clusters in the state (paper App. "Obse
 # The privileged state, index by index (paper App. "Observation Space"): goal in the body frame, its
 # bearing, planar and yaw velocity, wheel speeds, then (x, y, distance) of each obstacle cluster.
 STATE_NAMES: tuple[str, ...] = (
-    "goal_x", "goal_y", "sin_bearing", "cos_bearing", "vel_x", "vel_y", "yaw_rate",
-    "wheel_vel_left", "wheel_vel_right",
+    "goal_x",
+    "goal_y",
+    "sin_bearing",
+    "cos_bearing",
+    "vel_x",
+    "vel_y",
+    "yaw_rate",
+    "wheel_vel_left",
+    "wheel_vel_right",
 ) + tuple(f"obstacle_{k}_{f}" for k in range(NUM_OBSTACLE_CLUSTERS) for f in ("x", "y", "dist"))
 STATE_DIM = len(STATE_NAMES)  # 159 = 9 base + 50 x 3 obstacle clusters
 ACTION_DIM = 2  # [a_L, a_R] wheel commands in [-1, 1]

@@ -61,8 +61,11 @@ def read_progress(root: Path) -> dict[str, Any] | None:
 
 def _dataset_files(root: Path) -> list[str]:
     return sorted(
-        str(p.relative_to(root)) for d in COMMITTED_DIRS if (root / d).exists()
-        for p in (root / d).rglob("*") if p.is_file()
+        str(p.relative_to(root))
+        for d in COMMITTED_DIRS
+        if (root / d).exists()
+        for p in (root / d).rglob("*")
+        if p.is_file()
     )
 
 
@@ -116,16 +119,28 @@ class ShardWriter:
             self.progress = progress
         else:
             if self.root.exists():
-                raise DatasetError(f"{self.root}: already exists; pass resume=True (--resume) to continue it "
-                                   "or remove it")
+                raise DatasetError(
+                    f"{self.root}: already exists; pass resume=True (--resume) to continue it or remove it"
+                )
             self.dataset = LeRobotDataset.create(
-                repo_id, fps=fps, features=features, root=self.root, use_videos=True,
-                rgb_encoder=encoder, metadata_buffer_size=1,
-                data_files_size_in_mb=ROTATE_EVERY_EPISODE_MB, video_files_size_in_mb=ROTATE_EVERY_EPISODE_MB,
+                repo_id,
+                fps=fps,
+                features=features,
+                root=self.root,
+                use_videos=True,
+                rgb_encoder=encoder,
+                metadata_buffer_size=1,
+                data_files_size_in_mb=ROTATE_EVERY_EPISODE_MB,
+                video_files_size_in_mb=ROTATE_EVERY_EPISODE_MB,
             )
             state_dir(self.root).mkdir(parents=True, exist_ok=True)
-            self.progress = {"commit": -1, "episodes": 0, "frames": 0, "files": [],
-                             "extra": progress["extra"] if progress else {}}  # counters of discarded episodes
+            self.progress = {
+                "commit": -1,
+                "episodes": 0,
+                "frames": 0,
+                "files": [],
+                "extra": progress["extra"] if progress else {},
+            }  # counters of discarded episodes
         use_buffered_encoder(self.dataset, encoder)
 
     @property
@@ -154,8 +169,12 @@ class ShardWriter:
             if (self.root / rel).is_file():
                 (commit_dir / rel).parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(self.root / rel, commit_dir / rel)
-        self.progress.update(commit=commit, episodes=self.progress["episodes"] + 1,
-                             frames=self.progress["frames"] + num_frames, files=_dataset_files(self.root))
+        self.progress.update(
+            commit=commit,
+            episodes=self.progress["episodes"] + 1,
+            frames=self.progress["frames"] + num_frames,
+            files=_dataset_files(self.root),
+        )
         _atomic_json(state_dir(self.root) / "progress.json", self.progress)
         shutil.rmtree(state_dir(self.root) / f"commit-{commit - 1}", ignore_errors=True)
 
@@ -213,8 +232,9 @@ def publish_one_shard(shard: Path) -> Path:
         raise DatasetError(f"{shard}: the shard holds no episode; nothing to publish")
     _compact_episodes_meta(shard)
     info = json.loads(info_path.read_text())
-    info.update(data_files_size_in_mb=DEFAULT_DATA_FILE_SIZE_IN_MB,
-                video_files_size_in_mb=DEFAULT_VIDEO_FILE_SIZE_IN_MB)
+    info.update(
+        data_files_size_in_mb=DEFAULT_DATA_FILE_SIZE_IN_MB, video_files_size_in_mb=DEFAULT_VIDEO_FILE_SIZE_IN_MB
+    )
     _atomic_json(info_path, info)
     check_pointers(shard)
     return shard
@@ -236,13 +256,22 @@ def merge_shards(shards: list[Path], dst: Path, repo_id: str, data_files_size_in
 
     if dst.exists():
         raise DatasetError(f"{dst}: merge destination already exists")
-    shards = [s for s in shards if (s / "meta" / "info.json").is_file()
-              and json.loads((s / "meta" / "info.json").read_text())["total_episodes"] > 0]
+    shards = [
+        s
+        for s in shards
+        if (s / "meta" / "info.json").is_file()
+        and json.loads((s / "meta" / "info.json").read_text())["total_episodes"] > 0
+    ]
     if not shards:
         raise DatasetError(f"{dst}: no shard holds any episode; nothing to merge")
     try:
-        aggregate_datasets([f"{repo_id}-shard{i}" for i in range(len(shards))], repo_id, roots=shards,
-                           aggr_root=dst, data_files_size_in_mb=data_files_size_in_mb)
+        aggregate_datasets(
+            [f"{repo_id}-shard{i}" for i in range(len(shards))],
+            repo_id,
+            roots=shards,
+            aggr_root=dst,
+            data_files_size_in_mb=data_files_size_in_mb,
+        )
         # LeRobot packs the shards' one-per-episode episodes files but keeps their old file_index.
         repair_pointers(dst)
     except BaseException:
@@ -292,8 +321,10 @@ def _plan_publish(shards: list[Path], dst: Path) -> list[dict[str, Any]]:
     for shard, info in zip(shards[1:], infos[1:], strict=True):
         for field in ("fps", "features", "chunks_size", "codebase_version"):
             if info[field] != infos[0][field]:
-                raise DatasetError(f"{shard / 'meta' / 'info.json'}: {field} differs from {shards[0]}'s; "
-                                   "shards of one recording share it")
+                raise DatasetError(
+                    f"{shard / 'meta' / 'info.json'}: {field} differs from {shards[0]}'s; "
+                    "shards of one recording share it"
+                )
     chunks = infos[0]["chunks_size"]
     video_keys = [k for k, ft in infos[0]["features"].items() if ft["dtype"] == "video"]
     shard_tasks = [load_tasks(s) for s in shards]
@@ -304,15 +335,21 @@ def _plan_publish(shards: list[Path], dst: Path) -> list[dict[str, Any]]:
     moves: list[dict[str, Any]] = []
     frames, stats, schema = [], [], None
 
-    def place(shard: Path, path: str, key: str, chunk_index: Any, file_index: Any,
-              rewrite: dict[str, Any]) -> dict[tuple[int, int], tuple[int, int]]:
+    def place(
+        shard: Path, path: str, key: str, chunk_index: Any, file_index: Any, rewrite: dict[str, Any]
+    ) -> dict[tuple[int, int], tuple[int, int]]:
         """Give each of a shard's files of ``key`` (``data`` or a video key) the next file index."""
         mapping = {}
         for c, f in sorted({(int(c), int(f)) for c, f in zip(chunk_index, file_index, strict=True)}):
             mapping[(c, f)] = to = divmod(next_file[key], chunks)
             next_file[key] += 1
-            moves.append({"src": str(shard / path.format(video_key=key, chunk_index=c, file_index=f)),
-                          "dst": str(dst / path.format(video_key=key, chunk_index=to[0], file_index=to[1])), **rewrite})
+            moves.append(
+                {
+                    "src": str(shard / path.format(video_key=key, chunk_index=c, file_index=f)),
+                    "dst": str(dst / path.format(video_key=key, chunk_index=to[0], file_index=to[1])),
+                    **rewrite,
+                }
+            )
         return mapping
 
     for shard, info, src_tasks in zip(shards, infos, shard_tasks, strict=True):
@@ -325,15 +362,31 @@ def _plan_publish(shards: list[Path], dst: Path) -> list[dict[str, Any]]:
         renumber = {"episode_offset": episode_offset, "index_offset": index_offset, "tasks": task_map}
         if (episode_offset, index_offset) == (0, 0) and task_map == list(range(len(task_map))):
             renumber = {}  # the first shard: its data files are moved as they are
-        data_map = place(shard, DEFAULT_DATA_PATH, "data", episodes["data/chunk_index"], episodes["data/file_index"],
-                         renumber)
+        data_map = place(
+            shard, DEFAULT_DATA_PATH, "data", episodes["data/chunk_index"], episodes["data/file_index"], renumber
+        )
         # video files are moved whole, never concatenated: an episode keeps its span in its file
-        videos = {key: {"chunk": 0, "file": 0, "latest_duration": 0, "episode_duration": 0, "src_to_offset": {},
-                        "src_to_dst": place(shard, DEFAULT_VIDEO_PATH, key, episodes[f"videos/{key}/chunk_index"],
-                                            episodes[f"videos/{key}/file_index"], {})}
-                  for key in video_keys}
-        episodes = update_meta_data(episodes, done, {"chunk": 0, "file": 0}, {"chunk": 0, "file": 0,
-                                                                            "src_to_dst": data_map}, videos)
+        videos = {
+            key: {
+                "chunk": 0,
+                "file": 0,
+                "latest_duration": 0,
+                "episode_duration": 0,
+                "src_to_offset": {},
+                "src_to_dst": place(
+                    shard,
+                    DEFAULT_VIDEO_PATH,
+                    key,
+                    episodes[f"videos/{key}/chunk_index"],
+                    episodes[f"videos/{key}/file_index"],
+                    {},
+                ),
+            }
+            for key in video_keys
+        }
+        episodes = update_meta_data(
+            episodes, done, {"chunk": 0, "file": 0}, {"chunk": 0, "file": 0, "src_to_dst": data_map}, videos
+        )
         frames.append(episodes)
         shard_stats = load_stats(shard) or {}
         for name, offset in (("episode_index", episode_offset), ("index", index_offset)):
@@ -350,16 +403,24 @@ def _plan_publish(shards: list[Path], dst: Path) -> list[dict[str, Any]]:
     total_stats = aggregate_stats(stats)
     task_columns = [c for c in episodes.columns if c.startswith("stats/task_index/")]
     if "task_index" in total_stats and task_columns:  # renumbered, not shifted: from the episodes' corrected stats
-        total_stats["task_index"] = aggregate_feature_stats([
-            {c.rsplit("/", 1)[1]: np.asarray(row[c]) for c in task_columns} for _, row in episodes.iterrows()])
-    _fsync_write_table(pa.Table.from_pandas(episodes, schema=schema, preserve_index=False),
-                       dst / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+        total_stats["task_index"] = aggregate_feature_stats(
+            [{c.rsplit("/", 1)[1]: np.asarray(row[c]) for c in task_columns} for _, row in episodes.iterrows()]
+        )
+    _fsync_write_table(
+        pa.Table.from_pandas(episodes, schema=schema, preserve_index=False),
+        dst / "meta" / "episodes" / "chunk-000" / "file-000.parquet",
+    )
     write_tasks(tasks, dst)
     write_stats(total_stats, dst)
-    info = {**infos[0], "total_episodes": done.info.total_episodes, "total_frames": done.info.total_frames,
-            "total_tasks": len(tasks), "splits": {"train": f"0:{done.info.total_episodes}"},
-            "data_files_size_in_mb": DEFAULT_DATA_FILE_SIZE_IN_MB,
-            "video_files_size_in_mb": DEFAULT_VIDEO_FILE_SIZE_IN_MB}
+    info = {
+        **infos[0],
+        "total_episodes": done.info.total_episodes,
+        "total_frames": done.info.total_frames,
+        "total_tasks": len(tasks),
+        "splits": {"train": f"0:{done.info.total_episodes}"},
+        "data_files_size_in_mb": DEFAULT_DATA_FILE_SIZE_IN_MB,
+        "video_files_size_in_mb": DEFAULT_VIDEO_FILE_SIZE_IN_MB,
+    }
     _atomic_json(dst / "meta" / "info.json", info)
     return moves
 
@@ -418,8 +479,12 @@ def publish_shards(shards: list[Path], dst: Path) -> Path:
     if plan_path.is_file():
         moves = json.loads(plan_path.read_text())["moves"]
     else:
-        shards = [s for s in shards if (s / "meta" / "info.json").is_file()
-                  and json.loads((s / "meta" / "info.json").read_text())["total_episodes"] > 0]
+        shards = [
+            s
+            for s in shards
+            if (s / "meta" / "info.json").is_file()
+            and json.loads((s / "meta" / "info.json").read_text())["total_episodes"] > 0
+        ]
         if not shards:
             raise DatasetError(f"{dst}: no shard holds any episode; nothing to publish")
         shutil.rmtree(dst, ignore_errors=True)  # a plan stopped half-written is redone

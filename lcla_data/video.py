@@ -85,11 +85,16 @@ def image_stats(frames: list[np.ndarray]) -> dict[str, np.ndarray]:
     hist = np.stack([np.bincount(pixels[:, c], minlength=256) for c in range(pixels.shape[1])]).astype(np.float64)
     count = hist[0].sum()
     mean = hist @ levels / count
-    std = np.sqrt(np.maximum(0.0, hist @ levels ** 2 / count - mean ** 2))
+    std = np.sqrt(np.maximum(0.0, hist @ levels**2 / count - mean**2))
     cumulative = np.cumsum(hist, axis=1)
     present = hist > 0
-    stats = {"min": present.argmax(1).astype(np.float64), "max": 255.0 - present[:, ::-1].argmax(1),
-             "mean": mean, "std": std, "count": np.array([int(count)])}
+    stats = {
+        "min": present.argmax(1).astype(np.float64),
+        "max": 255.0 - present[:, ::-1].argmax(1),
+        "mean": mean,
+        "std": std,
+        "count": np.array([int(count)]),
+    }
     for q in QUANTILES:
         stats[f"q{round(q * 100):02d}"] = np.array([float(np.searchsorted(c, q * count)) for c in cumulative])
     return stats
@@ -175,8 +180,13 @@ def use_buffered_encoder(dataset: Any, rgb_encoder: Any) -> None:
         # __del__ does not finalize the metadata it shares with the new one.
         dataset.writer._finalized = True
     dataset.writer = DatasetWriter(
-        meta=dataset.meta, root=dataset.root, rgb_encoder=rgb_encoder, depth_encoder=None, encoder_threads=None,
-        batch_encoding_size=1, streaming_encoder=BufferedVideoEncoder(dataset.meta.fps, rgb_encoder),
+        meta=dataset.meta,
+        root=dataset.root,
+        rgb_encoder=rgb_encoder,
+        depth_encoder=None,
+        encoder_threads=None,
+        batch_encoding_size=1,
+        streaming_encoder=BufferedVideoEncoder(dataset.meta.fps, rgb_encoder),
         initial_frames=dataset.meta.total_frames,
     )
 

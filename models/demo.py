@@ -105,8 +105,14 @@ def recorded_paths(root: Path) -> tuple[list[Any], list[Any], list[int]]:
     return paths, goals, outcomes
 
 
-def record_demo(out: Path, num_frames: int, env: EnvConfig, seed: int = 0, progress: bool = True,
-                browse_episodes: Sequence[int] = (0,)) -> dict[str, Any]:
+def record_demo(
+    out: Path,
+    num_frames: int,
+    env: EnvConfig,
+    seed: int = 0,
+    progress: bool = True,
+    browse_episodes: Sequence[int] = (0,),
+) -> dict[str, Any]:
     """The demo's data: the shipped default expert records ``num_frames`` frames in ``env`` (the demo uses random
     starts in Room A) into ``out/room_a_expert``, four augmented views per frame into ``out/room_a_expert_aug``,
     ``browse_episodes`` into a Rerun ``.rrd`` and top-down PNGs of Room A (with the recorded paths) and Room B.
@@ -124,10 +130,17 @@ def record_demo(out: Path, num_frames: int, env: EnvConfig, seed: int = 0, progr
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     logger.info("[1/4] recording %d frames with the shipped default expert (%s)", num_frames, DEFAULT_CHECKPOINT.name)
-    dataset = record_dataset(RecordConfig(
-        root=out / DATASET, repo_id="lcla/demo_room_a_expert", preset="demo", num_frames=num_frames,
-        seed=seed, env=replace(env, image_size=tuple(env.image_size)), progress=progress,
-    ))
+    dataset = record_dataset(
+        RecordConfig(
+            root=out / DATASET,
+            repo_id="lcla/demo_room_a_expert",
+            preset="demo",
+            num_frames=num_frames,
+            seed=seed,
+            env=replace(env, image_size=tuple(env.image_size)),
+            progress=progress,
+        )
+    )
     timings["record"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -144,8 +157,9 @@ def record_demo(out: Path, num_frames: int, env: EnvConfig, seed: int = 0, progr
     logger.info("[4/4] top-down maps")
     paths, goals, outcomes = recorded_paths(dataset)
     env_a = make_env("room_a")
-    map_a = save_top_down(out / "room_a_top_down.png", env_a.spec_room, env_a.map, paths, goals,
-                          env_a.config.success_distance)
+    map_a = save_top_down(
+        out / "room_a_top_down.png", env_a.spec_room, env_a.map, paths, goals, env_a.config.success_distance
+    )
     env_b = make_env("room_b")
     map_b = save_top_down(out / "room_b_top_down.png", env_b.spec_room, env_b.map)
     timings["maps"] = time.perf_counter() - t0
@@ -156,17 +170,25 @@ def record_demo(out: Path, num_frames: int, env: EnvConfig, seed: int = 0, progr
         "frames": frames,
         "episodes": len(paths),
         "outcomes": counts,
-        "dataset": str(dataset), "dataset_mb": round(_size_mb(dataset), 2),
-        "augmented": str(augmented), "augmented_mb": round(_size_mb(augmented), 2),
-        "recording": str(recording), "recording_mb": round(_size_mb(Path(recording)), 2),
+        "dataset": str(dataset),
+        "dataset_mb": round(_size_mb(dataset), 2),
+        "augmented": str(augmented),
+        "augmented_mb": round(_size_mb(augmented), 2),
+        "recording": str(recording),
+        "recording_mb": round(_size_mb(Path(recording)), 2),
         "maps": [str(map_a), str(map_b)],
         "seconds": {k: round(v, 1) for k, v in timings.items()},
     }
-    logger.info("recorded %d frames in %d episodes (%s) -> %s (%s MB)", frames, len(paths), counts, dataset,
-                recorded["dataset_mb"])
+    logger.info(
+        "recorded %d frames in %d episodes (%s) -> %s (%s MB)",
+        frames,
+        len(paths),
+        counts,
+        dataset,
+        recorded["dataset_mb"],
+    )
     logger.info("augmented dataset -> %s (%s MB)", augmented, recorded["augmented_mb"])
-    logger.info("Rerun recording -> %s (%s MB); open it with: rerun %s", recording, recorded["recording_mb"],
-                recording)
+    logger.info("Rerun recording -> %s (%s MB); open it with: rerun %s", recording, recorded["recording_mb"], recording)
     logger.info("top-down maps -> %s, %s", map_a, map_b)
     logger.info("stage times (s): %s", ", ".join(f"{k} {v:.1f}" for k, v in timings.items()))
     return recorded
@@ -195,8 +217,14 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     if cfg.preset == "results-ablations":
         return run_ablations(cfg)
     p = PRESETS[cfg.preset]
-    frames, epochs, episodes, max_goals, protocols, image_size = (p.frames, p.epochs, p.episodes_per_goal, p.max_goals,
-                                                                  list(p.protocols), p.image_size)
+    frames, epochs, episodes, max_goals, protocols, image_size = (
+        p.frames,
+        p.epochs,
+        p.episodes_per_goal,
+        p.max_goals,
+        list(p.protocols),
+        p.image_size,
+    )
     frames, epochs = cfg.num_frames or frames, cfg.epochs or epochs
     episodes, protocols = cfg.episodes_per_goal or episodes, cfg.protocols or protocols
     image_size = tuple(cfg.image_size or image_size)
@@ -232,9 +260,17 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         logger.info("[3/4] train %s (%d epochs over %s)", policy_type, epochs, recorded["augmented"])
         t0 = time.perf_counter()
         train_dir = out / "train" / policy_type
-        train_cfg = TrainConfig(dataset=TrainDatasetConfig(root=Path(recorded["augmented"])), output_dir=train_dir,
-                                epochs=epochs, steps=cfg.steps, batch_size=cfg.batch_size, num_workers=0,
-                                cache_dir=out / "cache", seed=cfg.seed, progress=cfg.progress)
+        train_cfg = TrainConfig(
+            dataset=TrainDatasetConfig(root=Path(recorded["augmented"])),
+            output_dir=train_dir,
+            epochs=epochs,
+            steps=cfg.steps,
+            batch_size=cfg.batch_size,
+            num_workers=0,
+            cache_dir=out / "cache",
+            seed=cfg.seed,
+            progress=cfg.progress,
+        )
         train_cfg.policy = replace(train_cfg.policy, type=policy_type)
         validation[policy_type] = train(train_cfg, [f"--backbone={backbone}"])
         checkpoints[policy_type] = str(train_dir / "checkpoints" / "last" / "pretrained_model")
@@ -244,27 +280,51 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
 
     stock_checkpoints: dict[str, str] = {}
     for policy_type in cfg.stock_policies:
-        logger.info("[3/4] train stock LeRobot %s (lerobot-train, %d steps of %d frames over %s)", policy_type,
-                    cfg.stock_steps, cfg.stock_batch_size, recorded["dataset"])
+        logger.info(
+            "[3/4] train stock LeRobot %s (lerobot-train, %d steps of %d frames over %s)",
+            policy_type,
+            cfg.stock_steps,
+            cfg.stock_batch_size,
+            recorded["dataset"],
+        )
         t0 = time.perf_counter()
-        stock_checkpoints[policy_type] = str(train_stock(
-            Path(recorded["dataset"]), out / "train" / f"stock_{policy_type}", policy_type, cfg.stock_steps,
-            cfg.stock_batch_size, repo_id="lcla/demo_room_a_expert", seed=cfg.seed))
+        stock_checkpoints[policy_type] = str(
+            train_stock(
+                Path(recorded["dataset"]),
+                out / "train" / f"stock_{policy_type}",
+                policy_type,
+                cfg.stock_steps,
+                cfg.stock_batch_size,
+                repo_id="lcla/demo_room_a_expert",
+                seed=cfg.seed,
+            )
+        )
         timings[f"train/stock_{policy_type}"] = time.perf_counter() - t0
         logger.info("stock %s trained in %.1f s", policy_type, timings[f"train/stock_{policy_type}"])
 
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
     evaluated = ", ".join([*cfg.policies, *(f"stock {p}" for p in cfg.stock_policies)])
-    logger.info("[4/4] evaluate expert + %s in Room A and Room B (%d episode(s) per goal, %s goals per room, "
-                "protocols %s)", evaluated, episodes, max_goals or "all", protocols)
+    logger.info(
+        "[4/4] evaluate expert + %s in Room A and Room B (%d episode(s) per goal, %s goals per room, protocols %s)",
+        evaluated,
+        episodes,
+        max_goals or "all",
+        protocols,
+    )
     t0 = time.perf_counter()
     eval_cfg = LclaEvalConfig(
-        policies=["expert", *checkpoints.values(), *stock_checkpoints.values()], episodes_per_goal=episodes,
-        max_goals=max_goals, protocols=list(protocols),
-        num_envs=cfg.num_envs, env=EnvConfig(domain_randomization=False, image_size=image_size),
-        output_dir=out / "eval", rerun=cfg.rerun_episodes > 0, rerun_episodes=cfg.rerun_episodes,
-        progress=cfg.progress)
+        policies=["expert", *checkpoints.values(), *stock_checkpoints.values()],
+        episodes_per_goal=episodes,
+        max_goals=max_goals,
+        protocols=list(protocols),
+        num_envs=cfg.num_envs,
+        env=EnvConfig(domain_randomization=False, image_size=image_size),
+        output_dir=out / "eval",
+        rerun=cfg.rerun_episodes > 0,
+        rerun_episodes=cfg.rerun_episodes,
+        progress=cfg.progress,
+    )
     eval_cfg.policy.device = cfg.device
     results = run_eval(eval_cfg)
     timings["eval"] = time.perf_counter() - t0
@@ -276,20 +336,35 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     from hub_cards import write_cards
 
     t0 = time.perf_counter()
-    cards = write_cards(datasets=[recorded["dataset"], recorded["augmented"]], policies=list(checkpoints.values()),
-                        eval_json=out / "eval" / "main" / "results.json")
+    cards = write_cards(
+        datasets=[recorded["dataset"], recorded["augmented"]],
+        policies=list(checkpoints.values()),
+        eval_json=out / "eval" / "main" / "results.json",
+    )
     logger.info("cards: %s", ", ".join(str(c) for c in cards))
     timings["cards"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
 
     summary = {
-        "preset": cfg.preset, "frames": recorded["frames"], "episodes_recorded": recorded["episodes"],
-        "epochs": epochs, "episodes_per_goal": episodes, "max_goals": max_goals, "protocols": list(protocols),
-        "image_size": list(image_size), "backbone": backbone, "backbone_note": backbone_note,
-        "dataset": recorded["dataset"], "augmented": recorded["augmented"], "checkpoints": checkpoints,
-        "stock_checkpoints": stock_checkpoints, "stock_steps": cfg.stock_steps if stock_checkpoints else 0,
-        "validation": validation, "eval_results": str(out / "eval" / "main" / "results.json"),
-        "eval_table": str(out / "eval" / "main" / "table.md"), "recordings": results.get("recordings", []),
+        "preset": cfg.preset,
+        "frames": recorded["frames"],
+        "episodes_recorded": recorded["episodes"],
+        "epochs": epochs,
+        "episodes_per_goal": episodes,
+        "max_goals": max_goals,
+        "protocols": list(protocols),
+        "image_size": list(image_size),
+        "backbone": backbone,
+        "backbone_note": backbone_note,
+        "dataset": recorded["dataset"],
+        "augmented": recorded["augmented"],
+        "checkpoints": checkpoints,
+        "stock_checkpoints": stock_checkpoints,
+        "stock_steps": cfg.stock_steps if stock_checkpoints else 0,
+        "validation": validation,
+        "eval_results": str(out / "eval" / "main" / "results.json"),
+        "eval_table": str(out / "eval" / "main" / "table.md"),
+        "recordings": results.get("recordings", []),
         "cards": [str(c) for c in cards],
         "seconds": {k: round(v, 1) for k, v in timings.items()},
     }

@@ -50,8 +50,10 @@ class Preset:
 # lcla-tiny gives 128-d tokens and 49 patches, and LCLAA's step costs about H^2 (3.4 s at 512, DESIGN.md), so
 # H = 256 (2.96 M adapter parameters) is what two cores train several epochs of 16k frames with.
 # LCBC shares LCLAA's encoder (its ablation), so it trains at the same H.
-RESULTS_WIDTHS = {"lclaa": ("--hidden_dim=256", "--score_hidden_dim=256"),
-                  "lcbc": ("--hidden_dim=256", "--score_hidden_dim=256")}
+RESULTS_WIDTHS = {
+    "lclaa": ("--hidden_dim=256", "--score_hidden_dim=256"),
+    "lcbc": ("--hidden_dim=256", "--score_hidden_dim=256"),
+}
 
 PRESETS = {
     "demo": Preset(3000, 1, 1, 6, ("paper",), (128, 128)),
@@ -97,8 +99,10 @@ class Stages:
         if stored is not None:
             diff = _first_difference(stored["config"], config)
             if diff:
-                raise StageMismatch(f"{self.marker(name)}: stage {name!r} finished with another config ({diff}); "
-                                    "use another --output_dir, or delete the stage's marker and outputs to redo it")
+                raise StageMismatch(
+                    f"{self.marker(name)}: stage {name!r} finished with another config ({diff}); "
+                    "use another --output_dir, or delete the stage's marker and outputs to redo it"
+                )
             logger.info("stage %s: finished earlier (%.0f s), skipped", name, stored["seconds"])
             self.seconds[name] = stored["seconds"]
             self.skipped.append(name)
@@ -108,8 +112,9 @@ class Stages:
         seconds = time.perf_counter() - t0
         path = self.marker(name)
         tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps({"config": config, "result": result, "seconds": seconds}, indent=2,
-                                  default=str) + "\n")
+        tmp.write_text(
+            json.dumps({"config": config, "result": result, "seconds": seconds}, indent=2, default=str) + "\n"
+        )
         tmp.replace(path)
         self.seconds[name] = seconds
         logger.info("stage %s: done in %.0f s", name, seconds)
@@ -122,9 +127,17 @@ def _record(out: Path, preset: Preset, cfg: Any) -> dict[str, Any]:
 
     root = out / "room_a_expert"
     resume = (root / "meta").is_dir() or root.with_name(root.name + ".partial").exists()
-    dataset = record_dataset(RecordConfig(
-        root=root, repo_id="lcla/results_room_a_expert", num_frames=preset.frames, seed=cfg.seed,
-        env=EnvConfig(start="random", image_size=preset.image_size), progress=cfg.progress, resume=resume))
+    dataset = record_dataset(
+        RecordConfig(
+            root=root,
+            repo_id="lcla/results_room_a_expert",
+            num_frames=preset.frames,
+            seed=cfg.seed,
+            env=EnvConfig(start="random", image_size=preset.image_size),
+            progress=cfg.progress,
+            resume=resume,
+        )
+    )
     info = json.loads((Path(dataset) / "meta" / "info.json").read_text())
     return {"dataset": str(dataset), "frames": info["total_frames"], "episodes": info["total_episodes"]}
 
@@ -135,12 +148,23 @@ def _augment(out: Path, recorded: dict[str, Any], cfg: Any) -> dict[str, Any]:
     dst = out / "room_a_expert_aug"
     if dst.exists():  # a killed augmentation: redone (minutes), never read half-written
         shutil.rmtree(dst)
-    return {"augmented": str(augment_dataset(AugmentConfig(src=Path(recorded["dataset"]), dst=dst, seed=cfg.seed,
-                                                           progress=cfg.progress)))}
+    return {
+        "augmented": str(
+            augment_dataset(AugmentConfig(src=Path(recorded["dataset"]), dst=dst, seed=cfg.seed, progress=cfg.progress))
+        )
+    }
 
 
-def _train(out: Path, policy_type: str, augmented: str, backbone: str, preset: Preset, cfg: Any,
-           name: str | None = None, train_fraction: float = 1.0) -> dict[str, Any]:
+def _train(
+    out: Path,
+    policy_type: str,
+    augmented: str,
+    backbone: str,
+    preset: Preset,
+    cfg: Any,
+    name: str | None = None,
+    train_fraction: float = 1.0,
+) -> dict[str, Any]:
     import os
     from dataclasses import replace
 
@@ -154,36 +178,63 @@ def _train(out: Path, policy_type: str, augmented: str, backbone: str, preset: P
     resume = (train_dir / "checkpoints" / "last").exists()
     if not resume and train_dir.exists():  # started but killed before its first checkpoint: nothing to keep
         shutil.rmtree(train_dir)
-    train_cfg = TrainConfig(dataset=TrainDatasetConfig(root=Path(augmented), train_fraction=train_fraction),
-                            output_dir=train_dir,
-                            epochs=cfg.epochs or preset.epochs, steps=cfg.steps, batch_size=cfg.batch_size,
-                            num_workers=0, cache_dir=out / "cache", seed=cfg.seed, progress=cfg.progress,
-                            save_every=cfg.save_every, resume=resume)
+    train_cfg = TrainConfig(
+        dataset=TrainDatasetConfig(root=Path(augmented), train_fraction=train_fraction),
+        output_dir=train_dir,
+        epochs=cfg.epochs or preset.epochs,
+        steps=cfg.steps,
+        batch_size=cfg.batch_size,
+        num_workers=0,
+        cache_dir=out / "cache",
+        seed=cfg.seed,
+        progress=cfg.progress,
+        save_every=cfg.save_every,
+        resume=resume,
+    )
     train_cfg.policy = replace(train_cfg.policy, type=policy_type)
     policy_args = [f"--backbone={backbone}", *preset.policy_args.get(policy_type, ())]
     validation = train(train_cfg, policy_args if not resume else [])
-    return {"checkpoint": str(train_dir / "checkpoints" / "last" / "pretrained_model"), "validation": validation,
-            "train_dir": str(train_dir)}
+    return {
+        "checkpoint": str(train_dir / "checkpoints" / "last" / "pretrained_model"),
+        "validation": validation,
+        "train_dir": str(train_dir),
+    }
 
 
-def _evaluate(out: Path, name: str, path: str | list[str], preset: Preset, cfg: Any,
-              episodes_per_goal: int | None = None, suite: str = "main", rooms: list[str] | None = None
-              ) -> dict[str, Any]:
+def _evaluate(
+    out: Path,
+    name: str,
+    path: str | list[str],
+    preset: Preset,
+    cfg: Any,
+    episodes_per_goal: int | None = None,
+    suite: str = "main",
+    rooms: list[str] | None = None,
+) -> dict[str, Any]:
     from models.eval.evaluate import LclaEvalConfig, run_eval
     from recorders.sim.config import EnvConfig
 
     eval_cfg = LclaEvalConfig(
-        suite=suite, rooms=rooms or ["room_a", "room_b"], policies=[path] if isinstance(path, str) else list(path),
+        suite=suite,
+        rooms=rooms or ["room_a", "room_b"],
+        policies=[path] if isinstance(path, str) else list(path),
         episodes_per_goal=episodes_per_goal or cfg.episodes_per_goal or preset.episodes_per_goal,
-        max_goals=cfg.max_goals or preset.max_goals, protocols=list(cfg.protocols or preset.protocols),
-        seed=cfg.eval_seed, num_envs=cfg.num_envs,
+        max_goals=cfg.max_goals or preset.max_goals,
+        protocols=list(cfg.protocols or preset.protocols),
+        seed=cfg.eval_seed,
+        num_envs=cfg.num_envs,
         env=EnvConfig(domain_randomization=False, image_size=preset.image_size),
-        output_dir=out / "eval" / name, progress=cfg.progress, resume=True)  # a killed stage continues
+        output_dir=out / "eval" / name,
+        progress=cfg.progress,
+        resume=True,
+    )  # a killed stage continues
     eval_cfg.policy.device = cfg.device
     run_eval(eval_cfg)
-    return {"results": str(out / "eval" / name / suite / "results.json"),
-            "episodes": str(out / "eval" / name / suite / "episodes.jsonl"),
-            "table": str(out / "eval" / name / suite / "table.md")}
+    return {
+        "results": str(out / "eval" / name / suite / "results.json"),
+        "episodes": str(out / "eval" / name / suite / "episodes.jsonl"),
+        "table": str(out / "eval" / name / suite / "table.md"),
+    }
 
 
 def resolve_backbone(cfg: Any, out: Path) -> tuple[str, str]:
@@ -202,12 +253,22 @@ def resolve_backbone(cfg: Any, out: Path) -> tuple[str, str]:
         directory = out / "backbone_tiny_untrained"
         if not (directory / "config.json").is_file():
             save_tiny_backbone(directory, "siglip", image_size=32, patch_size=8, hidden_size=64, num_layers=2)
-        return str(directory), (f"{DEFAULT_BACKBONE} is not on disk: a tiny UNTRAINED SigLIP ({directory}); "
-                                "its SR/SPL show the pipeline, not the paper's numbers")
+        return str(directory), (
+            f"{DEFAULT_BACKBONE} is not on disk: a tiny UNTRAINED SigLIP ({directory}); "
+            "its SR/SPL show the pipeline, not the paper's numbers"
+        )
 
 
-def _analyse(out: Path, stages: Stages, cfg: Any, preset: Preset, recorded: dict[str, Any], augmented: str,
-             backbone: str, trained: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def _analyse(
+    out: Path,
+    stages: Stages,
+    cfg: Any,
+    preset: Preset,
+    recorded: dict[str, Any],
+    augmented: str,
+    backbone: str,
+    trained: dict[str, dict[str, Any]],
+) -> dict[str, Any]:
     """The gap measurements of ``models.results_analysis``, each a stage (a few episodes per goal each)."""
     from models import results_analysis as gap
 
@@ -215,34 +276,64 @@ def _analyse(out: Path, stages: Stages, cfg: Any, preset: Preset, recorded: dict
     episodes = cfg.analysis_episodes_per_goal
     common = {"episodes_per_goal": episodes, "protocols": protocols, "seed": cfg.eval_seed}
     found: dict[str, Any] = {}
-    found["hint"] = stages.run("analysis/hint", {**common, "dataset": recorded["dataset"]},
-                               lambda: gap.hint_sensitivity(recorded["dataset"], out, episodes, protocols,
-                                                            cfg.eval_seed, cfg.progress))
+    found["hint"] = stages.run(
+        "analysis/hint",
+        {**common, "dataset": recorded["dataset"]},
+        lambda: gap.hint_sensitivity(recorded["dataset"], out, episodes, protocols, cfg.eval_seed, cfg.progress),
+    )
     validation = {k: v["validation"] for k, v in trained.items()}
-    found["latent_noise"] = stages.run("analysis/latent_noise", {**common, "validation": validation},
-                                       lambda: gap.latent_noise(validation, out, episodes, protocols, cfg.eval_seed,
-                                                                cfg.progress))
+    found["latent_noise"] = stages.run(
+        "analysis/latent_noise",
+        {**common, "validation": validation},
+        lambda: gap.latent_noise(validation, out, episodes, protocols, cfg.eval_seed, cfg.progress),
+    )
     epochs = cfg.epochs or preset.epochs
-    found["oracle"] = stages.run("analysis/oracle", {**common, "dataset": recorded["dataset"], "epochs": epochs},
-                                 lambda: gap.oracle(recorded["dataset"], out, epochs, cfg.batch_size, episodes,
-                                                    protocols, cfg.eval_seed, cfg.progress))
+    found["oracle"] = stages.run(
+        "analysis/oracle",
+        {**common, "dataset": recorded["dataset"], "epochs": epochs},
+        lambda: gap.oracle(
+            recorded["dataset"], out, epochs, cfg.batch_size, episodes, protocols, cfg.eval_seed, cfg.progress
+        ),
+    )
     if cfg.oracle_rounds:
         found["oracle_online"] = stages.run(
-            "analysis/oracle_online", {**common, "dataset": recorded["dataset"], "epochs": epochs,
-                                       "rounds": cfg.oracle_rounds},
-            lambda: gap.oracle_online(recorded["dataset"], out, epochs, cfg.batch_size, episodes, protocols,
-                                      cfg.eval_seed, rounds=cfg.oracle_rounds, progress=cfg.progress))
+            "analysis/oracle_online",
+            {**common, "dataset": recorded["dataset"], "epochs": epochs, "rounds": cfg.oracle_rounds},
+            lambda: gap.oracle_online(
+                recorded["dataset"],
+                out,
+                epochs,
+                cfg.batch_size,
+                episodes,
+                protocols,
+                cfg.eval_seed,
+                rounds=cfg.oracle_rounds,
+                progress=cfg.progress,
+            ),
+        )
     if "lclaa" in trained:
         scale = {}
         for fraction in cfg.scale_fractions:
             name = f"lclaa_frac{fraction:g}"
-            config = {"augmented": augmented, "epochs": epochs, "fraction": fraction, "seed": cfg.seed,
-                      "policy_args": list(preset.policy_args.get("lclaa", ()))}
-            result = stages.run(f"train/{name}", config, lambda n=name, f=fraction: _train(
-                out, "lclaa", augmented, backbone, preset, cfg, name=n, train_fraction=f))
+            config = {
+                "augmented": augmented,
+                "epochs": epochs,
+                "fraction": fraction,
+                "seed": cfg.seed,
+                "policy_args": list(preset.policy_args.get("lclaa", ())),
+            }
+            result = stages.run(
+                f"train/{name}",
+                config,
+                lambda n=name, f=fraction: _train(
+                    out, "lclaa", augmented, backbone, preset, cfg, name=n, train_fraction=f
+                ),
+            )
             scale[str(fraction)] = stages.run(
-                f"eval/{name}", {**common, "checkpoint": result["checkpoint"]},
-                lambda n=name, c=result["checkpoint"]: _evaluate(out, n, c, preset, cfg, episodes_per_goal=episodes))
+                f"eval/{name}",
+                {**common, "checkpoint": result["checkpoint"]},
+                lambda n=name, c=result["checkpoint"]: _evaluate(out, n, c, preset, cfg, episodes_per_goal=episodes),
+            )
         found["scale"] = scale
     return found
 
@@ -270,9 +361,13 @@ def ship(summary: dict[str, Any], destination: Path | None = None) -> list[Path]
         for rows in results["protocols"].values():
             for row in rows.values():
                 row["source"] = source
-        rows = {"protocols": results["protocols"], "episodes_per_goal": results["episodes_per_goal"],
-                "seed": results["seed"], "complete": True, "source": f"make results ({summary['frames']} frames, "
-                f"{summary['epochs']} epochs; docs/results.md)"}
+        rows = {
+            "protocols": results["protocols"],
+            "episodes_per_goal": results["episodes_per_goal"],
+            "seed": results["seed"],
+            "complete": True,
+            "source": f"make results ({summary['frames']} frames, {summary['epochs']} epochs; docs/results.md)",
+        }
         (tmp / EVAL_RESULTS).write_text(json.dumps(rows, indent=2) + "\n")
         if target.exists():
             shutil.rmtree(target)
@@ -280,12 +375,17 @@ def ship(summary: dict[str, Any], destination: Path | None = None) -> list[Path]
         write_cards(policies=[target], eval_json=target / EVAL_RESULTS)
         card = target / "README.md"
         widths = " ".join(summary["policy_args"].get(policy_type, ())) or "the paper's widths"
-        card.write_text(card.read_text() + (
-            f"\n## Training scale (make results)\n\nTrained by `make results` on {summary['frames']} frames of Room A "
-            f"({summary['episodes_recorded']} expert episodes, random starts, 4 augmented views per frame), "
-            f"{summary['epochs']} epochs, over lcla-tiny, at {widths} (the paper's H = 512 is sized for SigLIP2's "
-            "768-d, 196-patch tokens; lcla-tiny has 128-d tokens and 49 patches). The evaluation above is its "
-            "rows of docs/results.md.\n"))
+        card.write_text(
+            card.read_text()
+            + (
+                "\n## Training scale (make results)\n\n"
+                f"Trained by `make results` on {summary['frames']} frames of Room A "
+                f"({summary['episodes_recorded']} expert episodes, random starts, 4 augmented views per frame), "
+                f"{summary['epochs']} epochs, over lcla-tiny, at {widths} (the paper's H = 512 is sized for SigLIP2's "
+                "768-d, 196-patch tokens; lcla-tiny has 128-d tokens and 49 patches). The evaluation above is its "
+                "rows of docs/results.md.\n"
+            )
+        )
         shipped.append(target)
     return shipped
 
@@ -303,31 +403,58 @@ def run_ablations(cfg: Any) -> dict[str, Any]:
     recorded, augmented = stages.done("record"), stages.done("augment")
     lclaa = stages.done("train/lclaa")
     if not (recorded and augmented and lclaa):
-        raise ValueError(f"{out / 'stages'}: the results run's record, augment and train/lclaa stages are not all "
-                         "finished; run make results (lcla-demo --preset=results) with this output_dir first")
+        raise ValueError(
+            f"{out / 'stages'}: the results run's record, augment and train/lclaa stages are not all "
+            "finished; run make results (lcla-demo --preset=results) with this output_dir first"
+        )
     augmented_root = augmented["result"]["augmented"]
     backbone, _ = resolve_backbone(cfg, out)
     episodes = cfg.episodes_per_goal or preset.episodes_per_goal
-    common = {"episodes_per_goal": episodes, "protocols": list(cfg.protocols or preset.protocols),
-              "seed": cfg.eval_seed}
+    common = {
+        "episodes_per_goal": episodes,
+        "protocols": list(cfg.protocols or preset.protocols),
+        "seed": cfg.eval_seed,
+    }
     checkpoints = {256: lclaa["result"]["checkpoint"]}
     for dz in ABLATION_LATENT_DIMS:
         args = (*preset.policy_args.get("lclaa", ()), f"--latent_dim={dz}")
         dz_preset = Preset(**{**preset.__dict__, "policy_args": {**preset.policy_args, "lclaa": args}})
-        config = {"augmented": augmented_root, "epochs": cfg.epochs or preset.epochs, "seed": cfg.seed,
-                  "policy_args": list(args)}
-        checkpoints[dz] = stages.run(f"train/lclaa_dz{dz}", config, lambda p=dz_preset, n=f"lclaa_dz{dz}": _train(
-            out, "lclaa", augmented_root, backbone, p, cfg, name=n))["checkpoint"]
-    latent = stages.run("eval/latent-dim", {**common, "checkpoints": checkpoints}, lambda: _evaluate(
-        out, "latent-dim", [checkpoints[d] for d in sorted(checkpoints)], preset, cfg, suite="latent-dim",
-        rooms=["room_b"]))
-    robustness = stages.run("eval/robustness", {**common, "checkpoint": checkpoints[256]}, lambda: _evaluate(
-        out, "robustness", checkpoints[256], preset, cfg, suite="robustness", rooms=["room_b"]))
+        config = {
+            "augmented": augmented_root,
+            "epochs": cfg.epochs or preset.epochs,
+            "seed": cfg.seed,
+            "policy_args": list(args),
+        }
+        checkpoints[dz] = stages.run(
+            f"train/lclaa_dz{dz}",
+            config,
+            lambda p=dz_preset, n=f"lclaa_dz{dz}": _train(out, "lclaa", augmented_root, backbone, p, cfg, name=n),
+        )["checkpoint"]
+    latent = stages.run(
+        "eval/latent-dim",
+        {**common, "checkpoints": checkpoints},
+        lambda: _evaluate(
+            out,
+            "latent-dim",
+            [checkpoints[d] for d in sorted(checkpoints)],
+            preset,
+            cfg,
+            suite="latent-dim",
+            rooms=["room_b"],
+        ),
+    )
+    robustness = stages.run(
+        "eval/robustness",
+        {**common, "checkpoint": checkpoints[256]},
+        lambda: _evaluate(out, "robustness", checkpoints[256], preset, cfg, suite="robustness", rooms=["room_b"]),
+    )
     tables = "\n".join(Path(r["table"]).read_text() for r in (latent, robustness))
     report = out / "results_ablations.md"
-    report.write_text("# Results: the paper's robustness and latent-dimension tables (make results-ablations)\n\n"
-                      f"Generated from the run under {out} ({episodes} episodes per goal of Room B, protocols "
-                      f"{', '.join(common['protocols'])}, env seeds {cfg.eval_seed} + i).\n\n{tables}")
+    report.write_text(
+        "# Results: the paper's robustness and latent-dimension tables (make results-ablations)\n\n"
+        f"Generated from the run under {out} ({episodes} episodes per goal of Room B, protocols "
+        f"{', '.join(common['protocols'])}, env seeds {cfg.eval_seed} + i).\n\n{tables}"
+    )
     if cfg.docs:
         shutil.copyfile(report, Path("docs") / "results_ablations.md")
     logger.info("ablations -> %s", report)
@@ -347,43 +474,75 @@ def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
     out = Path(cfg.output_dir)
     stages = Stages(out / "stages")
     t_all = time.perf_counter()
-    logger.info("results preset: %d frames, %d epochs, %s episodes per goal, protocols %s, %s images -> %s",
-                preset.frames, cfg.epochs or preset.epochs, cfg.episodes_per_goal or preset.episodes_per_goal,
-                list(cfg.protocols or preset.protocols), preset.image_size, out)
-    recorded = stages.run("record", {"frames": preset.frames, "seed": cfg.seed, "image_size": preset.image_size},
-                          lambda: _record(out, preset, cfg))
-    augmented = stages.run("augment", {"dataset": recorded, "seed": cfg.seed},
-                           lambda: _augment(out, recorded, cfg))["augmented"]
+    logger.info(
+        "results preset: %d frames, %d epochs, %s episodes per goal, protocols %s, %s images -> %s",
+        preset.frames,
+        cfg.epochs or preset.epochs,
+        cfg.episodes_per_goal or preset.episodes_per_goal,
+        list(cfg.protocols or preset.protocols),
+        preset.image_size,
+        out,
+    )
+    recorded = stages.run(
+        "record",
+        {"frames": preset.frames, "seed": cfg.seed, "image_size": preset.image_size},
+        lambda: _record(out, preset, cfg),
+    )
+    augmented = stages.run("augment", {"dataset": recorded, "seed": cfg.seed}, lambda: _augment(out, recorded, cfg))[
+        "augmented"
+    ]
     backbone, backbone_note = resolve_backbone(cfg, out)
     logger.info("backbone: %s", backbone_note)
     trained: dict[str, dict[str, Any]] = {}
     for policy_type in cfg.policies:
-        config = {"augmented": augmented, "backbone": cfg.backbone or DEFAULT_BACKBONE,
-                  "epochs": cfg.epochs or preset.epochs, "steps": cfg.steps, "batch_size": cfg.batch_size,
-                  "seed": cfg.seed,
-                  "policy_args": list(preset.policy_args.get(policy_type, ()))}
-        trained[policy_type] = stages.run(f"train/{policy_type}", config,
-                                          lambda p=policy_type: _train(out, p, augmented, backbone, preset, cfg))
-    eval_config = {"episodes_per_goal": cfg.episodes_per_goal or preset.episodes_per_goal,
-                   "max_goals": cfg.max_goals or preset.max_goals,
-                   "protocols": list(cfg.protocols or preset.protocols), "seed": cfg.eval_seed,
-                   "image_size": preset.image_size}
-    evaluated = {"expert": stages.run("eval/expert", eval_config,
-                                      lambda: _evaluate(out, "expert", "expert", preset, cfg))}
+        config = {
+            "augmented": augmented,
+            "backbone": cfg.backbone or DEFAULT_BACKBONE,
+            "epochs": cfg.epochs or preset.epochs,
+            "steps": cfg.steps,
+            "batch_size": cfg.batch_size,
+            "seed": cfg.seed,
+            "policy_args": list(preset.policy_args.get(policy_type, ())),
+        }
+        trained[policy_type] = stages.run(
+            f"train/{policy_type}", config, lambda p=policy_type: _train(out, p, augmented, backbone, preset, cfg)
+        )
+    eval_config = {
+        "episodes_per_goal": cfg.episodes_per_goal or preset.episodes_per_goal,
+        "max_goals": cfg.max_goals or preset.max_goals,
+        "protocols": list(cfg.protocols or preset.protocols),
+        "seed": cfg.eval_seed,
+        "image_size": preset.image_size,
+    }
+    evaluated = {
+        "expert": stages.run("eval/expert", eval_config, lambda: _evaluate(out, "expert", "expert", preset, cfg))
+    }
     for policy_type, result in trained.items():
         evaluated[policy_type] = stages.run(
-            f"eval/{policy_type}", {**eval_config, "checkpoint": result["checkpoint"]},
-            lambda p=policy_type, c=result["checkpoint"]: _evaluate(out, p, c, preset, cfg))
+            f"eval/{policy_type}",
+            {**eval_config, "checkpoint": result["checkpoint"]},
+            lambda p=policy_type, c=result["checkpoint"]: _evaluate(out, p, c, preset, cfg),
+        )
     analysis = _analyse(out, stages, cfg, preset, recorded, augmented, backbone, trained) if cfg.analysis else {}
-    summary = {"preset": "results", "frames": recorded["frames"], "episodes_recorded": recorded["episodes"],
-               "epochs": cfg.epochs or preset.epochs,
-               "policy_args": {k: list(v) for k, v in preset.policy_args.items()},
-               "backbone": backbone, "backbone_note": backbone_note, "dataset": recorded["dataset"],
-               "augmented": augmented, "trained": trained, "evaluated": evaluated, "eval": eval_config,
-               "stage_seconds": {k: round(v, 1) for k, v in stages.seconds.items()},
-               "analysis": analysis, "analysis_episodes_per_goal": cfg.analysis_episodes_per_goal,
-               "skipped_stages": stages.skipped,
-               "wall_seconds_this_run": round(time.perf_counter() - t_all, 1)}
+    summary = {
+        "preset": "results",
+        "frames": recorded["frames"],
+        "episodes_recorded": recorded["episodes"],
+        "epochs": cfg.epochs or preset.epochs,
+        "policy_args": {k: list(v) for k, v in preset.policy_args.items()},
+        "backbone": backbone,
+        "backbone_note": backbone_note,
+        "dataset": recorded["dataset"],
+        "augmented": augmented,
+        "trained": trained,
+        "evaluated": evaluated,
+        "eval": eval_config,
+        "stage_seconds": {k: round(v, 1) for k, v in stages.seconds.items()},
+        "analysis": analysis,
+        "analysis_episodes_per_goal": cfg.analysis_episodes_per_goal,
+        "skipped_stages": stages.skipped,
+        "wall_seconds_this_run": round(time.perf_counter() - t_all, 1),
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     if cfg.ship:
         summary["shipped"] = [str(p) for p in ship(summary)]

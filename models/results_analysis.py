@@ -36,8 +36,17 @@ def _states(dataset: str) -> np.ndarray:
     return np.asarray(read_frames(Path(dataset), [schema.STATE])[schema.STATE], np.float32)
 
 
-def _eval_state_agent(fn: Any, name: str, out: Path, episodes_per_goal: int, protocols: list[str], seed: int,
-                      progress: bool, env: Any = None, max_goals: int | None = None) -> dict[str, Any]:
+def _eval_state_agent(
+    fn: Any,
+    name: str,
+    out: Path,
+    episodes_per_goal: int,
+    protocols: list[str],
+    seed: int,
+    progress: bool,
+    env: Any = None,
+    max_goals: int | None = None,
+) -> dict[str, Any]:
     """``fn`` ((N, 159) -> (N, 2)) driven in both rooms under ``protocols``: {protocol: {room: summary}}.
     ``env``: the evaluation's ``EnvConfig`` (default: the main evaluation's, no domain randomisation)."""
     from models.eval.evaluate import evaluate_agent, protocol_env
@@ -49,14 +58,15 @@ def _eval_state_agent(fn: Any, name: str, out: Path, episodes_per_goal: int, pro
     for protocol in protocols:
         for room in ("room_a", "room_b"):
             config = protocol_env(env or EnvConfig(domain_randomization=False), room, protocol)
-            results.setdefault(protocol, {})[room] = evaluate_agent(agent, config, episodes_per_goal, seed,
-                                                                    num_envs=8, progress=progress,
-                                                                    max_goals=max_goals)["summary"]
+            results.setdefault(protocol, {})[room] = evaluate_agent(
+                agent, config, episodes_per_goal, seed, num_envs=8, progress=progress, max_goals=max_goals
+            )["summary"]
     return results
 
 
-def hint_sensitivity(dataset: str, out: Path, episodes_per_goal: int, protocols: list[str], seed: int,
-                     progress: bool = False) -> dict[str, Any]:
+def hint_sensitivity(
+    dataset: str, out: Path, episodes_per_goal: int, protocols: list[str], seed: int, progress: bool = False
+) -> dict[str, Any]:
     import torch
 
     from lcla_data import schema
@@ -77,15 +87,26 @@ def hint_sensitivity(dataset: str, out: Path, episodes_per_goal: int, protocols:
         obs[:, HINT_SLOT] = 0.0
         return expert.act(obs)
 
-    return {"frames": int(len(states)), "latent_relative_change_mean": float(rel.mean()),
-            "latent_relative_change_median": float(np.median(rel)),
-            "action_mse": float(np.mean((a - a0) ** 2)), "action_mse_scale": float(np.mean(a ** 2)),
-            "sr_without_hint": _eval_state_agent(without_hint, "expert_no_hint", out, episodes_per_goal, protocols,
-                                                 seed, progress)}
+    return {
+        "frames": int(len(states)),
+        "latent_relative_change_mean": float(rel.mean()),
+        "latent_relative_change_median": float(np.median(rel)),
+        "action_mse": float(np.mean((a - a0) ** 2)),
+        "action_mse_scale": float(np.mean(a**2)),
+        "sr_without_hint": _eval_state_agent(
+            without_hint, "expert_no_hint", out, episodes_per_goal, protocols, seed, progress
+        ),
+    }
 
 
-def latent_noise(validation: dict[str, dict[str, float]], out: Path, episodes_per_goal: int, protocols: list[str],
-                 seed: int, progress: bool = False) -> dict[str, Any]:
+def latent_noise(
+    validation: dict[str, dict[str, float]],
+    out: Path,
+    episodes_per_goal: int,
+    protocols: list[str],
+    seed: int,
+    progress: bool = False,
+) -> dict[str, Any]:
     from lcla_data import schema
     from recorders.expert import load_expert
     from recorders.expert.analysis import noisy_latent_policy
@@ -97,9 +118,18 @@ def latent_noise(validation: dict[str, dict[str, float]], out: Path, episodes_pe
             continue
         sigma = float(np.sqrt(metrics["latent_mse"]))
         rng = np.random.default_rng([seed, 1])
-        results[name] = {"sigma": sigma, "sr": _eval_state_agent(
-            noisy_latent_policy(expert, schema.DEFAULT_LATENT_DIM, sigma, rng), f"expert_noise_{name}", out,
-            episodes_per_goal, protocols, seed, progress)}
+        results[name] = {
+            "sigma": sigma,
+            "sr": _eval_state_agent(
+                noisy_latent_policy(expert, schema.DEFAULT_LATENT_DIM, sigma, rng),
+                f"expert_noise_{name}",
+                out,
+                episodes_per_goal,
+                protocols,
+                seed,
+                progress,
+            ),
+        }
     return results
 
 
@@ -131,8 +161,9 @@ def _fit_oracle(mlp: Any, states: Any, actor: Any, epochs: int, batch_size: int,
     for _ in range(epochs):
         for idx in torch.randperm(len(states), generator=generator).split(batch_size):
             z_hat = mlp(states[idx] / scale)
-            loss, _ = alignment_loss(z_hat, targets[idx], lambda z: actor.head_logits(z, tap), 0.1, LAMBDA_CONTRAST,
-                                     LAMBDA_ACTION, idx)
+            loss, _ = alignment_loss(
+                z_hat, targets[idx], lambda z: actor.head_logits(z, tap), 0.1, LAMBDA_CONTRAST, LAMBDA_ACTION, idx
+            )
             optimizer.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(mlp.parameters(), 1.0)
@@ -156,8 +187,16 @@ def _oracle_act(mlp: Any, actor: Any) -> Any:
     return act
 
 
-def oracle(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_goal: int, protocols: list[str],
-           seed: int, progress: bool = False) -> dict[str, Any]:
+def oracle(
+    dataset: str,
+    out: Path,
+    epochs: int,
+    batch_size: int,
+    episodes_per_goal: int,
+    protocols: list[str],
+    seed: int,
+    progress: bool = False,
+) -> dict[str, Any]:
     """The alignment loss (``models.policies.common.loss.alignment_loss``, the paper's weights) and the policies'
     optimiser (AdamW 3e-4, weight decay 1e-4, clip 1) on an MLP from the privileged state to the expert's z."""
     import torch
@@ -170,13 +209,19 @@ def oracle(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_g
     states = torch.from_numpy(_states(dataset))
     mlp = _oracle_mlp(states.shape[1], schema.DEFAULT_LATENT_DIM)
     fit = _fit_oracle(mlp, states, actor, epochs, batch_size, seed)
-    return {"parameters": sum(p.numel() for p in mlp.parameters()), "epochs": epochs, **fit,
-            "sr": _eval_state_agent(_oracle_act(mlp, actor), "oracle_state_mlp", out, episodes_per_goal, protocols,
-                                    seed, progress)}
+    return {
+        "parameters": sum(p.numel() for p in mlp.parameters()),
+        "epochs": epochs,
+        **fit,
+        "sr": _eval_state_agent(
+            _oracle_act(mlp, actor), "oracle_state_mlp", out, episodes_per_goal, protocols, seed, progress
+        ),
+    }
 
 
-def drive_mixed(act: Any, expert: Any, beta: float, frames: int, seed: int, room: str = "room_a",
-                env: Any = None) -> dict[str, Any]:
+def drive_mixed(
+    act: Any, expert: Any, beta: float, frames: int, seed: int, room: str = "room_a", env: Any = None
+) -> dict[str, Any]:
     """DAgger's data collection on the privileged state: episodes of ``room`` (random starts and goals, env seeds
     ``seed + i``) where each step executes the expert's action with probability ``beta``, else ``act``'s, until
     ``frames`` states are visited (``env``: the ``EnvConfig`` besides room and start, default the evaluation's).
@@ -205,10 +250,23 @@ def drive_mixed(act: Any, expert: Any, beta: float, frames: int, seed: int, room
     return {"states": np.stack(states), "episodes": len(outcomes), "success_rate": float(np.mean(outcomes))}
 
 
-def oracle_online(dataset: str, out: Path, epochs: int, batch_size: int, episodes_per_goal: int,
-                  protocols: list[str], seed: int, rounds: int = 4, frames_per_round: int = 4000,
-                  beta0: float = 0.5, beta_decay: float = 0.5, epochs_per_round: int = 1,
-                  progress: bool = False, env: Any = None, max_goals: int | None = None) -> dict[str, Any]:
+def oracle_online(
+    dataset: str,
+    out: Path,
+    epochs: int,
+    batch_size: int,
+    episodes_per_goal: int,
+    protocols: list[str],
+    seed: int,
+    rounds: int = 4,
+    frames_per_round: int = 4000,
+    beta0: float = 0.5,
+    beta_decay: float = 0.5,
+    epochs_per_round: int = 1,
+    progress: bool = False,
+    env: Any = None,
+    max_goals: int | None = None,
+) -> dict[str, Any]:
     """``lcla-align-online``'s rounds on the oracle input (the privileged state, no images): round 0 is ``oracle``'s
     offline MLP; round k drives it beta_k-mixed with the expert in Room A (random starts, seeds never the
     evaluation's), labels the visited states with the frozen expert's latents, aggregates and retrains from
@@ -224,18 +282,51 @@ def oracle_online(dataset: str, out: Path, epochs: int, batch_size: int, episode
     states = torch.from_numpy(_states(dataset))
     mlp = _oracle_mlp(states.shape[1], schema.DEFAULT_LATENT_DIM)
     fit = _fit_oracle(mlp, states, actor, epochs, batch_size, seed)
-    table = [{"round": 0, "beta": None, "frames_added": 0, "aggregate_frames": len(states), **fit,
-              "sr": _eval_state_agent(_oracle_act(mlp, actor), "oracle_round0", out, episodes_per_goal, protocols,
-                                      seed, progress, env, max_goals)}]
+    table = [
+        {
+            "round": 0,
+            "beta": None,
+            "frames_added": 0,
+            "aggregate_frames": len(states),
+            **fit,
+            "sr": _eval_state_agent(
+                _oracle_act(mlp, actor),
+                "oracle_round0",
+                out,
+                episodes_per_goal,
+                protocols,
+                seed,
+                progress,
+                env,
+                max_goals,
+            ),
+        }
+    ]
     for k in range(1, rounds + 1):
         beta = beta0 * beta_decay ** (k - 1)
-        visited = drive_mixed(_oracle_act(mlp, actor), expert, beta, frames_per_round, 2_000_000 + 100_000 * k,
-                              env=env)
+        visited = drive_mixed(_oracle_act(mlp, actor), expert, beta, frames_per_round, 2_000_000 + 100_000 * k, env=env)
         states = torch.cat([states, torch.from_numpy(visited["states"])])
         fit = _fit_oracle(mlp, states, actor, epochs_per_round, batch_size, seed + k)
-        table.append({"round": k, "beta": beta, "frames_added": len(visited["states"]),
-                      "aggregate_frames": len(states), "rollout_success_rate": visited["success_rate"], **fit,
-                      "sr": _eval_state_agent(_oracle_act(mlp, actor), f"oracle_round{k}", out, episodes_per_goal,
-                                              protocols, seed, progress, env, max_goals)})
+        table.append(
+            {
+                "round": k,
+                "beta": beta,
+                "frames_added": len(visited["states"]),
+                "aggregate_frames": len(states),
+                "rollout_success_rate": visited["success_rate"],
+                **fit,
+                "sr": _eval_state_agent(
+                    _oracle_act(mlp, actor),
+                    f"oracle_round{k}",
+                    out,
+                    episodes_per_goal,
+                    protocols,
+                    seed,
+                    progress,
+                    env,
+                    max_goals,
+                ),
+            }
+        )
         logger.info("oracle round %d: %s", k, table[-1])
     return {"parameters": sum(p.numel() for p in mlp.parameters()), "rounds": table}

@@ -54,19 +54,24 @@ def pooled(room: str, protocols: dict[str, dict[str, Any]], name: str) -> dict[s
 
 
 def field_table(rows: dict[str, Any], protocol: str) -> str:
-    lines = [f"**Protocol {protocol}: every metric** (SR, SPL, collisions and timeouts as in the paper; SoftSPL and "
-             "the geodesic distance to the goal at the end (m) as in Habitat's ObjectNav)", "",
-             "| Method | Room | Episodes | SR (%) | SPL | SoftSPL | Coll. (%) | Timeout (%) | Dist. to goal (m) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"**Protocol {protocol}: every metric** (SR, SPL, collisions and timeouts as in the paper; SoftSPL and "
+        "the geodesic distance to the goal at the end (m) as in Habitat's ObjectNav)",
+        "",
+        "| Method | Room | Episodes | SR (%) | SPL | SoftSPL | Coll. (%) | Timeout (%) | Dist. to goal (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for key in ("expert", "lcbc", "pela", "lclaa"):
         if key not in rows:
             continue
         for room in ROOMS:
             m = rows[key].get(room)
             if m:
-                lines.append(f"| {LABEL[key]} | {ROOM_LABEL[room]} | {m['episodes']} | {_pct(m['success_rate'])} | "
-                             f"{_num(m['spl'])} | {_num(m.get('soft_spl'))} | {_pct(m['collision_rate'])} | "
-                             f"{_pct(m['timeout_rate'])} | {_num(m.get('distance_to_goal'), 2)} |")
+                lines.append(
+                    f"| {LABEL[key]} | {ROOM_LABEL[room]} | {m['episodes']} | {_pct(m['success_rate'])} | "
+                    f"{_num(m['spl'])} | {_num(m.get('soft_spl'))} | {_pct(m['collision_rate'])} | "
+                    f"{_pct(m['timeout_rate'])} | {_num(m.get('distance_to_goal'), 2)} |"
+                )
     return "\n".join(lines) + "\n"
 
 
@@ -75,14 +80,19 @@ def per_goal_table(rows: dict[str, Any], protocol: str, room: str) -> str:
     if not keys:
         return ""
     goals = list(rows[keys[0]]["per_goal"][room])
-    lines = [f"**{ROOM_LABEL[room]}, protocol {protocol}: SR (%) / collisions (%) / SoftSPL per goal**", "",
-             "| Goal | " + " | ".join(LABEL[k] for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    lines = [
+        f"**{ROOM_LABEL[room]}, protocol {protocol}: SR (%) / collisions (%) / SoftSPL per goal**",
+        "",
+        "| Goal | " + " | ".join(LABEL[k] for k in keys) + " |",
+        "|---" * (len(keys) + 1) + "|",
+    ]
     for goal in goals:
         cells = []
         for k in keys:
             m = rows[k]["per_goal"][room].get(goal)
-            cells.append(f"{_pct(m['success_rate'])} / {_pct(m['collision_rate'])} / {_num(m.get('soft_spl'), 2)}"
-                         if m else "--")
+            cells.append(
+                f"{_pct(m['success_rate'])} / {_pct(m['collision_rate'])} / {_num(m.get('soft_spl'), 2)}" if m else "--"
+            )
         lines.append(f"| {goal} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -92,8 +102,9 @@ def acceptance_table(protocols: dict[str, dict[str, Any]]) -> str:
     if "lclaa" not in next(iter(protocols.values()), {}):
         return ""
     lcla = {room: pooled(room, protocols, "lclaa") for room in ROOMS}
-    cells = [f"{_pct(lcla[r]['success_rate'])} % ({lcla[r]['episodes']} ep.) | >= {_pct(TARGET_SR[r])} %"
-             for r in ROOMS]
+    cells = [
+        f"{_pct(lcla[r]['success_rate'])} % ({lcla[r]['episodes']} ep.) | >= {_pct(TARGET_SR[r])} %" for r in ROOMS
+    ]
     lines.append("| LCLA SR | " + " | ".join(cells) + " |")
     for other in ("pela", "lcbc"):
         if other not in next(iter(protocols.values())):
@@ -130,7 +141,9 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
             f"{hint['frames']} recorded states, zeroing the last obstacle slot (the planner's pursuit point) moves the "
             f"expert's 256-d latent by {100 * hint['latent_relative_change_mean']:.0f} % of its norm on average "
             f"(median {100 * hint['latent_relative_change_median']:.0f} %) and its action by an MSE of "
-            f"{hint['action_mse']:.4f} (the actions' mean square is {hint['action_mse_scale']:.4f}).", ""]
+            f"{hint['action_mse']:.4f} (the actions' mean square is {hint['action_mse_scale']:.4f}).",
+            "",
+        ]
     header = "| Agent | " + " | ".join(f"SR A / B (%), {p}" for p in names) + " |"
     rule = "|---" * (len(names) + 1) + "|"
     rows = []
@@ -139,33 +152,58 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
     if hint:
         rows.append("| expert v5, hint slot zeroed | " + _sr_cells(hint["sr_without_hint"]) + " |")
     for name, item in (found.get("latent_noise") or {}).items():
-        rows.append(f"| expert v5 + N(0, {item['sigma']:.3f}^2) on z (= {LABEL.get(name, name)}'s validation latent "
-                    f"RMSE) | " + _sr_cells(item["sr"]) + " |")
+        rows.append(
+            f"| expert v5 + N(0, {item['sigma']:.3f}^2) on z (= {LABEL.get(name, name)}'s validation latent "
+            f"RMSE) | " + _sr_cells(item["sr"]) + " |"
+        )
     oracle = found.get("oracle")
     if oracle:
-        rows.append(f"| oracle: the alignment recipe on the privileged state (MLP, {oracle['parameters'] / 1e6:.2f} M, "
-                    f"train cosine {oracle['train_latent_cosine']:.3f}) | " + _sr_cells(oracle["sr"]) + " |")
+        rows.append(
+            f"| oracle: the alignment recipe on the privileged state (MLP, {oracle['parameters'] / 1e6:.2f} M, "
+            f"train cosine {oracle['train_latent_cosine']:.3f}) | " + _sr_cells(oracle["sr"]) + " |"
+        )
     for row in (found.get("oracle_online") or {}).get("rounds", [])[1:]:
-        rows.append(f"| oracle after on-policy round {row['round']} (beta {row['beta']:g}, {row['aggregate_frames']} "
-                    f"states) | " + _sr_cells(row["sr"]) + " |")
+        rows.append(
+            f"| oracle after on-policy round {row['round']} (beta {row['beta']:g}, {row['aggregate_frames']} "
+            f"states) | " + _sr_cells(row["sr"]) + " |"
+        )
     for key in POLICY_TYPES:
         if key in next(iter(protocols.values()), {}):
-            rows.append(f"| {LABEL[key]} (main evaluation) | " + " | ".join(_ab(protocols[p][key]) for p in names)
-                        + " |")
+            rows.append(
+                f"| {LABEL[key]} (main evaluation) | " + " | ".join(_ab(protocols[p][key]) for p in names) + " |"
+            )
     for fraction, item in (found.get("scale") or {}).items():
         results = json.loads(Path(item["results"]).read_text())["protocols"]
-        rows.append(f"| {LABEL['lclaa']} on {float(fraction):g} of the training episodes | " + " | ".join(
-            _ab(results[p]["lclaa"]) for p in names if p in results) + " |")
-    lines += [f"**2. Success rates of the diagnostic agents** ({episodes or '--'} episodes per goal, room and protocol "
-              "for the diagnostics (seeds eval_seed + i, the first of the main evaluation's), every goal; the main "
-              "evaluation's rows (10 per goal) for comparison)", "", header, rule, *rows, ""]
-    val_rows = [f"| {LABEL.get(k, k)} | {_num(v['validation'].get('latent_cosine'))} | "
-                f"{_num(v['validation'].get('latent_mse'), 4)} | {_num(v['validation'].get('action_mse'), 4)} |"
-                for k, v in summary["trained"].items() if v.get("validation")]
-    lines += ["**3. Latent error into action error** (held-out validation episodes, the camera view; the expert's head "
-              "on the true latent gives action MSE 0 by construction)", "",
-              "| Policy | latent cosine | latent MSE | action MSE through the head (LCBC: its own) |",
-              "|---|---|---|---|", *val_rows, ""]
+        rows.append(
+            f"| {LABEL['lclaa']} on {float(fraction):g} of the training episodes | "
+            + " | ".join(_ab(results[p]["lclaa"]) for p in names if p in results)
+            + " |"
+        )
+    lines += [
+        f"**2. Success rates of the diagnostic agents** ({episodes or '--'} episodes per goal, room and protocol "
+        "for the diagnostics (seeds eval_seed + i, the first of the main evaluation's), every goal; the main "
+        "evaluation's rows (10 per goal) for comparison)",
+        "",
+        header,
+        rule,
+        *rows,
+        "",
+    ]
+    val_rows = [
+        f"| {LABEL.get(k, k)} | {_num(v['validation'].get('latent_cosine'))} | "
+        f"{_num(v['validation'].get('latent_mse'), 4)} | {_num(v['validation'].get('action_mse'), 4)} |"
+        for k, v in summary["trained"].items()
+        if v.get("validation")
+    ]
+    lines += [
+        "**3. Latent error into action error** (held-out validation episodes, the camera view; the expert's head "
+        "on the true latent gives action MSE 0 by construction)",
+        "",
+        "| Policy | latent cosine | latent MSE | action MSE through the head (LCBC: its own) |",
+        "|---|---|---|---|",
+        *val_rows,
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -178,8 +216,11 @@ def plot_curves(summary: dict[str, Any], path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = (("loss", "validation loss"), ("latent_cosine", "latent cosine (validation)"),
-              ("action_mse", "action MSE (validation)"))
+    panels = (
+        ("loss", "validation loss"),
+        ("latent_cosine", "latent cosine (validation)"),
+        ("action_mse", "action MSE (validation)"),
+    )
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), dpi=100)
     drawn = False
     for name, trained in summary["trained"].items():
@@ -208,8 +249,11 @@ def plot_curves(summary: dict[str, Any], path: Path) -> Path | None:
 def machine() -> str:
     model = "unknown CPU"
     try:
-        model = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                     if line.startswith("model name"))
+        model = next(
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        )
     except (OSError, StopIteration):
         pass
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
@@ -218,8 +262,13 @@ def machine() -> str:
 
 def commit() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True, cwd=Path(__file__).parent).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).parent,
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -244,7 +293,8 @@ def write_report(out: Path, summary: dict[str, Any], docs: bool = False, argv: l
         f"{summary['backbone_note']}.",
         f"- Adapter widths: {widths} (the paper's H = 512 is sized for SigLIP2's 768-d, 196-patch tokens; lcla-tiny "
         "has 128-d tokens and 49 patches). Trained parameters: "
-        + ", ".join(f"{LABEL.get(k, k)} {v / 1e6:.2f} M" for k, v in params.items() if v) + ".",
+        + ", ".join(f"{LABEL.get(k, k)} {v / 1e6:.2f} M" for k, v in params.items() if v)
+        + ".",
         f"- Evaluation: every goal of both rooms, {summary['eval']['episodes_per_goal']} episodes per goal, room and "
         f"protocol, env seeds {summary['eval']['seed']} + i (never a recording seed), protocols "
         f"{', '.join(summary['eval']['protocols'])}.",
@@ -274,11 +324,22 @@ def write_report(out: Path, summary: dict[str, Any], docs: bool = False, argv: l
     for name, trained in summary["trained"].items():
         v = trained.get("validation") or {}
         parts.append(f"- {LABEL.get(name, name)}: last validation " + ", ".join(f"{k} {x:.4f}" for k, x in v.items()))
-    parts += ["", "## Wall time per stage", "", "| stage | minutes |", "|---|---|", stage_rows,
-              f"| **all stages** | {total / 60:.1f} |", ""]
+    parts += [
+        "",
+        "## Wall time per stage",
+        "",
+        "| stage | minutes |",
+        "|---|---|",
+        stage_rows,
+        f"| **all stages** | {total / 60:.1f} |",
+        "",
+    ]
     if summary.get("skipped_stages"):
-        parts += [f"Stages finished by an earlier invocation and skipped by the last one: "
-                  f"{', '.join(summary['skipped_stages'])} (their minutes are the earlier run's).", ""]
+        parts += [
+            f"Stages finished by an earlier invocation and skipped by the last one: "
+            f"{', '.join(summary['skipped_stages'])} (their minutes are the earlier run's).",
+            "",
+        ]
     if summary.get("analysis"):
         parts += ["## Where the gap to the expert comes from", "", analysis_section(summary, protocols), ""]
     text = "\n".join(parts)

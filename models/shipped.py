@@ -13,8 +13,11 @@ EVAL_RESULTS = "eval_results.json"  # beside the weights: {"protocols": {protoco
 
 
 def shipped_policy_names() -> list[str]:
-    return sorted(p.name for p in SHIPPED_POLICIES.iterdir() if (p / "config.json").is_file()) \
-        if SHIPPED_POLICIES.is_dir() else []
+    return (
+        sorted(p.name for p in SHIPPED_POLICIES.iterdir() if (p / "config.json").is_file())
+        if SHIPPED_POLICIES.is_dir()
+        else []
+    )
 
 
 def policy_dir(name_or_path: str | Path) -> Path:

@@ -103,7 +103,7 @@ def split_policy_args(argv: list[str]) -> tuple[list[str], list[str]]:
         if not arg.startswith("--policy.") or arg.split("=", 1)[0] == "--policy.type":
             train_args.append(arg)
             continue
-        policy_args.append("--" + arg[len("--policy."):])
+        policy_args.append("--" + arg[len("--policy.") :])
         # "--policy.x 256": 256 is x's value; before another flag there is none, and draccus says so
         if "=" not in arg and i < len(argv) and not argv[i].startswith("--"):
             policy_args.append(argv[i])
@@ -119,8 +119,11 @@ def make_policy_config(policy_type: str, policy_args: list[str], device: str) ->
 
     config_class = PreTrainedConfig.get_choice_class(policy_type)
     try:
-        config = draccus.parse(config_class=config_class, args=[*policy_args, f"--device={device}"],
-                               prog=f"lcla-train --policy.type={policy_type}")
+        config = draccus.parse(
+            config_class=config_class,
+            args=[*policy_args, f"--device={device}"],
+            prog=f"lcla-train --policy.type={policy_type}",
+        )
     except SystemExit as exc:  # draccus printed which flag is wrong
         raise TrainError(f"--policy.*: not valid for policy type {policy_type!r}: {policy_args}") from exc
     except draccus.utils.ParsingError as exc:  # a config check failed: its ValueError names the field
@@ -137,11 +140,16 @@ def check_views(cfg: TrainConfig, train_views: list[str], info: dict[str, Any]) 
     if len(train_views) < 2 or len(present) != 1:  # none present: open_dataset names the missing camera
         return
     if not cfg.allow_single_view:
-        raise TrainError(f"{cfg.dataset.root}: 1 of the {len(train_views)} policy.train_views ({present[0]}), no "
-                         f"augmented camera views; expected an augmented dataset: run lcla-augment "
-                         f"--src={cfg.dataset.root} first, or pass --allow_single_view=true")
-    logger.warning("%s has no augmented camera views: training on %s alone (--allow_single_view=true)",
-                   cfg.dataset.root, present[0])
+        raise TrainError(
+            f"{cfg.dataset.root}: 1 of the {len(train_views)} policy.train_views ({present[0]}), no "
+            f"augmented camera views; expected an augmented dataset: run lcla-augment "
+            f"--src={cfg.dataset.root} first, or pass --allow_single_view=true"
+        )
+    logger.warning(
+        "%s has no augmented camera views: training on %s alone (--allow_single_view=true)",
+        cfg.dataset.root,
+        present[0],
+    )
 
 
 def split_episodes(total: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
@@ -162,8 +170,9 @@ class CachedFrames:
 
     def __init__(self, dataset: Any, keys: list[str]):
         self.columns = dataset.hf_dataset.select_columns(["index", "task_index", *keys]).with_format("torch")
-        self.tasks = {int(i): str(t) for t, i in zip(dataset.meta.tasks.index, dataset.meta.tasks["task_index"],
-                                                      strict=True)}
+        self.tasks = {
+            int(i): str(t) for t, i in zip(dataset.meta.tasks.index, dataset.meta.tasks["task_index"], strict=True)
+        }
 
     def __len__(self) -> int:
         return len(self.columns)
@@ -198,19 +207,26 @@ def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, A
 
     backbone = policy.backbone
     if not cfg.cache or cfg.cache_views == "on_the_fly":
-        logger.info("embedding cache off (%s): the backbone encodes every view of every batch (on_the_fly)",
-                    "--cache=false" if not cfg.cache else "--cache_views=on_the_fly")
+        logger.info(
+            "embedding cache off (%s): the backbone encodes every view of every batch (on_the_fly)",
+            "--cache=false" if not cfg.cache else "--cache_views=on_the_fly",
+        )
         return {}
-    directories = {key: cfg.cache_dir / key / backbone.fingerprint()[:16] if cfg.cache_dir is not None
-                   else default_directory(cfg.dataset.root, key, backbone) for key in views}
+    directories = {
+        key: cfg.cache_dir / key / backbone.fingerprint()[:16]
+        if cfg.cache_dir is not None
+        else default_directory(cfg.dataset.root, key, backbone)
+        for key in views
+    }
     frames = int(read_info(cfg.dataset.root)["total_frames"])
     plan = plan_caches(frames, views, policy.config.camera, backbone, directories, cfg.cache_views)
     logger.info("%s", plan.summary)
     caches = {}
     for key in plan.cached:
         prefix = None if cfg.cache_prefix_dir is None else cfg.cache_prefix_dir / key / backbone.fingerprint()[:16]
-        cache = EmbeddingCache.build_or_open(cfg.dataset.root, key, backbone, directory=directories[key],
-                                             progress=cfg.progress, prefix=prefix)
+        cache = EmbeddingCache.build_or_open(
+            cfg.dataset.root, key, backbone, directory=directories[key], progress=cfg.progress, prefix=prefix
+        )
         if not cache.cached:  # the disk filled up meanwhile: the build said so
             logger.warning("embedding cache of %s could not be built: every view on the fly (on_the_fly)", key)
             return {}
@@ -226,8 +242,9 @@ def make_loader(dataset: Any, cfg: TrainConfig, order: list[int] | None = None) 
         from lerobot.datasets import video_utils
 
         getattr(video_utils, "_default_decoder_cache", {}).clear()
-    return torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, sampler=order, drop_last=False,
-                                       num_workers=cfg.num_workers)
+    return torch.utils.data.DataLoader(
+        dataset, batch_size=cfg.batch_size, sampler=order, drop_last=False, num_workers=cfg.num_workers
+    )
 
 
 def epoch_order(size: int, seed: int, epoch: int) -> list[int]:
@@ -378,8 +395,16 @@ def newest_checkpoint(output_dir: Path) -> Path | None:
     return max(steps, key=lambda p: int(p.name)) if steps else None
 
 
-def save_checkpoint(cfg: TrainConfig, step: int, policy: Any, preprocessor: Any, postprocessor: Any,
-                    optimizer: Any, scheduler: Any, val_metrics: dict[str, float]) -> Path:
+def save_checkpoint(
+    cfg: TrainConfig,
+    step: int,
+    policy: Any,
+    preprocessor: Any,
+    postprocessor: Any,
+    optimizer: Any,
+    scheduler: Any,
+    val_metrics: dict[str, float],
+) -> Path:
     import json
 
     import draccus
@@ -393,8 +418,9 @@ def save_checkpoint(cfg: TrainConfig, step: int, policy: Any, preprocessor: Any,
     policy.save_pretrained(pretrained)
     preprocessor.save_pretrained(pretrained)
     postprocessor.save_pretrained(pretrained)
-    (pretrained / "lcla_train_config.json").write_text(json.dumps(
-        {"train": draccus.encode(cfg), "validation": val_metrics}, indent=2, default=str) + "\n")
+    (pretrained / "lcla_train_config.json").write_text(
+        json.dumps({"train": draccus.encode(cfg), "validation": val_metrics}, indent=2, default=str) + "\n"
+    )
     save_training_state(tmp, step, optimizer, scheduler)
     if directory.exists():
         shutil.rmtree(directory)
@@ -410,8 +436,9 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
         check_can_push(cfg.hub_repo_id)  # before any work: offline fails in one line, not after training
     read_info(cfg.dataset.root)  # a usable dataset root, or one line naming what is wrong
     if cfg.epochs < 1 or cfg.batch_size < 1 or (cfg.steps is not None and cfg.steps < 1):
-        raise TrainError(f"epochs, batch_size and steps must be >= 1; found {cfg.epochs}, {cfg.batch_size}, "
-                         f"{cfg.steps}")
+        raise TrainError(
+            f"epochs, batch_size and steps must be >= 1; found {cfg.epochs}, {cfg.batch_size}, {cfg.steps}"
+        )
     if cfg.save_every is not None and cfg.save_every < 1:
         raise TrainError(f"save_every: expected >= 1 steps (or None), found {cfg.save_every}")
     last = newest_checkpoint(cfg.output_dir)
@@ -420,12 +447,17 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     if cfg.resume and (cfg.output_dir / "checkpoints" / "last").resolve() != last.resolve():
         from lerobot.common.train_utils import update_last_checkpoint
 
-        logger.warning("%s: checkpoints/last did not point at the newest checkpoint (a kill between the rename and "
-                       "the link's update); it does now", last)
+        logger.warning(
+            "%s: checkpoints/last did not point at the newest checkpoint (a kill between the rename and "
+            "the link's update); it does now",
+            last,
+        )
         update_last_checkpoint(last)
     if not cfg.resume and cfg.output_dir.exists() and any(cfg.output_dir.iterdir()):
-        raise TrainError(f"output_dir: {cfg.output_dir} exists and is not empty; pass --resume=true to continue "
-                         "it or choose another --output_dir")
+        raise TrainError(
+            f"output_dir: {cfg.output_dir} exists and is not empty; pass --resume=true to continue "
+            "it or choose another --output_dir"
+        )
 
     import torch
     from accelerate import Accelerator
@@ -448,7 +480,8 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
         import models.policies  # noqa: F401  (registers the policy types)
 
         policy_cfg = PreTrainedConfig.from_pretrained(
-            last / "pretrained_model", cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"])
+            last / "pretrained_model", cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"]
+        )
         policy_cfg.pretrained_path = last / "pretrained_model"
     elif cfg.init_from is not None:  # a warm start (on-policy rounds, models.online): weights only
         from lerobot.configs import PreTrainedConfig
@@ -458,12 +491,15 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
         start = Path(cfg.init_from)
         start = start if (start / "config.json").is_file() else start / "checkpoints" / "last" / "pretrained_model"
         if not (start / "config.json").is_file():
-            raise TrainError(f"init_from: {cfg.init_from} holds no policy checkpoint (config.json); expected an "
-                             "lcla-train output directory or its pretrained_model")
+            raise TrainError(
+                f"init_from: {cfg.init_from} holds no policy checkpoint (config.json); expected an "
+                "lcla-train output directory or its pretrained_model"
+            )
         read_json(start / "config.json", "policy's config.json (lcla-train writes it beside the weights)")
         check_safetensors(start / "model.safetensors")  # whole, before lerobot's loader sees it
         policy_cfg = PreTrainedConfig.from_pretrained(
-            start, cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"])
+            start, cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"]
+        )
         policy_cfg.pretrained_path = start
     else:
         policy_cfg = make_policy_config(cfg.policy.type, policy_args or [], accelerator.device.type)
@@ -475,7 +511,7 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     train_eps, val_eps = split_episodes(int(info["total_episodes"]), cfg.dataset.val_fraction, cfg.dataset.split_seed)
     if not 0.0 < cfg.dataset.train_fraction <= 1.0:
         raise TrainError(f"dataset.train_fraction: expected a value in (0, 1], found {cfg.dataset.train_fraction}")
-    train_eps = train_eps[:max(1, round(cfg.dataset.train_fraction * len(train_eps)))]  # validation stays the same
+    train_eps = train_eps[: max(1, round(cfg.dataset.train_fraction * len(train_eps)))]  # validation stays the same
     train_ds = open_dataset(cfg.dataset.root, require=needs, episodes=train_eps)
     val_ds = open_dataset(cfg.dataset.root, require=needs, episodes=val_eps)
 
@@ -483,8 +519,9 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     if getattr(policy, "uses_expert", False):  # the recorded latents must be this expert's (issue 8)
         from lcla_data.dataset import check_dataset_expert
 
-        check_dataset_expert(cfg.dataset.root, policy.expert.weights_hash(),
-                             f"the policy's expert {policy.expert.source!r}")
+        check_dataset_expert(
+            cfg.dataset.root, policy.expert.weights_hash(), f"the policy's expert {policy.expert.source!r}"
+        )
     policy.train()
     preprocessor, postprocessor = make_pre_post_processors(policy_cfg, dataset_stats=train_ds.meta.stats)
     views = [k for k in policy_cfg.train_views if k in train_ds.meta.camera_keys] or [policy_cfg.camera]
@@ -521,16 +558,32 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     if log is not None and cfg.resume:
         log.truncate(step)
     if is_main:
-        logger.info("%s: %d adapter parameters (backbone %s and expert frozen, not trained, not saved); %d train / "
-                    "%d validation episodes, %d frames x %d view(s); %d steps of batch %d; mixed precision %s",
-                    policy_cfg.type, model.num_adapter_parameters(), policy_cfg.backbone, len(train_eps),
-                    len(val_eps), len(train_ds), len(views), total_steps, cfg.batch_size, mixed)
-    bar = tqdm(total=total_steps, initial=step, desc=f"lcla-train {policy_cfg.type}", unit="step",
-               disable=not (cfg.progress and is_main))
+        logger.info(
+            "%s: %d adapter parameters (backbone %s and expert frozen, not trained, not saved); %d train / "
+            "%d validation episodes, %d frames x %d view(s); %d steps of batch %d; mixed precision %s",
+            policy_cfg.type,
+            model.num_adapter_parameters(),
+            policy_cfg.backbone,
+            len(train_eps),
+            len(val_eps),
+            len(train_ds),
+            len(views),
+            total_steps,
+            cfg.batch_size,
+            mixed,
+        )
+    bar = tqdm(
+        total=total_steps,
+        initial=step,
+        desc=f"lcla-train {policy_cfg.type}",
+        unit="step",
+        disable=not (cfg.progress and is_main),
+    )
     metrics: dict[str, float] = {}
     if cfg.resume:  # the checkpoint's validation, until the next epoch's end replaces it
-        metrics = read_json(last / "pretrained_model" / "lcla_train_config.json",
-                            "lcla-train settings of the checkpoint to resume").get("validation", {})
+        metrics = read_json(
+            last / "pretrained_model" / "lcla_train_config.json", "lcla-train settings of the checkpoint to resume"
+        ).get("validation", {})
 
     def checkpoint(epoch_end: bool) -> None:
         nonlocal metrics
@@ -541,15 +594,20 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
             log.val(step, epoch + 1, metrics)
         directory = save_checkpoint(cfg, step, model, preprocessor, postprocessor, optimizer, scheduler, metrics)
         if epoch_end:
-            logger.info("epoch %d (step %d): validation %s; checkpoint %s", epoch + 1, step,
-                        ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()), directory)
+            logger.info(
+                "epoch %d (step %d): validation %s; checkpoint %s",
+                epoch + 1,
+                step,
+                ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()),
+                directory,
+            )
 
     try:
         for epoch in range(step // max(steps_per_epoch, 1), cfg.epochs):
             if step >= total_steps:
                 break
             taken = step - epoch * steps_per_epoch  # batches of this epoch already trained (resume)
-            order = epoch_order(len(train_data), cfg.seed, epoch)[taken * cfg.batch_size * accelerator.num_processes:]
+            order = epoch_order(len(train_data), cfg.seed, epoch)[taken * cfg.batch_size * accelerator.num_processes :]
             for raw in accelerator.prepare(make_loader(train_data, cfg, order)):
                 batch = prepare_batch(raw, preprocessor, features, keep)
                 with accelerator.autocast():

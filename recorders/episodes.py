@@ -173,8 +173,9 @@ class EgoRenderer:
 
     def _draw(self, env: Any, out: np.ndarray | None) -> np.ndarray:
         mj = self._mujoco
-        mj.mjv_updateScene(env.model, env.data, self._option, None, self._camera, mj.mjtCatBit.mjCAT_ALL,
-                           self._renderer.scene)
+        mj.mjv_updateScene(
+            env.model, env.data, self._option, None, self._camera, mj.mjtCatBit.mjCAT_ALL, self._renderer.scene
+        )
         return self._renderer.render(out=out)
 
     def close(self) -> None:
@@ -233,8 +234,12 @@ def run_episodes(
 
         from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs), desc=f"eval {agent.name} {env_config.room}", unit="ep",
-                   mininterval=0.5 if sys.stderr.isatty() else 30)
+        bar = tqdm(
+            total=len(jobs),
+            desc=f"eval {agent.name} {env_config.room}",
+            unit="ep",
+            mininterval=0.5 if sys.stderr.isatty() else 30,
+        )
     queue = _JobQueue(len(jobs))
     groups = [envs[w::workers] for w in range(workers)]
     spent = [dict.fromkeys(PHASES, 0.0) for _ in groups]
@@ -303,10 +308,18 @@ class _JobQueue:
             self._next = self._count
 
 
-def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], renderer: EgoRenderer | None,
-                queue: _JobQueue, records: list[dict[str, Any] | None], trace: Callable[[EpisodeJob], bool] | None,
-                bar: Any, spent: dict[str, float],
-                on_record: Callable[[int, dict[str, Any]], None] | None = None) -> None:
+def _play_group(
+    agent: Agent,
+    jobs: list[EpisodeJob],
+    envs: list[Any],
+    renderer: EgoRenderer | None,
+    queue: _JobQueue,
+    records: list[dict[str, Any] | None],
+    trace: Callable[[EpisodeJob], bool] | None,
+    bar: Any,
+    spent: dict[str, float],
+    on_record: Callable[[int, dict[str, Any]], None] | None = None,
+) -> None:
     """One lockstep loop over ``envs`` until ``queue`` runs dry: ``run_episodes``' body, per worker."""
     clock = time.perf_counter
     frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
@@ -355,8 +368,13 @@ def _play_group(agent: Agent, jobs: list[EpisodeJob], envs: list[Any], renderer:
             states[k] = state
             if terminated or truncated:
                 job = jobs[slot_job[k]]
-                record: dict[str, Any] = {"goal": job.goal, "index": job.index, "seed": job.seed,
-                                          "prompt": job.prompt, **episode_record(info)}
+                record: dict[str, Any] = {
+                    "goal": job.goal,
+                    "index": job.index,
+                    "seed": job.seed,
+                    "prompt": job.prompt,
+                    **episode_record(info),
+                }
                 if tr is not None:
                     record["trace"] = tr
                 records[slot_job[k]] = record
@@ -420,8 +438,16 @@ class FixedRowsAgent:
             live = min(self.rows, len(obs.prompts) - start)
             pick = np.arange(start, start + self.rows)
             pick[live:] = start  # the chunk's first row fills the rest
-            out.append((Observation(images=None if obs.images is None else obs.images[pick],
-                                    prompts=[obs.prompts[i] for i in pick], states=obs.states[pick]), live))
+            out.append(
+                (
+                    Observation(
+                        images=None if obs.images is None else obs.images[pick],
+                        prompts=[obs.prompts[i] for i in pick],
+                        states=obs.states[pick],
+                    ),
+                    live,
+                )
+            )
         return out
 
     def act(self, obs: Observation) -> np.ndarray:
@@ -450,15 +476,21 @@ def rows_are_independent(agent: Any, obs: Observation, rows: int = EXACT_BATCH_R
 
     def call(order: np.ndarray) -> np.ndarray:
         pick = np.resize(order, rows)
-        chunk = Observation(images=None if obs.images is None else obs.images[pick],
-                            prompts=[obs.prompts[i] for i in pick], states=obs.states[pick])
+        chunk = Observation(
+            images=None if obs.images is None else obs.images[pick],
+            prompts=[obs.prompts[i] for i in pick],
+            states=obs.states[pick],
+        )
         return np.asarray(agent.act(chunk))
 
     base = call(np.arange(n))  # row i at position i
     shifted = call(np.roll(np.arange(n), 1))  # row i at position i + 1 (the last row first): other neighbours
     alone = call(np.zeros(1, int))  # row 0 beside copies of itself only
-    return bool(np.array_equal(base[:n - 1], shifted[1:n]) and np.array_equal(base[n - 1], shifted[0])
-                and np.array_equal(base[0], alone[0]))
+    return bool(
+        np.array_equal(base[: n - 1], shifted[1:n])
+        and np.array_equal(base[n - 1], shifted[0])
+        and np.array_equal(base[0], alone[0])
+    )
 
 
 class StateAgent:

@@ -62,13 +62,18 @@ def summarise(episodes: Iterable[Mapping[str, Any]]) -> dict[str, float]:
     def mean(values: list[float]) -> float:
         return float(sum(values) / len(values)) if values else math.nan
 
-    spls = [float(e["spl"]) if "spl" in e else spl(e["is_success"], e["shortest_path_length"], e["path_length"])
-            for e in episodes]
+    spls = [
+        float(e["spl"]) if "spl" in e else spl(e["is_success"], e["shortest_path_length"], e["path_length"])
+        for e in episodes
+    ]
     extras = {}
     if episodes and all("final_geodesic_distance" in e for e in episodes):
-        extras = {"soft_spl": mean([soft_spl(e["shortest_path_length"], e["path_length"], e["final_geodesic_distance"])
-                                    for e in episodes]),
-                  "distance_to_goal": mean([float(e["final_geodesic_distance"]) for e in episodes])}
+        extras = {
+            "soft_spl": mean(
+                [soft_spl(e["shortest_path_length"], e["path_length"], e["final_geodesic_distance"]) for e in episodes]
+            ),
+            "distance_to_goal": mean([float(e["final_geodesic_distance"]) for e in episodes]),
+        }
     return {
         "success_rate": mean([float(e["is_success"]) for e in episodes]),
         "spl": mean(spls),

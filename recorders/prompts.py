@@ -57,9 +57,11 @@ def _noun(obj: RoomObject) -> str:
 
 def reach(obj: RoomObject) -> float:
     """The object's horizontal half-extent: the farthest its parts reach from its centre (m, a bound)."""
+
     def part(p) -> float:
         half = max(p.size[0], p.size[1]) if p.type == "box" else p.size[0]
         return math.hypot(p.pos[0], p.pos[1]) + half
+
     return max((part(p) for p in obj.parts), default=0.0)
 
 
@@ -94,8 +96,7 @@ def goal_prompts(spec: RoomSpec, goal: str) -> list[Prompt]:
         if rank is not None and not seen:
             continue  # a room with nothing else in it: the room-relative prompt only
         ref = _noun(seen[min(rank, len(seen) - 1)]) if rank is not None else ""
-        prompts.append(Prompt(template.format(category=category, color=color, ref=ref, placement=placement),
-                              "spatial"))
+        prompts.append(Prompt(template.format(category=category, color=color, ref=ref, placement=placement), "spatial"))
     return prompts
 
 

@@ -55,8 +55,19 @@ from recorders.sim.layout import room_layout
 logger = logging.getLogger(__name__)
 
 # Fields that must match between a run and its --resume (a different value would mix two datasets).
-PLAN_FIELDS = ("env", "video", "seed", "num_workers", "keep", "stochastic", "noise_std", "camera", "depth", "expert",
-               "random_expert_seed")
+PLAN_FIELDS = (
+    "env",
+    "video",
+    "seed",
+    "num_workers",
+    "keep",
+    "stochastic",
+    "noise_std",
+    "camera",
+    "depth",
+    "expert",
+    "random_expert_seed",
+)
 
 
 def _plan(cfg: RecordConfig) -> dict[str, Any]:
@@ -66,8 +77,11 @@ def _plan(cfg: RecordConfig) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------------------------- shards
 def _expert_name(cfg: RecordConfig) -> str:
-    return f"random(seed={cfg.random_expert_seed})" if cfg.random_expert_seed is not None else (
-        cfg.expert or "the shipped default expert")
+    return (
+        f"random(seed={cfg.random_expert_seed})"
+        if cfg.random_expert_seed is not None
+        else (cfg.expert or "the shipped default expert")
+    )
 
 
 def _return_freed_memory() -> None:
@@ -80,8 +94,14 @@ def _return_freed_memory() -> None:
         ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
-def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames: int,
-                 report: Any = None, driver: Driver | None = None) -> dict[str, Any]:
+def record_shard(
+    cfg: RecordConfig,
+    shard: int,
+    shard_root: Path,
+    target_frames: int,
+    report: Any = None,
+    driver: Driver | None = None,
+) -> dict[str, Any]:
     """Record shard ``shard`` into ``shard_root`` until it holds ``target_frames`` kept frames (``driver``: see
     ``record_dataset``)."""
     features = schema.recording_features(tuple(cfg.env.image_size), cfg.camera, depth=cfg.depth)
@@ -99,11 +119,13 @@ def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames:
                         f"shard {shard}: {extra['attempts']} episodes attempted (max_attempts={max_attempts}) but "
                         f"only {writer.progress['frames']} of {target_frames} frames kept with keep={cfg.keep!r}; "
                         f"is the expert ({_expert_name(cfg)}) trained for {cfg.env.room}? Use --keep all or a "
-                        "better expert.")
+                        "better expert."
+                    )
                 episode = next(episodes)
                 if episode.attempt != extra["attempts"]:
-                    raise RuntimeError(f"shard {shard}: got episode attempt {episode.attempt}, "
-                                       f"expected {extra['attempts']}")
+                    raise RuntimeError(
+                        f"shard {shard}: got episode attempt {episode.attempt}, expected {extra['attempts']}"
+                    )
                 extra["attempts"] = episode.attempt + 1
                 if cfg.keep == "success" and episode.outcome != 0:
                     extra["discarded"] += 1
@@ -120,8 +142,13 @@ def record_shard(cfg: RecordConfig, shard: int, shard_root: Path, target_frames:
     return {"shard": shard, **{k: writer.progress[k] for k in ("episodes", "frames")}, **extra}
 
 
-SHARD_WORKER_PRELOAD = ("torch", "lerobot.datasets.lerobot_dataset", "recorders.record", "recorders.rollout",
-                        "lcla_data.shards")  # imported once by the forkserver the shard workers fork from
+SHARD_WORKER_PRELOAD = (
+    "torch",
+    "lerobot.datasets.lerobot_dataset",
+    "recorders.record",
+    "recorders.rollout",
+    "lcla_data.shards",
+)  # imported once by the forkserver the shard workers fork from
 
 
 def shard_root(work: Path, shard: int) -> Path:
@@ -139,8 +166,9 @@ class RecordShards:
 
     def __call__(self, rank: int, world_size: int) -> None:
         if world_size != len(self.targets):
-            raise ValueError(f"record: the engine runs {world_size} tasks; this recording has {len(self.targets)} "
-                             "shards")
+            raise ValueError(
+                f"record: the engine runs {world_size} tasks; this recording has {len(self.targets)} shards"
+            )
         work = partial_dir(self.cfg.root)
         started = time.time()
         result = record_shard(replace(self.cfg, resume=True), rank, shard_root(work, rank), self.targets[rank])
@@ -175,22 +203,39 @@ class PublishRecording:
             merged = publish_shards(shard_roots, work / "merged")
         env = make_env(replace(cfg.env, image_size=(16, 16)))  # geometry only: no frame is rendered
         write_meta(merged, schema.PROMPTS_META, room_prompt_set(env.spec_room))
-        write_meta(merged, schema.ROOM_META, {
-            "format_version": schema.LCLA_FORMAT_VERSION, "repo_id": cfg.repo_id, **room_layout(env),
-            "camera": cfg.camera, "image_size": list(cfg.env.image_size),
-            "depth": {"key": schema.depth_key(cfg.camera), "max_m": schema.DEPTH_MAX_M} if cfg.depth else None,
-            "latent_dims": list(schema.LATENT_DIMS),
-            "action_tap": schema.DEFAULT_LATENT_DIM, "outcomes": list(schema.OUTCOMES),
-            "expert": self.expert,  # its weights_hash = a policy's expert_hash; check_dataset_expert compares
-            "recording": {**_plan(cfg), "num_frames": cfg.num_frames, "shards": results, "extra": cfg.extra,
-                          "wall_seconds": elapsed},
-        })
+        write_meta(
+            merged,
+            schema.ROOM_META,
+            {
+                "format_version": schema.LCLA_FORMAT_VERSION,
+                "repo_id": cfg.repo_id,
+                **room_layout(env),
+                "camera": cfg.camera,
+                "image_size": list(cfg.env.image_size),
+                "depth": {"key": schema.depth_key(cfg.camera), "max_m": schema.DEPTH_MAX_M} if cfg.depth else None,
+                "latent_dims": list(schema.LATENT_DIMS),
+                "action_tap": schema.DEFAULT_LATENT_DIM,
+                "outcomes": list(schema.OUTCOMES),
+                "expert": self.expert,  # its weights_hash = a policy's expert_hash; check_dataset_expert compares
+                "recording": {
+                    **_plan(cfg),
+                    "num_frames": cfg.num_frames,
+                    "shards": results,
+                    "extra": cfg.extra,
+                    "wall_seconds": elapsed,
+                },
+            },
+        )
         check_dataset(merged)  # refuse to publish a dataset LeRobot cannot read
         merged.rename(root)
         shutil.rmtree(work)
-        logger.info("%s: recorded in %.1f s, published in %.1f s (%s)", root, elapsed,
-                    time.perf_counter() - t_publish,
-                    "one shard moved into place" if n == 1 else f"{n} shards moved into place")
+        logger.info(
+            "%s: recorded in %.1f s, published in %.1f s (%s)",
+            root,
+            elapsed,
+            time.perf_counter() - t_publish,
+            "one shard moved into place" if n == 1 else f"{n} shards moved into place",
+        )
         return root
 
 
@@ -200,8 +245,9 @@ def _collect_shards(work: Path, n: int) -> dict[str, Any]:
     results, spans = [], []
     for i in range(n):
         progress = read_progress(shard_root(work, i)) or {"episodes": 0, "frames": 0, "extra": {}}
-        results.append({"shard": i, "episodes": progress["episodes"], "frames": progress["frames"],
-                        **progress["extra"]})
+        results.append(
+            {"shard": i, "episodes": progress["episodes"], "frames": progress["frames"], **progress["extra"]}
+        )
         task = work / "tasks" / f"shard-{i:02d}.json"
         if task.is_file():
             spans.append(json.loads(task.read_text()))
@@ -213,10 +259,14 @@ def _expert_summary(cfg: RecordConfig) -> dict[str, Any]:
     """The expert's config fields and ``weights_hash`` for ``meta/lcla_room.json``, checked against the schema."""
     expert = load_expert_for(cfg)
     if tuple(expert.latent_taps) != schema.LATENT_DIMS or expert.obs_dim != schema.STATE_DIM:
-        raise ValueError(f"expert {expert.config.get('source')}: latent taps {expert.latent_taps} and state width "
-                         f"{expert.obs_dim}; the dataset schema expects {schema.LATENT_DIMS} and {schema.STATE_DIM}")
-    return {**{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
-            "weights_hash": expert.weights_hash()}
+        raise ValueError(
+            f"expert {expert.config.get('source')}: latent taps {expert.latent_taps} and state width "
+            f"{expert.obs_dim}; the dataset schema expects {schema.LATENT_DIMS} and {schema.STATE_DIM}"
+        )
+    return {
+        **{k: v for k, v in expert.config.items() if isinstance(v, str | int | float | list | dict)},
+        "weights_hash": expert.weights_hash(),
+    }
 
 
 def _expert_meta(cfg: RecordConfig) -> dict[str, Any]:
@@ -245,8 +295,13 @@ def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
     a live policy does not travel), renders every step and keeps every episode (``keep="all"``: the learner's
     failures are the states DAgger needs)."""
     if driver is not None:
-        config = replace(config, num_workers=1, pipeline=False, keep="all",
-                         executor=replace(config.executor, type="local", tasks=None, workers=None))
+        config = replace(
+            config,
+            num_workers=1,
+            pipeline=False,
+            keep="all",
+            executor=replace(config.executor, type="local", tasks=None, workers=None),
+        )
     cfg = config.resolved()
     cfg = replace(cfg, root=cfg.root.resolve())  # tasks may run elsewhere (another cwd, a cluster node)
     root, work = cfg.root, partial_dir(cfg.root)
@@ -257,9 +312,11 @@ def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
             return root
         raise FileExistsError(f"{root}: already exists; choose another --root or remove it")
     if cfg.push_to_hub and cfg.executor.type == "slurm":
-        raise ValueError("push_to_hub: a Slurm run publishes the dataset in a later job; expected --push_to_hub "
-                         "false with --executor.type slurm (push the finished dataset with lcla-record's "
-                         "--resume true --push_to_hub true once it is there)")
+        raise ValueError(
+            "push_to_hub: a Slurm run publishes the dataset in a later job; expected --push_to_hub "
+            "false with --executor.type slurm (push the finished dataset with lcla-record's "
+            "--resume true --push_to_hub true once it is there)"
+        )
     expert = _expert_meta(cfg)  # fail on a missing or mismatched expert before writing anything
     plan = _plan(cfg)
     plan_path = work / "plan.json"
@@ -267,8 +324,9 @@ def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
     untouched = work.is_dir() and {p.name for p in work.iterdir()} <= {plan_path.name}  # a dry run's, or no shard yet
     if work.exists():
         if not cfg.resume and not untouched:
-            raise FileExistsError(f"{work}: an interrupted run is there; continue it with --resume true "
-                                  "(same settings) or remove it")
+            raise FileExistsError(
+                f"{work}: an interrupted run is there; continue it with --resume true (same settings) or remove it"
+            )
         old = json.loads(plan_path.read_text()) if plan_path.is_file() else {}
         diff = {k: (old.get(k), plan[k]) for k in plan if old.get(k) != plan[k]}
         if diff:
@@ -285,8 +343,14 @@ def record_dataset(config: RecordConfig, driver: Driver | None = None) -> Path:
         return publish()
     if driver is not None:
         started = time.time()
-        result = record_shard(cfg, 0, shard_root(work, 0), targets[0], driver=driver,
-                              report=_ProgressBar(cfg, [shard_root(work, 0)], targets).report)
+        result = record_shard(
+            cfg,
+            0,
+            shard_root(work, 0),
+            targets[0],
+            driver=driver,
+            report=_ProgressBar(cfg, [shard_root(work, 0)], targets).report,
+        )
         write_meta(work, "tasks/shard-00.json", {**result, "started": started, "ended": time.time()})
         return publish()
     return _run_shards(cfg, targets, publish, logs)
@@ -300,8 +364,13 @@ class _ProgressBar:
         from tqdm import tqdm
 
         self.shard_roots = shard_roots
-        self.bar = tqdm(total=sum(targets), unit="frame", desc=f"record {cfg.env.room}", disable=not cfg.progress,
-                        dynamic_ncols=True)
+        self.bar = tqdm(
+            total=sum(targets),
+            unit="frame",
+            desc=f"record {cfg.env.room}",
+            disable=not cfg.progress,
+            dynamic_ncols=True,
+        )
 
     def report(self, shard: int, progress: dict[str, Any]) -> None:
         self._show({shard: progress})
@@ -310,8 +379,10 @@ class _ProgressBar:
         self._show({})
 
     def _show(self, fresh: dict[int, dict[str, Any]]) -> None:
-        progress = [fresh.get(i) or read_progress(r) or {"frames": 0, "episodes": 0, "extra": {}}
-                    for i, r in enumerate(self.shard_roots)]
+        progress = [
+            fresh.get(i) or read_progress(r) or {"frames": 0, "episodes": 0, "extra": {}}
+            for i, r in enumerate(self.shard_roots)
+        ]
         frames = sum(int(p["frames"]) for p in progress)
         self.bar.update(frames - self.bar.n)
         kept = sum(int(p["episodes"]) for p in progress)
@@ -327,8 +398,9 @@ def _run_shards(cfg: RecordConfig, targets: list[int], publish: PublishRecording
     work = partial_dir(cfg.root)
     shown = cfg.progress and cfg.executor.type != "slurm"  # Slurm: the command returns once the jobs are queued
     bar = _ProgressBar(replace(cfg, progress=shown), [shard_root(work, i) for i in range(len(targets))], targets)
-    stage = Stage("record", RecordShards(cfg, targets), len(targets), publish, progress=bar.poll,
-                  preload=SHARD_WORKER_PRELOAD)
+    stage = Stage(
+        "record", RecordShards(cfg, targets), len(targets), publish, progress=bar.poll, preload=SHARD_WORKER_PRELOAD
+    )
     try:
         run_stage(stage, cfg.executor, logs, "record")
     finally:

@@ -68,8 +68,10 @@ class RecordConfig:
         self.executor.validate()
         tasks = self.executor.tasks
         if tasks is not None and self.num_workers is not None and tasks != self.num_workers:
-            raise ValueError(f"executor.tasks: found {tasks} beside --num_workers {self.num_workers}; both are the "
-                             "number of shards: expected one of them, or the same value")
+            raise ValueError(
+                f"executor.tasks: found {tasks} beside --num_workers {self.num_workers}; both are the "
+                "number of shards: expected one of them, or the same value"
+            )
         num_workers = self.num_workers or tasks
         if num_workers is None:
             num_workers = PAPER_WORKERS if self.preset == "paper" and (os.cpu_count() or 1) >= PAPER_WORKERS else 1

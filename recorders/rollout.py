@@ -105,8 +105,9 @@ class Roller:
             self._replay(episode, executed)
         return episode
 
-    def _play(self, attempt: int, seed: int, goal: str, task: str, rng: np.random.Generator,
-              render: bool) -> tuple[Episode, np.ndarray]:
+    def _play(
+        self, attempt: int, seed: int, goal: str, task: str, rng: np.random.Generator, render: bool
+    ) -> tuple[Episode, np.ndarray]:
         """Play one episode with the expert; the camera (and depth) only when ``render``. Returns it and the
         actions executed (noise included)."""
         cfg, env, expert, tap = self.cfg, self.env, self.expert, schema.DEFAULT_LATENT_DIM
@@ -152,8 +153,16 @@ class Roller:
             schema.EPISODE_SHORTEST_PATH: np.full((n, 1), step_info["shortest_path_length"], np.float32),
             **{schema.latent_key(d): np.asarray(latents[d], np.float32) for d in schema.LATENT_DIMS},
         }
-        episode = Episode(attempt, seed, goal, task, _outcome(step_info), float(step_info["path_length"]),
-                          float(step_info["shortest_path_length"]), frames)
+        episode = Episode(
+            attempt,
+            seed,
+            goal,
+            task,
+            _outcome(step_info),
+            float(step_info["path_length"]),
+            float(step_info["shortest_path_length"]),
+            frames,
+        )
         return episode, np.stack(executed)
 
     def _replay(self, episode: Episode, executed: np.ndarray) -> None:
@@ -166,15 +175,19 @@ class Roller:
         depths = np.empty_like(images) if cfg.depth else None  # encode_depth: gray in three channels
         for t, action in enumerate(executed):
             if not np.array_equal(np.asarray(obs, np.float32), expected[t]):
-                raise RuntimeError(f"episode seed {episode.seed}: the rendered replay left the recorded states at "
-                                   f"step {t}; the simulation is not deterministic here")
+                raise RuntimeError(
+                    f"episode seed {episode.seed}: the rendered replay left the recorded states at "
+                    f"step {t}; the simulation is not deterministic here"
+                )
             images[t] = env.render()
             if depths is not None:
                 depths[t] = schema.encode_depth(env.render_depth())
             obs, _, terminated, truncated, _ = env.step(action)
             if (terminated or truncated) != (t == len(executed) - 1):
-                raise RuntimeError(f"episode seed {episode.seed}: the rendered replay ended at step {t}, "
-                                   f"the recorded episode at step {len(executed) - 1}")
+                raise RuntimeError(
+                    f"episode seed {episode.seed}: the rendered replay ended at step {t}, "
+                    f"the recorded episode at step {len(executed) - 1}"
+                )
         episode.frames[schema.image_key(cfg.camera)] = images
         if depths is not None:
             episode.frames[schema.depth_key(cfg.camera)] = depths
@@ -218,8 +231,9 @@ def _produce(cfg: Any, shard: int, first_attempt: int, queue, stop) -> None:
         queue.put(("error", traceback.format_exc()))
 
 
-def episode_stream(cfg: Any, shard: int, first_attempt: int, pipeline: bool = True,
-                   driver: Driver | None = None) -> Iterator[Episode]:
+def episode_stream(
+    cfg: Any, shard: int, first_attempt: int, pipeline: bool = True, driver: Driver | None = None
+) -> Iterator[Episode]:
     """Episodes ``first_attempt, first_attempt + 1, ...`` of shard ``shard``; close it when done. A ``driver``
     runs in this process (it holds a policy the producer process could not be handed)."""
     if not pipeline or driver is not None:
@@ -237,8 +251,9 @@ def episode_stream(cfg: Any, shard: int, first_attempt: int, pipeline: bool = Tr
 
     ctx = mp.get_context("spawn")
     episodes, stop = ctx.Queue(maxsize=QUEUE_EPISODES), ctx.Event()
-    producer = ctx.Process(target=_produce, args=(cfg, shard, first_attempt, episodes, stop),
-                           name=f"lcla-rollout-{shard}", daemon=True)
+    producer = ctx.Process(
+        target=_produce, args=(cfg, shard, first_attempt, episodes, stop), name=f"lcla-rollout-{shard}", daemon=True
+    )
     producer.start()
     try:
         while True:
@@ -247,7 +262,8 @@ def episode_stream(cfg: Any, shard: int, first_attempt: int, pipeline: bool = Tr
             except queue_module.Empty:
                 if not producer.is_alive():
                     raise RuntimeError(
-                        f"rollout process of shard {shard} exited with code {producer.exitcode}") from None
+                        f"rollout process of shard {shard} exited with code {producer.exitcode}"
+                    ) from None
                 continue
             if kind == "error":
                 raise RuntimeError(f"rollout process of shard {shard} failed:\n{payload}")

@@ -99,6 +99,7 @@ def step_latency(policy: Any, batch: int, device: Any, precision: str, repeats: 
     images = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (batch, height, width, 3), dtype=np.uint8))
     prompts = [f"go to the object number {i % 8}" for i in range(batch)]
     with torch.no_grad(), autocast(device, precision):
+
         def backbone() -> Any:
             patches, pooled = encode_images(policy.backbone, images, pooled=policy.reads_pooled_image)
             text, text_pooled = policy.encode_text(prompts)
@@ -122,11 +123,19 @@ def training_rate(policy: Any, frames: int, device: Any, precision: str, steps: 
     views, dims, config = list(policy.config.train_views), policy.backbone.dims, policy.config
     rng = np.random.default_rng(0)
     prompts = [f"go to the object number {i % 8}" for i in range(frames)]
-    base = {config.latent_key: torch.randn(frames, config.latent_dim, device=device),
-            schema.ACTION: torch.rand(frames, 2, device=device) * 2 - 1, "task": prompts}
+    base = {
+        config.latent_key: torch.randn(frames, config.latent_dim, device=device),
+        schema.ACTION: torch.rand(frames, 2, device=device) * 2 - 1,
+        "task": prompts,
+    }
     if cached:
-        rows = {v: (rng.standard_normal((frames, dims.num_patches, dims.image_dim)).astype(np.float16),
-                    rng.standard_normal((frames, dims.embed_dim)).astype(np.float16)) for v in views}
+        rows = {
+            v: (
+                rng.standard_normal((frames, dims.num_patches, dims.image_dim)).astype(np.float16),
+                rng.standard_normal((frames, dims.embed_dim)).astype(np.float16),
+            )
+            for v in views
+        }
         with torch.no_grad():
             text, text_pooled = policy.encode_text(prompts)
     else:
@@ -166,13 +175,18 @@ def cache_views_choice(cached_rate: float, on_the_fly_rate: float) -> str:
 # ---------------------------------------------------------------------------------------------- commands
 def run_command(name: str, args: list[str], log: Path) -> dict[str, Any]:
     """``python -m <module> args`` (an lcla-* command), its output in ``log``: exit code and seconds."""
-    modules = {"lcla-record": "recorders.record", "lcla-augment": "lcla_data.augment", "lcla-train": "models.train",
-               "lcla-eval": "models.eval.evaluate"}
+    modules = {
+        "lcla-record": "recorders.record",
+        "lcla-augment": "lcla_data.augment",
+        "lcla-train": "models.train",
+        "lcla-eval": "models.eval.evaluate",
+    }
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
     t0 = time.perf_counter()
     with log.open("w") as out:
-        code = subprocess.run([sys.executable, "-m", modules[name], *args], stdout=out, stderr=subprocess.STDOUT,
-                              env=env, cwd=REPO).returncode
+        code = subprocess.run(
+            [sys.executable, "-m", modules[name], *args], stdout=out, stderr=subprocess.STDOUT, env=env, cwd=REPO
+        ).returncode
     seconds = time.perf_counter() - t0
     logger.info("%s: exit %d in %.1f s (log %s)", name, code, seconds, log)
     return {"command": f"{name} {' '.join(args)}", "exit_code": code, "seconds": seconds, "log": str(log)}
@@ -185,20 +199,43 @@ def short_run(cfg: GpuCheckConfig, snapshot: Path, widths: dict[str, Any]) -> li
         shutil.rmtree(out)
     data = out / "rec"
     small = cfg.size == "tiny"
-    record = [f"--root={data}", f"--num_frames={cfg.record_frames}", "--keep=all", "--progress=false",
-              f"--env.episode_seconds={0.7 if small else 3}",  # 21 or 90 steps at 30 Hz: several episodes
-              "--env.start_max_path_fraction=null"]  # starts >= 2 m away in 3 s: none finishable, so no cap
+    record = [
+        f"--root={data}",
+        f"--num_frames={cfg.record_frames}",
+        "--keep=all",
+        "--progress=false",
+        f"--env.episode_seconds={0.7 if small else 3}",  # 21 or 90 steps at 30 Hz: several episodes
+        "--env.start_max_path_fraction=null",
+    ]  # starts >= 2 m away in 3 s: none finishable, so no cap
     record += ["--env.image_size=[64,64]"] if small else []
-    train = ["--policy.type=lclaa", f"--policy.backbone={snapshot}", f"--dataset.root={data}_aug",
-             f"--output_dir={out / 'train'}", "--steps=3", f"--batch_size={min(cfg.train_frames, 16)}",
-             "--num_workers=2", "--progress=false", f"--cache_dir={out / 'cache'}",
-             *[f"--policy.{k}={v}" for k, v in widths.items()]]
-    evaluate = [f"--policy.path={out / 'train'}", f"--policy.device={cfg.device}", "--episodes_per_goal=1",
-                "--max_goals=1", "--progress=false", f"--output_dir={out / 'eval'}",
-                f"--env.episode_seconds={0.5 if small else 3}"]
+    train = [
+        "--policy.type=lclaa",
+        f"--policy.backbone={snapshot}",
+        f"--dataset.root={data}_aug",
+        f"--output_dir={out / 'train'}",
+        "--steps=3",
+        f"--batch_size={min(cfg.train_frames, 16)}",
+        "--num_workers=2",
+        "--progress=false",
+        f"--cache_dir={out / 'cache'}",
+        *[f"--policy.{k}={v}" for k, v in widths.items()],
+    ]
+    evaluate = [
+        f"--policy.path={out / 'train'}",
+        f"--policy.device={cfg.device}",
+        "--episodes_per_goal=1",
+        "--max_goals=1",
+        "--progress=false",
+        f"--output_dir={out / 'eval'}",
+        f"--env.episode_seconds={0.5 if small else 3}",
+    ]
     evaluate += ["--env.image_size=[64,64]"] if small else []
-    steps = [("lcla-record", record), ("lcla-augment", [f"--src={data}", "--progress=false"]),
-             ("lcla-train", train), ("lcla-eval", evaluate)]
+    steps = [
+        ("lcla-record", record),
+        ("lcla-augment", [f"--src={data}", "--progress=false"]),
+        ("lcla-train", train),
+        ("lcla-eval", evaluate),
+    ]
     done = []
     for name, args in steps:
         done.append(run_command(name, args, out.parent / f"{name}.log"))
@@ -208,25 +245,42 @@ def short_run(cfg: GpuCheckConfig, snapshot: Path, widths: dict[str, Any]) -> li
 
 
 # ---------------------------------------------------------------------------------------------- report
-def measure(name: str, value: Any, unit: str = "", baseline: float | None = None, target: Any = None,
-            verdict: str | None = None) -> dict[str, Any]:
+def measure(
+    name: str, value: Any, unit: str = "", baseline: float | None = None, target: Any = None, verdict: str | None = None
+) -> dict[str, Any]:
     ratio = value / baseline if isinstance(value, float) and baseline else None
-    return {"measure": name, "value": value, "unit": unit, "baseline": baseline, "ratio": ratio, "target": target,
-            "verdict": verdict or ("info" if target is None else "pass" if value == target else "FAIL")}
+    return {
+        "measure": name,
+        "value": value,
+        "unit": unit,
+        "baseline": baseline,
+        "ratio": ratio,
+        "target": target,
+        "verdict": verdict or ("info" if target is None else "pass" if value == target else "FAIL"),
+    }
 
 
 def markdown(report: dict[str, Any]) -> str:
     def cell(x: Any) -> str:
         return "--" if x is None else f"{x:.2f}" if isinstance(x, float) else str(x)
 
-    lines = [f"# GPU check: {report['device_name']} ({report['size']}, {report['layers']} layers per tower)", "",
-             "| measure | value | baseline | ratio | target | verdict |", "|---|---|---|---|---|---|"]
+    lines = [
+        f"# GPU check: {report['device_name']} ({report['size']}, {report['layers']} layers per tower)",
+        "",
+        "| measure | value | baseline | ratio | target | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
     for m in report["measures"]:
-        lines.append(f"| {m['measure']} | {f'{cell(m['value'])} {m['unit']}'.strip()} | {cell(m['baseline'])} | "
-                     f"{cell(m['ratio'])} | {cell(m['target'])} | {m['verdict']} |")
-    lines += ["", "Baseline: the paper's LCLA step, 74.24 ms on an RTX 4090 with Isaac Sim running (main table), "
-              "beside ours per batched step of the random-weight SigLIP2-base-sized model (times only: the weights "
-              "are random). Training samples/s: one sample is one view of one frame (5 per frame)."]
+        lines.append(
+            f"| {m['measure']} | {f'{cell(m["value"])} {m["unit"]}'.strip()} | {cell(m['baseline'])} | "
+            f"{cell(m['ratio'])} | {cell(m['target'])} | {m['verdict']} |"
+        )
+    lines += [
+        "",
+        "Baseline: the paper's LCLA step, 74.24 ms on an RTX 4090 with Isaac Sim running (main table), "
+        "beside ours per batched step of the random-weight SigLIP2-base-sized model (times only: the weights "
+        "are random). Training samples/s: one sample is one view of one frame (5 per frame).",
+    ]
     for c in report["commands"]:
         lines.append(f"- `{c['command']}`: exit {c['exit_code']}, {c['seconds']:.1f} s")
     return "\n".join(lines) + "\n"
@@ -246,11 +300,15 @@ def gpu_check(cfg: GpuCheckConfig) -> dict[str, Any]:
     cuda = torch.cuda.is_available()
     wants_cuda = device.type == "cuda"
     if wants_cuda and not cuda:
-        raise ValueError("device: cuda asked for but torch.cuda.is_available() is False (no GPU or no CUDA torch "
-                         "build); pass --device=cpu to check this script without a GPU")
+        raise ValueError(
+            "device: cuda asked for but torch.cuda.is_available() is False (no GPU or no CUDA torch "
+            "build); pass --device=cpu to check this script without a GPU"
+        )
     bf16 = cuda and torch.cuda.is_bf16_supported()
-    measures = [measure("CUDA available", cuda, target=True if wants_cuda else None),
-                measure("bf16 supported", bf16, target=True if wants_cuda else None)]
+    measures = [
+        measure("CUDA available", cuda, target=True if wants_cuda else None),
+        measure("bf16 supported", bf16, target=True if wants_cuda else None),
+    ]
     layers = cfg.layers or (12 if cfg.size == "base" else 2)
     snapshot = cfg.output_dir / ("siglip2-base-sized" if cfg.size == "base" else "siglip2-tiny")
     if not (snapshot / "config.json").is_file():
@@ -270,8 +328,14 @@ def gpu_check(cfg: GpuCheckConfig) -> dict[str, Any]:
             logger.info("batch %d %s: %s ms", batch, precision, {k: round(v, 2) for k, v in ms.items()})
             for stage in ("backbone", "adapter", "head"):
                 measures.append(measure(f"{stage} ms per step, batch {batch}, {precision}", ms[stage], "ms"))
-            measures.append(measure(f"LCLAA step ms, batch {batch}, {precision} (paper: RTX 4090)", ms["total"],
-                                    "ms", baseline=PAPER_STEP_MS))
+            measures.append(
+                measure(
+                    f"LCLAA step ms, batch {batch}, {precision} (paper: RTX 4090)",
+                    ms["total"],
+                    "ms",
+                    baseline=PAPER_STEP_MS,
+                )
+            )
     precision = "bf16" if bf16 else "fp32"
     rates = {}
     for cached in (True, False):
@@ -279,22 +343,34 @@ def gpu_check(cfg: GpuCheckConfig) -> dict[str, Any]:
         how = "from the embedding cache" if cached else "on the fly (backbone every step)"
         logger.info("training %s: %.1f samples/s", how, rates[cached])
         measures.append(measure(f"training samples/s, {how}, {precision}", rates[cached], "samples/s"))
-    measures.append(measure("lcla-train --cache_views to pass on this machine", cache_views_choice(rates[True],
-                                                                                                     rates[False])))
+    measures.append(
+        measure("lcla-train --cache_views to pass on this machine", cache_views_choice(rates[True], rates[False]))
+    )
     if wants_cuda:  # the most the backbone, adapter, activations and optimizer state held at once
-        measures.append(measure("peak GPU memory allocated (every measure above)",
-                                torch.cuda.max_memory_allocated(device) / 1e9, "GB"))
+        measures.append(
+            measure(
+                "peak GPU memory allocated (every measure above)", torch.cuda.max_memory_allocated(device) / 1e9, "GB"
+            )
+        )
     del policy, backbone
     commands = short_run(cfg, snapshot, widths) if cfg.commands else []
     for c in commands:
         measures.append(measure(f"{c['command'].split()[0]} exit code", c["exit_code"], target=0))
-    report = {"device": str(device), "device_name": torch.cuda.get_device_name(device) if wants_cuda else "CPU",
-              "size": cfg.size, "layers": layers, "snapshot": str(snapshot), "torch": torch.__version__,
-              "measures": measures, "commands": commands}
+    report = {
+        "device": str(device),
+        "device_name": torch.cuda.get_device_name(device) if wants_cuda else "CPU",
+        "size": cfg.size,
+        "layers": layers,
+        "snapshot": str(snapshot),
+        "torch": torch.__version__,
+        "measures": measures,
+        "commands": commands,
+    }
     (cfg.output_dir / "gpu_check.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     (cfg.output_dir / "gpu_check.md").write_text(markdown(report))
-    logger.info("wrote %s and %s\n%s", cfg.output_dir / "gpu_check.json", cfg.output_dir / "gpu_check.md",
-                markdown(report))
+    logger.info(
+        "wrote %s and %s\n%s", cfg.output_dir / "gpu_check.json", cfg.output_dir / "gpu_check.md", markdown(report)
+    )
     failed = [m["measure"] for m in measures if m["verdict"] == "FAIL"]
     if failed:
         raise SystemExit(f"lcla-gpu-check: error: failed: {', '.join(failed)} (see {cfg.output_dir / 'gpu_check.md'})")

@@ -38,8 +38,15 @@ def _tiny_record_config(root: Path, **overrides):
     from recorders.sim import EnvConfig
 
     env = EnvConfig(image_size=(64, 64), episode_seconds=20 / schema.FPS)
-    fields = {"random_expert_seed": TINY_EXPERT_SEED, "keep": "all", "progress": False, "pipeline": False,
-              "num_frames": TINY_FRAMES, "env": env, **overrides}
+    fields = {
+        "random_expert_seed": TINY_EXPERT_SEED,
+        "keep": "all",
+        "progress": False,
+        "pipeline": False,
+        "num_frames": TINY_FRAMES,
+        "env": env,
+        **overrides,
+    }
     return RecordConfig(root=root, **fields)
 
 

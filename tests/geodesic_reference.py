@@ -12,8 +12,9 @@ import shapely
 from recorders.sim.geodesic import VisibilityGraph, _cross
 
 
-def reference_path(graph: VisibilityGraph, start: np.ndarray, goal: np.ndarray, radius: float
-                   ) -> tuple[np.ndarray, float]:
+def reference_path(
+    graph: VisibilityGraph, start: np.ndarray, goal: np.ndarray, radius: float
+) -> tuple[np.ndarray, float]:
     start = np.asarray(start, dtype=np.float64)
     goal = np.asarray(goal, dtype=np.float64)
     field = graph._goal_field(goal, radius)

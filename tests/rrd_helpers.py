@@ -17,6 +17,8 @@ def blueprint_views(path: str | Path) -> dict[str, tuple[str, str]]:
                 continue
             row = chunk.to_record_batch().to_pydict()
             if "ViewBlueprint:display_name" in row:
-                views[row["ViewBlueprint:display_name"][0][0]] = (row["ViewBlueprint:class_identifier"][0][0],
-                                                                  row["ViewBlueprint:space_origin"][0][0])
+                views[row["ViewBlueprint:display_name"][0][0]] = (
+                    row["ViewBlueprint:class_identifier"][0][0],
+                    row["ViewBlueprint:space_origin"][0][0],
+                )
     return views

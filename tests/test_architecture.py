@@ -140,8 +140,12 @@ def cycles(graph: dict[str, dict[str, list[int]]]) -> list[frozenset[str]]:
 
 
 def _describe(component: frozenset[str], graph: dict[str, dict[str, list[int]]]) -> str:
-    arrows = [f"    {a} -> {b} (line {', '.join(map(str, graph[a][b]))})"
-              for a in sorted(component) for b in sorted(graph[a]) if b in component]
+    arrows = [
+        f"    {a} -> {b} (line {', '.join(map(str, graph[a][b]))})"
+        for a in sorted(component)
+        for b in sorted(graph[a])
+        if b in component
+    ]
     return f"  {len(component)} modules: {', '.join(sorted(component))}\n" + "\n".join(arrows)
 
 
@@ -180,18 +184,24 @@ def test_no_import_cycles():
     found = cycles(graph)
     new = [c for c in found if c not in ALLOWED_CYCLES]
     assert not new, "import cycles (cut them by moving the function to the lower module):\n" + "\n".join(
-        _describe(c, graph) for c in new)
+        _describe(c, graph) for c in new
+    )
     gone = [sorted(c) for c in ALLOWED_CYCLES if c not in found]
     assert not gone, f"these cycles are gone; remove them from ALLOWED_CYCLES: {gone}"
 
 
 def test_packages_import_only_downward():
     graph = import_graph()
-    upward = [(a, b, lines) for a, edges in graph.items() for b, lines in edges.items()
-              if _package(b) not in MAY_IMPORT[_package(a)] and (a, b) not in UPWARD_EXCEPTIONS]
+    upward = [
+        (a, b, lines)
+        for a, edges in graph.items()
+        for b, lines in edges.items()
+        if _package(b) not in MAY_IMPORT[_package(a)] and (a, b) not in UPWARD_EXCEPTIONS
+    ]
     rule = "models -> recorders -> lcla_data; hub_cards -> all"
     assert not upward, f"imports against the layering ({rule}):\n" + "\n".join(
-        f"  {a} -> {b} (line {', '.join(map(str, lines))})" for a, b, lines in upward)
+        f"  {a} -> {b} (line {', '.join(map(str, lines))})" for a, b, lines in upward
+    )
 
 
 def test_upward_exceptions_are_still_needed():
@@ -202,8 +212,9 @@ def test_upward_exceptions_are_still_needed():
 
 def test_lcla_data_imports_no_other_package():
     graph = import_graph()
-    leaks = [(a, b) for a, edges in graph.items() if _package(a) == "lcla_data" for b in edges
-             if _package(b) != "lcla_data"]
+    leaks = [
+        (a, b) for a, edges in graph.items() if _package(a) == "lcla_data" for b in edges if _package(b) != "lcla_data"
+    ]
     assert not leaks, leaks
 
 
@@ -215,7 +226,11 @@ def test_every_sim_module_has_a_layer():
 
 def test_sim_layers_import_only_downward():
     graph = import_graph()
-    upward = [f"  {a} (layer {_sim_layer(a)}) -> {b} (layer {_sim_layer(b)}), line {', '.join(map(str, lines))}"
-              for a, edges in graph.items() if _sim_layer(a) is not None for b, lines in edges.items()
-              if _sim_layer(b) is not None and _sim_layer(b) > _sim_layer(a)]
+    upward = [
+        f"  {a} (layer {_sim_layer(a)}) -> {b} (layer {_sim_layer(b)}), line {', '.join(map(str, lines))}"
+        for a, edges in graph.items()
+        if _sim_layer(a) is not None
+        for b, lines in edges.items()
+        if _sim_layer(b) is not None and _sim_layer(b) > _sim_layer(a)
+    ]
     assert not upward, "recorders/sim imports against its layers (SIM_LAYERS):\n" + "\n".join(upward)

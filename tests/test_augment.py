@@ -120,8 +120,7 @@ def test_two_engine_tasks_write_the_episodes_and_views_of_one_process(shared_dat
     from lcla_data.integrity import pointer_problems
 
     dst = tmp_path / "two"
-    main([f"--src={shared_dataset}", f"--dst={dst}", "--progress=false", "--executor.tasks=2",
-          "--executor.workers=1"])
+    main([f"--src={shared_dataset}", f"--dst={dst}", "--progress=false", "--executor.tasks=2", "--executor.workers=1"])
     one, two = LeRobotDataset("lcla/aug", root=augmented), LeRobotDataset("lcla/two", root=dst)
     assert two.num_episodes == one.num_episodes == 3 and len(two) == len(one) and pointer_problems(dst) == []
     for i in (0, 19, 20, 45, len(one) - 1):  # both sides of the ranges' boundary (episodes [0] and [1, 2])

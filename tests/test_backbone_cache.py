@@ -32,8 +32,9 @@ def backbone(tmp_path_factory):
 @pytest.fixture(scope="module")
 def built(dataset_root, backbone, tmp_path_factory):
     directory = tmp_path_factory.mktemp("cache") / "ego"
-    return EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, batch_size=16,
-                                        progress=False)
+    return EmbeddingCache.build_or_open(
+        dataset_root, CAMERA, backbone, directory=directory, batch_size=16, progress=False
+    )
 
 
 class Spy:
@@ -66,8 +67,10 @@ def copy_dataset(dataset_root, destination):
 def test_cached_rows_equal_the_backbone_on_lerobot_frames(built, dataset_root, backbone):
     dataset = open_dataset(dataset_root)
     assert built.cached and len(built) == dataset.meta.total_frames
-    assert built.patches.dtype == np.float16 and built.patches.shape[1:] == (backbone.dims.num_patches,
-                                                                             backbone.dims.image_dim)
+    assert built.patches.dtype == np.float16 and built.patches.shape[1:] == (
+        backbone.dims.num_patches,
+        backbone.dims.image_dim,
+    )
     indices = [0, 21, len(dataset) - 1]
     images = torch.stack([dataset[i][CAMERA] for i in indices])  # LeRobot's float CHW in [0, 1]
     expected_patches, expected_pooled = backbone.encode_images(images)
@@ -90,8 +93,9 @@ def test_header_records_dataset_camera_and_backbone(built, dataset_root, backbon
     assert (built.directory / "patches.f16").stat().st_size == expected_bytes
 
 
-def test_dataset_prompts_are_encoded_with_the_cache_and_each_new_prompt_once(built, dataset_root, backbone,
-                                                                              monkeypatch):
+def test_dataset_prompts_are_encoded_with_the_cache_and_each_new_prompt_once(
+    built, dataset_root, backbone, monkeypatch
+):
     spy = Spy(monkeypatch, backbone, "encode_text")
     tasks = dataset_prompts(dataset_root)
     text, pooled = built.text_features(tasks[:2])
@@ -118,8 +122,9 @@ def test_reopening_a_complete_cache_encodes_nothing(built, dataset_root, backbon
 
 def test_an_open_dataset_finds_the_same_cache(built, dataset_root, backbone, monkeypatch):
     spy = Spy(monkeypatch, backbone, "encode_images")
-    again = EmbeddingCache.build_or_open(open_dataset(dataset_root), CAMERA, backbone, directory=built.directory,
-                                         progress=False)
+    again = EmbeddingCache.build_or_open(
+        open_dataset(dataset_root), CAMERA, backbone, directory=built.directory, progress=False
+    )
     assert spy.calls == 0 and len(again) == len(built)
 
 
@@ -127,13 +132,13 @@ def test_an_interrupted_build_resumes_where_it_stopped(built, dataset_root, back
     directory = tmp_path / "partial"
     Spy(monkeypatch, backbone, "encode_images", fail_on_call=3)
     with pytest.raises(KeyboardInterrupt):
-        EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, batch_size=8,
-                                     progress=False)
+        EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, batch_size=8, progress=False)
     assert json.loads((directory / "header.json").read_text())["frames_done"] == 16
     monkeypatch.undo()
     spy = Spy(monkeypatch, backbone, "encode_images")
-    resumed = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, batch_size=8,
-                                           progress=False)
+    resumed = EmbeddingCache.build_or_open(
+        dataset_root, CAMERA, backbone, directory=directory, batch_size=8, progress=False
+    )
     assert spy.items == len(built) - 16
     np.testing.assert_allclose(resumed.patches, built.patches, atol=2e-3)
     np.testing.assert_allclose(resumed.pooled, built.pooled, atol=2e-3)
@@ -145,8 +150,14 @@ def test_two_builders_at_once_build_the_cache_once(built, dataset_root, backbone
     spy = Spy(monkeypatch, backbone, "encode_images")
     directory = tmp_path / "shared"
     with ThreadPoolExecutor(2) as pool:  # flock excludes separate opens of the lock file, threads included
-        caches = list(pool.map(lambda _: EmbeddingCache.build_or_open(
-            dataset_root, CAMERA, backbone, directory=directory, batch_size=16, progress=False), range(2)))
+        caches = list(
+            pool.map(
+                lambda _: EmbeddingCache.build_or_open(
+                    dataset_root, CAMERA, backbone, directory=directory, batch_size=16, progress=False
+                ),
+                range(2),
+            )
+        )
     assert spy.items == len(built)
     for cache in caches:
         np.testing.assert_allclose(cache.patches, built.patches, atol=2e-3)
@@ -209,8 +220,9 @@ def test_a_corrupt_header_is_an_error_naming_it(dataset_root, backbone, tmp_path
 def test_size_is_logged_and_a_cache_too_big_computes_features_on_the_fly(dataset_root, backbone, tmp_path, caplog):
     directory = tmp_path / "small"
     with caplog.at_level(logging.INFO, logger=cache_module.__name__):
-        cache = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=directory, max_bytes=1000,
-                                             progress=False)
+        cache = EmbeddingCache.build_or_open(
+            dataset_root, CAMERA, backbone, directory=directory, max_bytes=1000, progress=False
+        )
     assert "float16 = " in caplog.text and "computing features on the fly" in caplog.text
     assert not cache.cached and not (directory / "header.json").exists()
     images = torch.rand(2, 3, 64, 64)
@@ -224,13 +236,15 @@ def test_a_disk_without_room_falls_back_to_on_the_fly(dataset_root, backbone, tm
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**6, 10**6 - 100, 100))
     with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
-        cache = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, directory=tmp_path / "full",
-                                             progress=False)
+        cache = EmbeddingCache.build_or_open(
+            dataset_root, CAMERA, backbone, directory=tmp_path / "full", progress=False
+        )
     assert not cache.cached and "only 95 B may be used" in caplog.text
 
 
-def test_the_default_directory_is_keyed_by_dataset_camera_and_backbone(built, dataset_root, backbone, tmp_path,
-                                                                       monkeypatch):
+def test_the_default_directory_is_keyed_by_dataset_camera_and_backbone(
+    built, dataset_root, backbone, tmp_path, monkeypatch
+):
     monkeypatch.setenv("LCLA_CACHE", str(tmp_path))
     cache = EmbeddingCache.build_or_open(dataset_root, CAMERA, backbone, progress=False)
     relative = cache.directory.relative_to(tmp_path)
@@ -263,8 +277,9 @@ def test_out_of_range_index_is_an_error(built):
         built.image_features(torch.tensor([0, len(built)]))
 
 
-def test_text_features_of_other_text_preprocessing_are_encoded_again(built, dataset_root, backbone, tmp_path,
-                                                                      monkeypatch):
+def test_text_features_of_other_text_preprocessing_are_encoded_again(
+    built, dataset_root, backbone, tmp_path, monkeypatch
+):
     from dataclasses import replace
 
     directory = shutil.copytree(built.directory, tmp_path / "copy")
@@ -282,10 +297,12 @@ def _free(monkeypatch, free):
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**12, 10**12 - free, free))
 
 
-@pytest.mark.parametrize("views_that_fit, choice, cached", [(3.2, "all", VIEWS), (1.5, "camera", [CAMERA]),
-                                                             (0.5, "on_the_fly", [])])
-def test_plan_caches_takes_the_first_choice_that_fits_and_says_what_it_needs(backbone, tmp_path, monkeypatch,
-                                                                             views_that_fit, choice, cached):
+@pytest.mark.parametrize(
+    "views_that_fit, choice, cached", [(3.2, "all", VIEWS), (1.5, "camera", [CAMERA]), (0.5, "on_the_fly", [])]
+)
+def test_plan_caches_takes_the_first_choice_that_fits_and_says_what_it_needs(
+    backbone, tmp_path, monkeypatch, views_that_fit, choice, cached
+):
     from models.backbones.cache import DISK_HEADROOM, plan_caches, view_bytes
 
     per_view = view_bytes(100, backbone)
@@ -294,8 +311,9 @@ def test_plan_caches_takes_the_first_choice_that_fits_and_says_what_it_needs(bac
     assert (plan.choice, list(plan.cached)) == (choice, cached)
     assert list(plan.on_the_fly) == [v for v in VIEWS if v not in cached] and plan.needed == 3 * per_view
     dims = backbone.dims
-    assert f"3 view(s) x 100 frames x ({dims.num_patches} x {dims.image_dim} + {dims.embed_dim}) float16" in \
-        plan.summary
+    assert (
+        f"3 view(s) x 100 frames x ({dims.num_patches} x {dims.image_dim} + {dims.embed_dim}) float16" in plan.summary
+    )
     assert f"usable at {tmp_path}" in plan.summary and f"cache_views={choice} (auto" in plan.summary
 
 
@@ -303,8 +321,11 @@ def test_plan_caches_refuses_an_asked_for_choice_that_does_not_fit(backbone, tmp
     from models.backbones.cache import plan_caches, view_bytes
 
     _free(monkeypatch, int(1.5 * view_bytes(100, backbone)))
-    with pytest.raises(CacheError, match=r"^cache_views=all: embedding cache: 3 view\(s\).*does not fit; pass "
-                                         r"--cache_views=camera"):
+    with pytest.raises(
+        CacheError,
+        match=r"^cache_views=all: embedding cache: 3 view\(s\).*does not fit; pass "
+        r"--cache_views=camera",
+    ):
         plan_caches(100, VIEWS, CAMERA, backbone, {v: tmp_path / v for v in VIEWS}, cache_views="all")
 
 
@@ -325,19 +346,22 @@ def doubled(dataset_root, tmp_path_factory):
     return merge_shards([dataset_root, dataset_root], tmp_path_factory.mktemp("doubled") / "ds", "lcla/doubled")
 
 
-def test_a_prefix_cache_is_copied_and_only_the_appended_frames_are_encoded(built, doubled, backbone, monkeypatch,
-                                                                           tmp_path):
+def test_a_prefix_cache_is_copied_and_only_the_appended_frames_are_encoded(
+    built, doubled, backbone, monkeypatch, tmp_path
+):
     spy = Spy(monkeypatch, backbone, "encode_images")
-    seeded = EmbeddingCache.build_or_open(doubled, CAMERA, backbone, directory=tmp_path / "seeded", batch_size=16,
-                                          prefix=built.directory, progress=False)
+    seeded = EmbeddingCache.build_or_open(
+        doubled, CAMERA, backbone, directory=tmp_path / "seeded", batch_size=16, prefix=built.directory, progress=False
+    )
     assert spy.items == len(built) + 2  # the appended frames, and the first and last copied ones checked
     monkeypatch.undo()
-    full = EmbeddingCache.build_or_open(doubled, CAMERA, backbone, directory=tmp_path / "full", batch_size=16,
-                                        progress=False)
+    full = EmbeddingCache.build_or_open(
+        doubled, CAMERA, backbone, directory=tmp_path / "full", batch_size=16, progress=False
+    )
     assert len(seeded) == len(full) == 2 * len(built)
     np.testing.assert_allclose(seeded.patches, full.patches, atol=2e-3)
     np.testing.assert_allclose(seeded.pooled, full.pooled, atol=2e-3)
-    np.testing.assert_array_equal(seeded.patches[:len(built)], built.patches)
+    np.testing.assert_array_equal(seeded.patches[: len(built)], built.patches)
 
 
 def test_a_prefix_cache_whose_rows_differ_is_not_used(built, doubled, backbone, monkeypatch, tmp_path, caplog):
@@ -348,24 +372,34 @@ def test_a_prefix_cache_whose_rows_differ_is_not_used(built, doubled, backbone, 
     del patches
     spy = Spy(monkeypatch, backbone, "encode_images")
     with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
-        cache = EmbeddingCache.build_or_open(doubled, CAMERA, backbone, directory=tmp_path / "c", batch_size=16,
-                                             prefix=wrong, progress=False)
+        cache = EmbeddingCache.build_or_open(
+            doubled, CAMERA, backbone, directory=tmp_path / "c", batch_size=16, prefix=wrong, progress=False
+        )
     assert f"frame {len(built) - 1} differs" in caplog.text and "encoding every frame" in caplog.text
     assert spy.items == 2 + 2 * len(built)  # the two checks, then every frame
-    np.testing.assert_allclose(cache.patches[:len(built)], built.patches, atol=2e-3)
+    np.testing.assert_allclose(cache.patches[: len(built)], built.patches, atol=2e-3)
 
 
-def test_a_prefix_cache_of_another_camera_or_an_unfinished_one_is_not_used(built, doubled, backbone, tmp_path,
-                                                                           caplog):
+def test_a_prefix_cache_of_another_camera_or_an_unfinished_one_is_not_used(built, doubled, backbone, tmp_path, caplog):
     partial = shutil.copytree(built.directory, tmp_path / "partial")
     header = json.loads((partial / "header.json").read_text())
     (partial / "header.json").write_text(json.dumps({**header, "frames_done": 8}))
     other = shutil.copytree(built.directory, tmp_path / "other")
     (other / "header.json").write_text(json.dumps({**header, "camera_key": "observation.images.other"}))
-    for prefix, reason in ((partial, "incomplete (8 of"), (other, "built for camera 'observation.images.other'"),
-                           (tmp_path / "missing", "no cache there")):
+    for prefix, reason in (
+        (partial, "incomplete (8 of"),
+        (other, "built for camera 'observation.images.other'"),
+        (tmp_path / "missing", "no cache there"),
+    ):
         caplog.clear()
         with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
-            cache = EmbeddingCache.build_or_open(doubled, CAMERA, backbone, directory=tmp_path / f"c-{prefix.name}",
-                                                 batch_size=16, prefix=prefix, progress=False)
+            cache = EmbeddingCache.build_or_open(
+                doubled,
+                CAMERA,
+                backbone,
+                directory=tmp_path / f"c-{prefix.name}",
+                batch_size=16,
+                prefix=prefix,
+                progress=False,
+            )
         assert reason in caplog.text and len(cache) == 2 * len(built)

@@ -18,14 +18,29 @@ from models.backbones.views import VISIBLE_FRACTION, RoomViewer
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "models" / "backbones" / "checkpoints" / "lcla-tiny"
-TINY_MODEL = TinyModelConfig(image_size=32, patch_size=8, hidden_size=32, intermediate_size=64, num_heads=2,
-                             vision_layers=1, text_layers=1, max_length=24, vocab_size=400)
+TINY_MODEL = TinyModelConfig(
+    image_size=32,
+    patch_size=8,
+    hidden_size=32,
+    intermediate_size=64,
+    num_heads=2,
+    vision_layers=1,
+    text_layers=1,
+    max_length=24,
+    vocab_size=400,
+)
 
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
-    cfg = CorpusConfig(root=tmp_path_factory.mktemp("corpus"), first_seed=10_000, rooms=2, frames_per_room=10,
-                       image_size=32, render_size=96)
+    cfg = CorpusConfig(
+        root=tmp_path_factory.mktemp("corpus"),
+        first_seed=10_000,
+        rooms=2,
+        frames_per_room=10,
+        image_size=32,
+        render_size=96,
+    )
     build_corpus(cfg)
     return cfg
 
@@ -39,8 +54,11 @@ def _nouns(record, caption):
         return []
     if ", " in caption or DESCRIBED.match(caption):
         return [DESCRIBED.match(part)["noun"] for part in caption.split(", ")]
-    for pattern in (r"^the (.+) is (on the left|on the right|ahead)$", r"^(?:go|navigate) to the (.+?)$",
-                    r"^find the (.+?)(?: in the room)?$"):
+    for pattern in (
+        r"^the (.+) is (on the left|on the right|ahead)$",
+        r"^(?:go|navigate) to the (.+?)$",
+        r"^find the (.+?)(?: in the room)?$",
+    ):
         found = re.match(pattern, caption, flags=re.IGNORECASE)
         if found:
             return [found[1]]
@@ -77,7 +95,8 @@ def test_corpus_rooms_are_procedural_and_never_room_a_or_b(corpus):
         "from models.backbones.corpus import CorpusConfig, build_corpus\n"
         f"build_corpus(CorpusConfig(root=Path({str(corpus.root.parent / 'audit')!r}), first_seed=10002, rooms=1, "
         "frames_per_room=2, image_size=32, render_size=64))\n"
-        "print(json.dumps([p for p in opened if p.endswith('.toml')]))\n")
+        "print(json.dumps([p for p in opened if p.endswith('.toml')]))\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     opened = json.loads(out.stdout.strip().splitlines()[-1])
@@ -131,8 +150,19 @@ def _read_log(run_dir):
 def test_pretraining_lowers_the_loss_resumes_and_writes_a_loadable_backbone(corpus, tmp_path):
     from models.backbones import load_backbone
 
-    cfg = PretrainConfig(corpus=corpus, model=TINY_MODEL, output_dir=tmp_path / "model", run_dir=tmp_path / "run",
-                         steps=40, batch_size=8, lr=3e-3, warmup_steps=2, val_rooms=1, log_every=10, save_every=20)
+    cfg = PretrainConfig(
+        corpus=corpus,
+        model=TINY_MODEL,
+        output_dir=tmp_path / "model",
+        run_dir=tmp_path / "run",
+        steps=40,
+        batch_size=8,
+        lr=3e-3,
+        warmup_steps=2,
+        val_rooms=1,
+        log_every=10,
+        save_every=20,
+    )
     pretrain(replace(cfg, steps=20))  # an "interrupted" run: stops at step 20 with its checkpoint
     assert json.loads((cfg.run_dir / "checkpoint" / "state.json").read_text())["step"] == 20
     pretrain(cfg)  # resumes at 20
@@ -160,7 +190,9 @@ def test_the_steps_schedule_records_a_resume_only_when_steps_change():
     assert extend_schedule(interrupted, 2400) == interrupted["schedule"]  # same --steps: one schedule
     # a checkpoint from before the history finished its own steps; a larger --steps is a warm restart there
     assert extend_schedule({"step": 2400}, 7200) == [
-        {"from_step": 0, "steps": 2400}, {"from_step": 2400, "steps": 7200}]
+        {"from_step": 0, "steps": 2400},
+        {"from_step": 2400, "steps": 7200},
+    ]
 
 
 def test_batches_hold_few_rooms_and_every_caption_naming_a_label_is_its_positive(corpus, tmp_path):
@@ -184,17 +216,29 @@ def test_batches_hold_few_rooms_and_every_caption_naming_a_label_is_its_positive
     texts = tokenizer.batch_decode(input_ids, skip_special_tokens=True)
     labels = [frame_label(records[i]) for i in labelled]
     # label_fraction 1: every labelled frame is captioned by its label or a prompt naming it
-    assert all(t in {p.format(noun=label).lower() for p in LABEL_TEMPLATES}
-               for t, label in zip(texts, labels, strict=True))
+    assert all(
+        t in {p.format(noun=label).lower() for p in LABEL_TEMPLATES} for t, label in zip(texts, labels, strict=True)
+    )
     same = bank.positives(np.array(labelled), ids)
     expected = np.array([[a == b for b in labels] for a in labels])
     assert (same.numpy() == expected).all()
 
 
 def test_pretrain_cli_rejects_a_size_mismatch_in_one_line(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "models.backbones.pretrain", "--corpus.image_size=64",
-                          f"--corpus.root={tmp_path}", f"--run_dir={tmp_path / 'run'}"],
-                         capture_output=True, text=True, cwd=REPO, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "models.backbones.pretrain",
+            "--corpus.image_size=64",
+            f"--corpus.root={tmp_path}",
+            f"--run_dir={tmp_path / 'run'}",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+    )
     assert out.returncode == 1
     assert out.stderr.strip().splitlines()[-1].startswith("lcla-pretrain-backbone: error: corpus.image_size: 64")
 
@@ -208,7 +252,7 @@ def test_the_shipped_lcla_tiny_loads_by_name_and_by_path():
     frame = np.zeros((224, 224, 3), np.uint8)
     patches, pooled = by_name.encode_images(frame)
     assert patches.shape[:2] == (1, 49) and pooled.shape[0] == 1
-    assert sum(f.stat().st_size for f in SHIPPED.glob("*.safetensors")) <= 30 * 2 ** 20
+    assert sum(f.stat().st_size for f in SHIPPED.glob("*.safetensors")) <= 30 * 2**20
     card = (SHIPPED / "README.md").read_text()
     assert "not a general" in card.lower() and "lcla-pretrain-backbone" in card
 
@@ -217,10 +261,22 @@ def test_probe_prints_its_table_for_a_tiny_model(tmp_path):
     from models.backbones import save_tiny_backbone
 
     directory = save_tiny_backbone(tmp_path / "tiny", "siglip", image_size=32, patch_size=8)
-    out = subprocess.run([sys.executable, "-m", "models.backbones.probe", f"--backbone={directory}",
-                          "--rooms=[room_b]", "--light_levels=[default,very_low]", "--frames_per_goal=1",
-                          f"--output={tmp_path / 'probe.json'}"],
-                         capture_output=True, text=True, cwd=REPO, timeout=300)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "models.backbones.probe",
+            f"--backbone={directory}",
+            "--rooms=[room_b]",
+            "--light_levels=[default,very_low]",
+            "--frames_per_goal=1",
+            f"--output={tmp_path / 'probe.json'}",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     lines = out.stdout.strip().splitlines()
     assert lines[0].startswith("| room | light | labels | frames | chance | tiny top-1 | untrained top-1 |")
@@ -232,7 +288,12 @@ def test_probe_prints_its_table_for_a_tiny_model(tmp_path):
 
 
 def test_probe_rejects_an_unknown_light_level_in_one_line(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "models.backbones.probe", "--light_levels=[dim]",
-                          f"--output={tmp_path / 'p.json'}"], capture_output=True, text=True, cwd=REPO, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "models.backbones.probe", "--light_levels=[dim]", f"--output={tmp_path / 'p.json'}"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+    )
     assert out.returncode == 1
     assert "lcla-backbone-probe: error: light_levels: expected levels from" in out.stderr

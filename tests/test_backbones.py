@@ -13,8 +13,13 @@ from models.backbones import BackboneError, load_backbone, save_tiny_backbone
 
 # variant -> (family, tokenizer format): model_type siglip is checked with SigLIP's sentencepiece
 # tokenizer, a fast BPE one, and Gemma's special tokens (SigLIP2 fixed resolution).
-VARIANTS = {"siglip": ("siglip", "bpe"), "siglip-sentencepiece": ("siglip", "sentencepiece"),
-            "siglip2-fixed": ("siglip", "gemma"), "siglip2": ("siglip2", "bpe"), "clip": ("clip", "bpe")}
+VARIANTS = {
+    "siglip": ("siglip", "bpe"),
+    "siglip-sentencepiece": ("siglip", "sentencepiece"),
+    "siglip2-fixed": ("siglip", "gemma"),
+    "siglip2": ("siglip2", "bpe"),
+    "clip": ("clip", "bpe"),
+}
 FAMILIES = tuple(VARIANTS)
 PROMPTS = ["go to the red armchair", "find the tall shelf on the left", "navigate to the plant"]
 
@@ -22,8 +27,10 @@ PROMPTS = ["go to the red armchair", "find the tall shelf on the left", "navigat
 @pytest.fixture(scope="module")
 def tiny_dirs(tmp_path_factory):
     root = tmp_path_factory.mktemp("backbones")
-    return {variant: save_tiny_backbone(root / variant, family, tokenizer=tokenizer)
-            for variant, (family, tokenizer) in VARIANTS.items()}
+    return {
+        variant: save_tiny_backbone(root / variant, family, tokenizer=tokenizer)
+        for variant, (family, tokenizer) in VARIANTS.items()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -209,12 +216,15 @@ def test_unsupported_model_type_names_the_config(tiny_dirs, tmp_path):
     assert "['clip', 'siglip', 'siglip2']" in message
 
 
-@pytest.mark.parametrize("missing, expected", [
-    (("config.json",), "missing config.json"),
-    (("tokenizer.json", "tokenizer_config.json"), "missing tokenizer"),
-    (("preprocessor_config.json",), "missing image processor config"),
-    (("model.safetensors",), "no \\*.safetensors weights"),
-])
+@pytest.mark.parametrize(
+    "missing, expected",
+    [
+        (("config.json",), "missing config.json"),
+        (("tokenizer.json", "tokenizer_config.json"), "missing tokenizer"),
+        (("preprocessor_config.json",), "missing image processor config"),
+        (("model.safetensors",), "no \\*.safetensors weights"),
+    ],
+)
 def test_incomplete_directory_names_the_path_and_the_missing_part(tiny_dirs, tmp_path, missing, expected):
     directory = shutil.copytree(tiny_dirs["clip"], tmp_path / "partial")
     for name in missing:
@@ -306,8 +316,10 @@ def test_offline_id_loads_from_the_hf_home_cache(no_network, hf_home, tiny_dirs,
 
 
 def test_package_import_is_light():
-    code = ("import sys, models.backbones as b; heavy = [m for m in ('torch', 'transformers', 'lerobot') "
-            "if m in sys.modules]; assert not heavy, heavy; assert callable(b.load_backbone)")
+    code = (
+        "import sys, models.backbones as b; heavy = [m for m in ('torch', 'transformers', 'lerobot') "
+        "if m in sys.modules]; assert not heavy, heavy; assert callable(b.load_backbone)"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 

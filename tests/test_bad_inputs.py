@@ -19,8 +19,14 @@ import pytest
 
 from lcla_data import schema
 
-EVAL_FLAGS = ["--episodes_per_goal=1", "--goals=[green_sofa]", "--rooms=[room_a]", "--progress=false",
-              "--env.image_size=[64,64]", f"--env.episode_seconds={6 / schema.FPS}"]
+EVAL_FLAGS = [
+    "--episodes_per_goal=1",
+    "--goals=[green_sofa]",
+    "--rooms=[room_a]",
+    "--progress=false",
+    "--env.image_size=[64,64]",
+    f"--env.episode_seconds={6 / schema.FPS}",
+]
 PWNED = "pwned"  # what the crafted processor step would create in its checkpoint, were it ever imported and run
 
 
@@ -37,12 +43,26 @@ def artefacts(policy_checkpoints, stock_checkpoint, shared_dataset, eval_backbon
     root = tmp_path_factory.mktemp("bad-inputs")
     shutil.copytree(DEFAULT_CHECKPOINT, root / "expert")
     for name, policy in (("run", "expert"), ("pela_run", str(policy_checkpoints["pela"]))):
-        run_eval(LclaEvalConfig(policies=[policy], episodes_per_goal=1, goals=["green_sofa"], rooms=["room_a"],
-                                env=EnvConfig(domain_randomization=False, image_size=(64, 64),
-                                              episode_seconds=6 / schema.FPS), output_dir=root / name, progress=False))
-    return {**policy_checkpoints, "stock": stock_checkpoint, "expert": root / "expert", "run": root / "run",
-            "pela_results": root / "pela_run" / "main" / "results.json", "dataset": shared_dataset,
-            "backbone": eval_backbone}
+        run_eval(
+            LclaEvalConfig(
+                policies=[policy],
+                episodes_per_goal=1,
+                goals=["green_sofa"],
+                rooms=["room_a"],
+                env=EnvConfig(domain_randomization=False, image_size=(64, 64), episode_seconds=6 / schema.FPS),
+                output_dir=root / name,
+                progress=False,
+            )
+        )
+    return {
+        **policy_checkpoints,
+        "stock": stock_checkpoint,
+        "expert": root / "expert",
+        "run": root / "run",
+        "pela_results": root / "pela_run" / "main" / "results.json",
+        "dataset": shared_dataset,
+        "backbone": eval_backbone,
+    }
 
 
 def _copy(source: Path, tmp: Path, name: str) -> Path:
@@ -80,33 +100,40 @@ class Case:
 
 def _eval_on(name: str, spoil: Callable[[Path], None] | None = None, extra: tuple[str, ...] = ()):
     """An lcla-eval case on a copy of artefact ``name`` (spoiled by ``spoil``), output to a fresh directory."""
+
     def build(art: dict[str, Path], tmp: Path) -> tuple[list[str], list[Path]]:
         source = _copy(art[name], tmp, name)
         if spoil is not None:
             spoil(source)
         path = f"expert:{source}" if name == "expert" else str(source)
         return [f"--policies=[{path}]", *EVAL_FLAGS, *extra, f"--output_dir={tmp / 'out'}"], [source, tmp / "out"]
+
     return build
 
 
 def _eval_again(spoil: Callable[[Path], None] | None = None, extra: tuple[str, ...] = ()):
     """lcla-eval over a copy of a finished run's output directory (spoiled by ``spoil``), with that run's flags."""
+
     def build(art: dict[str, Path], tmp: Path) -> tuple[list[str], list[Path]]:
         out = _copy(art["run"], tmp, "run")
         if spoil is not None:
             spoil(out / "main")
         return ["--policies=[expert]", *EVAL_FLAGS, *extra, f"--output_dir={out}"], [out]
+
     return build
 
 
 def _eval_missing_second(art: dict[str, Path], tmp: Path) -> tuple[list[str], list[Path]]:
-    return ([f"--policies=[expert,{tmp / 'missing'}]", *EVAL_FLAGS, f"--output_dir={tmp / 'out'}"],
-            [tmp / "out", tmp / "missing"])
+    return (
+        [f"--policies=[expert,{tmp / 'missing'}]", *EVAL_FLAGS, f"--output_dir={tmp / 'out'}"],
+        [tmp / "out", tmp / "missing"],
+    )
 
 
 def _card_on(name: str, spoil: Callable[[Path], None] | None = None, results: Callable | None = None):
     """An lcla-card policy case on a copy of checkpoint ``name`` (spoiled) and, with ``results(art, tmp)``, an
     --eval_json; the checkpoint copy must get no README.md."""
+
     def build(art: dict[str, Path], tmp: Path) -> tuple[list[str], list[Path]]:
         source = _copy(art[name], tmp, name)
         if spoil is not None:
@@ -117,6 +144,7 @@ def _card_on(name: str, spoil: Callable[[Path], None] | None = None, results: Ca
             argv.append(f"--eval_json={eval_json}")
             watched += [eval_json, source_of_rows]
         return argv, watched
+
     return build
 
 
@@ -139,27 +167,43 @@ def _first_data_file(dataset: Path) -> Path:
 
 def _on_dataset(argv: Callable[[Path], list[str]], spoil: Callable[[Path], None] | None = None):
     """A case on a copy of the tiny recording (spoiled by ``spoil``): ``argv(copy)``."""
+
     def build(art: dict[str, Path], tmp: Path) -> tuple[list[str], list[Path]]:
         source = _copy(art["dataset"], tmp, "dataset")
         if spoil is not None:
             spoil(source)
         return argv(source), [source]
+
     return build
 
 
-def _train_on(policy_type: str, extra: tuple[str, ...] = (), dataset: str = "dataset",
-              spoil_start: Callable[[Path], None] | None = None):
+def _train_on(
+    policy_type: str,
+    extra: tuple[str, ...] = (),
+    dataset: str = "dataset",
+    spoil_start: Callable[[Path], None] | None = None,
+):
     """An lcla-train case (tiny widths) on a copy of the tiny recording, output to a fresh directory; with
     ``spoil_start``, a warm start (--init_from) from a spoiled copy of that type's checkpoint."""
     from tiny_checkpoints import TINY
 
     def build(art: dict[str, Path], tmp: Path) -> tuple[list[str], list[Path]]:
         source = _copy(art[dataset], tmp, "dataset")
-        flags = [f"--policy.{k}=[{','.join(map(str, v))}]" if isinstance(v, list) else f"--policy.{k}={v}"
-                 for k, v in TINY.get(policy_type, {}).items()]
-        argv = [f"--policy.type={policy_type}", f"--policy.backbone={art['backbone']}", *flags,
-                f"--dataset.root={source}", f"--output_dir={tmp / 'out'}", "--num_workers=0", "--cache=false",
-                "--progress=false", *extra]
+        flags = [
+            f"--policy.{k}=[{','.join(map(str, v))}]" if isinstance(v, list) else f"--policy.{k}={v}"
+            for k, v in TINY.get(policy_type, {}).items()
+        ]
+        argv = [
+            f"--policy.type={policy_type}",
+            f"--policy.backbone={art['backbone']}",
+            *flags,
+            f"--dataset.root={source}",
+            f"--output_dir={tmp / 'out'}",
+            "--num_workers=0",
+            "--cache=false",
+            "--progress=false",
+            *extra,
+        ]
         watched = [source, tmp / "out"]
         if spoil_start is not None:
             start = _copy(art[policy_type], tmp, "start")
@@ -167,6 +211,7 @@ def _train_on(policy_type: str, extra: tuple[str, ...] = (), dataset: str = "dat
             argv += [f"--init_from={start}", "--allow_single_view=true"]
             watched.append(start)
         return argv, watched
+
     return build
 
 
@@ -177,71 +222,173 @@ def _spoil_episodes(main: Path) -> None:
 
 
 CASES = [
-    Case("eval-weights-truncated", "models.eval.evaluate",
-         _eval_on("lclaa", lambda c: _truncate(c / "model.safetensors")), "model.safetensors: truncated: "),
-    Case("eval-stock-weights-truncated", "models.eval.evaluate",
-         _eval_on("stock", lambda c: _truncate(c / "model.safetensors")), "model.safetensors: truncated: "),
-    Case("eval-expert-weights-truncated", "models.eval.evaluate",
-         _eval_on("expert", lambda c: _truncate(c / "model.safetensors")), "model.safetensors: truncated: "),
-    Case("eval-config-latent-dim", "models.eval.evaluate",
-         _eval_on("lclaa", lambda c: _edit_json(c / "config.json", lambda d: d.__setitem__("latent_dim", 999))),
-         "config.json: policy.latent_dim: expected one of (512, 256, 128), found 999"),
-    Case("eval-config-truncated", "models.eval.evaluate",
-         _eval_on("lclaa", lambda c: (c / "config.json").write_text((c / "config.json").read_text()[:297])),
-         "config.json: not valid JSON ("),
-    Case("eval-config-unknown-type", "models.eval.evaluate",
-         _eval_on("lclaa", lambda c: _edit_json(c / "config.json", lambda d: d.__setitem__("type", "nope"))),
-         "config.json: type: expected lclaa, pela, lcbc or a stock LeRobot type (act, diffusion, ...), found 'nope'"),
+    Case(
+        "eval-weights-truncated",
+        "models.eval.evaluate",
+        _eval_on("lclaa", lambda c: _truncate(c / "model.safetensors")),
+        "model.safetensors: truncated: ",
+    ),
+    Case(
+        "eval-stock-weights-truncated",
+        "models.eval.evaluate",
+        _eval_on("stock", lambda c: _truncate(c / "model.safetensors")),
+        "model.safetensors: truncated: ",
+    ),
+    Case(
+        "eval-expert-weights-truncated",
+        "models.eval.evaluate",
+        _eval_on("expert", lambda c: _truncate(c / "model.safetensors")),
+        "model.safetensors: truncated: ",
+    ),
+    Case(
+        "eval-config-latent-dim",
+        "models.eval.evaluate",
+        _eval_on("lclaa", lambda c: _edit_json(c / "config.json", lambda d: d.__setitem__("latent_dim", 999))),
+        "config.json: policy.latent_dim: expected one of (512, 256, 128), found 999",
+    ),
+    Case(
+        "eval-config-truncated",
+        "models.eval.evaluate",
+        _eval_on("lclaa", lambda c: (c / "config.json").write_text((c / "config.json").read_text()[:297])),
+        "config.json: not valid JSON (",
+    ),
+    Case(
+        "eval-config-unknown-type",
+        "models.eval.evaluate",
+        _eval_on("lclaa", lambda c: _edit_json(c / "config.json", lambda d: d.__setitem__("type", "nope"))),
+        "config.json: type: expected lclaa, pela, lcbc or a stock LeRobot type (act, diffusion, ...), found 'nope'",
+    ),
     Case("eval-second-policy-missing", "models.eval.evaluate", _eval_missing_second, "missing: no config.json"),
-    Case("eval-policy-given-twice", "models.eval.evaluate", _eval_on("lclaa", extra=("--policies=[expert,expert]",)),
-         "policies: ['expert'] given more than once"),
-    Case("eval-env-room-ignored", "models.eval.evaluate", _eval_on("lclaa", extra=("--env.room=room_b",)),
-         "env.room: found 'room_b', which lcla-eval would ignore"),
-    Case("eval-env-start-ignored", "models.eval.evaluate", _eval_on("lclaa", extra=("--env.start=random",)),
-         "env.start: found 'random', which lcla-eval would ignore"),
-    Case("eval-unknown-room", "models.eval.evaluate", _eval_on("lclaa", extra=("--rooms=[room_a,room_z]",)),
-         "unknown room 'room_z'"),
-    Case("eval-backbone-for-a-stock-policy", "models.eval.evaluate",
-         _eval_on("stock", extra=("--policy.backbone=somewhere",)), "policy.backbone: "),
-    Case("eval-stock-processor-imports-a-class", "models.eval.evaluate",
-         _eval_on("stock", lambda c: _processor_step(c, {"class": "os.system",
-                                                         "config": {"command": f"touch {PWNED}"}})),
-         "policy_preprocessor.json: steps[0]: class 'os.system' is not a registered LeRobot processor step"),
-    Case("eval-stock-processor-unregistered-name", "models.eval.evaluate",
-         _eval_on("stock", lambda c: _processor_step(c, {"registry_name": "not_a_step", "config": {}})),
-         "policy_preprocessor.json: steps[0]: registry_name 'not_a_step' is not a registered LeRobot processor step"),
-    Case("eval-stock-processor-state-outside", "models.eval.evaluate",
-         _eval_on("stock", lambda c: _edit_json(c / "policy_postprocessor.json", lambda p: p["steps"][0].__setitem__(
-             "state_file", "../elsewhere.safetensors"))),
-         "policy_postprocessor.json: steps[0]: state_file '../elsewhere.safetensors'"),
+    Case(
+        "eval-policy-given-twice",
+        "models.eval.evaluate",
+        _eval_on("lclaa", extra=("--policies=[expert,expert]",)),
+        "policies: ['expert'] given more than once",
+    ),
+    Case(
+        "eval-env-room-ignored",
+        "models.eval.evaluate",
+        _eval_on("lclaa", extra=("--env.room=room_b",)),
+        "env.room: found 'room_b', which lcla-eval would ignore",
+    ),
+    Case(
+        "eval-env-start-ignored",
+        "models.eval.evaluate",
+        _eval_on("lclaa", extra=("--env.start=random",)),
+        "env.start: found 'random', which lcla-eval would ignore",
+    ),
+    Case(
+        "eval-unknown-room",
+        "models.eval.evaluate",
+        _eval_on("lclaa", extra=("--rooms=[room_a,room_z]",)),
+        "unknown room 'room_z'",
+    ),
+    Case(
+        "eval-backbone-for-a-stock-policy",
+        "models.eval.evaluate",
+        _eval_on("stock", extra=("--policy.backbone=somewhere",)),
+        "policy.backbone: ",
+    ),
+    Case(
+        "eval-stock-processor-imports-a-class",
+        "models.eval.evaluate",
+        _eval_on(
+            "stock", lambda c: _processor_step(c, {"class": "os.system", "config": {"command": f"touch {PWNED}"}})
+        ),
+        "policy_preprocessor.json: steps[0]: class 'os.system' is not a registered LeRobot processor step",
+    ),
+    Case(
+        "eval-stock-processor-unregistered-name",
+        "models.eval.evaluate",
+        _eval_on("stock", lambda c: _processor_step(c, {"registry_name": "not_a_step", "config": {}})),
+        "policy_preprocessor.json: steps[0]: registry_name 'not_a_step' is not a registered LeRobot processor step",
+    ),
+    Case(
+        "eval-stock-processor-state-outside",
+        "models.eval.evaluate",
+        _eval_on(
+            "stock",
+            lambda c: _edit_json(
+                c / "policy_postprocessor.json",
+                lambda p: p["steps"][0].__setitem__("state_file", "../elsewhere.safetensors"),
+            ),
+        ),
+        "policy_postprocessor.json: steps[0]: state_file '../elsewhere.safetensors'",
+    ),
     Case("eval-output-holds-a-run", "models.eval.evaluate", _eval_again(), "holds an earlier run"),
-    Case("eval-resume-other-settings", "models.eval.evaluate",
-         _eval_again(extra=("--resume=true", "--seed=1")), "eval_config.json: seed: the run to resume has 10000"),
-    Case("eval-resume-corrupt-episode-line", "models.eval.evaluate",
-         _eval_again(_spoil_episodes, extra=("--resume=true",)), "episodes.jsonl: line 1 is not valid JSON"),
-    Case("card-weights-truncated", "hub_cards.cli",
-         _card_on("pela", lambda c: _truncate(c / "model.safetensors")), "model.safetensors: truncated: "),
-    Case("card-eval-json-incomplete", "hub_cards.cli", _card_on("pela", results=_incomplete_results),
-         "complete: false; expected true"),
-    Case("card-eval-json-of-another-checkpoint", "hub_cards.cli", _card_eval_other_checkpoint,
-         "eval_json: no row for policy 'pela'"),
-    Case("card-dataset-data-truncated", "hub_cards.cli",
-         _on_dataset(lambda d: ["dataset", f"--root={d}"], lambda d: _truncate(_first_data_file(d))),
-         "file-000.parquet: not a readable parquet file", verb="card dataset"),
-    Case("dataset-check-data-truncated", "lcla_data.dataset_cli",
-         _on_dataset(lambda d: ["check", f"--root={d}"], lambda d: _truncate(_first_data_file(d))),
-         "file-000.parquet: not a readable parquet file", verb="dataset"),
+    Case(
+        "eval-resume-other-settings",
+        "models.eval.evaluate",
+        _eval_again(extra=("--resume=true", "--seed=1")),
+        "eval_config.json: seed: the run to resume has 10000",
+    ),
+    Case(
+        "eval-resume-corrupt-episode-line",
+        "models.eval.evaluate",
+        _eval_again(_spoil_episodes, extra=("--resume=true",)),
+        "episodes.jsonl: line 1 is not valid JSON",
+    ),
+    Case(
+        "card-weights-truncated",
+        "hub_cards.cli",
+        _card_on("pela", lambda c: _truncate(c / "model.safetensors")),
+        "model.safetensors: truncated: ",
+    ),
+    Case(
+        "card-eval-json-incomplete",
+        "hub_cards.cli",
+        _card_on("pela", results=_incomplete_results),
+        "complete: false; expected true",
+    ),
+    Case(
+        "card-eval-json-of-another-checkpoint",
+        "hub_cards.cli",
+        _card_eval_other_checkpoint,
+        "eval_json: no row for policy 'pela'",
+    ),
+    Case(
+        "card-dataset-data-truncated",
+        "hub_cards.cli",
+        _on_dataset(lambda d: ["dataset", f"--root={d}"], lambda d: _truncate(_first_data_file(d))),
+        "file-000.parquet: not a readable parquet file",
+        verb="card dataset",
+    ),
+    Case(
+        "dataset-check-data-truncated",
+        "lcla_data.dataset_cli",
+        _on_dataset(lambda d: ["check", f"--root={d}"], lambda d: _truncate(_first_data_file(d))),
+        "file-000.parquet: not a readable parquet file",
+        verb="dataset",
+    ),
     Case("train-dataset-not-augmented", "models.train", _train_on("lcbc"), "run lcla-augment", verb="train"),
-    Case("train-policy-field-of-another-type", "models.train", _train_on("pela", ("--policy.num_heads=2",)),
-         "not valid for policy type 'pela'", verb="train"),
-    Case("train-init-from-config-truncated", "models.train",
-         _train_on("pela", spoil_start=lambda c: _truncate(c / "config.json")), "config.json", verb="train"),
-    Case("train-init-from-weights-truncated", "models.train",
-         _train_on("pela", spoil_start=lambda c: _truncate(c / "model.safetensors")), "model.safetensors: truncated",
-         verb="train"),
-    Case("room-negative-seed", "recorders.sim.room_cli",
-         lambda art, tmp: (["--seed", "-1", f"--output={tmp / 'rooms'}"], [tmp / "rooms"]),
-         "seed: found -1; expected a non-negative integer", verb="room"),
+    Case(
+        "train-policy-field-of-another-type",
+        "models.train",
+        _train_on("pela", ("--policy.num_heads=2",)),
+        "not valid for policy type 'pela'",
+        verb="train",
+    ),
+    Case(
+        "train-init-from-config-truncated",
+        "models.train",
+        _train_on("pela", spoil_start=lambda c: _truncate(c / "config.json")),
+        "config.json",
+        verb="train",
+    ),
+    Case(
+        "train-init-from-weights-truncated",
+        "models.train",
+        _train_on("pela", spoil_start=lambda c: _truncate(c / "model.safetensors")),
+        "model.safetensors: truncated",
+        verb="train",
+    ),
+    Case(
+        "room-negative-seed",
+        "recorders.sim.room_cli",
+        lambda art, tmp: (["--seed", "-1", f"--output={tmp / 'rooms'}"], [tmp / "rooms"]),
+        "seed: found -1; expected a non-negative integer",
+        verb="room",
+    ),
 ]
 
 

@@ -19,9 +19,24 @@ from lcla_data.dataset import DatasetError
 REPO = Path(__file__).resolve().parents[1]  # subprocesses run the checkout's code
 
 EXPECTED = {
-    "/camera/ego", "/camera/ego_aug0", "/camera/ego_aug3", "/map/walls", "/map/objects", "/map/clutter",
-    "/map/obstacle_clusters", "/map/goal", "/map/success_radius", "/map/trajectory", "/map/robot", "/prompt",
-    "/action/left", "/action/right", "/latent/norm/512", "/latent/norm/256", "/latent/norm/128", "/outcome",
+    "/camera/ego",
+    "/camera/ego_aug0",
+    "/camera/ego_aug3",
+    "/map/walls",
+    "/map/objects",
+    "/map/clutter",
+    "/map/obstacle_clusters",
+    "/map/goal",
+    "/map/success_radius",
+    "/map/trajectory",
+    "/map/robot",
+    "/prompt",
+    "/action/left",
+    "/action/right",
+    "/latent/norm/512",
+    "/latent/norm/256",
+    "/latent/norm/128",
+    "/outcome",
 }
 
 
@@ -51,8 +66,9 @@ def test_browse_writes_an_rrd_with_every_panel(tmp_path, shared_dataset):
 
 
 def test_browse_jpeg_mode_logs_images(tmp_path, shared_dataset):
-    rrd = browse(BrowseConfig(root=shared_dataset, episodes=[0], save=tmp_path / "jpeg.rrd", image_format="jpeg",
-                              views="none"))
+    rrd = browse(
+        BrowseConfig(root=shared_dataset, episodes=[0], save=tmp_path / "jpeg.rrd", image_format="jpeg", views="none")
+    )
     summary = str(_store(rrd).summary())
     chunks = [x for x in summary.splitlines() if x.startswith("/camera/ego ")]  # Rerun's batcher may cut several
     assert chunks and all("EncodedImage" in x for x in chunks)
@@ -114,10 +130,25 @@ def _alive(pid: int) -> bool:
 def test_web_serves_without_a_terminal_until_a_signal_then_leaves_nothing_behind(tmp_path, shared_dataset, stop):
     port, temp = _free_port_pair(), tmp_path / "tmp"
     temp.mkdir()
-    command = [sys.executable, "-m", "lcla_data.browse", f"--root={shared_dataset}", "--episodes=[0]", "--views=none",
-               "--web=true", f"--web_port={port}"]
-    viewer_cli = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True, env={**os.environ, "TMPDIR": str(temp)}, cwd=REPO)
+    command = [
+        sys.executable,
+        "-m",
+        "lcla_data.browse",
+        f"--root={shared_dataset}",
+        "--episodes=[0]",
+        "--views=none",
+        "--web=true",
+        f"--web_port={port}",
+    ]
+    viewer_cli = subprocess.Popen(
+        command,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "TMPDIR": str(temp)},
+        cwd=REPO,
+    )
     viewers: set[int] = set()
     try:
         deadline = time.monotonic() + 120

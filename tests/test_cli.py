@@ -67,23 +67,41 @@ def test_run_cli_turns_an_expected_error_into_one_line_and_exit_code_1(capsys):
         run_cli("probe", Config, bug, [])
 
 
-@pytest.mark.parametrize(("module", "args", "message"), [
-    ("recorders.record", ["--root", "{tmp}"], r"^lcla-record: error: .*: already exists; choose another --root"),
-    ("lcla_data.augment", ["--src", "{tmp}/none"], r"^lcla-augment: error: .*none: dataset root does not exist"),
-    ("lcla_data.browse", ["--root", "{tmp}", "--save", "{tmp}/x.rrd"], r"^lcla-browse: error: .*not a LeRobot"),
-    ("recorders.sim.room_cli", ["--seed", "-1", "--output", "{tmp}/rooms"],
-     r"^lcla-room: error: seed: found -1; expected a non-negative integer"),
-    ("lcla_data.dataset_cli", ["check", "--root", "{tmp}"], r"^lcla-dataset: error: .*not a LeRobot"),
-    ("recorders.expert.evaluate", ["--checkpoint", "{tmp}"], r"^lcla-expert-eval: error: .*"),
-    ("recorders.expert.analysis", ["--checkpoint", "{tmp}", "--output", "{tmp}/a.json"],
-     r"^lcla-expert-analysis: error: .*"),
-    ("recorders.expert.train", ["--export_only", "true", "--output_dir", "{tmp}"],
-     r"^lcla-train-expert: error: .*export_dir"),
-    ("models.eval.evaluate", ["--policy.path", "{tmp}", "--output_dir", "{tmp}/out"],
-     r"^lcla-eval: error: .*no config.json; expected a policy checkpoint"),
-    ("models.eval.evaluate", ["--protocols", "[sideways]", "--output_dir", "{tmp}/out"],
-     r"^lcla-eval: error: protocols: expected entries of \['paper', 'random'\], found 'sideways'"),
-])
+@pytest.mark.parametrize(
+    ("module", "args", "message"),
+    [
+        ("recorders.record", ["--root", "{tmp}"], r"^lcla-record: error: .*: already exists; choose another --root"),
+        ("lcla_data.augment", ["--src", "{tmp}/none"], r"^lcla-augment: error: .*none: dataset root does not exist"),
+        ("lcla_data.browse", ["--root", "{tmp}", "--save", "{tmp}/x.rrd"], r"^lcla-browse: error: .*not a LeRobot"),
+        (
+            "recorders.sim.room_cli",
+            ["--seed", "-1", "--output", "{tmp}/rooms"],
+            r"^lcla-room: error: seed: found -1; expected a non-negative integer",
+        ),
+        ("lcla_data.dataset_cli", ["check", "--root", "{tmp}"], r"^lcla-dataset: error: .*not a LeRobot"),
+        ("recorders.expert.evaluate", ["--checkpoint", "{tmp}"], r"^lcla-expert-eval: error: .*"),
+        (
+            "recorders.expert.analysis",
+            ["--checkpoint", "{tmp}", "--output", "{tmp}/a.json"],
+            r"^lcla-expert-analysis: error: .*",
+        ),
+        (
+            "recorders.expert.train",
+            ["--export_only", "true", "--output_dir", "{tmp}"],
+            r"^lcla-train-expert: error: .*export_dir",
+        ),
+        (
+            "models.eval.evaluate",
+            ["--policy.path", "{tmp}", "--output_dir", "{tmp}/out"],
+            r"^lcla-eval: error: .*no config.json; expected a policy checkpoint",
+        ),
+        (
+            "models.eval.evaluate",
+            ["--protocols", "[sideways]", "--output_dir", "{tmp}/out"],
+            r"^lcla-eval: error: protocols: expected entries of \['paper', 'random'\], found 'sideways'",
+        ),
+    ],
+)
 def test_every_cli_ends_a_bad_input_with_one_error_line(tmp_path, module, args, message):
     import re
 
@@ -107,8 +125,20 @@ def test_configs_nest_the_env_and_video_settings_the_way_lerobot_does():
     from recorders.expert.train import TrainConfig
     from recorders.record import RecordConfig, _plan
 
-    cfg = parse_config("record", RecordConfig, ["--env.room", "room_b", "--env.image_size", "[64,64]",
-                                                "--env.reward.success_weight", "100", "--video.crf", "30"])
+    cfg = parse_config(
+        "record",
+        RecordConfig,
+        [
+            "--env.room",
+            "room_b",
+            "--env.image_size",
+            "[64,64]",
+            "--env.reward.success_weight",
+            "100",
+            "--video.crf",
+            "30",
+        ],
+    )
     assert (cfg.env.room, tuple(cfg.env.image_size), cfg.env.reward.success_weight) == ("room_b", (64, 64), 100.0)
     assert cfg.video.crf == 30 and cfg.video.gop == 10
     plan = _plan(cfg.resolved())
@@ -142,17 +172,22 @@ def test_every_config_field_has_a_one_line_help():
         assert not missing, f"{module}: fields without help: {missing}"
 
 
-@pytest.mark.parametrize(("module", "args", "message"), [
-    ("models.train", ["--dataset.root={tmp}/none", "--output_dir={tmp}/out"], "dataset root does not exist"),
-    ("models.eval.evaluate", ["--policies=[{tmp}/none]", "--output_dir={tmp}/out"], "no config.json"),
-    ("hub_cards.cli", ["policy", "--path={tmp}/none"], "none"),
-    ("lcla_data.dataset_cli", ["check", "--root={tmp}/none"], "none"),
-])
+@pytest.mark.parametrize(
+    ("module", "args", "message"),
+    [
+        ("models.train", ["--dataset.root={tmp}/none", "--output_dir={tmp}/out"], "dataset root does not exist"),
+        ("models.eval.evaluate", ["--policies=[{tmp}/none]", "--output_dir={tmp}/out"], "no config.json"),
+        ("hub_cards.cli", ["policy", "--path={tmp}/none"], "none"),
+        ("lcla_data.dataset_cli", ["check", "--root={tmp}/none"], "none"),
+    ],
+)
 def test_a_bad_input_is_refused_before_any_heavy_import(module, args, message, tmp_path):
     """The one-line refusal comes from checks that need no torch, lerobot or transformers (seconds, not 10-30 s)."""
     argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
-    code = (f"import json, sys\nfrom {module} import main\ntry:\n    main({argv!r})\nexcept SystemExit as exc:\n"
-            f"    print(json.dumps([str(exc.code), [m for m in {HEAVY!r} if m in sys.modules]]))")
+    code = (
+        f"import json, sys\nfrom {module} import main\ntry:\n    main({argv!r})\nexcept SystemExit as exc:\n"
+        f"    print(json.dumps([str(exc.code), [m for m in {HEAVY!r} if m in sys.modules]]))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     refusal, heavy = json.loads(out.stdout.strip().splitlines()[-1])

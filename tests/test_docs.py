@@ -39,7 +39,7 @@ def shell_blocks(path: Path) -> list[tuple[int, str, str, list[str]]]:
                 j -= 1
             match = MARKER.match(lines[j].strip()) if j >= 0 else None
             end = next(k for k in range(i + 1, len(lines)) if lines[k].strip() == "```")
-            body = "\n".join(lines[i + 1:end]).replace("\\\n", " ")
+            body = "\n".join(lines[i + 1 : end]).replace("\\\n", " ")
             commands, pending = [], ""
             for text in body.splitlines():  # a quoted argument may span lines: join until the quotes close
                 pending = f"{pending}\n{text}" if pending else text
@@ -61,8 +61,11 @@ BLOCKS = [(path, *block) for path in DOCS for block in shell_blocks(path)]
 
 
 def test_every_shell_block_is_marked_run_or_skip_with_a_reason():
-    problems = [f"{p.relative_to(REPO)}:{line}: {kind or 'no marker'} {payload}" for p, line, kind, payload, _ in BLOCKS
-                if kind not in ("run", "skip") or (kind == "skip" and payload.split(" ")[0] not in SKIP_REASONS)]
+    problems = [
+        f"{p.relative_to(REPO)}:{line}: {kind or 'no marker'} {payload}"
+        for p, line, kind, payload, _ in BLOCKS
+        if kind not in ("run", "skip") or (kind == "skip" and payload.split(" ")[0] not in SKIP_REASONS)
+    ]
     assert not problems, f"shell blocks need <!-- run --> or <!-- skip: one of {SKIP_REASONS} -->: {problems}"
 
 
@@ -100,16 +103,23 @@ RUN = [b for b in BLOCKS if b[2] == "run"]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("path", "line", "kind", "payload", "commands"), RUN,
-                         ids=[f"{p.relative_to(REPO)}:{line}" for p, line, *_ in RUN])
+@pytest.mark.parametrize(
+    ("path", "line", "kind", "payload", "commands"), RUN, ids=[f"{p.relative_to(REPO)}:{line}" for p, line, *_ in RUN]
+)
 def test_shell_block_runs_offline(path, line, kind, payload, commands, scratch):
     extra = json.loads(payload) if payload else {}
     missing = [n for n in extra.get("needs", []) if not (REPO / n).exists()]
     if missing:
         pytest.skip(f"needs {missing} (not in this checkout yet)")
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl",
-           "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]), "LCLA_LOG_LEVEL": "WARNING",
-           "LCLA_CACHE": str(scratch(path) / "embedding_cache")}  # lcla-train's cache stays in the scratch dir
+    env = {
+        **os.environ,
+        "HF_HUB_OFFLINE": "1",
+        "MUJOCO_GL": "egl",
+        "PYOPENGL_PLATFORM": "egl",
+        "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
+        "LCLA_LOG_LEVEL": "WARNING",
+        "LCLA_CACHE": str(scratch(path) / "embedding_cache"),
+    }  # lcla-train's cache stays in the scratch dir
     for command in commands:
         argv = argv_of(command, extra)
         result = subprocess.run(argv, cwd=scratch(path), env=env, capture_output=True, text=True, timeout=TIMEOUT_S)

@@ -52,22 +52,26 @@ def test_a_killed_pool_worker_stops_the_run_and_the_next_invocation_runs_only_it
     killer = threading.Thread(target=kill_rank_1, daemon=True)
     killer.start()
     with pytest.raises(CommandError, match=r"task\(s\) \[1\] died mid-task .* --resume true"):
-        run_stage(Stage("demo", _Task(str(tmp_path), hang=True), 2, finish=lambda: "published"), executor, logs,
-                  "demo")
+        run_stage(Stage("demo", _Task(str(tmp_path), hang=True), 2, finish=lambda: "published"), executor, logs, "demo")
     killer.join()
     assert (logs / "completions" / "00000").is_file() and not (logs / "completions" / "00001").exists()
     worker = _runs(tmp_path, 1)[0]
     assert worker != os.getpid()
 
-    result = run_stage(Stage("demo", _Task(str(tmp_path), hang=False), 2, finish=lambda: "published"), executor,
-                       logs, "demo")
+    result = run_stage(
+        Stage("demo", _Task(str(tmp_path), hang=False), 2, finish=lambda: "published"), executor, logs, "demo"
+    )
     assert result.value == "published" and not result.submitted
     assert len(_runs(tmp_path, 0)) == 1 and len(_runs(tmp_path, 1)) == 2  # rank 0 skipped, rank 1 run again
 
 
 def test_one_task_runs_in_this_process_and_the_defaults_follow_the_machine(tmp_path):
-    result = run_stage(Stage("demo", _Task(str(tmp_path), hang=False), 1, finish=lambda: 7), ExecutorConfig(),
-                       tmp_path / "engine", "demo")
+    result = run_stage(
+        Stage("demo", _Task(str(tmp_path), hang=False), 1, finish=lambda: 7),
+        ExecutorConfig(),
+        tmp_path / "engine",
+        "demo",
+    )
     assert result.value == 7 and _runs(tmp_path, 0) == [os.getpid()]
     assert local_workers(ExecutorConfig(), 64) == os.cpu_count() and local_workers(ExecutorConfig(workers=8), 3) == 3
     work, target = tmp_path / "x.partial", tmp_path / "x"
@@ -91,8 +95,11 @@ def test_pinned_tasks_each_hold_a_core_of_their_own(tmp_path):
     procs, lines = [], []
     try:
         for _ in range(2):
-            procs.append(subprocess.Popen([sys.executable, "-c", PIN], env=env, stdin=subprocess.PIPE,
-                                          stdout=subprocess.PIPE, text=True))
+            procs.append(
+                subprocess.Popen(
+                    [sys.executable, "-c", PIN], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+                )
+            )
             lines.append(procs[-1].stdout.readline().split(" ", 1))
     finally:
         for p in procs:

@@ -27,9 +27,18 @@ pytestmark = [pytest.mark.slow, pytest.mark.e2e]
 
 
 def _record_cli(root: Path, *extra: str) -> list[str]:
-    args = [f"--root={root}", "--random_expert_seed=0", "--keep=all", "--env.image_size=[64,64]",
-            f"--env.episode_seconds={EPISODE_FRAMES / schema.FPS}", "--env.start_max_path_fraction=null",
-            f"--num_frames={FRAMES}", "--num_workers=2", "--progress=false", "--pipeline=false"]
+    args = [
+        f"--root={root}",
+        "--random_expert_seed=0",
+        "--keep=all",
+        "--env.image_size=[64,64]",
+        f"--env.episode_seconds={EPISODE_FRAMES / schema.FPS}",
+        "--env.start_max_path_fraction=null",
+        f"--num_frames={FRAMES}",
+        "--num_workers=2",
+        "--progress=false",
+        "--pipeline=false",
+    ]
     return [sys.executable, "-m", "recorders.record", *args, *extra]
 
 
@@ -57,11 +66,19 @@ def test_a_shard_whose_worker_is_killed_is_rerun_by_the_next_invocation_and_the_
     root = tmp_path / "killed"
     work = tmp_path / "killed.partial"
     engine, shard = work / "engine", work / "shard-01"
-    proc = subprocess.Popen(_record_cli(root), env=ENV, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        _record_cli(root), env=ENV, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     try:
-        _wait_for(lambda: (engine / "pids" / "00001").is_file() and shard.exists()
-                  and (read_progress(shard) or {}).get("episodes", 0) >= 2, 1800, "shard 1 committed no 2 episodes")
+        _wait_for(
+            lambda: (
+                (engine / "pids" / "00001").is_file()
+                and shard.exists()
+                and (read_progress(shard) or {}).get("episodes", 0) >= 2
+            ),
+            1800,
+            "shard 1 committed no 2 episodes",
+        )
         worker = int((engine / "pids" / "00001").read_text())
         assert worker != proc.pid  # a pool worker, not the driver
         os.kill(worker, signal.SIGKILL)
@@ -76,8 +93,9 @@ def test_a_shard_whose_worker_is_killed_is_rerun_by_the_next_invocation_and_the_
     assert not root.exists()
     shard0 = (work / "shard-00.state" / "progress.json").read_text()
 
-    out = subprocess.run(_record_cli(root, "--resume=true"), env=ENV, cwd=REPO, capture_output=True, text=True,
-                         timeout=1800)
+    out = subprocess.run(
+        _record_cli(root, "--resume=true"), env=ENV, cwd=REPO, capture_output=True, text=True, timeout=1800
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert "record: 1 of 2 task(s) completed by an earlier invocation, skipped: [0]" in out.stderr
     episodes = FRAMES // EPISODE_FRAMES
@@ -86,8 +104,14 @@ def test_a_shard_whose_worker_is_killed_is_rerun_by_the_next_invocation_and_the_
     assert json.loads(shard0)["extra"]["attempts"] == shards[0]["attempts"] == 5  # shard 0 recorded once
     assert shards[1]["attempts"] == 5  # shard 1: its committed episodes kept, the partial one recorded again
 
-    check = subprocess.run([sys.executable, "-m", "lcla_data.integrity", "check", f"--root={root}"], env=ENV, cwd=REPO,
-                           capture_output=True, text=True, timeout=120)
+    check = subprocess.run(
+        [sys.executable, "-m", "lcla_data.integrity", "check", f"--root={root}"],
+        env=ENV,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert check.returncode == 0, check.stderr[-2000:]
     ds = open_dataset(root)
     assert ds.num_episodes == episodes and len(ds) == FRAMES

@@ -21,7 +21,7 @@ def states(expert):
 def spectral_bound(expert, tap: int) -> float:
     """Product of the spectral norms of the head's linear layers (ELU and the clip are 1-Lipschitz)."""
     actor = expert.actor
-    layers = [layer[0] for layer in actor.hidden[actor.tap_index(tap) + 1:]] + [actor.head]
+    layers = [layer[0] for layer in actor.hidden[actor.tap_index(tap) + 1 :]] + [actor.head]
     return float(np.prod([torch.linalg.matrix_norm(m.weight, ord=2).item() for m in layers]))
 
 
@@ -47,10 +47,23 @@ def test_zero_noise_policy_is_the_expert_and_noise_moves_actions(expert, states)
 
 def test_table_lists_every_tap_and_sigma():
     report = {
-        "lipschitz": {str(t): {"pairwise_max": 0.1, "pairwise_median": 0.05, "jacobian_spectral_max": 0.2,
-                               "jacobian_spectral_mean": 0.1, "latent_norm_mean": 3.0} for t in (512, 256, 128)},
-        "latent_noise": {"tap": 256, "episodes_per_goal": 2, "by_sigma": {
-            str(s): {"success_rate": 1.0, "spl": 0.9, "collision_rate": 0.0} for s in (0.0, 1.0, 2.0, 3.0)}},
+        "lipschitz": {
+            str(t): {
+                "pairwise_max": 0.1,
+                "pairwise_median": 0.05,
+                "jacobian_spectral_max": 0.2,
+                "jacobian_spectral_mean": 0.1,
+                "latent_norm_mean": 3.0,
+            }
+            for t in (512, 256, 128)
+        },
+        "latent_noise": {
+            "tap": 256,
+            "episodes_per_goal": 2,
+            "by_sigma": {
+                str(s): {"success_rate": 1.0, "spl": 0.9, "collision_rate": 0.0} for s in (0.0, 1.0, 2.0, 3.0)
+            },
+        },
         "paper": {"noise_success_rate": {"1": 1.0, "2": 0.88, "3": 0.755}},
     }
     table = format_table(report)

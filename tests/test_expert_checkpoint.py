@@ -42,8 +42,12 @@ def test_checkpoint_is_one_safetensors_and_one_json_file(saved):
 def test_config_records_layout_taps_scale_and_provenance(saved):
     _, path = saved
     config = json.loads((path / CONFIG_NAME).read_text())
-    assert config["architecture"] == {"obs_dim": 159, "action_dim": 2, "hidden_dims": [512, 256, 128],
-                                      "activation": "elu"}
+    assert config["architecture"] == {
+        "obs_dim": 159,
+        "action_dim": 2,
+        "hidden_dims": [512, 256, 128],
+        "activation": "elu",
+    }
     assert config["latent_taps"] == [512, 256, 128] and config["default_latent_tap"] == 256
     assert len(config["obs_layout"]) == 159 and config["obs_layout"][:2] == ["goal_x", "goal_y"]
     assert config["action_scale"] == 40.0
@@ -70,8 +74,11 @@ def test_two_loads_are_bit_identical_and_frozen(saved):
 
 def test_a_checkpoint_with_another_obs_dim_is_refused_naming_file_and_field(tmp_path):
     save_expert(FrozenExpert.random(seed=0, obs_dim=12), tmp_path)
-    with pytest.raises(ExpertCheckpointError, match=rf"{tmp_path / CONFIG_NAME}: field 'architecture.obs_dim' "
-                                                    r"is 12, expected 159"):
+    with pytest.raises(
+        ExpertCheckpointError,
+        match=rf"{tmp_path / CONFIG_NAME}: field 'architecture.obs_dim' "
+        r"is 12, expected 159",
+    ):
         load_expert(tmp_path)
     assert load_expert(tmp_path, obs_dim=12).obs_dim == 12
 
@@ -120,8 +127,7 @@ def test_a_missing_directory_raises_file_not_found_naming_the_path(tmp_path):
         load_expert(tmp_path / "nope")
 
 
-def test_default_checkpoint_is_the_newest_shipped_expert_and_v1_stays_loadable_by_name_or_path(tmp_path,
-                                                                                            monkeypatch):
+def test_default_checkpoint_is_the_newest_shipped_expert_and_v1_stays_loadable_by_name_or_path(tmp_path, monkeypatch):
     shipped = DEFAULT_CHECKPOINT.parent
     numbered = [p for p in shipped.iterdir() if p.name[0] == "v" and p.name[1:].isdigit()]
     assert DEFAULT_CHECKPOINT == max(numbered, key=lambda p: int(p.name[1:]))  # issue 8: the newest is the default
@@ -134,8 +140,11 @@ def test_default_checkpoint_is_the_newest_shipped_expert_and_v1_stays_loadable_b
     monkeypatch.chdir(tmp_path)
     save_expert(FrozenExpert.random(seed=2), tmp_path / "v2")
     assert checkpoint_dir("v2") == Path("v2")  # a directory that exists here wins over the shipped name
-    with pytest.raises(FileNotFoundError, match=r"v9/model.safetensors \(a directory, or a shipped expert's name: "
-                                                r"room_a, v1, v2"):
+    with pytest.raises(
+        FileNotFoundError,
+        match=r"v9/model.safetensors \(a directory, or a shipped expert's name: "
+        r"room_a, v1, v2",
+    ):
         load_expert("v9")
 
 
@@ -158,28 +167,35 @@ def test_an_env_whose_observation_differs_from_the_checkpoints_is_refused_naming
     save_expert(FrozenExpert.random(seed=1), tmp_path / "v4", {"env_config": trained})
     save_expert(FrozenExpert.random(seed=1), tmp_path / "old", {"env_config": {"room": "room_a"}})  # v1-era fields
     expert = load_expert(tmp_path / "v4")
-    match = EnvConfig(physics="v1", clip_obstacle_features=True, obstacle_order="nearest", path_hint="none",
-                      room="room_b")
+    match = EnvConfig(
+        physics="v1", clip_obstacle_features=True, obstacle_order="nearest", path_hint="none", room="room_b"
+    )
     check_observation_env(expert, match)  # room, start, ... may differ
     # Fields missing from env_config: the values before the fields existed (expert v1's world), not today's defaults.
     check_observation_env(load_expert(tmp_path / "old"), EnvConfig(**V0_WORLD))
-    with pytest.raises(ExpertCheckpointError, match=r"old/config.json: field 'env_config.physics' is 'v0', the env has "
-                       r"'v1' \(and 3 more fields\); evaluate or record this expert with --env.physics v0 "
-                       r"--env.clip_obstacle_features false --env.obstacle_order xy --env.path_hint none$"):
+    with pytest.raises(
+        ExpertCheckpointError,
+        match=r"old/config.json: field 'env_config.physics' is 'v0', the env has "
+        r"'v1' \(and 3 more fields\); evaluate or record this expert with --env.physics v0 "
+        r"--env.clip_obstacle_features false --env.obstacle_order xy --env.path_hint none$",
+    ):
         check_observation_env(load_expert(tmp_path / "old"), EnvConfig())
     assert set(V0_WORLD) <= set(OBSERVATION_FIELDS) and all(OBSERVATION_FIELDS[k] == v for k, v in V0_WORLD.items())
     check_observation_env(FrozenExpert.random(seed=0), EnvConfig())  # no env_config: nothing to check
     with pytest.raises(ExpertCheckpointError, match=r"'env_config.obstacle_order' is 'nearest', the env has 'xy'"):
         check_observation_env(expert, EnvConfig(obstacle_order="xy"))
     with pytest.raises(ExpertCheckpointError, match=r"v4/config.json: field 'env_config.physics' is 'v1'.*v0"):
-        run_eval(EvalConfig(checkpoint=tmp_path / "v4", env=EnvConfig(**V0_WORLD), episodes_per_goal=1,
-                            progress=False))
+        run_eval(EvalConfig(checkpoint=tmp_path / "v4", env=EnvConfig(**V0_WORLD), episodes_per_goal=1, progress=False))
     with pytest.raises(ExpertCheckpointError, match=r"obstacle_max_distance' is 5.0, the env has 4.0"):
-        load_expert_for(SimpleNamespace(random_expert_seed=None, expert=tmp_path / "v4",
-                                        env=match.with_overrides(obstacle_max_distance=4.0)))
+        load_expert_for(
+            SimpleNamespace(
+                random_expert_seed=None, expert=tmp_path / "v4", env=match.with_overrides(obstacle_max_distance=4.0)
+            )
+        )
     assert observation_env_flags(tmp_path / "v4") == (
         "--env.physics v1 --env.clip_obstacle_features true --env.obstacle_order nearest --env.path_hint none "
-        "--env.num_obstacle_clusters 50 --env.obstacle_max_distance 5.0")
+        "--env.num_obstacle_clusters 50 --env.obstacle_max_distance 5.0"
+    )
     # a hinted expert also fixes the hinted path's shape; without the hint those fields are not compared
     hinted = {**trained, "path_hint": "pursuit", "path_clearance": 0.22, "path_lookahead": 0.45}
     save_expert(FrozenExpert.random(seed=1), tmp_path / "v5", {"env_config": hinted})
@@ -187,7 +203,8 @@ def test_an_env_whose_observation_differs_from_the_checkpoints_is_refused_naming
     with pytest.raises(ExpertCheckpointError, match=r"'env_config.path_hint' is 'pursuit', the env has 'none'"):
         check_observation_env(load_expert(tmp_path / "v5"), match)
     with pytest.raises(ExpertCheckpointError, match=r"'env_config.path_clearance' is 0.22, the env has 0.1"):
-        check_observation_env(load_expert(tmp_path / "v5"),
-                              match.with_overrides(path_hint="pursuit", path_clearance=0.1))
+        check_observation_env(
+            load_expert(tmp_path / "v5"), match.with_overrides(path_hint="pursuit", path_clearance=0.1)
+        )
     flags = observation_env_flags(tmp_path / "v5")
     assert "--env.path_hint pursuit" in flags and flags.endswith("--env.path_clearance 0.22 --env.path_lookahead 0.45")

@@ -19,8 +19,20 @@ CHECKPOINTS = Path(__file__).resolve().parents[1] / "recorders" / "expert" / "ch
 
 
 def test_nested_flags_set_their_sub_config_and_leave_the_rest_at_the_defaults():
-    cfg = parse_config("train-expert", TrainConfig, ["--warm_start.method", "dagger", "--dagger.iterations", "3",
-                                                     "--ppo.gamma", "0.98", "--ppo.critic_dims", "[64,64]"])
+    cfg = parse_config(
+        "train-expert",
+        TrainConfig,
+        [
+            "--warm_start.method",
+            "dagger",
+            "--dagger.iterations",
+            "3",
+            "--ppo.gamma",
+            "0.98",
+            "--ppo.critic_dims",
+            "[64,64]",
+        ],
+    )
     assert (cfg.warm_start.method, cfg.dagger.iterations, cfg.ppo.gamma) == ("dagger", 3, 0.98)
     assert tuple(cfg.ppo.critic_dims) == (64, 64)
     default = TrainConfig()
@@ -33,8 +45,10 @@ def test_a_flag_of_the_flat_form_ends_in_one_line_naming_its_new_name(capsys):
         main(["--warm_start", "dagger", "--warm_start_epochs=3", "--gamma", "0.9"])
     assert exit_info.value.code == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert line.startswith("lcla-train-expert: error: --warm_start dagger is now --warm_start.method dagger, "
-                           "--warm_start_epochs is now --warm_start.epochs, --gamma is now --ppo.gamma")
+    assert line.startswith(
+        "lcla-train-expert: error: --warm_start dagger is now --warm_start.method dagger, "
+        "--warm_start_epochs is now --warm_start.epochs, --gamma is now --ppo.gamma"
+    )
 
 
 def test_nested_flags_are_not_taken_for_renamed_ones():

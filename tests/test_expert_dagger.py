@@ -22,10 +22,20 @@ def tiny_config(out=None, warm_start=None, dagger=None, **kw) -> TrainConfig:
     """A DAgger run small enough for a test; ``warm_start`` / ``dagger``: fields of those sub-configs to change."""
     warm = dict(method="dagger", episodes_per_goal=1, episodes_per_goal_procedural=0, epochs=2, label_clip=0.5)
     rounds = dict(iterations=1, episodes_per_goal=0, episodes_procedural=3, beta=0.0, epochs=1)
-    base = dict(env=EnvConfig(room="procedural:3", **WORLD), procedural_rooms=1, procedural_seed=7,
-                warm_start=WarmStartConfig(**{**warm, **(warm_start or {})}),
-                dagger=DaggerConfig(**{**rounds, **(dagger or {})}), total_timesteps=0, num_envs=2,
-                base_room_envs=1, eval_rooms=("procedural:7",), eval_episodes_per_goal=1, progress_bar=False, seed=3)
+    base = dict(
+        env=EnvConfig(room="procedural:3", **WORLD),
+        procedural_rooms=1,
+        procedural_seed=7,
+        warm_start=WarmStartConfig(**{**warm, **(warm_start or {})}),
+        dagger=DaggerConfig(**{**rounds, **(dagger or {})}),
+        total_timesteps=0,
+        num_envs=2,
+        base_room_envs=1,
+        eval_rooms=("procedural:7",),
+        eval_episodes_per_goal=1,
+        progress_bar=False,
+        seed=3,
+    )
     if out is not None:
         base["output_dir"] = out
     base.update(kw)
@@ -91,14 +101,17 @@ def test_dagger_training_aggregates_rounds_and_exports_the_selected_round(tmp_pa
     assert card["overall"] == expected.overall and (tmp_path / "exported" / "README.md").is_file()
 
 
-@pytest.mark.parametrize(("group", "field", "value", "expected"), [
-    ("dagger", "beta", 1.5, "a probability in [0, 1]"),
-    ("dagger", "beta_decay", -0.1, "a factor in [0, 1]"),
-    ("dagger", "iterations", -1, "an integer >= 0"),
-    ("dagger", "epochs", 0, "an integer >= 1"),
-    ("warm_start", "label_clip", 0.0, "a positive bound"),
-    ("warm_start", "episodes_per_goal", 0, "needs the BC round"),
-])
+@pytest.mark.parametrize(
+    ("group", "field", "value", "expected"),
+    [
+        ("dagger", "beta", 1.5, "a probability in [0, 1]"),
+        ("dagger", "beta_decay", -0.1, "a factor in [0, 1]"),
+        ("dagger", "iterations", -1, "an integer >= 0"),
+        ("dagger", "epochs", 0, "an integer >= 1"),
+        ("warm_start", "label_clip", 0.0, "a positive bound"),
+        ("warm_start", "episodes_per_goal", 0, "needs the BC round"),
+    ],
+)
 def test_bad_dagger_settings_name_the_field(group, field, value, expected):
     with pytest.raises(ValueError, match=rf"TrainConfig\.{group}\.{field}: .*{re.escape(expected)}"):
         validate_dagger(tiny_config(**{group: {field: value}}))
@@ -134,7 +147,11 @@ def test_the_v4_candidate_checkpoint_was_trained_on_nearest_first_slots_and_refu
     assert (expert.obs_dim, expert.action_dim, expert.latent_taps) == (159, 2, (512, 256, 128))
     env = expert.config["env_config"]
     assert (env["obstacle_order"], env["physics"], env["clip_obstacle_features"], env["start"]) == (
-        "nearest", "v1", True, "random")
+        "nearest",
+        "v1",
+        True,
+        "random",
+    )
     check_observation_env(expert, EnvConfig(path_hint="none"))  # v4 predates the hint
     with pytest.raises(ExpertCheckpointError, match="obstacle_order"):
         check_observation_env(expert, EnvConfig(obstacle_order="xy", path_hint="none"))
@@ -154,14 +171,23 @@ def test_the_v5_default_reads_the_path_hint_and_its_card_holds_the_acceptance_ta
     assert expert.config["training"]["algorithm"] == "DAgger on the geodesic planner"
     env = expert.config["env_config"]
     assert (env["path_hint"], env["obstacle_order"], env["physics"], env["start"]) == (
-        "pursuit", "nearest", "v1", "random")
+        "pursuit",
+        "nearest",
+        "v1",
+        "random",
+    )
     check_observation_env(expert, EnvConfig())  # the env's defaults are its world
     with pytest.raises(ExpertCheckpointError, match="path_hint"):
         check_observation_env(expert, EnvConfig(path_hint="none"))
     # issue 8's acceptance table, as measured and stored with the checkpoint (30 per goal in Room A / B)
     rows = next(iter(expert.config["acceptance"].values()))
-    targets = {"room_a_fixed": 0.99, "room_a_random": 0.97, "room_b_fixed": 0.95, "room_b_random": 0.95,
-               "procedural_random": 0.95}
+    targets = {
+        "room_a_fixed": 0.99,
+        "room_a_random": 0.97,
+        "room_b_fixed": 0.95,
+        "room_b_random": 0.95,
+        "procedural_random": 0.95,
+    }
     for key, target in targets.items():
         assert rows[key]["overall"]["success_rate"] >= target, key
     assert rows["room_a_fixed"]["overall"]["collision_rate"] <= 0.01

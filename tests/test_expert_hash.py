@@ -21,8 +21,11 @@ def test_dataset_meta_names_the_recording_expert_by_its_hash(shared_dataset):
 
 def test_latents_against_another_expert_fail_naming_the_field(shared_dataset):
     other = FrozenExpert.random(seed=TINY_EXPERT_SEED + 1).weights_hash()
-    with pytest.raises(DatasetError, match=r"lcla_room\.json: field 'expert\.weights_hash' is [0-9a-f]{16}\.\.\., "
-                                           r"but the policy's expert has") as err:
+    with pytest.raises(
+        DatasetError,
+        match=r"lcla_room\.json: field 'expert\.weights_hash' is [0-9a-f]{16}\.\.\., "
+        r"but the policy's expert has",
+    ) as err:
         check_dataset_expert(shared_dataset, other, "the policy's expert")
     assert "\n" not in str(err.value)
 

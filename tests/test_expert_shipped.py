@@ -52,8 +52,9 @@ def test_shipped_config_records_command_commit_env_and_evaluation(expert):
     assert "room_b" in config["evaluation"]
     # Room A at the paper's 30 episodes per goal, in the card's evaluation or its acceptance tables.
     tables = [config["evaluation"], *config.get("acceptance", {}).values()]
-    assert any(ev.get("episodes_per_goal") == 30 for rows in tables for key, ev in rows.items()
-               if key.startswith("room_a"))
+    assert any(
+        ev.get("episodes_per_goal") == 30 for rows in tables for key, ev in rows.items() if key.startswith("room_a")
+    )
 
 
 def test_the_default_expert_acts_in_the_envs_default_world(expert):
@@ -67,8 +68,11 @@ def test_the_default_expert_acts_in_the_envs_default_world(expert):
 def test_shipped_expert_reaches_the_goal_in_a_fixed_seed_episode(expert, which, goal):
     # brown_shelf and white_desk are goals the obstacle-blind scripted controller crashes on.
     # Expert v1 (checkpoints/room_a, by name) in its world: --env.physics v0 --env.clip_obstacle_features false ...
-    info = (run_episode(expert, goal, seed=0) if which == "default"
-            else run_episode(load_expert("v1"), goal, seed=0, **V0_WORLD))
+    info = (
+        run_episode(expert, goal, seed=0)
+        if which == "default"
+        else run_episode(load_expert("v1"), goal, seed=0, **V0_WORLD)
+    )
     assert info["is_success"] and not info["collision"], info
     assert info["spl"] > 0.8
     # The exact geodesic is a true lower bound: no driven path is shorter than L by more than 1 cm.

@@ -16,10 +16,21 @@ from recorders.sim.controllers import steer, wrap_angle
 
 
 def small_config(out, n_epochs: int = 2, **kw) -> TrainConfig:
-    base = dict(total_timesteps=2048, num_envs=4, ppo=PPOConfig(n_steps=256, batch_size=256, n_epochs=n_epochs),
-                eval_every=1024, eval_episodes_per_goal=1, final_eval_episodes_per_goal=1, final_eval_rooms=("room_a",),
-                output_dir=out, progress_bar=False, seed=1, warm_start=WarmStartConfig(episodes_per_goal=0),
-                procedural_rooms=0, eval_rooms=("room_a",))
+    base = dict(
+        total_timesteps=2048,
+        num_envs=4,
+        ppo=PPOConfig(n_steps=256, batch_size=256, n_epochs=n_epochs),
+        eval_every=1024,
+        eval_episodes_per_goal=1,
+        final_eval_episodes_per_goal=1,
+        final_eval_rooms=("room_a",),
+        output_dir=out,
+        progress_bar=False,
+        seed=1,
+        warm_start=WarmStartConfig(episodes_per_goal=0),
+        procedural_rooms=0,
+        eval_rooms=("room_a",),
+    )
     base.update(kw)
     return TrainConfig(**base)
 
@@ -60,8 +71,11 @@ def test_short_ppo_run_logs_csv_with_eval_metrics_and_episodes(run):
 def test_training_checkpoints_are_pickle_free_and_match_the_exported_actor(run):
     out, _ = run
     latest = out / "checkpoints" / "latest"
-    assert sorted(p.name for p in latest.iterdir()) == ["optimizer.safetensors", "policy.safetensors",
-                                                       "trainer_state.json"]
+    assert sorted(p.name for p in latest.iterdir()) == [
+        "optimizer.safetensors",
+        "policy.safetensors",
+        "trainer_state.json",
+    ]
     policy = load_file(str(latest / "policy.safetensors"))
     final = load_file(str(out / "expert_final" / "model.safetensors"))
     assert np.array_equal(policy["action_net.weight"].numpy(), final["head.weight"].numpy())

@@ -23,8 +23,11 @@ def test_a_missing_file_names_the_path_and_what_was_expected(tmp_path):
 
 def test_a_broken_file_raises_the_callers_error_class_naming_the_file(tmp_path):
     (tmp_path / "a.json").write_text('{"x": ')
-    with pytest.raises(DatasetError, match=rf"^{re.escape(str(tmp_path / 'a.json'))}: not valid JSON \(.*\); "
-                                           "expected the thing$"):
+    with pytest.raises(
+        DatasetError,
+        match=rf"^{re.escape(str(tmp_path / 'a.json'))}: not valid JSON \(.*\); "
+        "expected the thing$",
+    ):
         read_json(tmp_path / "a.json", "thing", DatasetError)
 
 

@@ -23,9 +23,23 @@ def test_gpu_check_runs_on_cpu_with_tiny_sizes(tmp_path):
     (stale / "results.json").write_text("{}")
     env = {**os.environ, "PYTHON": sys.executable, "PYTHONPATH": str(REPO), "LCLA_LOG_LEVEL": "WARNING"}
     result = subprocess.run(
-        ["bash", str(REPO / "scripts" / "gpu_check.sh"), "--device=cpu", "--size=tiny", f"--output_dir={out}",
-         "--record_frames=60", "--batch_sizes=[1,4]", "--train_frames=4", "--train_steps=1", "--repeats=1"],
-        env=env, capture_output=True, text=True, timeout=1500)
+        [
+            "bash",
+            str(REPO / "scripts" / "gpu_check.sh"),
+            "--device=cpu",
+            "--size=tiny",
+            f"--output_dir={out}",
+            "--record_frames=60",
+            "--batch_sizes=[1,4]",
+            "--train_frames=4",
+            "--train_steps=1",
+            "--repeats=1",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1500,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     report = json.loads((out / "gpu_check.json").read_text())
     names = [m["measure"] for m in report["measures"]]
@@ -39,8 +53,12 @@ def test_gpu_check_runs_on_cpu_with_tiny_sizes(tmp_path):
     assert len(rates) == 2 and all(m["value"] > 0 for m in rates)
     choice = next(m for m in report["measures"] if m["measure"].startswith("lcla-train --cache_views"))
     assert choice["value"] == ("on_the_fly" if rates[1]["value"] >= rates[0]["value"] else "auto")
-    assert [c["command"].split()[0] for c in report["commands"]] == ["lcla-record", "lcla-augment", "lcla-train",
-                                                                     "lcla-eval"]
+    assert [c["command"].split()[0] for c in report["commands"]] == [
+        "lcla-record",
+        "lcla-augment",
+        "lcla-train",
+        "lcla-eval",
+    ]
     assert all(c["exit_code"] == 0 for c in report["commands"])
     table = (out / "gpu_check.md").read_text()
     assert "| measure | value | baseline | ratio | target | verdict |" in table and "| 74.24 |" in table

@@ -84,8 +84,9 @@ def test_shipped_cards_are_current():
     shipped = [(d, expert_card) for d in experts]
     shipped += [(d, backbone_card) for d in sorted(SHIPPED_BACKBONES.glob("*")) if (d / "config.json").is_file()]
     for directory, make in shipped:
-        assert (directory / "README.md").read_text() == make(directory).content, \
+        assert (directory / "README.md").read_text() == make(directory).content, (
             f"{directory}/README.md is stale: regenerate it with lcla-card"
+        )
         summary = directory / "training_summary.json"
         if summary.is_file():  # a pretrained backbone's card carries its pretraining numbers
             steps = json.loads(summary.read_text())["steps"]
@@ -107,8 +108,10 @@ def test_expert_card_model_index_holds_its_evaluation():
     assert f"{config['num_parameters']:,} parameters" in parsed.text
     assert "evaluate or record it with `--env.physics v1 --env.clip_obstacle_features true" in parsed.text
     v1 = ModelCard(expert_card(Path(DEFAULT_CHECKPOINT).parent / "room_a").content)  # its world, from config.json
-    assert ("evaluate or record it with `--env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy "
-            in v1.text)
+    assert (
+        "evaluate or record it with `--env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy "
+        in v1.text
+    )
 
 
 def test_backbone_card_counts_the_weights_and_warns_for_lcla_tiny(tmp_path):
@@ -132,30 +135,45 @@ def test_a_resumed_backbone_card_states_every_command_of_its_schedule():
     from hub_cards.models import pretrain_commands
 
     config = {"steps": 40, "run_dir": "run", "model": {"hidden_size": 32}}
-    assert pretrain_commands({"config": config}) == ["lcla-pretrain-backbone --steps=40 --run_dir=run "
-                                                     "--model.hidden_size=32"]
-    resumed = pretrain_commands({"config": config, "schedule": [{"from_step": 0, "steps": 20},
-                                                                {"from_step": 20, "steps": 40}]})
+    assert pretrain_commands({"config": config}) == [
+        "lcla-pretrain-backbone --steps=40 --run_dir=run --model.hidden_size=32"
+    ]
+    resumed = pretrain_commands(
+        {"config": config, "schedule": [{"from_step": 0, "steps": 20}, {"from_step": 20, "steps": 40}]}
+    )
     assert [c.split()[1] for c in resumed] == ["--steps=20", "--steps=40"]
-    stopped = pretrain_commands({"config": config, "schedule": [{"from_step": 0, "steps": 30},
-                                                                {"from_step": 10, "steps": 40}]})
+    stopped = pretrain_commands(
+        {"config": config, "schedule": [{"from_step": 0, "steps": 30}, {"from_step": 10, "steps": 40}]}
+    )
     assert stopped[0].endswith("  # stopped at step 10") and "#" not in stopped[1]
 
 
 def run_cli(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", *argv], cwd=REPO, capture_output=True, text=True, timeout=120,
-                          env={**__import__("os").environ, "HF_HUB_OFFLINE": "1"})
+    return subprocess.run(
+        [sys.executable, "-m", *argv],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**__import__("os").environ, "HF_HUB_OFFLINE": "1"},
+    )
 
 
-@pytest.mark.parametrize(("module", "verb", "args"), [
-    ("hub_cards.cli", "card dataset", ["dataset", "--hub_repo_id=me/data"]),
-    ("recorders.record", "record", ["--repo_id=me/data"]),
-    ("models.train", "train", ["--hub_repo_id=me/policy"]),
-])
+@pytest.mark.parametrize(
+    ("module", "verb", "args"),
+    [
+        ("hub_cards.cli", "card dataset", ["dataset", "--hub_repo_id=me/data"]),
+        ("recorders.record", "record", ["--repo_id=me/data"]),
+        ("models.train", "train", ["--hub_repo_id=me/policy"]),
+    ],
+)
 def test_push_to_hub_offline_fails_in_one_line_before_any_work(module, verb, args, tmp_path):
     out = tmp_path / "out"
-    where = {"hub_cards.cli": [f"--root={tmp_path / 'missing'}"], "recorders.record": [f"--root={out}"],
-             "models.train": [f"--output_dir={out}", f"--dataset.root={tmp_path / 'missing'}"]}[module]
+    where = {
+        "hub_cards.cli": [f"--root={tmp_path / 'missing'}"],
+        "recorders.record": [f"--root={out}"],
+        "models.train": [f"--output_dir={out}", f"--dataset.root={tmp_path / 'missing'}"],
+    }[module]
     result = run_cli(module, *args, *where, "--push_to_hub=true")
     assert result.returncode == 1
     assert result.stderr.strip().splitlines()[-1].startswith(f"lcla-{verb}: error: push_to_hub: HF_HUB_OFFLINE=1")
@@ -175,8 +193,10 @@ def test_lcla_card_writes_the_card_beside_the_dataset_copy(shared_dataset, tmp_p
 def test_lcla_card_without_a_kind_ends_with_one_line():
     result = run_cli("hub_cards.cli", "--root=x")
     assert result.returncode == 1
-    assert result.stderr.strip() == "lcla-card: error: expected a kind, one of ['dataset', 'expert', 'backbone', " \
-                                    "'policy'], first; found '--root=x'"
+    assert (
+        result.stderr.strip() == "lcla-card: error: expected a kind, one of ['dataset', 'expert', 'backbone', "
+        "'policy'], first; found '--root=x'"
+    )
 
 
 def test_augmented_dataset_card_names_its_views_and_source(augmented):

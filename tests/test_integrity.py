@@ -104,8 +104,13 @@ def test_check_finds_a_missing_video_file(copy):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "lcla_data.dataset_cli", *args], capture_output=True, text=True,
-                          timeout=120, cwd=Path(__file__).resolve().parents[1])
+    return subprocess.run(
+        [sys.executable, "-m", "lcla_data.dataset_cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=Path(__file__).resolve().parents[1],
+    )
 
 
 def test_cli_check_fails_in_one_line_and_repair_fixes(copy):

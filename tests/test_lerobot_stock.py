@@ -34,8 +34,22 @@ def test_lerobot_dataset_viz_shows_observation_state(augmented, tmp_path):
     import rerun.experimental as rrx
 
     root = augmented
-    run_tool(tmp_path, BIN / "lerobot-dataset-viz", "--repo-id", "local/tiny_aug", "--root", root,
-             "--episode-index", "1", "--save", "1", "--output-dir", tmp_path / "viz", "--num-workers", "0")
+    run_tool(
+        tmp_path,
+        BIN / "lerobot-dataset-viz",
+        "--repo-id",
+        "local/tiny_aug",
+        "--root",
+        root,
+        "--episode-index",
+        "1",
+        "--save",
+        "1",
+        "--output-dir",
+        tmp_path / "viz",
+        "--num-workers",
+        "0",
+    )
     (rrd,) = (tmp_path / "viz").glob("*.rrd")
     store = rrx.RrdReader(rrd).store()
     assert "/state" in set(store.schema().entity_paths())  # lerobot-dataset-viz logs observation.state as /state
@@ -43,10 +57,14 @@ def test_lerobot_dataset_viz_shows_observation_state(augmented, tmp_path):
     for chunk in store.stream().to_chunks():
         if str(chunk.entity_path) == "/state":
             batch = chunk.to_record_batch()
-            logged.update(zip(batch.column("frame_index").to_pylist(), batch.column("Scalars:scalars").to_pylist(),
-                              strict=True))
-    table = pq.read_table(sorted((root / "data").rglob("*.parquet")), columns=["episode_index", schema.ROBOT_STATE],
-                          filters=[("episode_index", "=", 1)])
+            logged.update(
+                zip(batch.column("frame_index").to_pylist(), batch.column("Scalars:scalars").to_pylist(), strict=True)
+            )
+    table = pq.read_table(
+        sorted((root / "data").rglob("*.parquet")),
+        columns=["episode_index", schema.ROBOT_STATE],
+        filters=[("episode_index", "=", 1)],
+    )
     recorded = np.stack(table.column(schema.ROBOT_STATE).to_numpy(zero_copy_only=False))
     assert sorted(logged) == list(range(len(recorded))) == list(range(20))
     np.testing.assert_allclose(np.array([logged[i] for i in range(20)]), recorded, rtol=1e-6)

@@ -63,32 +63,85 @@ def test_lerobot_edit_dataset_cli_on_a_recording(shared_dataset, tmp_path):
     seeds = [0, 1, 2]
     _assert_consistent(src, seeds)
 
-    _edit(tmp_path, "--repo_id", "local/tiny", "--root", str(src), "--new_root", str(tmp_path / "deleted"),
-          "--operation.type", "delete_episodes", "--operation.episode_indices", "[1]")
+    _edit(
+        tmp_path,
+        "--repo_id",
+        "local/tiny",
+        "--root",
+        str(src),
+        "--new_root",
+        str(tmp_path / "deleted"),
+        "--operation.type",
+        "delete_episodes",
+        "--operation.episode_indices",
+        "[1]",
+    )
     _assert_consistent(tmp_path / "deleted", [0, 2])
 
-    _edit(tmp_path, "--repo_id", "local/tiny", "--root", str(src), "--new_root", str(tmp_path / "splits"),
-          "--operation.type", "split", "--operation.splits", '{"train": [0, 2], "val": [1]}')
+    _edit(
+        tmp_path,
+        "--repo_id",
+        "local/tiny",
+        "--root",
+        str(src),
+        "--new_root",
+        str(tmp_path / "splits"),
+        "--operation.type",
+        "split",
+        "--operation.splits",
+        '{"train": [0, 2], "val": [1]}',
+    )
     _assert_consistent(tmp_path / "splits" / "train", [0, 2])
     _assert_consistent(tmp_path / "splits" / "val", [1])
 
     roots = [str(tmp_path / "splits" / s) for s in ("train", "val")]
-    _edit(tmp_path, "--new_repo_id", "local/merged", "--new_root", str(tmp_path / "merged"), "--operation.type",
-          "merge", "--operation.repo_ids", "['local/train', 'local/val']", "--operation.roots", str(roots))
+    _edit(
+        tmp_path,
+        "--new_repo_id",
+        "local/merged",
+        "--new_root",
+        str(tmp_path / "merged"),
+        "--operation.type",
+        "merge",
+        "--operation.repo_ids",
+        "['local/train', 'local/val']",
+        "--operation.roots",
+        str(roots),
+    )
     _assert_consistent(tmp_path / "merged", [0, 2, 1])
 
     removed = schema.latent_key(512)
-    _edit(tmp_path, "--repo_id", "local/merged", "--root", str(tmp_path / "merged"), "--new_root",
-          str(tmp_path / "removed"), "--operation.type", "remove_feature", "--operation.feature_names",
-          f"['{removed}']")
+    _edit(
+        tmp_path,
+        "--repo_id",
+        "local/merged",
+        "--root",
+        str(tmp_path / "merged"),
+        "--new_root",
+        str(tmp_path / "removed"),
+        "--operation.type",
+        "remove_feature",
+        "--operation.feature_names",
+        f"['{removed}']",
+    )
     ds = _assert_consistent(tmp_path / "removed", [0, 2, 1])
     assert removed not in ds.meta.features and schema.latent_key(256) in ds.meta.features
 
-    _edit(tmp_path, "--repo_id", "local/deleted", "--root", str(tmp_path / "deleted"), "--new_root",
-          str(tmp_path / "restats"), "--operation.type", "recompute_stats")
+    _edit(
+        tmp_path,
+        "--repo_id",
+        "local/deleted",
+        "--root",
+        str(tmp_path / "deleted"),
+        "--new_root",
+        str(tmp_path / "restats"),
+        "--operation.type",
+        "recompute_stats",
+    )
     stats = json.loads((tmp_path / "restats" / "meta" / "stats.json").read_text())
-    np.testing.assert_allclose(stats[schema.ROBOT_STATE]["mean"], _state_mean(tmp_path / "deleted"), rtol=1e-5,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        stats[schema.ROBOT_STATE]["mean"], _state_mean(tmp_path / "deleted"), rtol=1e-5, atol=1e-6
+    )
     _assert_consistent(tmp_path / "restats", [0, 2])
 
 
@@ -124,19 +177,20 @@ def test_lerobot_dataset_tools_on_a_shard_with_several_episodes_files(shard, tmp
     _assert_consistent(tmp_path / "splits" / "train", [0, 2])
     _assert_consistent(tmp_path / "splits" / "val", [1])
 
-    merge_datasets([_load(tmp_path / "splits" / s) for s in ("train", "val")], "local/merged",
-                   output_dir=tmp_path / "merged")
+    merge_datasets(
+        [_load(tmp_path / "splits" / s) for s in ("train", "val")], "local/merged", output_dir=tmp_path / "merged"
+    )
     _assert_consistent(tmp_path / "merged", [0, 2, 1])
 
-    ds = remove_feature(_load(shard), schema.latent_key(512), output_dir=tmp_path / "removed",
-                        repo_id="local/removed")
+    ds = remove_feature(_load(shard), schema.latent_key(512), output_dir=tmp_path / "removed", repo_id="local/removed")
     assert schema.latent_key(512) not in ds.meta.features
     _assert_consistent(tmp_path / "removed", [0, 1, 2])
 
     recompute_stats(_load(tmp_path / "deleted"))
     stats = json.loads((tmp_path / "deleted" / "meta" / "stats.json").read_text())
-    np.testing.assert_allclose(stats[schema.ROBOT_STATE]["mean"], _state_mean(tmp_path / "deleted"), rtol=1e-5,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        stats[schema.ROBOT_STATE]["mean"], _state_mean(tmp_path / "deleted"), rtol=1e-5, atol=1e-6
+    )
 
 
 def test_a_failed_shard_merge_leaves_no_output(shard, tmp_path):
@@ -156,10 +210,32 @@ def test_lerobot_edit_dataset_cli_on_a_two_worker_recording(tmp_path, record_tin
     one episode of the second shard, and the results stay consistent."""
     src = record_tiny(tmp_path / "two", num_workers=2, num_frames=80)  # seeds 0, 2 (shard 0), 1, 3 (shard 1)
     _assert_consistent(src, [0, 2, 1, 3])
-    _edit(tmp_path, "--repo_id", "local/two", "--root", str(src), "--new_root", str(tmp_path / "deleted"),
-          "--operation.type", "delete_episodes", "--operation.episode_indices", "[1, 2]")
+    _edit(
+        tmp_path,
+        "--repo_id",
+        "local/two",
+        "--root",
+        str(src),
+        "--new_root",
+        str(tmp_path / "deleted"),
+        "--operation.type",
+        "delete_episodes",
+        "--operation.episode_indices",
+        "[1, 2]",
+    )
     _assert_consistent(tmp_path / "deleted", [0, 3])
-    _edit(tmp_path, "--repo_id", "local/two", "--root", str(src), "--new_root", str(tmp_path / "splits"),
-          "--operation.type", "split", "--operation.splits", '{"train": [0, 1, 2], "val": [3]}')
+    _edit(
+        tmp_path,
+        "--repo_id",
+        "local/two",
+        "--root",
+        str(src),
+        "--new_root",
+        str(tmp_path / "splits"),
+        "--operation.type",
+        "split",
+        "--operation.splits",
+        '{"train": [0, 1, 2], "val": [3]}',
+    )
     _assert_consistent(tmp_path / "splits" / "train", [0, 2, 1])
     _assert_consistent(tmp_path / "splits" / "val", [3])

@@ -111,9 +111,17 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _record_cli(root: Path, *extra: str) -> list[str]:
-    args = [f"--root={root}", "--random_expert_seed=0", "--keep=all", "--env.image_size=[64,64]",
-            f"--env.episode_seconds={20 / schema.FPS}", "--env.start_max_path_fraction=null",  # 2 s: no start that far
-            "--num_frames=200", "--progress=false", "--pipeline=true"]
+    args = [
+        f"--root={root}",
+        "--random_expert_seed=0",
+        "--keep=all",
+        "--env.image_size=[64,64]",
+        f"--env.episode_seconds={20 / schema.FPS}",
+        "--env.start_max_path_fraction=null",  # 2 s: no start that far
+        "--num_frames=200",
+        "--progress=false",
+        "--pipeline=true",
+    ]
     return [sys.executable, "-m", "recorders.record", *args, *extra]
 
 
@@ -159,8 +167,9 @@ def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
     committed = read_progress(shard)["episodes"]
     assert 3 <= committed < 10
 
-    out = subprocess.run(_record_cli(root, "--resume=true"), env=env, cwd=REPO, capture_output=True, text=True,
-                         timeout=300)
+    out = subprocess.run(
+        _record_cli(root, "--resume=true"), env=env, cwd=REPO, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert f"wrote {root}: 10 episodes, 200 frames" in out.stderr  # the CLI's log reaches stderr
     ds = open_dataset(root)
@@ -276,9 +285,13 @@ def test_a_kept_episode_rendered_by_its_replay_equals_one_rendered_pass(tmp_path
     from recorders.rollout import Roller
     from recorders.sim import EnvConfig
 
-    base = tiny_record_config(tmp_path / "unused", random_expert_seed=None, stochastic=True, depth=True,
-                              env=EnvConfig(image_size=(64, 64), start="random", episode_seconds=6.0,
-                                            start_max_path_fraction=None))  # starts too far for 6 s: time-outs
+    base = tiny_record_config(
+        tmp_path / "unused",
+        random_expert_seed=None,
+        stochastic=True,
+        depth=True,
+        env=EnvConfig(image_size=(64, 64), start="random", episode_seconds=6.0, start_max_path_fraction=None),
+    )  # starts too far for 6 s: time-outs
     two_pass, one_pass = (Roller(replace(base, keep=keep).resolved(), 0) for keep in ("success", "all"))
     success = schema.OUTCOMES.index("success")
     episodes = [two_pass.episode(attempt) for attempt in range(6)]

@@ -49,8 +49,9 @@ def _frames(root: Path, episode: int) -> np.ndarray:
 
     ds = LeRobotDataset(f"local/{root.name}", root=root)
     row = ds.meta.episodes[episode]
-    return np.stack([ds[i][schema.image_key()].numpy() for i in range(row["dataset_from_index"],
-                                                                           row["dataset_to_index"], 7)])
+    return np.stack(
+        [ds[i][schema.image_key()].numpy() for i in range(row["dataset_from_index"], row["dataset_to_index"], 7)]
+    )
 
 
 def test_renamed_shards_hold_what_lerobot_s_aggregation_of_them_holds(shards, tmp_path):
@@ -77,8 +78,17 @@ def test_renamed_shards_hold_what_lerobot_s_aggregation_of_them_holds(shards, tm
     # the types and the HF features metadata stay the writer's (LeRobot's merge turns fixed-size lists into lists)
     assert data.schema == pq.read_schema(next((shards[1] / "data").rglob("*.parquet")))
     assert np.array_equal(data.column("index").to_numpy(), np.arange(FRAMES))
-    for name in ("episode_index", "tasks", "length", "dataset_from_index", "dataset_to_index",
-                 "stats/index/min", "stats/index/max", "stats/episode_index/mean", "stats/task_index/max"):
+    for name in (
+        "episode_index",
+        "tasks",
+        "length",
+        "dataset_from_index",
+        "dataset_to_index",
+        "stats/index/min",
+        "stats/index/max",
+        "stats/episode_index/mean",
+        "stats/task_index/max",
+    ):
         assert episodes.column(name).to_pylist() == ref_episodes.column(name).to_pylist(), name
     video = f"videos/{schema.image_key()}/"  # LeRobot packs the videos; here each episode keeps its own file
     assert episodes.column(video + "from_timestamp").to_pylist() == [0.0] * 6
@@ -135,8 +145,9 @@ def test_a_publish_stopped_between_moves_is_finished_by_the_next_call(shards, tm
     assert data.equals(ref_data) and episodes.equals(ref_episodes)
 
 
-def test_a_two_worker_recording_is_published_by_renaming_not_merging(tmp_path, record_tiny, tiny_record_config,
-                                                                    monkeypatch):
+def test_a_two_worker_recording_is_published_by_renaming_not_merging(
+    tmp_path, record_tiny, tiny_record_config, monkeypatch
+):
     import lcla_data.shards
     from lcla_data.dataset import open_dataset
     from recorders.expert import FrozenExpert

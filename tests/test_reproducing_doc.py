@@ -12,8 +12,12 @@ import pytest
 from test_docs import REPO, SCRIPTS, shell_blocks
 
 DOC = REPO / "docs" / "reproducing.md"
-COMMANDS = [(line, command) for line, kind, payload, commands in shell_blocks(DOC)
-            if kind == "skip" and payload.startswith("gpu") for command in commands]
+COMMANDS = [
+    (line, command)
+    for line, kind, payload, commands in shell_blocks(DOC)
+    if kind == "skip" and payload.startswith("gpu")
+    for command in commands
+]
 
 
 def test_the_gpu_run_is_there_with_both_protocols_and_cuda():
@@ -37,8 +41,9 @@ def test_a_gpu_command_parses_as_written(line, command, monkeypatch, capsys):
         lcla_data.cli.parse_config("gpu-check", module.GpuCheckConfig, words[1:])
         return
     assert words[0] in SCRIPTS, f"reproducing.md:{line}: {words[0]} is not an lcla command"
-    assert not any(w.startswith("$") or w in ("for", "do", "done") for w in words), \
+    assert not any(w.startswith("$") or w in ("for", "do", "done") for w in words), (
         f"reproducing.md:{line}: write the command out (no shell variables or loops): {command}"
+    )
     parsed = []
 
     def parse_only(verb, config_class, command_fn, argv=None, expected=()):
@@ -60,15 +65,20 @@ def test_a_gpu_command_parses_as_written(line, command, monkeypatch, capsys):
         import models.policies  # noqa: F401  (registers the types)
 
         fields = {f.name for f in dataclasses.fields(PreTrainedConfig.get_choice_class(parsed[0].policy.type))}
-        unknown = [w for w in words if w.startswith("--policy.") and not w.startswith("--policy.type")
-                   and w[len("--policy."):].split("=")[0] not in fields]
+        unknown = [
+            w
+            for w in words
+            if w.startswith("--policy.")
+            and not w.startswith("--policy.type")
+            and w[len("--policy.") :].split("=")[0] not in fields
+        ]
         assert not unknown, f"reproducing.md:{line}: not fields of the policy config: {unknown}"
 
 
 def test_the_doc_names_what_each_stage_needs_measured_or_estimated():
     assert (REPO / "scripts" / "gpu_check.sh").is_file()
     text = Path(DOC).read_text()
-    table = text[text.index("## What each stage needs"):text.index("## Expected results")]
+    table = text[text.index("## What each stage needs") : text.index("## Expected results")]
     assert "| stage | where | disk | memory | time |" in table
     rows = [r for r in table.splitlines() if r.startswith("| ") and not r.startswith("| stage")]
     assert len(rows) >= 5 and all("measured" in r or "estimated" in r or "exact" in r for r in rows)

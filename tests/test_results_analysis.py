@@ -41,8 +41,19 @@ def test_a_policy_driven_rollout_executes_the_policys_actions():
 
 @pytest.mark.slow
 def test_oracle_rounds_add_their_visited_states_and_evaluate_each_round(shared_dataset, tmp_path):
-    result = gap.oracle_online(str(shared_dataset), tmp_path, epochs=1, batch_size=16, episodes_per_goal=1,
-                               protocols=["paper"], seed=5, rounds=2, frames_per_round=20, env=SHORT, max_goals=1)
+    result = gap.oracle_online(
+        str(shared_dataset),
+        tmp_path,
+        epochs=1,
+        batch_size=16,
+        episodes_per_goal=1,
+        protocols=["paper"],
+        seed=5,
+        rounds=2,
+        frames_per_round=20,
+        env=SHORT,
+        max_goals=1,
+    )
     rounds = result["rounds"]
     assert [r["round"] for r in rounds] == [0, 1, 2] and [r["beta"] for r in rounds] == [None, 0.5, 0.25]
     assert rounds[0]["aggregate_frames"] == 60  # the tiny recording's three 20-frame episodes

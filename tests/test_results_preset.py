@@ -56,8 +56,9 @@ def test_shipped_policy_names_resolve_to_their_folders(tmp_path, monkeypatch):
     monkeypatch.setattr(shipped, "SHIPPED_POLICIES", tmp_path)
     (tmp_path / "lclaa-results").mkdir()
     (tmp_path / "lclaa-results" / "config.json").write_text("{}")
-    (tmp_path / "lclaa-results" / shipped.EVAL_RESULTS).write_text(json.dumps(
-        {"protocols": {"paper": {"lclaa": {"room_a": {"success_rate": 0.5}}}}}))
+    (tmp_path / "lclaa-results" / shipped.EVAL_RESULTS).write_text(
+        json.dumps({"protocols": {"paper": {"lclaa": {"room_a": {"success_rate": 0.5}}}}})
+    )
     assert resolve_checkpoint("lclaa-results") == tmp_path / "lclaa-results"
     assert resolve_checkpoint("nope") == shipped.Path("nope")
     assert shipped.shipped_rows("paper") == {"lclaa": {"room_a": {"success_rate": 0.5}}}

@@ -17,11 +17,25 @@ import torch
 from lcla_data import schema
 
 LAYERS = 2  # per tower (SigLIP2 base: 12; see the module docstring)
-TINY = {"lclaa": ["--policy.hidden_dim=32", "--policy.num_heads=2", "--policy.num_queries=2", "--policy.num_blocks=1",
-                  "--policy.score_hidden_dim=32"],
-        "pela": ["--policy.hidden_dims=[64,64]"],
-        "lcbc": ["--policy.hidden_dim=32", "--policy.num_heads=2", "--policy.num_queries=2", "--policy.num_blocks=1",
-                 "--policy.score_hidden_dim=32", "--policy.encoder_dim=32", "--policy.head_hidden_dim=16"]}
+TINY = {
+    "lclaa": [
+        "--policy.hidden_dim=32",
+        "--policy.num_heads=2",
+        "--policy.num_queries=2",
+        "--policy.num_blocks=1",
+        "--policy.score_hidden_dim=32",
+    ],
+    "pela": ["--policy.hidden_dims=[64,64]"],
+    "lcbc": [
+        "--policy.hidden_dim=32",
+        "--policy.num_heads=2",
+        "--policy.num_queries=2",
+        "--policy.num_blocks=1",
+        "--policy.score_hidden_dim=32",
+        "--policy.encoder_dim=32",
+        "--policy.head_hidden_dim=16",
+    ],
+}
 
 
 @pytest.fixture(scope="module")
@@ -40,12 +54,24 @@ def _snapshot(kind, directory):
 
 
 EXPECTED = {  # kind -> (identity, label, (N, D_img, D_txt, D), text preprocessing)
-    "siglip2-base-sized": ("siglip2", "SigLIP2 (siglip2-base-sized)", (196, 768, 768, 768),
-                           {"max_length": 64, "padding": "max_length", "padding_side": "right", "lowercase": True}),
-    "siglip": ("siglip", "SigLIP (siglip)", (16, 32, 32, 32),
-               {"max_length": 16, "padding": "max_length", "padding_side": "right", "lowercase": False}),
-    "clip": ("clip", "CLIP (clip)", (16, 32, 32, 32),
-             {"max_length": 16, "padding": "longest", "padding_side": "right", "lowercase": False}),
+    "siglip2-base-sized": (
+        "siglip2",
+        "SigLIP2 (siglip2-base-sized)",
+        (196, 768, 768, 768),
+        {"max_length": 64, "padding": "max_length", "padding_side": "right", "lowercase": True},
+    ),
+    "siglip": (
+        "siglip",
+        "SigLIP (siglip)",
+        (16, 32, 32, 32),
+        {"max_length": 16, "padding": "max_length", "padding_side": "right", "lowercase": False},
+    ),
+    "clip": (
+        "clip",
+        "CLIP (clip)",
+        (16, 32, 32, 32),
+        {"max_length": 16, "padding": "longest", "padding_side": "right", "lowercase": False},
+    ),
 }
 
 
@@ -66,30 +92,53 @@ def test_snapshot_loads_caches_trains_every_policy_and_evaluates(kind, recording
     # The embedding cache at the path lcla-train reads (--cache_dir/<view>/<fingerprint>), rows equal to the backbone.
     camera = schema.image_key()
     directory = tmp_path / "cache" / camera / backbone.fingerprint()[:16]
-    cache = EmbeddingCache.build_or_open(recording, camera, backbone, directory=directory, batch_size=8,
-                                         progress=False)
+    cache = EmbeddingCache.build_or_open(recording, camera, backbone, directory=directory, batch_size=8, progress=False)
     assert cache.cached and cache.patches.shape[1:] == (dims[0], dims[1])
     from lcla_data.dataset import open_dataset
 
     frame = open_dataset(recording, require=[camera])[5][camera]
-    np.testing.assert_allclose(cache.patches[5].astype(np.float32), backbone.encode_images(frame)[0][0].numpy(),
-                               atol=0.1, rtol=0.05)  # stored as float16, frames decoded by another path
+    np.testing.assert_allclose(
+        cache.patches[5].astype(np.float32), backbone.encode_images(frame)[0][0].numpy(), atol=0.1, rtol=0.05
+    )  # stored as float16, frames decoded by another path
     if text["lowercase"]:  # SigLIP2 reads the prompt as it was trained: lower-cased
-        torch.testing.assert_close(cache.text_features(["Go to the green sofa"])[0],
-                                   backbone.encode_text(["go to the green sofa"])[0])
+        torch.testing.assert_close(
+            cache.text_features(["Go to the green sofa"])[0], backbone.encode_text(["go to the green sofa"])[0]
+        )
 
     for policy_type in ("lclaa", "pela", "lcbc"):
         out = tmp_path / "train" / policy_type
-        lcla_train([f"--policy.type={policy_type}", f"--policy.backbone={snapshot}", *TINY[policy_type],
-                    f"--dataset.root={recording}", f"--output_dir={out}", "--steps=1", "--batch_size=8",
-                    "--num_workers=0", "--progress=false", f"--cache_dir={tmp_path / 'cache'}",
-                    "--allow_single_view=true"])  # the camera view only: the one cached above
+        lcla_train(
+            [
+                f"--policy.type={policy_type}",
+                f"--policy.backbone={snapshot}",
+                *TINY[policy_type],
+                f"--dataset.root={recording}",
+                f"--output_dir={out}",
+                "--steps=1",
+                "--batch_size=8",
+                "--num_workers=0",
+                "--progress=false",
+                f"--cache_dir={tmp_path / 'cache'}",
+                "--allow_single_view=true",
+            ]
+        )  # the camera view only: the one cached above
         assert (out / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
     eval_out = tmp_path / "eval"
-    lcla_eval([f"--policy.path={tmp_path / 'train' / 'lclaa'}", "--episodes_per_goal=1", "--max_goals=1",
-               "--rooms=[room_a]", "--env.image_size=[64,64]", "--env.episode_seconds=0.4", "--num_envs=1",
-               "--workers=1", "--progress=false", f"--output_dir={eval_out}"])
+    lcla_eval(
+        [
+            f"--policy.path={tmp_path / 'train' / 'lclaa'}",
+            "--episodes_per_goal=1",
+            "--max_goals=1",
+            "--rooms=[room_a]",
+            "--env.image_size=[64,64]",
+            "--env.episode_seconds=0.4",
+            "--num_envs=1",
+            "--workers=1",
+            "--progress=false",
+            f"--output_dir={eval_out}",
+        ]
+    )
     results = json.loads((eval_out / "main" / "results.json").read_text())
     row = results["protocols"]["paper"]["lclaa"]
     assert row["room_a"]["episodes"] == 1 and row["device"] == "CPU"

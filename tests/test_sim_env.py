@@ -332,7 +332,12 @@ def test_config_defaults_are_the_papers():
     assert (cfg.action_scale, cfg.wheel_velocity_limit) == (40.0, 20.0)
     # The default world is the newest expert's (issue 8); expert v1's is V0_WORLD, the gym ids' -v0.
     assert (cfg.physics, cfg.clip_obstacle_features, cfg.obstacle_order, cfg.path_hint, cfg.start) == (
-        "v1", True, "nearest", "pursuit", "fixed")
+        "v1",
+        True,
+        "nearest",
+        "pursuit",
+        "fixed",
+    )
     assert cfg.resolved_wheel_damping == pytest.approx(0.15 / 20.0)  # stall torque / no-load speed (issue 8)
     assert EnvConfig(**V0_WORLD).resolved_wheel_damping == 10.0  # expert v1's stiff servo
     with pytest.warns(DeprecationWarning, match="out of date"):  # gymnasium: a newer version is registered
@@ -384,8 +389,10 @@ def test_mujoco_warnings_go_to_logging_not_to_a_log_file_in_the_working_director
 def test_nearest_obstacle_order_permutes_the_xy_slots_nearest_first():
     """``obstacle_order="nearest"``: every step the 50 triples are the xy ones re-sorted by d (stable); the base
     dims, the reward and the trajectory are those of the xy order (experts v1-v3's); "nearest" is the default."""
-    envs = {order: make_env("room_a", clip_obstacle_features=True, obstacle_order=order, path_hint="none")
-            for order in ("xy", "nearest")}
+    envs = {
+        order: make_env("room_a", clip_obstacle_features=True, obstacle_order=order, path_hint="none")
+        for order in ("xy", "nearest")
+    }
     default = make_env("room_a", path_hint="none")
     assert default.config.obstacle_order == "nearest" and default.config.clip_obstacle_features
     obs = {k: e.reset(seed=4, options={"start": "random"})[0] for k, e in {**envs, "default": default}.items()}

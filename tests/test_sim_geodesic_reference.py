@@ -12,8 +12,14 @@ from recorders.sim.geodesic import VisibilityGraph
 
 ROOMS = ("room_a", "room_b", "procedural:3", "procedural:7")
 # Room A and Room B from fixed and random starts and two procedural rooms, driven by the default expert.
-EPISODES = (("room_a", "fixed", 0), ("room_a", "random", 1), ("room_b", "fixed", 2), ("room_b", "random", 3),
-            ("procedural:3", "random", 4), ("procedural:7", "fixed", 5))
+EPISODES = (
+    ("room_a", "fixed", 0),
+    ("room_a", "random", 1),
+    ("room_b", "fixed", 2),
+    ("room_b", "random", 3),
+    ("procedural:3", "random", 4),
+    ("procedural:7", "fixed", 5),
+)
 
 
 @pytest.fixture(scope="module")

@@ -53,8 +53,16 @@ def drive(env, actions: list[tuple[float, float]]):
 
 
 # full speed ahead, full reverse (a 40 rad/s target step), ahead again, both arcs, stop: 7.3 s
-FULL_SPEED = ([(1, 1)] * 45 + [(-1, -1)] * 30 + [(1, 1)] * 30 + [(1, 0.3)] * 30 + [(0.3, 1)] * 30
-              + [(0, 0)] * 20 + [(1, 1)] * 15 + [(1, 0.3)] * 20)
+FULL_SPEED = (
+    [(1, 1)] * 45
+    + [(-1, -1)] * 30
+    + [(1, 1)] * 30
+    + [(1, 0.3)] * 30
+    + [(0.3, 1)] * 30
+    + [(0, 0)] * 20
+    + [(1, 1)] * 15
+    + [(1, 0.3)] * 20
+)
 
 
 def test_full_speed_drive_respects_the_wheel_speed_limit(env):
@@ -92,5 +100,5 @@ def test_v0_physics_is_what_the_issue_measured():
     env = make_env("room_a", domain_randomization=False, physics="v0")  # expert v1's dynamics
     speeds, contact, _ = drive(env, FULL_SPEED)
     assert speeds.max() > 22.0  # the stiff servo overshoots the 20 rad/s limit
-    assert not contact[2 * env._nstep:].all()  # and a wheel leaves the floor
+    assert not contact[2 * env._nstep :].all()  # and a wheel leaves the floor
     env.close()

@@ -75,8 +75,9 @@ def test_every_goal_of_200_procedural_rooms_gets_a_random_start_the_robot_can_dr
     lengths = []
     for seed in range(first, first + 10):
         spec = load_room(f"procedural:{seed}")
-        graph = visibility_graph(spec, mujoco.MjModel.from_xml_string(build_room_xml(spec, cfg)), cfg.robot_radius,
-                                 cfg.obstacle_height)
+        graph = visibility_graph(
+            spec, mujoco.MjModel.from_xml_string(build_room_xml(spec, cfg)), cfg.robot_radius, cfg.obstacle_height
+        )
         rng = np.random.default_rng(seed)
         for goal in spec.goal_names:  # a room without such a start raises StartPoseError
             start = random_start(rng, spec, goal, graph, cfg, lambda t, spec=spec: safe_goal(t, spec, cfg))
@@ -112,8 +113,9 @@ def test_room_b_is_never_opened_by_the_generator():
 
     # A fresh interpreter with an audit hook on every file open (no memoised room, no leaked hook).
     repo = Path(__file__).resolve().parents[1]
-    out = subprocess.run([sys.executable, "-c", GENERATE_AND_LIST_OPENED_FILES], capture_output=True, text=True,
-                         cwd=repo, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", GENERATE_AND_LIST_OPENED_FILES], capture_output=True, text=True, cwd=repo, timeout=300
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     opened = json.loads(out.stdout.strip().splitlines()[-1])
     assert any(path.endswith("catalogue.toml") for path in opened)  # the hook does see the generator's reads
@@ -157,15 +159,31 @@ def test_prompts_work_on_a_procedural_room(rooms):
 
 
 CATALOGUE_EDITS = [
-    ("size = [0.95, 0.38, 0.21]", "size = [0.95, -0.38, 0.21]", r"categories\[0\]\.templates\[0\]\[0\]\.size\[1\]",
-     "positive"),
-    ('colors = ["green", "grey", "blue", "brown", "beige", "red"]', 'colors = ["green", "mauve"]',
-     r"categories\[0\]\.colors\[1\]", "unknown colour 'mauve'"),
+    (
+        "size = [0.95, 0.38, 0.21]",
+        "size = [0.95, -0.38, 0.21]",
+        r"categories\[0\]\.templates\[0\]\[0\]\.size\[1\]",
+        "positive",
+    ),
+    (
+        'colors = ["green", "grey", "blue", "brown", "beige", "red"]',
+        'colors = ["green", "mauve"]',
+        r"categories\[0\]\.colors\[1\]",
+        "unknown colour 'mauve'",
+    ),
     ('placement = "wall"', 'placement = "ceiling"', r"categories\[0\]\.placement", "expected one of"),
-    ('type = "box", size = [0.95, 0.38, 0.21]', 'type = "cone", size = [0.95, 0.38, 0.21]',
-     r"categories\[0\]\.templates\[0\]\[0\]\.type", "expected one of"),
-    ("red = [0.82, 0.14, 0.12]", "red = [1.82, 0.14, 0.12]", r"colors\.red",
-     "expected colour components in [0, 1], found [1.82"),
+    (
+        'type = "box", size = [0.95, 0.38, 0.21]',
+        'type = "cone", size = [0.95, 0.38, 0.21]',
+        r"categories\[0\]\.templates\[0\]\[0\]\.type",
+        "expected one of",
+    ),
+    (
+        "red = [0.82, 0.14, 0.12]",
+        "red = [1.82, 0.14, 0.12]",
+        r"colors\.red",
+        "expected colour components in [0, 1], found [1.82",
+    ),
     ('name = "armchair"', 'name = "sofa"', r"categories\[1\]\.name", "duplicate name 'sofa'"),
 ]
 
@@ -200,8 +218,9 @@ def test_lcla_room_writes_a_loadable_spec_and_its_png(tmp_path):
 
     assert Image.open(tmp_path / "procedural_9_top_down.png").size[0] > 300
     with pytest.raises(SystemExit, match=r"^lcla-room: error: procedural:9: no valid room"):
-        room_main(["--seed=9", f"--output={tmp_path}", "--generator.targets_range=[60, 60]",
-                   "--generator.max_attempts=2"])
+        room_main(
+            ["--seed=9", f"--output={tmp_path}", "--generator.targets_range=[60, 60]", "--generator.max_attempts=2"]
+        )
 
 
 def test_lcla_room_names_the_seed_flag_for_a_negative_seed_and_writes_nothing(tmp_path):
@@ -222,8 +241,13 @@ def test_recording_on_a_procedural_room_with_random_starts(tmp_path, record_tiny
     from lcla_data import schema
 
     # A 20-frame episode (0.67 s) cannot reach any goal 2 m away: the test lifts the cap on the start's distance
-    env = EnvConfig(room="procedural:2", start="random", image_size=(64, 64), episode_seconds=20 / schema.FPS,
-                    start_max_path_fraction=None)
+    env = EnvConfig(
+        room="procedural:2",
+        start="random",
+        image_size=(64, 64),
+        episode_seconds=20 / schema.FPS,
+        start_max_path_fraction=None,
+    )
     root = record_tiny(tmp_path / "procedural", env=env, num_frames=20)  # one episode
     room = json.loads((root / schema.ROOM_META).read_text())
     prompts = json.loads((root / schema.PROMPTS_META).read_text())
@@ -234,8 +258,12 @@ def test_recording_on_a_procedural_room_with_random_starts(tmp_path, record_tiny
 def test_a_room_with_an_unreachable_target_is_redrawn_and_then_rejected():
     # A 0.2 m opening is closed to the 0.24 m robot: targets far behind the partition (their 1.5 m success
     # disc does not reach across it) fail validation.
-    closed = RoomGenConfig(width_range=(10.5, 11.0), min_zone_width=4.5, partitions_range=(1, 1),
-                           opening_range=(0.2, 0.2), max_attempts=3)
-    with pytest.raises(RoomGenerationError, match=r"procedural:6: no valid room in 3 attempts \(.*unreachable from "
-                                                  r"the start"):
+    closed = RoomGenConfig(
+        width_range=(10.5, 11.0), min_zone_width=4.5, partitions_range=(1, 1), opening_range=(0.2, 0.2), max_attempts=3
+    )
+    with pytest.raises(
+        RoomGenerationError,
+        match=r"procedural:6: no valid room in 3 attempts \(.*unreachable from "
+        r"the start",
+    ):
         generate_room(6, closed)

@@ -104,10 +104,16 @@ def test_unknown_room_lists_the_known_ones():
     "edit, field, message",
     [
         (lambda s: s.replace('category = "box"\n', ""), r"objects\[0\]\.category", "missing required field"),
-        (lambda s: s.replace("size = [0.2, 0.2, 0.2]", "size = [0.2, -0.2, 0.2]"),
-         r"objects\[0\]\.parts\[0\]\.size\[1\]", "positive"),
-        (lambda s: s.replace("pos = [1.5, 1.5]", "pos = [1.5, 1.5]\ntargets = [[3.0, 0.0]]"),
-         r"objects\[0\]\.targets\[0\]", "outside the bounds"),
+        (
+            lambda s: s.replace("size = [0.2, 0.2, 0.2]", "size = [0.2, -0.2, 0.2]"),
+            r"objects\[0\]\.parts\[0\]\.size\[1\]",
+            "positive",
+        ),
+        (
+            lambda s: s.replace("pos = [1.5, 1.5]", "pos = [1.5, 1.5]\ntargets = [[3.0, 0.0]]"),
+            r"objects\[0\]\.targets\[0\]",
+            "outside the bounds",
+        ),
         (lambda s: s.replace("bounds = [-2.0, -2.0, 2.0, 2.0]\n", ""), "bounds", "missing required field"),
         (lambda s: s.replace('type = "box"', 'type = "cone"'), r"objects\[0\]\.parts\[0\]\.type", "expected one of"),
     ],
@@ -137,8 +143,9 @@ def test_geodesic_in_open_space_is_the_straight_line(tmp_path):
 
 def test_a_start_inside_an_obstacle_is_rejected(tmp_path):
     with pytest.raises(ValueError, match=r"room_c\.toml: start \[1\.5, 1\.5\] is inside an obstacle"):
-        make_env(str(write(tmp_path, SPEC.replace("start = [0.0, 0.0]", "start = [1.5, 1.5]"))),
-                 num_obstacle_clusters=5)
+        make_env(
+            str(write(tmp_path, SPEC.replace("start = [0.0, 0.0]", "start = [1.5, 1.5]"))), num_obstacle_clusters=5
+        )
 
 
 def test_static_map_cache_round_trips_through_disk(tmp_path, monkeypatch):

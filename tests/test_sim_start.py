@@ -84,8 +84,9 @@ def test_uniform_yaw_covers_all_headings():
 
 
 def test_impossible_start_constraints_fail_with_a_message():
-    env = make_env("room_b", start="random", start_min_goal_distance=50.0, start_max_tries=64,
-                   start_max_path_fraction=None)  # no cap: the room itself has no floor 50 m from a goal
+    env = make_env(
+        "room_b", start="random", start_min_goal_distance=50.0, start_max_tries=64, start_max_path_fraction=None
+    )  # no cap: the room itself has no floor 50 m from a goal
     message = r"room_b\.toml: no random start for goal .*EnvConfig\.start_min_goal_distance"
     with pytest.raises(ValueError, match=message):
         env.reset(seed=0)
@@ -101,8 +102,10 @@ def test_the_reachable_distance_is_top_wheel_speed_times_the_episode():
 
 
 def test_room_a_random_starts_stay_within_80_percent_of_the_reachable_distance():
-    capped, uncapped = make_env("room_a", start="random"), make_env("room_a", start="random",
-                                                                     start_max_path_fraction=None)
+    capped, uncapped = (
+        make_env("room_a", start="random"),
+        make_env("room_a", start="random", start_max_path_fraction=None),
+    )
     longest = 0.8 * reachable_distance(capped.config)
     for seed in (7, 13, 15):  # seeds whose uncapped start lies 8.0 to 9.1 m away: more than the robot can drive
         _, before = uncapped.reset(seed=seed)
@@ -115,8 +118,11 @@ def test_room_a_random_starts_stay_within_80_percent_of_the_reachable_distance()
 
 def test_a_minimum_goal_distance_beyond_the_cap_fails_at_once_naming_both():
     env = make_env("room_b", start="random", episode_seconds=2.0)  # 1.3 m reachable, 1.04 m cap < the 2 m minimum
-    with pytest.raises(StartPoseError, match=r"^EnvConfig\.start_min_goal_distance: 2\.0 m is more than the longest "
-                                             r"random start allows, start_max_path_fraction 0\.8 x 1\.30 m"):
+    with pytest.raises(
+        StartPoseError,
+        match=r"^EnvConfig\.start_min_goal_distance: 2\.0 m is more than the longest "
+        r"random start allows, start_max_path_fraction 0\.8 x 1\.30 m",
+    ):
         env.reset(seed=0)
 
 
@@ -153,10 +159,12 @@ def test_random_starts_are_feasible_in_200_procedural_rooms():
         model = mujoco.MjModel.from_xml_string(build_room_xml(spec, config))
         graph = visibility_graph(spec, model, config.robot_radius, config.obstacle_height)
         goal = spec.goal_names[seed % len(spec.goal_names)]  # one goal per room, every goal index in turn
-        pose = random_start(np.random.default_rng(seed), spec, goal, graph, config,
-                            lambda target, s=spec: safe_goal(target, s, config))
+        pose = random_start(
+            np.random.default_rng(seed), spec, goal, graph, config, lambda target, s=spec: safe_goal(target, s, config)
+        )
         assert config.start_min_goal_distance <= pose.shortest_path_length <= longest, (spec.source, goal)
         assert graph.distance(pose.position, pose.goal_position, config.success_distance) == pytest.approx(
-            pose.shortest_path_length)
+            pose.shortest_path_length
+        )
         lengths.append(pose.shortest_path_length)
     assert max(lengths) > 0.5 * longest  # the cap is reached for, not avoided by short rooms

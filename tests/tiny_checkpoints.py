@@ -10,8 +10,11 @@ from models.policy_types import POLICY_TYPES
 
 # Adapter widths small enough for 2 busy CPU cores; the defaults are the paper's (benchmarks use them).
 TINY_LCLAA = {"hidden_dim": 32, "num_heads": 2, "num_queries": 2, "num_blocks": 1, "score_hidden_dim": 32}
-TINY = {"lclaa": TINY_LCLAA, "lcbc": {**TINY_LCLAA, "encoder_dim": 32, "head_hidden_dim": 16},
-        "pela": {"hidden_dims": [64, 64]}}
+TINY = {
+    "lclaa": TINY_LCLAA,
+    "lcbc": {**TINY_LCLAA, "encoder_dim": 32, "head_hidden_dim": 16},
+    "pela": {"hidden_dims": [64, 64]},
+}
 STOCK_ACT_IMAGE_SIZE = (64, 64)
 
 
@@ -26,8 +29,9 @@ def save_tiny_policies(root: Path, backbone: Path) -> dict[str, Path]:
     out = {}
     for policy_type in POLICY_TYPES:
         torch.manual_seed(0)
-        config = PreTrainedConfig.get_choice_class(policy_type)(backbone=str(backbone), device="cpu",
-                                                                **TINY[policy_type])
+        config = PreTrainedConfig.get_choice_class(policy_type)(
+            backbone=str(backbone), device="cpu", **TINY[policy_type]
+        )
         policy = get_policy_class(policy_type)(config)
         out[policy_type] = root / policy_type / "pretrained_model"
         policy.save_pretrained(out[policy_type])
@@ -47,11 +51,22 @@ def save_tiny_stock_act(directory: Path) -> Path:
 
     from lcla_data import schema
 
-    inputs = {schema.image_key(): PolicyFeature(FeatureType.VISUAL, (3, *STOCK_ACT_IMAGE_SIZE)),
-              schema.ROBOT_STATE: PolicyFeature(FeatureType.STATE, (len(schema.ROBOT_STATE_NAMES),))}
+    inputs = {
+        schema.image_key(): PolicyFeature(FeatureType.VISUAL, (3, *STOCK_ACT_IMAGE_SIZE)),
+        schema.ROBOT_STATE: PolicyFeature(FeatureType.STATE, (len(schema.ROBOT_STATE_NAMES),)),
+    }
     outputs = {"action": PolicyFeature(FeatureType.ACTION, (schema.ACTION_DIM,))}
-    config = ACTConfig(input_features=inputs, output_features=outputs, chunk_size=10, n_action_steps=10, dim_model=64,
-                       dim_feedforward=128, n_encoder_layers=1, pretrained_backbone_weights=None, device="cpu")
+    config = ACTConfig(
+        input_features=inputs,
+        output_features=outputs,
+        chunk_size=10,
+        n_action_steps=10,
+        dim_model=64,
+        dim_feedforward=128,
+        n_encoder_layers=1,
+        pretrained_backbone_weights=None,
+        device="cpu",
+    )
     torch.manual_seed(0)
     get_policy_class("act")(config).save_pretrained(directory)
     features = {**inputs, **outputs}

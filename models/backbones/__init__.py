@@ -18,11 +18,17 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "Backbone": "base", "BackboneDims": "base", "BackboneError": "base",
-    "FAMILIES": "families", "HFBackbone": "families",
-    "load_backbone": "loading", "resolve_snapshot": "loading", "tokenizer_step_settings": "loading",
+    "Backbone": "base",
+    "BackboneDims": "base",
+    "BackboneError": "base",
+    "FAMILIES": "families",
+    "HFBackbone": "families",
+    "load_backbone": "loading",
+    "resolve_snapshot": "loading",
+    "tokenizer_step_settings": "loading",
     "save_tiny_backbone": "tiny",
-    "EmbeddingCache": "cache", "CacheError": "cache",
+    "EmbeddingCache": "cache",
+    "CacheError": "cache",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -56,8 +56,9 @@ class Backbone(torch.nn.Module):
     def encode_text(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
 
-    def encode_tokens(self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None = None
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    def encode_tokens(
+        self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """``encode_text`` on text already tokenized by this backbone's tokenizer (lerobot's
         ``TokenizerProcessorStep`` set up by ``loading.tokenizer_step_settings``): the same ``(T, pooled)``."""
         raise NotImplementedError

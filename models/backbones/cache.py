@@ -117,8 +117,10 @@ class EmbeddingCache:
 
         if not self.cached:
             if images is None:
-                raise CacheError("image_features: this cache computes features on the fly (it did not fit on "
-                                 "disk); pass the batch's images")
+                raise CacheError(
+                    "image_features: this cache computes features on the fly (it did not fit on "
+                    "disk); pass the batch's images"
+                )
             return self.backbone.encode_images(images)
         patches, pooled = self.rows(torch.as_tensor(index).reshape(-1).cpu().numpy())
         device, dtype = self.backbone.device, self.backbone.dtype
@@ -131,8 +133,9 @@ class EmbeddingCache:
         rows = np.asarray(index, dtype=np.int64).reshape(-1)
         bad = rows[(rows < 0) | (rows >= len(self))]
         if bad.size:
-            raise CacheError(f"{self.directory}: frame index {int(bad[0])} out of range; the cache holds frames "
-                             f"0..{len(self) - 1}")
+            raise CacheError(
+                f"{self.directory}: frame index {int(bad[0])} out of range; the cache holds frames 0..{len(self) - 1}"
+            )
         order = np.argsort(rows)  # sorted reads are sequential on disk
         patches = np.empty((len(rows), *self.patches.shape[1:]), np.float16)
         pooled = np.empty((len(rows), self.pooled.shape[1]), np.float16)
@@ -157,12 +160,14 @@ class EmbeddingCache:
             raise CacheError("text_features: expected at least one prompt, found an empty list")
         self._encode_prompts([p for p in dict.fromkeys(prompts) if p not in self._text])
         device = self.backbone.device
-        return (torch.stack([self._text[p][0] for p in prompts]).to(device),
-                torch.stack([self._text[p][1] for p in prompts]).to(device))
+        return (
+            torch.stack([self._text[p][0] for p in prompts]).to(device),
+            torch.stack([self._text[p][1] for p in prompts]).to(device),
+        )
 
     def _encode_prompts(self, prompts: list[str]) -> None:
         for start in range(0, len(prompts), TEXT_BATCH):
-            chunk = prompts[start:start + TEXT_BATCH]
+            chunk = prompts[start : start + TEXT_BATCH]
             text, pooled = self.backbone.encode_text(chunk)
             for i, prompt in enumerate(chunk):
                 self._text[prompt] = (text[i].detach().cpu(), pooled[i].detach().cpu())
@@ -179,11 +184,20 @@ class EmbeddingCache:
         from safetensors.torch import save_file
 
         prompts = sorted(self._text)
-        tensors = {"T": torch.stack([self._text[p][0] for p in prompts]).contiguous(),
-                   "pooled": torch.stack([self._text[p][1] for p in prompts]).contiguous()}
+        tensors = {
+            "T": torch.stack([self._text[p][0] for p in prompts]).contiguous(),
+            "pooled": torch.stack([self._text[p][1] for p in prompts]).contiguous(),
+        }
         tmp = self.directory / (TEXT_FILE + ".tmp")
-        save_file(tensors, str(tmp), metadata={"prompts": json.dumps(prompts), "backbone": self.header["backbone"]
-                                               ["fingerprint"], "text_preprocessing": self._text_preprocessing()})
+        save_file(
+            tensors,
+            str(tmp),
+            metadata={
+                "prompts": json.dumps(prompts),
+                "backbone": self.header["backbone"]["fingerprint"],
+                "text_preprocessing": self._text_preprocessing(),
+            },
+        )
         os.replace(tmp, self.directory / TEXT_FILE)
 
     def _load_text(self) -> None:
@@ -198,14 +212,22 @@ class EmbeddingCache:
                 prompts = json.loads(meta.get("prompts", "[]"))
                 text, pooled = f.get_tensor("T"), f.get_tensor("pooled")
         except Exception as exc:  # safetensors raises several types for truncated or foreign files
-            raise CacheError(f"{path}: not a readable text-feature file ({type(exc).__name__}: {exc}); "
-                             f"expected the safetensors file this cache wrote") from exc
+            raise CacheError(
+                f"{path}: not a readable text-feature file ({type(exc).__name__}: {exc}); "
+                f"expected the safetensors file this cache wrote"
+            ) from exc
         if meta.get("backbone") != self.header["backbone"]["fingerprint"] or len(prompts) != len(text):
-            raise CacheError(f"{path}: built for another backbone or inconsistent ({len(prompts)} prompts, "
-                             f"{len(text)} rows); expected backbone {self.header['backbone']['fingerprint'][:12]}")
+            raise CacheError(
+                f"{path}: built for another backbone or inconsistent ({len(prompts)} prompts, "
+                f"{len(text)} rows); expected backbone {self.header['backbone']['fingerprint'][:12]}"
+            )
         if meta.get("text_preprocessing") != self._text_preprocessing():  # tokenized otherwise: encoded again
-            logger.info("%s: text features made with other text preprocessing (%s, now %s); encoding the prompts "
-                        "again", path, meta.get("text_preprocessing"), self._text_preprocessing())
+            logger.info(
+                "%s: text features made with other text preprocessing (%s, now %s); encoding the prompts again",
+                path,
+                meta.get("text_preprocessing"),
+                self._text_preprocessing(),
+            )
             return
         self._text.update({p: (text[i], pooled[i]) for i, p in enumerate(prompts)})
 
@@ -217,9 +239,17 @@ class EmbeddingCache:
     # --- files
     # --- building
     @classmethod
-    def build_or_open(cls, dataset: str | Path | Any, camera_key: str, backbone: Backbone,
-                      directory: str | Path | None = None, batch_size: int = 32, max_bytes: int | None = None,
-                      progress: bool = True, prefix: str | Path | None = None) -> EmbeddingCache:
+    def build_or_open(
+        cls,
+        dataset: str | Path | Any,
+        camera_key: str,
+        backbone: Backbone,
+        directory: str | Path | None = None,
+        batch_size: int = 32,
+        max_bytes: int | None = None,
+        progress: bool = True,
+        prefix: str | Path | None = None,
+    ) -> EmbeddingCache:
         """The cache of ``camera_key``'s frames of ``dataset`` (a root, or a ``LeRobotDataset`` already open on all
         its episodes) under ``backbone``.
 
@@ -243,24 +273,47 @@ class EmbeddingCache:
         info = read_info(root)
         require_features(root, info, [camera_key])
         if info["features"][camera_key]["dtype"] != "video":
-            raise DatasetError(f"{root / 'meta' / 'info.json'}: feature {camera_key!r} has dtype "
-                               f"{info['features'][camera_key]['dtype']!r}, expected 'video'")
+            raise DatasetError(
+                f"{root / 'meta' / 'info.json'}: feature {camera_key!r} has dtype "
+                f"{info['features'][camera_key]['dtype']!r}, expected 'video'"
+            )
         directory = Path(directory) if directory is not None else default_directory(root, camera_key, backbone)
         with build_lock(directory):  # several processes (accelerate ranks) asking at once: one builds
-            return cls._build_or_open(root, opened, camera_key, backbone, directory, info, batch_size, max_bytes,
-                                      progress, None if prefix is None else Path(prefix))
+            return cls._build_or_open(
+                root,
+                opened,
+                camera_key,
+                backbone,
+                directory,
+                info,
+                batch_size,
+                max_bytes,
+                progress,
+                None if prefix is None else Path(prefix),
+            )
 
     @classmethod
-    def _build_or_open(cls, root: Path, opened: Any, camera_key: str, backbone: Any, directory: Path,
-                       info: dict[str, Any], batch_size: int, max_bytes: int | None, progress: bool,
-                       prefix: Path | None = None) -> EmbeddingCache:
+    def _build_or_open(
+        cls,
+        root: Path,
+        opened: Any,
+        camera_key: str,
+        backbone: Any,
+        directory: Path,
+        info: dict[str, Any],
+        batch_size: int,
+        max_bytes: int | None,
+        progress: bool,
+        prefix: Path | None = None,
+    ) -> EmbeddingCache:
         from lcla_data.dataset import open_dataset
 
         wanted = make_header(root, dataset_fingerprint(root), int(info["total_frames"]), camera_key, backbone)
         existing = read_header(directory)
         if existing is not None and check_header(directory, existing, wanted) == "stale":
-            logger.warning("%s: stale embedding cache (the dataset at %s changed since it was built); rebuilding",
-                           directory, root)
+            logger.warning(
+                "%s: stale embedding cache (the dataset at %s changed since it was built); rebuilding", directory, root
+            )
             existing = None
         if existing is not None:
             cache = cls(backbone, directory, existing)  # checks the array files' sizes
@@ -268,8 +321,12 @@ class EmbeddingCache:
                 logger.info("%s: embedding cache of %d frames opened", directory, existing["frames_done"])
                 cache._ensure_text(root)
                 return cache
-            logger.info("%s: resuming the embedding cache at frame %d of %d", directory, existing["frames_done"],
-                        existing["dataset"]["total_frames"])
+            logger.info(
+                "%s: resuming the embedding cache at frame %d of %d",
+                directory,
+                existing["frames_done"],
+                existing["dataset"]["total_frames"],
+            )
             header = existing
         else:
             header = wanted
@@ -277,12 +334,25 @@ class EmbeddingCache:
         limit = min(free_bytes(directory) * DISK_HEADROOM, max_bytes if max_bytes is not None else float("inf"))
         needed = size if existing is None else 0  # a partial cache already holds its full-size files
         frames, num_patches, image_dim = header["arrays"]["patches"]["shape"]
-        logger.info("embedding cache for %s [%s] under %s: %d frames x (%d x %d + %d) float16 = %s at %s", root,
-                    camera_key, backbone.name_or_path, frames, num_patches, image_dim,
-                    header["arrays"]["pooled"]["shape"][1], human(size), directory)
+        logger.info(
+            "embedding cache for %s [%s] under %s: %d frames x (%d x %d + %d) float16 = %s at %s",
+            root,
+            camera_key,
+            backbone.name_or_path,
+            frames,
+            num_patches,
+            image_dim,
+            header["arrays"]["pooled"]["shape"][1],
+            human(size),
+            directory,
+        )
         if needed > limit:
-            logger.warning("embedding cache would take %s but only %s may be used at %s: computing features on "
-                           "the fly instead", human(size), human(limit), directory)
+            logger.warning(
+                "embedding cache would take %s but only %s may be used at %s: computing features on the fly instead",
+                human(size),
+                human(limit),
+                directory,
+            )
             return cls(backbone)
         if opened is None:
             opened = open_dataset(root, require=[camera_key])
@@ -291,8 +361,16 @@ class EmbeddingCache:
         return cls._build(opened, root, directory, header, backbone, batch_size, progress)
 
     @classmethod
-    def _build(cls, dataset: Any, root: Path, directory: Path, header: dict[str, Any], backbone: Any,
-               batch_size: int, progress: bool) -> EmbeddingCache:
+    def _build(
+        cls,
+        dataset: Any,
+        root: Path,
+        directory: Path,
+        header: dict[str, Any],
+        backbone: Any,
+        batch_size: int,
+        progress: bool,
+    ) -> EmbeddingCache:
         from concurrent.futures import ThreadPoolExecutor
 
         import torch
@@ -306,8 +384,14 @@ class EmbeddingCache:
         write_json(directory / HEADER, header)
         total = header["dataset"]["total_frames"]
         spans = _frame_spans(dataset, header["frames_done"])
-        bar = tqdm(total=total, initial=header["frames_done"], unit="frame", desc="embedding cache",
-                   disable=not progress, dynamic_ncols=True)
+        bar = tqdm(
+            total=total,
+            initial=header["frames_done"],
+            unit="frame",
+            desc="embedding cache",
+            disable=not progress,
+            dynamic_ncols=True,
+        )
         # One thread decodes the next span while the backbone encodes this one (both release the GIL).
         # Spans are contiguous global frame ranges, so batches run across episode boundaries.
         with ThreadPoolExecutor(max_workers=1) as decoder:
@@ -316,8 +400,11 @@ class EmbeddingCache:
             try:
                 for k in range(len(spans)):
                     frames = pending.result()
-                    pending = decoder.submit(_decode_span, dataset, header["camera_key"], spans[k + 1]) \
-                        if k + 1 < len(spans) else None
+                    pending = (
+                        decoder.submit(_decode_span, dataset, header["camera_key"], spans[k + 1])
+                        if k + 1 < len(spans)
+                        else None
+                    )
                     queued = frames if queued is None else torch.cat([queued, frames])
                     while len(queued) >= batch_size or (pending is None and len(queued)):
                         batch, queued = queued[:batch_size], queued[batch_size:]
@@ -344,8 +431,12 @@ class EmbeddingCache:
 def default_directory(root: str | Path, camera_key: str, backbone: Backbone) -> Path:
     """Where ``build_or_open`` keeps the cache of ``camera_key`` of the dataset at ``root`` under ``backbone``."""
     root = Path(root).resolve()
-    return (default_cache_root() / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:8]}" / camera_key
-            / f"{backbone.family}-{backbone.fingerprint()[:16]}")
+    return (
+        default_cache_root()
+        / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:8]}"
+        / camera_key
+        / f"{backbone.family}-{backbone.fingerprint()[:16]}"
+    )
 
 
 def view_bytes(frames: int, backbone: Backbone) -> int:
@@ -369,8 +460,15 @@ class CachePlan:
     summary: str  # the one log line
 
 
-def plan_caches(frames: int, views: list[str], camera: str, backbone: Backbone, directories: dict[str, Path],
-                cache_views: str = "auto", max_bytes: int | None = None) -> CachePlan:
+def plan_caches(
+    frames: int,
+    views: list[str],
+    camera: str,
+    backbone: Backbone,
+    directories: dict[str, Path],
+    cache_views: str = "auto",
+    max_bytes: int | None = None,
+) -> CachePlan:
     """Which of ``views`` (``camera`` is the policy's own) to cache for a dataset of ``frames`` frames.
 
     ``cache_views``: ``all``, ``camera``, ``on_the_fly`` or ``auto`` (the first of those that fits on disk).
@@ -383,8 +481,9 @@ def plan_caches(frames: int, views: list[str], camera: str, backbone: Backbone, 
     usable = int(min(free_bytes(root) * DISK_HEADROOM, max_bytes if max_bytes is not None else float("inf")))
 
     def new_bytes(keys: list[str]) -> int:  # a cache already on disk (complete or partial) holds its full files
-        return sum(per_view for k in keys if read_header(directories[k]) is None) if directories else \
-            per_view * len(keys)
+        return (
+            sum(per_view for k in keys if read_header(directories[k]) is None) if directories else per_view * len(keys)
+        )
 
     options = {"all": list(views), "camera": [camera] if camera in views else list(views[:1]), "on_the_fly": []}
     fits = {choice: new_bytes(keys) <= usable for choice, keys in options.items()}
@@ -392,17 +491,24 @@ def plan_caches(frames: int, views: list[str], camera: str, backbone: Backbone, 
     cached = tuple(options[choice])
     on_the_fly = tuple(v for v in views if v not in cached)
     dims = backbone.dims
-    needs = (f"embedding cache: {len(views)} view(s) x {frames:,} frames x ({dims.num_patches} x {dims.image_dim} + "
-             f"{dims.embed_dim}) float16 = {human(per_view * len(views))} ({human(per_view)} per view, "
-             f"{human(new_bytes(list(views)))} not yet on disk), {human(usable)} usable at "
-             f"{root if directories else default_cache_root()}")
+    needs = (
+        f"embedding cache: {len(views)} view(s) x {frames:,} frames x ({dims.num_patches} x {dims.image_dim} + "
+        f"{dims.embed_dim}) float16 = {human(per_view * len(views))} ({human(per_view)} per view, "
+        f"{human(new_bytes(list(views)))} not yet on disk), {human(usable)} usable at "
+        f"{root if directories else default_cache_root()}"
+    )
     if not fits[choice]:
-        raise CacheError(f"cache_views={choice}: {needs}: does not fit; pass --cache_views="
-                         f"{next(c for c in CACHE_CHOICES if fits[c])}, or --cache_dir on a disk with room")
-    summary = (f"{needs}; cache_views={choice}"
-               + (" (auto: the first that fits of all, camera, on_the_fly)" if cache_views == "auto" else "")
-               + f": {len(cached)} view(s) cached" + (f" ({', '.join(cached)})" if cached and on_the_fly else "")
-               + (f", {len(on_the_fly)} view(s) encoded by the backbone every step" if on_the_fly else ""))
+        raise CacheError(
+            f"cache_views={choice}: {needs}: does not fit; pass --cache_views="
+            f"{next(c for c in CACHE_CHOICES if fits[c])}, or --cache_dir on a disk with room"
+        )
+    summary = (
+        f"{needs}; cache_views={choice}"
+        + (" (auto: the first that fits of all, camera, on_the_fly)" if cache_views == "auto" else "")
+        + f": {len(cached)} view(s) cached"
+        + (f" ({', '.join(cached)})" if cached and on_the_fly else "")
+        + (f", {len(on_the_fly)} view(s) encoded by the backbone every step" if on_the_fly else "")
+    )
     return CachePlan(choice, cached, on_the_fly, per_view * len(views), usable, summary)
 
 
@@ -433,10 +539,13 @@ def _seed_from_prefix(dataset: Any, directory: Path, header: dict[str, Any], pre
         patches, pooled = (open_array(prefix, source, name, "r") for name in ARRAYS)
         with torch.inference_mode():
             for row in (0, rows - 1):
-                fresh_patches, fresh_pooled = backbone.encode_images(_decode_span(dataset, header["camera_key"],
-                                                                                  (row, row + 1)))
-                error = max(float(np.abs(fresh_patches.float().cpu().numpy()[0] - patches[row]).max()),
-                            float(np.abs(fresh_pooled.float().cpu().numpy()[0] - pooled[row]).max()))
+                fresh_patches, fresh_pooled = backbone.encode_images(
+                    _decode_span(dataset, header["camera_key"], (row, row + 1))
+                )
+                error = max(
+                    float(np.abs(fresh_patches.float().cpu().numpy()[0] - patches[row]).max()),
+                    float(np.abs(fresh_pooled.float().cpu().numpy()[0] - pooled[row]).max()),
+                )
                 if error > PREFIX_TOLERANCE:
                     reason = f"frame {row} differs from this dataset's by {error:.3g} (> {PREFIX_TOLERANCE})"
                     break
@@ -485,8 +594,9 @@ def _decode_span(dataset: Any, camera_key: str, span: tuple[int, int]) -> Any:
     try:
         return decode_video_frames(video, stamps, dataset.tolerance_s, backend="pyav", return_uint8=True)
     except Exception as exc:
-        raise DatasetError(f"{video}: could not decode frames {first}..{stop - 1} of episode {ep} "
-                           f"({type(exc).__name__}: {exc})") from exc
+        raise DatasetError(
+            f"{video}: could not decode frames {first}..{stop - 1} of episode {ep} ({type(exc).__name__}: {exc})"
+        ) from exc
 
 
 def dataset_prompts(root: str | Path) -> list[str]:

@@ -91,14 +91,22 @@ def human(num_bytes: float) -> str:
 def make_header(root: Path, fingerprint: str, total_frames: int, camera_key: str, backbone: Any) -> dict[str, Any]:
     dims = backbone.dims
     return {
-        "format": FORMAT, "version": VERSION,
+        "format": FORMAT,
+        "version": VERSION,
         "dataset": {"root": str(root), "fingerprint": fingerprint, "total_frames": total_frames},
         "camera_key": camera_key,
-        "backbone": {"name_or_path": backbone.name_or_path, "family": backbone.family,
-                     "fingerprint": backbone.fingerprint(), "weights_hash": backbone.weights_hash()},
+        "backbone": {
+            "name_or_path": backbone.name_or_path,
+            "family": backbone.family,
+            "fingerprint": backbone.fingerprint(),
+            "weights_hash": backbone.weights_hash(),
+        },
         "arrays": {
-            "patches": {"file": ARRAYS["patches"], "dtype": "float16",
-                        "shape": [total_frames, dims.num_patches, dims.image_dim]},
+            "patches": {
+                "file": ARRAYS["patches"],
+                "dtype": "float16",
+                "shape": [total_frames, dims.num_patches, dims.image_dim],
+            },
             "pooled": {"file": ARRAYS["pooled"], "dtype": "float16", "shape": [total_frames, dims.embed_dim]},
         },
         "frames_done": 0,
@@ -123,13 +131,14 @@ def check_header(directory: Path, found: dict[str, Any], wanted: dict[str, Any])
     """``ok`` or ``stale``; raise for a cache of another dataset, camera or backbone."""
     path = directory / HEADER
     if found.get("camera_key") != wanted["camera_key"]:
-        raise CacheError(f"{path}: built for camera key {found.get('camera_key')!r}, expected "
-                         f"{wanted['camera_key']!r}")
+        raise CacheError(f"{path}: built for camera key {found.get('camera_key')!r}, expected {wanted['camera_key']!r}")
     fb, wb = found.get("backbone", {}), wanted["backbone"]
     if fb.get("fingerprint") != wb["fingerprint"]:
-        raise CacheError(f"{path}: built for backbone {fb.get('name_or_path')!r} (fingerprint "
-                         f"{str(fb.get('fingerprint'))[:12]}), expected {wb['name_or_path']!r} (fingerprint "
-                         f"{wb['fingerprint'][:12]})")
+        raise CacheError(
+            f"{path}: built for backbone {fb.get('name_or_path')!r} (fingerprint "
+            f"{str(fb.get('fingerprint'))[:12]}), expected {wb['name_or_path']!r} (fingerprint "
+            f"{wb['fingerprint'][:12]})"
+        )
     fd, wd = found.get("dataset", {}), wanted["dataset"]
     if fd.get("fingerprint") == wd["fingerprint"]:
         if found.get("arrays") != wanted["arrays"]:
@@ -137,8 +146,10 @@ def check_header(directory: Path, found: dict[str, Any], wanted: dict[str, Any])
         return "ok"
     if fd.get("root") == wd["root"]:
         return "stale"
-    raise CacheError(f"{path}: built for dataset {fd.get('root')} (fingerprint {str(fd.get('fingerprint'))[:12]}), "
-                     f"expected {wd['root']} (fingerprint {wd['fingerprint'][:12]})")
+    raise CacheError(
+        f"{path}: built for dataset {fd.get('root')} (fingerprint {str(fd.get('fingerprint'))[:12]}), "
+        f"expected {wd['root']} (fingerprint {wd['fingerprint'][:12]})"
+    )
 
 
 def open_array(directory: Path, header: dict[str, Any], name: str, mode: str) -> np.memmap:
@@ -150,7 +161,9 @@ def open_array(directory: Path, header: dict[str, Any], name: str, mode: str) ->
         expected = int(np.prod(shape)) * np.dtype(np.float16).itemsize
         found = path.stat().st_size if path.is_file() else None
         if found != expected:
-            raise CacheError(f"{path}: holds {'no file' if found is None else f'{found} bytes'}, expected "
-                             f"{expected} bytes ({shape} float16, as {directory / HEADER} lists); "
-                             f"truncated or corrupt: delete {directory} to rebuild")
+            raise CacheError(
+                f"{path}: holds {'no file' if found is None else f'{found} bytes'}, expected "
+                f"{expected} bytes ({shape} float16, as {directory / HEADER} lists); "
+                f"truncated or corrupt: delete {directory} to rebuild"
+            )
     return np.memmap(path, dtype=np.float16, mode=mode, shape=shape)

@@ -86,8 +86,9 @@ def _pick_prompt(rng: np.random.Generator, noun: str, category: str, has_color: 
     return PLAIN_TEMPLATES[int(rng.integers(len(PLAIN_TEMPLATES)))].format(category=category)
 
 
-def captions_for(visible: list[Visible], main: str | None, targets: set[str], recolored: set[str],
-                 rng: np.random.Generator) -> list[str]:
+def captions_for(
+    visible: list[Visible], main: str | None, targets: set[str], recolored: set[str], rng: np.random.Generator
+) -> list[str]:
     """A frame's captions from its visible objects (largest first): a description and, for the main target,
     its label, a navigation prompt and where it is. ``main``: the object looked at, if visible."""
     if not visible:
@@ -103,8 +104,11 @@ def captions_for(visible: list[Visible], main: str | None, targets: set[str], re
         chosen = next((v for v in visible if v.name in targets), None)
     if chosen is not None:
         noun = _noun(chosen, recolored)
-        captions += [noun, _pick_prompt(rng, noun, chosen.category, _has_color(chosen, recolored)),
-                     f"the {noun} is {chosen.where}"]
+        captions += [
+            noun,
+            _pick_prompt(rng, noun, chosen.category, _has_color(chosen, recolored)),
+            f"the {noun} is {chosen.where}",
+        ]
     return captions
 
 
@@ -131,8 +135,9 @@ def render_room(seed: int, cfg: CorpusConfig) -> tuple[np.ndarray, list[dict[str
             if rng.random() < cfg.aimed_fraction:
                 index = int(rng.integers(len(spec.objects)))
                 main = spec.objects[index].name
-                placed = viewer.aimed_pose(rng, spec.objects[index], (cfg.distance_min, cfg.distance_max),
-                                           cfg.yaw_noise)
+                placed = viewer.aimed_pose(
+                    rng, spec.objects[index], (cfg.distance_min, cfg.distance_max), cfg.yaw_noise
+                )
             else:
                 placed = viewer.random_pose(rng)
             if placed is None:
@@ -148,12 +153,16 @@ def render_room(seed: int, cfg: CorpusConfig) -> tuple[np.ndarray, list[dict[str
             recolored = {viewer.objects[i].name for i in recolor}
             image = Image.fromarray(rgb).resize((cfg.image_size, cfg.image_size), Image.Resampling.BICUBIC)
             images.append(np.asarray(image, dtype=np.uint8))
-            records.append({
-                "room": f"procedural:{seed}", "pose": asdict(pose), "main": main,
-                "recolored": sorted(recolored & {v.name for v in visible}),
-                "visible": [asdict(v) for v in visible],
-                "captions": captions_for(visible, main, targets, recolored, rng),
-            })
+            records.append(
+                {
+                    "room": f"procedural:{seed}",
+                    "pose": asdict(pose),
+                    "main": main,
+                    "recolored": sorted(recolored & {v.name for v in visible}),
+                    "visible": [asdict(v) for v in visible],
+                    "captions": captions_for(visible, main, targets, recolored, rng),
+                }
+            )
     return np.stack(images), records
 
 
@@ -179,20 +188,24 @@ def build_corpus(cfg: CorpusConfig) -> Path:
         found = json.loads(manifest_path.read_text())
         if found != manifest:
             diff = sorted(k for k in manifest if found.get(k) != manifest[k])
-            raise ValueError(f"{manifest_path}: corpus built with other settings ({', '.join(diff)}); expected "
-                             f"the same settings to resume, or another --corpus.root")
+            raise ValueError(
+                f"{manifest_path}: corpus built with other settings ({', '.join(diff)}); expected "
+                f"the same settings to resume, or another --corpus.root"
+            )
     else:
         manifest_path.write_text(json.dumps(manifest, indent=1))
     seeds = [cfg.first_seed + i for i in range(cfg.rooms)]
     todo = [s for s in seeds if not shard_paths(root, s)[1].is_file()]
-    logger.info("corpus %s: %d of %d rooms to render (%d frames each)", root, len(todo), len(seeds),
-                cfg.frames_per_room)
+    logger.info(
+        "corpus %s: %d of %d rooms to render (%d frames each)", root, len(todo), len(seeds), cfg.frames_per_room
+    )
     if cfg.workers > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(cfg.workers) as pool:
-            for seed in tqdm(pool.map(_write_shard, todo, [cfg] * len(todo)), total=len(todo), desc="corpus rooms",
-                             unit="room"):
+            for seed in tqdm(
+                pool.map(_write_shard, todo, [cfg] * len(todo)), total=len(todo), desc="corpus rooms", unit="room"
+            ):
                 logger.debug("corpus room %d written", seed)
     else:
         for seed in tqdm(todo, desc="corpus rooms", unit="room", disable=not todo):
@@ -230,8 +243,10 @@ def load_corpus(root: Path, seeds: list[int] | None = None) -> tuple[np.ndarray,
         with np.load(npz, allow_pickle=False) as data:
             shard = data["images"]
         if shard.dtype != np.uint8 or shard.ndim != 4 or len(shard) != len(frames):
-            raise ValueError(f"{npz}: images {shard.dtype} {shard.shape}; expected uint8 (N, H, W, 3) with N = "
-                             f"{len(frames)} (the frames in {meta.name})")
+            raise ValueError(
+                f"{npz}: images {shard.dtype} {shard.shape}; expected uint8 (N, H, W, 3) with N = "
+                f"{len(frames)} (the frames in {meta.name})"
+            )
         images.append(shard)
         records.extend(frames)
     return np.concatenate(images), records

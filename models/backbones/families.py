@@ -58,8 +58,9 @@ SIGLIP2_TOKENIZERS = ("GemmaTokenizer", "GemmaTokenizerFast", "Siglip2Tokenizer"
 def checkpoint_identity(model_type: str, tokenizer: Any, name_or_path: str | Path) -> str:
     """The published model family a checkpoint belongs to: ``siglip2`` (NaFlex, or fixed resolution: a
     ``model_type: siglip`` snapshot with Gemma's tokenizer or ``siglip2`` in its name), ``siglip`` or ``clip``."""
-    if model_type == "siglip" and (type(tokenizer).__name__ in SIGLIP2_TOKENIZERS
-                                   or "siglip2" in str(name_or_path).lower()):
+    if model_type == "siglip" and (
+        type(tokenizer).__name__ in SIGLIP2_TOKENIZERS or "siglip2" in str(name_or_path).lower()
+    ):
         return "siglip2"
     return model_type
 
@@ -85,8 +86,9 @@ class TextPreprocessing:
 def text_preprocessing(identity: str, padding: str, max_length: int) -> TextPreprocessing:
     """The ``TextPreprocessing`` of a checkpoint of ``identity`` (``checkpoint_identity``) whose family pads
     with ``padding`` to ``max_length`` positions."""
-    return TextPreprocessing(max_length=int(max_length), padding=padding, padding_side="right",
-                             lowercase=identity == "siglip2")
+    return TextPreprocessing(
+        max_length=int(max_length), padding=padding, padding_side="right", lowercase=identity == "siglip2"
+    )
 
 
 def as_channels_first(images: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, bool]:
@@ -100,16 +102,21 @@ def as_channels_first(images: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, 
         tensor = tensor.unsqueeze(0)
     is_uint8 = tensor.dtype == torch.uint8
     if tensor.ndim != 4 or not (is_uint8 or tensor.is_floating_point()):
-        raise BackboneError(f"images: expected float (B, 3, H, W) in [0, 1] or uint8 (B, H, W, 3), found dtype "
-                            f"{tensor.dtype} shape {tuple(tensor.shape)}")
+        raise BackboneError(
+            f"images: expected float (B, 3, H, W) in [0, 1] or uint8 (B, H, W, 3), found dtype "
+            f"{tensor.dtype} shape {tuple(tensor.shape)}"
+        )
     if tensor.shape[1] != 3 and tensor.shape[-1] == 3:
         tensor = tensor.permute(0, 3, 1, 2)
     elif tensor.shape[1] != 3:
-        raise BackboneError(f"images: expected 3 colour channels (B, 3, H, W) or (B, H, W, 3), found shape "
-                            f"{tuple(tensor.shape)}")
+        raise BackboneError(
+            f"images: expected 3 colour channels (B, 3, H, W) or (B, H, W, 3), found shape {tuple(tensor.shape)}"
+        )
     if not is_uint8 and tensor.numel() and float(tensor.amax()) > 1.0 + 1e-3:
-        raise BackboneError(f"images: float images must be in [0, 1] (LeRobot's convention), found max "
-                            f"{float(tensor.amax()):.1f}; pass uint8 for 0..255 pixels")
+        raise BackboneError(
+            f"images: float images must be in [0, 1] (LeRobot's convention), found max "
+            f"{float(tensor.amax()):.1f}; pass uint8 for 0..255 pixels"
+        )
     return tensor, is_uint8
 
 
@@ -119,12 +126,15 @@ class HFBackbone(Backbone):
     model_class_names: tuple[str, ...] = ()  # the ``transformers`` classes this family wraps
     text_padding: str = "max_length"  # the tokenizer's padding strategy for this family ("max_length"/"longest")
 
-    def __init__(self, model: Any, image_processor: Any, tokenizer: Any, name_or_path: str,
-                 identity: str | None = None) -> None:
+    def __init__(
+        self, model: Any, image_processor: Any, tokenizer: Any, name_or_path: str, identity: str | None = None
+    ) -> None:
         super().__init__()
         if type(model).__name__ not in self.model_class_names:
-            raise BackboneError(f"{name_or_path}: family {self.family!r} expects a model of class "
-                                f"{' or '.join(self.model_class_names)}, found {type(model).__name__}")
+            raise BackboneError(
+                f"{name_or_path}: family {self.family!r} expects a model of class "
+                f"{' or '.join(self.model_class_names)}, found {type(model).__name__}"
+            )
         # Outside the module tree (not a registered submodule): a policy holding this backbone never puts its
         # weights in its state_dict (checkpoints), parameters() (optimizers) or train(); _apply still moves it.
         object.__setattr__(self, "model", model)
@@ -133,8 +143,9 @@ class HFBackbone(Backbone):
         self.name_or_path = str(name_or_path)
         # The published model this is (tables label rows with it); lcla's shipped backbones pass their own name.
         self.identity = identity or checkpoint_identity(self.family, tokenizer, name_or_path)
-        self.text = text_preprocessing(self.identity, self.text_padding,
-                                       model.config.text_config.max_position_embeddings)
+        self.text = text_preprocessing(
+            self.identity, self.text_padding, model.config.text_config.max_position_embeddings
+        )
         self.model.eval()
         self.model.requires_grad_(False)
         self._weights_hash: str | None = None
@@ -184,16 +195,23 @@ class HFBackbone(Backbone):
         if isinstance(texts, str) or not all(isinstance(t, str) for t in texts):
             raise BackboneError(f"texts: expected a list of strings, found {type(texts).__name__}")
         text = self.text
-        tokens = self.tokenizer(text.apply(texts), return_tensors="pt", truncation=True, max_length=text.max_length,
-                                padding=text.padding, padding_side=text.padding_side)
+        tokens = self.tokenizer(
+            text.apply(texts),
+            return_tensors="pt",
+            truncation=True,
+            max_length=text.max_length,
+            padding=text.padding,
+            padding_side=text.padding_side,
+        )
         return {k: v.to(self.device) for k, v in tokens.items() if k in ("input_ids", "attention_mask")}
 
     def encode_text(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         with torch.no_grad():
             return self._encode_tokens(self.tokenize(texts))
 
-    def encode_tokens(self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None = None
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    def encode_tokens(
+        self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         tokens = {"input_ids": input_ids.to(self.device, torch.long)}
         if attention_mask is not None:
             tokens["attention_mask"] = attention_mask.to(self.device, torch.long)
@@ -216,8 +234,11 @@ class HFBackbone(Backbone):
         """Everything that decides the features: model config, image processor config and weights (hex digest)."""
         import json
 
-        payload = {"config": self.model.config.to_dict(), "image_processor": self.image_processor.to_dict(),
-                   "weights": self.weights_hash()}
+        payload = {
+            "config": self.model.config.to_dict(),
+            "image_processor": self.image_processor.to_dict(),
+            "weights": self.weights_hash(),
+        }
         return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
 
     @property
@@ -228,8 +249,9 @@ class HFBackbone(Backbone):
         return f"{kind} ({name})" if kind else f"{name} ({FAMILY_LABELS[self.family]} architecture)"
 
     def extra_repr(self) -> str:
-        return (f"family={self.family!r}, identity={self.identity!r}, name_or_path={self.name_or_path!r}, "
-                f"dims={self.dims}")
+        return (
+            f"family={self.family!r}, identity={self.identity!r}, name_or_path={self.name_or_path!r}, dims={self.dims}"
+        )
 
     # --- per family
     def _dims(self) -> BackboneDims:
@@ -253,8 +275,12 @@ class SiglipBackbone(HFBackbone):
 
     def _dims(self) -> BackboneDims:
         vision, text = self.model.config.vision_config, self.model.config.text_config
-        return BackboneDims(image_dim=vision.hidden_size, num_patches=(vision.image_size // vision.patch_size) ** 2,
-                            text_dim=text.hidden_size, embed_dim=text.projection_size)
+        return BackboneDims(
+            image_dim=vision.hidden_size,
+            num_patches=(vision.image_size // vision.patch_size) ** 2,
+            text_dim=text.hidden_size,
+            embed_dim=text.projection_size,
+        )
 
     text_padding = "max_length"  # the pooled token is the last position: trained with full padding
 
@@ -278,13 +304,18 @@ class Siglip2Backbone(SiglipBackbone):
 
     def _dims(self) -> BackboneDims:
         vision, text = self.model.config.vision_config, self.model.config.text_config
-        return BackboneDims(image_dim=vision.hidden_size, num_patches=int(self.image_processor.max_num_patches),
-                            text_dim=text.hidden_size, embed_dim=text.projection_size)
+        return BackboneDims(
+            image_dim=vision.hidden_size,
+            num_patches=int(self.image_processor.max_num_patches),
+            text_dim=text.hidden_size,
+            embed_dim=text.projection_size,
+        )
 
     def _encode_pixels(self, pixels: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         mask = pixels["pixel_attention_mask"]
-        out = self.model.vision_model(pixel_values=pixels["pixel_values"], pixel_attention_mask=mask,
-                                      spatial_shapes=pixels["spatial_shapes"])
+        out = self.model.vision_model(
+            pixel_values=pixels["pixel_values"], pixel_attention_mask=mask, spatial_shapes=pixels["spatial_shapes"]
+        )
         return out.last_hidden_state * mask.unsqueeze(-1).to(out.last_hidden_state.dtype), out.pooler_output
 
 
@@ -298,8 +329,12 @@ class ClipBackbone(HFBackbone):
     def _dims(self) -> BackboneDims:
         config = self.model.config
         vision = config.vision_config
-        return BackboneDims(image_dim=vision.hidden_size, num_patches=(vision.image_size // vision.patch_size) ** 2,
-                            text_dim=config.text_config.hidden_size, embed_dim=config.projection_dim)
+        return BackboneDims(
+            image_dim=vision.hidden_size,
+            num_patches=(vision.image_size // vision.patch_size) ** 2,
+            text_dim=config.text_config.hidden_size,
+            embed_dim=config.projection_dim,
+        )
 
     text_padding = "longest"  # causal text tower pooled at EOS: padding after it changes nothing
 

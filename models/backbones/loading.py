@@ -61,8 +61,9 @@ def resolve_snapshot(name_or_path: str | os.PathLike) -> Path:
     if path.is_dir():
         return path
     if path.exists():
-        raise BackboneError(f"{name}: is a file; expected a backbone directory (written by save_pretrained) "
-                            f"or a Hugging Face id")
+        raise BackboneError(
+            f"{name}: is a file; expected a backbone directory (written by save_pretrained) or a Hugging Face id"
+        )
     if (EMBEDDED_DIR / name).is_dir():
         return EMBEDDED_DIR / name
     if _looks_like_path(name):
@@ -74,8 +75,9 @@ def resolve_snapshot(name_or_path: str | os.PathLike) -> Path:
 
     offline = hub_offline()
     try:
-        return Path(snapshot_download(name, allow_patterns=HUB_PATTERNS, local_files_only=offline,
-                                      cache_dir=hub_cache_dir()))
+        return Path(
+            snapshot_download(name, allow_patterns=HUB_PATTERNS, local_files_only=offline, cache_dir=hub_cache_dir())
+        )
     except HFValidationError as exc:
         raise BackboneError(f"{name}: neither a directory nor a valid Hugging Face id ({_one_line(exc)})") from exc
     except LocalEntryNotFoundError as exc:
@@ -83,12 +85,17 @@ def resolve_snapshot(name_or_path: str | os.PathLike) -> Path:
             raise BackboneError(
                 f"{name}: not on disk and HF_HUB_OFFLINE=1 forbids downloading it; pass the path of a local "
                 f"snapshot directory (config.json, *.safetensors, tokenizer and preprocessor files) instead of the "
-                f"id, or set HF_HOME to a cache that holds it (looked in {hub_cache_dir()})") from exc
-        raise BackboneError(f"{name}: could not download it from the Hugging Face Hub ({_one_line(exc)}); pass the "
-                            f"path of a local snapshot directory, or set HF_HOME to a cache that holds it") from exc
+                f"id, or set HF_HOME to a cache that holds it (looked in {hub_cache_dir()})"
+            ) from exc
+        raise BackboneError(
+            f"{name}: could not download it from the Hugging Face Hub ({_one_line(exc)}); pass the "
+            f"path of a local snapshot directory, or set HF_HOME to a cache that holds it"
+        ) from exc
     except OSError as exc:  # network and HTTP errors of huggingface_hub derive from OSError
-        raise BackboneError(f"{name}: could not download it from the Hugging Face Hub ({_one_line(exc)}); pass the "
-                            f"path of a local snapshot directory instead") from exc
+        raise BackboneError(
+            f"{name}: could not download it from the Hugging Face Hub ({_one_line(exc)}); pass the "
+            f"path of a local snapshot directory instead"
+        ) from exc
 
 
 def read_model_type(directory: Path) -> str:
@@ -97,16 +104,20 @@ def read_model_type(directory: Path) -> str:
 
     config_path = directory / CONFIG_FILE
     if not config_path.is_file():
-        raise BackboneError(f"{directory}: missing {CONFIG_FILE}; expected a backbone directory written by "
-                            f"save_pretrained (config.json, weights, image processor and tokenizer files)")
+        raise BackboneError(
+            f"{directory}: missing {CONFIG_FILE}; expected a backbone directory written by "
+            f"save_pretrained (config.json, weights, image processor and tokenizer files)"
+        )
     try:
         config = json.loads(config_path.read_text())
     except json.JSONDecodeError as exc:
         raise BackboneError(f"{config_path}: not valid JSON ({exc})") from exc
     model_type = config.get("model_type") if isinstance(config, dict) else None
     if model_type not in FAMILIES:
-        raise BackboneError(f"{config_path}: field 'model_type' is {model_type!r}, expected one of the backbone "
-                            f"families {sorted(FAMILIES)}")
+        raise BackboneError(
+            f"{config_path}: field 'model_type' is {model_type!r}, expected one of the backbone "
+            f"families {sorted(FAMILIES)}"
+        )
     return model_type
 
 
@@ -114,14 +125,20 @@ def check_directory(directory: Path) -> str:
     """Raise naming ``directory`` and the missing part unless it holds a whole backbone; return its family."""
     model_type = read_model_type(directory)
     if not any((directory / f).is_file() for f in IMAGE_PROCESSOR_FILES):
-        raise BackboneError(f"{directory}: missing image processor config; expected one of "
-                            f"{list(IMAGE_PROCESSOR_FILES)} (save the image processor with save_pretrained)")
+        raise BackboneError(
+            f"{directory}: missing image processor config; expected one of "
+            f"{list(IMAGE_PROCESSOR_FILES)} (save the image processor with save_pretrained)"
+        )
     if not any((directory / f).is_file() for f in TOKENIZER_FILES):
-        raise BackboneError(f"{directory}: missing tokenizer; expected one of {list(TOKENIZER_FILES)} "
-                            f"(save the tokenizer with save_pretrained)")
+        raise BackboneError(
+            f"{directory}: missing tokenizer; expected one of {list(TOKENIZER_FILES)} "
+            f"(save the tokenizer with save_pretrained)"
+        )
     if not any(directory.glob("*.safetensors")):
-        raise BackboneError(f"{directory}: no *.safetensors weights; expected model.safetensors (or shards); "
-                            f"pickled weights (*.bin) are never loaded")
+        raise BackboneError(
+            f"{directory}: no *.safetensors weights; expected model.safetensors (or shards); "
+            f"pickled weights (*.bin) are never loaded"
+        )
     return model_type
 
 
@@ -136,8 +153,9 @@ def snapshot_text_preprocessing(directory: Path, model_type: str, tokenizer: Any
 
     config = json.loads((directory / CONFIG_FILE).read_text())
     identity = embedded_name(directory) or checkpoint_identity(model_type, tokenizer, name_or_path)
-    return text_preprocessing(identity, FAMILIES[model_type].text_padding,
-                              config["text_config"]["max_position_embeddings"])
+    return text_preprocessing(
+        identity, FAMILIES[model_type].text_padding, config["text_config"]["max_position_embeddings"]
+    )
 
 
 def tokenizer_step_settings(name_or_path: str | os.PathLike) -> dict[str, Any]:
@@ -152,12 +170,21 @@ def tokenizer_step_settings(name_or_path: str | os.PathLike) -> dict[str, Any]:
     model_type = check_directory(directory)
     tokenizer = AutoTokenizer.from_pretrained(directory, trust_remote_code=False)
     text = snapshot_text_preprocessing(directory, model_type, tokenizer, str(name_or_path))
-    return {"tokenizer_name": str(directory), "max_length": text.max_length, "padding": text.padding,
-            "padding_side": text.padding_side, "lowercase": text.lowercase}
+    return {
+        "tokenizer_name": str(directory),
+        "max_length": text.max_length,
+        "padding": text.padding,
+        "padding_side": text.padding_side,
+        "lowercase": text.lowercase,
+    }
 
 
-def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, device: str | torch.device = "cpu",
-                  dtype: str | torch.dtype = "float32") -> Backbone:
+def load_backbone(
+    name_or_path: str | os.PathLike,
+    family: str | None = None,
+    device: str | torch.device = "cpu",
+    dtype: str | torch.dtype = "float32",
+) -> Backbone:
     """A frozen ``Backbone`` from a Hugging Face id or a local ``save_pretrained`` directory.
 
     ``family`` (``siglip``, ``siglip2``, ``clip``), when given, must match the directory's ``model_type``;
@@ -172,8 +199,9 @@ def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, de
     directory = resolve_snapshot(name_or_path)
     model_type = check_directory(directory)
     if family is not None and family != model_type:
-        raise BackboneError(f"{directory / CONFIG_FILE}: model_type is {model_type!r}, expected {family!r} "
-                            f"(the family asked for)")
+        raise BackboneError(
+            f"{directory / CONFIG_FILE}: model_type is {model_type!r}, expected {family!r} (the family asked for)"
+        )
     torch_dtype = getattr(torch, dtype) if isinstance(dtype, str) else dtype
     if not isinstance(torch_dtype, torch.dtype):
         raise BackboneError(f"dtype: expected a torch dtype or its name (float32, bfloat16, float16), found {dtype!r}")
@@ -188,15 +216,22 @@ def load_backbone(name_or_path: str | os.PathLike, family: str | None = None, de
     try:
         image_processor = AutoImageProcessor.from_pretrained(directory, **common)
     except (OSError, ValueError) as exc:
-        raise BackboneError(f"{directory}: transformers could not load the image processor ({_one_line(exc)})") \
-            from exc
+        raise BackboneError(f"{directory}: transformers could not load the image processor ({_one_line(exc)})") from exc
     try:
         tokenizer = AutoTokenizer.from_pretrained(directory, **common)
     except (OSError, ValueError, ImportError) as exc:
         raise BackboneError(f"{directory}: transformers could not load the tokenizer ({_one_line(exc)})") from exc
-    backbone = FAMILIES[model_type](model, image_processor, tokenizer, name_or_path=str(name_or_path),
-                                    identity=embedded_name(directory))
+    backbone = FAMILIES[model_type](
+        model, image_processor, tokenizer, name_or_path=str(name_or_path), identity=embedded_name(directory)
+    )
     backbone.to(device)
-    logger.info("backbone %s (%s, family %s, %s): %s; text %s", name_or_path, backbone.label, model_type, directory,
-                backbone.dims, backbone.text)
+    logger.info(
+        "backbone %s (%s, family %s, %s): %s; text %s",
+        name_or_path,
+        backbone.label,
+        model_type,
+        directory,
+        backbone.dims,
+        backbone.text,
+    )
     return backbone

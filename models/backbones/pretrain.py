@@ -112,15 +112,29 @@ def tokenizer_texts(records: list[dict[str, Any]], seeds: list[int]) -> list[str
 def tiny_siglip_config(cfg: TinyModelConfig, tokenizer: Any) -> Any:
     from transformers import SiglipConfig
 
-    tower = {"hidden_size": cfg.hidden_size, "intermediate_size": cfg.intermediate_size,
-             "num_attention_heads": cfg.num_heads}
+    tower = {
+        "hidden_size": cfg.hidden_size,
+        "intermediate_size": cfg.intermediate_size,
+        "num_attention_heads": cfg.num_heads,
+    }
     pad = tokenizer.convert_tokens_to_ids(tokenizer.pad_token)
     eos = tokenizer.convert_tokens_to_ids(tokenizer.eos_token)
-    text = {**tower, "num_hidden_layers": cfg.text_layers, "vocab_size": len(tokenizer),
-            "max_position_embeddings": cfg.max_length, "pad_token_id": pad, "eos_token_id": eos, "bos_token_id": None,
-            "projection_size": cfg.hidden_size}
-    vision = {**tower, "num_hidden_layers": cfg.vision_layers, "image_size": cfg.image_size,
-              "patch_size": cfg.patch_size}
+    text = {
+        **tower,
+        "num_hidden_layers": cfg.text_layers,
+        "vocab_size": len(tokenizer),
+        "max_position_embeddings": cfg.max_length,
+        "pad_token_id": pad,
+        "eos_token_id": eos,
+        "bos_token_id": None,
+        "projection_size": cfg.hidden_size,
+    }
+    vision = {
+        **tower,
+        "num_hidden_layers": cfg.vision_layers,
+        "image_size": cfg.image_size,
+        "patch_size": cfg.patch_size,
+    }
     return SiglipConfig(text_config=text, vision_config=vision)
 
 
@@ -224,8 +238,9 @@ class CaptionBank:
         return torch.tensor([[m in self.frame_meanings[f] for m in meaning] for f in frames])
 
 
-def draw_frames(rng: np.random.Generator, by_room: list[np.ndarray], batch_size: int, rooms_per_batch: int
-                ) -> np.ndarray:
+def draw_frames(
+    rng: np.random.Generator, by_room: list[np.ndarray], batch_size: int, rooms_per_batch: int
+) -> np.ndarray:
     """A batch of frame indices: ``rooms_per_batch`` rooms with an equal share each (the negatives of a frame are
     then mostly other objects of its own room, as in the probe), or any frames when ``rooms_per_batch`` is 0."""
     if rooms_per_batch <= 0:
@@ -234,12 +249,14 @@ def draw_frames(rng: np.random.Generator, by_room: list[np.ndarray], batch_size:
     rooms = rng.choice(len(by_room), size=min(rooms_per_batch, len(by_room)), replace=False)
     shares = np.full(len(rooms), batch_size // len(rooms))
     shares[: batch_size - shares.sum()] += 1
-    return np.concatenate([rng.choice(by_room[r], size=n, replace=len(by_room[r]) < n)
-                           for r, n in zip(rooms, shares, strict=True)])
+    return np.concatenate(
+        [rng.choice(by_room[r], size=n, replace=len(by_room[r]) < n) for r, n in zip(rooms, shares, strict=True)]
+    )
 
 
-def label_ranking_set(records: list[dict[str, Any]], frames: np.ndarray, tokenizer: Any, max_length: int
-                      ) -> tuple[np.ndarray, Any, Any, list[np.ndarray]] | None:
+def label_ranking_set(
+    records: list[dict[str, Any]], frames: np.ndarray, tokenizer: Any, max_length: int
+) -> tuple[np.ndarray, Any, Any, list[np.ndarray]] | None:
     """The held-out frames whose main object is visible and central (``CENTRAL``), with "Go to the {label}" for
     every target label of their room, tokenised: what ``label_top1`` ranks (the probe's task on corpus rooms)."""
     from recorders.sim.procedural import procedural_room
@@ -250,8 +267,9 @@ def label_ranking_set(records: list[dict[str, Any]], frames: np.ndarray, tokeniz
         if frame_label(r) is None or not _main_within(r, CENTRAL):
             continue
         if r["room"] not in room_labels:
-            room_labels[r["room"]] = list(dict.fromkeys(o.label for o in procedural_room(
-                int(r["room"].split(":")[1])).objects))
+            room_labels[r["room"]] = list(
+                dict.fromkeys(o.label for o in procedural_room(int(r["room"].split(":")[1])).objects)
+            )
         chosen.append(f)
         truth.append((r["room"], frame_label(r)))
     if not chosen:
@@ -267,20 +285,30 @@ def label_ranking_set(records: list[dict[str, Any]], frames: np.ndarray, tokeniz
     return np.array(chosen), tokens, answers, candidates
 
 
-def label_top1(model: Any, pixels_all: Any, frames: np.ndarray, tokens: Any, answers: np.ndarray,
-               candidates: list[np.ndarray], batch: int = 64) -> float:
+def label_top1(
+    model: Any,
+    pixels_all: Any,
+    frames: np.ndarray,
+    tokens: Any,
+    answers: np.ndarray,
+    candidates: list[np.ndarray],
+    batch: int = 64,
+) -> float:
     """Share of ``frames`` whose own room's label ranked first (cosine of the pooled embeddings) is the true one."""
     import torch
     import torch.nn.functional as F
 
     with torch.no_grad():
-        text = F.normalize(model.text_model(input_ids=tokens["input_ids"],
-                                            attention_mask=tokens["attention_mask"]).pooler_output, dim=-1)
+        text = F.normalize(
+            model.text_model(input_ids=tokens["input_ids"], attention_mask=tokens["attention_mask"]).pooler_output,
+            dim=-1,
+        )
         hits = 0
         for start in range(0, len(frames), batch):
             sl = slice(start, start + batch)
-            image = F.normalize(model.vision_model(pixel_values=to_pixels(pixels_all[frames[sl]])).pooler_output,
-                                dim=-1)
+            image = F.normalize(
+                model.vision_model(pixel_values=to_pixels(pixels_all[frames[sl]])).pooler_output, dim=-1
+            )
             scores = image @ text.T
             for row, cands, answer in zip(scores, candidates[sl], answers[sl], strict=True):
                 hits += int(cands[int(row[torch.from_numpy(cands)].argmax())] == answer)
@@ -298,8 +326,9 @@ def extend_schedule(state: dict[str, Any], steps: int) -> list[dict[str, int]]:
     """The run's ``--steps`` history: one ``{"from_step", "steps"}`` per ``steps`` it ran under, this one appended
     when it differs from the last (a resume with a larger ``--steps`` re-stretches the cosine over the new total: a
     warm restart at ``from_step``). A checkpoint older than the history is taken to have finished its own steps."""
-    schedule = [dict(s) for s in state.get("schedule") or
-                ([{"from_step": 0, "steps": state["step"]}] if state["step"] else [])]
+    schedule = [
+        dict(s) for s in state.get("schedule") or ([{"from_step": 0, "steps": state["step"]}] if state["step"] else [])
+    ]
     if not schedule or schedule[-1]["steps"] != steps:
         schedule.append({"from_step": state["step"], "steps": steps})
     return schedule
@@ -392,8 +421,10 @@ def pretrain(cfg: PretrainConfig) -> Path:
 
     check_choices(cfg)
     if cfg.corpus.image_size != cfg.model.image_size:
-        raise ValueError(f"corpus.image_size: {cfg.corpus.image_size} differs from model.image_size "
-                         f"{cfg.model.image_size}; expected the same side")
+        raise ValueError(
+            f"corpus.image_size: {cfg.corpus.image_size} differs from model.image_size "
+            f"{cfg.model.image_size}; expected the same side"
+        )
     if not 0 <= cfg.val_rooms < cfg.corpus.rooms:
         raise ValueError(f"val_rooms: expected 0 .. {cfg.corpus.rooms - 1} (corpus.rooms - 1), found {cfg.val_rooms}")
     torch.set_num_threads(cfg.threads)
@@ -402,11 +433,16 @@ def pretrain(cfg: PretrainConfig) -> Path:
     build_corpus(cfg.corpus)
     seeds = [cfg.corpus.first_seed + i for i in range(cfg.corpus.rooms)]
     images, records = load_corpus(cfg.corpus.root, seeds)
-    held = {f"procedural:{s}" for s in seeds[len(seeds) - cfg.val_rooms:]}
+    held = {f"procedural:{s}" for s in seeds[len(seeds) - cfg.val_rooms :]}
     train_idx = np.array([i for i, r in enumerate(records) if r["room"] not in held])
     val_idx = np.array([i for i, r in enumerate(records) if r["room"] in held])
-    logger.info("corpus: %d frames (%d train, %d held out in %d rooms)", len(records), len(train_idx), len(val_idx),
-                cfg.val_rooms)
+    logger.info(
+        "corpus: %d frames (%d train, %d held out in %d rooms)",
+        len(records),
+        len(train_idx),
+        len(val_idx),
+        cfg.val_rooms,
+    )
 
     tokenizer_dir = run_dir / "tokenizer"
     if not (tokenizer_dir / "tokenizer.json").is_file():
@@ -422,10 +458,14 @@ def pretrain(cfg: PretrainConfig) -> Path:
     logit = {"logit_scale", "logit_bias"}
     decay = [p for n, p in model.named_parameters() if p.ndim > 1]
     no_decay = [p for n, p in model.named_parameters() if p.ndim <= 1 and n not in logit]
-    optimizer = torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay, "lr_scale": 1.0},
-                                   {"params": no_decay, "weight_decay": 0.0, "lr_scale": 1.0},
-                                   {"params": [model.logit_scale, model.logit_bias], "weight_decay": 0.0,
-                                    "lr_scale": cfg.logit_lr_scale}], lr=cfg.lr)
+    optimizer = torch.optim.AdamW(
+        [
+            {"params": decay, "weight_decay": cfg.weight_decay, "lr_scale": 1.0},
+            {"params": no_decay, "weight_decay": 0.0, "lr_scale": 1.0},
+            {"params": [model.logit_scale, model.logit_bias], "weight_decay": 0.0, "lr_scale": cfg.logit_lr_scale},
+        ],
+        lr=cfg.lr,
+    )
     state = {"step": 0, "samples": 0, "elapsed_s": 0.0, "rng": cfg.seed}
     checkpoint = run_dir / CHECKPOINT
     if (checkpoint / "state.json").is_file():
@@ -433,13 +473,20 @@ def pretrain(cfg: PretrainConfig) -> Path:
         logger.info("resumed %s at step %d", checkpoint, state["step"])
     state["schedule"] = extend_schedule(state, cfg.steps)
     n_params = sum(p.numel() for p in model.parameters())
-    logger.info("lcla-tiny: %.2f M parameters, %d^2 input, %d patches", n_params / 1e6, cfg.model.image_size,
-                (cfg.model.image_size // cfg.model.patch_size) ** 2)
+    logger.info(
+        "lcla-tiny: %.2f M parameters, %d^2 input, %d patches",
+        n_params / 1e6,
+        cfg.model.image_size,
+        (cfg.model.image_size // cfg.model.patch_size) ** 2,
+    )
 
     rng = np.random.default_rng([cfg.seed, state["step"]])
     val_rng = np.random.default_rng(cfg.seed)
-    val_frames = val_rng.choice(val_idx, size=min(len(val_idx), 4 * cfg.batch_size), replace=False) \
-        if len(val_idx) else np.array([], int)
+    val_frames = (
+        val_rng.choice(val_idx, size=min(len(val_idx), 4 * cfg.batch_size), replace=False)
+        if len(val_idx)
+        else np.array([], int)
+    )
     val_caps = bank.draw(val_frames, val_rng) if len(val_frames) else None
 
     def val_loss() -> float:
@@ -450,8 +497,17 @@ def pretrain(cfg: PretrainConfig) -> Path:
         with torch.no_grad():
             for start in range(0, len(val_frames), cfg.batch_size):
                 sl = slice(start, start + cfg.batch_size)
-                losses.append(float(sigmoid_loss(model, to_pixels(pixels_all[val_frames[sl]]), val_caps[1][sl],
-                                                 val_caps[2][sl], bank.positives(val_frames[sl], val_caps[0][sl]))))
+                losses.append(
+                    float(
+                        sigmoid_loss(
+                            model,
+                            to_pixels(pixels_all[val_frames[sl]]),
+                            val_caps[1][sl],
+                            val_caps[2][sl],
+                            bank.positives(val_frames[sl], val_caps[0][sl]),
+                        )
+                    )
+                )
         model.train()
         return float(np.mean(losses))
 
@@ -502,11 +558,17 @@ def pretrain(cfg: PretrainConfig) -> Path:
                 state["elapsed_s"] += now - tick
                 validation = val_loss() if state["step"] % cfg.save_every == 0 or last else None
                 ranked = val_top1() if validation is not None else None
-                row = {"step": state["step"], "epoch": round(state["samples"] / len(train_idx), 3),
-                       "samples": state["samples"], "loss": round(float(np.mean(window)), 5),
-                       "val_loss": "" if validation is None else round(validation, 5),
-                       "val_top1": "" if ranked is None else round(ranked, 4), "lr": f"{_lr(step, cfg):.3g}",
-                       "samples_per_s": round(tick_samples / (now - tick), 1), "elapsed_s": round(state["elapsed_s"])}
+                row = {
+                    "step": state["step"],
+                    "epoch": round(state["samples"] / len(train_idx), 3),
+                    "samples": state["samples"],
+                    "loss": round(float(np.mean(window)), 5),
+                    "val_loss": "" if validation is None else round(validation, 5),
+                    "val_top1": "" if ranked is None else round(ranked, 4),
+                    "lr": f"{_lr(step, cfg):.3g}",
+                    "samples_per_s": round(tick_samples / (now - tick), 1),
+                    "elapsed_s": round(state["elapsed_s"]),
+                }
                 writer.writerow(row)
                 csv_file.flush()
                 tb.add_scalar("loss/train", row["loss"], state["step"])
@@ -533,15 +595,28 @@ def pretrain(cfg: PretrainConfig) -> Path:
     with open(csv_path, newline="") as f:
         rows = list(csv_module.DictReader(f))
     vals = [float(r["val_loss"]) for r in rows if r["val_loss"]]
-    summary = {"parameters": n_params, "steps": state["step"], "samples": state["samples"],
-               "train_frames": len(train_idx), "val_frames": len(val_idx), "final_train_loss": float(rows[-1]["loss"]),
-               "first_train_loss": float(rows[0]["loss"]), "final_val_loss": vals[-1] if vals else None,
-               "final_val_top1": float(rows[-1]["val_top1"]) if rows[-1].get("val_top1") else None,
-               "train_seconds": round(state["elapsed_s"]), "schedule": state["schedule"],
-               "config": json.loads(json.dumps(asdict(cfg), default=str))}
+    summary = {
+        "parameters": n_params,
+        "steps": state["step"],
+        "samples": state["samples"],
+        "train_frames": len(train_idx),
+        "val_frames": len(val_idx),
+        "final_train_loss": float(rows[-1]["loss"]),
+        "first_train_loss": float(rows[0]["loss"]),
+        "final_val_loss": vals[-1] if vals else None,
+        "final_val_top1": float(rows[-1]["val_top1"]) if rows[-1].get("val_top1") else None,
+        "train_seconds": round(state["elapsed_s"]),
+        "schedule": state["schedule"],
+        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+    }
     (out / "training_summary.json").write_text(json.dumps(summary, indent=1))
-    logger.info("wrote %s (%d steps, train loss %.4f, validation loss %s)", out, state["step"],
-                summary["final_train_loss"], summary["final_val_loss"])
+    logger.info(
+        "wrote %s (%d steps, train loss %.4f, validation loss %s)",
+        out,
+        state["step"],
+        summary["final_train_loss"],
+        summary["final_val_loss"],
+    )
     return out
 
 

@@ -84,13 +84,19 @@ def probe_frames(room: str, light: str, cfg: ProbeConfig) -> tuple[np.ndarray, l
                 truth.append(goal.label)
                 accepted += 1
             if accepted < cfg.frames_per_goal:
-                logger.warning("%s: only %d of %d frames with %s visible and central", room, accepted,
-                               cfg.frames_per_goal, goal.name)
+                logger.warning(
+                    "%s: only %d of %d frames with %s visible and central",
+                    room,
+                    accepted,
+                    cfg.frames_per_goal,
+                    goal.name,
+                )
     return np.stack(frames), truth, labels
 
 
-def top1(backbone: Any, frames: np.ndarray, truth: list[str], labels: list[str], template: str,
-         batch: int = 64) -> float:
+def top1(
+    backbone: Any, frames: np.ndarray, truth: list[str], labels: list[str], template: str, batch: int = 64
+) -> float:
     """Share of ``frames`` whose highest-ranked label (cosine of pooled embeddings) is the true one."""
     import torch
 
@@ -98,10 +104,10 @@ def top1(backbone: Any, frames: np.ndarray, truth: list[str], labels: list[str],
     text = torch.nn.functional.normalize(text.float(), dim=-1)
     hits = 0
     for start in range(0, len(frames), batch):
-        _, image = backbone.encode_images(frames[start:start + batch])
+        _, image = backbone.encode_images(frames[start : start + batch])
         scores = torch.nn.functional.normalize(image.float(), dim=-1) @ text.T
         best = scores.argmax(dim=1).tolist()
-        hits += sum(labels[b] == t for b, t in zip(best, truth[start:start + batch], strict=True))
+        hits += sum(labels[b] == t for b, t in zip(best, truth[start : start + batch], strict=True))
     return hits / len(frames)
 
 
@@ -114,8 +120,9 @@ def untrained_like(backbone: Any, seed: int = 0) -> Any:
 
     torch.manual_seed(seed)
     model = AutoModel.from_config(backbone.model.config)
-    return FAMILIES[backbone.family](model, backbone.image_processor, backbone.tokenizer,
-                                     name_or_path=f"untrained:{backbone.name_or_path}")
+    return FAMILIES[backbone.family](
+        model, backbone.image_processor, backbone.tokenizer, name_or_path=f"untrained:{backbone.name_or_path}"
+    )
 
 
 def probe(cfg: ProbeConfig) -> list[ProbeRow]:
@@ -140,25 +147,43 @@ def probe(cfg: ProbeConfig) -> list[ProbeRow]:
     for room in cfg.rooms:
         for light in cfg.light_levels:
             frames, truth, labels = probe_frames(room, light, cfg)
-            row = ProbeRow(room, light, len(labels), len(frames), 1.0 / len(labels),
-                           top1(backbone, frames, truth, labels, cfg.template),
-                           top1(baseline, frames, truth, labels, cfg.template) if baseline is not None else None)
-            logger.info("%s %s: top-1 %.3f (chance %.3f, untrained %s) over %d frames", room, light, row.top1,
-                        row.chance, "-" if row.baseline_top1 is None else f"{row.baseline_top1:.3f}", row.frames)
+            row = ProbeRow(
+                room,
+                light,
+                len(labels),
+                len(frames),
+                1.0 / len(labels),
+                top1(backbone, frames, truth, labels, cfg.template),
+                top1(baseline, frames, truth, labels, cfg.template) if baseline is not None else None,
+            )
+            logger.info(
+                "%s %s: top-1 %.3f (chance %.3f, untrained %s) over %d frames",
+                room,
+                light,
+                row.top1,
+                row.chance,
+                "-" if row.baseline_top1 is None else f"{row.baseline_top1:.3f}",
+                row.frames,
+            )
             rows.append(row)
     if cfg.output is not None:
         out = Path(cfg.output)
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps({"backbone": cfg.backbone, "template": cfg.template,
-                                   "rows": [asdict(r) for r in rows]}, indent=1))
+        out.write_text(
+            json.dumps(
+                {"backbone": cfg.backbone, "template": cfg.template, "rows": [asdict(r) for r in rows]}, indent=1
+            )
+        )
         logger.info("wrote %s", out)
     return rows
 
 
 def format_table(rows: list[ProbeRow], name: str = "backbone") -> str:
     """The probe's rows as a Markdown table."""
-    lines = [f"| room | light | labels | frames | chance | {name} top-1 | untrained top-1 |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"| room | light | labels | frames | chance | {name} top-1 | untrained top-1 |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         base = "-" if r.baseline_top1 is None else f"{r.baseline_top1:.3f}"
         lines.append(f"| {r.room} | {r.light} | {r.labels} | {r.frames} | {r.chance:.3f} | {r.top1:.3f} | {base} |")

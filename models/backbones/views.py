@@ -106,8 +106,9 @@ class RoomViewer:
         from recorders.sim.geodesic import obstacle_footprints
 
         if self._footprints is None:
-            self._footprints = shapely.union_all(obstacle_footprints(self.model, self.config.obstacle_height,
-                                                                     self.spec.source))
+            self._footprints = shapely.union_all(
+                obstacle_footprints(self.model, self.config.obstacle_height, self.spec.source)
+            )
         return shapely.distance(self._footprints, shapely.points(np.asarray(points, float).reshape(-1, 2)))
 
     # --- rendering
@@ -153,14 +154,27 @@ class RoomViewer:
         for index in np.nonzero(counts >= min_fraction * h * w)[0]:
             obj = self.objects[index]
             category = obj.category if obj.category != "clutter" else obj.name
-            out.append(Visible(obj.name, category.replace("_", " "), obj.color, float(counts[index] / (h * w)),
-                               float(columns[index] / counts[index] / (w - 1))))
+            out.append(
+                Visible(
+                    obj.name,
+                    category.replace("_", " "),
+                    obj.color,
+                    float(counts[index] / (h * w)),
+                    float(columns[index] / counts[index] / (w - 1)),
+                )
+            )
         return sorted(out, key=lambda v: -v.fraction)
 
     # --- poses
-    def aimed_pose(self, rng: np.random.Generator, obj: RoomObject, distance: tuple[float, float] = (0.8, 4.5),
-                   yaw_noise: float = 0.25, clearance: float = 0.2, tries: int = 40
-                   ) -> tuple[float, float, float] | None:
+    def aimed_pose(
+        self,
+        rng: np.random.Generator,
+        obj: RoomObject,
+        distance: tuple[float, float] = (0.8, 4.5),
+        yaw_noise: float = 0.25,
+        clearance: float = 0.2,
+        tries: int = 40,
+    ) -> tuple[float, float, float] | None:
         """(x, y, yaw) on clear floor ``distance`` from ``obj``, looking at it +- ``yaw_noise`` (rad), or None."""
         x0, y0, x1, y1 = self.spec.bounds
         ox, oy = obj.pos
@@ -178,8 +192,9 @@ class RoomViewer:
         yaw = math.atan2(oy - py, ox - px) + float(rng.uniform(-yaw_noise, yaw_noise))
         return float(px), float(py), yaw
 
-    def random_pose(self, rng: np.random.Generator, clearance: float = 0.2, tries: int = 64
-                    ) -> tuple[float, float, float] | None:
+    def random_pose(
+        self, rng: np.random.Generator, clearance: float = 0.2, tries: int = 64
+    ) -> tuple[float, float, float] | None:
         """(x, y, yaw) uniform over clear floor, any heading, or None."""
         x0, y0, x1, y1 = self.spec.bounds
         points = rng.uniform((x0, y0), (x1, y1), size=(tries, 2))

@@ -51,16 +51,18 @@ class PolicyAgent:
         self._reads_pooled_image = getattr(policy, "reads_pooled_image", True)
 
     @classmethod
-    def from_pretrained(cls, path: str | Path, device: str = "cpu", backbone: str | None = None,
-                        checked: CheckedPolicy | None = None) -> PolicyAgent:
+    def from_pretrained(
+        cls, path: str | Path, device: str = "cpu", backbone: str | None = None, checked: CheckedPolicy | None = None
+    ) -> PolicyAgent:
         """Load the checkpoint at ``path`` with lerobot's loader, after ``models.eval.checkpoints.check_policy``
         (or the ``CheckedPolicy`` it already gave); ``backbone`` overrides the recorded one."""
         from lerobot.policies.factory import get_policy_class
 
         checked = checked or check_policy(str(path), device, backbone)
         if checked.kind != "lcla":
-            raise ValueError(f"{checked.path}: a {checked.kind} policy; expected an lcla checkpoint (lclaa, pela, "
-                             "lcbc)")
+            raise ValueError(
+                f"{checked.path}: a {checked.kind} policy; expected an lcla checkpoint (lclaa, pela, lcbc)"
+            )
         policy = get_policy_class(checked.config.type).from_pretrained(checked.directory, config=checked.config)
         return cls(policy.to(device))
 
@@ -77,8 +79,9 @@ class PolicyAgent:
             patches, image_pooled = encode_images(policy.backbone, images, pooled=self._reads_pooled_image)
             text, text_pooled = policy.encode_text(obs.prompts)
             t1 = time.perf_counter()
-            outputs = policy.predict({"patches": patches, "image_pooled": image_pooled, "text": text,
-                                      "text_pooled": text_pooled})
+            outputs = policy.predict(
+                {"patches": patches, "image_pooled": image_pooled, "text": text, "text_pooled": text_pooled}
+            )
             t2 = time.perf_counter()
             action = policy.action_from_outputs(outputs)
             t3 = time.perf_counter()

@@ -70,22 +70,29 @@ def check_policy(path: str, device: str = "cpu", backbone: str | None = None) ->
     directory = resolve_checkpoint(path)
     config_file = directory / "config.json"
     if not config_file.is_file():
-        raise FileNotFoundError(f"{path}: no config.json; expected a policy checkpoint (a pretrained_model directory, "
-                                "its parent or an lcla-train / lerobot-train output directory)")
+        raise FileNotFoundError(
+            f"{path}: no config.json; expected a policy checkpoint (a pretrained_model directory, "
+            "its parent or an lcla-train / lerobot-train output directory)"
+        )
     raw = read_json(config_file, "policy's config.json")
     policy_type = raw.get("type") if isinstance(raw, dict) else None
     kind: PolicyKind = "lcla" if policy_type in LCLA_TYPES else "stock"
     if kind == "stock" and policy_type not in _stock_types():
-        raise ValueError(f"{config_file}: type: expected {', '.join(LCLA_TYPES)} or a stock LeRobot type (act, "
-                         f"diffusion, ...), found {policy_type!r}")
+        raise ValueError(
+            f"{config_file}: type: expected {', '.join(LCLA_TYPES)} or a stock LeRobot type (act, "
+            f"diffusion, ...), found {policy_type!r}"
+        )
     if not (directory / "model.safetensors").is_file():
         raise FileNotFoundError(f"{directory / 'model.safetensors'}: missing; expected the policy's weights")
     for weights in sorted(directory.glob("*.safetensors")):
         check_safetensors(weights)
     if kind == "stock":
         check_processors(directory)
-    config = _parse_config(directory, config_file, [f"--device={device}"]
-                           + ([f"--backbone={backbone}"] if backbone and kind == "lcla" else []))
+    config = _parse_config(
+        directory,
+        config_file,
+        [f"--device={device}"] + ([f"--backbone={backbone}"] if backbone and kind == "lcla" else []),
+    )
     if kind == "lcla":
         _check_backbone(str(config.backbone), config_file)
     return CheckedPolicy(path, kind, policy_type if kind == "lcla" else STOCK_PREFIX + policy_type, directory, config)
@@ -114,6 +121,7 @@ def check_expert_world(checked: CheckedPolicy, env: Any) -> None:
 def _stock_types() -> set[str]:
     import lerobot.policies  # noqa: F401  (registers every LeRobot policy type and its processor steps)
     from lerobot.configs import PreTrainedConfig
+
     return set(PreTrainedConfig.get_known_choices())
 
 
@@ -177,14 +185,19 @@ def check_processors(directory: Path) -> None:
                 raise ValueError(f"{where}: found {type(step).__name__}; expected a step object")
             if "registry_name" in step:
                 if step["registry_name"] not in names:
-                    raise ValueError(f"{where}: registry_name {step['registry_name']!r} is not a registered LeRobot "
-                                     "processor step; expected one of lerobot's ProcessorStepRegistry")
+                    raise ValueError(
+                        f"{where}: registry_name {step['registry_name']!r} is not a registered LeRobot "
+                        "processor step; expected one of lerobot's ProcessorStepRegistry"
+                    )
             elif step.get("class") not in classes:
-                raise ValueError(f"{where}: class {step.get('class')!r} is not a registered LeRobot processor step; "
-                                 "expected a registry_name of lerobot's ProcessorStepRegistry (refused before import)")
+                raise ValueError(
+                    f"{where}: class {step.get('class')!r} is not a registered LeRobot processor step; "
+                    "expected a registry_name of lerobot's ProcessorStepRegistry (refused before import)"
+                )
             state = step.get("state_file")
             if state is not None:
                 if not isinstance(state, str) or Path(state).name != state or not state.endswith(".safetensors"):
-                    raise ValueError(f"{where}: state_file {state!r}; expected a .safetensors file name beside "
-                                     f"{file_name}")
+                    raise ValueError(
+                        f"{where}: state_file {state!r}; expected a .safetensors file name beside {file_name}"
+                    )
                 check_safetensors(directory / state)

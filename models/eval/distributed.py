@@ -109,12 +109,19 @@ class EvalMerge:
         out.open()
         self.suite(replace(cfg, progress=False), out, check_run(cfg))
         if len(out.adopted_written) != len(lines):
-            raise RuntimeError(f"{out.directory}: the tasks wrote {len(lines)} episode lines but the suite read back "
-                               f"{len(out.adopted_written)}; expected every task line to be one of the run's jobs")
+            raise RuntimeError(
+                f"{out.directory}: the tasks wrote {len(lines)} episode lines but the suite read back "
+                f"{len(out.adopted_written)}; expected every task line to be one of the run's jobs"
+            )
         out.finish()
         shutil.rmtree(out.directory / TASKS_DIR, ignore_errors=True)
-        logger.info("%s: merged %d episodes of %d tasks\n%s", out.directory, len(lines), self.tasks,
-                    (out.directory / "table.md").read_text())
+        logger.info(
+            "%s: merged %d episodes of %d tasks\n%s",
+            out.directory,
+            len(lines),
+            self.tasks,
+            (out.directory / "table.md").read_text(),
+        )
         return out.results
 
 
@@ -128,8 +135,9 @@ def merged_timings(per_task: list[tuple[dict[str, Any], list[dict[str, Any]]]]) 
     merged: dict[str, Any] = {"protocols": {}}
     for protocol in {p for r in results for p in r.get("protocols", {})}:
         for name in {n for r in results for n in r.get("protocols", {}).get(protocol, {})}:
-            rows = [(r["protocols"][protocol][name], r) for r in results if name in r.get("protocols", {}).get(
-                protocol, {})]
+            rows = [
+                (r["protocols"][protocol][name], r) for r in results if name in r.get("protocols", {}).get(protocol, {})
+            ]
             row: dict[str, Any] = {"episodes_per_s": {}}
             weights = []
             for room in {k for t, _ in rows for k in t.get("episodes_per_s", {})}:
@@ -141,14 +149,17 @@ def merged_timings(per_task: list[tuple[dict[str, Any], list[dict[str, Any]]]]) 
                         episodes, seconds = episodes + count, seconds + count / rate
                 row["episodes_per_s"][room] = episodes / seconds if seconds else None
             for task_row, task in rows:
-                count = sum(_count(lines_of[id(task)], task_row, name, protocol, room)
-                            for room in task_row.get("episodes_per_s", {}))
+                count = sum(
+                    _count(lines_of[id(task)], task_row, name, protocol, room)
+                    for room in task_row.get("episodes_per_s", {})
+                )
                 if task_row.get("inference_ms") and count:
                     weights.append((count, task_row))
             total = sum(w for w, _ in weights)
             if total:
-                row["inference_ms"] = {k: sum(w * t["inference_ms"][k] for w, t in weights) / total
-                                       for k in weights[0][1]["inference_ms"]}
+                row["inference_ms"] = {
+                    k: sum(w * t["inference_ms"][k] for w, t in weights) / total for k in weights[0][1]["inference_ms"]
+                }
                 row["inference_rows_per_call"] = sum(w * t["inference_rows_per_call"] for w, t in weights) / total
             merged["protocols"].setdefault(protocol, {})[name] = row
     return merged
@@ -158,9 +169,12 @@ def _count(lines: list[dict[str, Any]], row: dict[str, Any], key: str, protocol:
     """A task's episode lines of the main-table row ``key`` (its policy name, or ``<name>:<path>`` where two
     checkpoints share a name: matched by the row's ``policy`` and ``source``) in ``protocol`` and ``room``."""
     policy, source = row.get("policy", key), row.get("source")
-    return sum(1 for line in lines if (line.get("policy"), line.get("protocol"), line.get("room")) == (policy, protocol,
-                                                                                                       room)
-               and (source is None or line.get("source") == source))
+    return sum(
+        1
+        for line in lines
+        if (line.get("policy"), line.get("protocol"), line.get("room")) == (policy, protocol, room)
+        and (source is None or line.get("source") == source)
+    )
 
 
 def run_distributed(cfg: Any, out: Outputs, suite: Callable[..., dict[str, Any]]) -> dict[str, Any] | None:
@@ -171,8 +185,13 @@ def run_distributed(cfg: Any, out: Outputs, suite: Callable[..., dict[str, Any]]
     if not out.resumed:
         clear_engine_dir(logs)
     out.open()  # eval_config.json first, as a one-process run: a resume compares its settings
-    stage = Stage("eval", EvalTask(cfg, suite), tasks, EvalMerge(cfg, suite, tasks),
-                  progress=_EpisodeCounter(cfg, tasks, cfg.progress).poll)
+    stage = Stage(
+        "eval",
+        EvalTask(cfg, suite),
+        tasks,
+        EvalMerge(cfg, suite, tasks),
+        progress=_EpisodeCounter(cfg, tasks, cfg.progress).poll,
+    )
     result = run_stage(stage, cfg.executor, logs, "eval")
     return None if result.submitted else result.value
 

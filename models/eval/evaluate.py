@@ -43,8 +43,21 @@ from .outputs import Outputs, config_record
 from .preflight import check_flags, check_run, policy_paths, uses_engine
 from .stock import StockPolicyAgent, run_one_at_a_time
 
-__all__ = ["EXPERT", "PROTOCOLS", "SUITES", "EvalPolicyConfig", "LclaEvalConfig", "Protocol", "evaluate_agent",
-           "exact_agent", "load_agent", "main", "make_jobs", "protocol_env", "run_eval"]
+__all__ = [
+    "EXPERT",
+    "PROTOCOLS",
+    "SUITES",
+    "EvalPolicyConfig",
+    "LclaEvalConfig",
+    "Protocol",
+    "evaluate_agent",
+    "exact_agent",
+    "load_agent",
+    "main",
+    "make_jobs",
+    "protocol_env",
+    "run_eval",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -113,24 +126,42 @@ def exact_agent(agent: Any, env: EnvConfig, seed: int = 0) -> Any:
         return agent
     rng = np.random.default_rng(seed)
     rows = min(4, EXACT_BATCH_ROWS)
-    probe = Observation(images=rng.integers(0, 256, (rows, *env.image_size, 3), dtype=np.uint8),
-                        prompts=[f"Go to the object number {i}." for i in range(rows)],
-                        states=rng.standard_normal((rows, 159)).astype(np.float32))
+    probe = Observation(
+        images=rng.integers(0, 256, (rows, *env.image_size, 3), dtype=np.uint8),
+        prompts=[f"Go to the object number {i}." for i in range(rows)],
+        states=rng.standard_normal((rows, 159)).astype(np.float32),
+    )
     if not rows_are_independent(agent, probe, EXACT_BATCH_ROWS):
-        raise ValueError(f"exact_batching: on this machine {agent.name}'s action for a row changes with its position "
-                         f"or neighbours in a {EXACT_BATCH_ROWS}-row call (a kernel that mixes rows), so episodes "
-                         "would depend on num_envs; run without --exact_batching (outcomes still agree)")
-    logger.info("exact_batching: %s runs every call on %d rows (probed: a row's action depends on that row only)",
-                agent.name, EXACT_BATCH_ROWS)
+        raise ValueError(
+            f"exact_batching: on this machine {agent.name}'s action for a row changes with its position "
+            f"or neighbours in a {EXACT_BATCH_ROWS}-row call (a kernel that mixes rows), so episodes "
+            "would depend on num_envs; run without --exact_batching (outcomes still agree)"
+        )
+    logger.info(
+        "exact_batching: %s runs every call on %d rows (probed: a row's action depends on that row only)",
+        agent.name,
+        EXACT_BATCH_ROWS,
+    )
     agent.timer.__init__()  # the probe's calls are not evaluation steps
     return FixedRowsAgent(agent, EXACT_BATCH_ROWS)
 
 
-def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int, num_envs: int,
-                   trace_episodes: int = 0, progress: bool = False, goals: list[str] | None = None,
-                   max_goals: int | None = None, workers: int = 1, renderers: str = "shared",
-                   done: dict[tuple[str, int], dict[str, Any]] | None = None,
-                   on_record: Any = None, share: Any = None) -> dict[str, Any]:
+def evaluate_agent(
+    agent: Any,
+    env: EnvConfig,
+    episodes_per_goal: int,
+    seed: int,
+    num_envs: int,
+    trace_episodes: int = 0,
+    progress: bool = False,
+    goals: list[str] | None = None,
+    max_goals: int | None = None,
+    workers: int = 1,
+    renderers: str = "shared",
+    done: dict[tuple[str, int], dict[str, Any]] | None = None,
+    on_record: Any = None,
+    share: Any = None,
+) -> dict[str, Any]:
     """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "seconds", "episodes_per_s", "played",
     "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``; ``renderers``: see
     ``recorders.episodes.run_episodes``). ``done``: records of jobs finished by an interrupted run, by (goal,
@@ -148,31 +179,48 @@ def evaluate_agent(agent: Any, env: EnvConfig, episodes_per_goal: int, seed: int
     for job in jobs:
         old = done.get((job.goal, job.index))
         if old is not None and (old["seed"], old["prompt"]) != (job.seed, job.prompt):
-            raise ValueError(f"episodes.jsonl: the finished episode {job.goal} #{job.index} has seed {old['seed']} "
-                             f"and prompt {old['prompt']!r}; expected this run's job (seed {job.seed}, prompt "
-                             f"{job.prompt!r})")
+            raise ValueError(
+                f"episodes.jsonl: the finished episode {job.goal} #{job.index} has seed {old['seed']} "
+                f"and prompt {old['prompt']!r}; expected this run's job (seed {job.seed}, prompt "
+                f"{job.prompt!r})"
+            )
     mine = share.take(jobs) if share is not None else None
     pending = [j for j in jobs if (j.goal, j.index) not in done and (mine is None or (j.goal, j.index) in mine)]
-    traced = {(j.goal, j.index) for j in jobs[::max(1, episodes_per_goal)][:trace_episodes]}
+    traced = {(j.goal, j.index) for j in jobs[:: max(1, episodes_per_goal)][:trace_episodes]}
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if not pending:
         played = []
     elif getattr(agent, "one_episode_at_a_time", False):  # stock LeRobot policies: per-episode state
-        played = run_one_at_a_time(agent, pending, env, trace=lambda j: (j.goal, j.index) in traced,
-                                   progress=progress, on_record=on_record)
+        played = run_one_at_a_time(
+            agent, pending, env, trace=lambda j: (j.goal, j.index) in traced, progress=progress, on_record=on_record
+        )
     else:
-        played = run_episodes(agent, pending, env, num_envs, trace=lambda j: (j.goal, j.index) in traced,
-                              progress=progress, timings=timings, workers=workers, renderers=renderers,
-                              on_record=on_record)
+        played = run_episodes(
+            agent,
+            pending,
+            env,
+            num_envs,
+            trace=lambda j: (j.goal, j.index) in traced,
+            progress=progress,
+            timings=timings,
+            workers=workers,
+            renderers=renderers,
+            on_record=on_record,
+        )
     seconds = time.perf_counter() - t0
     by_job = {**done, **{(r["goal"], r["index"]): r for r in played}}
     records = [by_job[(j.goal, j.index)] for j in jobs if mine is None or (j.goal, j.index) in by_job]
     goals = list(dict.fromkeys(r["goal"] for r in records))
-    return {"summary": summarise(records), "per_goal": {g: summarise([r for r in records if r["goal"] == g])
-                                                        for g in goals},
-            "records": records, "seconds": seconds, "played": len(played),
-            "episodes_per_s": len(played) / max(seconds, 1e-9) if played else None, "timings": timings}
+    return {
+        "summary": summarise(records),
+        "per_goal": {g: summarise([r for r in records if r["goal"] == g]) for g in goals},
+        "records": records,
+        "seconds": seconds,
+        "played": len(played),
+        "episodes_per_s": len(played) / max(seconds, 1e-9) if played else None,
+        "timings": timings,
+    }
 
 
 def _load(cfg: LclaEvalConfig, checked: CheckedPolicy) -> Any:
@@ -223,39 +271,76 @@ def _main_row(path: str, key: str, agent: Any) -> dict[str, Any]:
     label = PAPER_MAIN_TABLE.get(name, {}).get("label") or stock_label(name) or name
     if key != name:  # shares its policy name with another checkpoint of the run
         label = f"{label} [{_checkpoint_label(path)}]"
-    return {"source": path, "policy": agent.name, "label": label, "device": _agent_device(agent),
-            "privileged_state": bool(getattr(agent, "reads_privileged_state", False))}
+    return {
+        "source": path,
+        "policy": agent.name,
+        "label": label,
+        "device": _agent_device(agent),
+        "privileged_state": bool(getattr(agent, "reads_privileged_state", False)),
+    }
 
 
 # ---------------------------------------------------------------------------------------------- suites
-def _run_block(cfg: LclaEvalConfig, out: Outputs, agent: Any, env: EnvConfig, context: dict[str, Any],
-               recorder: Any = None, whole: bool = False) -> dict[str, Any]:
+def _run_block(
+    cfg: LclaEvalConfig,
+    out: Outputs,
+    agent: Any,
+    env: EnvConfig,
+    context: dict[str, Any],
+    recorder: Any = None,
+    whole: bool = False,
+) -> dict[str, Any]:
     """One room x protocol x condition of one agent: the episodes an interrupted run left (``whole``: all of them
     unless it finished the block), each written to ``episodes.jsonl`` as it ends."""
     done = out.finished(context)
-    if whole and done and len(done) < len(make_jobs(env.room, cfg.episodes_per_goal, cfg.seed, cfg.goals,
-                                                    cfg.max_goals)):
+    if (
+        whole
+        and done
+        and len(done) < len(make_jobs(env.room, cfg.episodes_per_goal, cfg.seed, cfg.goals, cfg.max_goals))
+    ):
         out.restart(context)
         done = {}
     with out.writer(context) as writer:
-        result = evaluate_agent(agent, env, cfg.episodes_per_goal, cfg.seed, cfg.num_envs,
-                                cfg.rerun_episodes if recorder is not None else 0, cfg.progress, cfg.goals,
-                                cfg.max_goals, cfg.workers, done=done, on_record=writer, share=out.share)
+        result = evaluate_agent(
+            agent,
+            env,
+            cfg.episodes_per_goal,
+            cfg.seed,
+            cfg.num_envs,
+            cfg.rerun_episodes if recorder is not None else 0,
+            cfg.progress,
+            cfg.goals,
+            cfg.max_goals,
+            cfg.workers,
+            done=done,
+            on_record=writer,
+            share=out.share,
+        )
     if out.adopted:  # the merge of a distributed run: its tasks' lines, in this run's job order
         out.write_block(context, result["records"])
     if recorder is not None:
         recorder.log_rollouts(agent.name, env, [r for r in result["records"] if "trace" in r])
     s = result["summary"]
-    speed = (f"{result['played']} played, {result['episodes_per_s']:.2f} episodes/s" if result["played"]
-             else "all read back")
-    logger.info("%s %s: SR %.3f SPL %.3f coll %.3f timeout %.3f (%d episodes, %s)", agent.name,
-                " ".join(f"{k}={v}" for k, v in context.items() if k not in ("policy", "source")), s["success_rate"],
-                s["spl"], s["collision_rate"], s["timeout_rate"], s["episodes"], speed)
+    speed = (
+        f"{result['played']} played, {result['episodes_per_s']:.2f} episodes/s" if result["played"] else "all read back"
+    )
+    logger.info(
+        "%s %s: SR %.3f SPL %.3f coll %.3f timeout %.3f (%d episodes, %s)",
+        agent.name,
+        " ".join(f"{k}={v}" for k, v in context.items() if k not in ("policy", "source")),
+        s["success_rate"],
+        s["spl"],
+        s["collision_rate"],
+        s["timeout_rate"],
+        s["episodes"],
+        speed,
+    )
     return result
 
 
-def run_main(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy],
-             recorder: Any = None) -> dict[str, Any]:
+def run_main(
+    cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy], recorder: Any = None
+) -> dict[str, Any]:
     """The main table: every policy in every room under every protocol. On resume, a timing no episode of this run
     measured (a block read back whole) is the interrupted run's."""
     from .tables import main_table
@@ -271,25 +356,39 @@ def run_main(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy
             row["checkpoint"] = str(policy.directory.resolve()) if policy.directory else None
             for room in cfg.rooms:
                 env = protocol_env(cfg.env, room, protocol)
-                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "source": path, "room": room,
-                                                           "protocol": protocol}, recorder)
+                result = _run_block(
+                    cfg,
+                    out,
+                    agent,
+                    env,
+                    {"policy": agent.name, "source": path, "room": room, "protocol": protocol},
+                    recorder,
+                )
                 row[room] = result["summary"]
                 row.setdefault("per_goal", {})[room] = result["per_goal"]
-                row.setdefault("episodes_per_s", {})[room] = (result["episodes_per_s"] if result["played"] else
-                                                              before.get("episodes_per_s", {}).get(room))
+                row.setdefault("episodes_per_s", {})[room] = (
+                    result["episodes_per_s"] if result["played"] else before.get("episodes_per_s", {}).get(room)
+                )
                 row["params"] = agent.parameter_counts()
                 measured = agent.timer.calls > 0
                 row["inference_ms"] = agent.timer.per_call_ms() if measured else before.get("inference_ms")
-                row["inference_rows_per_call"] = (agent.timer.rows / agent.timer.calls if measured
-                                                  else before.get("inference_rows_per_call"))
-                out.results = {"suite": "main", "episodes_per_goal": cfg.episodes_per_goal, "seed": cfg.seed,
-                               "num_envs": cfg.num_envs, "protocols": per_protocol}
+                row["inference_rows_per_call"] = (
+                    agent.timer.rows / agent.timer.calls if measured else before.get("inference_rows_per_call")
+                )
+                out.results = {
+                    "suite": "main",
+                    "episodes_per_goal": cfg.episodes_per_goal,
+                    "seed": cfg.seed,
+                    "num_envs": cfg.num_envs,
+                    "protocols": per_protocol,
+                }
                 out.save("\n".join(main_table(rows, p) for p, rows in per_protocol.items()))
     return out.results
 
 
-def run_latent_dim(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy],
-                   recorder: Any = None) -> dict[str, Any]:
+def run_latent_dim(
+    cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy], recorder: Any = None
+) -> dict[str, Any]:
     """LCLAA checkpoints at different d_z (each with its matching frozen head) in Room B."""
     from .tables import latent_dim_table
 
@@ -299,11 +398,19 @@ def run_latent_dim(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, Checked
         dz = int(policy.config.latent_dim)
         for protocol in cfg.protocols:
             env = protocol_env(cfg.env, "room_b", protocol)
-            result = _run_block(cfg, out, agent, env, {"policy": agent.name, "source": path, "latent_dim": dz,
-                                                       "room": "room_b", "protocol": protocol}, recorder)
+            result = _run_block(
+                cfg,
+                out,
+                agent,
+                env,
+                {"policy": agent.name, "source": path, "latent_dim": dz, "room": "room_b", "protocol": protocol},
+                recorder,
+            )
             per_protocol.setdefault(protocol, {})[dz] = result["summary"]
-            out.results = {"suite": "latent-dim", "protocols": {p: {str(k): v for k, v in r.items()}
-                                                                for p, r in per_protocol.items()}}
+            out.results = {
+                "suite": "latent-dim",
+                "protocols": {p: {str(k): v for k, v in r.items()} for p, r in per_protocol.items()},
+            }
             out.save("\n".join(latent_dim_table(r, p) for p, r in per_protocol.items()))
     return out.results
 
@@ -311,12 +418,16 @@ def run_latent_dim(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, Checked
 def _conditions(suite: str) -> dict[str, dict[str, Any]]:
     if suite == "backbones":
         return {"default": {}}
-    return {**{level: {"light_level": level} for level in LIGHT_LEVELS},
-            "camera_-0.2": {"camera_height_offset": -0.2}, "camera_+0.2": {"camera_height_offset": 0.2}}
+    return {
+        **{level: {"light_level": level} for level in LIGHT_LEVELS},
+        "camera_-0.2": {"camera_height_offset": -0.2},
+        "camera_+0.2": {"camera_height_offset": 0.2},
+    }
 
 
-def run_robustness(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy],
-                   recorder: Any = None) -> dict[str, Any]:
+def run_robustness(
+    cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy], recorder: Any = None
+) -> dict[str, Any]:
     """LCLA checkpoints (one per backbone) in Room B: ``backbones`` at the default condition, ``robustness``
     under the five light levels and camera heights -0.2 / +0.2 m. Rows are keyed by checkpoint and labelled by
     their backbone's own identity (``Backbone.label``: a SigLIP2 checkpoint of ``model_type`` siglip is SigLIP2),
@@ -343,22 +454,38 @@ def run_robustness(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, Checked
         for protocol in cfg.protocols:
             for condition, overrides in _conditions(cfg.suite).items():
                 env = protocol_env(cfg.env, "room_b", protocol, **overrides)
-                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "source": path,
-                                                           "backbone": row["label"], "condition": condition,
-                                                           "room": "room_b", "protocol": protocol}, recorder)
-                entry = per_protocol.setdefault(protocol, {}).setdefault(path, {**row, "source": path,
-                                                                                "conditions": {}})
+                result = _run_block(
+                    cfg,
+                    out,
+                    agent,
+                    env,
+                    {
+                        "policy": agent.name,
+                        "source": path,
+                        "backbone": row["label"],
+                        "condition": condition,
+                        "room": "room_b",
+                        "protocol": protocol,
+                    },
+                    recorder,
+                )
+                entry = per_protocol.setdefault(protocol, {}).setdefault(
+                    path, {**row, "source": path, "conditions": {}}
+                )
                 entry["conditions"][condition] = result["summary"]
                 out.results = {"suite": cfg.suite, "protocols": per_protocol, "skipped": skipped}
                 out.save("\n".join(robustness_table(r, p) for p, r in per_protocol.items()))
     if not per_protocol:
-        raise FileNotFoundError(f"policies: every one of {policy_paths(cfg)} was skipped (absent from disk); "
-                                "expected at least one checkpoint with its backbone")
+        raise FileNotFoundError(
+            f"policies: every one of {policy_paths(cfg)} was skipped (absent from disk); "
+            "expected at least one checkpoint with its backbone"
+        )
     return out.results
 
 
-def run_noise(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy],
-              recorder: Any = None) -> dict[str, Any]:
+def run_noise(
+    cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy], recorder: Any = None
+) -> dict[str, Any]:
     """The expert with N(0, sigma^2 I) added to its d_z = 256 latent before the frozen head, per room. One noise
     generator per (room, protocol, sigma) block, drawn call by call: an interrupted block is played again whole."""
     from lcla_data import schema
@@ -378,11 +505,18 @@ def run_noise(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolic
             per_sigma = {}
             for sigma in cfg.noise_sigmas:
                 rng = np.random.default_rng([cfg.seed, int(10 * sigma)])
-                agent = StateAgent(noisy_latent_policy(expert, schema.DEFAULT_LATENT_DIM, sigma, rng),
-                                   f"expert_noise{sigma:g}")
+                agent = StateAgent(
+                    noisy_latent_policy(expert, schema.DEFAULT_LATENT_DIM, sigma, rng), f"expert_noise{sigma:g}"
+                )
                 env = protocol_env(cfg.env, room, protocol)
-                result = _run_block(cfg, out, agent, env, {"policy": agent.name, "source": path, "sigma": sigma,
-                                                           "room": room, "protocol": protocol}, whole=True)
+                result = _run_block(
+                    cfg,
+                    out,
+                    agent,
+                    env,
+                    {"policy": agent.name, "source": path, "sigma": sigma, "room": room, "protocol": protocol},
+                    whole=True,
+                )
                 per_sigma[sigma] = result["summary"]
             results.setdefault(protocol, {})[room] = {str(k): v for k, v in per_sigma.items()}
             tables.append(noise_table(per_sigma, f"{room}, protocol {protocol}", PAPER_NOISE_SUCCESS_RATE))
@@ -391,8 +525,13 @@ def run_noise(cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolic
     return out.results
 
 
-SUITES = {"main": run_main, "latent-dim": run_latent_dim, "backbones": run_robustness, "robustness": run_robustness,
-          "noise": run_noise}
+SUITES = {
+    "main": run_main,
+    "latent-dim": run_latent_dim,
+    "backbones": run_robustness,
+    "robustness": run_robustness,
+    "noise": run_noise,
+}
 
 
 def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
@@ -405,8 +544,10 @@ def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
         logger.info("%s: this run finished already; its stored results (nothing played)", out.directory)
         return out.previous
     if out.done and (cfg.rerun or cfg.web):
-        raise ValueError(f"rerun: a resumed run records only the episodes it plays, so {out.directory}'s recording "
-                         "would lose the others; expected --rerun=false --web=false with --resume=true")
+        raise ValueError(
+            f"rerun: a resumed run records only the episodes it plays, so {out.directory}'s recording "
+            "would lose the others; expected --rerun=false --web=false with --resume=true"
+        )
     checked = check_run(cfg)
     if uses_engine(cfg):  # engine tasks and their merge (models.eval.distributed)
         return run_distributed(cfg, out, SUITES[cfg.suite]) or {}
@@ -427,8 +568,13 @@ def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
     if recorder is not None:
         results["recordings"] = [str(f) for f in recorder.files]
     out.finish()
-    logger.info("%s\nwrote %s, %s and %s", (out.directory / "table.md").read_text(), out.episodes,
-                out.directory / "results.json", out.directory / "table.md")
+    logger.info(
+        "%s\nwrote %s, %s and %s",
+        (out.directory / "table.md").read_text(),
+        out.episodes,
+        out.directory / "results.json",
+        out.directory / "table.md",
+    )
     return results
 
 

@@ -72,8 +72,13 @@ class _FusedQKVAttention:
     original ``forward``."""
 
     def forward(self, hidden_states: torch.Tensor, attention_mask: torch.Tensor | None = None, **kwargs: Any):
-        if (attention_mask is not None or self.training or self.is_causal or kwargs.get("output_attentions")
-                or (torch.is_grad_enabled() and hidden_states.requires_grad)):
+        if (
+            attention_mask is not None
+            or self.training
+            or self.is_causal
+            or kwargs.get("output_attentions")
+            or (torch.is_grad_enabled() and hidden_states.requires_grad)
+        ):
             return super().forward(hidden_states, attention_mask, **kwargs)
         weight, bias = self._stacked_qkv()
         batch, tokens, _ = hidden_states.shape
@@ -87,8 +92,11 @@ class _FusedQKVAttention:
         key = tuple((p.weight.data_ptr(), p.weight._version, p.bias.data_ptr(), p.bias._version) for p in projections)
         cached = self.__dict__.get("_lcla_qkv")
         if cached is None or cached[0] != key:
-            cached = (key, torch.cat([p.weight for p in projections]).detach(),
-                      torch.cat([p.bias for p in projections]).detach())
+            cached = (
+                key,
+                torch.cat([p.weight for p in projections]).detach(),
+                torch.cat([p.bias for p in projections]).detach(),
+            )
             self.__dict__["_lcla_qkv"] = cached  # a plain attribute: not in state_dict, parameters() or _apply
         return cached[1], cached[2]
 
@@ -99,9 +107,14 @@ _FUSED_CLASSES: dict[type, type] = {}
 def _fuse_attention(module: nn.Module) -> bool:
     """Give a SigLIP vision ``SiglipAttention`` (three biased projections, not causal) the fused forward."""
     cls = type(module)
-    if cls.__name__ != "SiglipAttention" or getattr(module, "is_causal", True) or not all(
+    if (
+        cls.__name__ != "SiglipAttention"
+        or getattr(module, "is_causal", True)
+        or not all(
             isinstance(getattr(module, n, None), nn.Linear) and getattr(module, n).bias is not None
-            for n in ("q_proj", "k_proj", "v_proj", "out_proj")):
+            for n in ("q_proj", "k_proj", "v_proj", "out_proj")
+        )
+    ):
         return False
     if cls not in _FUSED_CLASSES:
         _FUSED_CLASSES[cls] = type(f"FusedQKV{cls.__name__}", (_FusedQKVAttention, cls), {})
@@ -110,8 +123,14 @@ def _fuse_attention(module: nn.Module) -> bool:
 
 
 def _is_patch_conv(module: nn.Module) -> bool:
-    return (type(module) is nn.Conv2d and module.kernel_size == module.stride and module.padding in ((0, 0), "valid")
-            and module.dilation == (1, 1) and module.groups == 1 and module.padding_mode == "zeros")
+    return (
+        type(module) is nn.Conv2d
+        and module.kernel_size == module.stride
+        and module.padding in ((0, 0), "valid")
+        and module.dilation == (1, 1)
+        and module.groups == 1
+        and module.padding_mode == "zeros"
+    )
 
 
 def _gelu_tanh_classes() -> tuple[type, ...]:
@@ -151,10 +170,17 @@ def pixel_values(backbone: Any, images: Any) -> torch.Tensor | None:
 
     p = getattr(backbone, "image_processor", None)
     size = getattr(p, "size", None)
-    if (backbone.family not in ("siglip", "clip") or not isinstance(p, TorchvisionBackend)
-            or not (getattr(p, "do_resize", False) and getattr(p, "do_rescale", False)
-                    and getattr(p, "do_normalize", False)) or getattr(p, "do_center_crop", False)
-            or getattr(p, "do_pad", False) or not getattr(size, "height", None) or not getattr(size, "width", None)):
+    if (
+        backbone.family not in ("siglip", "clip")
+        or not isinstance(p, TorchvisionBackend)
+        or not (
+            getattr(p, "do_resize", False) and getattr(p, "do_rescale", False) and getattr(p, "do_normalize", False)
+        )
+        or getattr(p, "do_center_crop", False)
+        or getattr(p, "do_pad", False)
+        or not getattr(size, "height", None)
+        or not getattr(size, "width", None)
+    ):
         return None
     frames = torch.from_numpy(images) if not isinstance(images, torch.Tensor) else images
     if frames.dtype != torch.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
@@ -165,8 +191,12 @@ def pixel_values(backbone: Any, images: Any) -> torch.Tensor | None:
     x = frames.permute(0, 3, 1, 2)  # a channels-last view: no copy
     if tuple(x.shape[-2:]) != (size.height, size.width):
         resample = p.resample if p.resample is not None else tvF.InterpolationMode.BILINEAR
-        x = tvF.resize(x, [size.height, size.width], antialias=True,
-                       interpolation=pil_torch_interpolation_mapping.get(resample, resample))
+        x = tvF.resize(
+            x,
+            [size.height, size.width],
+            antialias=True,
+            interpolation=pil_torch_interpolation_mapping.get(resample, resample),
+        )
     scale = 1.0 / p.rescale_factor
     mean = [m * scale for m in _triple(p.image_mean)]
     std = [s * scale for s in _triple(p.image_std)]
@@ -189,8 +219,11 @@ def encode_images(backbone: Any, images: Any, pooled: bool = True) -> tuple[torc
         fast = pixel_values(backbone, images)
         batch = {"pixel_values": fast} if fast is not None else backbone.preprocess_images(images)
         vision = getattr(backbone.model, "vision_model", None)
-        if not pooled and backbone.family == "siglip" and all(
-                hasattr(vision, n) for n in ("embeddings", "encoder", "post_layernorm")):
+        if (
+            not pooled
+            and backbone.family == "siglip"
+            and all(hasattr(vision, n) for n in ("embeddings", "encoder", "post_layernorm"))
+        ):
             hidden = vision.encoder(inputs_embeds=vision.embeddings(batch["pixel_values"])).last_hidden_state
             return vision.post_layernorm(hidden), None
         return backbone._encode_pixels(batch)

@@ -30,8 +30,9 @@ def protocol_env(env: EnvConfig, room: str, protocol: str, **overrides: Any) -> 
     return replace(env, room=room, **PROTOCOLS[protocol], **overrides)
 
 
-def make_jobs(room: str, episodes_per_goal: int, seed: int, goals: list[str] | None = None,
-              max_goals: int | None = None) -> list[EpisodeJob]:
+def make_jobs(
+    room: str, episodes_per_goal: int, seed: int, goals: list[str] | None = None, max_goals: int | None = None
+) -> list[EpisodeJob]:
     """Every goal x ``episodes_per_goal`` episode of ``room``, with seeds and prompts (see the module doc)."""
     spec = load_room(room)
     prompts = room_prompt_set(spec)

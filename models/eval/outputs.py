@@ -32,8 +32,19 @@ logger = logging.getLogger(__name__)
 EPISODES, RESULTS, TABLE, RUN_CONFIG = "episodes.jsonl", "results.json", "table.md", "eval_config.json"
 # Settings a resumed run may change: they decide how it runs (speed, logging, viewers), not which episodes it plays
 # or what they measure (num_envs and workers change no outcome: docs/eval.md "Batched").
-RUN_ONLY_FIELDS = ("resume", "progress", "web", "web_host", "web_port", "rerun", "rerun_episodes", "num_envs",
-                   "workers", "output_dir", "executor")
+RUN_ONLY_FIELDS = (
+    "resume",
+    "progress",
+    "web",
+    "web_host",
+    "web_port",
+    "rerun",
+    "rerun_episodes",
+    "num_envs",
+    "workers",
+    "output_dir",
+    "executor",
+)
 
 
 def config_record(cfg: Any) -> dict[str, Any]:
@@ -60,8 +71,10 @@ def read_episode_lines(path: Path) -> tuple[list[dict[str, Any]], list[int]]:
         try:
             lines.append(json.loads(data[start:end]))
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"{path}: line {len(lines) + 1} is not valid JSON ({exc}); expected one episode per "
-                             "line (only a half-written last line is dropped on resume)") from exc
+            raise ValueError(
+                f"{path}: line {len(lines) + 1} is not valid JSON ({exc}); expected one episode per "
+                "line (only a half-written last line is dropped on resume)"
+            ) from exc
         ends.append(end + 1)
         start = end + 1
     return lines, ends
@@ -96,17 +109,24 @@ class Outputs:
             return
         if not resume:
             shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
-            raise FileExistsError(f"{self.directory}: holds an earlier run ({shown}); expected a new or empty "
-                                  "directory: pass --resume=true to continue that run, or another --output_dir")
+            raise FileExistsError(
+                f"{self.directory}: holds an earlier run ({shown}); expected a new or empty "
+                "directory: pass --resume=true to continue that run, or another --output_dir"
+            )
         stored = read_json(self.directory / RUN_CONFIG, "settings of the lcla-eval run to resume")
         ours, theirs = _flat(config), _flat(stored if isinstance(stored, dict) else {})
-        differ = sorted(k for k in ours.keys() | theirs.keys()
-                        if k.split(".")[0] not in RUN_ONLY_FIELDS and ours.get(k) != theirs.get(k))
+        differ = sorted(
+            k
+            for k in ours.keys() | theirs.keys()
+            if k.split(".")[0] not in RUN_ONLY_FIELDS and ours.get(k) != theirs.get(k)
+        )
         if differ:
             key = differ[0]
             more = f" ({len(differ)} settings differ: {', '.join(differ)})" if len(differ) > 1 else ""
-            raise ValueError(f"{self.directory / RUN_CONFIG}: {key}: the run to resume has {theirs.get(key)!r}, this "
-                             f"one {ours.get(key)!r}{more}; expected the interrupted run's settings")
+            raise ValueError(
+                f"{self.directory / RUN_CONFIG}: {key}: the run to resume has {theirs.get(key)!r}, this "
+                f"one {ours.get(key)!r}{more}; expected the interrupted run's settings"
+            )
         if self.episodes.is_file():
             self.done, self._ends = read_episode_lines(self.episodes)
         if (self.directory / RESULTS).is_file():
@@ -144,16 +164,20 @@ class Outputs:
             self.write(RUN_CONFIG, json.dumps(self.config, indent=2) + "\n")
             self.episodes.write_text("")
             return
-        logger.info("resuming %s: %d finished episode(s) read back from %s", self.directory, len(self.done),
-                    self.episodes.name)
+        logger.info(
+            "resuming %s: %d finished episode(s) read back from %s", self.directory, len(self.done), self.episodes.name
+        )
         if not self.episodes.is_file():
             self.episodes.write_text("")
         self._truncate(self._ends[-1] if self._ends else 0)
 
     def _truncate(self, size: int) -> None:
         if self.episodes.stat().st_size != size:
-            logger.info("%s: dropping %d byte(s) after the last finished episode line", self.episodes,
-                        self.episodes.stat().st_size - size)
+            logger.info(
+                "%s: dropping %d byte(s) after the last finished episode line",
+                self.episodes,
+                self.episodes.stat().st_size - size,
+            )
             os.truncate(self.episodes, size)
 
     def finished(self, context: dict[str, Any]) -> dict[tuple[str, int], dict[str, Any]]:
@@ -168,14 +192,17 @@ class Outputs:
         if not positions:
             return
         if positions != list(range(positions[0], len(self.done))):
-            raise ValueError(f"{self.episodes}: the episodes of {context} are not its last lines; expected a file "
-                             "lcla-eval wrote (in job order)")
+            raise ValueError(
+                f"{self.episodes}: the episodes of {context} are not its last lines; expected a file "
+                "lcla-eval wrote (in job order)"
+            )
         start = self._ends[positions[0] - 1] if positions[0] else 0
-        logger.info("%s: playing %s again from its first episode (%d were finished)", self.episodes, context,
-                    len(positions))
+        logger.info(
+            "%s: playing %s again from its first episode (%d were finished)", self.episodes, context, len(positions)
+        )
         self._truncate(start)
-        del self.done[positions[0]:]
-        del self._ends[positions[0]:]
+        del self.done[positions[0] :]
+        del self._ends[positions[0] :]
 
     def writer(self, context: dict[str, Any]) -> EpisodeWriter:
         return EpisodeWriter(self.episodes, context)

@@ -107,24 +107,40 @@ class EvalRecorder:
                 if all(a is not None for a in alphas):
                     overlays = [attention_overlay(img, a) for img, a in zip(frames, alphas, strict=True)]
                     if all(o is not None for o in overlays):
-                        log_camera(rr, f"attention/{schema.DEFAULT_CAMERA}", ep, np.stack(overlays), frame_index,
-                                   seconds, fps, browse_cfg)
+                        log_camera(
+                            rr,
+                            f"attention/{schema.DEFAULT_CAMERA}",
+                            ep,
+                            np.stack(overlays),
+                            frame_index,
+                            seconds,
+                            fps,
+                            browse_cfg,
+                        )
             action = np.stack(trace.action).astype(np.float64)
             for i, side in enumerate(("left", "right")):
                 rr.send_columns(f"action/{side}", indexes=times, columns=rr.Scalars.columns(scalars=action[:, i]))
             errors = [e.get("latent_error") for e in trace.extras]
             if errors and all(e is not None for e in errors):
-                rr.send_columns(f"latent/error/{policy}", indexes=times,
-                                columns=rr.Scalars.columns(scalars=np.asarray(errors, np.float64)))
+                rr.send_columns(
+                    f"latent/error/{policy}",
+                    indexes=times,
+                    columns=rr.Scalars.columns(scalars=np.asarray(errors, np.float64)),
+                )
             set_time(rr, int(frame_index[0]), float(seconds[0]))
-            log_goal_and_prompt(rr, ep, record["goal"], f"[{policy}] {record['prompt']}",
-                                np.asarray(trace.goal_position, float), layout)
+            log_goal_and_prompt(
+                rr, ep, record["goal"], f"[{policy}] {record['prompt']}", np.asarray(trace.goal_position, float), layout
+            )
             log_trajectory(rr, np.stack(trace.pose), frame_index, seconds)
             outcome = "success" if record["is_success"] else "collision" if record["collision"] else "timeout"
-            rr.log("outcome", rr.TextLog(
-                f"[{policy}] episode {ep} ({record['goal']}, seed {record['seed']}): {outcome}; SPL "
-                f"{record['spl']:.3f}, path {record['path_length']:.2f} m, geodesic "
-                f"{record['shortest_path_length']:.2f} m, {n} steps"))
+            rr.log(
+                "outcome",
+                rr.TextLog(
+                    f"[{policy}] episode {ep} ({record['goal']}, seed {record['seed']}): {outcome}; SPL "
+                    f"{record['spl']:.3f}, path {record['path_length']:.2f} m, geodesic "
+                    f"{record['shortest_path_length']:.2f} m, {n} steps"
+                ),
+            )
             self._frame[room] += n + fps  # a second's gap between episodes
             self._episodes[room] += 1
 

@@ -43,7 +43,7 @@ def stock_label(key: str) -> str | None:
     """The main table's label of a stock row (``stock_act`` -> ``ACT (stock LeRobot)``), None for other rows."""
     if not key.startswith(STOCK_PREFIX):
         return None
-    name = key[len(STOCK_PREFIX):]
+    name = key[len(STOCK_PREFIX) :]
     return (name.upper() if len(name) <= 4 else name.capitalize()) + STOCK_SUFFIX
 
 
@@ -66,8 +66,10 @@ class StockPolicyAgent:
         known = {schema.image_key(), schema.ROBOT_STATE, schema.STATE}
         unknown = sorted(set(features) - known)
         if unknown:
-            raise ValueError(f"{policy.config.type} policy: input features {unknown} are not observed in lcla-eval; "
-                             f"expected some of {sorted(known)}")
+            raise ValueError(
+                f"{policy.config.type} policy: input features {unknown} are not observed in lcla-eval; "
+                f"expected some of {sorted(known)}"
+            )
         # Trained on observation.environment_state: fed the simulator's privileged state here too (its row is marked).
         self.reads_privileged_state = schema.STATE in features
         self._backbone_seconds = 0.0
@@ -85,8 +87,9 @@ class StockPolicyAgent:
         self._backbone_seconds += time.perf_counter() - self._backbone_t0
 
     @classmethod
-    def from_pretrained(cls, path: str | Path, device: str = "cpu",
-                        checked: CheckedPolicy | None = None) -> StockPolicyAgent:
+    def from_pretrained(
+        cls, path: str | Path, device: str = "cpu", checked: CheckedPolicy | None = None
+    ) -> StockPolicyAgent:
         """Policy and processors as ``lerobot-eval --policy.path=<path>`` loads them, on ``device``, after
         ``models.eval.checkpoints.check_policy`` (or the ``CheckedPolicy`` it already gave): its processor steps
         are registered LeRobot steps, nothing else is imported."""
@@ -99,8 +102,10 @@ class StockPolicyAgent:
         config.pretrained_path, config.device = path, device
         policy = get_policy_class(config.type).from_pretrained(path, config=config)
         preprocessor, postprocessor = make_pre_post_processors(
-            policy_cfg=config, pretrained_path=str(path),
-            preprocessor_overrides={"device_processor": {"device": device}})
+            policy_cfg=config,
+            pretrained_path=str(path),
+            preprocessor_overrides={"device_processor": {"device": device}},
+        )
         return cls(policy.to(device), preprocessor, postprocessor)
 
     def check_image_size(self, image_size: tuple[int, int]) -> None:
@@ -108,8 +113,10 @@ class StockPolicyAgent:
         for key in self.image_keys:
             expected = tuple(self.policy.config.input_features[key].shape[1:])
             if expected != tuple(image_size):
-                raise ValueError(f"env.image_size: {self.name} was trained on {key} at {list(expected)}, the env "
-                                 f"renders {list(image_size)}; pass --env.image_size='{list(expected)}'")
+                raise ValueError(
+                    f"env.image_size: {self.name} was trained on {key} at {list(expected)}, the env "
+                    f"renders {list(image_size)}; pass --env.image_size='{list(expected)}'"
+                )
 
     def reset(self) -> None:
         self.policy.reset()
@@ -120,8 +127,11 @@ class StockPolicyAgent:
         torch = self._torch
         t0 = time.perf_counter()
         self._backbone_seconds = 0.0
-        raw = {"pixels": {schema.DEFAULT_CAMERA: obs.images}, "environment_state": obs.states,
-               "agent_pos": obs.states[:, schema.robot_state_indices()]}
+        raw = {
+            "pixels": {schema.DEFAULT_CAMERA: obs.images},
+            "environment_state": obs.states,
+            "agent_pos": obs.states[:, schema.robot_state_indices()],
+        }
         batch = {k: v for k, v in preprocess_observation(raw).items() if k in self.policy.config.input_features}
         batch["task"] = list(obs.prompts)
         with torch.inference_mode():
@@ -147,8 +157,14 @@ class StockPolicyAgent:
         return {"adapter": total - backbone, "backbone": backbone, "total": total}
 
 
-def run_one_at_a_time(agent: StockPolicyAgent, jobs: list, env_config: Any, trace: Any = None,
-                      progress: bool = False, on_record: Any = None) -> list[dict[str, Any]]:
+def run_one_at_a_time(
+    agent: StockPolicyAgent,
+    jobs: list,
+    env_config: Any,
+    trace: Any = None,
+    progress: bool = False,
+    on_record: Any = None,
+) -> list[dict[str, Any]]:
     """``run_episodes`` one job at a time (one env, ``agent.reset()`` before each episode), in job order. torch's
     generator is seeded with the job's seed before each episode, so a policy that samples (diffusion's noise) plays
     every job the same way however many ran before it (what ``lcla-eval --resume`` relies on).

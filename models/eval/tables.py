@@ -23,15 +23,17 @@ def _num(x: float | None, digits: int = 3) -> str:
 
 
 def _main_block(title: str, rows: list[tuple[str, dict[str, Any]]]) -> list[str]:
-    lines = [f"**{title}**", "",
-             "| Method | A SR (%) | A SPL | A Coll. (%) | B SR (%) | B SPL | B Coll. (%) | Params (M) "
-             "| Inference (ms) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"**{title}**",
+        "",
+        "| Method | A SR (%) | A SPL | A Coll. (%) | B SR (%) | B SPL | B Coll. (%) | Params (M) | Inference (ms) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for label, row in rows:
         cells = [label]
         for room in ROOMS:
             m = row.get(room)
-            cells += ([_pct(m["success_rate"]), _num(m["spl"]), _pct(m["collision_rate"])] if m else ["--"] * 3)
+            cells += [_pct(m["success_rate"]), _num(m["spl"]), _pct(m["collision_rate"])] if m else ["--"] * 3
         cells += [row.get("params", "--"), row.get("inference", "--")]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
@@ -59,43 +61,75 @@ def main_table(results: dict[str, dict[str, Any]], protocol: str, device: str | 
     for key in keys:
         r = results[key]
         params, ms = r.get("params", {}), r.get("inference_ms", {})
-        ours.append((row_label(key, r), {
-            **{room: r.get(room) for room in ROOMS},
-            "params": f"{params.get('adapter', 0) / 1e6:.2f} ({params.get('total', 0) / 1e6:.2f} with backbone)",
-            "inference": (f"{ms['total']:.2f} (bb {ms['backbone']:.2f} / ad {ms['adapter']:.2f} / "
-                          f"hd {ms['head']:.2f})" if ms else "--"),
-        }))
-    paper = [(p["label"], {"room_a": p["room_a"], "room_b": p["room_b"], "params": f"{p['params_m']}",
-                           "inference": f"{p['inference_ms']:.2f}"})
-             for k, p in PAPER_MAIN_TABLE.items()]
+        ours.append(
+            (
+                row_label(key, r),
+                {
+                    **{room: r.get(room) for room in ROOMS},
+                    "params": (
+                        f"{params.get('adapter', 0) / 1e6:.2f} ({params.get('total', 0) / 1e6:.2f} with backbone)"
+                    ),
+                    "inference": (
+                        f"{ms['total']:.2f} (bb {ms['backbone']:.2f} / ad {ms['adapter']:.2f} / hd {ms['head']:.2f})"
+                        if ms
+                        else "--"
+                    ),
+                },
+            )
+        )
+    paper = [
+        (
+            p["label"],
+            {
+                "room_a": p["room_a"],
+                "room_b": p["room_b"],
+                "params": f"{p['params_m']}",
+                "inference": f"{p['inference_ms']:.2f}",
+            },
+        )
+        for k, p in PAPER_MAIN_TABLE.items()
+    ]
     stock = [row_label(k, results[k]) for k in keys if str(results[k].get("policy", k)).startswith(STOCK_PREFIX)]
     paper += [(label, {}) for label in stock]  # not in the paper: every cell "--"
-    devices = [device] if device else list(dict.fromkeys(str(results[k]["device"]) for k in keys
-                                                         if results[k].get("device")))
+    devices = (
+        [device] if device else list(dict.fromkeys(str(results[k]["device"]) for k in keys if results[k].get("device")))
+    )
     where = ", ".join(devices) or "device not recorded"
     lines = _main_block(f"Ours (protocol {protocol}; inference ms per batched step, {where})", ours)
     lines += [""] + _main_block("Paper (RTX 4090, IsaacSim running)", paper)
     if stock:
-        lines += ["", f"{', '.join(stock)}: stock LeRobot baselines (`lerobot-train`) trained on the same "
-                      "recording; not in the paper. ACT and diffusion read no prompt (no language input), so they "
-                      "cannot tell the goals apart. Params: all but / with the vision backbone."]
+        lines += [
+            "",
+            f"{', '.join(stock)}: stock LeRobot baselines (`lerobot-train`) trained on the same "
+            "recording; not in the paper. ACT and diffusion read no prompt (no language input), so they "
+            "cannot tell the goals apart. Params: all but / with the vision backbone.",
+        ]
     marked = [label for label, _ in ours if label.endswith(PRIVILEGED_MARK)]
     if marked:
-        lines += ["", f"{', '.join(marked)}: trained on `observation.environment_state`, so at evaluation it is fed "
-                      "the simulator's privileged state (goal and obstacle positions), which the vision policies "
-                      "never see: an upper-bound row, not a vision baseline."]
+        lines += [
+            "",
+            f"{', '.join(marked)}: trained on `observation.environment_state`, so at evaluation it is fed "
+            "the simulator's privileged state (goal and obstacle positions), which the vision policies "
+            "never see: an upper-bound row, not a vision baseline.",
+        ]
     return "\n".join(lines) + "\n"
 
 
 def latent_dim_table(results: dict[int, dict[str, float]], protocol: str) -> str:
     """``results``: d_z -> Room B summary of the LCLAA checkpoint trained at that width."""
-    lines = [f"**LCLAA by latent width, Room B (protocol {protocol})**", "",
-             "| d_z | SR (%) | SPL | paper SR (%) | paper SPL |", "|---|---|---|---|---|"]
+    lines = [
+        f"**LCLAA by latent width, Room B (protocol {protocol})**",
+        "",
+        "| d_z | SR (%) | SPL | paper SR (%) | paper SPL |",
+        "|---|---|---|---|---|",
+    ]
     for dz in sorted(set(results) | set(PAPER_LATENT_DIM_ROOM_B)):
         ours, paper = results.get(dz), PAPER_LATENT_DIM_ROOM_B.get(dz)
-        lines.append(f"| {dz} | {_pct(ours['success_rate']) if ours else '--'} | "
-                     f"{_num(ours['spl']) if ours else '--'} | {_pct(paper['success_rate']) if paper else '--'} | "
-                     f"{_num(paper['spl']) if paper else '--'} |")
+        lines.append(
+            f"| {dz} | {_pct(ours['success_rate']) if ours else '--'} | "
+            f"{_num(ours['spl']) if ours else '--'} | {_pct(paper['success_rate']) if paper else '--'} | "
+            f"{_num(paper['spl']) if paper else '--'} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -103,23 +137,35 @@ def robustness_table(results: dict[str, dict[str, Any]], protocol: str) -> str:
     """``results``: checkpoint -> {"label": backbone label, "identity": siglip2 / siglip / clip / lcla-tiny,
     "conditions": condition (``default``, light levels, ``camera_-0.2``, ``camera_+0.2``) -> Room B summary}.
     Each row pairs ours with the paper's where the paper reports that backbone (by identity)."""
-    lines = [f"**LCLA in Room B by backbone and condition (protocol {protocol})**", "",
-             "| Backbone | Condition | SR (%) | SPL | paper SR (%) | paper SPL |", "|---|---|---|---|---|---|"]
+    lines = [
+        f"**LCLA in Room B by backbone and condition (protocol {protocol})**",
+        "",
+        "| Backbone | Condition | SR (%) | SPL | paper SR (%) | paper SPL |",
+        "|---|---|---|---|---|---|",
+    ]
     for row in results.values():
         paper = PAPER_ROBUSTNESS_ROOM_B.get(row.get("identity"), {})
         for condition, m in row["conditions"].items():
             ref = paper.get(condition)
-            lines.append(f"| {row['label']} | {condition} | {_pct(m['success_rate'])} | {_num(m['spl'])} | "
-                         f"{_pct(ref[0]) if ref else '--'} | {_num(ref[1]) if ref else '--'} |")
+            lines.append(
+                f"| {row['label']} | {condition} | {_pct(m['success_rate'])} | {_num(m['spl'])} | "
+                f"{_pct(ref[0]) if ref else '--'} | {_num(ref[1]) if ref else '--'} |"
+            )
     return "\n".join(lines) + "\n"
 
 
 def noise_table(results: dict[float, dict[str, float]], room: str, paper: dict[str, float]) -> str:
     """``results``: sigma -> summary of the expert with N(0, sigma^2 I) added to its latent."""
-    lines = [f"**Expert under latent noise, {room}**", "", "| sigma | SR (%) | SPL | Coll. (%) | paper SR (%) |",
-             "|---|---|---|---|---|"]
+    lines = [
+        f"**Expert under latent noise, {room}**",
+        "",
+        "| sigma | SR (%) | SPL | Coll. (%) | paper SR (%) |",
+        "|---|---|---|---|---|",
+    ]
     for sigma, m in sorted(results.items()):
         ref = paper.get(str(int(sigma))) if sigma > 0 else None
-        lines.append(f"| {sigma:g} | {_pct(m['success_rate'])} | {_num(m['spl'])} | {_pct(m['collision_rate'])} | "
-                     f"{_pct(ref) if ref is not None else '--'} |")
+        lines.append(
+            f"| {sigma:g} | {_pct(m['success_rate'])} | {_num(m['spl'])} | {_pct(m['collision_rate'])} | "
+            f"{_pct(ref) if ref is not None else '--'} |"
+        )
     return "\n".join(lines) + "\n"

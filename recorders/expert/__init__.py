@@ -30,8 +30,11 @@ from .spec import (
 )
 
 _LAZY = {
-    "ExpertActor": "network", "FrozenExpert": "network",
-    "ExpertCheckpointError": "checkpoint", "load_expert": "checkpoint", "save_expert": "checkpoint",
+    "ExpertActor": "network",
+    "FrozenExpert": "network",
+    "ExpertCheckpointError": "checkpoint",
+    "load_expert": "checkpoint",
+    "save_expert": "checkpoint",
 }
 
 
@@ -44,7 +47,18 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "ACTION_DIM", "CONFIG_NAME", "DEFAULT_CHECKPOINT", "LATENT_TAPS", "OBS_DIM", "OBS_LAYOUT", "WEIGHTS_NAME",
-    "ExpertActor", "ExpertCheckpointError", "FrozenExpert", "checkpoint_dir", "load_expert", "save_expert",
+    "ACTION_DIM",
+    "CONFIG_NAME",
+    "DEFAULT_CHECKPOINT",
+    "LATENT_TAPS",
+    "OBS_DIM",
+    "OBS_LAYOUT",
+    "WEIGHTS_NAME",
+    "ExpertActor",
+    "ExpertCheckpointError",
+    "FrozenExpert",
+    "checkpoint_dir",
+    "load_expert",
+    "save_expert",
     "shipped_names",
 ]

@@ -53,8 +53,9 @@ class AnalysisConfig:
     update_card: bool = False  # also store the report in the checkpoint's config.json and rewrite its README.md
 
 
-def rollout_states(expert: FrozenExpert, env: EnvConfig | str, episodes_per_goal: int,
-                   seed: int = 20_000) -> np.ndarray:
+def rollout_states(
+    expert: FrozenExpert, env: EnvConfig | str, episodes_per_goal: int, seed: int = 20_000
+) -> np.ndarray:
     """States visited by the deterministic expert (every step of every episode), ``(T, obs_dim)``."""
     states: list[np.ndarray] = []
 
@@ -66,8 +67,9 @@ def rollout_states(expert: FrozenExpert, env: EnvConfig | str, episodes_per_goal
     return np.concatenate(states, axis=0)
 
 
-def lipschitz(expert: FrozenExpert, states: np.ndarray, tap: int, pairs: int, jacobian_samples: int,
-              rng: np.random.Generator) -> dict[str, float]:
+def lipschitz(
+    expert: FrozenExpert, states: np.ndarray, tap: int, pairs: int, jacobian_samples: int, rng: np.random.Generator
+) -> dict[str, float]:
     import torch
 
     z = torch.as_tensor(expert.encode(states, tap))
@@ -85,9 +87,12 @@ def lipschitz(expert: FrozenExpert, states: np.ndarray, tap: int, pairs: int, ja
         jac = torch.autograd.functional.jacobian(head, z[k].unsqueeze(0).clone()).reshape(expert.action_dim, tap)
         norms.append(float(torch.linalg.matrix_norm(jac, ord=2)))
     return {
-        "pairwise_max": float(ratio.max()), "pairwise_median": float(np.median(ratio)),
-        "jacobian_spectral_max": float(np.max(norms)), "jacobian_spectral_mean": float(np.mean(norms)),
-        "latent_norm_mean": float(z.norm(dim=1).mean()), "latent_std_per_dim": float(z.std(dim=0).mean()),
+        "pairwise_max": float(ratio.max()),
+        "pairwise_median": float(np.median(ratio)),
+        "jacobian_spectral_max": float(np.max(norms)),
+        "jacobian_spectral_mean": float(np.mean(norms)),
+        "latent_norm_mean": float(z.norm(dim=1).mean()),
+        "latent_std_per_dim": float(z.std(dim=0).mean()),
         "num_latents": int(len(z)),
     }
 
@@ -96,6 +101,7 @@ def noisy_latent_policy(expert: FrozenExpert, tap: int, sigma: float, rng: np.ra
     def policy(obs: np.ndarray) -> np.ndarray:
         z = expert.encode(obs, tap)
         return expert.act_from_latent(z + rng.normal(0.0, sigma, size=z.shape).astype(np.float32), tap)
+
     return policy
 
 
@@ -110,8 +116,10 @@ def run_analysis(cfg: AnalysisConfig) -> dict[str, Any]:
     check_observation_env(expert, cfg.env)
     t0 = time.time()
     states = rollout_states(expert, cfg.env, cfg.rollout_episodes_per_goal)
-    lip = {str(tap): lipschitz(expert, states, tap, cfg.lipschitz_pairs, cfg.jacobian_samples, rng)
-           for tap in expert.latent_taps}
+    lip = {
+        str(tap): lipschitz(expert, states, tap, cfg.lipschitz_pairs, cfg.jacobian_samples, rng)
+        for tap in expert.latent_taps
+    }
     noise = {}
     for sigma in cfg.noise_sigmas:
         policy = noisy_latent_policy(expert, cfg.noise_tap, sigma, np.random.default_rng(cfg.seed + 1))
@@ -119,30 +127,40 @@ def run_analysis(cfg: AnalysisConfig) -> dict[str, Any]:
         noise[str(sigma)] = {k: result.overall[k] for k in ("success_rate", "spl", "collision_rate")}
     return {
         "command": shlex.join(["lcla-expert-analysis", *sys.argv[1:]]),
-        "checkpoint": expert.config.get("source"), "room": cfg.env.room, "config": json.loads(
-            json.dumps(asdict(cfg), default=str)),
-        "lipschitz": lip, "latent_noise": {"tap": cfg.noise_tap, "episodes_per_goal": cfg.episodes_per_goal,
-                                           "by_sigma": noise},
+        "checkpoint": expert.config.get("source"),
+        "room": cfg.env.room,
+        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+        "lipschitz": lip,
+        "latent_noise": {"tap": cfg.noise_tap, "episodes_per_goal": cfg.episodes_per_goal, "by_sigma": noise},
         "paper": {"lipschitz_mean_over_experts": PAPER_LIPSCHITZ_MEAN, "noise_success_rate": PAPER_NOISE_SUCCESS_RATE},
         "seconds": round(time.time() - t0, 1),
     }
 
 
 def format_table(report: dict[str, Any]) -> str:
-    lines = ["Lipschitz constant of the frozen action head (over rollout latents)",
-             f"{'tap':>5} {'pair max':>9} {'pair med':>9} {'jac max':>8} {'jac mean':>9} {'|z| mean':>9}"]
+    lines = [
+        "Lipschitz constant of the frozen action head (over rollout latents)",
+        f"{'tap':>5} {'pair max':>9} {'pair med':>9} {'jac max':>8} {'jac mean':>9} {'|z| mean':>9}",
+    ]
     for tap, m in report["lipschitz"].items():
-        lines.append(f"{tap:>5} {m['pairwise_max']:9.4f} {m['pairwise_median']:9.4f} "
-                     f"{m['jacobian_spectral_max']:8.4f} {m['jacobian_spectral_mean']:9.4f} "
-                     f"{m['latent_norm_mean']:9.2f}")
+        lines.append(
+            f"{tap:>5} {m['pairwise_max']:9.4f} {m['pairwise_median']:9.4f} "
+            f"{m['jacobian_spectral_max']:8.4f} {m['jacobian_spectral_mean']:9.4f} "
+            f"{m['latent_norm_mean']:9.2f}"
+        )
     noise = report["latent_noise"]
-    lines += ["", f"Success under latent noise at tap {noise['tap']} ({noise['episodes_per_goal']} episodes/goal)",
-              f"{'sigma':>6} {'SR':>6} {'SPL':>6} {'coll':>6} {'paper SR':>9}"]
+    lines += [
+        "",
+        f"Success under latent noise at tap {noise['tap']} ({noise['episodes_per_goal']} episodes/goal)",
+        f"{'sigma':>6} {'SR':>6} {'SPL':>6} {'coll':>6} {'paper SR':>9}",
+    ]
     paper = report["paper"]["noise_success_rate"]
     for sigma, m in noise["by_sigma"].items():
         ref = paper.get(str(int(float(sigma))), None) if float(sigma) > 0 else None
-        lines.append(f"{float(sigma):6.1f} {m['success_rate']:6.3f} {m['spl']:6.3f} {m['collision_rate']:6.3f} "
-                     f"{'' if ref is None else f'{ref:.3f}':>9}")
+        lines.append(
+            f"{float(sigma):6.1f} {m['success_rate']:6.3f} {m['spl']:6.3f} {m['collision_rate']:6.3f} "
+            f"{'' if ref is None else f'{ref:.3f}':>9}"
+        )
     return "\n".join(lines)
 
 

@@ -33,8 +33,15 @@ class TrainingCallback(BaseCallback):
         self.next_eval = (self.model.num_timesteps // self.cfg.eval_every + 1) * self.cfg.eval_every
         if self.cfg.progress_bar:
             from tqdm import tqdm
-            self.bar = tqdm(total=self.cfg.total_timesteps, initial=self.model.num_timesteps, unit="step",
-                            desc="ppo", mininterval=1.0 if sys.stderr.isatty() else 30.0, smoothing=0.05)
+
+            self.bar = tqdm(
+                total=self.cfg.total_timesteps,
+                initial=self.model.num_timesteps,
+                unit="step",
+                desc="ppo",
+                mininterval=1.0 if sys.stderr.isatty() else 30.0,
+                smoothing=0.05,
+            )
         if self.model.num_timesteps == 0 and self.cfg.warm_start.episodes_per_goal > 0:
             self.evaluate_and_checkpoint(candidate=False)  # the cloned actor, before any PPO update
 
@@ -57,8 +64,12 @@ class TrainingCallback(BaseCallback):
         keys = ("success_rate", "spl", "collision_rate", "timeout_rate")
         per_room = {}
         for room in cfg.eval_rooms or (cfg.env.room,):
-            result = evaluate_policy(expert.act, replace(cfg.env, room=room, domain_randomization=False),
-                                     cfg.eval_episodes_per_goal, seed=12_345)
+            result = evaluate_policy(
+                expert.act,
+                replace(cfg.env, room=room, domain_randomization=False),
+                cfg.eval_episodes_per_goal,
+                seed=12_345,
+            )
             per_room[room] = {k: result.overall[k] for k in keys}
             for k in keys:
                 self.logger.record(f"eval_{room.replace(':', '_')}/{k}", per_room[room][k])
@@ -67,19 +78,28 @@ class TrainingCallback(BaseCallback):
             self.logger.record(f"eval/{k}", v)
         self.logger.record("time/wall_minutes", (time.time() - self.started) / 60)
         if self.bar is not None:
-            self.bar.write(f"[eval @ {self.model.num_timesteps}] SR {metrics['success_rate']:.3f} "
-                           f"SPL {metrics['spl']:.3f} coll {metrics['collision_rate']:.3f} " +
-                           " ".join(f"{r}: {m['success_rate']:.3f}" for r, m in per_room.items()))
+            self.bar.write(
+                f"[eval @ {self.model.num_timesteps}] SR {metrics['success_rate']:.3f} "
+                f"SPL {metrics['spl']:.3f} coll {metrics['collision_rate']:.3f} "
+                + " ".join(f"{r}: {m['success_rate']:.3f}" for r, m in per_room.items())
+            )
         logger.info("eval @ %d: %s", self.model.num_timesteps, per_room)
         ckpt = cfg.output_dir / "checkpoints"
-        extra = {"config": config_dict(cfg), "eval": metrics, "wall_seconds": time.time() - self.started,
-                 "best": self.best}
+        extra = {
+            "config": config_dict(cfg),
+            "eval": metrics,
+            "wall_seconds": time.time() - self.started,
+            "best": self.best,
+        }
         key = (metrics["success_rate"], metrics["spl"])
         if candidate and (not self.best or key >= (self.best["success_rate"], self.best["spl"])):
             self.best.clear()
             self.best.update(metrics, num_timesteps=int(self.model.num_timesteps))
             save_training_state(self.model, ckpt / "best", extra)
-            save_expert(expert, cfg.output_dir / "expert_best",
-                        expert_config(cfg, self.model.num_timesteps, time.time() - self.started, metrics))
+            save_expert(
+                expert,
+                cfg.output_dir / "expert_best",
+                expert_config(cfg, self.model.num_timesteps, time.time() - self.started, metrics),
+            )
         save_training_state(self.model, ckpt / "latest", extra)
         return metrics

@@ -33,9 +33,19 @@ from .spec import (
 )
 
 __all__ = [
-    "CONFIG_NAME", "DEFAULT_CHECKPOINT", "OBSERVATION_FIELDS", "WEIGHTS_NAME", "ExpertCheckpointError",
-    "actor_from_sb3_policy", "check_observation_env", "checkpoint_dir", "config_env_flags", "git_commit",
-    "load_expert", "observation_env_flags", "save_expert",
+    "CONFIG_NAME",
+    "DEFAULT_CHECKPOINT",
+    "OBSERVATION_FIELDS",
+    "WEIGHTS_NAME",
+    "ExpertCheckpointError",
+    "actor_from_sb3_policy",
+    "check_observation_env",
+    "checkpoint_dir",
+    "config_env_flags",
+    "git_commit",
+    "load_expert",
+    "observation_env_flags",
+    "save_expert",
 ]
 
 FORMAT_VERSION = 1
@@ -46,9 +56,16 @@ FORMAT_VERSION = 1
 # v1-v4's predate path_hint). A new observation field needs its entry here, with the value that reproduces the
 # world before it. path_clearance and path_lookahead shape the hinted path and are compared only with a hint.
 # (The first four are recorders.sim.config.V0_WORLD, not imported: this module does not import MuJoCo.)
-OBSERVATION_FIELDS: dict[str, Any] = {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy",
-                                      "path_hint": "none", "num_obstacle_clusters": 50, "obstacle_max_distance": 5.0,
-                                      "path_clearance": 0.22, "path_lookahead": 0.45}
+OBSERVATION_FIELDS: dict[str, Any] = {
+    "physics": "v0",
+    "clip_obstacle_features": False,
+    "obstacle_order": "xy",
+    "path_hint": "none",
+    "num_obstacle_clusters": 50,
+    "obstacle_max_distance": 5.0,
+    "path_clearance": 0.22,
+    "path_lookahead": 0.45,
+}
 
 
 class ExpertCheckpointError(ValueError):
@@ -141,9 +158,11 @@ def load_expert(
     weights_path, config_path = directory / WEIGHTS_NAME, directory / CONFIG_NAME
     for path in (weights_path, config_path):
         if not path.is_file():
-            hint = (" (the shipped default expert; train it with `lcla-train-expert`)"
-                    if directory == DEFAULT_CHECKPOINT
-                    else f" (a directory, or a shipped expert's name: {', '.join(shipped_names())})")
+            hint = (
+                " (the shipped default expert; train it with `lcla-train-expert`)"
+                if directory == DEFAULT_CHECKPOINT
+                else f" (a directory, or a shipped expert's name: {', '.join(shipped_names())})"
+            )
             raise FileNotFoundError(f"expert checkpoint file not found: {path}{hint}")
     config = read_json(config_path, "expert checkpoint config (lcla-train-expert writes it)", ExpertCheckpointError)
     version = _require(config, "format_version", config_path)
@@ -210,14 +229,16 @@ def check_observation_env(expert: FrozenExpert, env: Any) -> None:
         more = f" (and {len(differ) - 1} more field{'s' * (len(differ) > 2)})" if len(differ) > 1 else ""
         raise ExpertCheckpointError(
             f"{source}/{CONFIG_NAME}: field 'env_config.{name}' is {expected!r}, the env has {getattr(env, name)!r}"
-            f"{more}; evaluate or record this expert with {_flags(differ)}")
+            f"{more}; evaluate or record this expert with {_flags(differ)}"
+        )
 
 
 def observation_env_flags(directory: str | Path | None = None) -> str:
     """The ``--env.<field> <value>`` flags of checkpoint ``directory``'s ``OBSERVATION_FIELDS`` (for scripts;
     ``directory`` as ``load_expert`` takes it)."""
-    return config_env_flags(read_json(checkpoint_dir(directory) / CONFIG_NAME, "expert checkpoint config",
-                                      ExpertCheckpointError))
+    return config_env_flags(
+        read_json(checkpoint_dir(directory) / CONFIG_NAME, "expert checkpoint config", ExpertCheckpointError)
+    )
 
 
 def config_env_flags(config: dict[str, Any]) -> str:

@@ -40,8 +40,7 @@ def validate_dagger(cfg: TrainConfig) -> None:
         ("warm_start.label_clip", warm.label_clip, warm.label_clip > 0, "a positive bound"),
         ("dagger.iterations", dagger.iterations, dagger.iterations >= 0, "an integer >= 0"),
         ("dagger.episodes_per_goal", dagger.episodes_per_goal, dagger.episodes_per_goal >= 0, "an integer >= 0"),
-        ("dagger.episodes_procedural", dagger.episodes_procedural, dagger.episodes_procedural >= 0,
-         "an integer >= 0"),
+        ("dagger.episodes_procedural", dagger.episodes_procedural, dagger.episodes_procedural >= 0, "an integer >= 0"),
         ("dagger.beta", dagger.beta, 0.0 <= dagger.beta <= 1.0, "a probability in [0, 1]"),
         ("dagger.beta_decay", dagger.beta_decay, 0.0 <= dagger.beta_decay <= 1.0, "a factor in [0, 1]"),
         ("dagger.epochs", dagger.epochs, dagger.epochs >= 1, "an integer >= 1"),
@@ -51,11 +50,15 @@ def validate_dagger(cfg: TrainConfig) -> None:
         if not ok:
             raise ValueError(f"TrainConfig.{name}: expected {expected}, found {value!r}")
     if warm.method == "dagger" and warm.episodes_per_goal <= 0:
-        raise ValueError("TrainConfig.warm_start.episodes_per_goal: warm_start.method 'dagger' needs the BC round's "
-                         f"planner episodes (> 0), found {warm.episodes_per_goal}")
+        raise ValueError(
+            "TrainConfig.warm_start.episodes_per_goal: warm_start.method 'dagger' needs the BC round's "
+            f"planner episodes (> 0), found {warm.episodes_per_goal}"
+        )
     if warm.method == "dagger" and dagger.episodes_per_goal == 0 and dagger.episodes_procedural == 0:
-        raise ValueError("TrainConfig.dagger.episodes_per_goal: both it and dagger.episodes_procedural are 0; "
-                         "expected student episodes in at least one")
+        raise ValueError(
+            "TrainConfig.dagger.episodes_per_goal: both it and dagger.episodes_procedural are 0; "
+            "expected student episodes in at least one"
+        )
 
 
 def build_labelling_envs(cfg: TrainConfig) -> list[tuple[str, Any, Any]]:
@@ -95,14 +98,16 @@ def dagger_round(cfg: TrainConfig, built: list[tuple[str, Any, Any]], student: A
             _, env, planner = procedural[k]
             goals = env.unwrapped.spec_room.goal_names
             n = int((picks == k).sum())
-            jobs = [(goals[int(rng.integers(len(goals)))], seed + 1000 * (int(k) + 1) + i, warm.noise)
-                    for i in range(n)]
+            jobs = [
+                (goals[int(rng.integers(len(goals)))], seed + 1000 * (int(k) + 1) + i, warm.noise) for i in range(n)
+            ]
             parts.append(labelled_episodes(env, planner, jobs, rng, gamma, student, beta, warm.label_clip))
     out = {key: np.concatenate([p[key] for p in parts]) for key in ("obs", "actions", "returns")}
     episodes = [p["episodes"] for p in parts]
     out["success_rate"] = float(np.average([p["success_rate"] for p in parts], weights=episodes))
-    out["student_fraction"] = float(np.average([p["student_fraction"] for p in parts],
-                                               weights=[len(p["obs"]) for p in parts]))
+    out["student_fraction"] = float(
+        np.average([p["student_fraction"] for p in parts], weights=[len(p["obs"]) for p in parts])
+    )
     out["episodes"], out["beta"] = int(sum(episodes)), beta
     return out
 
@@ -112,15 +117,17 @@ def evaluate_student(cfg: TrainConfig, act: Any) -> dict[str, dict[str, float]]:
     keys = ("success_rate", "spl", "collision_rate", "timeout_rate")
     per_room = {}
     for room in cfg.eval_rooms or (cfg.env.room,):
-        result = evaluate_policy(act, replace(cfg.env, room=room, domain_randomization=False),
-                                 cfg.eval_episodes_per_goal, seed=12_345)
+        result = evaluate_policy(
+            act, replace(cfg.env, room=room, domain_randomization=False), cfg.eval_episodes_per_goal, seed=12_345
+        )
         per_room[room] = {k: float(result.overall[k]) for k in keys}
     per_room["mean"] = {k: float(np.mean([m[k] for m in per_room.values()])) for k in keys}
     return per_room
 
 
-def run_dagger(cfg: TrainConfig, policy: Any, demos: dict[str, np.ndarray], built: list[tuple[str, Any, Any]],
-               started: float) -> dict[str, Any]:
+def run_dagger(
+    cfg: TrainConfig, policy: Any, demos: dict[str, np.ndarray], built: list[tuple[str, Any, Any]], started: float
+) -> dict[str, Any]:
     """DAgger rounds 1..``dagger.iterations`` on ``policy`` (already fit to ``demos``, round 0). Leaves the
     selected round's weights in ``policy``; returns the log (also ``output_dir/dagger.json``)."""
     from .checkpoint import actor_from_sb3_policy, save_expert
@@ -130,10 +137,18 @@ def run_dagger(cfg: TrainConfig, policy: Any, demos: dict[str, np.ndarray], buil
     def snapshot(round_index: int, extra: dict) -> dict:
         expert = FrozenExpert(actor_from_sb3_policy(policy))
         evaluation = evaluate_student(cfg, expert.act)
-        entry = {"round": round_index, "samples": int(len(demos["obs"])), **extra, "eval": evaluation,
-                 "minutes": round((time.time() - started) / 60, 2)}
-        save_expert(expert, cfg.output_dir / f"expert_dagger_{round_index}",
-                    expert_config(cfg, 0, time.time() - started, evaluation["mean"]))
+        entry = {
+            "round": round_index,
+            "samples": int(len(demos["obs"])),
+            **extra,
+            "eval": evaluation,
+            "minutes": round((time.time() - started) / 60, 2),
+        }
+        save_expert(
+            expert,
+            cfg.output_dir / f"expert_dagger_{round_index}",
+            expert_config(cfg, 0, time.time() - started, evaluation["mean"]),
+        )
         logger.info("dagger round %d: %s", round_index, json.dumps(entry))
         return entry
 
@@ -147,9 +162,19 @@ def run_dagger(cfg: TrainConfig, policy: Any, demos: dict[str, np.ndarray], buil
         new = dagger_round(cfg, built, student, i)
         demos = {key: np.concatenate([demos[key], new[key]]) for key in ("obs", "actions", "returns")}
         fit = warm_start(policy, demos, cfg.dagger.epochs, cfg.seed + i)
-        history.append(snapshot(i, {"beta": new["beta"], "episodes": new["episodes"], "new_samples": len(new["obs"]),
-                                    "rollout_success": new["success_rate"],
-                                    "student_fraction": new["student_fraction"], "fit": fit}))
+        history.append(
+            snapshot(
+                i,
+                {
+                    "beta": new["beta"],
+                    "episodes": new["episodes"],
+                    "new_samples": len(new["obs"]),
+                    "rollout_success": new["success_rate"],
+                    "student_fraction": new["student_fraction"],
+                    "fit": fit,
+                },
+            )
+        )
         states.append(copy.deepcopy(policy.state_dict()))
     keys = [(h["eval"]["mean"]["success_rate"], h["eval"]["mean"]["spl"]) for h in history]
     chosen = max(range(len(keys)), key=lambda k: (keys[k], k)) if cfg.dagger.select else len(history) - 1

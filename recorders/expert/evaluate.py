@@ -37,15 +37,22 @@ class EvalResult:
     overall: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"room": self.room, "episodes_per_goal": self.episodes_per_goal, "seed": self.seed,
-                "overall": self.overall, "per_goal": self.per_goal}
+        return {
+            "room": self.room,
+            "episodes_per_goal": self.episodes_per_goal,
+            "seed": self.seed,
+            "overall": self.overall,
+            "per_goal": self.per_goal,
+        }
 
     def table(self) -> str:
         lines = [f"{'goal':<22} {'SR':>6} {'SPL':>6} {'coll':>6} {'timeout':>7}"]
         rows = [*self.per_goal.items(), ("OVERALL", self.overall)]
         for name, m in rows:
-            lines.append(f"{name:<22} {m['success_rate']:6.3f} {m['spl']:6.3f} {m['collision_rate']:6.3f} "
-                         f"{m['timeout_rate']:7.3f}")
+            lines.append(
+                f"{name:<22} {m['success_rate']:6.3f} {m['spl']:6.3f} {m['collision_rate']:6.3f} "
+                f"{m['timeout_rate']:7.3f}"
+            )
         return "\n".join(lines)
 
 
@@ -87,8 +94,14 @@ def evaluate_policy(
     return out
 
 
-def evaluate_rooms(policy: PolicyFn, env: EnvConfig, rooms: list[str], episodes_per_goal: int, seed: int = 10_000,
-                   progress: bool = False) -> dict[str, Any]:
+def evaluate_rooms(
+    policy: PolicyFn,
+    env: EnvConfig,
+    rooms: list[str],
+    episodes_per_goal: int,
+    seed: int = 10_000,
+    progress: bool = False,
+) -> dict[str, Any]:
     """``evaluate_policy`` in each of ``rooms`` (``env`` with its room replaced); the pooled overall metrics,
     per room, and every (room, goal) below SR 1 with its SR."""
     from dataclasses import replace
@@ -102,13 +115,26 @@ def evaluate_rooms(policy: PolicyFn, env: EnvConfig, rooms: list[str], episodes_
         per_room[room] = {"overall": result.overall, "per_goal": result.per_goal}
         episodes += [{**m, "n": m["episodes"]} for m in result.per_goal.values()]
     total = sum(e["n"] for e in episodes)
-    overall = {k: float(sum(e[k] * e["n"] for e in episodes) / total)
-               for k in ("success_rate", "spl", "collision_rate", "timeout_rate")}
-    failures = [{"room": r, "goal": g, "success_rate": m["success_rate"], "collision_rate": m["collision_rate"]}
-                for r, res in per_room.items() for g, m in res["per_goal"].items() if m["success_rate"] < 1.0]
-    return {"rooms": len(rooms), "episodes": total, "episodes_per_goal": episodes_per_goal, "seed": seed,
-            "start": env.start, "overall": overall, "failures": failures,
-            "per_room": {r: res["overall"] for r, res in per_room.items()}}
+    overall = {
+        k: float(sum(e[k] * e["n"] for e in episodes) / total)
+        for k in ("success_rate", "spl", "collision_rate", "timeout_rate")
+    }
+    failures = [
+        {"room": r, "goal": g, "success_rate": m["success_rate"], "collision_rate": m["collision_rate"]}
+        for r, res in per_room.items()
+        for g, m in res["per_goal"].items()
+        if m["success_rate"] < 1.0
+    ]
+    return {
+        "rooms": len(rooms),
+        "episodes": total,
+        "episodes_per_goal": episodes_per_goal,
+        "seed": seed,
+        "start": env.start,
+        "overall": overall,
+        "failures": failures,
+        "per_room": {r: res["overall"] for r, res in per_room.items()},
+    }
 
 
 @dataclass
@@ -142,9 +168,15 @@ def run_eval(cfg: EvalConfig) -> EvalResult | dict[str, Any]:
     if cfg.procedural_rooms > 0:
         rooms = [f"procedural:{cfg.procedural_seed + i}" for i in range(cfg.procedural_rooms)]
         summary = evaluate_rooms(policy, cfg.env, rooms, cfg.episodes_per_goal, cfg.seed, cfg.progress)
-        logger.info("%d procedural rooms (%s start), %d episodes: %s; %d (room, goal) pairs below SR 1: %s",
-                    len(rooms), cfg.env.start, summary["episodes"], summary["overall"], len(summary["failures"]),
-                    summary["failures"][:20])
+        logger.info(
+            "%d procedural rooms (%s start), %d episodes: %s; %d (room, goal) pairs below SR 1: %s",
+            len(rooms),
+            cfg.env.start,
+            summary["episodes"],
+            summary["overall"],
+            len(summary["failures"]),
+            summary["failures"][:20],
+        )
         if cfg.output:
             cfg.output.parent.mkdir(parents=True, exist_ok=True)
             cfg.output.write_text(json.dumps(summary, indent=2) + "\n")

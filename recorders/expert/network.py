@@ -83,7 +83,7 @@ class ExpertActor(nn.Module):
         Differentiable in ``z`` (no clamp, so no gradient dies where the clamp would saturate); the
         adapters' action-consistency loss compares these."""
         h = z
-        for layer in self.hidden[self.tap_index(latent_dim) + 1:]:
+        for layer in self.hidden[self.tap_index(latent_dim) + 1 :]:
             h = layer(h)
         return self.head(h)
 
@@ -95,7 +95,9 @@ class ExpertActor(nn.Module):
 
     def architecture(self) -> dict[str, Any]:
         return {
-            "obs_dim": self.obs_dim, "action_dim": self.action_dim, "hidden_dims": list(self.hidden_dims),
+            "obs_dim": self.obs_dim,
+            "action_dim": self.action_dim,
+            "hidden_dims": list(self.hidden_dims),
             "activation": self.activation_name,
         }
 
@@ -211,5 +213,7 @@ class FrozenExpert:
 
     def __repr__(self) -> str:
         arch = self.actor.architecture()
-        return (f"FrozenExpert({arch['obs_dim']} -> {' -> '.join(map(str, arch['hidden_dims']))} -> "
-                f"{arch['action_dim']}, {arch['activation']}, source={self.config.get('source', '?')!r})")
+        return (
+            f"FrozenExpert({arch['obs_dim']} -> {' -> '.join(map(str, arch['hidden_dims']))} -> "
+            f"{arch['action_dim']}, {arch['activation']}, source={self.config.get('source', '?')!r})"
+        )

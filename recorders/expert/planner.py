@@ -50,10 +50,17 @@ class GeodesicPlanner:
         return steer(wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw), slow_turns=2.0)
 
 
-def collect_demonstrations(env_config: EnvConfig | str, episodes_per_goal: int, action_noise: float, seed: int,
-                           reward_fn: Any, gamma: float, clearance: float = 0.22,
-                           label_clip: float = 1.0, built: tuple[Any, GeodesicPlanner] | None = None
-                           ) -> dict[str, np.ndarray]:
+def collect_demonstrations(
+    env_config: EnvConfig | str,
+    episodes_per_goal: int,
+    action_noise: float,
+    seed: int,
+    reward_fn: Any,
+    gamma: float,
+    clearance: float = 0.22,
+    label_clip: float = 1.0,
+    built: tuple[Any, GeodesicPlanner] | None = None,
+) -> dict[str, np.ndarray]:
     """Planner episodes for every goal; the executed action gets N(0, action_noise) (DART-style), the
     recorded label is the clean planner action. Also returns the discounted returns of ``reward_fn``'s
     reward (truncated episodes are not bootstrapped; the planner times out rarely). ``built``: an already
@@ -65,17 +72,28 @@ def collect_demonstrations(env_config: EnvConfig | str, episodes_per_goal: int, 
         planner = GeodesicPlanner(env, clearance=clearance)
     else:
         env, planner = built
-    jobs = [(g, seed + i, action_noise if i % 4 else 0.0)  # every fourth episode clean
-            for g in env.unwrapped.spec_room.goal_names for i in range(episodes_per_goal)]
+    jobs = [
+        (g, seed + i, action_noise if i % 4 else 0.0)  # every fourth episode clean
+        for g in env.unwrapped.spec_room.goal_names
+        for i in range(episodes_per_goal)
+    ]
     demos = labelled_episodes(env, planner, jobs, np.random.default_rng(seed), gamma, label_clip=label_clip)
-    logger.info("planner: %d episodes, success %.3f, %d samples", demos["episodes"], demos["success_rate"],
-                len(demos["obs"]))
+    logger.info(
+        "planner: %d episodes, success %.3f, %d samples", demos["episodes"], demos["success_rate"], len(demos["obs"])
+    )
     return demos
 
 
-def labelled_episodes(env: Any, planner: GeodesicPlanner, jobs: list[tuple[str, int, float]], rng: np.random.Generator,
-                      gamma: float, student: Any = None, beta: float = 1.0,
-                      label_clip: float = 1.0) -> dict[str, np.ndarray]:
+def labelled_episodes(
+    env: Any,
+    planner: GeodesicPlanner,
+    jobs: list[tuple[str, int, float]],
+    rng: np.random.Generator,
+    gamma: float,
+    student: Any = None,
+    beta: float = 1.0,
+    label_clip: float = 1.0,
+) -> dict[str, np.ndarray]:
     """Run ``jobs`` (goal, reset seed, action noise) in ``env`` and label every visited state with the planner's
     action from that state, clipped to +-``label_clip`` (0.5: the wheel-speed limit, 20 rad/s; 1: the action box).
 
@@ -109,10 +127,14 @@ def labelled_episodes(env: Any, planner: GeodesicPlanner, jobs: list[tuple[str, 
             returns.append(ret)
         ret_list.extend(reversed(returns))
     episodes = max(len(jobs), 1)
-    return {"obs": np.asarray(obs_list, np.float32).reshape(-1, env.observation_space.shape[0]),
-            "actions": np.asarray(act_list, np.float32).reshape(-1, 2),
-            "returns": np.asarray(ret_list, np.float32), "success_rate": np.float32(successes / episodes),
-            "episodes": len(jobs), "student_fraction": np.float32(student_steps / max(len(obs_list), 1))}
+    return {
+        "obs": np.asarray(obs_list, np.float32).reshape(-1, env.observation_space.shape[0]),
+        "actions": np.asarray(act_list, np.float32).reshape(-1, 2),
+        "returns": np.asarray(ret_list, np.float32),
+        "success_rate": np.float32(successes / episodes),
+        "episodes": len(jobs),
+        "student_fraction": np.float32(student_steps / max(len(obs_list), 1)),
+    }
 
 
 def warm_start(policy: Any, demos: dict[str, np.ndarray], epochs: int, seed: int, lr: float = 1e-3) -> dict:
@@ -129,7 +151,7 @@ def warm_start(policy: Any, demos: dict[str, np.ndarray], epochs: int, seed: int
         perm = torch.randperm(n, generator=gen)
         tot_a = tot_v = 0.0
         for k in range(0, n, batch):
-            idx = perm[k:k + batch]
+            idx = perm[k : k + batch]
             features = policy.extract_features(obs[idx], policy.features_extractor)
             latent_pi, latent_vf = policy.mlp_extractor(features)
             mean = policy.action_net(latent_pi)

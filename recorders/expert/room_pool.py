@@ -23,8 +23,10 @@ HELD_OUT_ROOMS = ("room_b",)  # zero-shot only: never trained on
 def training_rooms(base_room: str, procedural_rooms: int, procedural_seed: int) -> list[str]:
     """``base_room`` plus ``procedural:<seed>`` for ``procedural_rooms`` consecutive seeds."""
     if base_room in HELD_OUT_ROOMS:
-        raise ValueError(f"TrainConfig.env.room: {base_room!r} is held out (zero-shot evaluation only); expected "
-                         "room_a, a spec path or procedural:<seed>")
+        raise ValueError(
+            f"TrainConfig.env.room: {base_room!r} is held out (zero-shot evaluation only); expected "
+            "room_a, a spec path or procedural:<seed>"
+        )
     return [base_room] + [f"procedural:{procedural_seed + i}" for i in range(procedural_rooms)]
 
 

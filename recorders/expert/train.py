@@ -11,6 +11,7 @@ state for ``--resume true``: safetensors + JSON, no pickles), and ``expert_best/
 evaluated (``final_eval_*``) and copied there with a ``README.md`` card; ``--export_only true`` does
 only that, for an existing ``output_dir``.
 """
+
 from __future__ import annotations
 
 import json
@@ -54,6 +55,7 @@ def make_training_env(cfg: TrainConfig) -> Any:
                 env = RoomPoolEnv(per_env[rank], cfg.env, lambda e: wrap_training_reward(cfg, e))
             env.action_space.seed(cfg.seed + rank)
             return env
+
         return _make
 
     fns = [factory(i) for i in range(cfg.num_envs)]
@@ -75,15 +77,25 @@ def collect_warm_start(cfg: TrainConfig, built: list[tuple[str, Any, Any]] | Non
     for k, room in enumerate(training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed)):
         episodes = warm.episodes_per_goal if k == 0 else warm.episodes_per_goal_procedural
         if episodes > 0:
-            parts.append(collect_demonstrations(
-                cfg.env.with_overrides(room=room), episodes, warm.noise, cfg.seed + 50_000 + 1000 * k,
-                lambda env: wrap_training_reward(cfg, env), cfg.ppo.gamma, clearance=warm.clearance,
-                label_clip=warm.label_clip, built=None if built is None else built[k][1:]))
+            parts.append(
+                collect_demonstrations(
+                    cfg.env.with_overrides(room=room),
+                    episodes,
+                    warm.noise,
+                    cfg.seed + 50_000 + 1000 * k,
+                    lambda env: wrap_training_reward(cfg, env),
+                    cfg.ppo.gamma,
+                    clearance=warm.clearance,
+                    label_clip=warm.label_clip,
+                    built=None if built is None else built[k][1:],
+                )
+            )
     demos = {key: np.concatenate([p[key] for p in parts]) for key in ("obs", "actions", "returns")}
     weights = [len(p["obs"]) for p in parts]
     demos["success_rate"] = np.float32(np.average([p["success_rate"] for p in parts], weights=weights))
-    logger.info("warm start: %d rooms, %d samples, planner success %.3f", len(parts), len(demos["obs"]),
-                demos["success_rate"])
+    logger.info(
+        "warm start: %d rooms, %d samples, planner success %.3f", len(parts), len(demos["obs"]), demos["success_rate"]
+    )
     return demos
 
 
@@ -107,12 +119,23 @@ def train(cfg: TrainConfig) -> Path:
     ppo = cfg.ppo
     lr0, lr1 = ppo.learning_rate, ppo.learning_rate * ppo.lr_final_fraction
     model = PPO(
-        "MlpPolicy", venv, learning_rate=lambda progress: lr1 + (lr0 - lr1) * progress,
-        n_steps=ppo.n_steps, batch_size=ppo.batch_size, n_epochs=ppo.n_epochs, gamma=ppo.gamma,
-        gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range, ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef,
-        max_grad_norm=ppo.max_grad_norm, target_kl=ppo.target_kl,
+        "MlpPolicy",
+        venv,
+        learning_rate=lambda progress: lr1 + (lr0 - lr1) * progress,
+        n_steps=ppo.n_steps,
+        batch_size=ppo.batch_size,
+        n_epochs=ppo.n_epochs,
+        gamma=ppo.gamma,
+        gae_lambda=ppo.gae_lambda,
+        clip_range=ppo.clip_range,
+        ent_coef=ppo.ent_coef,
+        vf_coef=ppo.vf_coef,
+        max_grad_norm=ppo.max_grad_norm,
+        target_kl=ppo.target_kl,
         policy_kwargs=policy_kwargs(tuple(ppo.critic_dims), ppo.log_std_init, ppo.ortho_init),
-        seed=cfg.seed, device=cfg.device, verbose=0,
+        seed=cfg.seed,
+        device=cfg.device,
+        verbose=0,
     )
     best: dict[str, Any] = {}
     if cfg.warm_start.episodes_per_goal > 0 and not cfg.resume:
@@ -136,12 +159,20 @@ def train(cfg: TrainConfig) -> Path:
     model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=not cfg.resume)
     final = callback.evaluate_and_checkpoint()
     final_expert = FrozenExpert(actor_from_sb3_policy(model.policy))
-    save_expert(final_expert, cfg.output_dir / "expert_final",
-                expert_config(cfg, model.num_timesteps, time.time() - started, final))
+    save_expert(
+        final_expert,
+        cfg.output_dir / "expert_final",
+        expert_config(cfg, model.num_timesteps, time.time() - started, final),
+    )
     venv.close()
     chosen = cfg.output_dir / ("expert_best" if cfg.export == "best" else "expert_final")
-    logger.info("done: %d steps in %.1f min; best %s; exporting %s", model.num_timesteps,
-                (time.time() - started) / 60, best, chosen)
+    logger.info(
+        "done: %d steps in %.1f min; best %s; exporting %s",
+        model.num_timesteps,
+        (time.time() - started) / 60,
+        best,
+        chosen,
+    )
     if cfg.export_dir is not None:
         export(cfg, chosen, Path(cfg.export_dir))
     return chosen

@@ -96,8 +96,9 @@ def run_commit() -> str:
     return git_commit()
 
 
-def expert_config(cfg: TrainConfig, num_timesteps: int, wall_seconds: float,
-                  metrics: dict[str, float]) -> dict[str, Any]:
+def expert_config(
+    cfg: TrainConfig, num_timesteps: int, wall_seconds: float, metrics: dict[str, float]
+) -> dict[str, Any]:
     """What ``save_expert`` stores beside a trained expert: its env, how it was trained, its training eval."""
     return {
         "env_config": asdict(cfg.env),

@@ -50,8 +50,12 @@ def _register() -> None:
     for ids, world in ((ENV_IDS, {}), (V0_ENV_IDS, V0_WORLD)):
         for room, env_id in ids.items():
             if env_id not in gym.registry:
-                gym.register(id=env_id, entry_point="recorders.sim.env:ObjectNavEnv", kwargs={"room": room, **world},
-                             disable_env_checker=True)
+                gym.register(
+                    id=env_id,
+                    entry_point="recorders.sim.env:ObjectNavEnv",
+                    kwargs={"room": room, **world},
+                    disable_env_checker=True,
+                )
 
 
 _register()
@@ -66,7 +70,20 @@ def make_env(room: str | EnvConfig = "room_a", **kwargs) -> ObjectNavEnv:
 
 
 __all__ = [
-    "CAMERA_HEIGHT_OFFSETS", "ENV_IDS", "LIGHT_LEVELS", "RENDER_PRESETS", "V0_ENV_IDS", "V0_WORLD", "EnvConfig",
-    "ObjectNavEnv", "RewardConfig", "RoomSpec", "RoomSpecError", "available_rooms", "load_room", "make_env",
-    "observation_dim", "safe_goal",
+    "CAMERA_HEIGHT_OFFSETS",
+    "ENV_IDS",
+    "LIGHT_LEVELS",
+    "RENDER_PRESETS",
+    "V0_ENV_IDS",
+    "V0_WORLD",
+    "EnvConfig",
+    "ObjectNavEnv",
+    "RewardConfig",
+    "RoomSpec",
+    "RoomSpecError",
+    "available_rooms",
+    "load_room",
+    "make_env",
+    "observation_dim",
+    "safe_goal",
 ]

@@ -88,5 +88,11 @@ def load_catalogue(path: str | Path = CATALOGUE_PATH) -> Catalogue:
             seen[c.name] = i
         return out
 
-    return Catalogue(colors=colors, categories=many("categories", clutter=False), clutter=many("clutter", clutter=True),
-                     size_jitter=size_jitter, color_jitter=color_jitter, source=str(path))
+    return Catalogue(
+        colors=colors,
+        categories=many("categories", clutter=False),
+        clutter=many("clutter", clutter=True),
+        size_jitter=size_jitter,
+        color_jitter=color_jitter,
+        source=str(path),
+    )

@@ -34,8 +34,12 @@ PathHint = Literal["none", "pursuit"]  # EnvConfig.path_hint: what the last obst
 assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
 # Expert v1's world, EnvConfig's defaults before env v1 (the gym ids lcla/ObjectNav-Room*-v0 keep it):
 # --env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy --env.path_hint none
-V0_WORLD: dict[str, object] = {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy",
-                               "path_hint": "none"}
+V0_WORLD: dict[str, object] = {
+    "physics": "v0",
+    "clip_obstacle_features": False,
+    "obstacle_order": "xy",
+    "path_hint": "none",
+}
 
 
 # Two robot dynamics (EnvConfig.physics; mjcf.py builds the robot from them). "v1" (issue 8): the chassis is heavy
@@ -182,20 +186,32 @@ class EnvConfig:
                 f"{self.camera_height + self.camera_height_offset:.2f} m; expected a height in [0.05, "
                 f"{self.camera_height + 1.0:.2f}] m"
             )
-        for name in ("physics_dt", "episode_seconds", "action_scale", "obstacle_max_distance", "occupancy_cell",
-                     "path_lookahead"):
+        for name in (
+            "physics_dt",
+            "episode_seconds",
+            "action_scale",
+            "obstacle_max_distance",
+            "occupancy_cell",
+            "path_lookahead",
+        ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"EnvConfig.{name}: expected a positive number, found {getattr(self, name)}")
         if self.start_clearance < self.robot_radius:
-            raise ValueError(f"EnvConfig.start_clearance: {self.start_clearance} m is less than the robot radius "
-                             f"{self.robot_radius} m; expected >= robot_radius")
+            raise ValueError(
+                f"EnvConfig.start_clearance: {self.start_clearance} m is less than the robot radius "
+                f"{self.robot_radius} m; expected >= robot_radius"
+            )
         if self.path_clearance < 0:
             raise ValueError(f"EnvConfig.path_clearance: expected a distance >= 0 m, found {self.path_clearance}")
         if self.start_max_path_fraction is not None and not self.start_max_path_fraction > 0:
-            raise ValueError("EnvConfig.start_max_path_fraction: expected a share > 0 of the reachable distance (or "
-                             f"None), found {self.start_max_path_fraction}")
+            raise ValueError(
+                "EnvConfig.start_max_path_fraction: expected a share > 0 of the reachable distance (or "
+                f"None), found {self.start_max_path_fraction}"
+            )
         if self.start_min_goal_distance < 0 or self.start_max_tries < 1:
-            raise ValueError("EnvConfig.start_min_goal_distance must be >= 0 and start_max_tries >= 1, found "
-                             f"{self.start_min_goal_distance} and {self.start_max_tries}")
+            raise ValueError(
+                "EnvConfig.start_min_goal_distance must be >= 0 and start_max_tries >= 1, found "
+                f"{self.start_min_goal_distance} and {self.start_max_tries}"
+            )
         if self.decimation < 1 or self.substeps < 1 or self.num_obstacle_clusters < 1:
             raise ValueError("EnvConfig.decimation, substeps and num_obstacle_clusters must be >= 1")

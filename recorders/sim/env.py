@@ -172,11 +172,14 @@ class ObjectNavEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.map: StaticMap = static_map(self.spec_room, config, self.model)
         # Exact geodesics (SPL's L, random-start reachability) over the robot-inflated obstacles.
-        self.geodesic: VisibilityGraph = visibility_graph(self.spec_room, self.model, config.robot_radius,
-                                                          config.obstacle_height)
+        self.geodesic: VisibilityGraph = visibility_graph(
+            self.spec_room, self.model, config.robot_radius, config.obstacle_height
+        )
         if not self.geodesic.is_free(self.spec_room.start)[0]:
-            raise ValueError(f"{self.spec_room.source}: start {list(self.spec_room.start)} is inside an obstacle "
-                             f"(inflated by the robot radius {config.robot_radius} m); expected free floor")
+            raise ValueError(
+                f"{self.spec_room.source}: start {list(self.spec_room.start)} is inside an obstacle "
+                f"(inflated by the robot radius {config.robot_radius} m); expected free floor"
+            )
         self._clusters = np.asarray(self.map.clusters, dtype=np.float64)
         self._cluster_x, self._cluster_y = (np.ascontiguousarray(column) for column in self._clusters.T)
         self._feature_work = np.zeros((OBSTACLE_FEATURES, len(self._clusters)))  # the features before slot order
@@ -184,8 +187,9 @@ class ObjectNavEnv(gym.Env):
         # The planner's pursuit point, the optional path hint of the last obstacle slot (pursuit.py)
         self.path_guide: PathGuide | None = None
         if config.path_hint == "pursuit":
-            self.path_guide = PathGuide(self.spec_room, self.model, config, config.path_clearance,
-                                        config.path_lookahead, self.geodesic)
+            self.path_guide = PathGuide(
+                self.spec_room, self.model, config, config.path_clearance, config.path_lookahead, self.geodesic
+            )
         self._nstep = config.decimation * config.substeps
 
         m = self.model
@@ -341,8 +345,9 @@ class ObjectNavEnv(gym.Env):
     def _geodesic_to_goal(self, xy: np.ndarray) -> float:
         """The exact geodesic from ``xy`` to the success disc (Habitat's end-of-episode distance to goal); the
         straight line where no free path exists (a robot pressed into an obstacle)."""
-        distance = self.geodesic.distance(np.asarray(xy, dtype=np.float64), self.goal_position,
-                                          self.config.success_distance)
+        distance = self.geodesic.distance(
+            np.asarray(xy, dtype=np.float64), self.goal_position, self.config.success_distance
+        )
         if not math.isfinite(distance):
             distance = max(0.0, float(np.linalg.norm(self.goal_position - xy)) - self.config.success_distance)
         return float(distance)
@@ -375,7 +380,7 @@ class ObjectNavEnv(gym.Env):
 
     def _pose(self) -> tuple[float, float, float]:
         x, y, _, qw, qx, qy, qz = self.data.qpos[0:7].tolist()
-        return x, y, math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy ** 2 + qz ** 2))
+        return x, y, math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
 
     def proprioception(self) -> np.ndarray:
         """The robot's own measurements at the latest observation, ``float32 (4,)`` in
@@ -397,10 +402,15 @@ class ObjectNavEnv(gym.Env):
         left, right = self._wheel_dofs
         obs = self._obs_buffer
         obs[0:9] = (
-            gx, gy, math.sin(bearing), math.cos(bearing),
-            c * vx_w + s * vy_w, -s * vx_w + c * vy_w,
+            gx,
+            gy,
+            math.sin(bearing),
+            math.cos(bearing),
+            c * vx_w + s * vy_w,
+            -s * vx_w + c * vy_w,
             qvel[5],  # free joint angular velocity is in the body frame
-            qvel[left], qvel[right],
+            qvel[left],
+            qvel[right],
         )
         # Cluster k relative to the robot, in the world frame (rx, ry) and the body frame (columns of ``work``).
         rx, ry, tmp, work = self._cluster_x - x, self._cluster_y - y, self._work_column, self._feature_work

@@ -131,10 +131,16 @@ class VisibilityGraph:
         import shapely
 
         coo = self.graph.tocoo()
-        return {"free_wkb": np.frombuffer(shapely.to_wkb(self.free), np.uint8),
-                "obstacles_wkb": np.frombuffer(shapely.to_wkb(self.obstacles), np.uint8),
-                "nodes": self.nodes, "prev": self.prev, "next": self.next,
-                "edge_row": coo.row, "edge_col": coo.col, "edge_length": coo.data}
+        return {
+            "free_wkb": np.frombuffer(shapely.to_wkb(self.free), np.uint8),
+            "obstacles_wkb": np.frombuffer(shapely.to_wkb(self.obstacles), np.uint8),
+            "nodes": self.nodes,
+            "prev": self.prev,
+            "next": self.next,
+            "edge_row": coo.row,
+            "edge_col": coo.col,
+            "edge_length": coo.data,
+        }
 
     @classmethod
     def from_arrays(cls, z) -> VisibilityGraph:
@@ -145,8 +151,14 @@ class VisibilityGraph:
         shapely.prepare(free)
         n = len(z["nodes"])
         graph = coo_matrix((z["edge_length"], (z["edge_row"], z["edge_col"])), shape=(n, n)).tocsr()
-        return cls(free=free, obstacles=shapely.from_wkb(z["obstacles_wkb"].tobytes()), nodes=z["nodes"],
-                   prev=z["prev"], next=z["next"], graph=graph)
+        return cls(
+            free=free,
+            obstacles=shapely.from_wkb(z["obstacles_wkb"].tobytes()),
+            nodes=z["nodes"],
+            prev=z["prev"],
+            next=z["next"],
+            graph=graph,
+        )
 
     # ---------------------------------------------------------------- queries
     def is_free(self, points: np.ndarray) -> np.ndarray:
@@ -190,8 +202,10 @@ class VisibilityGraph:
         finite = np.nonzero(np.isfinite(leg))[0]
         coo = self.graph.tocoo()
         full = coo_matrix(
-            (np.concatenate([coo.data, np.maximum(leg[finite], _EPS)]),
-             (np.concatenate([coo.row, np.full(len(finite), n)]), np.concatenate([coo.col, finite]))),
+            (
+                np.concatenate([coo.data, np.maximum(leg[finite], _EPS)]),
+                (np.concatenate([coo.row, np.full(len(finite), n)]), np.concatenate([coo.col, finite])),
+            ),
             shape=(n + 1, n + 1),
         ).tocsr()
         dist, pred = dijkstra(full, directed=False, indices=n, return_predecessors=True)
@@ -201,8 +215,9 @@ class VisibilityGraph:
         for component in range(space.groups):
             ids = np.nonzero(np.isfinite(dist) & (space.node_component == component))[0]
             reachable[component] = _Nodes.of(ids, self.nodes, self.prev, self.next, dist)
-        self._fields[key] = GoalField(dist, pred[:n], [RegionPiece(p, space.piece_component(p)) for p in pieces],
-                                      end, reachable)
+        self._fields[key] = GoalField(
+            dist, pred[:n], [RegionPiece(p, space.piece_component(p)) for p in pieces], end, reachable
+        )
         self._last_field = (exact, self._fields[key])
         return self._fields[key]
 
@@ -270,7 +285,7 @@ class VisibilityGraph:
         chain = field.chain(via, self.nodes)
         points = np.empty((len(prefix) + len(chain), 2))
         points[: len(prefix)] = prefix
-        points[len(prefix):] = chain
+        points[len(prefix) :] = chain
         return points, best + extra
 
     def _direct_leg(self, start: np.ndarray, field: GoalField, component: int) -> tuple[float, np.ndarray | None]:
@@ -387,8 +402,17 @@ class _Nodes(NamedTuple):
     @classmethod
     def of(cls, ids: np.ndarray, nodes: np.ndarray, prev: np.ndarray, nxt: np.ndarray, dist: np.ndarray) -> _Nodes:
         xy, to_prev, to_next = nodes[ids], prev[ids] - nodes[ids], nxt[ids] - nodes[ids]
-        return cls(ids, xy, xy[:, 0].copy(), xy[:, 1].copy(), to_prev[:, 0].copy(), to_prev[:, 1].copy(),
-                   to_next[:, 0].copy(), to_next[:, 1].copy(), dist[ids])
+        return cls(
+            ids,
+            xy,
+            xy[:, 0].copy(),
+            xy[:, 1].copy(),
+            to_prev[:, 0].copy(),
+            to_prev[:, 1].copy(),
+            to_next[:, 0].copy(),
+            to_next[:, 1].copy(),
+            dist[ids],
+        )
 
     def subset(self, rows: np.ndarray) -> _Nodes:
         return _Nodes(*(column[rows] for column in self))
@@ -470,8 +494,9 @@ def _edges(free, nodes: np.ndarray, prev: np.ndarray, nxt: np.ndarray):
     lines = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
     visible = shapely.covers(free, lines)
     i, j, length = i[visible], j[visible], length[visible]
-    graph = coo_matrix((np.concatenate([length, length]), (np.concatenate([i, j]), np.concatenate([j, i]))),
-                       shape=(n, n))
+    graph = coo_matrix(
+        (np.concatenate([length, length]), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n)
+    )
     return graph.tocsr()
 
 
@@ -484,9 +509,17 @@ def visibility_graph(
 ) -> VisibilityGraph:
     """The room's graph for this inflation, cached in memory and on disk per room fingerprint (the spec's
     digest), next to the occupancy maps (``$LCLA_CACHE_DIR``)."""
-    key = cache_key({"digest": spec.digest, "inflation": round(inflation, 6), "height": round(obstacle_height, 6),
-                     "arc_segments": ARC_SEGMENTS, "version": 1})
+    key = cache_key(
+        {
+            "digest": spec.digest,
+            "inflation": round(inflation, 6),
+            "height": round(obstacle_height, 6),
+            "arc_segments": ARC_SEGMENTS,
+            "version": 1,
+        }
+    )
     if key not in _MEMORY:
+
         def compute() -> dict[str, np.ndarray]:
             footprints = obstacle_footprints(model, obstacle_height, spec.source)
             return VisibilityGraph.build(footprints, spec.bounds, inflation).to_arrays()

@@ -21,12 +21,25 @@ def room_layout(env: ObjectNavEnv) -> dict[str, Any]:
         variants = [safe_goal(np.asarray(t, float), spec, cfg).round(4).tolist() for t in obj.targets]
         goals.append({"index": index, "name": obj.name, "label": obj.label, "positions": variants})
     return {
-        "room": spec.name, "source_digest": spec.digest, "bounds": list(spec.bounds), "start": list(spec.start),
+        "room": spec.name,
+        "source_digest": spec.digest,
+        "bounds": list(spec.bounds),
+        "start": list(spec.start),
         "walls": [{"from": list(w.start), "to": list(w.end), "thickness": w.thickness} for w in spec.walls],
-        "objects": [{"name": o.name, "label": o.label, "rgba": list(o.rgba), "pos": list(o.pos),
-                     "footprint": footprints(o)} for o in spec.objects],
-        "clutter": [{"name": o.name, "label": o.name.replace("_", " "), "rgba": list(o.rgba), "pos": list(o.pos),
-                     "footprint": footprints(o)} for o in spec.clutter],
+        "objects": [
+            {"name": o.name, "label": o.label, "rgba": list(o.rgba), "pos": list(o.pos), "footprint": footprints(o)}
+            for o in spec.objects
+        ],
+        "clutter": [
+            {
+                "name": o.name,
+                "label": o.name.replace("_", " "),
+                "rgba": list(o.rgba),
+                "pos": list(o.pos),
+                "footprint": footprints(o),
+            }
+            for o in spec.clutter
+        ],
         "obstacle_clusters": np.asarray(env.map.clusters).round(4).tolist(),
         "goals": goals,
         "success_distance": cfg.success_distance,

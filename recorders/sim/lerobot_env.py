@@ -41,30 +41,45 @@ class LeRobotNavEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": schema.FPS}
 
-    def __init__(self, room: str = "room_a", image_size: tuple[int, int] = (224, 224), start: str = "fixed",
-                 episode_seconds: float | None = None, domain_randomization: bool = False,
-                 render_mode: str = "rgb_array"):
-        overrides: dict[str, Any] = {"room": room, "image_size": tuple(image_size), "start": start,
-                                     "domain_randomization": domain_randomization}
+    def __init__(
+        self,
+        room: str = "room_a",
+        image_size: tuple[int, int] = (224, 224),
+        start: str = "fixed",
+        episode_seconds: float | None = None,
+        domain_randomization: bool = False,
+        render_mode: str = "rgb_array",
+    ):
+        overrides: dict[str, Any] = {
+            "room": room,
+            "image_size": tuple(image_size),
+            "start": start,
+            "domain_randomization": domain_randomization,
+        }
         if episode_seconds is not None:
             overrides["episode_seconds"] = episode_seconds
         self.env = ObjectNavEnv(config=EnvConfig(**overrides))
         self.render_mode = render_mode
         self.prompts = room_prompt_set(self.env.spec_room)
         h, w = self.env.config.image_size
-        self.observation_space = gym.spaces.Dict({
-            "pixels": gym.spaces.Dict({schema.DEFAULT_CAMERA: gym.spaces.Box(0, 255, (h, w, 3), np.uint8)}),
-            "environment_state": self.env.observation_space,
-            "agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(schema.ROBOT_STATE_NAMES),), np.float32),
-        })
+        self.observation_space = gym.spaces.Dict(
+            {
+                "pixels": gym.spaces.Dict({schema.DEFAULT_CAMERA: gym.spaces.Box(0, 255, (h, w, 3), np.uint8)}),
+                "environment_state": self.env.observation_space,
+                "agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(schema.ROBOT_STATE_NAMES),), np.float32),
+            }
+        )
         self.action_space = self.env.action_space
         self.task_description = ""
         self.task = ""
         self._success = False
 
     def _obs(self, state: np.ndarray) -> dict[str, Any]:
-        return {"pixels": {schema.DEFAULT_CAMERA: self.env.render()}, "environment_state": state,
-                "agent_pos": self.env.proprioception()}
+        return {
+            "pixels": {schema.DEFAULT_CAMERA: self.env.render()},
+            "environment_state": state,
+            "agent_pos": self.env.proprioception(),
+        }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -100,18 +115,21 @@ class LclaNavEnvConfig(LeRobotEnvConfig):
     image_width: int = 224  # camera frame width
     start: str = "fixed"  # fixed (the appendix) or random (the main text)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=lambda: {
-        "action": schema.ACTION,
-        f"pixels/{schema.DEFAULT_CAMERA}": schema.image_key(),
-        "environment_state": schema.STATE,
-        "agent_pos": schema.ROBOT_STATE,  # lerobot's preprocess_observation maps agent_pos to observation.state
-    })
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            "action": schema.ACTION,
+            f"pixels/{schema.DEFAULT_CAMERA}": schema.image_key(),
+            "environment_state": schema.STATE,
+            "agent_pos": schema.ROBOT_STATE,  # lerobot's preprocess_observation maps agent_pos to observation.state
+        }
+    )
 
     def __post_init__(self) -> None:
         self.features = {
             "action": PolicyFeature(type=FeatureType.ACTION, shape=(schema.ACTION_DIM,)),
-            f"pixels/{schema.DEFAULT_CAMERA}": PolicyFeature(type=FeatureType.VISUAL,
-                                                            shape=(self.image_height, self.image_width, 3)),
+            f"pixels/{schema.DEFAULT_CAMERA}": PolicyFeature(
+                type=FeatureType.VISUAL, shape=(self.image_height, self.image_width, 3)
+            ),
             "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(schema.STATE_DIM,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(len(schema.ROBOT_STATE_NAMES),)),
         }
@@ -126,8 +144,13 @@ class LclaNavEnvConfig(LeRobotEnvConfig):
 
     @property
     def gym_kwargs(self) -> dict:
-        return {"room": self.task, "image_size": (self.image_height, self.image_width), "start": self.start,
-                "episode_seconds": self.episode_length / self.fps, "max_episode_steps": self.episode_length}
+        return {
+            "room": self.task,
+            "image_size": (self.image_height, self.image_width),
+            "start": self.start,
+            "episode_seconds": self.episode_length / self.fps,
+            "max_episode_steps": self.episode_length,
+        }
 
 
 if GYM_ID not in gym.registry:

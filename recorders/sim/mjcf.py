@@ -55,7 +55,7 @@ def _part_geom(obj: RoomObject, index: int, part: Part) -> str:
 def _object_body(obj: RoomObject, group: str) -> str:
     geoms = "\n".join(_part_geom(obj, i, p) for i, p in enumerate(obj.parts))
     return (
-        f'    <!-- {group}: {obj.label} -->\n'
+        f"    <!-- {group}: {obj.label} -->\n"
         f'    <body name="{obj.name}" pos="{obj.pos[0]:.6g} {obj.pos[1]:.6g} 0" '
         f'euler="0 0 {math.degrees(obj.yaw):.6g}">\n{geoms}\n    </body>'
     )
@@ -80,9 +80,14 @@ def _robot(config: EnvConfig) -> str:
     mast_top = cam_z - 0.01
     cx, cy, cz = CHASSIS_HALF
     caster_z = -(WHEEL_RADIUS - CASTER_RADIUS)
-    front_caster = "" if dyn.front_caster_gap is None else (
-        f'      <geom name="front_caster" class="caster" size="{CASTER_RADIUS}" '
-        f'pos="{cx - CASTER_RADIUS:.6g} 0 {caster_z + dyn.front_caster_gap:.6g}"/>')
+    front_caster = (
+        ""
+        if dyn.front_caster_gap is None
+        else (
+            f'      <geom name="front_caster" class="caster" size="{CASTER_RADIUS}" '
+            f'pos="{cx - CASTER_RADIUS:.6g} 0 {caster_z + dyn.front_caster_gap:.6g}"/>'
+        )
+    )
     if dyn.wheel_collision == "sphere":
         tire = f'class="wheel" type="sphere" size="{WHEEL_RADIUS}" rgba="0 0 0 0"'
         visual = '        <geom name="{side}_wheel_visual" class="wheel_visual"/>\n'  # the drawn tyre

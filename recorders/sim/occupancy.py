@@ -74,9 +74,17 @@ MAP_KEYS = ("origin", "cell", "occupied", "clusters")
 
 
 def static_map(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> StaticMap:
-    key = cache_key({"digest": spec.digest, "cell": config.occupancy_cell, "k": config.num_obstacle_clusters,
-                     "height": config.obstacle_height, "version": 3})
+    key = cache_key(
+        {
+            "digest": spec.digest,
+            "cell": config.occupancy_cell,
+            "k": config.num_obstacle_clusters,
+            "height": config.obstacle_height,
+            "version": 3,
+        }
+    )
     if key not in _MEMORY:
+
         def compute() -> dict[str, np.ndarray]:
             m = compute_static_map(spec, config, model)
             return {"origin": m.origin, "cell": np.asarray(m.cell), "occupied": m.occupied, "clusters": m.clusters}
@@ -119,8 +127,7 @@ def occupancy_grid(spec: RoomSpec, config: EnvConfig, model: mujoco.MjModel) -> 
             inside = np.sum(local**2, axis=-1) <= size[0] ** 2
         else:
             name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
-            raise ValueError(f"{spec.source}: geom {name!r} has a type "
-                             f"the occupancy map does not handle ({kind})")
+            raise ValueError(f"{spec.source}: geom {name!r} has a type the occupancy map does not handle ({kind})")
         occupied[np.ix_(rows, cols)] |= inside.any(axis=-1)
     return origin, occupied
 

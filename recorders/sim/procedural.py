@@ -79,10 +79,13 @@ def _local_footprint(parts: tuple[Part, ...]):
     """The parts' top-down outline in the object frame (``spec_geometry.footprints``, as ``lcla-browse`` draws it)."""
     import shapely
 
-    probe = RoomObject(name="probe", category="probe", color="plain", rgba=(0, 0, 0, 1), pos=(0.0, 0.0), yaw=0.0,
-                       parts=parts)
-    shapes = [shapely.Polygon(f["polygon"]) if "polygon" in f else shapely.Point(f["circle"][:2]).buffer(f["circle"][2])
-              for f in footprints(probe)]
+    probe = RoomObject(
+        name="probe", category="probe", color="plain", rgba=(0, 0, 0, 1), pos=(0.0, 0.0), yaw=0.0, parts=parts
+    )
+    shapes = [
+        shapely.Polygon(f["polygon"]) if "polygon" in f else shapely.Point(f["circle"][:2]).buffer(f["circle"][2])
+        for f in footprints(probe)
+    ]
     return shapely.union_all(shapes).envelope  # its bounding box: furniture is placed by its extent
 
 
@@ -140,12 +143,16 @@ class _Layout:
             opening = float(rng.uniform(*gen.opening_range))
             center = float(rng.uniform(y0 + opening / 2 + 0.3, y1 - opening / 2 - 0.3))
             low, high = _r(center - opening / 2, 3), _r(center + opening / 2, 3)
-            self.walls += [Wall((x, _r(y0 - o, 3)), (x, low), WALL_THICKNESS, WALL_HEIGHT),
-                           Wall((x, high), (x, _r(y1 + o, 3)), WALL_THICKNESS, WALL_HEIGHT)]
+            self.walls += [
+                Wall((x, _r(y0 - o, 3)), (x, low), WALL_THICKNESS, WALL_HEIGHT),
+                Wall((x, high), (x, _r(y1 + o, 3)), WALL_THICKNESS, WALL_HEIGHT),
+            ]
             half = WALL_THICKNESS / 2
-            self.blocked += [shapely.box(x - half, y0 - o, x + half, low + half),
-                             shapely.box(x - half, high - half, x + half, y1 + o),
-                             shapely.box(x - gen.opening_keepout, low, x + gen.opening_keepout, high)]
+            self.blocked += [
+                shapely.box(x - half, y0 - o, x + half, low + half),
+                shapely.box(x - half, high - half, x + half, y1 + o),
+                shapely.box(x - gen.opening_keepout, low, x + gen.opening_keepout, high),
+            ]
 
     def _fits(self, shape, *, collide: bool) -> bool:
         import shapely
@@ -191,9 +198,13 @@ class _Layout:
                 if collide:
                     self.blocked.append(shape)
                 return RoomObject(
-                    name=name, category=category.name if target else "clutter",
-                    color=color_name if target else "plain", rgba=(*(_r(c, 3) for c in rgb), 1.0),
-                    pos=(px, py), yaw=math.radians(yaw_deg), parts=parts,
+                    name=name,
+                    category=category.name if target else "clutter",
+                    color=color_name if target else "plain",
+                    rgba=(*(_r(c, 3) for c in rgb), 1.0),
+                    pos=(px, py),
+                    yaw=math.radians(yaw_deg),
+                    parts=parts,
                     targets=((px, py),) if target else (),
                 )
         return None
@@ -206,22 +217,40 @@ class _Layout:
         ambient, head = float(rng.uniform(*gen.ambient_range)), float(rng.uniform(*gen.headlight_range))
         rgb = lambda v: tuple(_r(c, 3) for c in v)  # noqa: E731
         appearance = Appearance(
-            floor_rgb1=rgb(floor), floor_rgb2=rgb(floor * rng.uniform(0.85, 0.95)),
+            floor_rgb1=rgb(floor),
+            floor_rgb2=rgb(floor * rng.uniform(0.85, 0.95)),
             floor_texture=gen.floor_textures[int(rng.integers(len(gen.floor_textures)))],
             floor_repeat=float(gen.floor_repeat_choices[int(rng.integers(len(gen.floor_repeat_choices)))]),
-            wall_rgb1=rgb(wall), wall_rgb2=rgb(wall * (0.9 if wall_tex == "gradient" else 1.0)),
-            wall_texture=wall_tex, ambient=rgb((ambient,) * 3), headlight=rgb((head,) * 3),
+            wall_rgb1=rgb(wall),
+            wall_rgb2=rgb(wall * (0.9 if wall_tex == "gradient" else 1.0)),
+            wall_texture=wall_tex,
+            ambient=rgb((ambient,) * 3),
+            headlight=rgb((head,) * 3),
         )
         x0, y0, x1, y1 = self.bounds
         sun = float(rng.uniform(*gen.sun_range))
         tint = np.array((1.0, 0.98, 0.92) if rng.uniform() < 0.5 else (0.92, 0.96, 1.0))
-        lights = [Light(pos=(0.0, 0.0, 6.0), dir=rgb((*rng.uniform(-0.3, 0.3, 2), -1.0)), diffuse=rgb(sun * tint),
-                        directional=True, cast_shadow=True)]
+        lights = [
+            Light(
+                pos=(0.0, 0.0, 6.0),
+                dir=rgb((*rng.uniform(-0.3, 0.3, 2), -1.0)),
+                diffuse=rgb(sun * tint),
+                directional=True,
+                cast_shadow=True,
+            )
+        ]
         for _ in range(int(rng.integers(gen.lamps_range[0], gen.lamps_range[1] + 1))):
             px, py = rng.uniform((x0, y0), (x1, y1))
             level = float(rng.uniform(*gen.lamp_range))
-            lights.append(Light(pos=(_r(px, 2), _r(py, 2), 2.4), dir=(0.0, 0.0, -1.0), diffuse=rgb((level,) * 3),
-                                directional=False, cast_shadow=False))
+            lights.append(
+                Light(
+                    pos=(_r(px, 2), _r(py, 2), 2.4),
+                    dir=(0.0, 0.0, -1.0),
+                    diffuse=rgb((level,) * 3),
+                    directional=False,
+                    cast_shadow=False,
+                )
+            )
         return appearance, tuple(lights)
 
 
@@ -250,10 +279,17 @@ def _draw(seed: int, rng: np.random.Generator, gen: RoomGenConfig, catalogue: Ca
             clutter.append(item)
     appearance, lights = layout.appearance_and_lights()
     return RoomSpec(
-        name=f"procedural_{seed}", description=f"Procedural room, seed {seed}: {len(objects)} targets, "
-        f"{len(layout.walls) - 4} partition wall segments.", bounds=layout.bounds,
-        start=(0.0, 0.0), walls=tuple(layout.walls), objects=tuple(objects), clutter=tuple(clutter),
-        lights=lights, appearance=appearance, source=f"{PREFIX}{seed}",
+        name=f"procedural_{seed}",
+        description=f"Procedural room, seed {seed}: {len(objects)} targets, "
+        f"{len(layout.walls) - 4} partition wall segments.",
+        bounds=layout.bounds,
+        start=(0.0, 0.0),
+        walls=tuple(layout.walls),
+        objects=tuple(objects),
+        clutter=tuple(clutter),
+        lights=lights,
+        appearance=appearance,
+        source=f"{PREFIX}{seed}",
     )
 
 
@@ -328,8 +364,9 @@ def parse_procedural(room: str) -> int | None:
     """The seed of ``"procedural:<seed>"``, None for any other room name; a bad seed is an error."""
     if not room.startswith(PREFIX):
         return None
-    text = room[len(PREFIX):]
+    text = room[len(PREFIX) :]
     if not text.isdigit():
-        raise RoomSpecError(f"room {room!r}: expected 'procedural:<seed>' with a non-negative integer seed, "
-                            f"found {text!r}")
+        raise RoomSpecError(
+            f"room {room!r}: expected 'procedural:<seed>' with a non-negative integer seed, found {text!r}"
+        )
     return int(text)

@@ -50,12 +50,21 @@ class PathGuide:
     target, ``inf`` when no path exists and the goal is returned). The last query is memoised, so the env's
     hint and the planner's label at the same pose cost one search."""
 
-    def __init__(self, spec: Any, model: Any, config: Any, clearance: float, lookahead: float,
-                 geodesic: VisibilityGraph | None = None):
+    def __init__(
+        self,
+        spec: Any,
+        model: Any,
+        config: Any,
+        clearance: float,
+        lookahead: float,
+        geodesic: VisibilityGraph | None = None,
+    ):
         self.config = config
         self.clearance, self.lookahead = float(clearance), float(lookahead)
-        self.levels = [(c, visibility_graph(spec, model, config.robot_radius + c, config.obstacle_height))
-                       for c in clearance_levels(clearance)]
+        self.levels = [
+            (c, visibility_graph(spec, model, config.robot_radius + c, config.obstacle_height))
+            for c in clearance_levels(clearance)
+        ]
         if geodesic is None:
             geodesic = visibility_graph(spec, model, config.robot_radius, config.obstacle_height)
         self.levels.append((0.0, geodesic))

@@ -57,14 +57,20 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
     loaded = load_room(toml_path)
     if dataclasses.replace(loaded, source=spec.source) != spec or loaded.digest != spec.digest:
         raise CommandError(f"{toml_path}: the written spec does not load back as the generated room")
-    log.info("wrote %s (%d targets, %d clutter, %d walls)", toml_path, len(spec.objects), len(spec.clutter),
-             len(spec.walls))
+    log.info(
+        "wrote %s (%d targets, %d clutter, %d walls)", toml_path, len(spec.objects), len(spec.clutter), len(spec.walls)
+    )
     png_path = None
     if cfg.png:
         env_cfg = EnvConfig()
         model = mujoco.MjModel.from_xml_string(build_room_xml(loaded, env_cfg))
-        png_path = save_top_down(cfg.output / f"{spec.name}_top_down.png", loaded, static_map(loaded, env_cfg, model),
-                                 success_radius=env_cfg.success_distance, pixels_per_metre=cfg.pixels_per_metre)
+        png_path = save_top_down(
+            cfg.output / f"{spec.name}_top_down.png",
+            loaded,
+            static_map(loaded, env_cfg, model),
+            success_radius=env_cfg.success_distance,
+            pixels_per_metre=cfg.pixels_per_metre,
+        )
         log.info("wrote %s", png_path)
     return toml_path, png_path
 

@@ -109,9 +109,7 @@ class RoomSpec:
         for obj in self.objects:
             if obj.name == name:
                 return obj
-        raise KeyError(
-            f"{self.source}: unknown goal {name!r}; expected one of: {', '.join(self.goal_names)}"
-        )
+        raise KeyError(f"{self.source}: unknown goal {name!r}; expected one of: {', '.join(self.goal_names)}")
 
     @property
     def categories(self) -> tuple[str, ...]:
@@ -195,9 +193,7 @@ class _Parser:
         start = self.vector(self.get(raw, "start", ""), 2, "start")
         self.inside(start, "start")
         walls = tuple(self.wall(w, f"walls[{i}]") for i, w in enumerate(self.get(raw, "walls", "", [])))
-        objects = tuple(
-            self.obj(o, f"objects[{i}]", target=True) for i, o in enumerate(self.get(raw, "objects", ""))
-        )
+        objects = tuple(self.obj(o, f"objects[{i}]", target=True) for i, o in enumerate(self.get(raw, "objects", "")))
         if not objects:
             raise self.fail("objects", "expected at least one target object")
         clutter = tuple(
@@ -254,7 +250,8 @@ class _Parser:
             if not isinstance(raw_targets, list) or not raw_targets:
                 raise self.fail(f"{where}.targets", f"expected a non-empty list of [x, y], found {raw_targets!r}")
             targets = tuple(
-                self.vector(t, 2, f"{where}.targets[{i}]") for i, t in enumerate(raw_targets)  # type: ignore[misc]
+                self.vector(t, 2, f"{where}.targets[{i}]")
+                for i, t in enumerate(raw_targets)  # type: ignore[misc]
             )
             for i, t in enumerate(targets):
                 self.inside(t, f"{where}.targets[{i}]")

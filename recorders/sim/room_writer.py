@@ -23,8 +23,14 @@ def _part(part: Part) -> dict:
 
 
 def _object(obj: RoomObject, *, target: bool) -> dict:
-    out: dict = {"name": obj.name, "category": obj.category, "color": obj.color, "rgba": list(obj.rgba),
-                 "pos": list(obj.pos), "yaw_deg": round(math.degrees(obj.yaw), 9)}
+    out: dict = {
+        "name": obj.name,
+        "category": obj.category,
+        "color": obj.color,
+        "rgba": list(obj.rgba),
+        "pos": list(obj.pos),
+        "yaw_deg": round(math.degrees(obj.yaw), 9),
+    }
     if target:
         out["targets"] = [list(t) for t in obj.targets]
     out["parts"] = [_part(p) for p in obj.parts]
@@ -39,14 +45,29 @@ def room_to_dict(spec: RoomSpec) -> dict:
         "bounds": list(spec.bounds),
         "start": list(spec.start),
         "appearance": {
-            "floor_texture": app.floor_texture, "floor_rgb1": list(app.floor_rgb1), "floor_rgb2": list(app.floor_rgb2),
-            "floor_repeat": app.floor_repeat, "wall_texture": app.wall_texture, "wall_rgb1": list(app.wall_rgb1),
-            "wall_rgb2": list(app.wall_rgb2), "ambient": list(app.ambient), "headlight": list(app.headlight),
+            "floor_texture": app.floor_texture,
+            "floor_rgb1": list(app.floor_rgb1),
+            "floor_rgb2": list(app.floor_rgb2),
+            "floor_repeat": app.floor_repeat,
+            "wall_texture": app.wall_texture,
+            "wall_rgb1": list(app.wall_rgb1),
+            "wall_rgb2": list(app.wall_rgb2),
+            "ambient": list(app.ambient),
+            "headlight": list(app.headlight),
         },
-        "lights": [{"pos": list(lt.pos), "dir": list(lt.dir), "diffuse": list(lt.diffuse),
-                    "directional": lt.directional, "cast_shadow": lt.cast_shadow} for lt in spec.lights],
-        "walls": [{"from": list(w.start), "to": list(w.end), "thickness": w.thickness, "height": w.height}
-                  for w in spec.walls],
+        "lights": [
+            {
+                "pos": list(lt.pos),
+                "dir": list(lt.dir),
+                "diffuse": list(lt.diffuse),
+                "directional": lt.directional,
+                "cast_shadow": lt.cast_shadow,
+            }
+            for lt in spec.lights
+        ],
+        "walls": [
+            {"from": list(w.start), "to": list(w.end), "thickness": w.thickness, "height": w.height} for w in spec.walls
+        ],
         "objects": [_object(o, target=True) for o in spec.objects],
         "clutter": [_object(o, target=False) for o in spec.clutter],
     }

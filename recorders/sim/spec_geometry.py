@@ -23,8 +23,10 @@ def footprints(obj: Any) -> list[dict[str, Any]]:
             yaw = obj.yaw + math.radians(part.euler_deg[2])
             cy, sy = math.cos(yaw), math.sin(yaw)
             hx, hy = part.size[0], part.size[1]
-            corners = [(px + cy * dx - sy * dy, py + sy * dx + cy * dy)
-                       for dx, dy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
+            corners = [
+                (px + cy * dx - sy * dy, py + sy * dx + cy * dy)
+                for dx, dy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))
+            ]
             out.append({"polygon": [[round(x, 4), round(y, 4)] for x, y in corners]})
         else:
             out.append({"circle": [round(px, 4), round(py, 4), part.size[0]]})

@@ -68,7 +68,8 @@ def random_start(
             f"EnvConfig.start_min_goal_distance: {config.start_min_goal_distance} m is more than the longest random "
             f"start allows, start_max_path_fraction {config.start_max_path_fraction} x {reachable_distance(config):.2f}"
             f" m reachable in episode_seconds {config.episode_seconds} s = {longest:.2f} m; expected longer episodes, "
-            "a smaller start_min_goal_distance or a larger start_max_path_fraction (None: no cap)")
+            "a smaller start_min_goal_distance or a larger start_max_path_fraction (None: no cap)"
+        )
     x0, y0, x1, y1 = spec.bounds
     tried = 0
     while tried < config.start_max_tries:

@@ -84,8 +84,9 @@ class FreeSegments:
         self._nodes, self._prev, self._next = (np.asarray(x).tolist() for x in (nodes, prev, nxt))
         self._blocker: dict[int, int] = {}  # target (a node index, or a negative key) -> the last edge it crossed
 
-    def first_free(self, origin: np.ndarray, targets: np.ndarray, nodes: np.ndarray | None = None,
-                   key: int = -1) -> int:
+    def first_free(
+        self, origin: np.ndarray, targets: np.ndarray, nodes: np.ndarray | None = None, key: int = -1
+    ) -> int:
         """The first ``k`` in order with segment ``origin -> targets[k]`` in free space (``shapely.covers``), -1
         if none. ``origin`` must be covered by free space. With ``nodes`` (their indices into the graph's
         nodes) the targets are those nodes; other targets remember their blocking edge under ``key`` (< 0)."""
@@ -147,8 +148,12 @@ class FreeSegments:
         side_a = dx * (ay - vy) - dy * (ax - vx)
         side_b = dx * (by - vy) - dy * (bx - vx)
         length = math.hypot(dx, dy)
-        return (side_a * side_b > 0 and abs(side_a) > TOL * length * math.hypot(ax - vx, ay - vy)
-                and abs(side_b) > TOL * length * math.hypot(bx - vx, by - vy) and length > 2 * NODE_GAP)
+        return (
+            side_a * side_b > 0
+            and abs(side_a) > TOL * length * math.hypot(ax - vx, ay - vy)
+            and abs(side_b) > TOL * length * math.hypot(bx - vx, by - vy)
+            and length > 2 * NODE_GAP
+        )
 
     def _crossed_again(self, ox: float, oy: float, tx: float, ty: float, target: int) -> bool:
         """Whether the edge the target's segment crossed last, or one of the two on either side of it along its
@@ -158,7 +163,7 @@ class FreeSegments:
             return False
         ahead = behind = last
         for _ in range(3):  # as the start moves, the crossing moves along the obstacle's ring
-            for edge in ((last,) if ahead == last == behind else (ahead, behind)):
+            for edge in (last,) if ahead == last == behind else (ahead, behind):
                 if self._crosses(ox, oy, tx, ty, edge):
                     self._blocker[target] = edge
                     return True
@@ -180,8 +185,15 @@ class FreeSegments:
         o3 = e[:, 0] * (oy - a[:, 1]) - e[:, 1] * (ox - a[:, 0])  # the segment's ends against the edges' lines
         o4 = e[:, 0] * (ty - a[:, 1]) - e[:, 1] * (tx - a[:, 0])
         seg, edg = TOL * math.hypot(d[0], d[1]), TOL * np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2)
-        proper = ((o1 * o2 < 0) & (o3 * o4 < 0) & (np.abs(o1) > seg) & (np.abs(o2) > seg) & (np.abs(o3) > edg)
-                  & (np.abs(o4) > edg) & self._plain_mask[near])
+        proper = (
+            (o1 * o2 < 0)
+            & (o3 * o4 < 0)
+            & (np.abs(o1) > seg)
+            & (np.abs(o2) > seg)
+            & (np.abs(o3) > edg)
+            & (np.abs(o4) > edg)
+            & self._plain_mask[near]
+        )
         if not np.count_nonzero(proper):
             return False
         self._blocker[target] = int(near[int(np.argmax(proper))])
@@ -197,8 +209,7 @@ class FreeSegments:
         o1, o2 = dx * (ay - py) - dy * (ax - px), dx * (by - py) - dy * (bx - px)  # the edge's ends vs the segment
         o3, o4 = ex * (py - ay) - ey * (px - ax), ex * (qy - ay) - ey * (qx - ax)  # the segment's ends vs the edge
         seg, edg = TOL * math.hypot(dx, dy), TOL * math.hypot(ex, ey)
-        return (o1 * o2 < 0 and o3 * o4 < 0 and abs(o1) > seg and abs(o2) > seg and abs(o3) > edg
-                and abs(o4) > edg)
+        return o1 * o2 < 0 and o3 * o4 < 0 and abs(o1) > seg and abs(o2) > seg and abs(o3) > edg and abs(o4) > edg
 
 
 class FreeSpace:
@@ -209,8 +220,11 @@ class FreeSpace:
 
         self.polygons = np.array(list(getattr(free, "geoms", [free])), dtype=object)
         shapely.prepare(self.polygons)
-        apart = all(shapely.distance(self.polygons[i], self.polygons[j]) > 1e-6
-                    for i in range(len(self.polygons)) for j in range(i + 1, len(self.polygons)))
+        apart = all(
+            shapely.distance(self.polygons[i], self.polygons[j]) > 1e-6
+            for i in range(len(self.polygons))
+            for j in range(i + 1, len(self.polygons))
+        )
         self.groups = len(self.polygons) if apart else 1  # components told apart (1: some touch, all count as one)
         self.node_component = np.zeros(len(nodes), int)
         if self.groups > 1 and len(nodes):
@@ -318,8 +332,9 @@ class RegionPiece:
         (wx, wy), (px, py), (nx, ny) = self._ring[k], self._ring[k - 1], self._ring[(k + 1) % n]
         sx, sy = x - wx, y - wy
         reach = math.hypot(sx, sy)
-        if (px - wx) * sx + (py - wy) * sy >= -TOL * reach * math.hypot(px - wx, py - wy) or \
-                (nx - wx) * sx + (ny - wy) * sy >= -TOL * reach * math.hypot(nx - wx, ny - wy):
+        if (px - wx) * sx + (py - wy) * sy >= -TOL * reach * math.hypot(px - wx, py - wy) or (nx - wx) * sx + (
+            ny - wy
+        ) * sy >= -TOL * reach * math.hypot(nx - wx, ny - wy):
             return None
         wedge = self._wedge.get(k)
         if wedge is None:  # every vertex in the closed wedge of the two chords at k, a convex corner

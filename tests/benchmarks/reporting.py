@@ -41,7 +41,8 @@ class BenchRow:
     @property
     def ratio_target(self) -> str:
         parts = ([f">= {self.min_ratio:g}x"] if self.min_ratio is not None else []) + (
-            [f"<= {self.max_ratio:g}x"] if self.max_ratio is not None else [])
+            [f"<= {self.max_ratio:g}x"] if self.max_ratio is not None else []
+        )
         return " and ".join(parts)
 
     @property
@@ -52,16 +53,26 @@ class BenchRow:
         if self.ratio is None:
             return False
         return (self.min_ratio is None or self.ratio >= self.min_ratio) and (
-            self.max_ratio is None or self.ratio <= self.max_ratio)
+            self.max_ratio is None or self.ratio <= self.max_ratio
+        )
 
     def cells(self) -> tuple[str, ...]:
         unit = f" {self.unit}" if self.unit else ""
-        baseline = "" if self.baseline is None else f"{_num(self.baseline)}{unit}" + (
-            f" ({self.baseline_name})" if self.baseline_name else "")
+        baseline = (
+            ""
+            if self.baseline is None
+            else f"{_num(self.baseline)}{unit}" + (f" ({self.baseline_name})" if self.baseline_name else "")
+        )
         targets = [t for t in (self.ratio_target, f"{self.target} (info)" if self.target else "") if t]
         verdict = {True: "pass", False: "FAIL", None: "-"}[self.passed]
-        return (self.measure, f"{_num(self.value)}{unit}", baseline,
-                "" if self.ratio is None else f"{self.ratio:.2f}x", "; ".join(targets), verdict)
+        return (
+            self.measure,
+            f"{_num(self.value)}{unit}",
+            baseline,
+            "" if self.ratio is None else f"{self.ratio:.2f}x",
+            "; ".join(targets),
+            verdict,
+        )
 
 
 def _num(x: float) -> str:
@@ -96,9 +107,13 @@ class BenchReport:
     def write(self) -> Path:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / f"{self.name}.json"
-        payload = {"name": self.name, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": platform.node(),
-                   "rows": [{**asdict(r), "ratio": r.ratio, "verdict": r.cells()[-1]} for r in self.rows],
-                   "notes": self.notes}
+        payload = {
+            "name": self.name,
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "machine": platform.node(),
+            "rows": [{**asdict(r), "ratio": r.ratio, "verdict": r.cells()[-1]} for r in self.rows],
+            "notes": self.notes,
+        }
         path.write_text(json.dumps(payload, indent=1) + "\n")
         return path
 

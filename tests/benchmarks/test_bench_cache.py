@@ -42,8 +42,9 @@ class AdapterHead(torch.nn.Module):
         super().__init__()
         self.query, self.keys = torch.nn.Linear(text_dim, width), torch.nn.Linear(image_dim, width)
         self.attention = torch.nn.MultiheadAttention(width, 4, batch_first=True)
-        self.mlp = torch.nn.Sequential(torch.nn.Linear(width + embed_dim, 256), torch.nn.GELU(),
-                                       torch.nn.Linear(256, latent_dim))
+        self.mlp = torch.nn.Sequential(
+            torch.nn.Linear(width + embed_dim, 256), torch.nn.GELU(), torch.nn.Linear(256, latent_dim)
+        )
 
     def forward(self, patches, text, pooled):
         keys = self.keys(patches)
@@ -94,8 +95,11 @@ def _paired_rates(run, items: int, baseline, baseline_items: int) -> tuple[float
 def test_embedding_cache_throughput(recording, tmp_path, bench):
     torch.manual_seed(0)
     torch.set_num_threads(1)  # the shared 2-core machines; the build's decoder thread takes the other core
-    backbone = load_backbone(save_tiny_backbone(tmp_path / "backbone", "siglip", image_size=64, patch_size=8,
-                                                hidden_size=192, num_layers=6, num_heads=6))
+    backbone = load_backbone(
+        save_tiny_backbone(
+            tmp_path / "backbone", "siglip", image_size=64, patch_size=8, hidden_size=192, num_layers=6, num_heads=6
+        )
+    )
     dataset = open_dataset(recording)
     total = dataset.meta.total_frames
 
@@ -105,14 +109,17 @@ def test_embedding_cache_throughput(recording, tmp_path, bench):
 
     def backbone_only(_):
         for start in range(0, total, BATCH):
-            backbone.encode_images(frames_uint8[start:start + BATCH])
+            backbone.encode_images(frames_uint8[start : start + BATCH])
 
     caches = []
 
     def build(repeat):
         # the dataset is open already, as in lcla-train (opening it is a fixed cost of seconds, not per frame)
-        caches.append(EmbeddingCache.build_or_open(dataset, CAMERA, backbone, directory=tmp_path / f"c{repeat}",
-                                                   batch_size=BATCH, progress=False))
+        caches.append(
+            EmbeddingCache.build_or_open(
+                dataset, CAMERA, backbone, directory=tmp_path / f"c{repeat}", batch_size=BATCH, progress=False
+            )
+        )
 
     backbone_only(0)  # warm-up
     with PeakRss() as build_memory:
@@ -137,20 +144,22 @@ def test_embedding_cache_throughput(recording, tmp_path, bench):
     def on_the_fly(batches):
         def run(_):
             for b in range(batches):
-                items = [dataset[int(i)] for i in order[b * BATCH:(b + 1) * BATCH]]  # LeRobot decodes the frames
+                items = [dataset[int(i)] for i in order[b * BATCH : (b + 1) * BATCH]]  # LeRobot decodes the frames
                 patches, pooled = backbone.encode_images(torch.stack([it[CAMERA] for it in items]))
                 text, _ = backbone.encode_text([it["task"] for it in items])
                 step(patches, text, pooled, torch.stack([it[LATENT] for it in items]))
+
         return run
 
     def from_cache(batches):
         def run(_):
             for b in range(batches):
-                index = torch.as_tensor(order[b * BATCH:(b + 1) * BATCH])
+                index = torch.as_tensor(order[b * BATCH : (b + 1) * BATCH])
                 rows = table[index.tolist()]  # the parquet columns only: no video decoding
                 patches, pooled = cache.image_features(rows["index"])
                 text, _ = cache.text_features([tasks[int(t)] for t in rows["task_index"]])
                 step(patches, text, pooled, rows[LATENT])
+
         return run
 
     fly_batches, cache_batches = 3, total // BATCH
@@ -160,19 +169,31 @@ def test_embedding_cache_throughput(recording, tmp_path, bench):
         on_the_fly(fly_batches)(0)
     with PeakRss() as cache_memory:
         from_cache(cache_batches)(0)
-    cache_rate, fly_rate = _paired_rates(from_cache(cache_batches), cache_batches * BATCH, on_the_fly(fly_batches),
-                                         fly_batches * BATCH)
+    cache_rate, fly_rate = _paired_rates(
+        from_cache(cache_batches), cache_batches * BATCH, on_the_fly(fly_batches), fly_batches * BATCH
+    )
 
-    bench.row("cache build", build_rate, "images/s", baseline=raw_rate, baseline_name="backbone on decoded frames",
-              min_ratio=0.5)
-    bench.row("training from cache", cache_rate, "samples/s", baseline=fly_rate, baseline_name="on the fly",
-              min_ratio=5.0)
+    bench.row(
+        "cache build",
+        build_rate,
+        "images/s",
+        baseline=raw_rate,
+        baseline_name="backbone on decoded frames",
+        min_ratio=0.5,
+    )
+    bench.row(
+        "training from cache", cache_rate, "samples/s", baseline=fly_rate, baseline_name="on the fly", min_ratio=5.0
+    )
     bench.row("peak RSS above start, cache builds", build_memory.megabytes, "MB")
     bench.row("peak RSS above start, a pass of training from cache", cache_memory.megabytes, "MB")
     bench.row("peak RSS above start, a pass on the fly", fly_memory.megabytes, "MB")
     bench.row("process peak RSS", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3, "MB")
-    bench.note(f"{total} frames of 64x64, batch {BATCH}, backbone {dims}, medians of {REPEATS} interleaved repeats, "
-               f"torch threads {torch.get_num_threads()}")
-    bench.note(f"cache on disk: {cache_bytes / 1e6:.2f} MB ({cache_bytes / total / 1e3:.1f} KB a frame; SigLIP2 base "
-               f"would take 196 x 768 x 2 B = 301 KB a frame)")
+    bench.note(
+        f"{total} frames of 64x64, batch {BATCH}, backbone {dims}, medians of {REPEATS} interleaved repeats, "
+        f"torch threads {torch.get_num_threads()}"
+    )
+    bench.note(
+        f"cache on disk: {cache_bytes / 1e6:.2f} MB ({cache_bytes / total / 1e3:.1f} KB a frame; SigLIP2 base "
+        f"would take 196 x 768 x 2 B = 301 KB a frame)"
+    )
     bench.finish()

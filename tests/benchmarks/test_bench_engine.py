@@ -55,13 +55,29 @@ def _record(root: Path, workers: int, pin: bool) -> dict[str, float]:
     start to the last one's end) and of the whole command, and the seconds outside the recording (process start,
     expert check, publish)."""
     frames = workers * FRAMES_PER_WORKER
-    wall = _run([sys.executable, "-m", "recorders.record", f"--root={root}", "--random_expert_seed=0", "--keep=all",
-                 f"--env.image_size=[{SIZE},{SIZE}]", f"--env.episode_seconds={EPISODE_FRAMES / FPS}",
-                 "--env.start_max_path_fraction=null", f"--num_frames={frames}", f"--num_workers={workers}",
-                 "--progress=false", f"--executor.pin={str(pin).lower()}"])
+    wall = _run(
+        [
+            sys.executable,
+            "-m",
+            "recorders.record",
+            f"--root={root}",
+            "--random_expert_seed=0",
+            "--keep=all",
+            f"--env.image_size=[{SIZE},{SIZE}]",
+            f"--env.episode_seconds={EPISODE_FRAMES / FPS}",
+            "--env.start_max_path_fraction=null",
+            f"--num_frames={frames}",
+            f"--num_workers={workers}",
+            "--progress=false",
+            f"--executor.pin={str(pin).lower()}",
+        ]
+    )
     recording = json.loads((root / "meta" / "lcla_room.json").read_text())["recording"]
-    return {"frames_per_s": frames / recording["wall_seconds"], "end_to_end": frames / wall,
-            "outside_s": wall - recording["wall_seconds"]}
+    return {
+        "frames_per_s": frames / recording["wall_seconds"],
+        "end_to_end": frames / wall,
+        "outside_s": wall - recording["wall_seconds"],
+    }
 
 
 ENGINE_FREE = """
@@ -89,8 +105,9 @@ def _record_engine_free(root: Path) -> float:
     """End-to-end frames/s of one shard recorded and published without the engine: ``lcla-record``'s one-shard path
     (expert check, ``record_shard``, ``PublishRecording``) called directly, as it ran before the engine (today's
     best single process: the pipelined producer where there are 2 cores, as the default resolves it)."""
-    wall = _run([sys.executable, "-c", ENGINE_FREE, str(root), str(FRAMES_PER_WORKER), str(SIZE),
-                 str(EPISODE_FRAMES / FPS)])
+    wall = _run(
+        [sys.executable, "-c", ENGINE_FREE, str(root), str(FRAMES_PER_WORKER), str(SIZE), str(EPISODE_FRAMES / FPS)]
+    )
     return FRAMES_PER_WORKER / wall
 
 
@@ -100,15 +117,28 @@ def _eval(out: Path, tasks: int, pin: bool = True) -> dict[str, float]:
     goals = 2 * tasks
     per_goal = EVAL_EPISODES_PER_WORKER // 2
     executor = [f"--executor.tasks={tasks}", f"--executor.workers={tasks}", "--executor.pin=true"] if pin else []
-    wall = _run([sys.executable, "-m", "models.eval.evaluate", "--policies=[expert]", "--rooms=[room_a]",
-                 f"--max_goals={goals}", f"--episodes_per_goal={per_goal}", f"--output_dir={out}",
-                 f"--env.episode_seconds={EVAL_STEPS / FPS}", "--progress=false", *executor])
+    wall = _run(
+        [
+            sys.executable,
+            "-m",
+            "models.eval.evaluate",
+            "--policies=[expert]",
+            "--rooms=[room_a]",
+            f"--max_goals={goals}",
+            f"--episodes_per_goal={per_goal}",
+            f"--output_dir={out}",
+            f"--env.episode_seconds={EVAL_STEPS / FPS}",
+            "--progress=false",
+            *executor,
+        ]
+    )
     return {"episodes_per_s": goals * per_goal / wall, "wall_s": wall}
 
 
 def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
-    runs: dict[str, list[dict[str, float]]] = {k: [] for k in ("rec1", "rec2", "default", "free", "ev1", "ev2",
-                                                               "ev_default")}
+    runs: dict[str, list[dict[str, float]]] = {
+        k: [] for k in ("rec1", "rec2", "default", "free", "ev1", "ev2", "ev_default")
+    }
     for i in range(REPEATS):  # interleaved: slow drifts of the machine's load hit every configuration alike
         runs["rec1"].append(_record(tmp_path / f"rec1_{i}", 1, pin=True))
         runs["rec2"].append(_record(tmp_path / f"rec2_{i}", 2, pin=True))
@@ -123,14 +153,27 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
 
     rec1, rec2 = median("rec1", "frames_per_s"), median("rec2", "frames_per_s")
     ev1, ev2 = median("ev1", "episodes_per_s"), median("ev2", "episodes_per_s")
-    bench.row("record, 2 pinned workers", rec2, "frames/s", baseline=rec1, baseline_name="1 pinned worker",
-              min_ratio=1.7)
-    bench.row("eval (expert), 2 pinned tasks", ev2, "episodes/s", baseline=ev1, baseline_name="1 pinned task",
-              min_ratio=1.7)
-    bench.row("record default (engine, local, 1 shard), end to end", median("default", "end_to_end"), "frames/s",
-              baseline=median("free", "end_to_end"), baseline_name="same shard without the engine", min_ratio=0.9)
-    bench.row("eval, 2 pinned tasks vs the one-process default", ev2, "episodes/s",
-              baseline=median("ev_default", "episodes_per_s"), baseline_name="one process, 2 env threads")
+    bench.row(
+        "record, 2 pinned workers", rec2, "frames/s", baseline=rec1, baseline_name="1 pinned worker", min_ratio=1.7
+    )
+    bench.row(
+        "eval (expert), 2 pinned tasks", ev2, "episodes/s", baseline=ev1, baseline_name="1 pinned task", min_ratio=1.7
+    )
+    bench.row(
+        "record default (engine, local, 1 shard), end to end",
+        median("default", "end_to_end"),
+        "frames/s",
+        baseline=median("free", "end_to_end"),
+        baseline_name="same shard without the engine",
+        min_ratio=0.9,
+    )
+    bench.row(
+        "eval, 2 pinned tasks vs the one-process default",
+        ev2,
+        "episodes/s",
+        baseline=median("ev_default", "episodes_per_s"),
+        baseline_name="one process, 2 env threads",
+    )
 
     # 64 cores: a task's recording rate stays rec1 x (the 2-worker efficiency); start-up and publish do not shrink.
     efficiency = rec2 / (2 * rec1)
@@ -139,12 +182,22 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
     one = PAPER_FRAMES / rec1 + outside_s
     many = PAPER_FRAMES / (CORES * rec1 * efficiency) + outside_s + publish_per_frame * PAPER_FRAMES
     bench.row(f"paper recording ({PAPER_FRAMES} frames) on 1 pinned worker, projected", one, "s")
-    bench.row(f"paper recording on {CORES} pinned workers, projected", many, "s", baseline=one,
-              baseline_name="1 pinned worker", target=f"speed-up {one / many:.1f}x of {CORES}")
-    bench.note(f"per run outside the recording (process start, expert check, task start-up, publish): "
-               f"{outside_s:.1f} s with 1 shard, {median('rec2', 'outside_s'):.1f} s with 2; 2-worker efficiency "
-               f"{efficiency:.2f}; eval wall {median('ev1', 'wall_s'):.1f} s (1 task) vs {median('ev2', 'wall_s'):.1f} "
-               f"s (2 tasks) for {EVAL_EPISODES_PER_WORKER} episodes per task")
-    bench.note(f"{SIZE}x{SIZE}, {EPISODE_FRAMES}-frame episodes, {FRAMES_PER_WORKER} frames per worker, "
-               f"{REPEATS} repeats, load average {os.getloadavg()[0]:.1f} at the end" + (" (SMOKE)" if SMOKE else ""))
+    bench.row(
+        f"paper recording on {CORES} pinned workers, projected",
+        many,
+        "s",
+        baseline=one,
+        baseline_name="1 pinned worker",
+        target=f"speed-up {one / many:.1f}x of {CORES}",
+    )
+    bench.note(
+        f"per run outside the recording (process start, expert check, task start-up, publish): "
+        f"{outside_s:.1f} s with 1 shard, {median('rec2', 'outside_s'):.1f} s with 2; 2-worker efficiency "
+        f"{efficiency:.2f}; eval wall {median('ev1', 'wall_s'):.1f} s (1 task) vs {median('ev2', 'wall_s'):.1f} "
+        f"s (2 tasks) for {EVAL_EPISODES_PER_WORKER} episodes per task"
+    )
+    bench.note(
+        f"{SIZE}x{SIZE}, {EPISODE_FRAMES}-frame episodes, {FRAMES_PER_WORKER} frames per worker, "
+        f"{REPEATS} repeats, load average {os.getloadavg()[0]:.1f} at the end" + (" (SMOKE)" if SMOKE else "")
+    )
     bench.finish()

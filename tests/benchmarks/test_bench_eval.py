@@ -43,8 +43,9 @@ def _policies(tmp_path: Path) -> dict[str, object]:
     from models.backbones import load_backbone, save_tiny_backbone
     from models.eval.agents import PolicyAgent
 
-    path = save_tiny_backbone(tmp_path / "tiny128", "siglip", image_size=128, patch_size=16, hidden_size=192,
-                              num_layers=6, num_heads=3)
+    path = save_tiny_backbone(
+        tmp_path / "tiny128", "siglip", image_size=128, patch_size=16, hidden_size=192, num_layers=6, num_heads=3
+    )
     backbone = load_backbone(path)
     agents = {}
     for policy_type in POLICY_TYPES:
@@ -64,9 +65,14 @@ def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 10) -> tuple
     from recorders.episodes import Observation
 
     rng = np.random.default_rng(0)
-    observations = {b: Observation(images=rng.integers(0, 256, (b, 128, 128, 3), dtype=np.uint8),
-                                   prompts=["go to the green sofa"] * b, states=np.zeros((b, 159), np.float32))
-                    for b in batches}
+    observations = {
+        b: Observation(
+            images=rng.integers(0, 256, (b, 128, 128, 3), dtype=np.uint8),
+            prompts=["go to the green sofa"] * b,
+            states=np.zeros((b, 159), np.float32),
+        )
+        for b in batches
+    }
     times: dict[int, list[float]] = {b: [] for b in batches}
     cpu: dict[int, list[float]] = {b: [] for b in batches}
     for i in range(calls + 1):
@@ -76,8 +82,10 @@ def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 10) -> tuple
             if i:  # the first round warms up
                 times[b].append(time.perf_counter() - t0)
                 cpu[b].append(time.thread_time() - c0)
-    return ({b: 1e3 * statistics.median(t) / b for b, t in times.items()},
-            {b: 1e3 * statistics.median(t) / b for b, t in cpu.items()})
+    return (
+        {b: 1e3 * statistics.median(t) / b for b, t in times.items()},
+        {b: 1e3 * statistics.median(t) / b for b, t in cpu.items()},
+    )
 
 
 def _gemm_floor_ms_per_row(agent, batch: int = 8) -> tuple[float, float]:
@@ -88,8 +96,11 @@ def _gemm_floor_ms_per_row(agent, batch: int = 8) -> tuple[float, float]:
     from recorders.episodes import Observation
 
     rng = np.random.default_rng(1)
-    obs = Observation(images=rng.integers(0, 256, (batch, 128, 128, 3), dtype=np.uint8),
-                      prompts=["go to the green sofa"] * batch, states=np.zeros((batch, 159), np.float32))
+    obs = Observation(
+        images=rng.integers(0, 256, (batch, 128, 128, 3), dtype=np.uint8),
+        prompts=["go to the green sofa"] * batch,
+        states=np.zeros((batch, 159), np.float32),
+    )
     agent.act(obs)  # the prompt's text features memoised: its tower runs once per prompt, not per step
     counter = FlopCounterMode(display=False)
     with counter:
@@ -119,20 +130,27 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     lclaa = agents["lclaa"]
     load0 = _load()
     per_row, cpu_per_row = _agent_ms_per_row(lclaa, (1, 4, 8))
-    bench.note(f"LCLAA agent.act alone, ms per row: batch 1 {per_row[1]:.1f}, batch 4 {per_row[4]:.1f}, batch 8 "
-               f"{per_row[8]:.1f} (thread CPU ms {cpu_per_row[1]:.1f} / {cpu_per_row[4]:.1f} / {cpu_per_row[8]:.1f}; "
-               f"load {load0:.1f} -> {_load():.1f})")
+    bench.note(
+        f"LCLAA agent.act alone, ms per row: batch 1 {per_row[1]:.1f}, batch 4 {per_row[4]:.1f}, batch 8 "
+        f"{per_row[8]:.1f} (thread CPU ms {cpu_per_row[1]:.1f} / {cpu_per_row[4]:.1f} / {cpu_per_row[8]:.1f}; "
+        f"load {load0:.1f} -> {_load():.1f})"
+    )
     gflop, floor_ms = _gemm_floor_ms_per_row(lclaa)
-    runs = {"one": (1, 1, "shared"), "loop8": (8, 1, "shared"), "two8": (8, 2, "shared"),
-            "own8": (8, 2, "per_worker")}  # (num_envs, workers, renderers)
+    runs = {
+        "one": (1, 1, "shared"),
+        "loop8": (8, 1, "shared"),
+        "two8": (8, 2, "shared"),
+        "own8": (8, 2, "per_worker"),
+    }  # (num_envs, workers, renderers)
     results: dict[str, list[dict]] = {k: [] for k in runs}
     call_ms: dict[str, dict[str, float]] = {}
     for _ in range(REPEATS):
         for key, (num_envs, workers, renderers) in runs.items():
             lclaa.timer.__init__()
             before, cpu = _load(), os.times()
-            result = evaluate_agent(lclaa, env, 2, 10_000, num_envs=num_envs, goals=goals, workers=workers,
-                                    renderers=renderers)  # 8 episodes
+            result = evaluate_agent(
+                lclaa, env, 2, 10_000, num_envs=num_envs, goals=goals, workers=workers, renderers=renderers
+            )  # 8 episodes
             after = os.times()
             result["load"] = (before, _load())
             # The CPU the process got: its user + system seconds per wall second (2.0 = both cores all the time).
@@ -146,67 +164,116 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
             # batch-8 rounding only (bit-identical with lcla-eval --exact_batching, tests/eval/test_eval.py; not used
             # here because its 8-row calls slow the one-env baseline down 2.3x).
             assert [outcome(r) for r in one["records"]] == [outcome(r) for r in result["records"]]
-    pairs = [(a["path_length"], b["path_length"]) for key in ("loop8", "two8", "own8") for result in results[key]
-             for a, b in zip(one["records"], result["records"], strict=True)]
+    pairs = [
+        (a["path_length"], b["path_length"])
+        for key in ("loop8", "two8", "own8")
+        for result in results[key]
+        for a, b in zip(one["records"], result["records"], strict=True)
+    ]
     drift = max(abs(a - b) / max(a, 1e-9) for a, b in pairs)
     drift_m = max(abs(a - b) for a, b in pairs)
     assert all(abs(a - b) <= 0.05 * a + 0.05 for a, b in pairs), pairs  # 5 % + 5 cm over a 2 s episode
     rate = {k: statistics.median(r["episodes_per_s"] for r in v) for k, v in results.items()}
     median = {k: min(v, key=lambda r, k=k: abs(r["episodes_per_s"] - rate[k])) for k, v in results.items()}
-    print(f"\nLCLAA episodes/s (median of {REPEATS}): one env {rate['one']:.3f}, N=8 one loop {rate['loop8']:.3f}, "
-          f"N=8 two workers {rate['two8']:.3f} (a renderer each: {rate['own8']:.3f}); ratio "
-          f"{rate['two8'] / rate['one']:.2f}x")
-    bench.row("LCLAA episodes/s, N=8 envs, 2 worker threads of 4", rate["two8"], "episodes/s",
-              baseline=rate["one"], baseline_name="one-env loop, same 8 episodes, 1 torch thread both",
-              min_ratio=4.0, target="issue 11")
-    bench.row("LCLAA episodes/s, N=8 envs, 2 worker threads of 4, a renderer each", rate["own8"], "episodes/s",
-              baseline=rate["one"], baseline_name="one-env loop")
-    bench.row("LCLAA episodes/s, N=8 envs, one lockstep loop", rate["loop8"], "episodes/s", baseline=rate["one"],
-              baseline_name="one-env loop")
+    print(
+        f"\nLCLAA episodes/s (median of {REPEATS}): one env {rate['one']:.3f}, N=8 one loop {rate['loop8']:.3f}, "
+        f"N=8 two workers {rate['two8']:.3f} (a renderer each: {rate['own8']:.3f}); ratio "
+        f"{rate['two8'] / rate['one']:.2f}x"
+    )
+    bench.row(
+        "LCLAA episodes/s, N=8 envs, 2 worker threads of 4",
+        rate["two8"],
+        "episodes/s",
+        baseline=rate["one"],
+        baseline_name="one-env loop, same 8 episodes, 1 torch thread both",
+        min_ratio=4.0,
+        target="issue 11",
+    )
+    bench.row(
+        "LCLAA episodes/s, N=8 envs, 2 worker threads of 4, a renderer each",
+        rate["own8"],
+        "episodes/s",
+        baseline=rate["one"],
+        baseline_name="one-env loop",
+    )
+    bench.row(
+        "LCLAA episodes/s, N=8 envs, one lockstep loop",
+        rate["loop8"],
+        "episodes/s",
+        baseline=rate["one"],
+        baseline_name="one-env loop",
+    )
     env_steps = sum(r["episode_steps"] for r in one["records"])
-    labels = {"one": "one-env loop", "loop8": "N=8 one loop", "two8": "N=8 2 workers (thread seconds)",
-              "own8": "N=8 2 workers, a renderer each (thread seconds)"}
+    labels = {
+        "one": "one-env loop",
+        "loop8": "N=8 one loop",
+        "two8": "N=8 2 workers (thread seconds)",
+        "own8": "N=8 2 workers, a renderer each (thread seconds)",
+    }
     for key, label in labels.items():
         med = median[key]
         t = med["timings"]
-        bench.note(f"{label}: {med['seconds']:.2f} s (load {med['load'][0]:.1f} -> {med['load'][1]:.1f}, CPU "
-                   f"{med['cores']:.2f} cores; all runs "
-                   + ", ".join(f"{r['seconds']:.2f}" for r in results[key]) + " s) = "
-                   + ", ".join(f"{k} {v:.2f}" for k, v in t.items())
-                   + f" s; per env step: agent {1e3 * t['act'] / env_steps:.1f} ms, render "
-                   f"{1e3 * t['render'] / env_steps:.1f} ms, physics {1e3 * t['step'] / env_steps:.2f} ms; agent "
-                   f"{call_ms[key]['total']:.1f} ms per call")
+        bench.note(
+            f"{label}: {med['seconds']:.2f} s (load {med['load'][0]:.1f} -> {med['load'][1]:.1f}, CPU "
+            f"{med['cores']:.2f} cores; all runs "
+            + ", ".join(f"{r['seconds']:.2f}" for r in results[key])
+            + " s) = "
+            + ", ".join(f"{k} {v:.2f}" for k, v in t.items())
+            + f" s; per env step: agent {1e3 * t['act'] / env_steps:.1f} ms, render "
+            f"{1e3 * t['render'] / env_steps:.1f} ms, physics {1e3 * t['step'] / env_steps:.2f} ms; agent "
+            f"{call_ms[key]['total']:.1f} ms per call"
+        )
     # What no scheduling can beat on 2 cores, from the per-row agent costs measured alone above (one moment, so
     # one load) and the one-env loop's env work per step (physics + render): a one-env step costs a1 + env; two
     # groups of 4 each on its own core cost (a4 + env) / 2 per row; no scheduling of N=8 rows beats every row
     # at batch 8 with all work spread perfectly over both cores, (a8 + env) / 2.
     env_ms = 1e3 * (median["one"]["timings"]["step"] + median["one"]["timings"]["render"]) / env_steps
     t_one = per_row[1] + env_ms
-    bench.note(f"bounds on the ratio at N=8 on 2 cores: {t_one / ((per_row[4] + env_ms) / 2):.2f}x (2 groups of 4, "
-               f"perfectly parallel, no GIL), {t_one / ((per_row[8] + env_ms) / 2):.2f}x (all rows at batch 8, all "
-               f"work perfectly on 2 cores); env work {env_ms:.1f} ms per step; {os.cpu_count()} cores")
+    bench.note(
+        f"bounds on the ratio at N=8 on 2 cores: {t_one / ((per_row[4] + env_ms) / 2):.2f}x (2 groups of 4, "
+        f"perfectly parallel, no GIL), {t_one / ((per_row[8] + env_ms) / 2):.2f}x (all rows at batch 8, all "
+        f"work perfectly on 2 cores); env work {env_ms:.1f} ms per step; {os.cpu_count()} cores"
+    )
     # The same bounds if every row cost only its matrix products at one thread's GEMM rate (no elementwise op, copy,
     # softmax or norm: unreachable) and the fixed cost per call stayed as measured: a_b = fixed / b + floor.
     fixed = (per_row[1] - per_row[8]) / (1 - 1 / 8)
     t_floor = fixed + floor_ms + env_ms
-    bench.note(f"matrix products {gflop:.3f} GFLOP per row = {floor_ms:.1f} ms per row at one thread's GEMM rate; "
-               f"fixed cost {fixed:.1f} ms per call: with only that per row, the bounds would be "
-               f"{t_floor / ((fixed / 4 + floor_ms + env_ms) / 2):.2f}x (2 groups of 4) and "
-               f"{t_floor / ((fixed / 8 + floor_ms + env_ms) / 2):.2f}x (any scheduling)")
-    bench.note(f"same outcomes for all 8 episodes in every run; largest path-length drift {100 * drift:.2f}% / "
-               f"{100 * drift_m:.1f} cm (float rounding)")
+    bench.note(
+        f"matrix products {gflop:.3f} GFLOP per row = {floor_ms:.1f} ms per row at one thread's GEMM rate; "
+        f"fixed cost {fixed:.1f} ms per call: with only that per row, the bounds would be "
+        f"{t_floor / ((fixed / 4 + floor_ms + env_ms) / 2):.2f}x (2 groups of 4) and "
+        f"{t_floor / ((fixed / 8 + floor_ms + env_ms) / 2):.2f}x (any scheduling)"
+    )
+    bench.note(
+        f"same outcomes for all 8 episodes in every run; largest path-length drift {100 * drift:.2f}% / "
+        f"{100 * drift_m:.1f} cm (float rounding)"
+    )
     for name, ms in (("lclaa", call_ms["one"]), *((k, None) for k in ("pela", "lcbc"))):
         if ms is None:
             agent = agents[name]
             evaluate_agent(agent, env, 1, 10_000, num_envs=1, goals=goals[:2])
             ms = agent.timer.per_call_ms()
-        bench.row(f"{name.upper()} inference per step, batch 1 (bb {ms['backbone']:.1f} / ad {ms['adapter']:.1f} / "
-                  f"hd {ms['head']:.2f} ms)", ms["total"], "ms", target=f"paper {PAPER_MS[name]} ms on an RTX 4090")
+        bench.row(
+            f"{name.upper()} inference per step, batch 1 (bb {ms['backbone']:.1f} / ad {ms['adapter']:.1f} / "
+            f"hd {ms['head']:.2f} ms)",
+            ms["total"],
+            "ms",
+            target=f"paper {PAPER_MS[name]} ms on an RTX 4090",
+        )
     ms8 = call_ms["loop8"]
-    bench.row(f"LCLAA inference per step, batch 8 (bb {ms8['backbone']:.1f} / ad {ms8['adapter']:.1f} / hd "
-              f"{ms8['head']:.2f} ms)", ms8["total"], "ms", target="per call of 8 rows")
+    bench.row(
+        f"LCLAA inference per step, batch 8 (bb {ms8['backbone']:.1f} / ad {ms8['adapter']:.1f} / hd "
+        f"{ms8['head']:.2f} ms)",
+        ms8["total"],
+        "ms",
+        target="per call of 8 rows",
+    )
     expert = StateAgent.expert()
     evaluate_agent(expert, env, 1, 10_000, num_envs=1, goals=goals[:2])
-    bench.row("expert inference per step, batch 1", expert.timer.per_call_ms()["total"], "ms",
-              target=f"paper {PAPER_MS['expert']} ms")
+    bench.row(
+        "expert inference per step, batch 1",
+        expert.timer.per_call_ms()["total"],
+        "ms",
+        target=f"paper {PAPER_MS['expert']} ms",
+    )
     bench.finish()

@@ -47,10 +47,17 @@ def test_expert_act_latency_next_to_a_raw_env_step(bench):
             env.reset()
 
     t_env = _median_seconds(env_step, 300)
-    bench.row("act latency, batch 1", t1 * 1e3, "ms", baseline=t_env * 1e3, baseline_name="one env step",
-              max_ratio=2.0)  # the expert costs at most two env steps (measured: about 1x)
-    bench.row("act latency per state, batch 256", t256 / 256 * 1e3, "ms", baseline=t1 * 1e3,
-              baseline_name="batch 1", max_ratio=0.25)
+    bench.row(
+        "act latency, batch 1", t1 * 1e3, "ms", baseline=t_env * 1e3, baseline_name="one env step", max_ratio=2.0
+    )  # the expert costs at most two env steps (measured: about 1x)
+    bench.row(
+        "act latency per state, batch 256",
+        t256 / 256 * 1e3,
+        "ms",
+        baseline=t1 * 1e3,
+        baseline_name="batch 1",
+        max_ratio=0.25,
+    )
     bench.row("control step (env + act batch 1)", (t_env + t1) * 1e3, "ms", target="<= 5.00 ms")
     bench.note("paper: 5.00 ms per control step (Isaac Sim + policy on an RTX 4090)")
     bench.finish()
@@ -73,15 +80,31 @@ def test_ppo_training_throughput_next_to_bare_env_stepping(tmp_path, bench):
         venv.step(rng.uniform(-1, 1, (cfg.num_envs, 2)).astype(np.float32))
     bare = steps * cfg.num_envs / (time.perf_counter() - t0)
 
-    model = PPO("MlpPolicy", venv, n_steps=hp.n_steps, batch_size=hp.batch_size, n_epochs=hp.n_epochs,
-                gamma=hp.gamma, policy_kwargs=policy_kwargs(hp.critic_dims, hp.log_std_init, True),
-                seed=0, device="cpu", verbose=0)
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=hp.n_steps,
+        batch_size=hp.batch_size,
+        n_epochs=hp.n_epochs,
+        gamma=hp.gamma,
+        policy_kwargs=policy_kwargs(hp.critic_dims, hp.log_std_init, True),
+        seed=0,
+        device="cpu",
+        verbose=0,
+    )
     total = 3 * hp.n_steps * cfg.num_envs
     t0 = time.perf_counter()
     model.learn(total_timesteps=total)
     ppo = total / (time.perf_counter() - t0)
     venv.close()
-    bench.row("PPO training", ppo, "env steps/s", baseline=bare, baseline_name=f"bare stepping, {cfg.num_envs} envs",
-              min_ratio=0.3, target=">= 3,000 env steps/s")
+    bench.row(
+        "PPO training",
+        ppo,
+        "env steps/s",
+        baseline=bare,
+        baseline_name=f"bare stepping, {cfg.num_envs} envs",
+        min_ratio=0.3,
+        target=">= 3,000 env steps/s",
+    )
     bench.note(f"n_steps {hp.n_steps}, batch {hp.batch_size}, n_epochs {hp.n_epochs}, {total} PPO steps")
     bench.finish()

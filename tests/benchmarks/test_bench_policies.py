@@ -45,13 +45,21 @@ def test_policy_latency_and_parameter_counts(bench, tmp_path):
     layer = torch.nn.TransformerEncoderLayer(cfg.hidden_dim, cfg.num_heads, 4 * cfg.hidden_dim, batch_first=True).eval()
     tokens = torch.randn(1, d["num_patches"], cfg.hidden_dim)
     adapter_ms, layer_ms = median_ms(lambda: adapter(patches, text)), median_ms(lambda: layer(tokens))
-    bench.row("LCLAA forward, batch 1, SigLIP2-base dims", adapter_ms, "ms", baseline=layer_ms,
-              baseline_name="1 transformer layer, 196 x 512", max_ratio=3.0, target="<= 3 ms")
+    bench.row(
+        "LCLAA forward, batch 1, SigLIP2-base dims",
+        adapter_ms,
+        "ms",
+        baseline=layer_ms,
+        baseline_name="1 transformer layer, 196 x 512",
+        max_ratio=3.0,
+        target="<= 3 ms",
+    )
 
     # End to end on a 128^2 backbone of lcla-tiny's published size (hidden 192, 6 layers, 64 patches);
     # random weights (the pretrained lcla-tiny is not in this tree yet): only the cost is measured.
-    path = save_tiny_backbone(tmp_path / "tiny128", "siglip", image_size=128, patch_size=16, hidden_size=192,
-                              num_layers=6, num_heads=3)
+    path = save_tiny_backbone(
+        tmp_path / "tiny128", "siglip", image_size=128, patch_size=16, hidden_size=192, num_layers=6, num_heads=3
+    )
     backbone = load_backbone(path)
     policy = LCLAAPolicy(LCLAAConfig(backbone=str(path), device="cpu"), backbone=backbone).eval()
     image = torch.randint(0, 256, (1, 128, 128, 3), dtype=torch.uint8)
@@ -61,23 +69,41 @@ def test_policy_latency_and_parameter_counts(bench, tmp_path):
     tiny_patches, _ = backbone.encode_images(image)
     tiny_text, _ = backbone.encode_text(obs["task"])
     head_ms = median_ms(lambda: policy.expert.act(policy.adapter(tiny_patches, tiny_text)[0]), inner=5)
-    bench.row("LCLAA select_action end to end, 128^2 backbone", e2e_ms, "ms", baseline=vision_ms + head_ms,
-              baseline_name="vision tower + adapter + expert head, called directly", max_ratio=1.3)
+    bench.row(
+        "LCLAA select_action end to end, 128^2 backbone",
+        e2e_ms,
+        "ms",
+        baseline=vision_ms + head_ms,
+        baseline_name="vision tower + adapter + expert head, called directly",
+        max_ratio=1.3,
+    )
 
     c_pela, c_lcbc = PELAConfig(device="cpu"), LCBCConfig(device="cpu")
     counts = {
         "lclaa": adapter,
         "pela": mlp([2 * d["embed_dim"], *c_pela.hidden_dims, c_pela.latent_dim]),
-        "lcbc": torch.nn.ModuleList([LCLAAAdapter.from_config(c_lcbc, d["image_dim"], d["text_dim"],
-                                                              c_lcbc.encoder_dim),
-                                     mlp([c_lcbc.encoder_dim, c_lcbc.head_hidden_dim, 2])]),
+        "lcbc": torch.nn.ModuleList(
+            [
+                LCLAAAdapter.from_config(c_lcbc, d["image_dim"], d["text_dim"], c_lcbc.encoder_dim),
+                mlp([c_lcbc.encoder_dim, c_lcbc.head_hidden_dim, 2]),
+            ]
+        ),
     }
     for name, module in counts.items():
         millions = sum(p.numel() for p in module.parameters()) / 1e6
-        bench.row(f"{name.upper()} adapter parameters (M)", millions, "M", baseline=PAPER_PARAMS_M[name],
-                  baseline_name="paper Table 1", min_ratio=0.9, max_ratio=1.1)
-    bench.note(f"torch threads 1; LCLAA defaults H={cfg.hidden_dim}, M={cfg.num_queries}, B={cfg.num_blocks}, "
-               f"heads {cfg.num_heads}, d_z {cfg.latent_dim}")
+        bench.row(
+            f"{name.upper()} adapter parameters (M)",
+            millions,
+            "M",
+            baseline=PAPER_PARAMS_M[name],
+            baseline_name="paper Table 1",
+            min_ratio=0.9,
+            max_ratio=1.1,
+        )
+    bench.note(
+        f"torch threads 1; LCLAA defaults H={cfg.hidden_dim}, M={cfg.num_queries}, B={cfg.num_blocks}, "
+        f"heads {cfg.num_heads}, d_z {cfg.latent_dim}"
+    )
     bench.finish()
 
 
@@ -91,8 +117,9 @@ def test_training_throughput_with_and_without_the_cache(bench, tmp_path, record_
     torch.set_num_threads(2)
     src = record_tiny(tmp_path / "rec", random_expert_seed=None, num_frames=120)
     root = augment_dataset(AugmentConfig(src=src, dst=tmp_path / "rec_aug", progress=False))
-    path = save_tiny_backbone(tmp_path / "tiny128", "siglip", image_size=128, patch_size=16, hidden_size=192,
-                              num_layers=6, num_heads=3)
+    path = save_tiny_backbone(
+        tmp_path / "tiny128", "siglip", image_size=128, patch_size=16, hidden_size=192, num_layers=6, num_heads=3
+    )
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
     dataset = open_dataset(root)
@@ -125,12 +152,22 @@ def test_training_throughput_with_and_without_the_cache(bench, tmp_path, record_
     assert len(caches) == len(views)
     cached = loop_rate(CachedFrames(dataset, keep), Features(caches))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    bench.row("training samples/s, embedding cache", cached, "samples/s", baseline=decoded,
-              baseline_name="decoded frames + backbone", min_ratio=1.25)
+    bench.row(
+        "training samples/s, embedding cache",
+        cached,
+        "samples/s",
+        baseline=decoded,
+        baseline_name="decoded frames + backbone",
+        min_ratio=1.25,
+    )
     bench.row("cache build, 5 views", build_s, "s", target="once per dataset and backbone")
     bench.row("peak RSS of the benchmark process", peak_mb, "MB")
-    bench.note("the cache removes video decoding and the vision tower; at paper widths on CPU the adapter's own "
-               "forward/backward (12.7 M parameters, 5 views per frame) is most of what remains")
-    bench.note(f"{len(dataset)} frames x {len(views)} views, batch 16 frames, 128^2 backbone (hidden 192, 6 layers), "
-               "LCLAA at paper widths, CPU, 2 threads")
+    bench.note(
+        "the cache removes video decoding and the vision tower; at paper widths on CPU the adapter's own "
+        "forward/backward (12.7 M parameters, 5 views per frame) is most of what remains"
+    )
+    bench.note(
+        f"{len(dataset)} frames x {len(views)} views, batch 16 frames, 128^2 backbone (hidden 192, 6 layers), "
+        "LCLAA at paper widths, CPU, 2 threads"
+    )
     bench.finish()

@@ -53,14 +53,17 @@ def _publish_times(work: Path, env, frames: int) -> tuple[float, float, int]:
     from lcla_data.shards import merge_shards, publish_shards
     from recorders.record import RecordConfig, record_shard
 
-    cfg = RecordConfig(root=work / "unused", num_workers=2, random_expert_seed=0, keep="all", env=env, progress=False,
-                       pipeline=False).resolved()
+    cfg = RecordConfig(
+        root=work / "unused", num_workers=2, random_expert_seed=0, keep="all", env=env, progress=False, pipeline=False
+    ).resolved()
     shards = [work / f"shard-{i:02d}" for i in range(2)]
     for i, shard in enumerate(shards):
         record_shard(cfg, i, shard, frames // 2)
     times = []
-    for name, publish in (("renamed", lambda s, dst: publish_shards(s, dst)),
-                          ("aggregated", lambda s, dst: merge_shards(s, dst, cfg.repo_id))):
+    for name, publish in (
+        ("renamed", lambda s, dst: publish_shards(s, dst)),
+        ("aggregated", lambda s, dst: merge_shards(s, dst, cfg.repo_id)),
+    ):
         copies = [Path(shutil.copytree(s, work / name / s.name)) for s in shards]
         t0 = time.perf_counter()
         publish(copies, work / name / "dataset")
@@ -89,8 +92,11 @@ def test_record_augment_browse_throughput(tmp_path, bench):
 
     def record(root: Path, frames: int, **options) -> float:
         t0 = time.perf_counter()
-        record_dataset(RecordConfig(root=root, num_frames=frames, random_expert_seed=0, keep="all", env=env,
-                                    progress=False, **options))
+        record_dataset(
+            RecordConfig(
+                root=root, num_frames=frames, random_expert_seed=0, keep="all", env=env, progress=False, **options
+            )
+        )
         return frames / (time.perf_counter() - t0)
 
     raw = _raw_step_render_rate()
@@ -129,26 +135,65 @@ def test_record_augment_browse_throughput(tmp_path, bench):
     limit = f"raw step+render, {raw:.0f}/{raw_after:.0f} before/after"
     # Ratio floors sit below what a quiet machine gives (end to end 0.45x, one process 0.40x) so that a
     # regression fails and load from other users does not; the recording issue's targets are the info.
-    bench.row("recorded end to end", recorded, "frames/s", baseline=raw_limit, baseline_name=limit, min_ratio=0.25,
-              target=">= 150 frames/s and >= 0.5x")
+    bench.row(
+        "recorded end to end",
+        recorded,
+        "frames/s",
+        baseline=raw_limit,
+        baseline_name=limit,
+        min_ratio=0.25,
+        target=">= 150 frames/s and >= 0.5x",
+    )
     bench.row("recording the shard (before merge)", steady, "frames/s", baseline=raw_limit, baseline_name=limit)
-    bench.row("in one process (no pipeline)", one_process, "frames/s", baseline=raw_limit, baseline_name=limit,
-              min_ratio=0.3)
+    bench.row(
+        "in one process (no pipeline)", one_process, "frames/s", baseline=raw_limit, baseline_name=limit, min_ratio=0.3
+    )
     # Issue 11: two shard workers (in-process rollouts) against one worker (pipelined) on the same frames. No ratio
     # floor: the ratio measures how many cores other users leave free (it was 0.64x at load 3-3.6 on 2 cores: the
     # second worker, the expert check and the driver's publish each start a process, ~8 s of imports apiece).
-    bench.row("two shard workers, published", two_workers, "frames/s", baseline=recorded,
-              baseline_name=f"one worker, {FRAMES} frames", target="> 1x with 2 idle cores")
-    bench.row(f"publish 2 shards ({published_frames} frames) by renaming", renamed_s, "s", baseline=aggregated_s,
-              baseline_name="LeRobot's aggregation (merge_shards)", max_ratio=0.5)
+    bench.row(
+        "two shard workers, published",
+        two_workers,
+        "frames/s",
+        baseline=recorded,
+        baseline_name=f"one worker, {FRAMES} frames",
+        target="> 1x with 2 idle cores",
+    )
+    bench.row(
+        f"publish 2 shards ({published_frames} frames) by renaming",
+        renamed_s,
+        "s",
+        baseline=aggregated_s,
+        baseline_name="LeRobot's aggregation (merge_shards)",
+        max_ratio=0.5,
+    )
     # Issue 11 (speed of the stages): augmentation at >= 2x the per-frame implementation's 0.46x of the
     # raw frame limit. The previous implementation (augment_v1) runs on the same recording in the same run.
-    bench.row("augmented views end to end", views_end_to_end, "views/s", baseline=views_end_to_end_v1,
-              baseline_name="previous per-frame implementation", min_ratio=2.0, target=">= 2x")
-    bench.row("augmented views end to end, vs raw", views_end_to_end, "views/s", baseline=raw_limit,
-              baseline_name=limit, target=">= 0.92x (2 x 0.46x)")
-    bench.row("augmentation transforms only", views_kernel, "views/s", baseline=views_kernel_v1,
-              baseline_name="per-frame torchvision v2", min_ratio=1.5)
+    bench.row(
+        "augmented views end to end",
+        views_end_to_end,
+        "views/s",
+        baseline=views_end_to_end_v1,
+        baseline_name="previous per-frame implementation",
+        min_ratio=2.0,
+        target=">= 2x",
+    )
+    bench.row(
+        "augmented views end to end, vs raw",
+        views_end_to_end,
+        "views/s",
+        baseline=raw_limit,
+        baseline_name=limit,
+        target=">= 0.92x (2 x 0.46x)",
+    )
+    bench.row(
+        "augmentation transforms only",
+        views_kernel,
+        "views/s",
+        baseline=views_kernel_v1,
+        baseline_name="per-frame torchvision v2",
+        min_ratio=1.5,
+    )
     bench.row("browse 150 frames, stored views", browse_stored_s, "s", target="<= 5 s")
     bench.row("browse 150 frames, computed views", browse_computed_s, "s", target="<= 5 s")
     bench.row(".rrd of 150 frames, stored views", browse_stored_mb, "MB", target="<= 5 MB")

@@ -74,19 +74,56 @@ def test_procedural_room_build_and_reset(bench, tmp_path, monkeypatch):
     room_a_random.reset(seed=0)
     room_a_random_rate = statistics.median(_resets_per_second(room_a_random, 100) for _ in range(3))
 
-    bench.row("procedural spec: generate + validate", statistics.median(generate), "s", baseline=room_a_cold,
-              baseline_name="Room A cold build", max_ratio=1.0)
-    bench.row("procedural room build, cold", statistics.median(cold), "s", baseline=room_a_cold,
-              baseline_name="Room A cold", max_ratio=1.5)
-    bench.row("procedural room build, cached", statistics.median(cached), "s", baseline=statistics.median(cold),
-              baseline_name="procedural cold", max_ratio=0.25)
-    bench.row("resets/s, fresh procedural room, random start (first 50)", first_rate, "resets/s",
-              baseline=fixed_rate, baseline_name="Room A fixed start")
-    bench.row("resets/s, procedural room, random start", random_rate, "resets/s", baseline=fixed_rate,
-              baseline_name="Room A fixed start", min_ratio=0.1)
-    bench.row("resets/s, Room A, random start", room_a_random_rate, "resets/s", baseline=fixed_rate,
-              baseline_name="Room A fixed start", min_ratio=0.1)
-    bench.note(f"procedural seeds {SEEDS}: generate {[round(t, 2) for t in generate]} s, cold builds "
-               f"{[round(t, 2) for t in cold]} s, cached {[round(t, 3) for t in cached]} s")
+    bench.row(
+        "procedural spec: generate + validate",
+        statistics.median(generate),
+        "s",
+        baseline=room_a_cold,
+        baseline_name="Room A cold build",
+        max_ratio=1.0,
+    )
+    bench.row(
+        "procedural room build, cold",
+        statistics.median(cold),
+        "s",
+        baseline=room_a_cold,
+        baseline_name="Room A cold",
+        max_ratio=1.5,
+    )
+    bench.row(
+        "procedural room build, cached",
+        statistics.median(cached),
+        "s",
+        baseline=statistics.median(cold),
+        baseline_name="procedural cold",
+        max_ratio=0.25,
+    )
+    bench.row(
+        "resets/s, fresh procedural room, random start (first 50)",
+        first_rate,
+        "resets/s",
+        baseline=fixed_rate,
+        baseline_name="Room A fixed start",
+    )
+    bench.row(
+        "resets/s, procedural room, random start",
+        random_rate,
+        "resets/s",
+        baseline=fixed_rate,
+        baseline_name="Room A fixed start",
+        min_ratio=0.1,
+    )
+    bench.row(
+        "resets/s, Room A, random start",
+        room_a_random_rate,
+        "resets/s",
+        baseline=fixed_rate,
+        baseline_name="Room A fixed start",
+        min_ratio=0.1,
+    )
+    bench.note(
+        f"procedural seeds {SEEDS}: generate {[round(t, 2) for t in generate]} s, cold builds "
+        f"{[round(t, 2) for t in cold]} s, cached {[round(t, 3) for t in cached]} s"
+    )
     bench.note("build = spec -> compiled MjModel + occupancy grid + k-means clusters + geodesic visibility graph")
     bench.finish()

@@ -108,18 +108,40 @@ def test_env_step_and_render_throughput(bench):
     raw_frames(20)
     state["unhinted"], _ = unhinted.reset(seed=0)
     step_rate, raw_step_rate, unhinted_rate, policy_rate = _median_rates(
-        [env_steps, raw_steps, unhinted_steps, policy_calls], 2000)
+        [env_steps, raw_steps, unhinted_steps, policy_calls], 2000
+    )
     frame_rate, raw_frame_rate = _median_rate(env_frames, 200), _median_rate(raw_frames, 200)
     renderer.close()
     env.close()
     unhinted.close()
-    bench.row("env steps/s (no render)", step_rate, "steps/s", baseline=raw_step_rate,
-              baseline_name=f"raw mj_step x{nstep}", min_ratio=STEP_RATIO, target=">= 5,000 steps/s")
-    bench.row("env steps/s, path_hint none", unhinted_rate, "steps/s", baseline=raw_step_rate,
-              baseline_name=f"raw mj_step x{nstep}")
-    bench.note(f"the hint costs {1e6 / step_rate - 1e6 / unhinted_rate:.0f} us a step; the env without it "
-               f"{1e6 / unhinted_rate - 1e6 / raw_step_rate:.0f} us beyond raw mj_step ({1e6 / raw_step_rate:.0f} us), "
-               f"the loop's policy {1e6 / policy_rate:.0f} us of that; load average {os.getloadavg()[0]:.1f}")
-    bench.row("env frames/s 224x224 fast", frame_rate, "frames/s", baseline=raw_frame_rate,
-              baseline_name="raw step+render", min_ratio=0.5, target=">= 300 frames/s")
+    bench.row(
+        "env steps/s (no render)",
+        step_rate,
+        "steps/s",
+        baseline=raw_step_rate,
+        baseline_name=f"raw mj_step x{nstep}",
+        min_ratio=STEP_RATIO,
+        target=">= 5,000 steps/s",
+    )
+    bench.row(
+        "env steps/s, path_hint none",
+        unhinted_rate,
+        "steps/s",
+        baseline=raw_step_rate,
+        baseline_name=f"raw mj_step x{nstep}",
+    )
+    bench.note(
+        f"the hint costs {1e6 / step_rate - 1e6 / unhinted_rate:.0f} us a step; the env without it "
+        f"{1e6 / unhinted_rate - 1e6 / raw_step_rate:.0f} us beyond raw mj_step ({1e6 / raw_step_rate:.0f} us), "
+        f"the loop's policy {1e6 / policy_rate:.0f} us of that; load average {os.getloadavg()[0]:.1f}"
+    )
+    bench.row(
+        "env frames/s 224x224 fast",
+        frame_rate,
+        "frames/s",
+        baseline=raw_frame_rate,
+        baseline_name="raw step+render",
+        min_ratio=0.5,
+        target=">= 300 frames/s",
+    )
     bench.finish()

@@ -12,5 +12,6 @@ def short_env(steps: int = 30, **overrides):
     from lcla_data import schema
     from recorders.sim import EnvConfig
 
-    return EnvConfig(**{"domain_randomization": False, "image_size": (64, 64), "episode_seconds": steps / schema.FPS,
-                        **overrides})
+    return EnvConfig(
+        **{"domain_randomization": False, "image_size": (64, 64), "episode_seconds": steps / schema.FPS, **overrides}
+    )

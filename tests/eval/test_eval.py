@@ -14,8 +14,16 @@ GOALS = ["green_sofa", "black_tv"]
 def _eval(tmp_path, policies, **overrides):
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
-    fields = {"policies": [str(p) for p in policies], "episodes_per_goal": 1, "goals": GOALS, "env": short_env(12),
-              "output_dir": tmp_path, "progress": False, "rooms": ["room_a"], **overrides}
+    fields = {
+        "policies": [str(p) for p in policies],
+        "episodes_per_goal": 1,
+        "goals": GOALS,
+        "env": short_env(12),
+        "output_dir": tmp_path,
+        "progress": False,
+        "rooms": ["room_a"],
+        **overrides,
+    }
     return run_eval(LclaEvalConfig(**fields))
 
 
@@ -51,8 +59,9 @@ def test_batched_and_one_env_outcomes_agree(tmp_path, policy_checkpoints):
     one = evaluate_agent(agent, env, 2, 10_000, num_envs=1, goals=GOALS)["records"]
     # One lockstep loop of 4 envs; two threads stepping 2 envs each over one shared renderer, or each with its own.
     for workers, renderers in ((1, "shared"), (2, "shared"), (2, "per_worker")):
-        batched = evaluate_agent(agent, env, 2, 10_000, num_envs=4, goals=GOALS, workers=workers,
-                                 renderers=renderers)["records"]
+        batched = evaluate_agent(agent, env, 2, 10_000, num_envs=4, goals=GOALS, workers=workers, renderers=renderers)[
+            "records"
+        ]
         assert [outcome(r) for r in one] == [outcome(r) for r in batched]
         for a, b in zip(one, batched, strict=True):
             assert a["shortest_path_length"] == b["shortest_path_length"]
@@ -67,8 +76,17 @@ def test_rerun_recording_has_attention_latent_error_and_the_blueprint(tmp_path, 
     (path,) = results["recordings"]
     reader = rrx.RrdReader(path)
     paths = set(reader.store().schema().entity_paths())
-    assert {"/camera/ego", "/attention/ego", "/latent/error/lclaa", "/action/left", "/map/trajectory", "/map/goal",
-            "/prompt", "/outcome", "/map/walls"} <= paths
+    assert {
+        "/camera/ego",
+        "/attention/ego",
+        "/latent/error/lclaa",
+        "/action/left",
+        "/map/trajectory",
+        "/map/goal",
+        "/prompt",
+        "/outcome",
+        "/map/walls",
+    } <= paths
     summary = str(reader.store().summary())
     line = next(x for x in summary.splitlines() if x.startswith("/latent/error/lclaa "))
     assert "rows=12" in line  # one latent error per step of the 12-step episode
@@ -104,8 +122,15 @@ def test_lcla_eval_plays_identical_episodes_for_every_num_envs(tmp_path, policy_
     lines = {}
     for num_envs, workers in ((1, 1), (4, 1), (4, 2)):
         out = tmp_path / f"n{num_envs}w{workers}"
-        _eval(out, [policy_checkpoints["lclaa"]], episodes_per_goal=2, env=short_env(8), num_envs=num_envs,
-              workers=workers, exact_batching=True)
+        _eval(
+            out,
+            [policy_checkpoints["lclaa"]],
+            episodes_per_goal=2,
+            env=short_env(8),
+            num_envs=num_envs,
+            workers=workers,
+            exact_batching=True,
+        )
         lines[num_envs, workers] = (out / "main" / "episodes.jsonl").read_text().splitlines()
     assert len(lines[1, 1]) == 4 and lines[1, 1] == lines[4, 1] == lines[4, 2]
 
@@ -121,17 +146,20 @@ def test_a_row_gets_the_same_action_at_every_position_of_a_fixed_size_call(polic
 
     agent = load_agent("expert" if policy_type == "expert" else str(policy_checkpoints[policy_type]))
     rng = np.random.default_rng(1)
-    obs = Observation(images=rng.integers(0, 256, (11, 64, 64, 3), dtype=np.uint8),
-                      prompts=[f"Go to the thing {i}." for i in range(11)],
-                      states=rng.standard_normal((11, 159)).astype(np.float32))
+    obs = Observation(
+        images=rng.integers(0, 256, (11, 64, 64, 3), dtype=np.uint8),
+        prompts=[f"Go to the thing {i}." for i in range(11)],
+        states=rng.standard_normal((11, 159)).astype(np.float32),
+    )
     first = Observation(obs.images[:4], obs.prompts[:4], obs.states[:4])
     assert rows_are_independent(agent, first, EXACT_BATCH_ROWS)
     wrapped = exact_agent(agent, short_env(8))
     assert isinstance(wrapped, FixedRowsAgent) and wrapped.name == agent.name
     actions = wrapped.act(obs)  # 11 rows: a chunk of 8 and a padded chunk of 3
     assert actions.shape == (11, 2) and len(wrapped.analyse(obs)) == 11
-    alone = np.concatenate([wrapped.act(Observation(obs.images[i:i + 1], obs.prompts[i:i + 1], obs.states[i:i + 1]))
-                            for i in (0, 9)])
+    alone = np.concatenate(
+        [wrapped.act(Observation(obs.images[i : i + 1], obs.prompts[i : i + 1], obs.states[i : i + 1])) for i in (0, 9)]
+    )
     assert np.array_equal(alone, actions[[0, 9]])
 
 

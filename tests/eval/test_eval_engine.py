@@ -14,8 +14,10 @@ TIMINGS = ("episodes_per_s", "inference_ms", "inference_rows_per_call")  # measu
 
 
 def _metrics(results: dict) -> dict:
-    rows = {p: {k: {f: v for f, v in row.items() if f not in TIMINGS} for k, row in rs.items()}
-            for p, rs in results["protocols"].items()}
+    rows = {
+        p: {k: {f: v for f, v in row.items() if f not in TIMINGS} for k, row in rs.items()}
+        for p, rs in results["protocols"].items()
+    }
     return {**{k: v for k, v in results.items() if k != "protocols"}, "protocols": rows}
 
 
@@ -37,10 +39,18 @@ def test_two_local_tasks_merge_into_the_results_and_episodes_of_one_process(tmp_
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
     # one env, one worker: every policy call has one row, so its rounding is the same however the run is cut
-    cfg = LclaEvalConfig(policies=["expert"], episodes_per_goal=2, max_goals=2, rooms=["room_a", "room_b"],
-                         protocols=["paper", "random"], num_envs=1, workers=1, progress=False,
-                         env=short_env(6, start_max_path_fraction=None),  # 6 steps: no start that far
-                         output_dir=tmp_path / "one")
+    cfg = LclaEvalConfig(
+        policies=["expert"],
+        episodes_per_goal=2,
+        max_goals=2,
+        rooms=["room_a", "room_b"],
+        protocols=["paper", "random"],
+        num_envs=1,
+        workers=1,
+        progress=False,
+        env=short_env(6, start_max_path_fraction=None),  # 6 steps: no start that far
+        output_dir=tmp_path / "one",
+    )
     one = run_eval(cfg)
     two = run_eval(replace(cfg, output_dir=tmp_path / "two", executor=ExecutorConfig(tasks=2, workers=2)))
     a, b = tmp_path / "one" / "main", tmp_path / "two" / "main"

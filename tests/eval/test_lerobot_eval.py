@@ -14,10 +14,19 @@ REPO = Path(__file__).resolve().parents[2]
 def test_lerobot_eval_runs_a_policy_on_lcla_nav(tmp_path, policy_checkpoints):
     out = tmp_path / "lerobot_eval"
     env = {**os.environ, "PYTHONPATH": str(REPO), "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
-    command = [str(Path(sys.executable).with_name("lerobot-eval")), "--env.type=lcla_nav", "--env.task=room_b",
-               "--env.episode_length=8", "--env.image_height=64", "--env.image_width=64",
-               f"--policy.path={policy_checkpoints['lclaa']}", "--policy.device=cpu", "--eval.n_episodes=1",
-               "--eval.batch_size=1", f"--output_dir={out}"]
+    command = [
+        str(Path(sys.executable).with_name("lerobot-eval")),
+        "--env.type=lcla_nav",
+        "--env.task=room_b",
+        "--env.episode_length=8",
+        "--env.image_height=64",
+        "--env.image_width=64",
+        f"--policy.path={policy_checkpoints['lclaa']}",
+        "--policy.device=cpu",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        f"--output_dir={out}",
+    ]
     run = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-3000:]
     info = json.loads((out / "eval_info.json").read_text())

@@ -10,8 +10,14 @@ from recorders.metrics import episode_record, spl, summarise
 
 
 def _ep(success: bool, collision: bool, path: float, shortest: float, steps: int = 100) -> dict:
-    return {"is_success": success, "collision": collision, "timeout": not (success or collision),
-            "episode_steps": steps, "path_length": path, "shortest_path_length": shortest}
+    return {
+        "is_success": success,
+        "collision": collision,
+        "timeout": not (success or collision),
+        "episode_steps": steps,
+        "path_length": path,
+        "shortest_path_length": shortest,
+    }
 
 
 def test_spl_edge_cases():
@@ -22,8 +28,12 @@ def test_spl_edge_cases():
 
 
 def test_summarise_hand_made_records():
-    episodes = [_ep(True, False, 4.0, 2.0, 50), _ep(True, False, 1.0, 2.0, 70), _ep(False, True, 0.5, 2.0, 10),
-                _ep(False, False, 3.0, 2.0, 450)]
+    episodes = [
+        _ep(True, False, 4.0, 2.0, 50),
+        _ep(True, False, 1.0, 2.0, 70),
+        _ep(False, True, 0.5, 2.0, 10),
+        _ep(False, False, 3.0, 2.0, 450),
+    ]
     s = summarise(episodes)
     assert s["success_rate"] == pytest.approx(0.5)
     assert s["spl"] == pytest.approx((0.5 + 1.0 + 0 + 0) / 4)
@@ -38,8 +48,9 @@ def test_episode_record_recomputes_spl_and_names_missing_fields():
     info = {**_ep(True, False, 5.0, 2.5), "spl": 0.9}
     assert episode_record(info)["spl"] == pytest.approx(0.5)
     with pytest.raises(KeyError, match="path_length"):
-        episode_record({"is_success": True, "collision": False, "timeout": False, "episode_steps": 3,
-                        "shortest_path_length": 1.0})
+        episode_record(
+            {"is_success": True, "collision": False, "timeout": False, "episode_steps": 3, "shortest_path_length": 1.0}
+        )
 
 
 def test_env_spl_agrees_with_the_metric():

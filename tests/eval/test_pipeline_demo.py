@@ -14,15 +14,39 @@ def test_pipeline_demo_end_to_end(tmp_path):
     from models.demo import main
 
     out = tmp_path / "demo"
-    main(["--output_dir", str(out), "--num_frames", "300", "--image_size", "[64,64]", "--steps", "2",
-          "--episodes_per_goal", "1", "--max_goals", "1", "--rerun_episodes", "1", "--batch_size", "8",
-          "--stock_policies", "[act]", "--stock_steps", "2", "--progress", "false"])
+    main(
+        [
+            "--output_dir",
+            str(out),
+            "--num_frames",
+            "300",
+            "--image_size",
+            "[64,64]",
+            "--steps",
+            "2",
+            "--episodes_per_goal",
+            "1",
+            "--max_goals",
+            "1",
+            "--rerun_episodes",
+            "1",
+            "--batch_size",
+            "8",
+            "--stock_policies",
+            "[act]",
+            "--stock_steps",
+            "2",
+            "--progress",
+            "false",
+        ]
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert "UNTRAINED" in summary["backbone_note"] or "shipped" in summary["backbone_note"]
     assert set(summary["checkpoints"]) == {"lclaa", "pela", "lcbc"}
     assert set(summary["stock_checkpoints"]) == {"act"} and summary["stock_steps"] == 2
-    assert {"record+augment", "train/lclaa", "train/pela", "train/lcbc", "train/stock_act", "eval",
-            "total"} <= set(summary["seconds"])
+    assert {"record+augment", "train/lclaa", "train/pela", "train/lcbc", "train/stock_act", "eval", "total"} <= set(
+        summary["seconds"]
+    )
     from lcla_data import schema
     from lcla_data.dataset import read_meta
 

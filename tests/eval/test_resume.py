@@ -23,9 +23,17 @@ TIMINGS = ("episodes_per_s", "inference_ms", "inference_rows_per_call")  # measu
 
 def _flags(policies: list[str], steps: int = 12) -> list[str]:
     # One env: a policy call's rows (and so its float rounding) are the same however the run was cut.
-    return [f"--policies=[{','.join(policies)}]", "--episodes_per_goal=2", "--goals=[green_sofa,black_tv]",
-            "--rooms=[room_a]", "--num_envs=1", "--workers=1", "--progress=false", "--env.image_size=[64,64]",
-            f"--env.episode_seconds={steps / schema.FPS}"]
+    return [
+        f"--policies=[{','.join(policies)}]",
+        "--episodes_per_goal=2",
+        "--goals=[green_sofa,black_tv]",
+        "--rooms=[room_a]",
+        "--num_envs=1",
+        "--workers=1",
+        "--progress=false",
+        "--env.image_size=[64,64]",
+        f"--env.episode_seconds={steps / schema.FPS}",
+    ]
 
 
 def _lines(path: Path) -> list[str]:
@@ -34,8 +42,10 @@ def _lines(path: Path) -> list[str]:
 
 def _metrics(results: dict) -> dict:
     """results.json without what is measured (timings) or says how the run went (resumed_episodes)."""
-    rows = {p: {k: {f: v for f, v in row.items() if f not in TIMINGS} for k, row in rs.items()}
-            for p, rs in results["protocols"].items()}
+    rows = {
+        p: {k: {f: v for f, v in row.items() if f not in TIMINGS} for k, row in rs.items()}
+        for p, rs in results["protocols"].items()
+    }
     return {**{k: v for k, v in results.items() if k not in ("protocols", "resumed_episodes")}, "protocols": rows}
 
 
@@ -44,10 +54,15 @@ def test_a_killed_run_resumed_writes_the_episodes_of_an_uninterrupted_run(tmp_pa
 
     flags = _flags(["expert", str(policy_checkpoints["lclaa"])])  # 4 expert episodes, then 4 of lclaa
     killed = tmp_path / "killed"
-    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl",
-           "HF_HUB_OFFLINE": "1"}
-    run = subprocess.Popen([sys.executable, "-m", "models.eval.evaluate", *flags, f"--output_dir={killed}"],
-                           cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl", "HF_HUB_OFFLINE": "1"}
+    run = subprocess.Popen(
+        [sys.executable, "-m", "models.eval.evaluate", *flags, f"--output_dir={killed}"],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     episodes = killed / "main" / "episodes.jsonl"
     deadline = time.monotonic() + 600
     while len(_lines(episodes)) < 5 and run.poll() is None and time.monotonic() < deadline:
@@ -66,7 +81,7 @@ def test_a_killed_run_resumed_writes_the_episodes_of_an_uninterrupted_run(tmp_pa
     main([*flags, f"--output_dir={whole}"])
     resumed, uninterrupted = (json.loads((d / "main" / "results.json").read_text()) for d in (killed, whole))
     assert episodes.read_text() == (whole / "main" / "episodes.jsonl").read_text()
-    assert _lines(episodes)[:len(written)] == written  # the killed run's lines kept as they were
+    assert _lines(episodes)[: len(written)] == written  # the killed run's lines kept as they were
     assert resumed["complete"] is True and resumed["resumed_episodes"] == len(written)
     assert _metrics(resumed) == _metrics(uninterrupted)
     assert resumed["protocols"]["paper"]["lclaa"]["room_a"]["episodes"] == 4
@@ -79,8 +94,15 @@ def _files(directory: Path) -> dict[str, bytes]:
 def test_resuming_a_finished_run_returns_its_results_and_writes_nothing(tmp_path):
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
-    cfg = LclaEvalConfig(policies=["expert"], episodes_per_goal=1, goals=["green_sofa"], rooms=["room_a"],
-                         env=short_env(6), output_dir=tmp_path, progress=False)
+    cfg = LclaEvalConfig(
+        policies=["expert"],
+        episodes_per_goal=1,
+        goals=["green_sofa"],
+        rooms=["room_a"],
+        env=short_env(6),
+        output_dir=tmp_path,
+        progress=False,
+    )
     results = run_eval(cfg)
     assert results["complete"] is True and results["resumed_episodes"] == 0
     before = _files(tmp_path)
@@ -95,9 +117,17 @@ def test_the_noise_suite_plays_an_interrupted_block_again_whole(tmp_path):
 
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
-    cfg = LclaEvalConfig(suite="noise", noise_sigmas=[0.0, 2.0], episodes_per_goal=2, goals=["green_sofa", "black_tv"],
-                         rooms=["room_a"], num_envs=1, env=short_env(20), output_dir=tmp_path / "whole",
-                         progress=False)
+    cfg = LclaEvalConfig(
+        suite="noise",
+        noise_sigmas=[0.0, 2.0],
+        episodes_per_goal=2,
+        goals=["green_sofa", "black_tv"],
+        rooms=["room_a"],
+        num_envs=1,
+        env=short_env(20),
+        output_dir=tmp_path / "whole",
+        progress=False,
+    )
     whole = run_eval(cfg)
     shutil.copytree(tmp_path / "whole", tmp_path / "cut")
     episodes = tmp_path / "cut" / "noise" / "episodes.jsonl"
@@ -119,7 +149,14 @@ def test_a_run_stopped_before_its_first_episode_is_no_run_to_keep(tmp_path):
     (tmp_path / "main").mkdir()
     (tmp_path / "main" / "eval_config.json").write_text("{}")
     (tmp_path / "main" / "episodes.jsonl").write_text("")
-    cfg = LclaEvalConfig(policies=["expert"], episodes_per_goal=1, goals=["green_sofa"], rooms=["room_a"],
-                         env=short_env(6), output_dir=tmp_path, progress=False)
+    cfg = LclaEvalConfig(
+        policies=["expert"],
+        episodes_per_goal=1,
+        goals=["green_sofa"],
+        rooms=["room_a"],
+        env=short_env(6),
+        output_dir=tmp_path,
+        progress=False,
+    )
     assert run_eval(cfg)["complete"] is True
     assert len(_lines(tmp_path / "main" / "episodes.jsonl")) == 1

@@ -17,8 +17,16 @@ from lcla_data import schema
 def _eval(tmp_path, suite, policies, **fields):
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
-    cfg = LclaEvalConfig(suite=suite, policies=[str(p) for p in policies], episodes_per_goal=1, max_goals=1,
-                         env=short_env(4), output_dir=tmp_path, progress=False, **fields)
+    cfg = LclaEvalConfig(
+        suite=suite,
+        policies=[str(p) for p in policies],
+        episodes_per_goal=1,
+        max_goals=1,
+        env=short_env(4),
+        output_dir=tmp_path,
+        progress=False,
+        **fields,
+    )
     return run_eval(cfg), (tmp_path / suite / "table.md").read_text()
 
 
@@ -75,8 +83,10 @@ def test_a_stock_policy_fed_the_privileged_state_is_marked(policy_checkpoints):
 
     class Config:
         type = "act"
-        input_features = {schema.image_key(): PolicyFeature(type=FeatureType.VISUAL, shape=(3, 64, 64)),
-                          schema.STATE: PolicyFeature(type=FeatureType.ENV, shape=(159,))}
+        input_features = {
+            schema.image_key(): PolicyFeature(type=FeatureType.VISUAL, shape=(3, 64, 64)),
+            schema.STATE: PolicyFeature(type=FeatureType.ENV, shape=(159,)),
+        }
 
     class Policy(torch.nn.Module):
         config = Config()
@@ -115,8 +125,13 @@ def test_robustness_skips_a_checkpoint_whose_backbone_is_missing(tmp_path, polic
     assert set(results["protocols"]["paper"]) == {str(policy_checkpoints["lclaa"])}
 
 
-@pytest.mark.parametrize("path, label", [("outputs/train/lclaa_siglip2/checkpoints/last/pretrained_model",
-                                          "lclaa_siglip2"), ("outputs/train/run3", "run3")])
+@pytest.mark.parametrize(
+    "path, label",
+    [
+        ("outputs/train/lclaa_siglip2/checkpoints/last/pretrained_model", "lclaa_siglip2"),
+        ("outputs/train/run3", "run3"),
+    ],
+)
 def test_a_checkpoint_label_is_its_run_directory(path, label):
     from models.eval.evaluate import _checkpoint_label
 
@@ -127,8 +142,13 @@ def test_a_distributed_run_times_two_checkpoints_of_one_policy_apart():
     from models.eval.distributed import merged_timings
 
     def task(rate, ms, source):
-        row = {"policy": "lclaa", "source": source, "episodes_per_s": {"room_a": rate},
-               "inference_ms": {"total": ms}, "inference_rows_per_call": 8.0}
+        row = {
+            "policy": "lclaa",
+            "source": source,
+            "episodes_per_s": {"room_a": rate},
+            "inference_ms": {"total": ms},
+            "inference_rows_per_call": 8.0,
+        }
         lines = [{"policy": "lclaa", "source": source, "protocol": "paper", "room": "room_a"}] * 2
         return {"protocols": {"paper": {f"lclaa:{source}": row}}}, lines
 

@@ -43,8 +43,11 @@ def test_one_shared_renderer_draws_each_env_as_its_own_render():
     from recorders.episodes import EgoRenderer, make_envs
 
     envs = make_envs(short_env(20, domain_randomization=True), 3)
-    options = [{"goal": "black_tv"}, {"goal": "green_sofa", "light_level": "low"},
-               {"goal": "green_sofa", "camera_height_offset": 0.2}]
+    options = [
+        {"goal": "black_tv"},
+        {"goal": "green_sofa", "light_level": "low"},
+        {"goal": "green_sofa", "camera_height_offset": 0.2},
+    ]
     for k, (env, opts) in enumerate(zip(envs, options, strict=True)):
         env.reset(seed=k, options=opts)
     renderer = EgoRenderer(envs[0])
@@ -83,8 +86,12 @@ def test_two_worker_threads_play_the_one_loops_episodes():
     def policy(states):
         return np.stack([np.tanh(states[:, 0] + 0.5), np.tanh(0.6 - states[:, 1])], axis=1)
 
-    jobs = [EpisodeJob(goal, seed, "", i) for i, (goal, seed) in
-            enumerate([("black_tv", 1), ("green_sofa", 2), ("black_tv", 3), ("green_sofa", 4), ("black_tv", 5)])]
+    jobs = [
+        EpisodeJob(goal, seed, "", i)
+        for i, (goal, seed) in enumerate(
+            [("black_tv", 1), ("green_sofa", 2), ("black_tv", 3), ("green_sofa", 4), ("black_tv", 5)]
+        )
+    ]
     one = run_episodes(StateAgent(policy, "p"), jobs, short_env(12), num_envs=1)
     agent = StateAgent(policy, "p")
     agent.thread_safe = True

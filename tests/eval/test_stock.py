@@ -20,15 +20,27 @@ def test_lcla_eval_writes_a_stock_act_row(tmp_path, tiny_act):
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
     model, _ = tiny_act
-    results = run_eval(LclaEvalConfig(policies=["expert", str(model)], episodes_per_goal=1, goals=["green_sofa"],
-                                      env=short_env(12), output_dir=tmp_path, progress=False, rooms=["room_a"]))
+    results = run_eval(
+        LclaEvalConfig(
+            policies=["expert", str(model)],
+            episodes_per_goal=1,
+            goals=["green_sofa"],
+            env=short_env(12),
+            output_dir=tmp_path,
+            progress=False,
+            rooms=["room_a"],
+        )
+    )
     lines = [json.loads(x) for x in (tmp_path / "main" / "episodes.jsonl").read_text().splitlines()]
     stock = [x for x in lines if x["policy"] == "stock_act"]
     expert = [x for x in lines if x["policy"] == "expert"]
     assert len(stock) == 1 and len(expert) == 1
     # The same job (goal, seed, prompt) as every other row, and a finished episode.
-    assert (stock[0]["goal"], stock[0]["seed"], stock[0]["prompt"]) == (expert[0]["goal"], expert[0]["seed"],
-                                                                        expert[0]["prompt"])
+    assert (stock[0]["goal"], stock[0]["seed"], stock[0]["prompt"]) == (
+        expert[0]["goal"],
+        expert[0]["seed"],
+        expert[0]["prompt"],
+    )
     assert stock[0]["is_success"] + stock[0]["collision"] + stock[0]["timeout"] == 1.0
     assert 1 <= stock[0]["episode_steps"] <= 12
     row = results["protocols"]["paper"]["stock_act"]
@@ -49,8 +61,11 @@ def test_a_stock_policy_needs_the_image_size_it_was_trained_on(tmp_path, tiny_ac
     from models.eval.evaluate import evaluate_agent, load_agent
 
     agent = load_agent(str(tiny_act[0]))
-    with pytest.raises(ValueError, match=r"env.image_size: stock_act was trained on observation.images.ego at "
-                                         r"\[64, 64\], the env renders \[32, 32\]"):
+    with pytest.raises(
+        ValueError,
+        match=r"env.image_size: stock_act was trained on observation.images.ego at "
+        r"\[64, 64\], the env renders \[32, 32\]",
+    ):
         evaluate_agent(agent, replace(short_env(5), image_size=(32, 32)), 1, 0, 1, goals=["green_sofa"])
 
 
@@ -58,10 +73,21 @@ def test_a_stock_policy_needs_the_image_size_it_was_trained_on(tmp_path, tiny_ac
 def test_lerobot_eval_runs_the_stock_act_on_lcla_nav(tmp_path, tiny_act):
     model, _ = tiny_act
     out = tmp_path / "lerobot_eval"
-    run_tool(tmp_path, Path(sys.executable).with_name("lerobot-eval"), "--env.type=lcla_nav", "--env.task=room_a",
-             "--env.episode_length=8", "--env.image_height=64", "--env.image_width=64", f"--policy.path={model}",
-             "--policy.device=cpu", "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={out}",
-             env={"PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"})
+    run_tool(
+        tmp_path,
+        Path(sys.executable).with_name("lerobot-eval"),
+        "--env.type=lcla_nav",
+        "--env.task=room_a",
+        "--env.episode_length=8",
+        "--env.image_height=64",
+        "--env.image_width=64",
+        f"--policy.path={model}",
+        "--policy.device=cpu",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        f"--output_dir={out}",
+        env={"PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"},
+    )
     info = json.loads((out / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1 and info["overall"]["pc_success"] == 0.0  # 8 steps cannot reach
     assert Path(info["overall"]["video_paths"][0]).stat().st_size > 0

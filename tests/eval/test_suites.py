@@ -10,16 +10,19 @@ from eval_helpers import short_env
 def _run(tmp_path, suite, **fields):
     from models.eval.evaluate import LclaEvalConfig, run_eval
 
-    cfg = LclaEvalConfig(suite=suite, episodes_per_goal=1, max_goals=1, env=short_env(6), output_dir=tmp_path,
-                         progress=False, **fields)
+    cfg = LclaEvalConfig(
+        suite=suite, episodes_per_goal=1, max_goals=1, env=short_env(6), output_dir=tmp_path, progress=False, **fields
+    )
     results = run_eval(cfg)
     return results, (tmp_path / suite / "table.md").read_text()
 
 
 def test_robustness_covers_the_light_levels_and_camera_heights_and_skips_absent_checkpoints(
-        tmp_path, policy_checkpoints, caplog):
-    results, table = _run(tmp_path, "robustness",
-                          policies=[str(policy_checkpoints["lclaa"]), str(tmp_path / "no_such_checkpoint")])
+    tmp_path, policy_checkpoints, caplog
+):
+    results, table = _run(
+        tmp_path, "robustness", policies=[str(policy_checkpoints["lclaa"]), str(tmp_path / "no_such_checkpoint")]
+    )
     (entry,) = results["protocols"]["paper"].values()
     row = entry["conditions"]
     assert list(row) == ["very_low", "low", "default", "high", "very_high", "camera_-0.2", "camera_+0.2"]

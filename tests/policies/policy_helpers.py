@@ -26,6 +26,7 @@ def tiny_policy_flags(policy_type: str) -> list[str]:
     """The same tiny widths as ``--policy.*`` flags for lerobot-train / lcla-train."""
     flags = []
     for key, value in TINY[policy_type].items():
-        flags.append(f"--policy.{key}=[{','.join(map(str, value))}]" if isinstance(value, list)
-                     else f"--policy.{key}={value}")
+        flags.append(
+            f"--policy.{key}=[{','.join(map(str, value))}]" if isinstance(value, list) else f"--policy.{key}={value}"
+        )
     return flags

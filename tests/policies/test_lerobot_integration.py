@@ -44,10 +44,22 @@ def test_lerobot_train_runs_two_steps_through_the_plugin_shim(backbone_dir, poli
     names = {d.metadata.get("Name") for d in importlib.metadata.distributions()}
     assert "lerobot_policy_lcla" in names, "the plugin shim is not installed: run `make install`"
     out = tmp_path / "train"
-    cmd = [lerobot_train(), f"--policy.type={policy_type}", f"--policy.backbone={backbone_dir}",
-           *tiny_policy_flags(policy_type), f"--dataset.root={policy_dataset}", "--dataset.repo_id=local/x",
-           "--policy.push_to_hub=false", "--steps=2", "--batch_size=4", "--num_workers=0", "--save_freq=2",
-           "--log_freq=1", "--wandb.enable=false", f"--output_dir={out}"]
+    cmd = [
+        lerobot_train(),
+        f"--policy.type={policy_type}",
+        f"--policy.backbone={backbone_dir}",
+        *tiny_policy_flags(policy_type),
+        f"--dataset.root={policy_dataset}",
+        "--dataset.repo_id=local/x",
+        "--policy.push_to_hub=false",
+        "--steps=2",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--save_freq=2",
+        "--log_freq=1",
+        "--wandb.enable=false",
+        f"--output_dir={out}",
+    ]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
     result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -76,19 +88,24 @@ def test_lerobot_eval_loading_path_acts_on_a_real_observation(backbone_dir, poli
     policy = make_policy(cfg, ds_meta=meta)
     assert isinstance(policy, get_policy_class("lclaa")) and not policy.training
     pre, post = make_pre_post_processors(cfg, pretrained_path=str(tmp_path))
-    observation = {schema.image_key(): frame_batch[schema.image_key()][0],  # one unbatched frame
-                   schema.STATE: frame_batch[schema.STATE][0], "task": frame_batch["task"][0]}
+    observation = {
+        schema.image_key(): frame_batch[schema.image_key()][0],  # one unbatched frame
+        schema.STATE: frame_batch[schema.STATE][0],
+        "task": frame_batch["task"][0],
+    }
     action = post(policy.select_action(pre(observation)))
     assert action.shape == (1, 2) and action.abs().max() <= 1.0
     with torch.no_grad():
-        direct = trained.eval().select_action({schema.image_key(): frame_batch[schema.image_key()][:1],
-                                               "task": frame_batch["task"][:1]})
+        direct = trained.eval().select_action(
+            {schema.image_key(): frame_batch[schema.image_key()][:1], "task": frame_batch["task"][:1]}
+        )
     torch.testing.assert_close(action, direct)
 
 
 @pytest.mark.parametrize("family", ["siglip", "clip"])
-def test_the_task_reaches_the_policy_through_lerobots_tokenizer_step(backbone_dirs, policy_dataset, frame_batch,
-                                                                       family):
+def test_the_task_reaches_the_policy_through_lerobots_tokenizer_step(
+    backbone_dirs, policy_dataset, frame_batch, family
+):
     """The pre-processor holds lerobot's ``TokenizerProcessorStep`` loaded by path from the backbone's
     snapshot; the tokens it writes give the same T and the same actions as the backbone's own tokenizer."""
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
@@ -109,7 +126,8 @@ def test_the_task_reaches_the_policy_through_lerobots_tokenizer_step(backbone_di
     from_strings = policy.encode_text(frame_batch["task"][:3])[0]
     torch.testing.assert_close(from_tokens, from_strings)
     with torch.no_grad():
-        direct = policy.select_action({schema.image_key(): frame_batch[schema.image_key()][:3],
-                                       "task": frame_batch["task"][:3]})
+        direct = policy.select_action(
+            {schema.image_key(): frame_batch[schema.image_key()][:3], "task": frame_batch["task"][:3]}
+        )
         policy._text_memo.clear()
         torch.testing.assert_close(policy.select_action(batch), direct)

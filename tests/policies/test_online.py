@@ -32,17 +32,27 @@ def _config(tmp_path, offline_policy, policy_dataset, **overrides):
     from recorders.sim.config import EnvConfig
 
     return AlignOnlineConfig(
-        policy=offline_policy, dataset=policy_dataset, output_dir=tmp_path / "online",
+        policy=offline_policy,
+        dataset=policy_dataset,
+        output_dir=tmp_path / "online",
         online=OnlineConfig(rounds=1, frames_per_round=30, beta0=0.5, **overrides),
-        env=EnvConfig(start="random", image_size=(64, 64), episode_seconds=10 / schema.FPS,
-                      start_max_path_fraction=None),  # 1 s episodes: no random start is finishable
-        episodes_per_goal=1, protocols=["paper"], max_goals=1, batch_size=16, progress=False,
-        final_episodes_per_goal=1, final_protocols=["paper"])
+        env=EnvConfig(
+            start="random", image_size=(64, 64), episode_seconds=10 / schema.FPS, start_max_path_fraction=None
+        ),  # 1 s episodes: no random start is finishable
+        episodes_per_goal=1,
+        protocols=["paper"],
+        max_goals=1,
+        batch_size=16,
+        progress=False,
+        final_episodes_per_goal=1,
+        final_protocols=["paper"],
+    )
 
 
 @pytest.mark.slow
-def test_a_round_records_the_visited_states_with_the_experts_labels_and_retrains(tmp_path, offline_policy,
-                                                                                 policy_dataset, caplog):
+def test_a_round_records_the_visited_states_with_the_experts_labels_and_retrains(
+    tmp_path, offline_policy, policy_dataset, caplog
+):
     from lcla_data import schema
     from lcla_data.dataset import check_dataset, read_frames
     from models.online import run_online
@@ -64,8 +74,9 @@ def test_a_round_records_the_visited_states_with_the_experts_labels_and_retrains
     offline = json.loads((policy_dataset / "meta" / "info.json").read_text())["total_frames"]
     assert rounds[1]["aggregate_frames"] == offline + rounds[1]["frames_added"]
     assert (tmp_path / "online" / "round1" / "visited_room_a_aug" / "meta" / "info.json").is_file()
-    assert (tmp_path / "online" / "round1" / "train" / "checkpoints" / "last" / "pretrained_model" /
-            "model.safetensors").is_file()
+    assert (
+        tmp_path / "online" / "round1" / "train" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"
+    ).is_file()
     table = (tmp_path / "online" / "online.md").read_text()
     assert "| 1 | 0.5 |" in table and "| offline LCLA (round 0) | paper |" in table
     assert "| LCLA-online (round 1) | paper |" in table and set(result["final"]) == {0, 1}

@@ -22,8 +22,7 @@ def build(policy_type: str, backbone_dir, **overrides):
 
 @pytest.mark.parametrize("family", FAMILIES)
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)
-def test_outputs_have_the_documented_shapes_for_each_backbone_family(backbone_dirs, frame_batch, family,
-                                                                     policy_type):
+def test_outputs_have_the_documented_shapes_for_each_backbone_family(backbone_dirs, frame_batch, family, policy_type):
     policy = build(policy_type, backbone_dirs[family])
     n = frame_batch["action"].shape[0]
     assert policy.select_action(frame_batch).shape == (n, 2)
@@ -43,8 +42,7 @@ def test_outputs_have_the_documented_shapes_for_each_backbone_family(backbone_di
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)
-def test_only_adapter_parameters_train_and_frozen_weights_stay_bit_identical(backbone_dir, frame_batch,
-                                                                             policy_type):
+def test_only_adapter_parameters_train_and_frozen_weights_stay_bit_identical(backbone_dir, frame_batch, policy_type):
     policy = build(policy_type, backbone_dir)
     backbone_before = {k: v.clone() for k, v in policy.backbone.state_dict().items()}
     expert_before = None if policy.expert is None else {k: v.clone() for k, v in policy.expert.state_dict().items()}
@@ -80,8 +78,10 @@ def test_alignment_loss_terms_equal_a_direct_computation(backbone_dir):
     col = -np.mean([sim[i, i] - np.log(np.exp(sim[:, i]).sum()) for i in range(5)])
     actor = policy.expert.actor
     with torch.no_grad():
+
         def logits(x):  # the 256 tap's suffix, written out: Linear+ELU to 128, then the head, no clamp
             return actor.head(torch.nn.functional.elu(actor.hidden[2][0](x)))
+
         action = ((logits(z_hat) - logits(z)) ** 2).mean()
     np.testing.assert_allclose(float(terms["contrastive"]), (row + col) / 2, rtol=1e-5)
     np.testing.assert_allclose(float(terms["latent_mse"]), float(((z_hat - z) ** 2).mean()), rtol=1e-6)
@@ -122,8 +122,9 @@ def test_targets_from_the_privileged_state_equal_the_recorded_latents(backbone_d
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)
-def test_save_and_load_give_identical_actions_and_only_adapter_weights(backbone_dir, frame_batch, tmp_path,
-                                                                       policy_type):
+def test_save_and_load_give_identical_actions_and_only_adapter_weights(
+    backbone_dir, frame_batch, tmp_path, policy_type
+):
     from lerobot.policies.factory import get_policy_class
     from safetensors import safe_open
 
@@ -204,8 +205,7 @@ def test_a_latent_width_that_is_not_an_expert_tap_is_refused():
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)
-def test_cached_features_in_the_batch_give_the_same_loss_and_actions_as_images(backbone_dir, frame_batch,
-                                                                               policy_type):
+def test_cached_features_in_the_batch_give_the_same_loss_and_actions_as_images(backbone_dir, frame_batch, policy_type):
     from models.policies.common.views import TEXT_KEY, TEXT_POOLED_KEY, patches_key, pooled_key
 
     policy = build(policy_type, backbone_dir).eval()
@@ -224,14 +224,16 @@ def test_gumbel_noise_perturbs_alpha_in_training_only_and_attend_patches_is_an_a
 
     torch.manual_seed(0)
     patches, text = torch.randn(2, 16, 24), torch.randn(2, 20)
-    noisy = LCLAAAdapter(24, 20, 256, hidden_dim=32, num_heads=2, num_queries=2, num_blocks=1, score_hidden_dim=32,
-                         gumbel_noise=True)
+    noisy = LCLAAAdapter(
+        24, 20, 256, hidden_dim=32, num_heads=2, num_queries=2, num_blocks=1, score_hidden_dim=32, gumbel_noise=True
+    )
     noisy.train()
     assert not torch.allclose(noisy(patches, text)[1], noisy(patches, text)[1])
     noisy.eval()
     torch.testing.assert_close(noisy(patches, text)[1], noisy(patches, text)[1])
-    over_patches = LCLAAAdapter(24, 20, 256, hidden_dim=32, num_heads=2, num_queries=2, num_blocks=1,
-                                score_hidden_dim=32, attend="patches").eval()
+    over_patches = LCLAAAdapter(
+        24, 20, 256, hidden_dim=32, num_heads=2, num_queries=2, num_blocks=1, score_hidden_dim=32, attend="patches"
+    ).eval()
     z_hat, alpha = over_patches(patches, text)
     assert z_hat.shape == (2, 256) and alpha.shape == (2, 16)
 
@@ -258,8 +260,9 @@ def test_cross_attention_over_the_bottleneck_token_equals_multihead_attention():
         q, kv = torch.randn(5, num_queries, 64), torch.randn(5, 1, 64)
         with torch.no_grad():
             reference = block.attn(q, kv, kv, need_weights=False)[0]
-            np.testing.assert_allclose(block.single_key_attention(kv).expand_as(reference).numpy(), reference.numpy(),
-                                       rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(
+                block.single_key_attention(kv).expand_as(reference).numpy(), reference.numpy(), rtol=1e-5, atol=1e-6
+            )
             expected = block.norm2(block.norm1(q + reference) + block.ffn(block.norm1(q + reference)))
             np.testing.assert_allclose(block(q, kv).numpy(), expected.numpy(), rtol=1e-5, atol=1e-5)
     # The whole adapter at the paper's widths: eval (the shortcut) against training mode (nn.MultiheadAttention;
@@ -273,8 +276,11 @@ def test_cross_attention_over_the_bottleneck_token_equals_multihead_attention():
         z_train, alpha_train = adapter.train()(patches, text)
         z_eval, alpha_eval = adapter.eval()(patches, text)
         x0 = adapter.context.proj(patches)
-        np.testing.assert_allclose(adapter.context.fused_self_attention(x0).numpy(),
-                                   adapter.context.mhsa(x0, x0, x0, need_weights=False)[0].numpy(), rtol=1e-5,
-                                   atol=1e-6)
+        np.testing.assert_allclose(
+            adapter.context.fused_self_attention(x0).numpy(),
+            adapter.context.mhsa(x0, x0, x0, need_weights=False)[0].numpy(),
+            rtol=1e-5,
+            atol=1e-6,
+        )
     np.testing.assert_allclose(z_eval.numpy(), z_train.numpy(), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(alpha_eval.numpy(), alpha_train.numpy(), rtol=1e-5, atol=1e-7)

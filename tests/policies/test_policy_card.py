@@ -14,9 +14,21 @@ def trained(backbone_dir, policy_dataset, tmp_path_factory):
     from models.train import main
 
     out = tmp_path_factory.mktemp("lcla-card-train") / "pela"
-    main(["--policy.type=pela", f"--policy.backbone={backbone_dir}", *tiny_policy_flags("pela"),
-          f"--dataset.root={policy_dataset}", f"--output_dir={out}", "--batch_size=8", "--num_workers=0",
-          "--steps=2", "--epochs=1", "--progress=false", "--cache=false"])
+    main(
+        [
+            "--policy.type=pela",
+            f"--policy.backbone={backbone_dir}",
+            *tiny_policy_flags("pela"),
+            f"--dataset.root={policy_dataset}",
+            f"--output_dir={out}",
+            "--batch_size=8",
+            "--num_workers=0",
+            "--steps=2",
+            "--epochs=1",
+            "--progress=false",
+            "--cache=false",
+        ]
+    )
     return out
 
 
@@ -44,10 +56,15 @@ def test_policy_card_model_index_holds_the_eval_rows_of_this_policy(trained, tmp
     from hub_cards.models import policy_card
 
     # The shape lcla-eval's main suite writes (results.json): protocol -> agent -> room summaries.
-    rows = {"pela": {"source": str(trained), "room_a": {"success_rate": 0.5, "spl": 0.41, "collision_rate": 0.25},
-                     "room_b": {"success_rate": 0.125, "spl": 0.1, "collision_rate": 0.5},
-                     "inference_ms": {"total": 3.25, "backbone": 2.0, "adapter": 1.0, "head": 0.25}},
-            "expert": {"source": "expert", "room_a": {"success_rate": 1.0, "spl": 0.99, "collision_rate": 0.0}}}
+    rows = {
+        "pela": {
+            "source": str(trained),
+            "room_a": {"success_rate": 0.5, "spl": 0.41, "collision_rate": 0.25},
+            "room_b": {"success_rate": 0.125, "spl": 0.1, "collision_rate": 0.5},
+            "inference_ms": {"total": 3.25, "backbone": 2.0, "adapter": 1.0, "head": 0.25},
+        },
+        "expert": {"source": "expert", "room_a": {"success_rate": 1.0, "spl": 0.99, "collision_rate": 0.0}},
+    }
     results = tmp_path / "results.json"
     results.write_text(json.dumps({"suite": "main", "complete": True, "protocols": {"random": rows}}))
     parsed = ModelCard(policy_card(trained, results).content)
@@ -62,7 +79,8 @@ def test_an_eval_json_without_this_policy_is_refused_in_one_line(trained, tmp_pa
     from hub_cards.models import policy_card
 
     results = tmp_path / "results.json"
-    results.write_text(json.dumps({"suite": "main", "complete": True,
-                                   "protocols": {"random": {"lclaa": {"source": "elsewhere"}}}}))
+    results.write_text(
+        json.dumps({"suite": "main", "complete": True, "protocols": {"random": {"lclaa": {"source": "elsewhere"}}}})
+    )
     with pytest.raises(ValueError, match=r"^eval_json: no row for policy 'pela'"):
         policy_card(trained, results)

@@ -17,9 +17,20 @@ def run(argv):
 
 
 def train_args(policy_type, backbone_dir, dataset, out, *extra):
-    return [f"--policy.type={policy_type}", f"--policy.backbone={backbone_dir}", *tiny_policy_flags(policy_type),
-            f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=16", "--num_workers=0",
-            "--log_every=1", "--progress=false", "--cache=false", "--policy.optimizer_lr=1e-3", *extra]
+    return [
+        f"--policy.type={policy_type}",
+        f"--policy.backbone={backbone_dir}",
+        *tiny_policy_flags(policy_type),
+        f"--dataset.root={dataset}",
+        f"--output_dir={out}",
+        "--batch_size=16",
+        "--num_workers=0",
+        "--log_every=1",
+        "--progress=false",
+        "--cache=false",
+        "--policy.optimizer_lr=1e-3",
+        *extra,
+    ]
 
 
 def rows(path):
@@ -92,8 +103,9 @@ def test_a_latent_width_that_is_no_expert_tap_ends_with_one_line(backbone_dir, p
 
 
 @pytest.mark.slow
-def test_training_on_cached_features_matches_training_on_decoded_frames(trained, backbone_dir, policy_dataset,
-                                                                        tmp_path):
+def test_training_on_cached_features_matches_training_on_decoded_frames(
+    trained, backbone_dir, policy_dataset, tmp_path
+):
     out = tmp_path / "cached"
     args = [a for a in train_args("lclaa", backbone_dir, policy_dataset, out, "--epochs=3") if a != "--cache=false"]
     run([*args, f"--cache_dir={tmp_path / 'cache'}"])
@@ -104,13 +116,16 @@ def test_training_on_cached_features_matches_training_on_decoded_frames(trained,
 
 
 @pytest.mark.slow
-def test_cache_views_camera_caches_the_camera_view_and_encodes_the_augmented_ones(backbone_dir, policy_dataset,
-                                                                                   tmp_path, capsys):
+def test_cache_views_camera_caches_the_camera_view_and_encodes_the_augmented_ones(
+    backbone_dir, policy_dataset, tmp_path, capsys
+):
     args = [a for a in train_args("pela", backbone_dir, policy_dataset, tmp_path / "out") if a != "--cache=false"]
     run([*args, "--steps=1", "--cache_views=camera", f"--cache_dir={tmp_path / 'cache'}"])
     log = capsys.readouterr().err  # lcla-train logs to stderr (lcla_data.cli.configure_logging)
-    assert "cache_views=camera: 1 view(s) cached (observation.images.ego), 4 view(s) encoded by the backbone " \
+    assert (
+        "cache_views=camera: 1 view(s) cached (observation.images.ego), 4 view(s) encoded by the backbone "
         "every step" in log
+    )
     assert "float16 = " in log and "usable at" in log
     assert [p.name for p in (tmp_path / "cache").iterdir()] == ["observation.images.ego"]
     assert (tmp_path / "out" / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
@@ -118,8 +133,10 @@ def test_cache_views_camera_caches_the_camera_view_and_encodes_the_augmented_one
 
 def test_cache_false_is_logged_as_the_on_the_fly_choice(backbone_dir, policy_dataset, tmp_path, capsys):
     run([*train_args("pela", backbone_dir, policy_dataset, tmp_path / "out"), "--steps=1"])
-    assert "embedding cache off (--cache=false): the backbone encodes every view of every batch (on_the_fly)" \
+    assert (
+        "embedding cache off (--cache=false): the backbone encodes every view of every batch (on_the_fly)"
         in capsys.readouterr().err
+    )
 
 
 @pytest.mark.parametrize("space", [False, True], ids=["equals", "space"])
@@ -129,8 +146,15 @@ def test_policy_flags_reach_the_config_with_or_without_an_equals_sign(space):
     def flag(name, value):
         return [f"--policy.{name}", value] if space else [f"--policy.{name}={value}"]
 
-    argv = ["--policy.type", "lclaa", *flag("hidden_dim", "256"), "--dataset.root", "data",
-            *flag("score_hidden_dim", "128"), "--epochs=2"]
+    argv = [
+        "--policy.type",
+        "lclaa",
+        *flag("hidden_dim", "256"),
+        "--dataset.root",
+        "data",
+        *flag("score_hidden_dim", "128"),
+        "--epochs=2",
+    ]
     train_args, policy_args = split_policy_args(argv)
     assert train_args == ["--policy.type", "lclaa", "--dataset.root", "data", "--epochs=2"]
     config = make_policy_config("lclaa", policy_args, "cpu")

@@ -17,15 +17,33 @@ from models.train import newest_checkpoint
 
 
 def _args(backbone_dir, dataset, out, *extra):
-    return ["--policy.type=lclaa", f"--policy.backbone={backbone_dir}", *tiny_policy_flags("lclaa"),
-            f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=16", "--num_workers=0", "--log_every=1",
-            "--progress=false", "--cache=false", "--policy.optimizer_lr=1e-3", "--epochs=3", "--save_every=2", *extra]
+    return [
+        "--policy.type=lclaa",
+        f"--policy.backbone={backbone_dir}",
+        *tiny_policy_flags("lclaa"),
+        f"--dataset.root={dataset}",
+        f"--output_dir={out}",
+        "--batch_size=16",
+        "--num_workers=0",
+        "--log_every=1",
+        "--progress=false",
+        "--cache=false",
+        "--policy.optimizer_lr=1e-3",
+        "--epochs=3",
+        "--save_every=2",
+        *extra,
+    ]
 
 
 def _train(argv, **popen):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # both runs: the same kernels
-    return subprocess.Popen([sys.executable, "-m", "models.train", *map(str, argv)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, **popen)
+    return subprocess.Popen(
+        [sys.executable, "-m", "models.train", *map(str, argv)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        **popen,
+    )
 
 
 def _weights(out):
@@ -80,13 +98,19 @@ def test_a_run_killed_mid_epoch_resumes_to_the_uninterrupted_result(backbone_dir
 
 
 @pytest.mark.slow
-def test_a_run_killed_while_writing_a_checkpoint_keeps_only_complete_ones(backbone_dir, policy_dataset, whole,
-                                                                          tmp_path):
+def test_a_run_killed_while_writing_a_checkpoint_keeps_only_complete_ones(
+    backbone_dir, policy_dataset, whole, tmp_path
+):
     killed = tmp_path / "killed"
     proc = _train(_args(backbone_dir, policy_dataset, killed))
     checkpoints = killed / "checkpoints"
-    _kill_when(proc, lambda: checkpoints.is_dir() and any(p.name.startswith(".tmp-") and p.name != ".tmp-000002"
-                                                          for p in checkpoints.iterdir()))
+    _kill_when(
+        proc,
+        lambda: (
+            checkpoints.is_dir()
+            and any(p.name.startswith(".tmp-") and p.name != ".tmp-000002" for p in checkpoints.iterdir())
+        ),
+    )
     half = [int(p.name.removeprefix(".tmp-")) for p in checkpoints.iterdir() if p.name.startswith(".tmp-")]
     assert half  # killed with a checkpoint half-written
     complete = sorted(int(d.name) for d in checkpoints.glob("[0-9]*"))

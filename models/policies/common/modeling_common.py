@@ -82,8 +82,13 @@ class LCLACommonPolicy(PreTrainedPolicy):
         self._text_memo: dict[Any, tuple[torch.Tensor, torch.Tensor]] = {}  # prompt or token row -> (T, pooled)
         self.last_alpha: torch.Tensor | None = None
         self.build_adapter(backbone.dims)
-        logger.info("%s: %d adapter parameters over frozen backbone %s%s", self.name, self.num_adapter_parameters(),
-                    config.backbone, "" if expert is None else f" and expert {expert.source} (d_z={expert.latent_dim})")
+        logger.info(
+            "%s: %d adapter parameters over frozen backbone %s%s",
+            self.name,
+            self.num_adapter_parameters(),
+            config.backbone,
+            "" if expert is None else f" and expert {expert.source} (d_z={expert.latent_dim})",
+        )
 
     # ------------------------------------------------------------------ subclass interface
     def build_adapter(self, dims: Any) -> None:
@@ -145,12 +150,16 @@ class LCLACommonPolicy(PreTrainedPolicy):
         c = self.config
         for key in expected.keys() & found.keys():
             if found[key] != expected[key] and expected[key][0] == c.latent_dim and found[key][0] in schema.LATENT_DIMS:
-                return (f"policy.latent_dim: the checkpoint {model_file} predicts latents of width {found[key][0]}, "
-                        f"not {c.latent_dim}; load it with its own latent_dim or train one for d_z={c.latent_dim}")
+                return (
+                    f"policy.latent_dim: the checkpoint {model_file} predicts latents of width {found[key][0]}, "
+                    f"not {c.latent_dim}; load it with its own latent_dim or train one for d_z={c.latent_dim}"
+                )
         differing = sorted(k for k in expected.keys() | found.keys() if found.get(k) != expected.get(k))
         key = differing[0]
-        return (f"{model_file}: tensor {key!r} has shape {found.get(key)}, the {c.type} config expects "
-                f"{expected.get(key)} ({len(differing)} tensor(s) differ); config.json and weights disagree")
+        return (
+            f"{model_file}: tensor {key!r} has shape {found.get(key)}, the {c.type} config expects "
+            f"{expected.get(key)} ({len(differing)} tensor(s) differ); config.json and weights disagree"
+        )
 
     # ------------------------------------------------------------------ features
     def encode_text(self, tasks: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -165,8 +174,9 @@ class LCLACommonPolicy(PreTrainedPolicy):
         pooled = torch.stack([self._text_memo[t][1] for t in tasks])
         return text, pooled
 
-    def encode_tokens(self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None) -> tuple[torch.Tensor,
-                                                                                                   torch.Tensor]:
+    def encode_tokens(
+        self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(T, pooled text) from the tokens lerobot's ``TokenizerProcessorStep`` wrote; each distinct token
         row (one per prompt of the small prompt set) is encoded once."""
         mask = torch.ones_like(input_ids) if attention_mask is None else attention_mask
@@ -178,8 +188,7 @@ class LCLACommonPolicy(PreTrainedPolicy):
             text, pooled = self.backbone.encode_tokens(ids, masks)
             for i, k in enumerate(new):
                 self._text_memo[k] = (text[i], pooled[i])
-        return (torch.stack([self._text_memo[k][0] for k in keys]),
-                torch.stack([self._text_memo[k][1] for k in keys]))
+        return (torch.stack([self._text_memo[k][0] for k in keys]), torch.stack([self._text_memo[k][1] for k in keys]))
 
     def batch_features(self, batch: dict[str, Any], image_key: str) -> dict[str, torch.Tensor]:
         """Features of one view of ``batch``: its cached features where the batch carries them (see

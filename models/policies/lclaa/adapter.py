@@ -1,14 +1,14 @@
 """The LCLAA adapter, stage by stage as the paper's appendix writes it (symbols in the comments).
 
-    X0 = V Wp + bp                     PatchContext   (project patches to H)
-    X  = LayerNorm(X0 + MHSA(X0))      PatchContext   (contextualise)
-    s_i = g([x_i ; T Ws + bs])         LanguageScore  (text-conditioned relevance)
-    alpha = softmax(s / tau)           LanguageScore  (+ Gumbel noise in training, optional)
-    x_bar = sum_i alpha_i x_i          Bottleneck
-    Q0 = [T Wq + bq ; q1 .. qM]        QueryRefine    (text query + M learnable)
-    Q(b+1) = CAB(Q(b), x_bar)          QueryRefine    (B blocks: cross-attention + FFN)
-    h = g * h_tilde + (1 - g) * t      GatedFusion    (h_tilde = flat(Q) W, t = T Wt)
-    z_hat = MLP(h)                     in LCLAAAdapter.project
+X0 = V Wp + bp                     PatchContext   (project patches to H)
+X  = LayerNorm(X0 + MHSA(X0))      PatchContext   (contextualise)
+s_i = g([x_i ; T Ws + bs])         LanguageScore  (text-conditioned relevance)
+alpha = softmax(s / tau)           LanguageScore  (+ Gumbel noise in training, optional)
+x_bar = sum_i alpha_i x_i          Bottleneck
+Q0 = [T Wq + bq ; q1 .. qM]        QueryRefine    (text query + M learnable)
+Q(b+1) = CAB(Q(b), x_bar)          QueryRefine    (B blocks: cross-attention + FFN)
+h = g * h_tilde + (1 - g) * t      GatedFusion    (h_tilde = flat(Q) W, t = T Wt)
+z_hat = MLP(h)                     in LCLAAAdapter.project
 """
 
 from __future__ import annotations
@@ -91,7 +91,9 @@ class CrossAttentionBlock(nn.Module):
         self.attn = nn.MultiheadAttention(hidden_dim, num_heads, dropout=dropout, batch_first=True)
         self.norm1 = nn.LayerNorm(hidden_dim)
         self.ffn = nn.Sequential(
-            nn.Linear(hidden_dim, ffn_multiplier * hidden_dim), nn.GELU(), nn.Dropout(dropout),
+            nn.Linear(hidden_dim, ffn_multiplier * hidden_dim),
+            nn.GELU(),
+            nn.Dropout(dropout),
             nn.Linear(ffn_multiplier * hidden_dim, hidden_dim),
         )
         self.norm2 = nn.LayerNorm(hidden_dim)
@@ -107,15 +109,23 @@ class CrossAttentionBlock(nn.Module):
     def single_key_attention(self, kv: torch.Tensor) -> torch.Tensor:
         """CrossAttn(Q, KV) for a single key/value token KV (B, 1, H): out_proj(v_proj(KV)), whatever Q."""
         attn, hidden = self.attn, kv.shape[-1]
-        v = F.linear(kv, attn.in_proj_weight[2 * hidden:], attn.in_proj_bias[2 * hidden:])
+        v = F.linear(kv, attn.in_proj_weight[2 * hidden :], attn.in_proj_bias[2 * hidden :])
         return attn.out_proj(v)
 
 
 class QueryRefine(nn.Module):
     """Q0 = [T Wq + bq ; q1 .. qM], then B cross-attention blocks over the keys/values."""
 
-    def __init__(self, text_dim: int, hidden_dim: int, num_queries: int, num_blocks: int, num_heads: int,
-                 ffn_multiplier: int, dropout: float):
+    def __init__(
+        self,
+        text_dim: int,
+        hidden_dim: int,
+        num_queries: int,
+        num_blocks: int,
+        num_heads: int,
+        ffn_multiplier: int,
+        dropout: float,
+    ):
         super().__init__()
         self.text_query = nn.Linear(text_dim, hidden_dim)  # Wq, bq -> q0
         self.queries = nn.Parameter(torch.randn(num_queries, hidden_dim) * 0.02)  # q1 .. qM
@@ -149,10 +159,22 @@ class GatedFusion(nn.Module):
 class LCLAAAdapter(nn.Module):
     """(V (B, N, D_img), T (B, D_txt)) -> (z_hat (B, out_dim), alpha (B, N))."""
 
-    def __init__(self, image_dim: int, text_dim: int, out_dim: int, hidden_dim: int = 512, num_heads: int = 8,
-                 num_queries: int = 8, num_blocks: int = 2, ffn_multiplier: int = 4, score_hidden_dim: int = 512,
-                 score_temperature: float = 1.0, gumbel_noise: bool = False, attend: str = "bottleneck",
-                 dropout: float = 0.0):
+    def __init__(
+        self,
+        image_dim: int,
+        text_dim: int,
+        out_dim: int,
+        hidden_dim: int = 512,
+        num_heads: int = 8,
+        num_queries: int = 8,
+        num_blocks: int = 2,
+        ffn_multiplier: int = 4,
+        score_hidden_dim: int = 512,
+        score_temperature: float = 1.0,
+        gumbel_noise: bool = False,
+        attend: str = "bottleneck",
+        dropout: float = 0.0,
+    ):
         super().__init__()
         if attend not in ("bottleneck", "patches"):
             raise ValueError(f"attend: expected 'bottleneck' or 'patches', found {attend!r}")
@@ -174,6 +196,18 @@ class LCLAAAdapter(nn.Module):
 
     @classmethod
     def from_config(cls, config, image_dim: int, text_dim: int, out_dim: int) -> LCLAAAdapter:  # noqa: ANN001
-        return cls(image_dim, text_dim, out_dim, config.hidden_dim, config.num_heads, config.num_queries,
-                   config.num_blocks, config.ffn_multiplier, config.score_hidden_dim, config.score_temperature,
-                   config.gumbel_noise, config.attend, config.dropout)
+        return cls(
+            image_dim,
+            text_dim,
+            out_dim,
+            config.hidden_dim,
+            config.num_heads,
+            config.num_queries,
+            config.num_blocks,
+            config.ffn_multiplier,
+            config.score_hidden_dim,
+            config.score_temperature,
+            config.gumbel_noise,
+            config.attend,
+            config.dropout,
+        )

@@ -24,5 +24,12 @@ class PELAPolicy(LCLACommonPolicy):
 
     def compute_loss(self, outputs, targets, sample_ids):  # noqa: ANN001
         c = self.config
-        return alignment_loss(outputs["z_hat"], targets[c.latent_key], self.expert.logits, c.contrastive_temperature,
-                              c.lambda_contrast, c.lambda_action, sample_ids)
+        return alignment_loss(
+            outputs["z_hat"],
+            targets[c.latent_key],
+            self.expert.logits,
+            c.contrastive_temperature,
+            c.lambda_contrast,
+            c.lambda_action,
+            sample_ids,
+        )
