@@ -1,6 +1,9 @@
 """Engine scaling benchmark: the unit a cluster scales by, a worker pinned to one core (``--executor.pin true``:
 its process on one free core, torch, BLAS, OpenMP and llvmpipe at one thread each), 2 pinned workers against 1
-on the same per-worker work (weak scaling), for recording (frames/s) and evaluation (episodes/s); and the default
+on the same per-worker work (weak scaling) for recording (frames/s); for evaluation (episodes/s) the same two
+tasks on 1 pinned worker (one after the other) and on 2 (at once), each at two sizes, so that the slope of wall
+time over episodes (what a further episode costs: the rate a cluster's tasks add up to) and the intercept (process
+start, each task's start-up, the merge: paid once per run) are measured apart; and the default
 on one machine (``lcla-record`` with one shard through the engine's local executor) against the same recording
 without the engine (``record_shard`` and ``publish_one_shard`` called directly: the path before the engine).
 
@@ -34,7 +37,8 @@ SMOKE = os.environ.get("LCLA_BENCH_ENGINE_SMOKE") == "1"
 EPISODE_FRAMES = 20 if SMOKE else 150  # the random expert's episodes run to the time limit: fixed lengths
 FRAMES_PER_WORKER = 40 if SMOKE else 900
 SIZE = 64 if SMOKE else 224
-EVAL_EPISODES_PER_WORKER = 4 if SMOKE else 36  # expert episodes (a goal group is 2 or 6 of them)
+EVAL_GOALS = 2 if SMOKE else 18  # Room A's goals, dealt round robin over the tasks
+EVAL_PER_GOAL = (1, 2) if SMOKE else (2, 12)  # episodes per goal of the small and the large evaluation
 EVAL_STEPS = 20 if SMOKE else 150
 REPEATS = 1 if SMOKE else 3
 PAPER_FRAMES = 52_000
@@ -111,12 +115,11 @@ def _record_engine_free(root: Path) -> float:
     return FRAMES_PER_WORKER / wall
 
 
-def _eval(out: Path, tasks: int, pin: bool = True) -> dict[str, float]:
-    """``lcla-eval`` of the expert on ``tasks`` x ``EVAL_EPISODES_PER_WORKER`` episodes (room_a, the paper protocol):
-    episodes/s of the whole command (task start-up and the merge included)."""
-    goals = 2 * tasks
-    per_goal = EVAL_EPISODES_PER_WORKER // 2
-    executor = [f"--executor.tasks={tasks}", f"--executor.workers={tasks}", "--executor.pin=true"] if pin else []
+def _eval(out: Path, tasks: int, workers: int, per_goal: int, pin: bool = True) -> dict[str, float]:
+    """``lcla-eval`` of the expert on ``EVAL_GOALS`` goals x ``per_goal`` episodes (room_a, the paper protocol) as
+    ``tasks`` engine tasks on ``workers`` pinned workers (``pin=False``: the one-process default, 2 env threads):
+    episodes/s and wall seconds of the whole command (process start, task start-up and the merge included)."""
+    executor = [f"--executor.tasks={tasks}", f"--executor.workers={workers}", "--executor.pin=true"] if pin else []
     wall = _run(
         [
             sys.executable,
@@ -124,7 +127,7 @@ def _eval(out: Path, tasks: int, pin: bool = True) -> dict[str, float]:
             "models.eval.evaluate",
             "--policies=[expert]",
             "--rooms=[room_a]",
-            f"--max_goals={goals}",
+            f"--max_goals={EVAL_GOALS}",
             f"--episodes_per_goal={per_goal}",
             f"--output_dir={out}",
             f"--env.episode_seconds={EVAL_STEPS / FPS}",
@@ -132,32 +135,60 @@ def _eval(out: Path, tasks: int, pin: bool = True) -> dict[str, float]:
             *executor,
         ]
     )
-    return {"episodes_per_s": goals * per_goal / wall, "wall_s": wall}
+    return {"episodes_per_s": EVAL_GOALS * per_goal / wall, "wall_s": wall}
+
+
+def _marginal(small: list[dict[str, float]], large: list[dict[str, float]]) -> tuple[float, float]:
+    """(episodes/s, fixed seconds) of a configuration from its runs at two sizes: the slope of wall time over
+    episodes (what each further episode costs) and the intercept (process start, task start-up, merge), medians
+    over the repeats."""
+    extra = EVAL_GOALS * (EVAL_PER_GOAL[1] - EVAL_PER_GOAL[0])
+    slope = statistics.median((b["wall_s"] - a["wall_s"]) / extra for a, b in zip(small, large, strict=True))
+    fixed = statistics.median(a["wall_s"] for a in small) - slope * EVAL_GOALS * EVAL_PER_GOAL[0]
+    return 1.0 / slope, fixed
 
 
 def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
     runs: dict[str, list[dict[str, float]]] = {
-        k: [] for k in ("rec1", "rec2", "default", "free", "ev1", "ev2", "ev_default")
+        k: []
+        for k in ("rec1", "rec2", "default", "free", "ev1_small", "ev1_large", "ev2_small", "ev2_large", "ev_default")
     }
     for i in range(REPEATS):  # interleaved: slow drifts of the machine's load hit every configuration alike
         runs["rec1"].append(_record(tmp_path / f"rec1_{i}", 1, pin=True))
         runs["rec2"].append(_record(tmp_path / f"rec2_{i}", 2, pin=True))
         runs["default"].append(_record(tmp_path / f"default_{i}", 1, pin=False))
         runs["free"].append({"end_to_end": _record_engine_free(tmp_path / f"free_{i}")})
-        runs["ev1"].append(_eval(tmp_path / f"ev1_{i}", 1))
-        runs["ev2"].append(_eval(tmp_path / f"ev2_{i}", 2))
-        runs["ev_default"].append(_eval(tmp_path / f"ev_default_{i}", 1, pin=False))
+        for size, per_goal in zip(("small", "large"), EVAL_PER_GOAL, strict=True):
+            # the same 2 tasks on 1 pinned worker (one after the other) and on 2 (at once)
+            runs[f"ev1_{size}"].append(_eval(tmp_path / f"ev1_{size}_{i}", 2, 1, per_goal))
+            runs[f"ev2_{size}"].append(_eval(tmp_path / f"ev2_{size}_{i}", 2, 2, per_goal))
+        runs["ev_default"].append(_eval(tmp_path / f"ev_default_{i}", 1, 1, EVAL_PER_GOAL[1], pin=False))
 
     def median(key: str, field: str) -> float:
         return statistics.median(r[field] for r in runs[key])
 
     rec1, rec2 = median("rec1", "frames_per_s"), median("rec2", "frames_per_s")
-    ev1, ev2 = median("ev1", "episodes_per_s"), median("ev2", "episodes_per_s")
+    (ev1, fixed1), (ev2, fixed2) = (
+        _marginal(runs["ev1_small"], runs["ev1_large"]),
+        _marginal(runs["ev2_small"], runs["ev2_large"]),
+    )
     bench.row(
         "record, 2 pinned workers", rec2, "frames/s", baseline=rec1, baseline_name="1 pinned worker", min_ratio=1.7
     )
     bench.row(
-        "eval (expert), 2 pinned tasks", ev2, "episodes/s", baseline=ev1, baseline_name="1 pinned task", min_ratio=1.7
+        "eval (expert), 2 tasks on 2 pinned workers, marginal",
+        ev2,
+        "episodes/s",
+        baseline=ev1,
+        baseline_name="the same 2 tasks on 1 pinned worker",
+        min_ratio=1.7,
+    )
+    bench.row(
+        "eval, 2 tasks on 2 pinned workers, end to end",
+        median("ev2_large", "episodes_per_s"),
+        "episodes/s",
+        baseline=median("ev1_large", "episodes_per_s"),
+        baseline_name="on 1 pinned worker",
     )
     bench.row(
         "record default (engine, local, 1 shard), end to end",
@@ -168,8 +199,8 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
         min_ratio=0.9,
     )
     bench.row(
-        "eval, 2 pinned tasks vs the one-process default",
-        ev2,
+        "eval, 2 tasks on 2 pinned workers vs the one-process default, end to end",
+        median("ev2_large", "episodes_per_s"),
         "episodes/s",
         baseline=median("ev_default", "episodes_per_s"),
         baseline_name="one process, 2 env threads",
@@ -193,8 +224,9 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
     bench.note(
         f"per run outside the recording (process start, expert check, task start-up, publish): "
         f"{outside_s:.1f} s with 1 shard, {median('rec2', 'outside_s'):.1f} s with 2; 2-worker efficiency "
-        f"{efficiency:.2f}; eval wall {median('ev1', 'wall_s'):.1f} s (1 task) vs {median('ev2', 'wall_s'):.1f} "
-        f"s (2 tasks) for {EVAL_EPISODES_PER_WORKER} episodes per task"
+        f"{efficiency:.2f}; eval: fixed cost per run (process start, task start-up, merge; the intercept of wall "
+        f"over episodes) {fixed1:.1f} s on 1 worker, {fixed2:.1f} s on 2, episodes per run "
+        f"{EVAL_GOALS * EVAL_PER_GOAL[0]} and {EVAL_GOALS * EVAL_PER_GOAL[1]}"
     )
     bench.note(
         f"{SIZE}x{SIZE}, {EPISODE_FRAMES}-frame episodes, {FRAMES_PER_WORKER} frames per worker, "
