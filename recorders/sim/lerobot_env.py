@@ -12,13 +12,22 @@ to ``observation.environment_state``) and ``agent_pos`` (the robot's 4-d proprio
 success from ``info["is_success"]``; ``max_episode_steps`` through ``gym.make``; ``render()`` returning the
 RGB camera frame.
 
+Every field of the env's own ``EnvConfig`` is a flag under ``--env.sim``: ``--env.sim.light_level=low``,
+``--env.sim.start=random``, ``--env.sim.image_size=[128,128]``, ``--env.sim.episode_seconds=5``,
+``--env.sim.reward.success_weight=100``; ``--env.task`` is the room (lerobot's name for it; it sets ``sim.room``).
+Colour randomisation is off by default here (``LeRobotEvalWorld``), as in every lcla evaluation.
+
 A stock policy trained on an lcla recording (``models.stock_train``) runs as recorded: pass the recording's
-camera size, e.g. ``--env.image_height=128 --env.image_width=128`` for the demo preset's 128 x 128.
+camera size, e.g. ``--env.sim.image_size=[128,128]`` for the demo preset's 128 x 128.
+
+Renamed flags (the fields copied from ``EnvConfig`` before it was nested): ``--env.image_height=H
+--env.image_width=W`` -> ``--env.sim.image_size=[H,W]``, ``--env.episode_length=N`` (steps) ->
+``--env.sim.episode_seconds=S`` (N / 30 Hz), ``--env.start`` -> ``--env.sim.start``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -41,24 +50,9 @@ class LeRobotNavEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": schema.FPS}
 
-    def __init__(
-        self,
-        room: str = "room_a",
-        image_size: tuple[int, int] = (224, 224),
-        start: str = "fixed",
-        episode_seconds: float | None = None,
-        domain_randomization: bool = False,
-        render_mode: str = "rgb_array",
-    ):
-        overrides: dict[str, Any] = {
-            "room": room,
-            "image_size": tuple(image_size),
-            "start": start,
-            "domain_randomization": domain_randomization,
-        }
-        if episode_seconds is not None:
-            overrides["episode_seconds"] = episode_seconds
-        self.env = ObjectNavEnv(config=EnvConfig(**overrides))
+    def __init__(self, config: EnvConfig | None = None, render_mode: str = "rgb_array", **overrides: Any):
+        # config: the world (LclaNavEnvConfig.sim); overrides: EnvConfig fields over it (gym.make(GYM_ID, room=...))
+        self.env = ObjectNavEnv(config=LeRobotEvalWorld() if config is None else config, **overrides)
         self.render_mode = render_mode
         self.prompts = room_prompt_set(self.env.spec_room)
         h, w = self.env.config.image_size
@@ -103,19 +97,27 @@ class LeRobotNavEnv(gym.Env):
         self.env.close()
 
 
+@dataclass(frozen=True)
+class LeRobotEvalWorld(EnvConfig):
+    """The env's ``EnvConfig`` as ``lerobot-eval`` starts it: colour randomisation off, as in every lcla evaluation
+    (``lcla-eval``). A subclass, not a ``default_factory``: draccus builds a nested config named on the command line
+    (``--env.sim.light_level=low``) from its class's defaults, dropping the outer field's factory."""
+
+    domain_randomization: bool = False  # re-draw non-goal object colours on every reset (off: evaluation)
+
+
 @LeRobotEnvConfig.register_subclass(ENV_TYPE)
 @dataclass
 class LclaNavEnvConfig(LeRobotEnvConfig):
-    """``--env.type=lcla_nav``: ``task`` is the room (room_a, room_b, a spec path or procedural:<seed>)."""
+    """``--env.type=lcla_nav``. Most often changed: ``task`` (the room: room_a, room_b, a spec path or
+    procedural:<seed>) and the world's fields under ``sim`` (``--env.sim.start``, ``--env.sim.image_size``,
+    ``--env.sim.light_level``, ``--env.sim.camera_height_offset``, ...; docs/cli.md lists them under ``--env``)."""
 
-    task: str | None = "room_a"
-    fps: int = schema.FPS
-    episode_length: int = 450  # control steps before truncation (15 s at 30 Hz, the paper's cap)
-    image_height: int = 224  # camera frame height (the recording's)
-    image_width: int = 224  # camera frame width
-    start: str = "fixed"  # fixed (the appendix) or random (the main text)
-    features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(
+    task: str | None = None  # the room, lerobot's name for it (sets sim.room; None: sim.room)
+    fps: int = schema.FPS  # frames per second of lerobot-eval's videos (the control rate, 30 Hz)
+    sim: LeRobotEvalWorld = field(default_factory=LeRobotEvalWorld)  # the world: every EnvConfig field, --env.sim.*
+    features: dict[str, PolicyFeature] = field(default_factory=dict)  # set from sim.image_size (__post_init__)
+    features_map: dict[str, str] = field(  # env observation key -> lerobot feature key
         default_factory=lambda: {
             "action": schema.ACTION,
             f"pixels/{schema.DEFAULT_CAMERA}": schema.image_key(),
@@ -125,11 +127,19 @@ class LclaNavEnvConfig(LeRobotEnvConfig):
     )
 
     def __post_init__(self) -> None:
+        if self.task is None:
+            self.task = self.sim.room
+        elif self.sim.room not in (self.task, EnvConfig.room):
+            raise ValueError(
+                f"env.task: {self.task!r} and env.sim.room: {self.sim.room!r} name two rooms; expected one "
+                "(--env.task is the room)"
+            )
+        self.sim = replace(self.sim, room=self.task)
+        self.sim.validate()
+        height, width = self.sim.image_size
         self.features = {
             "action": PolicyFeature(type=FeatureType.ACTION, shape=(schema.ACTION_DIM,)),
-            f"pixels/{schema.DEFAULT_CAMERA}": PolicyFeature(
-                type=FeatureType.VISUAL, shape=(self.image_height, self.image_width, 3)
-            ),
+            f"pixels/{schema.DEFAULT_CAMERA}": PolicyFeature(type=FeatureType.VISUAL, shape=(height, width, 3)),
             "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(schema.STATE_DIM,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(len(schema.ROBOT_STATE_NAMES),)),
         }
@@ -144,13 +154,7 @@ class LclaNavEnvConfig(LeRobotEnvConfig):
 
     @property
     def gym_kwargs(self) -> dict:
-        return {
-            "room": self.task,
-            "image_size": (self.image_height, self.image_width),
-            "start": self.start,
-            "episode_seconds": self.episode_length / self.fps,
-            "max_episode_steps": self.episode_length,
-        }
+        return {"config": self.sim, "max_episode_steps": self.sim.max_episode_steps}
 
 
 if GYM_ID not in gym.registry:

@@ -78,9 +78,8 @@ def test_lerobot_eval_runs_the_stock_act_on_lcla_nav(tmp_path, tiny_act):
         Path(sys.executable).with_name("lerobot-eval"),
         "--env.type=lcla_nav",
         "--env.task=room_a",
-        "--env.episode_length=8",
-        "--env.image_height=64",
-        "--env.image_width=64",
+        "--env.sim.episode_seconds=0.3",  # 9 control steps
+        "--env.sim.image_size=[64,64]",
         f"--policy.path={model}",
         "--policy.device=cpu",
         "--eval.n_episodes=1",
@@ -89,7 +88,7 @@ def test_lerobot_eval_runs_the_stock_act_on_lcla_nav(tmp_path, tiny_act):
         env={"PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"},
     )
     info = json.loads((out / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 1 and info["overall"]["pc_success"] == 0.0  # 8 steps cannot reach
+    assert info["overall"]["n_episodes"] == 1 and info["overall"]["pc_success"] == 0.0  # 9 steps cannot reach
     assert Path(info["overall"]["video_paths"][0]).stat().st_size > 0
 
 
@@ -97,9 +96,9 @@ def test_lcla_nav_gives_observation_state():
     import gymnasium as gym
     from lerobot.envs.utils import env_to_policy_features, preprocess_observation
 
-    from recorders.sim.lerobot_env import LclaNavEnvConfig
+    from recorders.sim.lerobot_env import LclaNavEnvConfig, LeRobotEvalWorld
 
-    cfg = LclaNavEnvConfig(task="room_a", episode_length=3, image_height=32, image_width=32)
+    cfg = LclaNavEnvConfig(task="room_a", sim=LeRobotEvalWorld(episode_seconds=3 / 30, image_size=(32, 32)))
     assert env_to_policy_features(cfg)[schema.ROBOT_STATE].shape == (len(schema.ROBOT_STATE_NAMES),)
     env = gym.make(cfg.gym_id, **cfg.gym_kwargs)
     obs, _ = env.reset(seed=0)
