@@ -39,7 +39,7 @@ class DatasetCardConfig(HubConfig):
 class ExpertCardConfig(HubConfig):
     """``lcla-card expert`` settings."""
 
-    path: Path | None = None  # expert directory or shipped name: room_a (v1), v2, ... (None: the newest shipped)
+    path: Path | None = None  # expert directory or shipped name: v5, room_a (v1) (None: the newest shipped)
     output: Path | None = None  # where the card goes (None: <path>/README.md)
 
 

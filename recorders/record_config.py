@@ -39,7 +39,7 @@ class RecordConfig:
     video: VideoConfig = field(default_factory=VideoConfig)  # how the camera is encoded
     camera: str = schema.DEFAULT_CAMERA  # camera name in the dataset's feature keys
     depth: bool = False  # also record the camera's depth as observation.images.<camera>_depth (uint8 video, 0-10 m)
-    expert: str | None = None  # expert directory or shipped name: room_a (v1), v2, ... (None: the newest shipped)
+    expert: str | None = None  # expert directory or shipped name: v5, room_a (v1) (None: the newest shipped)
     random_expert_seed: int | None = None  # use FrozenExpert.random(seed) instead of a checkpoint (tests)
     stochastic: bool = False  # add Gaussian exploration noise to the executed action (labels stay clean)
     noise_std: float = 0.1  # std of that noise, in action units ([-1, 1] wheel commands)

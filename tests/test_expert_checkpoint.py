@@ -18,6 +18,7 @@ from recorders.expert import (
     checkpoint_dir,
     load_expert,
     save_expert,
+    shipped_names,
 )
 
 
@@ -136,16 +137,21 @@ def test_default_checkpoint_is_the_newest_shipped_expert_and_v1_stays_loadable_b
     for name in ("room_a", "v1"):  # by name: expert v1 ships as checkpoints/room_a
         assert checkpoint_dir(name) == shipped / "room_a"
         assert load_expert(name).weights_hash() == v1.weights_hash()
-    assert checkpoint_dir("v2") == shipped / "v2" and checkpoint_dir("outputs/x") == Path("outputs/x")
+    assert checkpoint_dir("v5") == shipped / "v5" and checkpoint_dir("outputs/x") == Path("outputs/x")
     monkeypatch.chdir(tmp_path)
-    save_expert(FrozenExpert.random(seed=2), tmp_path / "v2")
-    assert checkpoint_dir("v2") == Path("v2")  # a directory that exists here wins over the shipped name
+    save_expert(FrozenExpert.random(seed=2), tmp_path / "v5")
+    assert checkpoint_dir("v5") == Path("v5")  # a directory that exists here wins over the shipped name
     with pytest.raises(
         FileNotFoundError,
-        match=r"v9/model.safetensors \(a directory, or a shipped expert's name: "
-        r"room_a, v1, v2",
+        match=r"v9/model.safetensors \(a directory, or a shipped expert's name: room_a, v1, v5\)",
     ):
         load_expert("v9")
+
+
+def test_the_shipped_experts_are_v1_and_the_default_v5():
+    # v2-v4 were steps towards v5 (docs/expert.md "Retired experts"); v1 stays for the appendix
+    assert shipped_names() == ["room_a", "v1", "v5"]
+    assert not (DEFAULT_CHECKPOINT.parent / "v4").exists()
 
 
 def test_shipped_checkpoint_has_no_pickles():

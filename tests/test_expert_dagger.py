@@ -123,45 +123,6 @@ def test_an_unknown_warm_start_fails_before_any_work(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-def test_the_v3_candidate_checkpoint_loads_frozen_and_records_dagger_and_its_acceptance():
-    from pathlib import Path
-
-    directory = Path("recorders/expert/checkpoints/v3")
-    expert = load_expert(directory)
-    assert (expert.obs_dim, expert.action_dim, expert.latent_taps) == (159, 2, (512, 256, 128))
-    config = json.loads((directory / "config.json").read_text())
-    assert config["training"]["algorithm"] == "DAgger on the geodesic planner"
-    assert config["env_config"]["physics"] == "v1" and config["env_config"]["clip_obstacle_features"]
-    rows = next(iter(config["acceptance"].values()))
-    assert sorted(rows) == ["procedural_random", "room_a_fixed", "room_a_random", "room_b_fixed", "room_b_random"]
-    assert rows["procedural_random"]["rooms"] == 200 and (directory / "README.md").is_file()
-
-
-def test_the_v4_candidate_checkpoint_was_trained_on_nearest_first_slots_and_refuses_the_xy_env():
-    from pathlib import Path
-
-    from recorders.expert.checkpoint import ExpertCheckpointError, check_observation_env
-
-    directory = Path("recorders/expert/checkpoints/v4")
-    expert = load_expert(directory)
-    assert (expert.obs_dim, expert.action_dim, expert.latent_taps) == (159, 2, (512, 256, 128))
-    env = expert.config["env_config"]
-    assert (env["obstacle_order"], env["physics"], env["clip_obstacle_features"], env["start"]) == (
-        "nearest",
-        "v1",
-        True,
-        "random",
-    )
-    check_observation_env(expert, EnvConfig(path_hint="none"))  # v4 predates the hint
-    with pytest.raises(ExpertCheckpointError, match="obstacle_order"):
-        check_observation_env(expert, EnvConfig(obstacle_order="xy", path_hint="none"))
-    with pytest.raises(ExpertCheckpointError, match="path_hint"):
-        check_observation_env(expert, EnvConfig())
-    rows = next(iter(expert.config["acceptance"].values()))
-    assert sorted(rows) == ["procedural_random", "room_a_fixed", "room_a_random", "room_b_fixed", "room_b_random"]
-    assert rows["procedural_random"]["rooms"] == 200 and (directory / "README.md").is_file()
-
-
 def test_the_v5_default_reads_the_path_hint_and_its_card_holds_the_acceptance_table():
     from recorders.expert import DEFAULT_CHECKPOINT
     from recorders.expert.checkpoint import ExpertCheckpointError, check_observation_env

@@ -40,7 +40,7 @@ class AnalysisConfig:
     """``lcla-expert-analysis`` settings. Most likely to change: ``checkpoint``, ``env.room``,
     ``episodes_per_goal``, ``output``."""
 
-    checkpoint: Path | None = None  # expert directory or shipped name: room_a (v1), v2, ... (None: the newest shipped)
+    checkpoint: Path | None = None  # expert directory or shipped name: v5, room_a (v1) (None: the newest shipped)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # rollouts' room
     rollout_episodes_per_goal: int = 3  # rollouts whose states give the latents for the Lipschitz estimate
     lipschitz_pairs: int = 20_000  # random latent pairs per tap

@@ -52,8 +52,8 @@ FORMAT_VERSION = 1
 # The EnvConfig fields that define what the expert's 159 inputs mean (and the dynamics behind its velocities): an
 # expert acts only under the values in its config.json's env_config. Each maps to the value a checkpoint whose
 # env_config lacks the field was trained under (the field's default before it existed, not today's default: expert
-# v1's config.json predates physics, clip_obstacle_features and obstacle_order; v2 and v3's predate obstacle_order;
-# v1-v4's predate path_hint). A new observation field needs its entry here, with the value that reproduces the
+# v1's config.json predates physics, clip_obstacle_features, obstacle_order and path_hint, so those four are v1's
+# world). A new observation field needs its entry here, with the value that reproduces the
 # world before it. path_clearance and path_lookahead shape the hinted path and are compared only with a hint.
 # (The first four are recorders.sim.config.V0_WORLD, not imported: this module does not import MuJoCo.)
 OBSERVATION_FIELDS: dict[str, Any] = {
@@ -147,7 +147,7 @@ def load_expert(
     action_dim: int | None = ACTION_DIM,
 ) -> FrozenExpert:
     """Load a frozen expert from ``directory`` (default: ``DEFAULT_CHECKPOINT``, the newest shipped expert), a path or
-    a shipped expert's name (``room_a`` or ``v1``, ``v2``, ...: ``checkpoint_dir``).
+    a shipped expert's name (``v5``, ``room_a`` or ``v1``: ``checkpoint_dir``).
 
     Validates the config against the weights and against what the caller expects: ``obs_dim`` and
     ``action_dim`` (pass ``None`` to skip) and, when given, that ``tap`` is one of the checkpoint's latent

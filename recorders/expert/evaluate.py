@@ -141,7 +141,7 @@ def evaluate_rooms(
 class EvalConfig:
     """``lcla-expert-eval`` settings. Most often changed: ``checkpoint``, ``env.room``, ``episodes_per_goal``."""
 
-    checkpoint: Path | None = None  # expert directory or shipped name: room_a (v1), v2, ... (None: the newest shipped)
+    checkpoint: Path | None = None  # expert directory or shipped name: v5, room_a (v1) (None: the newest shipped)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # the room and its settings
     episodes_per_goal: int = 30  # deterministic episodes per goal (paper: 30)
     seed: int = 10_000  # episode i of every goal uses seed + i

@@ -116,7 +116,7 @@ def shipped_names() -> list[str]:
 
 def checkpoint_dir(name_or_path: str | Path | None) -> Path:
     """The expert directory ``name_or_path`` names: ``None`` is ``DEFAULT_CHECKPOINT``; a bare name that is no path
-    here but a shipped expert's (``room_a`` or ``v1``, ``v2``, ...) is its folder; anything else is the path."""
+    here but a shipped expert's (``v5``, ``room_a`` or ``v1``) is its folder; anything else is the path."""
     if name_or_path is None:
         return DEFAULT_CHECKPOINT
     path = Path(name_or_path)

@@ -30,8 +30,8 @@ class TrainConfig:
     """
 
     # --- task
-    # training env settings (--env.room, ...): random starts in the env's default world (issue-8 physics, clipped
-    # obstacle features, nearest-first slots; experts v2 and v3 had xy slots: --env.obstacle_order xy)
+    # training env settings (--env.room, ...): random starts in the env's default world, expert v5's (issue-8
+    # physics, clipped obstacle features, nearest-first slots, the pursuit hint)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(start="random"))
     # --- rooms (v2): env.room plus procedural rooms procedural_seed .. + procedural_rooms - 1; never Room B
     procedural_rooms: int = 32  # procedural training rooms (0: env.room only, as v1)

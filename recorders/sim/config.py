@@ -4,7 +4,9 @@ where it comes from (``App. X`` = the paper's appendix "PPO Teacher Training Con
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 from typing import Literal, get_args
 
 from lcla_data.cli import check_choices
@@ -32,14 +34,13 @@ PhysicsVersion = Literal["v0", "v1"]  # the keys of DYNAMICS
 ObstacleOrder = Literal["xy", "nearest"]  # EnvConfig.obstacle_order: the order of the 50 obstacle-cluster slots
 PathHint = Literal["none", "pursuit"]  # EnvConfig.path_hint: what the last obstacle slot carries
 assert set(get_args(LightLevel)) == set(LIGHT_LEVELS) and set(get_args(RenderPreset)) == set(RENDER_PRESETS)
-# Expert v1's world, EnvConfig's defaults before env v1 (the gym ids lcla/ObjectNav-Room*-v0 keep it):
-# --env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy --env.path_hint none
-V0_WORLD: dict[str, object] = {
-    "physics": "v0",
-    "clip_obstacle_features": False,
-    "obstacle_order": "xy",
-    "path_hint": "none",
-}
+# Expert v1's world (checkpoints/room_a, the appendix's expert), EnvConfig's defaults before env v1, frozen: the
+# other value of each of the four fields whose defaults are expert v5's world. The gym ids lcla/ObjectNav-Room*-v0
+# keep it; on the command line: --env.physics v0 --env.clip_obstacle_features false --env.obstacle_order xy
+# --env.path_hint none. No shipped expert needs another mix of the four (the retired v2-v4 did; docs/expert.md).
+V0_WORLD: Mapping[str, object] = MappingProxyType(
+    {"physics": "v0", "clip_obstacle_features": False, "obstacle_order": "xy", "path_hint": "none"}
+)
 
 
 # Two robot dynamics (EnvConfig.physics; mjcf.py builds the robot from them). "v1" (issue 8): the chassis is heavy
@@ -93,8 +94,8 @@ class EnvConfig:
     """Everything the env needs besides the room spec. Fields a user most often changes: ``room``, ``start``,
     ``image_size``, ``render_preset``, ``light_level``, ``camera_height_offset``,
     ``domain_randomization``. The observation and dynamics defaults (``physics``, ``clip_obstacle_features``,
-    ``obstacle_order``) are the shipped default expert's world; expert v1 (``checkpoints/room_a``) acts in
-    ``physics="v0", clip_obstacle_features=False, obstacle_order="xy"``."""
+    ``obstacle_order``, ``path_hint``) are the shipped default expert's world (v5); expert v1 (``checkpoints/room_a``)
+    acts in ``V0_WORLD``: ``physics="v0", clip_obstacle_features=False, obstacle_order="xy", path_hint="none"``."""
 
     room: str = "room_a"  # room name (recorders/sim/rooms), path to a room spec TOML, or procedural:<seed>
     # --- simulation, App. "Environment and Simulation Settings"
@@ -116,9 +117,9 @@ class EnvConfig:
     occupancy_cell: float = 0.05  # m
     obstacle_height: float = 0.5  # parts reaching below this height count as obstacles (m)
     clip_obstacle_features: bool = True  # clip each o_x, o_y, d / d_max to [-1, 1] (issue 8; expert v1: false)
-    obstacle_order: ObstacleOrder = "nearest"  # cluster slots: nearest: by d, every step (v4 on); xy: world (v1-v3)
-    # pursuit (expert v5 on): the last slot (the farthest cluster under nearest order) carries the geodesic planner's
-    # pursuit point instead (body-frame unit direction, path length / d_max); none: the paper's 50 clusters (v1-v4)
+    obstacle_order: ObstacleOrder = "nearest"  # cluster slots: nearest: by d, every step (expert v5); xy: world (v1)
+    # pursuit (expert v5): the last slot (the farthest cluster under nearest order) carries the geodesic planner's
+    # pursuit point instead (body-frame unit direction, path length / d_max); none: the paper's 50 clusters (v1)
     path_hint: PathHint = "pursuit"
     path_clearance: float = 0.22  # m beyond the robot radius the hinted path keeps from obstacles (with path_hint)
     path_lookahead: float = 0.45  # m along the hinted path to the pursuit point (with path_hint)

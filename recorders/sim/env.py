@@ -71,12 +71,12 @@ class ObjectNavEnv(gym.Env):
     ``clip_obstacle_features`` (on by default; expert v1 was trained with it off) each obstacle feature is clipped
     to [-1, 1] (our choice; the paper does not say): a cluster beyond d_max reads as d / d_max = 1 and its
     direction components saturate at +-1 (unclipped, values reached 2.07 in Room A). ``obstacle_order`` (our
-    choice too; the paper does not say which cluster fills which slot): ``"nearest"`` (default, experts v4 on)
+    choice too; the paper does not say which cluster fills which slot): ``"nearest"`` (default, expert v5)
     re-sorts the 50 triples every step by d, nearest first (a stable sort: ties keep the xy order), so slot 0 is
-    always the closest obstacle whatever the room; ``"xy"`` (experts v1-v3) keeps the clusters' world order
+    always the closest obstacle whatever the room; ``"xy"`` (expert v1) keeps the clusters' world order
     (sorted by (x, y) when the map is built), the same slot for the same cluster every step. The reward's d_min
     reads the unsorted distances.
-    ``path_hint`` (our deviation from the paper; default ``"pursuit"``, experts v5 on; ``"none"``: v1-v4 and the
+    ``path_hint`` (our deviation from the paper; default ``"pursuit"``, expert v5; ``"none"``: expert v1 and the
     paper) overwrites the last slot (under ``"nearest"`` the farthest cluster) with the geodesic planner's pursuit
     point (``pursuit.py``): ``[cos, sin]`` of its bearing in the body frame and the shortest path's length / d_max,
     clipped to 1 (0 once the goal itself is the target). The planner's label is then a function of the
