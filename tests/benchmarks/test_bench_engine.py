@@ -1,11 +1,11 @@
-"""Engine scaling benchmark: the unit a cluster scales by, a worker pinned to one core (``--executor.pin true``:
-its process on one free core, torch, BLAS, OpenMP and llvmpipe at one thread each), 2 pinned workers against 1
-on the same per-worker work (weak scaling) for recording (frames/s); for evaluation (episodes/s) the same two
-tasks on 1 pinned worker (one after the other) and on 2 (at once), each at two sizes, so that the slope of wall
+"""Engine scaling benchmark: the unit a cluster scales by, a worker pinned to one core (``--executor.pin true``: its
+process on one free core, torch, BLAS, OpenMP and llvmpipe at one thread each): the same two tasks on 1 pinned
+worker (one after the other) and on 2 (at once), through the same code path. Recording: frames/s over the tasks' own
+window (first task's start to the last one's end). Evaluation (episodes/s), at two sizes, so that the slope of wall
 time over episodes (what a further episode costs: the rate a cluster's tasks add up to) and the intercept (process
-start, each task's start-up, the merge: paid once per run) are measured apart; and the default
-on one machine (``lcla-record`` with one shard through the engine's local executor) against the same recording
-without the engine (``record_shard`` and ``publish_one_shard`` called directly: the path before the engine).
+start, each task's start-up, the merge: paid once per run) are measured apart; and the default on one machine
+(``lcla-record`` with one shard through the engine's local executor) against the same recording without the engine
+(``record_shard`` and ``publish_one_shard`` called directly: the path before the engine).
 
 Why pinned: on two cores, two unpinned shard workers recorded at 0.75x the frames/s of one (55.5 vs 74.5 on a
 quiet AMD EPYC machine): one worker's llvmpipe and torch already spread over both cores. Targets (issue 24):
@@ -54,11 +54,12 @@ def _run(args: list[str]) -> float:
     return time.perf_counter() - t0
 
 
-def _record(root: Path, workers: int, pin: bool) -> dict[str, float]:
-    """``lcla-record`` of ``workers`` shards of ``FRAMES_PER_WORKER`` frames: frames/s of the recording (first task's
-    start to the last one's end) and of the whole command, and the seconds outside the recording (process start,
-    expert check, publish)."""
-    frames = workers * FRAMES_PER_WORKER
+def _record(root: Path, shards: int, workers: int, pin: bool) -> dict[str, float]:
+    """``lcla-record`` of ``shards`` shards of ``FRAMES_PER_WORKER`` frames on ``workers`` workers: frames/s of the
+    recording (first task's start to the last one's end) and of the whole command, and the seconds outside the
+    recording (process start, expert check, publish)."""
+    frames = shards * FRAMES_PER_WORKER
+    executor = [f"--executor.workers={workers}"] if shards > 1 else []
     wall = _run(
         [
             sys.executable,
@@ -71,9 +72,10 @@ def _record(root: Path, workers: int, pin: bool) -> dict[str, float]:
             f"--env.episode_seconds={EPISODE_FRAMES / FPS}",
             "--env.start_max_path_fraction=null",
             f"--num_frames={frames}",
-            f"--num_workers={workers}",
+            f"--num_workers={shards}",
             "--progress=false",
             f"--executor.pin={str(pin).lower()}",
+            *executor,
         ]
     )
     recording = json.loads((root / "meta" / "lcla_room.json").read_text())["recording"]
@@ -154,9 +156,11 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
         for k in ("rec1", "rec2", "default", "free", "ev1_small", "ev1_large", "ev2_small", "ev2_large", "ev_default")
     }
     for i in range(REPEATS):  # interleaved: slow drifts of the machine's load hit every configuration alike
-        runs["rec1"].append(_record(tmp_path / f"rec1_{i}", 1, pin=True))
-        runs["rec2"].append(_record(tmp_path / f"rec2_{i}", 2, pin=True))
-        runs["default"].append(_record(tmp_path / f"default_{i}", 1, pin=False))
+        # the same 2 shards on 1 pinned worker (one after the other) and on 2 (at once): the same code path, so the
+        # ratio is the engine's scaling alone (a one-shard run records in the driver, a path of its own)
+        runs["rec1"].append(_record(tmp_path / f"rec1_{i}", 2, 1, pin=True))
+        runs["rec2"].append(_record(tmp_path / f"rec2_{i}", 2, 2, pin=True))
+        runs["default"].append(_record(tmp_path / f"default_{i}", 1, 1, pin=False))
         runs["free"].append({"end_to_end": _record_engine_free(tmp_path / f"free_{i}")})
         for size, per_goal in zip(("small", "large"), EVAL_PER_GOAL, strict=True):
             # the same 2 tasks on 1 pinned worker (one after the other) and on 2 (at once)
@@ -173,7 +177,12 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
         _marginal(runs["ev2_small"], runs["ev2_large"]),
     )
     bench.row(
-        "record, 2 pinned workers", rec2, "frames/s", baseline=rec1, baseline_name="1 pinned worker", min_ratio=1.7
+        "record, 2 shards on 2 pinned workers",
+        rec2,
+        "frames/s",
+        baseline=rec1,
+        baseline_name="the same 2 shards on 1 pinned worker",
+        min_ratio=1.7,
     )
     bench.row(
         "eval (expert), 2 tasks on 2 pinned workers, marginal",
@@ -208,8 +217,9 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
 
     # 64 cores: a task's recording rate stays rec1 x (the 2-worker efficiency); start-up and publish do not shrink.
     efficiency = rec2 / (2 * rec1)
-    outside_s = median("rec1", "outside_s")  # process start, expert check, one task's start-up, publish
-    publish_per_frame = max(0.0, median("rec2", "outside_s") - outside_s) / FRAMES_PER_WORKER  # the extra shard
+    outside_s = median("default", "outside_s")  # one shard: process start, expert check, task start-up, publish
+    # what a further shard adds outside the recording (its task start-up, its files published), per frame
+    publish_per_frame = max(0.0, median("rec2", "outside_s") - outside_s) / FRAMES_PER_WORKER
     one = PAPER_FRAMES / rec1 + outside_s
     many = PAPER_FRAMES / (CORES * rec1 * efficiency) + outside_s + publish_per_frame * PAPER_FRAMES
     bench.row(f"paper recording ({PAPER_FRAMES} frames) on 1 pinned worker, projected", one, "s")
@@ -223,7 +233,8 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
     )
     bench.note(
         f"per run outside the recording (process start, expert check, task start-up, publish): "
-        f"{outside_s:.1f} s with 1 shard, {median('rec2', 'outside_s'):.1f} s with 2; 2-worker efficiency "
+        f"{outside_s:.1f} s with 1 shard, {median('rec2', 'outside_s'):.1f} s with 2 shards on 2 workers, "
+        f"{median('rec1', 'outside_s'):.1f} s on 1; 2-worker efficiency "
         f"{efficiency:.2f}; eval: fixed cost per run (process start, task start-up, merge; the intercept of wall "
         f"over episodes) {fixed1:.1f} s on 1 worker, {fixed2:.1f} s on 2, episodes per run "
         f"{EVAL_GOALS * EVAL_PER_GOAL[0]} and {EVAL_GOALS * EVAL_PER_GOAL[1]}"
