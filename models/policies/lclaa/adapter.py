@@ -21,10 +21,12 @@ from torch import nn
 class PatchContext(nn.Module):
     """X = LayerNorm(X0 + MHSA(X0)), X0 = V Wp + bp.
 
-    Outside training MHSA is computed as one biased projection to Q, K, V, ``scaled_dot_product_attention`` and
-    the output projection (``fused_self_attention``): nn.MultiheadAttention's function with its parameters, to
-    float rounding (tested), without its fused kernel's separate bias-and-reshape pass (9.7-12.1 -> 9.2 ms at
-    batch 8 of 64 patches x 512, one thread)."""
+    MHSA is ``self.mhsa``'s function over its parameters, computed in training and at inference alike as one biased
+    projection to Q, K, V, ``scaled_dot_product_attention`` (with the module's attention dropout in training) and
+    the output projection (``fused_self_attention``): what nn.MultiheadAttention itself computes in training with
+    ``need_weights=False``, without the separate bias-and-reshape pass of its inference kernel (9.7-12.1 -> 9.2 ms
+    at batch 8 of 64 patches x 512, one thread). Equal to ``self.mhsa(X0, X0, X0)``, values and gradients, to
+    float rounding (tests/policies/test_lclaa_attention.py)."""
 
     def __init__(self, image_dim: int, hidden_dim: int, num_heads: int, dropout: float):
         super().__init__()
@@ -34,17 +36,16 @@ class PatchContext(nn.Module):
 
     def forward(self, patches: torch.Tensor) -> torch.Tensor:
         x0 = self.proj(patches)  # X0: (B, N, H)
-        attended = self.mhsa(x0, x0, x0, need_weights=False)[0] if self.training else self.fused_self_attention(x0)
-        return self.norm(x0 + attended)
+        return self.norm(x0 + self.fused_self_attention(x0))
 
     def fused_self_attention(self, x: torch.Tensor) -> torch.Tensor:
-        """MHSA(X, X, X) of ``self.mhsa`` (no dropout: outside training), as SDPA over one QKV projection."""
+        """MHSA(X, X, X) of ``self.mhsa`` (its attention dropout in training), as SDPA over one QKV projection."""
         mhsa = self.mhsa
         batch, tokens, hidden = x.shape
         heads = mhsa.num_heads
         qkv = F.linear(x, mhsa.in_proj_weight, mhsa.in_proj_bias).view(batch, tokens, 3, heads, hidden // heads)
         q, k, v = qkv.permute(2, 0, 3, 1, 4)  # each (B, heads, N, H / heads)
-        out = F.scaled_dot_product_attention(q, k, v)
+        out = F.scaled_dot_product_attention(q, k, v, dropout_p=mhsa.dropout if self.training else 0.0)
         return mhsa.out_proj(out.transpose(1, 2).reshape(batch, tokens, hidden))
 
 
@@ -82,9 +83,12 @@ class CrossAttentionBlock(nn.Module):
     """Q <- LN(Q + CrossAttn(Q, KV)); Q <- LN(Q + FFN(Q)).
 
     Over one key (the paper's bottleneck: KV = x_bar) every query's softmax is exactly 1, so CrossAttn(Q, x_bar)
-    is out_proj(v_proj(x_bar)) for every query: outside training (where dropout could drop that one weight) it is
-    computed so, on one token, without the query and key projections (equal to nn.MultiheadAttention's result to
-    float rounding, tested; the same parameters, so every checkpoint loads)."""
+    is out_proj(v_proj(x_bar)) for every query: computed so, on one token, without the query and key projections
+    (``single_key_attention``), in training and at inference alike. It is nn.MultiheadAttention's function with its
+    parameters (so every checkpoint loads), values and gradients to float rounding (the softmax of one score has
+    zero gradient, so the query and key projections get exactly zero from either); attention dropout in training
+    drops or rescales that one weight per query and head, as the module's would. Over several keys (``attend=
+    "patches"``) the block calls ``self.attn`` itself."""
 
     def __init__(self, hidden_dim: int, num_heads: int, ffn_multiplier: int, dropout: float):
         super().__init__()
@@ -99,17 +103,23 @@ class CrossAttentionBlock(nn.Module):
         self.norm2 = nn.LayerNorm(hidden_dim)
 
     def forward(self, q: torch.Tensor, kv: torch.Tensor) -> torch.Tensor:
-        if kv.shape[1] == 1 and not self.training:
-            attended = self.single_key_attention(kv)  # (B, 1, H), the same for every query
+        if kv.shape[1] == 1:
+            attended = self.single_key_attention(kv, q.shape[1])  # (B, 1, H) for every query, (B, Q, H) if dropped
         else:
             attended = self.attn(q, kv, kv, need_weights=False)[0]
         q = self.norm1(q + attended)
         return self.norm2(q + self.ffn(q))
 
-    def single_key_attention(self, kv: torch.Tensor) -> torch.Tensor:
-        """CrossAttn(Q, KV) for a single key/value token KV (B, 1, H): out_proj(v_proj(KV)), whatever Q."""
-        attn, hidden = self.attn, kv.shape[-1]
-        v = F.linear(kv, attn.in_proj_weight[2 * hidden :], attn.in_proj_bias[2 * hidden :])
+    def single_key_attention(self, kv: torch.Tensor, num_queries: int = 1) -> torch.Tensor:
+        """CrossAttn(Q, KV) for a single key/value token KV (B, 1, H) and ``num_queries`` queries: out_proj(v_proj(KV))
+        (B, 1, H), whatever Q; in training with attention dropout, per query (B, num_queries, H)."""
+        attn = self.attn
+        batch, _, hidden = kv.shape
+        v = F.linear(kv, attn.in_proj_weight[2 * hidden :], attn.in_proj_bias[2 * hidden :])  # (B, 1, H)
+        if self.training and attn.dropout > 0:  # dropout of each query's one attention weight (1), per head
+            heads = attn.num_heads
+            weights = F.dropout(v.new_ones(batch, num_queries, heads, 1), attn.dropout)
+            v = (v.view(batch, 1, heads, hidden // heads) * weights).reshape(batch, num_queries, hidden)
         return attn.out_proj(v)
 
 
