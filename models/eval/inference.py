@@ -1,15 +1,17 @@
 """Faster forms of the frozen backbone's own layers for evaluation: the same function to float rounding.
 
 ``speed_up_backbone(backbone)`` rewrites, in place, the layers of a ``transformers`` vision tower whose CPU
-kernels cost far more than their arithmetic (measured at batch 8 of 128^2 images, one torch thread):
+kernels cost far more than their arithmetic (measured at batch 8 of 128^2 images, one torch thread). Which class
+gets which form is the registry ``fast_forms()``, one ``FastForm`` per entry, each matched by the class itself
+(``type(module) is stock``: never a subclass, never a class name):
 
-* ``GELUTanh`` (SigLIP's ``gelu_pytorch_tanh``): torch's tanh-approximate GELU runs ~4x slower than its erf
-  GELU on CPU. ``0.5 x (1 + tanh(u)) = x sigmoid(2u)``, so ``SigmoidGELUTanh`` computes it as
-  ``x * sigmoid(x (2c + 2c * 0.044715 x^2))`` (c = sqrt(2/pi)) in four in-place passes and one sigmoid;
-* the patch embedding, a ``Conv2d`` whose kernel equals its stride: as one GEMM over the image's
-  non-overlapping patches (``PatchwiseConv2d``), where oneDNN's convolution took ~1.6x as long;
-* SigLIP's vision self-attention: its three q / k / v projections as one GEMM (``_FusedQKVAttention``), then
-  SDPA as before (1.71 -> 1.53 ms per layer).
+* ``gelu_tanh``: transformers' ``GELUTanh`` (SigLIP's ``gelu_pytorch_tanh``): torch's tanh-approximate GELU runs
+  ~4x slower than its erf GELU on CPU. ``0.5 x (1 + tanh(u)) = x sigmoid(2u)``, so ``SigmoidGELUTanh`` computes it
+  as ``x * sigmoid(x (2c + 2c * 0.044715 x^2))`` (c = sqrt(2/pi)) in four in-place passes and one sigmoid;
+* ``patch_conv``: torch's ``Conv2d`` whose kernel equals its stride (a ViT's patch embedding): as one GEMM over
+  the image's non-overlapping patches (``PatchwiseConv2d``), where oneDNN's convolution took ~1.6x as long;
+* ``fused_qkv``: SigLIP's vision ``SiglipAttention``: its three q / k / v projections as one GEMM
+  (``FusedQKVAttention``), then SDPA as before (1.71 -> 1.53 ms per layer).
 
 ``encode_images(backbone, images, pooled)`` is ``backbone.encode_images`` with two shortcuts, bit for bit the same
 tensors: the pixels of a resize-rescale-normalise processor (SigLIP's) from one channels-last uint8 resize
@@ -20,21 +22,33 @@ tensors: the pixels of a resize-rescale-normalise processor (SigLIP's) from one 
 The rewrites keep the module's parameters (the very tensors: ``state_dict``, ``weights_hash`` and the embedding
 cache's fingerprint are unchanged) and fall back to the original computation where autograd records
 (``torch.is_grad_enabled()`` and an input that requires grad), so a backbone used for training afterwards
-computes exactly as before. ``PolicyAgent`` applies it (every ``num_envs``, the one-env loop too); tests compare
-the rewritten backbone's features and a policy's actions with the original's
+computes exactly as before. ``PolicyAgent`` applies them (every ``num_envs``, the one-env loop too); tests compare
+each form with its stock module, and every family's rewritten backbone, and a policy's actions, with the original's
 (``tests/eval/test_inference.py``).
 """
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["PatchwiseConv2d", "SigmoidGELUTanh", "encode_images", "pixel_values", "speed_up_backbone"]
+__all__ = [
+    "FastForm",
+    "FusedQKVAttention",
+    "PatchwiseConv2d",
+    "SigmoidGELUTanh",
+    "encode_images",
+    "fast_forms",
+    "pixel_values",
+    "speed_up_backbone",
+]
 
 _TWO_C = 2.0 * math.sqrt(2.0 / math.pi)  # 2 sqrt(2 / pi)
 
@@ -65,7 +79,7 @@ class PatchwiseConv2d(nn.Conv2d):
         return out.view(batch, gh, gw, self.out_channels).permute(0, 3, 1, 2)
 
 
-class _FusedQKVAttention:
+class FusedQKVAttention:
     """Mixed in before SigLIP's ``SiglipAttention`` (a vision layer's self-attention, no mask): Q, K and V from
     one GEMM with the three projections' weights stacked (cached, rebuilt when a weight changes), then SDPA and
     ``out_proj`` as transformers' SDPA path computes them; anything else (a mask, training, autograd) runs the
@@ -101,31 +115,26 @@ class _FusedQKVAttention:
         return cached[1], cached[2]
 
 
-_FUSED_CLASSES: dict[type, type] = {}
+def _fused_siglip_attention(siglip_attention: type) -> type:
+    """``SiglipAttention`` with ``FusedQKVAttention``'s forward: the class a vision ``SiglipAttention`` becomes."""
+
+    class FusedQKVSiglipAttention(FusedQKVAttention, siglip_attention):
+        pass
+
+    return FusedQKVSiglipAttention
 
 
-def _fuse_attention(module: nn.Module) -> bool:
-    """Give a SigLIP vision ``SiglipAttention`` (three biased projections, not causal) the fused forward."""
-    cls = type(module)
-    if (
-        cls.__name__ != "SiglipAttention"
-        or getattr(module, "is_causal", True)
-        or not all(
-            isinstance(getattr(module, n, None), nn.Linear) and getattr(module, n).bias is not None
-            for n in ("q_proj", "k_proj", "v_proj", "out_proj")
-        )
-    ):
-        return False
-    if cls not in _FUSED_CLASSES:
-        _FUSED_CLASSES[cls] = type(f"FusedQKV{cls.__name__}", (_FusedQKVAttention, cls), {})
-    module.__class__ = _FUSED_CLASSES[cls]  # the same object and parameters: only forward differs
-    return True
+def _has_biased_qkv(module: nn.Module) -> bool:
+    """Not causal, and q / k / v / out projections that are biased ``Linear`` layers (what the fused GEMM stacks)."""
+    return not getattr(module, "is_causal", True) and all(
+        isinstance(getattr(module, n, None), nn.Linear) and getattr(module, n).bias is not None
+        for n in ("q_proj", "k_proj", "v_proj", "out_proj")
+    )
 
 
 def _is_patch_conv(module: nn.Module) -> bool:
     return (
-        type(module) is nn.Conv2d
-        and module.kernel_size == module.stride
+        module.kernel_size == module.stride
         and module.padding in ((0, 0), "valid")
         and module.dilation == (1, 1)
         and module.groups == 1
@@ -133,29 +142,67 @@ def _is_patch_conv(module: nn.Module) -> bool:
     )
 
 
-def _gelu_tanh_classes() -> tuple[type, ...]:
-    from transformers import activations
+def _always(module: nn.Module) -> bool:
+    return True
 
-    return tuple(c for c in (getattr(activations, n, None) for n in ("GELUTanh", "PytorchGELUTanh")) if c is not None)
+
+@dataclass(frozen=True)
+class FastForm:
+    """One entry of the registry: a module whose class is exactly ``stock`` (and that ``fits``) gets ``fast``.
+
+    A ``fast`` that subclasses ``stock`` is swapped in as the object's class (the same object, parameters and
+    hooks: only ``forward`` differs); any other ``fast`` is a parameterless module, built as ``fast()``, that takes
+    the stock module's place."""
+
+    name: str  # the key speed_up_backbone counts it under
+    stock: type[nn.Module]  # the class replaced, matched by identity (type(module) is stock)
+    fast: type[nn.Module]  # its eval-time form
+    fits: Callable[[nn.Module], bool] = _always  # what the form needs of the module beyond its class
+    vision_only: bool = False  # only inside the model's vision tower (model.vision_model)
+
+    def apply(self, module: nn.Module) -> nn.Module:
+        """``module`` in its fast form: the same object with its class swapped, or the new parameterless module."""
+        if issubclass(self.fast, self.stock):
+            module.__class__ = self.fast
+            return module
+        return self.fast()
+
+
+@functools.cache
+def fast_forms() -> tuple[FastForm, ...]:
+    """The registry: which ``transformers`` (or torch) class gets which eval-time form (see the module doc)."""
+    from transformers.activations import ACT2CLS
+    from transformers.models.siglip.modeling_siglip import SiglipAttention
+
+    gelu_tanh = ACT2CLS["gelu_pytorch_tanh"]  # GELUTanh (PytorchGELUTanh in older transformers), by its config name
+    return (
+        FastForm("gelu_tanh", gelu_tanh, SigmoidGELUTanh),
+        FastForm("patch_conv", nn.Conv2d, PatchwiseConv2d, fits=_is_patch_conv),
+        FastForm(
+            "fused_qkv",
+            SiglipAttention,
+            _fused_siglip_attention(SiglipAttention),
+            fits=_has_biased_qkv,
+            vision_only=True,
+        ),
+    )
 
 
 def speed_up_backbone(backbone: Any) -> dict[str, int]:
-    """Rewrite ``backbone.model``'s tanh GELUs and patch-embedding convolutions in place (see the module doc);
-    returns how many of each were rewritten. Idempotent."""
-    gelus = _gelu_tanh_classes()
-    counts = {"gelu_tanh": 0, "patch_conv": 0, "fused_qkv": 0}
+    """Give ``backbone.model``'s modules their forms from ``fast_forms()`` in place (see the module doc); returns how
+    many of each registry entry were rewritten. Idempotent: a rewritten module's class is no longer the stock one."""
+    forms = fast_forms()
+    counts = dict.fromkeys((form.name for form in forms), 0)
     model = getattr(backbone, "model", None)  # a transformers model (HFBackbone); anything else is left as it is
-    vision = getattr(model, "vision_model", None)
-    if getattr(backbone, "family", None) == "siglip" and isinstance(vision, nn.Module):
-        counts["fused_qkv"] = sum(_fuse_attention(m) for m in list(vision.modules()))
-    for parent in list(model.modules()) if isinstance(model, nn.Module) else []:
-        for name, child in list(parent.named_children()):
-            if gelus and type(child) in gelus:
-                setattr(parent, name, SigmoidGELUTanh())
-                counts["gelu_tanh"] += 1
-            elif _is_patch_conv(child):
-                child.__class__ = PatchwiseConv2d  # the same object, parameters and hooks: only forward differs
-                counts["patch_conv"] += 1
+    if not isinstance(model, nn.Module):
+        return counts
+    for form in forms:
+        root = getattr(model, "vision_model", None) if form.vision_only else model
+        for parent in list(root.modules()) if isinstance(root, nn.Module) else []:
+            for name, child in list(parent.named_children()):
+                if type(child) is form.stock and form.fits(child):
+                    setattr(parent, name, form.apply(child))
+                    counts[form.name] += 1
     return counts
 
 
