@@ -2,12 +2,13 @@
 (``recorders.episodes.StateAgent``).
 
 ``PolicyAgent`` runs a policy's own deployment path (its frozen backbone's slow CPU layers rewritten to equal
-faster forms by ``models.eval.inference.speed_up_backbone``) split into its three timed stages: one batched
-backbone call on the rendered images (``backbone``), the adapter (``adapter``: ``policy.predict``) and the
-action head (``head``: the frozen expert head for LCLAA / PELA, the clamp of LCBC's own MLP output,
-whose MLP is counted inside ``predict``). Per-step milliseconds are the stage's time per call, one call
-per env step of the batch. ``analyse`` gives, per row, LCLAA's patch weights alpha and the latent error
-||z_hat - z|| against the expert's z of the privileged state (analysis only: the action never sees it).
+faster forms by ``models.eval.inference.speed_up_backbone``, unless ``fast_backbone=False``, ``lcla-eval
+--fast_backbone=false``) split into its three timed stages: one batched backbone call on the rendered images
+(``backbone``), the adapter (``adapter``: ``policy.predict``) and the action head (``head``: the frozen expert
+head for LCLAA / PELA, the clamp of LCBC's own MLP output, whose MLP is counted inside ``predict``). Per-step
+milliseconds are the stage's time per call, one call per env step of the batch. ``analyse`` gives, per row,
+LCLAA's patch weights alpha and the latent error ||z_hat - z|| against the expert's z of the privileged state
+(analysis only: the action never sees it).
 """
 
 from __future__ import annotations
@@ -29,12 +30,16 @@ logger = logging.getLogger(__name__)
 
 
 class PolicyAgent:
-    """A trained lcla policy from its ``pretrained_model`` directory (or an already built policy)."""
+    """A trained lcla policy from its ``pretrained_model`` directory (or an already built policy).
+
+    ``fast_backbone`` (default): the backbone's layers in the eval-time forms of ``models.eval.inference`` (the
+    same function to float rounding) and its ``encode_images`` shortcuts; ``False``: transformers' own modules
+    and the backbone's own ``encode_images``, untouched."""
 
     uses_images = True
     thread_safe = True  # run_episodes(workers=2) may call act/analyse from two threads (one env group each)
 
-    def __init__(self, policy: Any, name: str | None = None):
+    def __init__(self, policy: Any, name: str | None = None, fast_backbone: bool = True):
         import threading
 
         import torch
@@ -43,7 +48,9 @@ class PolicyAgent:
 
         self.policy = policy.eval()
         self.name = name or policy.name
-        speed_up_backbone(policy.backbone)  # the same function to float rounding, faster on CPU (models.eval.inference)
+        self.fast_backbone = fast_backbone
+        if fast_backbone:
+            speed_up_backbone(policy.backbone)  # the same function to float rounding, faster on CPU
         self.timer = StageTimer()
         self._local = threading.local()  # per thread: the latest outputs, for analyse
         self._lock = threading.Lock()  # the timer's sums
@@ -52,7 +59,12 @@ class PolicyAgent:
 
     @classmethod
     def from_pretrained(
-        cls, path: str | Path, device: str = "cpu", backbone: str | None = None, checked: CheckedPolicy | None = None
+        cls,
+        path: str | Path,
+        device: str = "cpu",
+        backbone: str | None = None,
+        checked: CheckedPolicy | None = None,
+        fast_backbone: bool = True,
     ) -> PolicyAgent:
         """Load the checkpoint at ``path`` with lerobot's loader, after ``models.eval.checkpoints.check_policy``
         (or the ``CheckedPolicy`` it already gave); ``backbone`` overrides the recorded one."""
@@ -64,7 +76,7 @@ class PolicyAgent:
                 f"{checked.path}: a {checked.kind} policy; expected an lcla checkpoint (lclaa, pela, lcbc)"
             )
         policy = get_policy_class(checked.config.type).from_pretrained(checked.directory, config=checked.config)
-        return cls(policy.to(device))
+        return cls(policy.to(device), fast_backbone=fast_backbone)
 
     def reset(self) -> None:
         self.policy.reset()
@@ -76,7 +88,10 @@ class PolicyAgent:
         with torch.no_grad():
             t0 = time.perf_counter()
             images = torch.from_numpy(obs.images)
-            patches, image_pooled = encode_images(policy.backbone, images, pooled=self._reads_pooled_image)
+            if self.fast_backbone:
+                patches, image_pooled = encode_images(policy.backbone, images, pooled=self._reads_pooled_image)
+            else:
+                patches, image_pooled = policy.backbone.encode_images(images)
             text, text_pooled = policy.encode_text(obs.prompts)
             t1 = time.perf_counter()
             outputs = policy.predict(

@@ -88,6 +88,7 @@ class LclaEvalConfig:
     num_envs: int = 8  # envs stepping together (one batched backbone call per step)
     workers: int = 2  # threads stepping the envs in that many lockstep groups (one core each; 1: one loop)
     exact_batching: bool = False  # every policy call on exactly 8 rows: bit-identical episodes for any num_envs/workers
+    fast_backbone: bool = True  # backbone layers in faster forms, equal to float rounding; false: transformers' own
     env: EnvConfig = field(default_factory=lambda: EnvConfig(domain_randomization=False))  # the world's settings
     output_dir: Path = Path("outputs/eval")  # results go to output_dir/<suite>/
     noise_sigmas: list[float] = field(default_factory=lambda: [0.0, 1.0, 2.0, 3.0])  # noise suite: latent std
@@ -104,15 +105,24 @@ class LclaEvalConfig:
 
 
 # ---------------------------------------------------------------------------------------------- episodes
-def load_agent(path: str, device: str = "cpu", backbone: str | None = None, checked: CheckedPolicy | None = None):
+def load_agent(
+    path: str,
+    device: str = "cpu",
+    backbone: str | None = None,
+    checked: CheckedPolicy | None = None,
+    fast_backbone: bool = True,
+):
     """``expert``, ``expert:<dir>``, an lcla policy checkpoint or a stock LeRobot one (``models.eval.stock``), as
-    an agent for ``run_episodes``, after ``models.eval.checkpoints.check_policy`` (or the result it gave)."""
+    an agent for ``run_episodes``, after ``models.eval.checkpoints.check_policy`` (or the result it gave);
+    ``fast_backbone`` as ``PolicyAgent``'s (lcla policies only: a stock one runs lerobot's own path)."""
     checked = checked or check_policy(path, device, backbone)
     if checked.kind == "expert":
         return StateAgent.expert(path.split(":", 1)[1] if ":" in path else None)
     if checked.kind == "stock":
         return StockPolicyAgent.from_pretrained(path, device=device, checked=checked)
-    return PolicyAgent.from_pretrained(path, device=device, backbone=backbone, checked=checked)
+    return PolicyAgent.from_pretrained(
+        path, device=device, backbone=backbone, checked=checked, fast_backbone=fast_backbone
+    )
 
 
 def exact_agent(agent: Any, env: EnvConfig, seed: int = 0) -> Any:
@@ -224,7 +234,7 @@ def evaluate_agent(
 
 
 def _load(cfg: LclaEvalConfig, checked: CheckedPolicy) -> Any:
-    agent = load_agent(checked.path, cfg.policy.device, cfg.policy.backbone, checked)
+    agent = load_agent(checked.path, cfg.policy.device, cfg.policy.backbone, checked, cfg.fast_backbone)
     return exact_agent(agent, cfg.env, cfg.seed) if cfg.exact_batching else agent
 
 

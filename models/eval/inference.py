@@ -22,9 +22,10 @@ tensors: the pixels of a resize-rescale-normalise processor (SigLIP's) from one 
 The rewrites keep the module's parameters (the very tensors: ``state_dict``, ``weights_hash`` and the embedding
 cache's fingerprint are unchanged) and fall back to the original computation where autograd records
 (``torch.is_grad_enabled()`` and an input that requires grad), so a backbone used for training afterwards
-computes exactly as before. ``PolicyAgent`` applies them (every ``num_envs``, the one-env loop too); tests compare
-each form with its stock module, and every family's rewritten backbone, and a policy's actions, with the original's
-(``tests/eval/test_inference.py``).
+computes exactly as before. ``PolicyAgent`` applies them (every ``num_envs``, the one-env loop too) unless
+``lcla-eval --fast_backbone=false`` (then the backbone runs transformers' own modules and ``encode_images``);
+tests compare each form with its stock module, and every family's rewritten backbone, and a policy's actions, with
+the original's (``tests/eval/test_inference.py``).
 """
 
 from __future__ import annotations

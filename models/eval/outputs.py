@@ -31,7 +31,7 @@ logger = logging.getLogger(__name__)
 
 EPISODES, RESULTS, TABLE, RUN_CONFIG = "episodes.jsonl", "results.json", "table.md", "eval_config.json"
 # Settings a resumed run may change: they decide how it runs (speed, logging, viewers), not which episodes it plays
-# or what they measure (num_envs and workers change no outcome: docs/eval.md "Batched").
+# or what they measure (num_envs, workers and fast_backbone change no outcome: docs/eval.md "Batched").
 RUN_ONLY_FIELDS = (
     "resume",
     "progress",
@@ -42,6 +42,7 @@ RUN_ONLY_FIELDS = (
     "rerun_episodes",
     "num_envs",
     "workers",
+    "fast_backbone",
     "output_dir",
     "executor",
 )

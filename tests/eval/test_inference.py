@@ -1,6 +1,6 @@
 """``models.eval.inference``: every eval-time form in the registry computes its stock module's function to float
 rounding and keeps every weight, on every backbone family; ``PolicyAgent`` acts as the training-time forward pass
-does."""
+does, and ``fast_backbone=False`` leaves transformers' modules as they are."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from eval_helpers import POLICY_TYPES, TINY
 import models.policies  # noqa: F401  (registers the policy types)
 from models.backbones import load_backbone, save_tiny_backbone
 from models.eval.agents import PolicyAgent
+from models.eval.evaluate import load_agent
 from models.eval.inference import encode_images, fast_forms, pixel_values, speed_up_backbone
 from recorders.episodes import Observation
 
@@ -130,6 +131,18 @@ def test_a_sped_up_backbone_gives_the_same_features_and_keeps_its_weights(tiny_b
             assert torch.equal(ours[1], pooled_features)
         else:
             assert ours[1] is None
+
+
+def test_fast_backbone_false_leaves_transformers_modules_as_they_are_and_acts_the_same(policy_checkpoints):
+    fast_classes = {form.fast for form in fast_forms()}
+    stock = load_agent(str(policy_checkpoints["lclaa"]), fast_backbone=False)
+    fast = load_agent(str(policy_checkpoints["lclaa"]))
+    assert not {type(m) for m in stock.policy.backbone.model.modules()} & fast_classes
+    assert {type(m) for m in fast.policy.backbone.model.modules()} & fast_classes
+    for count in (1, 4):
+        prompts = ["go to the green sofa", "find the black tv"] * 2
+        obs = Observation(images=_images(count), prompts=prompts[:count], states=np.zeros((count, 159), np.float32))
+        np.testing.assert_allclose(fast.act(obs), stock.act(obs), rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)

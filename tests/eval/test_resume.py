@@ -13,6 +13,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import pytest
 from eval_helpers import short_env
 
 from lcla_data import schema
@@ -160,3 +161,21 @@ def test_a_run_stopped_before_its_first_episode_is_no_run_to_keep(tmp_path):
     )
     assert run_eval(cfg)["complete"] is True
     assert len(_lines(tmp_path / "main" / "episodes.jsonl")) == 1
+
+
+def test_a_resumed_run_may_change_fast_backbone_but_not_what_it_measures(tmp_path):
+    """``--fast_backbone`` decides how the backbone computes (float rounding), not what is measured: a resumed run may
+    change it, and may resume a run whose settings predate the field; any measured setting still has to match."""
+    from models.eval.evaluate import LclaEvalConfig
+    from models.eval.outputs import Outputs, config_record
+
+    cfg = LclaEvalConfig(output_dir=tmp_path)
+    directory = tmp_path / "main"
+    directory.mkdir()
+    stored = config_record(cfg)
+    (directory / "episodes.jsonl").write_text("{}\n")
+    for earlier in (stored, {k: v for k, v in stored.items() if k != "fast_backbone"}):
+        (directory / "eval_config.json").write_text(json.dumps(earlier))
+        assert Outputs(directory, config_record(replace(cfg, fast_backbone=False)), resume=True).resumed
+    with pytest.raises(ValueError, match=r"eval_config.json: seed: the run to resume has 10000, this one 1"):
+        Outputs(directory, config_record(replace(cfg, seed=1)), resume=True)
