@@ -136,15 +136,13 @@ class EgoRenderer:
 
         import mujoco
 
-        from recorders.sim.mjcf import EGO_CAMERA
-
         self._mujoco = mujoco
         height, width = env.config.image_size
         self._renderer = mujoco.Renderer(env.model, height, width)
         self._option = mujoco.MjvOption()
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        self._camera.fixedcamid = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, EGO_CAMERA)
+        self._camera.fixedcamid = env.scene.camera
         self.shape = (height, width, 3)
         # mujoco.Renderer's EGL context, released after each shared render (other backends rebind per call).
         context = getattr(self._renderer, "_gl_context", None)

@@ -41,7 +41,7 @@ ALLOWED_CYCLES: list[frozenset[str]] = []
 # recorders/sim, lowest first: a module imports only modules of its own layer or lower ones (no cycles within).
 SIM_LAYERS = (
     ("room_spec", "catalogue", "config", "room_writer", "controllers"),  # data (and controllers: imports nothing)
-    ("mjcf",),  # scene building
+    ("mjcf", "scene"),  # scene building: the MJCF and the compiled scene's set-up (handles, placement, lights)
     ("occupancy", "visibility", "geodesic", "spec_geometry", "start_pose", "pursuit", "topdown"),  # geometry
     ("procedural", "rooms"),  # rooms: load_room, generation, validated through geometry
     ("env", "layout", "lerobot_env", "__init__", "room_cli"),  # the env, what reads it, the package and its CLI

@@ -85,6 +85,23 @@ def test_corpus_captions_name_only_objects_its_segmentation_shows(corpus):
     assert checked > 20
 
 
+def test_a_corpus_view_is_the_envs_camera_frame_at_the_same_pose_light_and_camera_height():
+    """The viewer sets its scene up with the env's own code (``recorders.sim.scene.Scene``): the same pixels."""
+    import mujoco
+
+    from models.backbones.views import Pose
+    from recorders.sim import LIGHT_LEVELS, make_env
+
+    env = make_env("room_a", image_size=(48, 64), domain_randomization=False)
+    env.reset(seed=0, options={"light_level": "low", "camera_height_offset": 0.2})
+    env.scene.place_robot(1.0, -0.6, 0.7)
+    mujoco.mj_forward(env.model, env.data)
+    with RoomViewer(env.spec_room, (48, 64), env.config) as viewer:
+        viewer.pose(Pose(1.0, -0.6, 0.7, camera_height_offset=0.2, light_scale=LIGHT_LEVELS["low"]))
+        np.testing.assert_array_equal(viewer.render(), env.render())
+    env.close()
+
+
 def test_corpus_rooms_are_procedural_and_never_room_a_or_b(corpus):
     _, records = load_corpus(corpus.root)
     assert {r["room"] for r in records} == {"procedural:10000", "procedural:10001"}

@@ -246,11 +246,11 @@ def test_same_seed_and_actions_give_identical_trajectories():
 
 def test_domain_randomisation_excludes_the_goal_object():
     env = make_env("room_a", domain_randomization=True)
-    base = env._geom_rgba0
+    base = env.scene.geom_rgba0
     env.reset(seed=3, options={"goal": "red_chair"})
-    goal_geoms = env._object_geoms["red_chair"]
+    goal_geoms = env.scene.object_geoms["red_chair"]
     np.testing.assert_array_equal(env.model.geom_rgba[goal_geoms], base[goal_geoms])
-    others = env._object_geoms["blue_chair"]
+    others = env.scene.object_geoms["blue_chair"]
     assert not np.allclose(env.model.geom_rgba[others], base[others])
     lo, hi = env.config.color_range
     assert np.all((env.model.geom_rgba[others, :3] >= lo) & (env.model.geom_rgba[others, :3] <= hi))
@@ -351,11 +351,11 @@ def test_optional_material_randomisation_spares_the_goal():
     env = make_env("room_a", randomize_materials=True)
     env.reset(seed=5, options={"goal": "red_chair"})
     m = env.model
-    goal_mat, other_mat = env._object_material["red_chair"], env._object_material["blue_chair"]
+    goal_mat, other_mat = env.scene.object_materials["red_chair"], env.scene.object_materials["blue_chair"]
     lo, hi = env.config.roughness_range
     assert lo <= m.mat_roughness[other_mat] <= hi
     assert 0.0 <= m.mat_metallic[other_mat] <= env.config.metallic_range[1]
-    np.testing.assert_allclose(m.mat_shininess[goal_mat], env._mat_props0[1][goal_mat])
+    np.testing.assert_allclose(m.mat_shininess[goal_mat], env.scene.mat_props0[1][goal_mat])
 
 
 def test_optional_light_randomisation_scales_the_lights():

@@ -47,7 +47,7 @@ def drive(env, actions: list[tuple[float, float]]):
             mujoco.mj_step(m, d)
             pairs = {frozenset((int(d.contact.geom1[i]), int(d.contact.geom2[i]))) for i in range(d.ncon)}
             contact.append(all(frozenset((w, floor)) in pairs for w in wheels))
-            speeds.append(np.abs(d.qvel[env._wheel_qvel]).max())
+            speeds.append(np.abs(d.qvel[env.scene.wheel_dofs]).max())
             planar.append(math.hypot(d.qvel[0], d.qvel[1]))
     return np.array(speeds), np.array(contact), np.array(planar)
 

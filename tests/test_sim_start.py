@@ -20,7 +20,7 @@ def env():
 def robot_obstacle_contacts(env) -> int:
     mujoco.mj_forward(env.model, env.data)
     geoms = env.data.contact.geom[: env.data.ncon]
-    robot, obstacle = env._robot_geom, env._obstacle_geom
+    robot, obstacle = env.scene.robot_geoms, env.scene.obstacle_geoms
     return int(np.sum((robot[geoms[:, 0]] & obstacle[geoms[:, 1]]) | (robot[geoms[:, 1]] & obstacle[geoms[:, 0]])))
 
 

@@ -1,12 +1,12 @@
 """Posed egocentric views of a room with the simulator's privileged view of what they show.
 
-``RoomViewer(spec)`` compiles the room's MJCF (``recorders.sim.mjcf.build_room_xml``, the env's own model)
-and renders the robot's ego camera from any pose, light scale and camera height, together with MuJoCo's
-segmentation rendering (``mujoco.Renderer.enable_segmentation_rendering``: each pixel's geom id). From the
-segmentation ``visible_objects`` says which room objects a frame shows, where (left / ahead / right, from
-the mean column of their pixels) and how large (near / far, from the pixel fraction). The pretraining
-corpus (``corpus.py``) captions frames of procedural rooms from it; the probe (``probe.py``) picks Room A /
-Room B frames where the goal is visible and central with it.
+``RoomViewer(spec)`` sets the room up as the env does (``recorders.sim.scene.Scene``: the env's own model, robot
+placement, light scale and camera offset) and renders the robot's ego camera from any pose, light scale and camera
+height, together with MuJoCo's segmentation rendering (``mujoco.Renderer.enable_segmentation_rendering``: each
+pixel's geom id). From the segmentation ``visible_objects`` says which room objects a frame shows, where (left /
+ahead / right, from the mean column of their pixels) and how large (near / far, from the pixel fraction). The
+pretraining corpus (``corpus.py``) captions frames of procedural rooms from it; the probe (``probe.py``) picks
+Room A / Room B frames where the goal is visible and central with it.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import numpy as np
 
 from recorders.sim.config import EnvConfig
 from recorders.sim.room_spec import RoomObject, RoomSpec
+from recorders.sim.scene import Scene
 
 VISIBLE_FRACTION = 0.004  # an object counts as visible from 0.4 % of the pixels (200 of 224^2)
 NEAR_FRACTION = 0.06  # "near" from 6 % of the pixels, else "far"
@@ -60,28 +61,17 @@ class RoomViewer:
     def __init__(self, spec: RoomSpec, image_size: tuple[int, int] = (224, 224), config: EnvConfig | None = None):
         import mujoco
 
-        from recorders.sim.mjcf import EGO_CAMERA, OBSTACLE, WHEEL_RADIUS, build_room_xml, object_geom_name
-
         self.spec = spec
         self.config = config or EnvConfig()
-        self.model = mujoco.MjModel.from_xml_string(build_room_xml(spec, self.config))
-        self.data = mujoco.MjData(self.model)
+        self.scene = Scene(spec, self.config)  # the env's set-up: model, handles, authored appearance
+        self.model, self.data = self.scene.model, self.scene.data
         m = self.model
-        self._camera = m.camera(EGO_CAMERA).id
-        self._camera_pos0 = m.cam_pos[self._camera].copy()
-        self._light0 = (m.light_diffuse.copy(), m.light_specular.copy())
-        self._headlight0 = (m.vis.headlight.ambient.copy(), m.vis.headlight.diffuse.copy())
-        self._geom_rgba0 = m.geom_rgba.copy()
-        self._z = WHEEL_RADIUS + 0.0005
-        self.objects: tuple[RoomObject, ...] = spec.objects + spec.clutter
+        self.objects: tuple[RoomObject, ...] = self.scene.objects
+        self.object_geoms: list[np.ndarray] = list(self.scene.object_geoms.values())  # in ``objects`` order
         # geom id -> index into self.objects (+1; 0: not an object: floor, walls, robot)
         self._owner = np.zeros(m.ngeom + 1, dtype=np.int32)
-        self.object_geoms: list[np.ndarray] = []
-        for index, obj in enumerate(self.objects):
-            geoms = np.array([m.geom(object_geom_name(obj, i)).id for i in range(len(obj.parts))])
+        for index, geoms in enumerate(self.object_geoms):
             self._owner[geoms] = index + 1
-            self.object_geoms.append(geoms)
-        self._obstacle_geoms = (m.geom_conaffinity & OBSTACLE) != 0
         h, w = image_size
         self._rgb = mujoco.Renderer(m, h, w)
         self._seg = mujoco.Renderer(m, h, w)
@@ -116,29 +106,25 @@ class RoomViewer:
         """Place the robot and set lights, camera height and (``recolor``: object index -> rgb) colours."""
         import mujoco
 
-        m, d = self.model, self.data
-        d.qpos[0:3] = (pose.x, pose.y, self._z)
-        d.qpos[3:7] = (math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2))
-        m.cam_pos[self._camera] = self._camera_pos0 + (0.0, 0.0, pose.camera_height_offset)
-        m.light_diffuse[:] = self._light0[0] * pose.light_scale
-        m.light_specular[:] = self._light0[1] * pose.light_scale
-        m.vis.headlight.ambient[:] = self._headlight0[0] * pose.light_scale
-        m.vis.headlight.diffuse[:] = self._headlight0[1] * pose.light_scale
-        m.geom_rgba[:] = self._geom_rgba0
+        scene, m = self.scene, self.model
+        scene.place_robot(pose.x, pose.y, pose.yaw)
+        scene.set_camera_height_offset(pose.camera_height_offset)
+        scene.set_light_scale(pose.light_scale)
+        scene.restore_appearance()
         for index, rgb in (recolor or {}).items():
             m.geom_rgba[self.object_geoms[index], :3] = rgb
-        mujoco.mj_forward(m, d)
+        mujoco.mj_forward(m, self.data)
 
     def render(self) -> np.ndarray:
         """The ego camera's RGB frame, uint8 (H, W, 3)."""
-        self._rgb.update_scene(self.data, camera=self._camera)
+        self._rgb.update_scene(self.data, camera=self.scene.camera)
         return self._rgb.render().copy()
 
     def segmentation(self) -> np.ndarray:
         """Per pixel: the index of the room object it shows (``self.objects``), or -1 (floor, walls, robot)."""
         import mujoco
 
-        self._seg.update_scene(self.data, camera=self._camera)
+        self._seg.update_scene(self.data, camera=self.scene.camera)
         seg = self._seg.render()
         ids, kinds = seg[..., 0], seg[..., 1]
         is_geom = (kinds == mujoco.mjtObj.mjOBJ_GEOM) & (ids >= 0)

@@ -14,19 +14,10 @@ from lcla_data.schema import ROBOT_STATE, robot_state_indices
 from ..metrics import spl
 from .config import LIGHT_LEVELS, EnvConfig
 from .geodesic import VisibilityGraph, visibility_graph
-from .mjcf import (
-    EGO_CAMERA,
-    LEFT_WHEEL_JOINT,
-    OBSTACLE,
-    RIGHT_WHEEL_JOINT,
-    ROBOT_BODY,
-    WHEEL_RADIUS,
-    build_room_xml,
-    object_geom_name,
-)
 from .occupancy import StaticMap, static_map
 from .pursuit import PathGuide
 from .rooms import load_room
+from .scene import Scene
 from .spec_geometry import safe_goal
 from .start_pose import closest_variant, random_start, start_yaw
 
@@ -168,8 +159,8 @@ class ObjectNavEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / config.control_dt))}
         self.render_mode = render_mode
         self.spec_room = load_room(config.room)
-        self.model = mujoco.MjModel.from_xml_string(build_room_xml(self.spec_room, config))
-        self.data = mujoco.MjData(self.model)
+        self.scene = Scene(self.spec_room, config)  # the compiled model, its handles and authored appearance
+        self.model, self.data = self.scene.model, self.scene.data
         self.map: StaticMap = static_map(self.spec_room, config, self.model)
         # Exact geodesics (SPL's L, random-start reachability) over the robot-inflated obstacles.
         self.geodesic: VisibilityGraph = visibility_graph(
@@ -192,32 +183,11 @@ class ObjectNavEnv(gym.Env):
             )
         self._nstep = config.decimation * config.substeps
 
-        m = self.model
-        self._robot_body = m.body(ROBOT_BODY).id
-        self._wheel_qvel = np.array(
-            [m.jnt_dofadr[m.joint(LEFT_WHEEL_JOINT).id], m.jnt_dofadr[m.joint(RIGHT_WHEEL_JOINT).id]]
-        )
-        self._wheel_dofs = tuple(self._wheel_qvel.tolist())
-        self._obstacle_geom = (m.geom_conaffinity & OBSTACLE) != 0
-        self._robot_geom = m.body_rootid[m.geom_bodyid] == self._robot_body
+        scene = self.scene
+        self._wheel_dofs = tuple(scene.wheel_dofs.tolist())
         # geom pair (either order) -> a robot geom touching an obstacle geom
-        robot_obstacle = self._robot_geom[:, None] & self._obstacle_geom[None, :]
+        robot_obstacle = scene.robot_geoms[:, None] & scene.obstacle_geoms[None, :]
         self._robot_obstacle_pair = robot_obstacle | robot_obstacle.T
-        self._camera = m.camera(EGO_CAMERA).id
-        self._camera_pos0 = m.cam_pos[self._camera].copy()
-        self._light_diffuse0 = m.light_diffuse.copy()
-        self._light_specular0 = m.light_specular.copy()
-        self._headlight0 = (m.vis.headlight.ambient.copy(), m.vis.headlight.diffuse.copy())
-        self._geom_rgba0 = m.geom_rgba.copy()
-        self._mat_rgba0 = m.mat_rgba.copy()
-        self._mat_props0 = (m.mat_specular.copy(), m.mat_shininess.copy(), m.mat_reflectance.copy())
-        self._object_geoms: dict[str, np.ndarray] = {}
-        self._object_material: dict[str, int] = {}
-        for obj in self.spec_room.objects + self.spec_room.clutter:
-            self._object_geoms[obj.name] = np.array(
-                [m.geom(object_geom_name(obj, i)).id for i in range(len(obj.parts))]
-            )
-            self._object_material[obj.name] = m.material(f"mat_{obj.name}").id
 
         dim = observation_dim(config)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
@@ -269,8 +239,7 @@ class ObjectNavEnv(gym.Env):
         yaw = start_yaw(rng, start, self.goal_position, cfg)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.qpos[0:3] = (start[0], start[1], WHEEL_RADIUS + 0.0005)
-        d.qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        self.scene.place_robot(start[0], start[1], yaw)
         self._apply_appearance(options)
         mujoco.mj_forward(m, d)
 
@@ -356,7 +325,7 @@ class ObjectNavEnv(gym.Env):
         if self._renderer is None:
             h, w = self.config.image_size
             self._renderer = mujoco.Renderer(self.model, h, w)
-        self._renderer.update_scene(self.data, camera=self._camera)
+        self._renderer.update_scene(self.data, camera=self.scene.camera)
         return self._renderer.render()
 
     def render_depth(self) -> np.ndarray:
@@ -490,7 +459,7 @@ class ObjectNavEnv(gym.Env):
 
     # ------------------------------------------------------------------ appearance
     def _apply_appearance(self, options: dict[str, Any]) -> None:
-        m, cfg, rng = self.model, self.config, self.np_random
+        m, cfg, rng, scene = self.model, self.config, self.np_random, self.scene
         level = options.get("light_level", cfg.light_level)
         if level not in LIGHT_LEVELS:
             raise ValueError(f"light_level: unknown level {level!r}; expected one of {list(LIGHT_LEVELS)}")
@@ -499,17 +468,15 @@ class ObjectNavEnv(gym.Env):
             cfg.with_overrides(camera_height_offset=offset).validate()
         self._light_level, self._camera_offset = level, offset
 
-        m.geom_rgba[:] = self._geom_rgba0
-        m.mat_rgba[:] = self._mat_rgba0
-        m.mat_specular[:], m.mat_shininess[:], m.mat_reflectance[:] = (p.copy() for p in self._mat_props0)
+        scene.restore_appearance()
         if cfg.domain_randomization:
             lo, hi = cfg.color_range
-            for name, geoms in self._object_geoms.items():
+            for name, geoms in scene.object_geoms.items():
                 if name == self.goal_name:
                     continue  # the goal keeps its appearance: the prompt names its colour
                 m.geom_rgba[geoms, :3] = rng.uniform(lo, hi, 3)
                 if cfg.randomize_materials:
-                    mat = self._object_material[name]
+                    mat = scene.object_materials[name]
                     roughness = rng.uniform(*cfg.roughness_range)
                     metallic = rng.uniform(*cfg.metallic_range)
                     m.mat_roughness[mat], m.mat_metallic[mat] = roughness, metallic
@@ -521,8 +488,5 @@ class ObjectNavEnv(gym.Env):
         scale = LIGHT_LEVELS[level]
         if cfg.randomize_lights:
             scale *= float(rng.uniform(*cfg.light_scale_range))
-        m.light_diffuse[:] = self._light_diffuse0 * scale
-        m.light_specular[:] = self._light_specular0 * scale
-        m.vis.headlight.ambient[:] = self._headlight0[0] * scale
-        m.vis.headlight.diffuse[:] = self._headlight0[1] * scale
-        m.cam_pos[self._camera] = self._camera_pos0 + (0.0, 0.0, offset)
+        scene.set_light_scale(scale)
+        scene.set_camera_height_offset(offset)
