@@ -40,7 +40,7 @@ UPWARD_EXCEPTIONS = {
 ALLOWED_CYCLES: list[frozenset[str]] = []
 # recorders/sim, lowest first: a module imports only modules of its own layer or lower ones (no cycles within).
 SIM_LAYERS = (
-    ("room_spec", "catalogue", "config", "room_writer", "controllers"),  # data (and controllers: imports nothing)
+    ("room_spec", "catalogue", "reward", "config", "room_writer", "controllers"),  # data (controllers: no imports)
     ("mjcf", "scene"),  # scene building: the MJCF and the compiled scene's set-up (handles, placement, lights)
     ("occupancy", "visibility", "geodesic", "spec_geometry", "start_pose", "pursuit", "topdown"),  # geometry
     ("procedural", "rooms"),  # rooms: load_room, generation, validated through geometry

@@ -118,13 +118,13 @@ def _discounted(rewards, gamma: float, start: int = 0) -> float:
 def _drive(goal: str, waypoints=(), hover_inside: float | None = None, wrap: bool = False):
     """Heading controller through ``waypoints`` to the goal; with ``hover_inside`` stop (facing the goal)
     once closer than that. Returns the per-step rewards, the step it stopped at, and the last info."""
-    from recorders.expert.objective import TrainingReward, max_facing_reward
     from recorders.sim import make_env
+    from recorders.sim.reward import TrainingReward, max_facing_reward
 
     env = make_env("room_a")
     if wrap:
         cfg = TrainConfig()
-        env = TrainingReward(env, max_facing_reward(env.config), cfg.collision_penalty)
+        env = TrainingReward(env, max_facing_reward(env.config.reward, env.config.reward_scale), cfg.collision_penalty)
     obs, _ = env.reset(seed=0, options={"goal": goal})
     rewards, switch, todo = [], None, list(waypoints)
     while True:
@@ -175,11 +175,11 @@ def test_paper_reward_prefers_crashing_into_the_coffee_table_and_the_training_ob
 
 
 def test_training_reward_wrapper_charges_the_offset_every_step_and_the_penalty_on_collision():
-    from recorders.expert.objective import TrainingReward, max_facing_reward
     from recorders.sim import make_env
+    from recorders.sim.reward import TrainingReward, max_facing_reward
 
     raw = make_env("room_a")
-    offset = max_facing_reward(raw.config)
+    offset = max_facing_reward(raw.config.reward, raw.config.reward_scale)
     assert offset == pytest.approx(5 * (np.e - 1) * 2 / 60)
     wrapped = TrainingReward(make_env("room_a"), offset, 50.0)
     obs_r, _ = raw.reset(seed=0, options={"goal": "brown_shelf"})  # the coffee table is in the way

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from recorders.sim import ENV_IDS, LIGHT_LEVELS, V0_ENV_IDS, V0_WORLD, EnvConfig, make_env, safe_goal
-from recorders.sim.env import BASE_DIM, REWARD_TERMS
+from recorders.sim.env import BASE_DIM
+from recorders.sim.reward import REWARD_TERMS
 
 
 @pytest.fixture(scope="module")

@@ -23,9 +23,9 @@ from .config import (  # noqa: E402
     RENDER_PRESETS,
     V0_WORLD,
     EnvConfig,
-    RewardConfig,
 )
 from .env import ObjectNavEnv, observation_dim  # noqa: E402
+from .reward import RewardConfig  # noqa: E402
 from .room_spec import RoomSpec, RoomSpecError, available_rooms  # noqa: E402
 from .rooms import load_room  # noqa: E402
 from .spec_geometry import safe_goal  # noqa: E402

@@ -9,6 +9,8 @@ from typing import Literal, get_args
 
 from lcla_data.cli import check_choices
 
+from .reward import RewardConfig
+
 # Evaluation perturbations (paper Fig. "Illumination intensity perturbations" and "Camera height
 # perturbations"). Light levels scale every light and the ambient term by this factor.
 LIGHT_LEVELS: dict[str, float] = {
@@ -72,23 +74,6 @@ assert set(get_args(PhysicsVersion)) == set(DYNAMICS)
 
 
 @dataclass(frozen=True)
-class RewardConfig:
-    """Reward weights and thresholds, App. "Reward Function"."""
-
-    progress_weight: float = 15.0  # lambda_prog
-    potential_weight: float = 2.0  # lambda_pot; r_pot = -lambda_pot * (1 - exp(-d/5)) * 5
-    potential_scale: float = 5.0  # the "/5" and "*5" in r_pot
-    facing_weight: float = 5.0  # lambda_face; r_face = lambda_face * (exp(<h,g>) - 1)
-    forward_weight: float = 0.5  # lambda_fwd; r_fwd = lambda_fwd * |v_xy| * max(0, <h,g>)
-    obstacle_weight: float = -3.0  # lambda_obs
-    obstacle_threshold: float = 0.5  # d_th (m)
-    obstacle_goal_exclusion: float = 1.5  # obstacles within this of the goal are ignored (m)
-    obstacle_robot_exclusion: float = 0.3  # obstacles within this of the robot are ignored (m)
-    boundary_weight: float = -10.0  # lambda_bnd
-    success_weight: float = 200.0  # lambda_succ
-
-
-@dataclass(frozen=True)
 class EnvConfig:
     """Everything the env needs besides the room spec. Fields a user most often changes: ``room``, ``start``,
     ``image_size``, ``render_preset``, ``light_level``, ``camera_height_offset``,
@@ -139,7 +124,7 @@ class EnvConfig:
     success_distance: float = 1.5  # m
     success_heading: float = math.pi / 6  # rad
     collision_force_threshold: float = 1e-5  # N, "small threshold (1e-5 as configured)"
-    reward: RewardConfig = field(default_factory=RewardConfig)  # weights and thresholds of the reward terms
+    reward: RewardConfig = field(default_factory=RewardConfig)  # weights and thresholds of the reward terms (reward.py)
     # Isaac Lab's reward manager multiplies every term by the control period (2/60 s); the weights
     # above are the paper's, so keeping that convention keeps their balance and the returns' scale.
     reward_scale_by_dt: bool = True
@@ -166,6 +151,11 @@ class EnvConfig:
     @property
     def control_dt(self) -> float:
         return self.physics_dt * self.decimation
+
+    @property
+    def reward_scale(self) -> float:
+        """What every reward term is multiplied by: the control period, or 1 without ``reward_scale_by_dt``."""
+        return self.control_dt if self.reward_scale_by_dt else 1.0
 
     @property
     def resolved_wheel_damping(self) -> float:

@@ -16,6 +16,7 @@ from .config import LIGHT_LEVELS, EnvConfig
 from .geodesic import VisibilityGraph, visibility_graph
 from .occupancy import StaticMap, static_map
 from .pursuit import PathGuide
+from .reward import REWARD_KEYS, counted_near_goal, nearest_counted_obstacle, reward_terms
 from .rooms import load_room
 from .scene import Scene
 from .spec_geometry import safe_goal
@@ -23,8 +24,6 @@ from .start_pose import closest_variant, random_start, start_yaw
 
 BASE_DIM = 9
 OBSTACLE_FEATURES = 3
-REWARD_TERMS = ("progress", "potential", "facing", "forward", "obstacle", "boundary", "success")
-REWARD_KEYS = tuple(f"reward_{term}" for term in REWARD_TERMS)  # their names in ``info``
 
 
 def observation_dim(config: EnvConfig) -> int:
@@ -86,7 +85,8 @@ class ObjectNavEnv(gym.Env):
     - 3 clip((0.5 - d_min)/0.5, 0, 1) - 10 [out of bounds] + 200 [success]``, each term multiplied by
     the control period (2/60 s) as Isaac Lab's reward manager does (``reward_scale_by_dt``). d_min
     ignores clusters within 1.5 m of the goal and within 0.3 m of the robot. Every term is reported in
-    ``info["reward_<term>"]``.
+    ``info["reward_<term>"]``. The terms, their weights (``RewardConfig``) and the two terms only training
+    adds (``TrainingReward``) are defined in one module, ``reward.py``.
 
     ## Starting State
     The goal object is sampled uniformly (or ``options["goal"]``). Two start modes (``start`` field or
@@ -253,9 +253,7 @@ class ObjectNavEnv(gym.Env):
                 self._fixed_shortest[key] = self.geodesic.distance(start, self.goal_position, cfg.success_distance)
             self._shortest = self._fixed_shortest[key]
         # Clusters near the goal never count toward the obstacle penalty; fixed for the episode.
-        self._penalized = (
-            np.linalg.norm(self._clusters - self.goal_position, axis=1) >= cfg.reward.obstacle_goal_exclusion
-        )
+        self._penalized = counted_near_goal(self._clusters, self.goal_position, cfg.reward)
         obs = self._observation()
         info = {
             "goal": goal,
@@ -418,28 +416,24 @@ class ObjectNavEnv(gym.Env):
         return obs.copy()
 
     def _reward_terms(self, distance: float, bearing: float, success: bool) -> dict[str, float]:
-        r, d = self.config.reward, self.data
-        facing = math.cos(bearing)  # <h, g>
+        """This step's terms of the reward (``reward.py``, the one definition) from the env's state."""
+        cfg, d = self.config, self.data
         vx, vy = d.qvel[0:2].tolist()
-        speed = math.hypot(vx, vy)
-        dist = self._cluster_distance
-        counted = self._penalized & (dist >= r.obstacle_robot_exclusion)
-        d_min = float(np.minimum.reduce(dist, where=counted, initial=math.inf))  # inf when none counts
+        d_min = nearest_counted_obstacle(self._cluster_distance, self._penalized, cfg.reward)
         x, y = d.qpos[0:2].tolist()
         x0, y0, x1, y1 = self.spec_room.bounds
         out_of_bounds = not (x0 <= x <= x1 and y0 <= y <= y1)
-        scale = self.config.control_dt if self.config.reward_scale_by_dt else 1.0
-        closeness = 1.0 - math.exp(-distance / r.potential_scale)
-        proximity = (r.obstacle_threshold - d_min) / r.obstacle_threshold
-        return {
-            "progress": scale * r.progress_weight * (self._prev_distance - distance),
-            "potential": scale * -r.potential_weight * closeness * r.potential_scale,
-            "facing": scale * r.facing_weight * (math.exp(facing) - 1.0),
-            "forward": scale * r.forward_weight * speed * max(0.0, facing),
-            "obstacle": scale * r.obstacle_weight * min(max(proximity, 0.0), 1.0),
-            "boundary": scale * r.boundary_weight * float(out_of_bounds),
-            "success": scale * r.success_weight * float(success),
-        }
+        return reward_terms(
+            cfg.reward,
+            cfg.reward_scale,
+            self._prev_distance,
+            distance,
+            bearing,
+            math.hypot(vx, vy),
+            d_min,
+            out_of_bounds,
+            success,
+        )
 
     def _hard_collision(self) -> bool:
         d = self.data
