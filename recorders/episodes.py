@@ -1,7 +1,12 @@
-"""The episode runner: N envs stepping together, one batched policy call (one backbone call) per step.
+"""The episode loop, and the runner: N envs stepping together, one batched policy call (one backbone call) per step.
 
-The one lockstep loop of lcla: ``lcla-expert-eval`` (``recorders.expert.evaluate``) and ``lcla-eval``
-(``models.eval``) both play their episodes with it.
+``EpisodeRun`` is lcla's one episode loop: reset an env with the episode's seed and goal, step it, render its
+camera after each step that does not end the episode, keep the final step's ``info``; ``outcome_name`` names how
+it ended. ``run_episodes`` holds one per env slot and steps them in lockstep; ``lcla-record``'s rollouts
+(``recorders.rollout``) play their episodes one at a time with it.
+
+``run_episodes`` is the one lockstep loop of lcla: ``lcla-expert-eval`` (``recorders.expert.evaluate``) and
+``lcla-eval`` (``models.eval``) both play their episodes with it.
 
 ``run_episodes(agent, jobs, env_config, num_envs)`` plays every ``EpisodeJob`` (goal, seed, prompt)
 and returns one record per job, in job order. ``num_envs=1`` is the one-env loop; with N envs the
@@ -29,9 +34,10 @@ agent's ``analyse`` hook only (LCLAA's ||z_hat - z||, for analysis).
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol, get_args
@@ -86,6 +92,14 @@ class Agent(Protocol):
 OUTCOME_FIELDS = ("goal", "seed", "prompt", "episode_steps", "is_success", "collision", "timeout")
 
 
+def outcome_name(info: Mapping[str, Any]) -> str:
+    """How a finished episode ended, one of ``lcla_data.schema.OUTCOMES``: ``"success"``, else ``"collision"``,
+    else ``"timeout"``, from its final ``info`` (or its record: the same keys, 0/1)."""
+    if info.get("is_success"):
+        return "success"
+    return "collision" if info.get("collision") else "timeout"
+
+
 def outcome(record: dict[str, Any]) -> tuple:
     """What must not depend on N: the job and how its episode ended. Path lengths are bit-identical too when
     every agent call has the same row count (``FixedRowsAgent``, ``lcla-eval --exact_batching``); otherwise the
@@ -96,6 +110,52 @@ def outcome(record: dict[str, Any]) -> tuple:
 
 Renderers = Literal["shared", "per_worker"]  # run_episodes(renderers=): one EgoRenderer for all workers, or one each
 PHASES = ("setup", "reset", "act", "step", "render", "other")  # where a run's seconds go (run_episodes(timings=))
+
+
+class EpisodeRun:
+    """One episode of one env, stepped by whoever holds it: the episode loop ``run_episodes`` and the recorder share.
+
+    Built, it resets ``env`` with the episode's ``seed`` and ``goal`` (``mj_resetData`` and a reseeded generator, so
+    the episode depends on them only); ``state`` is then the latest observation and ``image`` its camera frame
+    (``render()``, when given: ``env.render`` or a shared ``EgoRenderer``'s draw of ``env``). ``step(action)``
+    steps the env and returns whether the episode ended; a step that does not end it renders the next frame, and
+    the one that does leaves ``info``, the final step's (``is_success``, ``collision``, ``timeout``,
+    ``path_length``, ...: ``outcome_name``, ``recorders.metrics.episode_record``). ``timings``, when given, gains
+    the seconds of each step under ``"step"`` and of each frame after a step under ``"render"`` (``PHASES``)."""
+
+    def __init__(
+        self,
+        env: Any,
+        seed: int,
+        goal: str,
+        render: Callable[[], np.ndarray] | None = None,
+        timings: dict[str, float] | None = None,
+    ):
+        self.env, self._render, self._timings = env, render, timings
+        self.state, self.reset_info = env.reset(seed=seed, options={"goal": goal})
+        self.image = render() if render is not None else None
+        self.info: dict[str, Any] | None = None  # the final step's, once the episode has ended
+
+    @property
+    def done(self) -> bool:
+        return self.info is not None
+
+    def step(self, action: np.ndarray) -> bool:
+        """Step with ``action``; True when this step ended the episode (success, collision or timeout)."""
+        clock, timings = time.perf_counter, self._timings
+        t0 = clock()
+        self.state, _, terminated, truncated, info = self.env.step(action)
+        t1 = clock()
+        if timings is not None:
+            timings["step"] += t1 - t0
+        if terminated or truncated:
+            self.info = info
+            return True
+        if self._render is not None:
+            self.image = self._render()
+            if timings is not None:
+                timings["render"] += clock() - t1
+        return False
 
 
 def make_envs(env_config: EnvConfig, count: int) -> list[Any]:
@@ -321,8 +381,9 @@ def _play_group(
     """One lockstep loop over ``envs`` until ``queue`` runs dry: ``run_episodes``' body, per worker."""
     clock = time.perf_counter
     frames = np.zeros((len(envs), *renderer.shape), np.uint8) if renderer is not None else None
-    # Per env slot: the job index it plays, its latest state and trace (its latest image is frames[k]).
+    # Per env slot: the job index it plays, its episode, latest state and trace (its latest image is frames[k]).
     slot_job: list[int | None] = [None] * len(envs)
+    runs: list[EpisodeRun | None] = [None] * len(envs)
     states = np.zeros((len(envs), envs[0].observation_space.shape[0]), np.float32)
     traces: list[StepTrace | None] = [None] * len(envs)
 
@@ -332,9 +393,9 @@ def _play_group(
         slot_job[k] = j
         if j is not None:
             job = jobs[j]
-            states[k], _ = envs[k].reset(seed=job.seed, options={"goal": job.goal})
-            if renderer is not None:
-                renderer.render(envs[k], frames[k])
+            draw = functools.partial(renderer.render, envs[k], frames[k]) if renderer is not None else None
+            runs[k] = EpisodeRun(envs[k], job.seed, job.goal, draw, spent)
+            states[k] = runs[k].state
             traces[k] = StepTrace(envs[k].goal_position.copy()) if trace is not None and trace(job) else None
         spent["reset"] += clock() - t0
 
@@ -352,26 +413,23 @@ def _play_group(
         extras = agent.analyse(obs) if any(traces[k] is not None for k in active) else None
         spent["act"] += clock() - t0
         for row, k in enumerate(active):
-            env, tr = envs[k], traces[k]
+            run, tr = runs[k], traces[k]
             if tr is not None:
-                tr.pose.append(env.robot_pose())
+                tr.pose.append(run.env.robot_pose())
                 tr.action.append(actions[row].copy())
                 if obs.images is not None:
                     tr.image.append(obs.images[row])
                 tr.extras.append(extras[row] if extras else {})
-            t0 = clock()
-            state, _, terminated, truncated, info = env.step(actions[row])
-            t1 = clock()
-            spent["step"] += t1 - t0
-            states[k] = state
-            if terminated or truncated:
+            ended = run.step(actions[row])
+            states[k] = run.state
+            if ended:
                 job = jobs[slot_job[k]]
                 record: dict[str, Any] = {
                     "goal": job.goal,
                     "index": job.index,
                     "seed": job.seed,
                     "prompt": job.prompt,
-                    **episode_record(info),
+                    **episode_record(run.info),
                 }
                 if tr is not None:
                     record["trace"] = tr
@@ -381,9 +439,6 @@ def _play_group(
                 if bar is not None:
                     bar.update(1)
                 launch(k)
-            elif renderer is not None:
-                renderer.render(env, frames[k])
-                spent["render"] += clock() - t1
 
 
 STAGES = ("backbone", "adapter", "head")

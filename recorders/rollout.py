@@ -1,5 +1,7 @@
 """Expert rollouts for ``lcla-record``: one episode as stacked arrays, simulated in the recording
-process or in a producer process that runs ahead of the LeRobot writer.
+process or in a producer process that runs ahead of the LeRobot writer. Each episode is played by
+``recorders.episodes.EpisodeRun``, the episode loop the evaluators' lockstep runner steps too, and ends with its
+``outcome_name``.
 
 MuJoCo's renderer holds the GIL and its EGL context is bound to one thread, so simulation and
 LeRobot's writer only overlap in separate processes. With ``pipeline=True`` a spawned producer
@@ -26,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from lcla_data import schema
+from recorders.episodes import EpisodeRun, outcome_name
 
 # What executes the actions of an on-policy recording (``record_dataset(driver=...)``): (image (H, W, 3) uint8, task,
 # privileged state (159,), the expert's action (2,)) -> the action executed; the frame keeps the expert's labels.
@@ -62,12 +65,6 @@ def load_expert_for(cfg: Any):
     if getattr(cfg, "env", None) is not None:
         check_observation_env(expert, cfg.env)
     return expert
-
-
-def _outcome(info: dict[str, Any]) -> int:
-    if info.get("is_success"):
-        return schema.OUTCOMES.index("success")
-    return schema.OUTCOMES.index("collision" if info.get("collision") else "timeout")
 
 
 class Roller:
@@ -111,17 +108,18 @@ class Roller:
         """Play one episode with the expert; the camera (and depth) only when ``render``. Returns it and the
         actions executed (noise included)."""
         cfg, env, expert, tap = self.cfg, self.env, self.expert, schema.DEFAULT_LATENT_DIM
-        obs, info = env.reset(seed=seed, options={"goal": goal})
+        run = EpisodeRun(env, seed, goal, env.render if render else None)
+        info = run.reset_info
         states, proprioception, images, poses, actions, depths, executed = [], [], [], [], [], [], []
         latents: dict[int, list[np.ndarray]] = {d: [] for d in schema.LATENT_DIMS}
         while True:
-            state = np.asarray(obs, np.float32)
+            state = np.asarray(run.state, np.float32)
             taps = expert.encode_all(state)
             action = np.asarray(expert.act_from_latent(taps[tap], tap), np.float32)
             states.append(state)
             proprioception.append(env.proprioception())
             if render:
-                images.append(env.render())
+                images.append(run.image)
                 if cfg.depth:
                     depths.append(schema.encode_depth(env.render_depth()))
             poses.append(env.robot_pose())
@@ -133,10 +131,10 @@ class Roller:
             elif cfg.stochastic:  # executed action only; the stored label stays the expert's action
                 action = np.clip(action + rng.normal(0.0, cfg.noise_std, action.shape), -1.0, 1.0)
             executed.append(action)
-            obs, _, terminated, truncated, step_info = env.step(action)
-            if terminated or truncated:
+            if run.step(action):
                 break
-        n = len(states)
+        n, step_info = len(states), run.info
+        outcome = schema.OUTCOMES.index(outcome_name(step_info))
         frames = {
             **({schema.image_key(cfg.camera): np.stack(images)} if render else {}),
             **({schema.depth_key(cfg.camera): np.stack(depths)} if render and cfg.depth else {}),
@@ -148,7 +146,7 @@ class Roller:
             schema.GOAL_POSITION: np.tile(np.asarray(info["goal_position"], np.float32), (n, 1)),
             schema.GOAL_VARIANT: np.full((n, 1), info["goal_variant"], np.int64),
             schema.EPISODE_SEED: np.full((n, 1), seed, np.int64),
-            schema.EPISODE_OUTCOME: np.full((n, 1), _outcome(step_info), np.int64),
+            schema.EPISODE_OUTCOME: np.full((n, 1), outcome, np.int64),
             schema.EPISODE_PATH_LENGTH: np.full((n, 1), step_info["path_length"], np.float32),
             schema.EPISODE_SHORTEST_PATH: np.full((n, 1), step_info["shortest_path_length"], np.float32),
             **{schema.latent_key(d): np.asarray(latents[d], np.float32) for d in schema.LATENT_DIMS},
@@ -158,7 +156,7 @@ class Roller:
             seed,
             goal,
             task,
-            _outcome(step_info),
+            outcome,
             float(step_info["path_length"]),
             float(step_info["shortest_path_length"]),
             frames,
@@ -169,21 +167,20 @@ class Roller:
         """Play ``episode`` again with its executed actions, rendering each frame into ``episode.frames``;
         raises if the simulation does not pass through the same states."""
         cfg, env = self.cfg, self.env
-        obs, _ = env.reset(seed=episode.seed, options={"goal": episode.goal})
+        run = EpisodeRun(env, episode.seed, episode.goal, env.render)
         expected = episode.frames[schema.STATE]
         images = np.empty((len(executed), *env.config.image_size, 3), np.uint8)
         depths = np.empty_like(images) if cfg.depth else None  # encode_depth: gray in three channels
         for t, action in enumerate(executed):
-            if not np.array_equal(np.asarray(obs, np.float32), expected[t]):
+            if not np.array_equal(np.asarray(run.state, np.float32), expected[t]):
                 raise RuntimeError(
                     f"episode seed {episode.seed}: the rendered replay left the recorded states at "
                     f"step {t}; the simulation is not deterministic here"
                 )
-            images[t] = env.render()
+            images[t] = run.image
             if depths is not None:
                 depths[t] = schema.encode_depth(env.render_depth())
-            obs, _, terminated, truncated, _ = env.step(action)
-            if (terminated or truncated) != (t == len(executed) - 1):
+            if run.step(action) != (t == len(executed) - 1):
                 raise RuntimeError(
                     f"episode seed {episode.seed}: the rendered replay ended at step {t}, "
                     f"the recorded episode at step {len(executed) - 1}"

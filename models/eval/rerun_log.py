@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from lcla_data import schema
+from recorders.episodes import outcome_name
 
 logger = logging.getLogger(__name__)
 
@@ -132,7 +133,7 @@ class EvalRecorder:
                 rr, ep, record["goal"], f"[{policy}] {record['prompt']}", np.asarray(trace.goal_position, float), layout
             )
             log_trajectory(rr, np.stack(trace.pose), frame_index, seconds)
-            outcome = "success" if record["is_success"] else "collision" if record["collision"] else "timeout"
+            outcome = outcome_name(record)
             rr.log(
                 "outcome",
                 rr.TextLog(

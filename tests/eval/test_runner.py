@@ -103,3 +103,38 @@ def test_two_worker_threads_play_the_one_loops_episodes():
         run_episodes(agent, jobs, short_env(12), renderers="each")
     with pytest.raises(ValueError, match="workers: expected >= 1, found 0"):
         run_episodes(agent, jobs, short_env(12), workers=0)
+
+
+def test_an_episode_run_ends_as_the_envs_own_loop_and_names_its_outcome():
+    """``EpisodeRun``, the one episode loop (the runner's and the recorder's): the same states and final ``info`` as
+    stepping the env by hand, a frame after every step but the last, and success before collision before timeout."""
+    from recorders.episodes import EpisodeRun, outcome_name
+    from recorders.sim import make_env
+
+    env, actions = make_env(short_env(12)), np.tile([0.8, 0.6], (12, 1))
+    state, _ = env.reset(seed=4, options={"goal": "black_tv"})
+    by_hand = [state]
+    for action in actions:
+        state, _, terminated, truncated, final = env.step(action)
+        by_hand.append(state)
+        if terminated or truncated:
+            break
+    frames = []
+
+    def render():
+        frames.append(env.render())
+        return frames[-1]
+
+    run = EpisodeRun(env, 4, "black_tv", render)
+    played = [run.state]
+    for action in actions:
+        ended = run.step(action)
+        played.append(run.state)
+        if ended:
+            break
+    np.testing.assert_array_equal(np.stack(played), np.stack(by_hand))
+    assert run.done and run.info["path_length"] == final["path_length"] and len(frames) == len(played) - 1
+    assert outcome_name(run.info) == "timeout" == outcome_name({"is_success": 0.0, "collision": 0.0})
+    assert outcome_name({"is_success": True, "collision": True}) == "success"
+    assert outcome_name({"is_success": False, "collision": True}) == "collision"
+    env.close()
