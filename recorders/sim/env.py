@@ -14,26 +14,16 @@ from lcla_data.schema import ROBOT_STATE, robot_state_indices
 from ..metrics import spl
 from .config import LIGHT_LEVELS, EnvConfig
 from .geodesic import VisibilityGraph, visibility_graph
-from .mjcf import (
-    EGO_CAMERA,
-    LEFT_WHEEL_JOINT,
-    OBSTACLE,
-    RIGHT_WHEEL_JOINT,
-    ROBOT_BODY,
-    WHEEL_RADIUS,
-    build_room_xml,
-    object_geom_name,
-)
 from .occupancy import StaticMap, static_map
 from .pursuit import PathGuide
+from .reward import REWARD_KEYS, counted_near_goal, nearest_counted_obstacle, reward_terms
 from .rooms import load_room
+from .scene import Scene
 from .spec_geometry import safe_goal
 from .start_pose import closest_variant, random_start, start_yaw
 
 BASE_DIM = 9
 OBSTACLE_FEATURES = 3
-REWARD_TERMS = ("progress", "potential", "facing", "forward", "obstacle", "boundary", "success")
-REWARD_KEYS = tuple(f"reward_{term}" for term in REWARD_TERMS)  # their names in ``info``
 
 
 def observation_dim(config: EnvConfig) -> int:
@@ -95,7 +85,8 @@ class ObjectNavEnv(gym.Env):
     - 3 clip((0.5 - d_min)/0.5, 0, 1) - 10 [out of bounds] + 200 [success]``, each term multiplied by
     the control period (2/60 s) as Isaac Lab's reward manager does (``reward_scale_by_dt``). d_min
     ignores clusters within 1.5 m of the goal and within 0.3 m of the robot. Every term is reported in
-    ``info["reward_<term>"]``.
+    ``info["reward_<term>"]``. The terms, their weights (``RewardConfig``) and the two terms only training
+    adds (``TrainingReward``) are defined in one module, ``reward.py``.
 
     ## Starting State
     The goal object is sampled uniformly (or ``options["goal"]``). Two start modes (``start`` field or
@@ -168,8 +159,8 @@ class ObjectNavEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / config.control_dt))}
         self.render_mode = render_mode
         self.spec_room = load_room(config.room)
-        self.model = mujoco.MjModel.from_xml_string(build_room_xml(self.spec_room, config))
-        self.data = mujoco.MjData(self.model)
+        self.scene = Scene(self.spec_room, config)  # the compiled model, its handles and authored appearance
+        self.model, self.data = self.scene.model, self.scene.data
         self.map: StaticMap = static_map(self.spec_room, config, self.model)
         # Exact geodesics (SPL's L, random-start reachability) over the robot-inflated obstacles.
         self.geodesic: VisibilityGraph = visibility_graph(
@@ -192,32 +183,11 @@ class ObjectNavEnv(gym.Env):
             )
         self._nstep = config.decimation * config.substeps
 
-        m = self.model
-        self._robot_body = m.body(ROBOT_BODY).id
-        self._wheel_qvel = np.array(
-            [m.jnt_dofadr[m.joint(LEFT_WHEEL_JOINT).id], m.jnt_dofadr[m.joint(RIGHT_WHEEL_JOINT).id]]
-        )
-        self._wheel_dofs = tuple(self._wheel_qvel.tolist())
-        self._obstacle_geom = (m.geom_conaffinity & OBSTACLE) != 0
-        self._robot_geom = m.body_rootid[m.geom_bodyid] == self._robot_body
+        scene = self.scene
+        self._wheel_dofs = tuple(scene.wheel_dofs.tolist())
         # geom pair (either order) -> a robot geom touching an obstacle geom
-        robot_obstacle = self._robot_geom[:, None] & self._obstacle_geom[None, :]
+        robot_obstacle = scene.robot_geoms[:, None] & scene.obstacle_geoms[None, :]
         self._robot_obstacle_pair = robot_obstacle | robot_obstacle.T
-        self._camera = m.camera(EGO_CAMERA).id
-        self._camera_pos0 = m.cam_pos[self._camera].copy()
-        self._light_diffuse0 = m.light_diffuse.copy()
-        self._light_specular0 = m.light_specular.copy()
-        self._headlight0 = (m.vis.headlight.ambient.copy(), m.vis.headlight.diffuse.copy())
-        self._geom_rgba0 = m.geom_rgba.copy()
-        self._mat_rgba0 = m.mat_rgba.copy()
-        self._mat_props0 = (m.mat_specular.copy(), m.mat_shininess.copy(), m.mat_reflectance.copy())
-        self._object_geoms: dict[str, np.ndarray] = {}
-        self._object_material: dict[str, int] = {}
-        for obj in self.spec_room.objects + self.spec_room.clutter:
-            self._object_geoms[obj.name] = np.array(
-                [m.geom(object_geom_name(obj, i)).id for i in range(len(obj.parts))]
-            )
-            self._object_material[obj.name] = m.material(f"mat_{obj.name}").id
 
         dim = observation_dim(config)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
@@ -269,8 +239,7 @@ class ObjectNavEnv(gym.Env):
         yaw = start_yaw(rng, start, self.goal_position, cfg)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.qpos[0:3] = (start[0], start[1], WHEEL_RADIUS + 0.0005)
-        d.qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        self.scene.place_robot(start[0], start[1], yaw)
         self._apply_appearance(options)
         mujoco.mj_forward(m, d)
 
@@ -284,9 +253,7 @@ class ObjectNavEnv(gym.Env):
                 self._fixed_shortest[key] = self.geodesic.distance(start, self.goal_position, cfg.success_distance)
             self._shortest = self._fixed_shortest[key]
         # Clusters near the goal never count toward the obstacle penalty; fixed for the episode.
-        self._penalized = (
-            np.linalg.norm(self._clusters - self.goal_position, axis=1) >= cfg.reward.obstacle_goal_exclusion
-        )
+        self._penalized = counted_near_goal(self._clusters, self.goal_position, cfg.reward)
         obs = self._observation()
         info = {
             "goal": goal,
@@ -356,7 +323,7 @@ class ObjectNavEnv(gym.Env):
         if self._renderer is None:
             h, w = self.config.image_size
             self._renderer = mujoco.Renderer(self.model, h, w)
-        self._renderer.update_scene(self.data, camera=self._camera)
+        self._renderer.update_scene(self.data, camera=self.scene.camera)
         return self._renderer.render()
 
     def render_depth(self) -> np.ndarray:
@@ -449,28 +416,24 @@ class ObjectNavEnv(gym.Env):
         return obs.copy()
 
     def _reward_terms(self, distance: float, bearing: float, success: bool) -> dict[str, float]:
-        r, d = self.config.reward, self.data
-        facing = math.cos(bearing)  # <h, g>
+        """This step's terms of the reward (``reward.py``, the one definition) from the env's state."""
+        cfg, d = self.config, self.data
         vx, vy = d.qvel[0:2].tolist()
-        speed = math.hypot(vx, vy)
-        dist = self._cluster_distance
-        counted = self._penalized & (dist >= r.obstacle_robot_exclusion)
-        d_min = float(np.minimum.reduce(dist, where=counted, initial=math.inf))  # inf when none counts
+        d_min = nearest_counted_obstacle(self._cluster_distance, self._penalized, cfg.reward)
         x, y = d.qpos[0:2].tolist()
         x0, y0, x1, y1 = self.spec_room.bounds
         out_of_bounds = not (x0 <= x <= x1 and y0 <= y <= y1)
-        scale = self.config.control_dt if self.config.reward_scale_by_dt else 1.0
-        closeness = 1.0 - math.exp(-distance / r.potential_scale)
-        proximity = (r.obstacle_threshold - d_min) / r.obstacle_threshold
-        return {
-            "progress": scale * r.progress_weight * (self._prev_distance - distance),
-            "potential": scale * -r.potential_weight * closeness * r.potential_scale,
-            "facing": scale * r.facing_weight * (math.exp(facing) - 1.0),
-            "forward": scale * r.forward_weight * speed * max(0.0, facing),
-            "obstacle": scale * r.obstacle_weight * min(max(proximity, 0.0), 1.0),
-            "boundary": scale * r.boundary_weight * float(out_of_bounds),
-            "success": scale * r.success_weight * float(success),
-        }
+        return reward_terms(
+            cfg.reward,
+            cfg.reward_scale,
+            self._prev_distance,
+            distance,
+            bearing,
+            math.hypot(vx, vy),
+            d_min,
+            out_of_bounds,
+            success,
+        )
 
     def _hard_collision(self) -> bool:
         d = self.data
@@ -490,7 +453,7 @@ class ObjectNavEnv(gym.Env):
 
     # ------------------------------------------------------------------ appearance
     def _apply_appearance(self, options: dict[str, Any]) -> None:
-        m, cfg, rng = self.model, self.config, self.np_random
+        m, cfg, rng, scene = self.model, self.config, self.np_random, self.scene
         level = options.get("light_level", cfg.light_level)
         if level not in LIGHT_LEVELS:
             raise ValueError(f"light_level: unknown level {level!r}; expected one of {list(LIGHT_LEVELS)}")
@@ -499,17 +462,15 @@ class ObjectNavEnv(gym.Env):
             cfg.with_overrides(camera_height_offset=offset).validate()
         self._light_level, self._camera_offset = level, offset
 
-        m.geom_rgba[:] = self._geom_rgba0
-        m.mat_rgba[:] = self._mat_rgba0
-        m.mat_specular[:], m.mat_shininess[:], m.mat_reflectance[:] = (p.copy() for p in self._mat_props0)
+        scene.restore_appearance()
         if cfg.domain_randomization:
             lo, hi = cfg.color_range
-            for name, geoms in self._object_geoms.items():
+            for name, geoms in scene.object_geoms.items():
                 if name == self.goal_name:
                     continue  # the goal keeps its appearance: the prompt names its colour
                 m.geom_rgba[geoms, :3] = rng.uniform(lo, hi, 3)
                 if cfg.randomize_materials:
-                    mat = self._object_material[name]
+                    mat = scene.object_materials[name]
                     roughness = rng.uniform(*cfg.roughness_range)
                     metallic = rng.uniform(*cfg.metallic_range)
                     m.mat_roughness[mat], m.mat_metallic[mat] = roughness, metallic
@@ -521,8 +482,5 @@ class ObjectNavEnv(gym.Env):
         scale = LIGHT_LEVELS[level]
         if cfg.randomize_lights:
             scale *= float(rng.uniform(*cfg.light_scale_range))
-        m.light_diffuse[:] = self._light_diffuse0 * scale
-        m.light_specular[:] = self._light_specular0 * scale
-        m.vis.headlight.ambient[:] = self._headlight0[0] * scale
-        m.vis.headlight.diffuse[:] = self._headlight0[1] * scale
-        m.cam_pos[self._camera] = self._camera_pos0 + (0.0, 0.0, offset)
+        scene.set_light_scale(scale)
+        scene.set_camera_height_offset(offset)
