@@ -201,7 +201,7 @@ def _train(
     }
 
 
-def _evaluate(
+def eval_config(
     out: Path,
     name: str,
     path: str | list[str],
@@ -209,14 +209,13 @@ def _evaluate(
     cfg: Any,
     episodes_per_goal: int | None = None,
     suite: str = "main",
-    rooms: list[str] | None = None,
-) -> dict[str, Any]:
-    from models.eval.evaluate import LclaEvalConfig, run_eval
+) -> Any:
+    """The ``lcla-eval`` config of one evaluation stage (the Room-B suites choose their room themselves)."""
+    from models.eval.evaluate import LclaEvalConfig
     from recorders.sim.config import EnvConfig
 
     eval_cfg = LclaEvalConfig(
         suite=suite,
-        rooms=rooms or ["room_a", "room_b"],
         policies=[path] if isinstance(path, str) else list(path),
         episodes_per_goal=episodes_per_goal or cfg.episodes_per_goal or preset.episodes_per_goal,
         max_goals=cfg.max_goals or preset.max_goals,
@@ -229,6 +228,21 @@ def _evaluate(
         resume=True,
     )  # a killed stage continues
     eval_cfg.policy.device = cfg.device
+    return eval_cfg
+
+
+def _evaluate(
+    out: Path,
+    name: str,
+    path: str | list[str],
+    preset: Preset,
+    cfg: Any,
+    episodes_per_goal: int | None = None,
+    suite: str = "main",
+) -> dict[str, Any]:
+    from models.eval.evaluate import run_eval
+
+    eval_cfg = eval_config(out, name, path, preset, cfg, episodes_per_goal, suite)
     run_eval(eval_cfg)
     return {
         "results": str(out / "eval" / name / suite / "results.json"),
@@ -440,13 +454,12 @@ def run_ablations(cfg: Any) -> dict[str, Any]:
             preset,
             cfg,
             suite="latent-dim",
-            rooms=["room_b"],
         ),
     )
     robustness = stages.run(
         "eval/robustness",
         {**common, "checkpoint": checkpoints[256]},
-        lambda: _evaluate(out, "robustness", checkpoints[256], preset, cfg, suite="robustness", rooms=["room_b"]),
+        lambda: _evaluate(out, "robustness", checkpoints[256], preset, cfg, suite="robustness"),
     )
     tables = "\n".join(Path(r["table"]).read_text() for r in (latent, robustness))
     report = out / "results_ablations.md"

@@ -81,3 +81,17 @@ def test_every_shipped_policy_is_whole_carries_its_evaluation_and_shows_in_the_d
         for row in rows["protocols"]["paper"].values():
             assert row["source"].endswith(f"checkpoints/{name}")  # its own rows, not another checkpoint's
             assert f"{100 * row['room_a']['success_rate']:.1f}" in table
+
+
+@pytest.mark.parametrize("suite", ["main", "latent-dim", "robustness"])
+def test_every_evaluation_stage_of_the_presets_passes_lcla_evals_flag_checks(suite, tmp_path):
+    """make results and make results-ablations build each evaluation's config themselves: lcla-eval's own flag checks
+    accept it (the Room-B suites refused the Room-B-only --rooms the ablations passed, after an hour of training)."""
+    from models.demo import PipelineConfig
+    from models.eval.preflight import check_flags
+    from models.results import PRESETS, eval_config
+
+    cfg = PipelineConfig(preset="results", protocols=["paper"])
+    eval_cfg = eval_config(tmp_path, "x", ["a", "b"], PRESETS["results"], cfg, suite=suite)
+    check_flags(eval_cfg)
+    assert eval_cfg.suite == suite and eval_cfg.protocols == ["paper"] and eval_cfg.resume
