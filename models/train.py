@@ -6,7 +6,7 @@ Built on lerobot's parts: ``make_policy`` from the dataset's metadata, the polic
 ``LeRobotDataset`` (episodes split into train and held-out validation), lerobot's optimizer/scheduler
 presets (AdamW, cosine with warm-up) and training-state files, and ``accelerate`` (mixed precision on a
 GPU, several GPUs under ``accelerate launch``). The frozen backbone's features come from the embedding
-cache (``models.backbones.EmbeddingCache``, one per camera view) when ``--cache=true`` and it fits on
+cache (``models.embeddings.cache.EmbeddingCache``, one per camera view) when ``--cache=true`` and it fits on
 disk; otherwise they are computed on the fly from the decoded frames.
 
 Every ``--policy.<field>`` flag goes to the chosen policy's config (``LCLAAConfig``, ``PELAConfig``,
@@ -49,7 +49,7 @@ class TrainDatasetConfig:
 
 
 MixedPrecision = Literal["auto", "no", "fp16", "bf16"]  # named: draccus reads no help beside a quoted annotation
-CacheViews = Literal["auto", "all", "camera", "on_the_fly"]  # models.backbones.cache.plan_caches
+CacheViews = Literal["auto", "all", "camera", "on_the_fly"]  # models.embeddings.cache.plan_caches
 
 
 @dataclass
@@ -203,7 +203,7 @@ def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, A
     """One embedding cache per cached view (``plan_caches``: all views, the camera view only, or none, logged in one
     line with what it needs and what is free); the views without one are encoded on the fly every step."""
     from lcla_data.dataset import read_info
-    from models.backbones.cache import EmbeddingCache, default_directory, plan_caches
+    from models.embeddings.cache import EmbeddingCache, default_directory, plan_caches
 
     backbone = policy.backbone
     if not cfg.cache or cfg.cache_views == "on_the_fly":

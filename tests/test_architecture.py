@@ -7,7 +7,8 @@ resolved against the importing module's package. ``from package import name`` is
 runs on the way (``recorders/__init__.py`` for ``recorders.sim.env``) are not edges.
 
 The layering (docs/architecture.md): ``hub_cards -> models -> recorders -> lcla_data``; nothing in
-``lcla_data`` imports the others. Inside ``recorders/sim`` the layers are ``SIM_LAYERS`` below.
+``lcla_data`` imports the others. Inside ``recorders/sim`` the layers are ``SIM_LAYERS`` below; inside ``models``
+the backbone interface and the packages that use it import what ``MODELS_MAY_IMPORT`` allows.
 """
 
 from __future__ import annotations
@@ -38,6 +39,13 @@ UPWARD_EXCEPTIONS = {
 }
 # Import cycles not cut yet: each a set of modules (a strongly connected component). Only ever shrinks.
 ALLOWED_CYCLES: list[frozenset[str]] = []
+# models: the backbone interface and what uses it, each its own package (docs/architecture.md, "Inside models").
+# A module of one of these imports only modules of the first-party packages and modules beside its name (and its own).
+MODELS_MAY_IMPORT = {
+    "models.backbones": ("lcla_data",),  # interface, families, loading, tiny models: no simulator, no training
+    "models.embeddings": ("models.backbones", "lcla_data"),  # the embedding cache lcla-train reads
+    "models.pretraining": ("models.backbones", "recorders", "lcla_data"),  # how lcla-tiny was made
+}
 # recorders/sim, lowest first: a module imports only modules of its own layer or lower ones (no cycles within).
 SIM_LAYERS = (
     ("room_spec", "catalogue", "config", "room_writer", "controllers"),  # data (and controllers: imports nothing)
@@ -162,6 +170,15 @@ def _sim_layer(module: str) -> int | None:
     return next(i for i, layer in enumerate(SIM_LAYERS) if name in layer)
 
 
+def _within(module: str, prefix: str) -> bool:
+    return module == prefix or module.startswith(prefix + ".")
+
+
+def _models_package(module: str) -> str | None:
+    """The ``MODELS_MAY_IMPORT`` entry ``module`` belongs to, if any."""
+    return next((package for package in MODELS_MAY_IMPORT if _within(module, package)), None)
+
+
 # ------------------------------------------------------------------------------------------------ the graph
 def test_the_graph_resolves_relative_and_function_level_imports():
     graph = import_graph()
@@ -234,3 +251,22 @@ def test_sim_layers_import_only_downward():
         if _sim_layer(b) is not None and _sim_layer(b) > _sim_layer(a)
     ]
     assert not upward, "recorders/sim imports against its layers (SIM_LAYERS):\n" + "\n".join(upward)
+
+
+def test_the_backbone_packages_import_only_what_their_table_allows():
+    graph = import_graph()
+    wrong = [
+        f"  {a} -> {b}, line {', '.join(map(str, lines))}"
+        for a, edges in graph.items()
+        if (package := _models_package(a)) is not None
+        for b, lines in edges.items()
+        if not any(_within(b, allowed) for allowed in (package, *MODELS_MAY_IMPORT[package]))
+    ]
+    assert not wrong, "imports against MODELS_MAY_IMPORT (the backbone interface imports no simulator):\n" + "\n".join(
+        wrong
+    )
+
+
+def test_every_models_package_in_the_table_exists():
+    missing = [package for package in MODELS_MAY_IMPORT if package not in modules()]
+    assert not missing, f"MODELS_MAY_IMPORT names modules that are gone: {missing}"

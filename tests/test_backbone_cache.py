@@ -11,9 +11,9 @@ import torch
 
 from lcla_data import schema
 from lcla_data.dataset import DatasetError, open_dataset
-from models.backbones import cache as cache_module
 from models.backbones import load_backbone, save_tiny_backbone
-from models.backbones.cache import CacheError, EmbeddingCache, dataset_prompts
+from models.embeddings import cache as cache_module
+from models.embeddings.cache import CacheError, EmbeddingCache, dataset_prompts
 
 CAMERA = schema.image_key()
 
@@ -303,7 +303,7 @@ def _free(monkeypatch, free):
 def test_plan_caches_takes_the_first_choice_that_fits_and_says_what_it_needs(
     backbone, tmp_path, monkeypatch, views_that_fit, choice, cached
 ):
-    from models.backbones.cache import DISK_HEADROOM, plan_caches, view_bytes
+    from models.embeddings.cache import DISK_HEADROOM, plan_caches, view_bytes
 
     per_view = view_bytes(100, backbone)
     _free(monkeypatch, int(views_that_fit * per_view / DISK_HEADROOM))
@@ -318,7 +318,7 @@ def test_plan_caches_takes_the_first_choice_that_fits_and_says_what_it_needs(
 
 
 def test_plan_caches_refuses_an_asked_for_choice_that_does_not_fit(backbone, tmp_path, monkeypatch):
-    from models.backbones.cache import plan_caches, view_bytes
+    from models.embeddings.cache import plan_caches, view_bytes
 
     _free(monkeypatch, int(1.5 * view_bytes(100, backbone)))
     with pytest.raises(
@@ -330,7 +330,7 @@ def test_plan_caches_refuses_an_asked_for_choice_that_does_not_fit(backbone, tmp
 
 
 def test_plan_caches_counts_a_cache_already_on_disk_as_no_new_space(built, backbone, monkeypatch):
-    from models.backbones.cache import plan_caches
+    from models.embeddings.cache import plan_caches
 
     _free(monkeypatch, 0)
     plan = plan_caches(len(built), [CAMERA], CAMERA, backbone, {CAMERA: built.directory})

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models.backbones.corpus import CorpusConfig, build_corpus, load_corpus
-from models.backbones.pretrain import PretrainConfig, TinyModelConfig, build_tokenizer, pretrain, tokenizer_texts
-from models.backbones.views import VISIBLE_FRACTION, RoomViewer
+from models.pretraining.corpus import CorpusConfig, build_corpus, load_corpus
+from models.pretraining.pretrain import PretrainConfig, TinyModelConfig, build_tokenizer, pretrain, tokenizer_texts
+from models.pretraining.views import VISIBLE_FRACTION, RoomViewer
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "models" / "backbones" / "checkpoints" / "lcla-tiny"
@@ -66,7 +66,7 @@ def _nouns(record, caption):
 
 
 def test_corpus_captions_name_only_objects_its_segmentation_shows(corpus):
-    from models.backbones.views import Pose
+    from models.pretraining.views import Pose
     from recorders.sim.procedural import procedural_room
 
     _, records = load_corpus(corpus.root)
@@ -92,7 +92,7 @@ def test_corpus_rooms_are_procedural_and_never_room_a_or_b(corpus):
         "import json, sys; from pathlib import Path\n"
         "opened = []\n"
         "sys.addaudithook(lambda e, a: opened.append(str(a[0])) if e == 'open' else None)\n"
-        "from models.backbones.corpus import CorpusConfig, build_corpus\n"
+        "from models.pretraining.corpus import CorpusConfig, build_corpus\n"
         f"build_corpus(CorpusConfig(root=Path({str(corpus.root.parent / 'audit')!r}), first_seed=10002, rooms=1, "
         "frames_per_room=2, image_size=32, render_size=64))\n"
         "print(json.dumps([p for p in opened if p.endswith('.toml')]))\n"
@@ -183,7 +183,7 @@ def test_pretraining_lowers_the_loss_resumes_and_writes_a_loadable_backbone(corp
 
 
 def test_the_steps_schedule_records_a_resume_only_when_steps_change():
-    from models.backbones.pretrain import extend_schedule
+    from models.pretraining.pretrain import extend_schedule
 
     assert extend_schedule({"step": 0}, 2400) == [{"from_step": 0, "steps": 2400}]
     interrupted = {"step": 1000, "schedule": [{"from_step": 0, "steps": 2400}]}
@@ -198,7 +198,7 @@ def test_the_steps_schedule_records_a_resume_only_when_steps_change():
 def test_batches_hold_few_rooms_and_every_caption_naming_a_label_is_its_positive(corpus, tmp_path):
     from transformers import AutoTokenizer
 
-    from models.backbones.pretrain import LABEL_TEMPLATES, CaptionBank, draw_frames, frame_label
+    from models.pretraining.pretrain import LABEL_TEMPLATES, CaptionBank, draw_frames, frame_label
 
     _, records = load_corpus(corpus.root)
     build_tokenizer(tokenizer_texts(records, [10_000, 10_001]), TINY_MODEL).save_pretrained(tmp_path)
@@ -229,7 +229,7 @@ def test_pretrain_cli_rejects_a_size_mismatch_in_one_line(tmp_path):
         [
             sys.executable,
             "-m",
-            "models.backbones.pretrain",
+            "models.pretraining.pretrain",
             "--corpus.image_size=64",
             f"--corpus.root={tmp_path}",
             f"--run_dir={tmp_path / 'run'}",
@@ -265,7 +265,7 @@ def test_probe_prints_its_table_for_a_tiny_model(tmp_path):
         [
             sys.executable,
             "-m",
-            "models.backbones.probe",
+            "models.pretraining.probe",
             f"--backbone={directory}",
             "--rooms=[room_b]",
             "--light_levels=[default,very_low]",
@@ -289,7 +289,7 @@ def test_probe_prints_its_table_for_a_tiny_model(tmp_path):
 
 def test_probe_rejects_an_unknown_light_level_in_one_line(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "models.backbones.probe", "--light_levels=[dim]", f"--output={tmp_path / 'p.json'}"],
+        [sys.executable, "-m", "models.pretraining.probe", "--light_levels=[dim]", f"--output={tmp_path / 'p.json'}"],
         capture_output=True,
         text=True,
         cwd=REPO,

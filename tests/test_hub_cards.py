@@ -223,7 +223,7 @@ def test_lcla_tiny_card_reproduces_its_pretraining_and_shows_the_probe():
     from dataclasses import asdict
 
     from lcla_data.cli import parse_config
-    from models.backbones.pretrain import PretrainConfig
+    from models.pretraining.pretrain import PretrainConfig
 
     directory = SHIPPED_BACKBONES / "lcla-tiny"
     text = (directory / "README.md").read_text()

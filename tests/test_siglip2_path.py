@@ -78,7 +78,8 @@ EXPECTED = {  # kind -> (identity, label, (N, D_img, D_txt, D), text preprocessi
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", list(EXPECTED))
 def test_snapshot_loads_caches_trains_every_policy_and_evaluates(kind, recording, tmp_path):
-    from models.backbones import EmbeddingCache, load_backbone
+    from models.backbones import load_backbone
+    from models.embeddings.cache import EmbeddingCache
     from models.eval.evaluate import main as lcla_eval
     from models.train import main as lcla_train
 

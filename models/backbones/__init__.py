@@ -1,4 +1,4 @@
-"""Frozen vision-language backbones (SigLIP / SigLIP2 / CLIP) and the embedding cache.
+"""Frozen vision-language backbones (SigLIP / SigLIP2 / CLIP): the interface and how to load one.
 
 Importing this package imports nothing heavy: each name below loads its module (and torch,
 transformers) on first use, so CLIs that import it keep ``--help`` fast.
@@ -7,9 +7,12 @@ transformers) on first use, so CLIs that import it keep ``--help`` fast.
   (``loading.py``); ``Backbone``, ``BackboneDims``, ``BackboneError`` (``base.py``);
   ``FAMILIES`` (``families.py``, which also documents which tensor is ``T`` per family).
 * ``save_tiny_backbone(directory, family)`` (``tiny.py``): tiny random checkpoints for tests.
-* ``lcla-tiny``, the shipped default (``checkpoints/lcla-tiny``, docs/lcla_tiny.md): its corpus
-  (``corpus.py``, ``views.py``), ``lcla-pretrain-backbone`` (``pretrain.py``), ``lcla-backbone-probe`` (``probe.py``).
-* ``EmbeddingCache`` (``cache.py``): memory-mapped fp16 image features and per-prompt text features.
+* ``checkpoints/lcla-tiny``, the shipped default (docs/lcla_tiny.md), which ``load_backbone("lcla-tiny")``
+  finds by name.
+
+The two packages beside this one use the interface and are not part of it: ``models.embeddings`` (the
+embedding cache ``lcla-train`` reads) and ``models.pretraining`` (how ``lcla-tiny`` was made: its corpus of
+simulator frames, ``lcla-pretrain-backbone``, ``lcla-backbone-probe``). Nothing here imports the simulator.
 """
 
 from __future__ import annotations
@@ -27,8 +30,6 @@ _EXPORTS = {
     "resolve_snapshot": "loading",
     "tokenizer_step_settings": "loading",
     "save_tiny_backbone": "tiny",
-    "EmbeddingCache": "cache",
-    "CacheError": "cache",
 }
 
 __all__ = sorted(_EXPORTS)

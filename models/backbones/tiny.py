@@ -30,7 +30,7 @@ DEFAULT_PROMPTS: tuple[str, ...] = (
 
 # Special tokens as each family's own tokenizer names them: (pad, eos, bos or None, unk); SigLIP2 fixed
 # resolution (model_type siglip) uses SigLIP2's Gemma tokens.
-_SPECIALS = {
+SPECIAL_TOKENS = {
     "siglip": ("</s>", "</s>", None, "<unk>"),  # SigLIP's sentencepiece: pads with </s>, appends </s>
     "siglip2": ("<pad>", "<eos>", "<bos>", "<unk>"),  # Gemma: <bos> first, <eos> last
     "clip": ("<|endoftext|>", "<|endoftext|>", "<|startoftext|>", "<|endoftext|>"),
@@ -221,7 +221,7 @@ def save_tiny_backbone(
             f"found {tokenizer!r} for family {family!r}"
         )
     directory = Path(directory)
-    specials = _SPECIALS["siglip2" if tokenizer == "gemma" else family]
+    specials = SPECIAL_TOKENS["siglip2" if tokenizer == "gemma" else family]
     if tokenizer == "sentencepiece":
         text_tokenizer = train_sentencepiece_tokenizer(prompts, max_length=max_length)
     elif tokenizer == "gemma":

@@ -21,7 +21,8 @@ import torch
 
 from lcla_data import schema
 from lcla_data.dataset import open_dataset, read_tasks
-from models.backbones import EmbeddingCache, load_backbone, save_tiny_backbone
+from models.backbones import load_backbone, save_tiny_backbone
+from models.embeddings.cache import EmbeddingCache
 
 REPEATS = 3
 BATCH = 32

@@ -87,9 +87,9 @@ class PretrainConfig:
 
 def build_tokenizer(texts: list[str], cfg: TinyModelConfig) -> Any:
     """The BPE tokenizer (SigLIP's special tokens) trained on ``texts`` as a ``PreTrainedTokenizerFast``."""
-    from .tiny import _SPECIALS, train_tokenizer
+    from models.backbones.tiny import SPECIAL_TOKENS, train_tokenizer
 
-    return train_tokenizer(_SPECIALS["siglip"], texts, vocab_size=cfg.vocab_size, max_length=cfg.max_length)
+    return train_tokenizer(SPECIAL_TOKENS["siglip"], texts, vocab_size=cfg.vocab_size, max_length=cfg.max_length)
 
 
 def tokenizer_texts(records: list[dict[str, Any]], seeds: list[int]) -> list[str]:

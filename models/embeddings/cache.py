@@ -3,7 +3,8 @@
 A frozen backbone gives the same features for the same frame every epoch, so training reads them from
 disk instead of running the vision tower again::
 
-    from models.backbones import EmbeddingCache, load_backbone
+    from models.backbones import load_backbone
+    from models.embeddings.cache import EmbeddingCache
 
     backbone = load_backbone("google/siglip2-base-patch16-224")
     cache = EmbeddingCache.build_or_open(dataset_root, "observation.images.ego", backbone)
@@ -77,7 +78,7 @@ from .cache_format import (
 if TYPE_CHECKING:
     import torch
 
-    from .base import Backbone
+    from models.backbones.base import Backbone
 
 logger = logging.getLogger(__name__)
 

@@ -116,7 +116,7 @@ def untrained_like(backbone: Any, seed: int = 0) -> Any:
     import torch
     from transformers import AutoModel
 
-    from .families import FAMILIES
+    from models.backbones.families import FAMILIES
 
     torch.manual_seed(seed)
     model = AutoModel.from_config(backbone.model.config)
@@ -130,9 +130,8 @@ def probe(cfg: ProbeConfig) -> list[ProbeRow]:
     import torch
 
     from lcla_data.cli import check_choices
+    from models.backbones.loading import load_backbone
     from recorders.sim.config import LIGHT_LEVELS
-
-    from .loading import load_backbone
 
     check_choices(cfg)
     unknown = [level for level in cfg.light_levels if level not in LIGHT_LEVELS]
