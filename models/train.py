@@ -14,7 +14,7 @@ Every ``--policy.<field>`` flag goes to the chosen policy's config (``LCLAAConfi
 
 Writes under ``--output_dir``: ``checkpoints/<step>/pretrained_model`` (policy, processors, this config)
 and ``training_state`` after every epoch and every ``--save_every`` steps (``checkpoints/last`` points at the
-newest; each is written to a temp directory and renamed, so a checkpoint is complete or absent),
+newest; each is written to a temp directory and renamed, so a checkpoint is complete or absent: ``models.run_log``),
 ``train_log.csv``, ``val_log.csv``, TensorBoard events in ``tensorboard/`` and ``loss_curve.png``.
 ``--resume=true`` continues from ``checkpoints/last``, mid-epoch too: epoch e visits the frames in the order of
 a permutation seeded by (seed, e), so the resumed run skips the batches already taken and ends with the same
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import logging
 import math
-import shutil
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,8 +35,12 @@ from lcla_data.files import check_safetensors, read_json
 from lcla_data.hub import check_can_push, push_folder
 from lcla_data.info import read_info
 from models.policy_types import PolicyType
+from models.run_log import Curve, RunLog, write_checkpoint
 
 logger = logging.getLogger("models.train")  # not __name__: `python -m models.train` runs it as __main__
+
+TRAIN_LOG, VAL_LOG = "train_log.csv", "val_log.csv"  # in output_dir; cut back to the checkpoint's step on resume
+LOSS_CURVES = (Curve(TRAIN_LOG, "loss", "train loss"), Curve(VAL_LOG, "loss", "validation loss", "o-"))
 
 
 @dataclass
@@ -296,97 +299,6 @@ def validate(policy: Any, loader: Any, preprocessor: Any, features: Features, ke
     return {k: v / max(count, 1) for k, v in sums.items()}
 
 
-class RunLog:
-    """train_log.csv, val_log.csv (appended on resume), TensorBoard events and the loss-curve PNG."""
-
-    def __init__(self, output_dir: Path):
-        self.dir = output_dir
-        self.writer = None
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.writer = SummaryWriter(str(output_dir / "tensorboard"))
-        except ImportError:
-            logger.warning("tensorboard is not installed: no TensorBoard events (CSV logs and PNG still written)")
-
-    def truncate(self, step: int) -> None:
-        """Drop the rows after ``step`` (a resumed run writes them again)."""
-        import csv
-
-        for name in ("train_log.csv", "val_log.csv"):
-            path = self.dir / name
-            if not path.exists():
-                continue
-            with path.open(newline="") as f:
-                rows = list(csv.DictReader(f))
-            kept = [r for r in rows if int(r["step"]) <= step]
-            if len(kept) == len(rows):
-                continue
-            tmp = path.with_suffix(".csv.tmp")
-            with tmp.open("w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-                writer.writeheader()
-                writer.writerows(kept)
-            tmp.replace(path)
-
-    def _append(self, name: str, row: dict[str, Any]) -> None:
-        import csv
-
-        path = self.dir / name
-        new = not path.exists()
-        with path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(row))
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-
-    def train(self, step: int, epoch: int, lr: float, loss: float, terms: dict[str, float]) -> None:
-        self._append("train_log.csv", {"step": step, "epoch": epoch, "lr": lr, "loss": loss, **terms})
-        if self.writer is not None:
-            self.writer.add_scalar("train/loss", loss, step)
-            self.writer.add_scalar("train/lr", lr, step)
-            for k, v in terms.items():
-                self.writer.add_scalar(f"train/{k}", v, step)
-
-    def val(self, step: int, epoch: int, metrics: dict[str, float]) -> None:
-        self._append("val_log.csv", {"step": step, "epoch": epoch, **metrics})
-        if self.writer is not None:
-            for k, v in metrics.items():
-                self.writer.add_scalar(f"val/{k}", v, step)
-            self.writer.flush()
-        self.plot()
-
-    def plot(self) -> None:
-        import csv
-
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        def read(name: str) -> list[dict[str, str]]:
-            path = self.dir / name
-            return list(csv.DictReader(path.open())) if path.exists() else []
-
-        train, val = read("train_log.csv"), read("val_log.csv")
-        fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-        if train:
-            ax.plot([int(r["step"]) for r in train], [float(r["loss"]) for r in train], label="train loss")
-        if val:
-            ax.plot([int(r["step"]) for r in val], [float(r["loss"]) for r in val], "o-", label="validation loss")
-        ax.set_xlabel("step")
-        ax.set_ylabel("loss")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(self.dir / "loss_curve.png")
-        plt.close(fig)
-
-    def close(self) -> None:
-        if self.writer is not None:
-            self.writer.close()
-
-
 def newest_checkpoint(output_dir: Path) -> Path | None:
     """The checkpoint a resume continues from: the highest-numbered one under ``output_dir/checkpoints`` (each is
     complete, written aside and then renamed). ``last`` links to it, except after a kill between the rename and
@@ -411,20 +323,15 @@ def save_checkpoint(
     from lerobot.common.train_utils import save_training_state, update_last_checkpoint
 
     directory = cfg.output_dir / "checkpoints" / f"{step:06d}"
-    tmp = directory.with_name(f".tmp-{step:06d}")  # complete or absent: written here, then renamed
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    pretrained = tmp / "pretrained_model"
-    policy.save_pretrained(pretrained)
-    preprocessor.save_pretrained(pretrained)
-    postprocessor.save_pretrained(pretrained)
-    (pretrained / "lcla_train_config.json").write_text(
-        json.dumps({"train": draccus.encode(cfg), "validation": val_metrics}, indent=2, default=str) + "\n"
-    )
-    save_training_state(tmp, step, optimizer, scheduler)
-    if directory.exists():
-        shutil.rmtree(directory)
-    tmp.rename(directory)
+    with write_checkpoint(directory) as tmp:  # complete or absent: written aside, then renamed
+        pretrained = tmp / "pretrained_model"
+        policy.save_pretrained(pretrained)
+        preprocessor.save_pretrained(pretrained)
+        postprocessor.save_pretrained(pretrained)
+        (pretrained / "lcla_train_config.json").write_text(
+            json.dumps({"train": draccus.encode(cfg), "validation": val_metrics}, indent=2, default=str) + "\n"
+        )
+        save_training_state(tmp, step, optimizer, scheduler)
     update_last_checkpoint(directory)
     return directory
 
@@ -554,9 +461,7 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     model = accelerator.unwrap_model(policy)
 
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
-    log = RunLog(cfg.output_dir) if is_main else None
-    if log is not None and cfg.resume:
-        log.truncate(step)
+    log = RunLog(cfg.output_dir, (TRAIN_LOG, VAL_LOG), resume_step=step) if is_main else None
     if is_main:
         logger.info(
             "%s: %d adapter parameters (backbone %s and expert frozen, not trained, not saved); %d train / "
@@ -591,7 +496,10 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
             return
         if epoch_end:
             metrics = validate(model, val_loader, preprocessor, features, keep)
-            log.val(step, epoch + 1, metrics)
+            log.append(VAL_LOG, {"step": step, "epoch": epoch + 1, **metrics})
+            log.scalars(step, {f"val/{k}": v for k, v in metrics.items()})
+            log.flush()
+            log.plot(LOSS_CURVES)
         directory = save_checkpoint(cfg, step, model, preprocessor, postprocessor, optimizer, scheduler, metrics)
         if epoch_end:
             logger.info(
@@ -622,7 +530,11 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss.item():.4f}")
                 if log is not None and (step % cfg.log_every == 0 or step == total_steps):
-                    log.train(step, epoch, scheduler.get_last_lr()[0], loss.item(), terms)
+                    lr, value = scheduler.get_last_lr()[0], loss.item()
+                    log.append(TRAIN_LOG, {"step": step, "epoch": epoch, "lr": lr, "loss": value, **terms})
+                    log.scalars(
+                        step, {"train/loss": value, "train/lr": lr, **{f"train/{k}": v for k, v in terms.items()}}
+                    )
                 if step >= total_steps:
                     break
                 if cfg.save_every and step % cfg.save_every == 0 and step != (epoch + 1) * steps_per_epoch:

@@ -44,7 +44,8 @@ ALLOWED_CYCLES: list[frozenset[str]] = []
 MODELS_MAY_IMPORT = {
     "models.backbones": ("lcla_data",),  # interface, families, loading, tiny models: no simulator, no training
     "models.embeddings": ("models.backbones", "lcla_data"),  # the embedding cache lcla-train reads
-    "models.pretraining": ("models.backbones", "recorders", "lcla_data"),  # how lcla-tiny was made
+    "models.pretraining": ("models.backbones", "models.run_log", "recorders", "lcla_data"),  # how lcla-tiny was made
+    "models.run_log": (),  # a training run's logs and checkpoints (lcla-train, lcla-pretrain-backbone)
 }
 # recorders/sim, lowest first: a module imports only modules of its own layer or lower ones (no cycles within).
 SIM_LAYERS = (

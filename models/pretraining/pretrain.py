@@ -19,7 +19,8 @@ Outputs: ``output_dir`` a ``save_pretrained`` directory (``model.safetensors``, 
 image processor, tokenizer, ``training_summary.json``) that ``load_backbone`` reads; ``run_dir``
 ``train_log.csv``, TensorBoard events (``tensorboard/``), ``loss_curve.png`` and the resumable checkpoint
 (``checkpoint/``: model and AdamW state as safetensors, step and RNG state as JSON; never pickle).
-Running the same command again resumes from the checkpoint and appends to the logs.
+Running the same command again resumes from the checkpoint and appends to the logs, cut back to the checkpoint's
+step first (``models.run_log``, as ``lcla-train``'s).
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -35,13 +35,15 @@ from typing import Any
 
 import numpy as np
 
+from models.run_log import Curve, RunLog, write_checkpoint
+
 from .corpus import CorpusConfig, build_corpus, corpus_texts, load_corpus
 
 logger = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint"
-LOG_CSV = "train_log.csv"
-LOG_FIELDS = ("step", "epoch", "samples", "loss", "val_loss", "val_top1", "lr", "samples_per_s", "elapsed_s")
+LOG_CSV = "train_log.csv"  # a row every log_every steps; val_loss and val_top1 filled on a checkpoint step's row
+LOSS_CURVES = (Curve(LOG_CSV, "loss", "train"), Curve(LOG_CSV, "val_loss", "validation (held-out rooms)"))
 LABELLED = (0.02, 0.15)  # a frame is labelled when its main object covers >= 2 % and its centre is +- 0.15 of middle
 CENTRAL = (0.02, 0.12)  # validation top-1 frames: as the probe's (>= 2 %, +- 0.12 of the middle)
 
@@ -338,9 +340,6 @@ def extend_schedule(state: dict[str, Any], steps: int) -> list[dict[str, int]]:
 def save_checkpoint(directory: Path, model: Any, optimizer: Any, state: dict[str, Any]) -> None:
     from safetensors.torch import save_file
 
-    tmp = directory.with_name(directory.name + ".tmp")
-    tmp.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, tmp / "model.safetensors")
     tensors, scalars = {}, {}
     for pid, entry in optimizer.state_dict()["state"].items():
         for key, value in entry.items():
@@ -348,17 +347,10 @@ def save_checkpoint(directory: Path, model: Any, optimizer: Any, state: dict[str
                 tensors[f"{pid}.{key}"] = value.contiguous()
             else:
                 scalars[f"{pid}.{key}"] = float(value)
-    save_file(tensors, tmp / "optimizer.safetensors")
-    (tmp / "state.json").write_text(json.dumps({**state, "optimizer_scalars": scalars}))
-    if directory.exists():
-        old = directory.with_name(directory.name + ".old")
-        os.replace(directory, old)
-        os.replace(tmp, directory)
-        for f in old.iterdir():
-            f.unlink()
-        old.rmdir()
-    else:
-        os.replace(tmp, directory)
+    with write_checkpoint(directory) as tmp:  # complete or absent: written aside, then renamed
+        save_file({k: v.contiguous() for k, v in model.state_dict().items()}, tmp / "model.safetensors")
+        save_file(tensors, tmp / "optimizer.safetensors")
+        (tmp / "state.json").write_text(json.dumps({**state, "optimizer_scalars": scalars}))
 
 
 def load_checkpoint(directory: Path, model: Any, optimizer: Any) -> dict[str, Any]:
@@ -381,39 +373,9 @@ def load_checkpoint(directory: Path, model: Any, optimizer: Any) -> dict[str, An
     return state
 
 
-def plot_losses(csv_path: Path, png_path: Path) -> None:
-    """The loss curve (train and validation per step) of ``csv_path`` as a PNG."""
-    import csv
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    with open(csv_path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    steps = [int(r["step"]) for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
-    ax.plot(steps, [float(r["loss"]) for r in rows], label="train")
-    val = [(int(r["step"]), float(r["val_loss"])) for r in rows if r["val_loss"]]
-    if val:
-        ax.plot(*zip(*val, strict=True), label="validation (held-out rooms)")
-    ax.set_xlabel("step")
-    ax.set_ylabel("sigmoid loss")
-    ax.set_yscale("log")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(png_path)
-    plt.close(fig)
-
-
 def pretrain(cfg: PretrainConfig) -> Path:
     """Build the corpus, train tokenizer and model (resuming ``run_dir``), write ``output_dir``; return it."""
-    import csv
-
     import torch
-    from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
     from transformers import AutoTokenizer
 
@@ -519,13 +481,7 @@ def pretrain(cfg: PretrainConfig) -> Path:
         model.train()
         return score
 
-    csv_path = run_dir / LOG_CSV
-    new_csv = not csv_path.is_file() or state["step"] == 0
-    csv_file = open(csv_path, "w" if new_csv else "a", newline="")
-    writer = csv.DictWriter(csv_file, fieldnames=LOG_FIELDS)
-    if new_csv:
-        writer.writeheader()
-    tb = SummaryWriter(str(run_dir / "tensorboard"), purge_step=state["step"] or None)
+    log = RunLog(run_dir, (LOG_CSV,), resume_step=state["step"])  # rows after the checkpoint's step are cut
     model.train()
     bar = tqdm(total=cfg.steps, initial=state["step"], desc="pretrain lcla-tiny", unit="step")
     window: list[float] = []
@@ -569,31 +525,29 @@ def pretrain(cfg: PretrainConfig) -> Path:
                     "samples_per_s": round(tick_samples / (now - tick), 1),
                     "elapsed_s": round(state["elapsed_s"]),
                 }
-                writer.writerow(row)
-                csv_file.flush()
-                tb.add_scalar("loss/train", row["loss"], state["step"])
-                if validation is not None:
-                    tb.add_scalar("loss/validation", validation, state["step"])
-                if ranked is not None:
-                    tb.add_scalar("top1/validation", ranked, state["step"])
-                tb.add_scalar("samples_per_s", row["samples_per_s"], state["step"])
+                log.append(LOG_CSV, row)
+                log.scalars(
+                    state["step"],
+                    {
+                        "loss/train": row["loss"],
+                        **({} if validation is None else {"loss/validation": validation}),
+                        **({} if ranked is None else {"top1/validation": ranked}),
+                        "samples_per_s": row["samples_per_s"],
+                    },
+                )
                 window, tick, tick_samples = [], time.perf_counter(), 0
             if state["step"] % cfg.save_every == 0 or last:
                 save_checkpoint(checkpoint, model, optimizer, state)
-                plot_losses(csv_path, run_dir / "loss_curve.png")
+                log.plot(LOSS_CURVES, ylabel="sigmoid loss", log_scale=True)
     finally:
         bar.close()
-        csv_file.close()
-        tb.close()
+        log.close()
 
     out = Path(cfg.output_dir)
     model.save_pretrained(out)
     image_processor(cfg.model).save_pretrained(out)
     tokenizer.save_pretrained(out)
-    import csv as csv_module
-
-    with open(csv_path, newline="") as f:
-        rows = list(csv_module.DictReader(f))
+    rows = log.rows(LOG_CSV)
     vals = [float(r["val_loss"]) for r in rows if r["val_loss"]]
     summary = {
         "parameters": n_params,
