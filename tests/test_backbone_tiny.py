@@ -89,7 +89,7 @@ def test_a_corpus_view_is_the_envs_camera_frame_at_the_same_pose_light_and_camer
     """The viewer sets its scene up with the env's own code (``recorders.sim.scene.Scene``): the same pixels."""
     import mujoco
 
-    from models.backbones.views import Pose
+    from models.pretraining.views import Pose
     from recorders.sim import LIGHT_LEVELS, make_env
 
     env = make_env("room_a", image_size=(48, 64), domain_randomization=False)

@@ -10,7 +10,7 @@
 Its setters are the perturbations: ``place_robot`` (x, y, yaw on the floor), ``set_light_scale`` (every light and
 the headlight; ``EnvConfig.light_level``'s factor), ``set_camera_height_offset`` (``EnvConfig.camera_height_offset``)
 and ``restore_appearance`` (colours and materials back to the authored ones before a reset's randomisation).
-``ObjectNavEnv`` and ``models.backbones.views.RoomViewer`` both use it.
+``ObjectNavEnv`` and ``models.pretraining.views.RoomViewer`` both use it.
 """
 
 from __future__ import annotations
