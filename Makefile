@@ -27,8 +27,8 @@ paper: install  # the paper's scale on lcla-tiny; add --backbone=<snapshot> --de
 results: install  # docs/results.md: the main table at the scale 2 CPU cores finish (~2 h); resumable: rerun after a kill
 	$(VENV)/bin/lcla-demo --preset=results --output_dir=outputs/results --docs=true --ship=true
 
-results-ablations: install  # docs/results_ablations.md: robustness and d_z 128/256/512 in Room B, on make results' run
-	$(VENV)/bin/lcla-demo --preset=results-ablations --output_dir=outputs/results --docs=true
+results-ablations: install  # docs/results_ablations.md: robustness and d_z 128/256/512 in Room B on make results' run, the paper's protocol (its Tables 3 and 4; ~45 min)
+	$(VENV)/bin/lcla-demo --preset=results-ablations --output_dir=outputs/results --docs=true --protocols='[paper]'
 
 test: install  # the whole suite (CI: .ci/run)
 	$(PYTEST) tests
