@@ -215,13 +215,15 @@ def test_pinned_workers_scale_recording_and_evaluation(tmp_path, bench):
         baseline_name="one process, 2 env threads",
     )
 
-    # 64 cores: a task's recording rate stays rec1 x (the 2-worker efficiency); start-up and publish do not shrink.
+    # 64 cores: each worker records at rec1 (x the 2-worker efficiency, at most 1); what a run pays outside the
+    # recording (process start, the pool's start-up, each worker's imports: in parallel; the publish) is taken as the
+    # 2-worker run's. The publish renames each episode's files and rewrites the later shards' data files, so it grows
+    # with the episodes: the projection is a lower bound on the time, measured at 2 shards only.
     efficiency = rec2 / (2 * rec1)
-    outside_s = median("default", "outside_s")  # one shard: process start, expert check, task start-up, publish
-    # what a further shard adds outside the recording (its task start-up, its files published), per frame
-    publish_per_frame = max(0.0, median("rec2", "outside_s") - outside_s) / FRAMES_PER_WORKER
+    outside_s = median("default", "outside_s")  # one shard in this process
+    outside_pool = median("rec2", "outside_s")  # 2 shards on a pool of 2
     one = PAPER_FRAMES / rec1 + outside_s
-    many = PAPER_FRAMES / (CORES * rec1 * efficiency) + outside_s + publish_per_frame * PAPER_FRAMES
+    many = PAPER_FRAMES / (CORES * rec1 * min(1.0, efficiency)) + outside_pool
     bench.row(f"paper recording ({PAPER_FRAMES} frames) on 1 pinned worker, projected", one, "s")
     bench.row(
         f"paper recording on {CORES} pinned workers, projected",
