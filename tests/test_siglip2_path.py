@@ -3,8 +3,9 @@
 ``google/siglip2-base-patch16-224`` ships) saved as a snapshot, then ``load_backbone``, the embedding cache, one
 ``lcla-train`` step of each policy and one ``lcla-eval`` episode; the same for a (tiny) SigLIP and CLIP snapshot.
 
-Two layers per tower instead of SigLIP2 base's twelve: every width and shape is the real one, but twelve layers
-on two busy CPU cores take minutes per pass over the recording; ``scripts/gpu_check.sh`` times all twelve."""
+All twelve layers per tower (SigLIP2 base's real depth, 179 M parameters): the model's own init, its forward on
+every cached frame and every eval step are what a GPU user's first run does; on a CPU that costs about 0.5-4 s a
+frame (two cores, quiet to loaded), so its recording is two 20-frame episodes, not three."""
 
 from __future__ import annotations
 
@@ -16,7 +17,6 @@ import torch
 
 from lcla_data import schema
 
-LAYERS = 2  # per tower (SigLIP2 base: 12; see the module docstring)
 TINY = {
     "lclaa": [
         "--policy.hidden_dim=32",
@@ -44,12 +44,18 @@ def recording(tmp_path_factory, record_tiny):
     return record_tiny(tmp_path_factory.mktemp("siglip2-path") / "rec", random_expert_seed=None, num_frames=60)
 
 
+@pytest.fixture(scope="module")
+def short_recording(tmp_path_factory, record_tiny):
+    """Two 20-frame episodes of Room A (the base-sized model's: see the module docstring)."""
+    return record_tiny(tmp_path_factory.mktemp("siglip2-base") / "rec", random_expert_seed=None, num_frames=40)
+
+
 def _snapshot(kind, directory):
     from models.backbones import save_tiny_backbone
     from models.backbones.tiny import save_siglip2_base_sized
 
     if kind == "siglip2-base-sized":
-        return save_siglip2_base_sized(directory / "siglip2-base-sized", num_layers=LAYERS)
+        return save_siglip2_base_sized(directory / "siglip2-base-sized")  # all 12 layers
     return save_tiny_backbone(directory / kind, kind, image_size=32, patch_size=8)
 
 
@@ -77,12 +83,13 @@ EXPECTED = {  # kind -> (identity, label, (N, D_img, D_txt, D), text preprocessi
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", list(EXPECTED))
-def test_snapshot_loads_caches_trains_every_policy_and_evaluates(kind, recording, tmp_path):
+def test_snapshot_loads_caches_trains_every_policy_and_evaluates(kind, request, tmp_path):
     from models.backbones import load_backbone
     from models.embeddings.cache import EmbeddingCache
     from models.eval.evaluate import main as lcla_eval
     from models.train import main as lcla_train
 
+    recording = request.getfixturevalue("short_recording" if kind == "siglip2-base-sized" else "recording")
     snapshot = _snapshot(kind, tmp_path)
     backbone = load_backbone(snapshot)
     identity, label, dims, text = EXPECTED[kind]
