@@ -30,3 +30,21 @@ def tiny_policy_flags(policy_type: str) -> list[str]:
             f"--policy.{key}=[{','.join(map(str, value))}]" if isinstance(value, list) else f"--policy.{key}={value}"
         )
     return flags
+
+
+def train_args(policy_type: str, backbone_dir, dataset, out, *extra) -> list[str]:
+    """``lcla-train`` flags of a short tiny run on ``dataset`` (no cache, logs every step), then ``extra``."""
+    return [
+        f"--policy.type={policy_type}",
+        f"--policy.backbone={backbone_dir}",
+        *tiny_policy_flags(policy_type),
+        f"--dataset.root={dataset}",
+        f"--output_dir={out}",
+        "--batch_size=16",
+        "--num_workers=0",
+        "--log_every=1",
+        "--progress=false",
+        "--cache=false",
+        "--policy.optimizer_lr=1e-3",
+        *extra,
+    ]

@@ -7,30 +7,13 @@ import csv
 import json
 
 import pytest
-from policy_helpers import tiny_policy_flags
+from policy_helpers import train_args
 
 
 def run(argv):
     from models.train import main
 
     main([str(a) for a in argv])
-
-
-def train_args(policy_type, backbone_dir, dataset, out, *extra):
-    return [
-        f"--policy.type={policy_type}",
-        f"--policy.backbone={backbone_dir}",
-        *tiny_policy_flags(policy_type),
-        f"--dataset.root={dataset}",
-        f"--output_dir={out}",
-        "--batch_size=16",
-        "--num_workers=0",
-        "--log_every=1",
-        "--progress=false",
-        "--cache=false",
-        "--policy.optimizer_lr=1e-3",
-        *extra,
-    ]
 
 
 def rows(path):

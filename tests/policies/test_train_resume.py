@@ -11,28 +11,13 @@ import sys
 import time
 
 import pytest
-from policy_helpers import tiny_policy_flags
+from policy_helpers import train_args
 
 from models.train import newest_checkpoint
 
 
 def _args(backbone_dir, dataset, out, *extra):
-    return [
-        "--policy.type=lclaa",
-        f"--policy.backbone={backbone_dir}",
-        *tiny_policy_flags("lclaa"),
-        f"--dataset.root={dataset}",
-        f"--output_dir={out}",
-        "--batch_size=16",
-        "--num_workers=0",
-        "--log_every=1",
-        "--progress=false",
-        "--cache=false",
-        "--policy.optimizer_lr=1e-3",
-        "--epochs=3",
-        "--save_every=2",
-        *extra,
-    ]
+    return train_args("lclaa", backbone_dir, dataset, out, "--epochs=3", "--save_every=2", *extra)
 
 
 def _train(argv, **popen):
