@@ -80,6 +80,7 @@ class PipelineConfig:
     analysis_episodes_per_goal: int = 3  # results preset: episodes per goal, room and protocol of each analysis
     scale_fractions: list[float] = field(default_factory=lambda: [0.25, 0.5])  # results preset: LCLAA data curve
     oracle_rounds: int = 4  # results preset: on-policy rounds of the oracle (state -> z) alignment (0: none)
+    expert_v1_control: bool = True  # results preset: LCLAA aligned to expert v1 (no pursuit hint) in v1's world
     progress: bool = True  # progress bars
 
 

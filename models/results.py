@@ -124,19 +124,29 @@ class Stages:
         return result
 
 
-def _record(out: Path, preset: Preset, cfg: Any) -> dict[str, Any]:
+def _record(
+    out: Path,
+    preset: Preset,
+    cfg: Any,
+    name: str = "room_a_expert",
+    expert: str | None = None,
+    world: dict | None = None,
+) -> dict[str, Any]:
+    """``preset.frames`` frames of Room A, random starts, driven by ``expert`` (None: the default) in ``world``
+    (EnvConfig fields, e.g. ``V0_WORLD`` for expert v1), into ``out/name``."""
     from recorders.record import RecordConfig, record_dataset
     from recorders.sim.config import EnvConfig
 
-    root = out / "room_a_expert"
+    root = out / name
     resume = (root / "meta").is_dir() or root.with_name(root.name + ".partial").exists()
     dataset = record_dataset(
         RecordConfig(
             root=root,
-            repo_id="lcla/results_room_a_expert",
+            repo_id=f"lcla/results_{name}",
             num_frames=preset.frames,
             seed=cfg.seed,
-            env=EnvConfig(start="random", image_size=preset.image_size),
+            expert=expert,
+            env=EnvConfig(start="random", image_size=preset.image_size, **(world or {})),
             progress=cfg.progress,
             resume=resume,
         )
@@ -148,7 +158,7 @@ def _record(out: Path, preset: Preset, cfg: Any) -> dict[str, Any]:
 def _augment(out: Path, recorded: dict[str, Any], cfg: Any) -> dict[str, Any]:
     from lcla_data.augment import AugmentConfig, augment_dataset
 
-    dst = out / "room_a_expert_aug"
+    dst = Path(recorded["dataset"]).with_name(Path(recorded["dataset"]).name + "_aug")
     if dst.exists():  # a killed augmentation: redone (minutes), never read half-written
         shutil.rmtree(dst)
     return {
@@ -167,7 +177,10 @@ def _train(
     cfg: Any,
     name: str | None = None,
     train_fraction: float = 1.0,
+    expert: str | None = None,
 ) -> dict[str, Any]:
+    """One ``lcla-train`` run into ``out/train/<name>`` (resumed from its last checkpoint); ``expert``: the frozen
+    expert whose latents and head the policy uses (None: the default; it must be the dataset's)."""
     import os
     from dataclasses import replace
 
@@ -196,6 +209,8 @@ def _train(
     )
     train_cfg.policy = replace(train_cfg.policy, type=policy_type)
     policy_args = [f"--backbone={backbone}", *preset.policy_args.get(policy_type, ())]
+    if expert:
+        policy_args.append(f"--expert_path={expert}")
     validation = train(train_cfg, policy_args if not resume else [])
     return {
         "checkpoint": str(train_dir / "checkpoints" / "last" / "pretrained_model"),
@@ -212,8 +227,10 @@ def eval_config(
     cfg: Any,
     episodes_per_goal: int | None = None,
     suite: str = "main",
+    world: dict | None = None,
 ) -> Any:
-    """The ``lcla-eval`` config of one evaluation stage (the Room-B suites choose their room themselves)."""
+    """The ``lcla-eval`` config of one evaluation stage (the Room-B suites choose their room themselves); ``world``:
+    EnvConfig fields of another world than the default (``V0_WORLD`` for expert v1 and the policies aligned to it)."""
     from models.eval.evaluate import LclaEvalConfig
     from recorders.sim.config import EnvConfig
 
@@ -225,7 +242,7 @@ def eval_config(
         protocols=list(cfg.protocols or preset.protocols),
         seed=cfg.eval_seed,
         num_envs=cfg.num_envs,
-        env=EnvConfig(domain_randomization=False, image_size=preset.image_size),
+        env=EnvConfig(domain_randomization=False, image_size=preset.image_size, **(world or {})),
         output_dir=out / "eval" / name,
         progress=cfg.progress,
         resume=True,
@@ -242,10 +259,11 @@ def _evaluate(
     cfg: Any,
     episodes_per_goal: int | None = None,
     suite: str = "main",
+    world: dict | None = None,
 ) -> dict[str, Any]:
     from models.eval.evaluate import run_eval
 
-    eval_cfg = eval_config(out, name, path, preset, cfg, episodes_per_goal, suite)
+    eval_cfg = eval_config(out, name, path, preset, cfg, episodes_per_goal, suite, world)
     run_eval(eval_cfg)
     return {
         "results": str(out / "eval" / name / suite / "results.json"),
@@ -352,7 +370,53 @@ def _analyse(
                 lambda n=name, c=result["checkpoint"]: _evaluate(out, n, c, preset, cfg, episodes_per_goal=episodes),
             )
         found["scale"] = scale
+    if cfg.expert_v1_control and "lclaa" in trained:
+        found["expert_v1"] = _expert_v1_control(out, stages, cfg, preset, backbone, common)
     return found
+
+
+def _expert_v1_control(
+    out: Path, stages: Stages, cfg: Any, preset: Preset, backbone: str, common: dict[str, Any]
+) -> dict[str, Any]:
+    """Part 2's control: the same recording, augmentation and LCLAA training with expert v1 (the appendix's expert,
+    no pursuit hint) in its own world (``V0_WORLD``), then LCLAA and expert v1 evaluated there. If the hint is what
+    pixels cannot tell, LCLAA gets closer to v1 than it gets to v5."""
+    from recorders.sim.config import V0_WORLD
+
+    world = dict(V0_WORLD)
+    recorded = stages.run(
+        "control/record",
+        {"frames": preset.frames, "seed": cfg.seed, "image_size": preset.image_size, "expert": "v1", "world": world},
+        lambda: _record(out, preset, cfg, name="room_a_expert_v1", expert="v1", world=world),
+    )
+    augmented = stages.run(
+        "control/augment", {"dataset": recorded, "seed": cfg.seed}, lambda: _augment(out, recorded, cfg)
+    )["augmented"]
+    trained = stages.run(
+        "control/train",
+        {
+            "augmented": augmented,
+            "epochs": cfg.epochs or preset.epochs,
+            "seed": cfg.seed,
+            "expert": "v1",
+            "policy_args": list(preset.policy_args.get("lclaa", ())),
+        },
+        lambda: _train(out, "lclaa", augmented, backbone, preset, cfg, name="lclaa_v1", expert="v1"),
+    )
+    evaluated = stages.run(
+        "control/eval",
+        {**common, "checkpoint": trained["checkpoint"], "world": world},
+        lambda: _evaluate(
+            out,
+            "control_v1",
+            ["expert:v1", trained["checkpoint"]],
+            preset,
+            cfg,
+            episodes_per_goal=common["episodes_per_goal"],
+            world=world,
+        ),
+    )
+    return {"recorded": recorded, "validation": trained["validation"], "results": evaluated["results"]}
 
 
 def ship(summary: dict[str, Any], destination: Path | None = None) -> list[Path]:

@@ -179,6 +179,15 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
             + " | ".join(_ab(results[p]["lclaa"]) for p in names if p in results)
             + " |"
         )
+    control = found.get("expert_v1")
+    if control:
+        results = json.loads(Path(control["results"]).read_text())["protocols"]
+        cosine = _num(control["validation"].get("latent_cosine"))
+        for key, label in (
+            ("expert", "control: expert v1 (no hint) in its own world (V0_WORLD)"),
+            ("lclaa", f"control: {LABEL['lclaa']} aligned to expert v1 there (validation latent cosine {cosine})"),
+        ):
+            rows.append(f"| {label} | " + " | ".join(_ab(results[p][key]) for p in names if p in results) + " |")
     lines += [
         f"**2. Success rates of the diagnostic agents** ({episodes or '--'} episodes per goal, room and protocol "
         "for the diagnostics (seeds eval_seed + i, the first of the main evaluation's), every goal; the main "

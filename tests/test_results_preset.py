@@ -95,3 +95,24 @@ def test_every_evaluation_stage_of_the_presets_passes_lcla_evals_flag_checks(sui
     eval_cfg = eval_config(tmp_path, "x", ["a", "b"], PRESETS["results"], cfg, suite=suite)
     check_flags(eval_cfg)
     assert eval_cfg.suite == suite and eval_cfg.protocols == ["paper"] and eval_cfg.resume
+
+
+def test_the_expert_v1_control_evaluates_in_v1s_world_which_lcla_evals_expert_check_accepts(tmp_path):
+    """Part 2's control (expert v1, no pursuit hint) records, trains and evaluates in V0_WORLD: lcla-eval's checks
+    accept expert v1 there and refuse it in the default world the main evaluation uses."""
+    from models.demo import PipelineConfig
+    from models.eval.checkpoints import check_expert_world, check_policy
+    from models.eval.preflight import check_flags
+    from models.results import PRESETS, eval_config
+    from recorders.expert.checkpoint import ExpertCheckpointError
+    from recorders.sim.config import V0_WORLD
+
+    cfg = PipelineConfig(preset="results", protocols=["paper"])
+    assert cfg.expert_v1_control
+    control = eval_config(tmp_path, "control_v1", ["expert:v1", "b"], PRESETS["results"], cfg, world=dict(V0_WORLD))
+    check_flags(control)
+    assert all(getattr(control.env, k) == v for k, v in V0_WORLD.items())
+    v1 = check_policy("expert:v1")
+    check_expert_world(v1, control.env)
+    with pytest.raises(ExpertCheckpointError, match="path_hint"):
+        check_expert_world(v1, eval_config(tmp_path, "main", ["expert:v1"], PRESETS["results"], cfg).env)
