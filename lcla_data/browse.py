@@ -41,6 +41,19 @@ import numpy as np
 from . import schema
 from .augment import augment_views
 from .cli import CommandError, check_choices, run_cli
+from .dataset import (
+    DatasetError,
+    check_files,
+    check_latent_widths,
+    quiet_media_logs,
+    read_episodes,
+    read_frames,
+    read_info,
+    read_meta,
+    read_tasks,
+    require_features,
+    video_file,
+)
 from .video import VideoConfig, decode_frames
 
 logger = logging.getLogger(__name__)
@@ -87,8 +100,6 @@ class BrowseConfig:
 def encode_mp4(frames: np.ndarray, fps: int, video: VideoConfig | None = None) -> bytes:
     """H.264 (no B-frames) MP4 in memory, what Rerun's ``AssetVideo`` plays."""
     import av
-
-    from .dataset import DatasetError, quiet_media_logs
 
     video = video or rerun_video()
     if video.vcodec != "h264":
@@ -192,7 +203,6 @@ def _episode_cameras(
     root: Path, info: dict[str, Any], episode: dict[str, Any], cfg: BrowseConfig
 ) -> dict[str, np.ndarray]:
     """Camera name -> (N, H, W, 3) frames: the camera, then its stored or computed augmented views."""
-    from .dataset import video_file
 
     fps, n = int(info["fps"]), int(episode["length"])
 
@@ -286,7 +296,6 @@ def log_episode(
     cfg: BrowseConfig,
 ) -> None:
     """One episode: its cameras, action and latent series, goal, prompt, trajectory and outcome."""
-    from .dataset import read_frames
 
     fps = int(info["fps"])
     start, stop = int(episode["dataset_from_index"]), int(episode["dataset_to_index"])
@@ -352,16 +361,6 @@ def blueprint(camera: str = schema.DEFAULT_CAMERA, views: list[str] | None = Non
 def browse(cfg: BrowseConfig) -> Path | None:
     """Log ``cfg.episodes`` (default: all) of the dataset at ``cfg.root`` to Rerun; returns the ``.rrd`` path
     if saved."""
-    from .dataset import (
-        DatasetError,
-        check_files,
-        check_latent_widths,
-        read_episodes,
-        read_info,
-        read_meta,
-        read_tasks,
-        require_features,
-    )
 
     check_choices(cfg)
     root = Path(cfg.root)

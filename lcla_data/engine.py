@@ -174,7 +174,7 @@ def run_stage(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: s
 
 
 def _step(stage: Stage, logging_dir: Path, pin: bool, driver_pid: int | None = None, task: Any = None):
-    from .engine_step import LclaStep
+    from .engine_step import LclaStep  # lazy: datatrove
 
     return LclaStep(task or stage.task, f"lcla {stage.name}", str(logging_dir), pin, driver_pid)
 
@@ -221,7 +221,7 @@ def _exit_with_parent_after_fork() -> None:
 def _run_local(stage: Stage, executor: ExecutorConfig, logging_dir: Path, verb: str) -> StageResult:
     from datatrove.executor import LocalPipelineExecutor
 
-    from .engine_step import QUIET_ENV, quiet_datatrove
+    from .engine_step import QUIET_ENV, quiet_datatrove  # lazy: datatrove
 
     os.environ[QUIET_ENV] = "1"  # inherited by the pool's forkserver and workers
     quiet_datatrove()

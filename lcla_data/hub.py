@@ -12,6 +12,8 @@ import os
 from pathlib import Path
 from typing import Literal
 
+from lcla_data.cli import CommandError
+
 logger = logging.getLogger(__name__)
 
 RepoType = Literal["dataset", "model"]
@@ -27,7 +29,6 @@ def hub_offline() -> bool:
 
 def check_can_push(repo_id: str | None) -> None:
     """Raise ``CommandError`` (one line) when a push could not happen: offline, or no repo id."""
-    from lcla_data.cli import CommandError
 
     if not repo_id:
         raise CommandError("push_to_hub: no Hub repo id given; pass --hub_repo_id <user>/<name>")

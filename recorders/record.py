@@ -417,7 +417,7 @@ def _record_command(cfg: RecordConfig) -> Path:
     info = json.loads((root / "meta" / "info.json").read_text())
     logger.info("wrote %s: %d episodes, %d frames", root, info["total_episodes"], info["total_frames"])
     if cfg.push_to_hub:
-        from hub_cards.dataset import dataset_card
+        from hub_cards.dataset import dataset_card  # lazy: upward (UPWARD_EXCEPTIONS)
 
         dataset_card(root, cfg.repo_id).save(root / "README.md")
         push_folder(root, cfg.repo_id, "dataset", "lcla-record")

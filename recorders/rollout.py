@@ -29,6 +29,8 @@ import numpy as np
 
 from lcla_data import schema
 from recorders.episodes import EpisodeRun, outcome_name
+from recorders.prompts import room_prompt_set, sample_prompt
+from recorders.sim import make_env
 
 # What executes the actions of an on-policy recording (``record_dataset(driver=...)``): (image (H, W, 3) uint8, task,
 # privileged state (159,), the expert's action (2,)) -> the action executed; the frame keeps the expert's labels.
@@ -56,8 +58,8 @@ class Episode:
 def load_expert_for(cfg: Any):
     """``cfg.expert`` (or a random expert), checked against ``cfg.env`` when it has one: an ``ExpertCheckpointError``
     naming the observation field (``checkpoint.OBSERVATION_FIELDS``) the env sets otherwise than the expert's."""
-    from recorders.expert import FrozenExpert, load_expert
-    from recorders.expert.checkpoint import check_observation_env
+    from recorders.expert import FrozenExpert, load_expert  # lazy: torch
+    from recorders.expert.checkpoint import check_observation_env  # lazy: torch
 
     if cfg.random_expert_seed is not None:
         return FrozenExpert.random(seed=cfg.random_expert_seed)
@@ -73,9 +75,6 @@ class Roller:
     def __init__(self, cfg: Any, shard: int, driver: Driver | None = None):
         import torch
 
-        from recorders.prompts import room_prompt_set
-        from recorders.sim import make_env
-
         torch.set_num_threads(1)  # batch-1 MLP per step: extra threads only contend with the simulator
         self.cfg, self.shard, self.driver = cfg, shard, driver
         self.expert = load_expert_for(cfg)
@@ -89,7 +88,6 @@ class Roller:
         executed actions (``_replay``). Rendering reads the simulation and never changes it, so the replay
         passes through bit-identical states (checked), and the episode written is the one a single rendered
         pass gives; a discarded episode never pays for its images (rendering is ~80% of a simulated frame)."""
-        from recorders.prompts import sample_prompt
 
         cfg, n_shards = self.cfg, self.cfg.num_workers
         seed = cfg.seed + attempt * n_shards + self.shard

@@ -63,7 +63,7 @@ def validate_dagger(cfg: TrainConfig) -> None:
 
 def build_labelling_envs(cfg: TrainConfig) -> list[tuple[str, Any, Any]]:
     """(room, env wrapped in the training reward, planner) for every training room, built once."""
-    from .planner import GeodesicPlanner
+    from .planner import GeodesicPlanner  # lazy: torch
 
     built = []
     for room in training_rooms(cfg.env.room, cfg.procedural_rooms, cfg.procedural_seed):
@@ -79,7 +79,7 @@ def round_beta(cfg: TrainConfig, round_index: int) -> float:
 
 def dagger_round(cfg: TrainConfig, built: list[tuple[str, Any, Any]], student: Any, round_index: int) -> dict:
     """One round's student rollouts and planner labels (``labelled_episodes``) over ``built``'s rooms."""
-    from .planner import labelled_episodes
+    from .planner import labelled_episodes  # lazy: torch
 
     beta = round_beta(cfg, round_index)
     seed = cfg.seed + 200_000 + 10_000 * round_index  # apart from the BC round's 50_000 + 1000 k + i
@@ -130,9 +130,9 @@ def run_dagger(
 ) -> dict[str, Any]:
     """DAgger rounds 1..``dagger.iterations`` on ``policy`` (already fit to ``demos``, round 0). Leaves the
     selected round's weights in ``policy``; returns the log (also ``output_dir/dagger.json``)."""
-    from .checkpoint import actor_from_sb3_policy, save_expert
-    from .network import FrozenExpert
-    from .planner import warm_start
+    from .checkpoint import actor_from_sb3_policy, save_expert  # lazy: torch
+    from .network import FrozenExpert  # lazy: torch
+    from .planner import warm_start  # lazy: torch
 
     def snapshot(round_index: int, extra: dict) -> dict:
         expert = FrozenExpert(actor_from_sb3_policy(policy))

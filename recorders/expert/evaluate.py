@@ -19,7 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from lcla_data.cli import run_cli
+from recorders.episodes import EpisodeJob, StateAgent, run_episodes
 from recorders.metrics import summarise
+from recorders.sim import load_room
 from recorders.sim.config import EnvConfig
 from recorders.sim.controllers import goal_seeking_policy
 
@@ -79,8 +82,6 @@ def evaluate_policy(
     ``policy`` maps a float32 batch ``(N, obs_dim)`` to actions ``(N, 2)``. Seeds only move the start
     yaw noise (the start pose and goal point are fixed by the room spec), so results are reproducible.
     """
-    from recorders.episodes import EpisodeJob, StateAgent, run_episodes
-    from recorders.sim import load_room
 
     env_config = eval_env_config(env)
     room = env_config.room
@@ -156,7 +157,7 @@ def run_eval(cfg: EvalConfig) -> EvalResult | dict[str, Any]:
     """Evaluate the expert (or the scripted baseline) per ``cfg``, log the table, write the JSON."""
     import torch
 
-    from .checkpoint import check_observation_env, load_expert
+    from .checkpoint import check_observation_env, load_expert  # lazy: torch
 
     torch.set_num_threads(1)
     if cfg.scripted:
@@ -191,8 +192,6 @@ def run_eval(cfg: EvalConfig) -> EvalResult | dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("expert-eval", EvalConfig, run_eval, argv)
 
 

@@ -70,7 +70,7 @@ def collect_warm_start(cfg: TrainConfig, built: list[tuple[str, Any, Any]] | Non
     rooms' envs and planners (``dagger.build_labelling_envs``), else each room is built here."""
     import numpy as np
 
-    from .planner import collect_demonstrations
+    from .planner import collect_demonstrations  # lazy: torch
 
     warm = cfg.warm_start
     parts = []
@@ -108,10 +108,10 @@ def train(cfg: TrainConfig) -> Path:
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
 
-    from .callback import TrainingCallback
-    from .checkpoint import actor_from_sb3_policy, save_expert
-    from .network import FrozenExpert
-    from .sb3_io import load_training_state, policy_kwargs
+    from .callback import TrainingCallback  # lazy: stable_baselines3
+    from .checkpoint import actor_from_sb3_policy, save_expert  # lazy: torch
+    from .network import FrozenExpert  # lazy: torch
+    from .sb3_io import load_training_state, policy_kwargs  # lazy: stable_baselines3
 
     torch.set_num_threads(cfg.torch_threads)
     started = time.time()
@@ -139,7 +139,7 @@ def train(cfg: TrainConfig) -> Path:
     )
     best: dict[str, Any] = {}
     if cfg.warm_start.episodes_per_goal > 0 and not cfg.resume:
-        from .planner import warm_start
+        from .planner import warm_start  # lazy: torch
 
         built = build_labelling_envs(cfg) if cfg.warm_start.method == "dagger" else None
         demos = collect_warm_start(cfg, built)
@@ -182,9 +182,15 @@ def export(cfg: TrainConfig, source: Path, target: Path) -> None:
     """Evaluate ``source`` with ``final_eval_episodes_per_goal`` per goal and copy it + a card to ``target``. Each
     room is evaluated from its fixed start (the appendix's protocol) in the world the expert was trained in
     (``cfg.env``'s physics and observation fields, no colour randomisation)."""
-    from hub_cards.expert import write_card
+    from hub_cards.expert import write_card  # lazy: upward (UPWARD_EXCEPTIONS)
 
-    from .checkpoint import CONFIG_NAME, WEIGHTS_NAME, ExpertCheckpointError, check_observation_env, load_expert
+    from .checkpoint import (  # lazy: torch
+        CONFIG_NAME,
+        WEIGHTS_NAME,
+        ExpertCheckpointError,
+        check_observation_env,
+        load_expert,
+    )
 
     expert = load_expert(source)
     evaluation: dict[str, Any] = {}

@@ -91,7 +91,7 @@ def algorithm(cfg: TrainConfig) -> str:
 def run_commit() -> str:
     """The code's git commit when this process first asks (``train`` asks at its start, so edits made while a long
     run trains do not count as the code it ran)."""
-    from .checkpoint import git_commit
+    from .checkpoint import git_commit  # lazy: torch
 
     return git_commit()
 

@@ -13,7 +13,16 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .procedural import RoomGenConfig
+from lcla_data.cli import CommandError, run_cli
+
+from .catalogue import load_catalogue
+from .config import EnvConfig
+from .mjcf import build_room_xml
+from .occupancy import static_map
+from .procedural import RoomGenConfig, generate_room
+from .room_writer import room_to_toml
+from .rooms import load_room
+from .topdown import save_top_down
 
 log = logging.getLogger(__name__)
 
@@ -37,17 +46,6 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
     import dataclasses
 
     import mujoco
-
-    from lcla_data.cli import CommandError
-
-    from .catalogue import load_catalogue
-    from .config import EnvConfig
-    from .mjcf import build_room_xml
-    from .occupancy import static_map
-    from .procedural import generate_room
-    from .room_writer import room_to_toml
-    from .rooms import load_room
-    from .topdown import save_top_down
 
     catalogue = load_catalogue(cfg.catalogue) if cfg.catalogue is not None else load_catalogue()
     spec = generate_room(cfg.seed, cfg.generator, catalogue)
@@ -76,8 +74,6 @@ def write_room(cfg: RoomCliConfig) -> tuple[Path, Path | None]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("room", RoomCliConfig, write_room, argv)  # RoomGenerationError and RoomSpecError are ValueErrors
 
 
