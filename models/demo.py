@@ -31,11 +31,15 @@ from typing import Any, Literal
 from lcla_data import schema
 from lcla_data.augment import AugmentConfig, augment_dataset
 from lcla_data.browse import BrowseConfig, browse
+from lcla_data.cli import check_choices, run_cli
 from lcla_data.dataset import read_frames
+from models.eval.evaluate import LclaEvalConfig, run_eval
 from models.eval.tables import main_table
 from models.policy_types import POLICY_TYPES
 from models.results import PRESETS, resolve_backbone, run_ablations, run_results
 from models.shipped import shipped_rows
+from models.stock_train import POLICY_FLAGS, train_stock
+from models.train import TrainConfig, TrainDatasetConfig, train
 from recorders.expert.spec import DEFAULT_CHECKPOINT
 from recorders.record import RecordConfig, record_dataset
 from recorders.sim import make_env
@@ -205,10 +209,8 @@ def shipped_table(protocol: str) -> str:
 
 def run_pipeline(cfg: PipelineConfig) -> dict:
     """Record, augment, train and evaluate under ``cfg.output_dir``; returns the summary."""
-    from lcla_data.cli import check_choices
 
     check_choices(cfg)
-    from models.stock_train import POLICY_FLAGS
 
     unknown = sorted(set(cfg.stock_policies) - set(POLICY_FLAGS))
     if unknown:
@@ -252,8 +254,6 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
 
     import torch
 
-    from models.train import TrainConfig, TrainDatasetConfig, train
-
     torch.set_num_threads(os.cpu_count() or 1)  # the in-process augmentation left torch at one thread
     checkpoints: dict[str, str] = {}
     validation: dict[str, dict] = {}
@@ -276,8 +276,6 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         validation[policy_type] = train(train_cfg, [f"--backbone={backbone}"])
         checkpoints[policy_type] = str(train_dir / "checkpoints" / "last" / "pretrained_model")
         timings[f"train/{policy_type}"] = time.perf_counter() - t0
-
-    from models.stock_train import train_stock
 
     stock_checkpoints: dict[str, str] = {}
     for policy_type in cfg.stock_policies:
@@ -302,8 +300,6 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
         )
         timings[f"train/stock_{policy_type}"] = time.perf_counter() - t0
         logger.info("stock %s trained in %.1f s", policy_type, timings[f"train/stock_{policy_type}"])
-
-    from models.eval.evaluate import LclaEvalConfig, run_eval
 
     evaluated = ", ".join([*cfg.policies, *(f"stock {p}" for p in cfg.stock_policies)])
     logger.info(
@@ -334,7 +330,7 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
     if shipped:
         logger.info("the shipped policies at scale (make results, docs/results.md; fresh seeds):\n%s", shipped)
 
-    from hub_cards import write_cards
+    from hub_cards import write_cards  # lazy: upward (UPWARD_EXCEPTIONS)
 
     t0 = time.perf_counter()
     cards = write_cards(
@@ -377,8 +373,6 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("demo", PipelineConfig, run_pipeline, argv)
 
 

@@ -32,8 +32,19 @@ from typing import Any
 
 import numpy as np
 
+from lcla_data import schema
+from lcla_data.augment import AugmentConfig, augment_dataset
+from lcla_data.cli import run_cli
+from lcla_data.dataset import check_dataset, read_frames, write_meta
 from lcla_data.files import read_json
+from lcla_data.shards import merge_shards
+from models.eval.agents import PolicyAgent
+from models.eval.evaluate import LclaEvalConfig, run_eval
 from models.results import Stages
+from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
+from models.train import TrainConfig, TrainDatasetConfig, train
+from recorders.episodes import Observation
+from recorders.record import RecordConfig, record_dataset
 from recorders.sim.config import EnvConfig
 
 logger = logging.getLogger(__name__)
@@ -95,8 +106,6 @@ class MixedDriver:
         self.executed = {"expert": 0, "policy": 0}
 
     def __call__(self, image: np.ndarray, task: str, state: np.ndarray, expert_action: np.ndarray) -> np.ndarray:
-        from recorders.episodes import Observation
-
         if self.rng.random() < self.beta:
             self.executed["expert"] += 1
             return expert_action
@@ -131,9 +140,6 @@ def beta(cfg: AlignOnlineConfig, round_index: int) -> float:
 
 
 def _rollout(cfg: AlignOnlineConfig, k: int, checkpoint: str, root: Path, room: str, frames: int) -> dict[str, Any]:
-    from models.eval.agents import PolicyAgent
-    from recorders.record import RecordConfig, record_dataset
-
     agent = PolicyAgent.from_pretrained(checkpoint, device=cfg.device)
     driver = MixedDriver(agent, beta(cfg, k), cfg.seed + 100_000 * k)
     resume = (root / "meta").is_dir() or root.with_name(root.name + ".partial").exists()
@@ -155,9 +161,6 @@ def _rollout(cfg: AlignOnlineConfig, k: int, checkpoint: str, root: Path, room: 
 
 
 def _outcomes(root: Path) -> dict[str, Any]:
-    from lcla_data import schema
-    from lcla_data.dataset import read_frames
-
     data = read_frames(root, ["episode_index", schema.EPISODE_OUTCOME])
     episodes = np.unique(data["episode_index"])
     outcome = data[schema.EPISODE_OUTCOME].reshape(-1)
@@ -171,9 +174,6 @@ def _outcomes(root: Path) -> dict[str, Any]:
 
 def _aggregate(datasets: list[Path], dst: Path, repo_id: str) -> dict[str, Any]:
     """LeRobot's aggregation of ``datasets`` into ``dst``, with the first one's lcla meta (prompts, room, expert)."""
-    from lcla_data import schema
-    from lcla_data.dataset import check_dataset, write_meta
-    from lcla_data.shards import merge_shards
 
     if dst.exists():  # a killed aggregation: redone, never read half-written
         shutil.rmtree(dst)
@@ -198,8 +198,6 @@ def _train_round(cfg: AlignOnlineConfig, k: int, dataset: str, start: str) -> di
     import os
 
     import torch
-
-    from models.train import TrainConfig, TrainDatasetConfig, train
 
     torch.set_num_threads(os.cpu_count() or 1)
     out = Path(cfg.output_dir) / f"round{k}" / "train"
@@ -232,8 +230,6 @@ def _evaluate(
     episodes_per_goal: int | None = None,
     protocols: list[str] | None = None,
 ) -> dict[str, Any]:
-    from models.eval.evaluate import LclaEvalConfig, run_eval
-
     out = Path(cfg.output_dir) / "eval" / name
     if out.exists():  # a killed evaluation: redone
         shutil.rmtree(out)
@@ -466,8 +462,7 @@ def ship_online(last: dict[str, Any], final: dict[str, Any], table: str, destina
     """Copy the last round's ``pretrained_model`` to ``models/policies/checkpoints/lclaa-online`` (backbone and
     expert by their shipped names), with ``eval_results.json`` (its final evaluation, keyed ``lclaa-online``) and a
     card whose ``model-index`` is that evaluation, the round table appended."""
-    from hub_cards import write_cards
-    from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
+    from hub_cards import write_cards  # lazy: upward (UPWARD_EXCEPTIONS)
 
     target = (destination or SHIPPED_POLICIES) / SHIPPED_NAME
     tmp = target.with_name(f".tmp-{target.name}")
@@ -513,8 +508,6 @@ def ship_online(last: dict[str, Any], final: dict[str, Any], table: str, destina
 
 
 def _augment(dataset: str) -> dict[str, Any]:
-    from lcla_data.augment import AugmentConfig, augment_dataset
-
     dst = Path(dataset).with_name(Path(dataset).name + "_aug")
     if dst.exists():
         shutil.rmtree(dst)
@@ -552,8 +545,6 @@ def round_table(rounds: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("align-online", AlignOnlineConfig, run_online, argv)
 
 

@@ -30,7 +30,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lcla_data.augment import AugmentConfig, augment_dataset
+from models import results_analysis as gap
+from models.eval.evaluate import LclaEvalConfig, run_eval
 from models.results_report import commit, machine, write_report
+from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
+from models.train import TrainConfig, TrainDatasetConfig, train
+from recorders.record import RecordConfig, record_dataset
+from recorders.sim.config import V0_WORLD, EnvConfig
 
 logger = logging.getLogger(__name__)
 
@@ -134,8 +141,6 @@ def _record(
 ) -> dict[str, Any]:
     """``preset.frames`` frames of Room A, random starts, driven by ``expert`` (None: the default) in ``world``
     (EnvConfig fields, e.g. ``V0_WORLD`` for expert v1), into ``out/name``."""
-    from recorders.record import RecordConfig, record_dataset
-    from recorders.sim.config import EnvConfig
 
     root = out / name
     resume = (root / "meta").is_dir() or root.with_name(root.name + ".partial").exists()
@@ -156,8 +161,6 @@ def _record(
 
 
 def _augment(out: Path, recorded: dict[str, Any], cfg: Any) -> dict[str, Any]:
-    from lcla_data.augment import AugmentConfig, augment_dataset
-
     dst = Path(recorded["dataset"]).with_name(Path(recorded["dataset"]).name + "_aug")
     if dst.exists():  # a killed augmentation: redone (minutes), never read half-written
         shutil.rmtree(dst)
@@ -185,8 +188,6 @@ def _train(
     from dataclasses import replace
 
     import torch
-
-    from models.train import TrainConfig, TrainDatasetConfig, train
 
     # The recording (and every evaluation) set torch to one thread in this process; training uses every core.
     torch.set_num_threads(os.cpu_count() or 1)
@@ -231,8 +232,6 @@ def eval_config(
 ) -> Any:
     """The ``lcla-eval`` config of one evaluation stage (the Room-B suites choose their room themselves); ``world``:
     EnvConfig fields of another world than the default (``V0_WORLD`` for expert v1 and the policies aligned to it)."""
-    from models.eval.evaluate import LclaEvalConfig
-    from recorders.sim.config import EnvConfig
 
     eval_cfg = LclaEvalConfig(
         suite=suite,
@@ -261,8 +260,6 @@ def _evaluate(
     suite: str = "main",
     world: dict | None = None,
 ) -> dict[str, Any]:
-    from models.eval.evaluate import run_eval
-
     eval_cfg = eval_config(out, name, path, preset, cfg, episodes_per_goal, suite, world)
     run_eval(eval_cfg)
     return {
@@ -274,16 +271,16 @@ def _evaluate(
 
 def resolve_backbone(cfg: Any, out: Path) -> tuple[str, str]:
     """(backbone id or directory, a one-line description) per the module docstring."""
-    from models.backbones.base import BackboneError
-    from models.backbones.loading import resolve_snapshot
-    from models.policies.common.configuration_common import DEFAULT_BACKBONE
+    from models.backbones.base import BackboneError  # lazy: torch
+    from models.backbones.loading import resolve_snapshot  # lazy: torch
+    from models.policies.common.configuration_common import DEFAULT_BACKBONE  # lazy: lerobot
 
     if cfg.backbone:
         return cfg.backbone, f"backbone {cfg.backbone}"
     try:
         return str(resolve_snapshot(DEFAULT_BACKBONE)), f"the shipped {DEFAULT_BACKBONE}"
     except (BackboneError, OSError):
-        from models.backbones import save_tiny_backbone
+        from models.backbones import save_tiny_backbone  # lazy: torch
 
         directory = out / "backbone_tiny_untrained"
         if not (directory / "config.json").is_file():
@@ -305,7 +302,6 @@ def _analyse(
     trained: dict[str, dict[str, Any]],
 ) -> dict[str, Any]:
     """The gap measurements of ``models.results_analysis``, each a stage (a few episodes per goal each)."""
-    from models import results_analysis as gap
 
     protocols = list(cfg.protocols or preset.protocols)
     episodes = cfg.analysis_episodes_per_goal
@@ -381,7 +377,6 @@ def _expert_v1_control(
     """Part 2's control: the same recording, augmentation and LCLAA training with expert v1 (the appendix's expert,
     no pursuit hint) in its own world (``V0_WORLD``), then LCLAA and expert v1 evaluated there. If the hint is what
     pixels cannot tell, LCLAA gets closer to v1 than it gets to v5."""
-    from recorders.sim.config import V0_WORLD
 
     world = dict(V0_WORLD)
     recorded = stages.run(
@@ -423,8 +418,7 @@ def ship(summary: dict[str, Any], destination: Path | None = None) -> list[Path]
     """Copy each trained policy's last ``pretrained_model`` to ``models/policies/checkpoints/<type>-results`` (no
     training state), naming its backbone and expert by their shipped names (the hashes keep them honest), with
     ``eval_results.json`` (its rows of the run's evaluation) and a card whose ``model-index`` is that table."""
-    from hub_cards import write_cards
-    from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
+    from hub_cards import write_cards  # lazy: upward (UPWARD_EXCEPTIONS)
 
     destination = destination or SHIPPED_POLICIES
     shipped = []
@@ -562,7 +556,7 @@ def run_ablations(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
 
 def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
     """The results preset under ``cfg.output_dir`` (``models.demo.PipelineConfig``); returns the summary."""
-    from models.policies.common.configuration_common import DEFAULT_BACKBONE
+    from models.policies.common.configuration_common import DEFAULT_BACKBONE  # lazy: lerobot
 
     preset = PRESETS["results"]
     if cfg.image_size:

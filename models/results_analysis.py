@@ -23,6 +23,14 @@ from typing import Any
 
 import numpy as np
 
+from lcla_data import schema
+from lcla_data.dataset import read_frames
+from models.eval.evaluate import evaluate_agent, protocol_env
+from recorders.episodes import StateAgent
+from recorders.expert.analysis import noisy_latent_policy
+from recorders.sim.config import EnvConfig
+from recorders.sim.env import ObjectNavEnv
+
 logger = logging.getLogger(__name__)
 
 HINT_SLOT = slice(156, 159)  # the last of the 50 obstacle triples (9 base features first): the pursuit hint
@@ -30,9 +38,6 @@ ORACLE_HIDDEN = (512, 512)  # the oracle MLP's hidden widths (state 159 -> 512 -
 
 
 def _states(dataset: str) -> np.ndarray:
-    from lcla_data import schema
-    from lcla_data.dataset import read_frames
-
     return np.asarray(read_frames(Path(dataset), [schema.STATE])[schema.STATE], np.float32)
 
 
@@ -49,9 +54,6 @@ def _eval_state_agent(
 ) -> dict[str, Any]:
     """``fn`` ((N, 159) -> (N, 2)) driven in both rooms under ``protocols``: {protocol: {room: summary}}.
     ``env``: the evaluation's ``EnvConfig`` (default: the main evaluation's, no domain randomisation)."""
-    from models.eval.evaluate import evaluate_agent, protocol_env
-    from recorders.episodes import StateAgent
-    from recorders.sim.config import EnvConfig
 
     agent = StateAgent(fn, name)
     results: dict[str, dict[str, Any]] = {}
@@ -69,8 +71,7 @@ def hint_sensitivity(
 ) -> dict[str, Any]:
     import torch
 
-    from lcla_data import schema
-    from recorders.expert import load_expert
+    from recorders.expert import load_expert  # lazy: torch
 
     torch.set_num_threads(1)
     expert = load_expert(None)
@@ -107,9 +108,7 @@ def latent_noise(
     seed: int,
     progress: bool = False,
 ) -> dict[str, Any]:
-    from lcla_data import schema
-    from recorders.expert import load_expert
-    from recorders.expert.analysis import noisy_latent_policy
+    from recorders.expert import load_expert  # lazy: torch
 
     expert = load_expert(None)
     results = {}
@@ -148,8 +147,7 @@ def _fit_oracle(mlp: Any, states: Any, actor: Any, epochs: int, batch_size: int,
     import torch
     from torch import nn
 
-    from lcla_data import schema
-    from models.policies.common.loss import LAMBDA_ACTION, LAMBDA_CONTRAST, alignment_loss
+    from models.policies.common.loss import LAMBDA_ACTION, LAMBDA_CONTRAST, alignment_loss  # lazy: lerobot
 
     tap, scale = schema.DEFAULT_LATENT_DIM, actor.obs_scale
     with torch.no_grad():
@@ -177,8 +175,6 @@ def _fit_oracle(mlp: Any, states: Any, actor: Any, epochs: int, batch_size: int,
 def _oracle_act(mlp: Any, actor: Any) -> Any:
     import torch
 
-    from lcla_data import schema
-
     def act(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             z = mlp(torch.as_tensor(np.asarray(obs), dtype=torch.float32) / actor.obs_scale)
@@ -201,8 +197,7 @@ def oracle(
     optimiser (AdamW 3e-4, weight decay 1e-4, clip 1) on an MLP from the privileged state to the expert's z."""
     import torch
 
-    from lcla_data import schema
-    from recorders.expert import load_expert
+    from recorders.expert import load_expert  # lazy: torch
 
     torch.manual_seed(seed)
     actor = load_expert(None).actor
@@ -227,9 +222,6 @@ def drive_mixed(
     ``frames`` states are visited (``env``: the ``EnvConfig`` besides room and start, default the evaluation's).
     Returns the visited states and the rollouts' success rate."""
     from dataclasses import replace
-
-    from recorders.sim.config import EnvConfig
-    from recorders.sim.env import ObjectNavEnv
 
     env = ObjectNavEnv(config=replace(env or EnvConfig(domain_randomization=False), room=room, start="random"))
     rng = np.random.default_rng([seed, 2])
@@ -273,8 +265,7 @@ def oracle_online(
     round k - 1's weights. Where perception is perfect, does on-policy alignment close the covariate shift?"""
     import torch
 
-    from lcla_data import schema
-    from recorders.expert import load_expert
+    from recorders.expert import load_expert  # lazy: torch
 
     torch.manual_seed(seed)
     expert = load_expert(None)

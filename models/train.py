@@ -31,9 +31,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 from lcla_data import schema
+from lcla_data.cli import run_cli
+from lcla_data.dataset import check_dataset_expert, open_dataset
 from lcla_data.files import check_safetensors, read_json
 from lcla_data.hub import check_can_push, push_folder
 from lcla_data.info import read_info
+from models.embeddings.cache import EmbeddingCache, default_directory, plan_caches
 from models.policy_types import PolicyType
 from models.run_log import Curve, RunLog, write_checkpoint
 
@@ -118,7 +121,7 @@ def make_policy_config(policy_type: str, policy_args: list[str], device: str) ->
     import draccus
     from lerobot.configs import PreTrainedConfig
 
-    import models.policies  # noqa: F401  (registers the policy types)
+    import models.policies  # noqa: F401  # lazy: lerobot (registers the policy types)
 
     config_class = PreTrainedConfig.get_choice_class(policy_type)
     try:
@@ -193,7 +196,7 @@ class Features:
         self.caches = caches
 
     def __call__(self, batch: dict[str, Any], index: Any) -> dict[str, Any]:
-        from models.policies.common.views import TEXT_KEY, TEXT_POOLED_KEY, patches_key, pooled_key
+        from models.policies.common.views import TEXT_KEY, TEXT_POOLED_KEY, patches_key, pooled_key  # lazy: lerobot
 
         for key, cache in self.caches.items():
             batch[patches_key(key)], batch[pooled_key(key)] = cache.image_features(index)
@@ -205,8 +208,6 @@ class Features:
 def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, Any]:
     """One embedding cache per cached view (``plan_caches``: all views, the camera view only, or none, logged in one
     line with what it needs and what is free); the views without one are encoded on the fly every step."""
-    from lcla_data.dataset import read_info
-    from models.embeddings.cache import EmbeddingCache, default_directory, plan_caches
 
     backbone = policy.backbone
     if not cfg.cache or cfg.cache_views == "on_the_fly":
@@ -372,8 +373,6 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     from lerobot.policies.factory import make_policy, make_pre_post_processors
     from tqdm import tqdm
 
-    from lcla_data.dataset import open_dataset
-
     mixed = cfg.mixed_precision
     if mixed == "auto":
         mixed = "bf16" if torch.cuda.is_available() else "no"
@@ -384,7 +383,7 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     if cfg.resume:  # the checkpoint's own config (and type); --policy.<field> flags override it
         from lerobot.configs import PreTrainedConfig
 
-        import models.policies  # noqa: F401  (registers the policy types)
+        import models.policies  # noqa: F401  # lazy: lerobot (registers the policy types)
 
         policy_cfg = PreTrainedConfig.from_pretrained(
             last / "pretrained_model", cli_overrides=[*(policy_args or []), f"--device={accelerator.device.type}"]
@@ -393,7 +392,7 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
     elif cfg.init_from is not None:  # a warm start (on-policy rounds, models.online): weights only
         from lerobot.configs import PreTrainedConfig
 
-        import models.policies  # noqa: F401  (registers the policy types)
+        import models.policies  # noqa: F401  # lazy: lerobot (registers the policy types)
 
         start = Path(cfg.init_from)
         start = start if (start / "config.json").is_file() else start / "checkpoints" / "last" / "pretrained_model"
@@ -424,8 +423,6 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
 
     policy = make_policy(policy_cfg, ds_meta=train_ds.meta)
     if getattr(policy, "uses_expert", False):  # the recorded latents must be this expert's (issue 8)
-        from lcla_data.dataset import check_dataset_expert
-
         check_dataset_expert(
             cfg.dataset.root, policy.expert.weights_hash(), f"the policy's expert {policy.expert.source!r}"
         )
@@ -552,7 +549,7 @@ def train(cfg: TrainConfig, policy_args: list[str] | None = None) -> dict[str, f
 
 def push_policy(cfg: TrainConfig) -> None:
     """Write the card of the last checkpoint and upload its ``pretrained_model`` to ``cfg.hub_repo_id``."""
-    from hub_cards.models import policy_card
+    from hub_cards.models import policy_card  # lazy: upward (UPWARD_EXCEPTIONS)
 
     pretrained = cfg.output_dir / "checkpoints" / "last" / "pretrained_model"
     policy_card(pretrained).save(pretrained / "README.md")
@@ -560,8 +557,6 @@ def push_policy(cfg: TrainConfig) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     train_args, policy_args = split_policy_args(list(sys.argv[1:] if argv is None else argv))
     run_cli("train", TrainConfig, lambda cfg: train(cfg, policy_args), train_args)
 

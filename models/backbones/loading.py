@@ -16,7 +16,10 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from lcla_data.hub import hub_offline
+
 from .base import BackboneError
+from .families import FAMILIES, checkpoint_identity, text_preprocessing
 
 if TYPE_CHECKING:
     import torch
@@ -71,8 +74,6 @@ def resolve_snapshot(name_or_path: str | os.PathLike) -> Path:
     from huggingface_hub import snapshot_download
     from huggingface_hub.errors import HFValidationError, LocalEntryNotFoundError
 
-    from lcla_data.hub import hub_offline
-
     offline = hub_offline()
     try:
         return Path(
@@ -100,7 +101,6 @@ def resolve_snapshot(name_or_path: str | os.PathLike) -> Path:
 
 def read_model_type(directory: Path) -> str:
     """The ``model_type`` in ``directory/config.json``, checked to be a known family."""
-    from .families import FAMILIES
 
     config_path = directory / CONFIG_FILE
     if not config_path.is_file():
@@ -149,7 +149,6 @@ def embedded_name(directory: Path) -> str | None:
 
 def snapshot_text_preprocessing(directory: Path, model_type: str, tokenizer: Any, name_or_path: str) -> Any:
     """The ``TextPreprocessing`` of the snapshot in ``directory`` (reads its config, no weights)."""
-    from .families import FAMILIES, checkpoint_identity, text_preprocessing
 
     config = json.loads((directory / CONFIG_FILE).read_text())
     identity = embedded_name(directory) or checkpoint_identity(model_type, tokenizer, name_or_path)
@@ -191,8 +190,6 @@ def load_backbone(
     ``dtype`` is a torch dtype or its name (``float32``, ``bfloat16``, ``float16``).
     """
     import torch
-
-    from .families import FAMILIES
 
     if family is not None and family not in FAMILIES:
         raise BackboneError(f"family: unknown backbone family {family!r}, expected one of {sorted(FAMILIES)}")

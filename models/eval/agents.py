@@ -44,7 +44,7 @@ class PolicyAgent:
 
         import torch
 
-        from .inference import speed_up_backbone
+        from .inference import speed_up_backbone  # lazy: torch
 
         self.policy = policy.eval()
         self.name = name or policy.name
@@ -82,7 +82,7 @@ class PolicyAgent:
         self.policy.reset()
 
     def act(self, obs: Observation) -> np.ndarray:
-        from .inference import encode_images
+        from .inference import encode_images  # lazy: torch
 
         torch, policy = self._torch, self.policy
         with torch.no_grad():

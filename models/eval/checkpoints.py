@@ -99,7 +99,7 @@ def check_policy(path: str, device: str = "cpu", backbone: str | None = None) ->
 
 
 def _check_expert(path: str) -> CheckedPolicy:
-    from recorders.expert import load_expert
+    from recorders.expert import load_expert  # lazy: torch
 
     name = path.split(":", 1)[1] if ":" in path else None
     directory = checkpoint_dir(name)
@@ -112,8 +112,8 @@ def _check_expert(path: str) -> CheckedPolicy:
 def check_expert_world(checked: CheckedPolicy, env: Any) -> None:
     """The expert of ``checked`` acts only in the world it was trained in: ``env`` must match its physics and
     observation flags (``recorders.expert.checkpoint.check_observation_env``, one line naming the flags)."""
-    from recorders.expert import load_expert
-    from recorders.expert.checkpoint import check_observation_env
+    from recorders.expert import load_expert  # lazy: torch
+    from recorders.expert.checkpoint import check_observation_env  # lazy: torch
 
     check_observation_env(load_expert(checked.path.split(":", 1)[1] if ":" in checked.path else None), env)
 
@@ -131,7 +131,7 @@ def _parse_config(directory: Path, config_file: Path, overrides: list[str]) -> A
     from draccus.utils import DraccusException
     from lerobot.configs import PreTrainedConfig
 
-    import models.policies  # noqa: F401  (registers lcla's policy types: a heavy import, kept inside the command)
+    import models.policies  # noqa: F401  # lazy: lerobot (registers lcla's policy types)
 
     try:
         return PreTrainedConfig.from_pretrained(directory, cli_overrides=overrides)
@@ -145,8 +145,8 @@ def _parse_config(directory: Path, config_file: Path, overrides: list[str]) -> A
 
 def _check_backbone(backbone: str, config_file: Path) -> None:
     """The backbone an lcla checkpoint runs on, on disk with complete weights (absent: ``FileNotFoundError``)."""
-    from models.backbones.base import BackboneError
-    from models.backbones.loading import resolve_snapshot
+    from models.backbones.base import BackboneError  # lazy: torch
+    from models.backbones.loading import resolve_snapshot  # lazy: torch
 
     try:
         snapshot = resolve_snapshot(backbone)
@@ -161,7 +161,7 @@ def registered_steps() -> tuple[set[str], set[str]]:
     lerobot's policies and lcla's)."""
     from lerobot.processor import ProcessorStepRegistry
 
-    import models.policies  # noqa: F401  (lcla's own steps, where it registers any)
+    import models.policies  # noqa: F401  # lazy: lerobot (lcla's own steps, where it registers any)
 
     _stock_types()
     classes = [ProcessorStepRegistry.get(name) for name in ProcessorStepRegistry.list()]

@@ -30,8 +30,13 @@ from typing import Any, Literal
 
 import numpy as np
 
+from lcla_data import schema
+from lcla_data.browse import serve_web
+from lcla_data.cli import run_cli
 from lcla_data.engine import ExecutorConfig
-from recorders.episodes import run_episodes
+from recorders.episodes import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent, run_episodes
+from recorders.expert.analysis import noisy_latent_policy
+from recorders.expert.spec import PAPER_NOISE_SUCCESS_RATE
 from recorders.metrics import summarise
 from recorders.sim.config import LIGHT_LEVELS, EnvConfig
 
@@ -41,7 +46,9 @@ from .distributed import run_distributed
 from .jobs import PROTOCOLS, Protocol, make_jobs, protocol_env
 from .outputs import Outputs, config_record
 from .preflight import check_flags, check_run, policy_paths, uses_engine
+from .rerun_log import EvalRecorder
 from .stock import StockPolicyAgent, run_one_at_a_time
+from .tables import PAPER_MAIN_TABLE, latent_dim_table, main_table, noise_table, robustness_table, stock_label
 
 __all__ = [
     "EXPERT",
@@ -130,7 +137,6 @@ def exact_agent(agent: Any, env: EnvConfig, seed: int = 0) -> Any:
     checking on its whole forward, with this machine's kernels, that a row's action then depends on nothing but
     the row; raises ``ValueError`` (one line) where it does not. Stock LeRobot agents play one episode at a
     time, so their episodes never depend on ``num_envs``: returned as they are."""
-    from recorders.episodes import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
 
     if getattr(agent, "one_episode_at_a_time", False):
         return agent
@@ -179,8 +185,8 @@ def evaluate_agent(
     record)`` is called as each episode played ends (position in the jobs played). Seconds and episodes/s are
     those of the episodes played (``episodes_per_s`` None when none was). ``share`` (a task of a distributed run,
     ``models.eval.distributed.JobShare``): play only its jobs; ``records`` then holds those only."""
-    from recorders.expert.checkpoint import check_observation_env  # torch: kept inside the command
-    from recorders.expert.network import FrozenExpert
+    from recorders.expert.checkpoint import check_observation_env  # lazy: torch
+    from recorders.expert.network import FrozenExpert  # lazy: torch
 
     if isinstance(getattr(agent, "model", None), FrozenExpert):  # StateAgent.expert: only in the world it knows
         check_observation_env(agent.model, env)
@@ -275,7 +281,6 @@ def _agent_device(agent: Any) -> str:
 
 def _main_row(path: str, key: str, agent: Any) -> dict[str, Any]:
     """The fields of a main-table row that describe its checkpoint (``tables.row_label`` reads them)."""
-    from .tables import PAPER_MAIN_TABLE, stock_label
 
     name = agent.name
     label = PAPER_MAIN_TABLE.get(name, {}).get("label") or stock_label(name) or name
@@ -353,7 +358,6 @@ def run_main(
 ) -> dict[str, Any]:
     """The main table: every policy in every room under every protocol. On resume, a timing no episode of this run
     measured (a block read back whole) is the interrupted run's."""
-    from .tables import main_table
 
     per_protocol: dict[str, dict[str, Any]] = {}
     keys = _row_keys(checked)
@@ -400,7 +404,6 @@ def run_latent_dim(
     cfg: LclaEvalConfig, out: Outputs, checked: dict[str, CheckedPolicy], recorder: Any = None
 ) -> dict[str, Any]:
     """LCLAA checkpoints at different d_z (each with its matching frozen head) in Room B."""
-    from .tables import latent_dim_table
 
     per_protocol: dict[str, dict[int, Any]] = {}
     for path, policy in checked.items():
@@ -443,9 +446,7 @@ def run_robustness(
     their backbone's own identity (``Backbone.label``: a SigLIP2 checkpoint of ``model_type`` siglip is SigLIP2),
     so two checkpoints of one family are two rows. A checkpoint or backbone absent from disk is skipped with one
     line (``check_run``) and listed under ``skipped``."""
-    from models.backbones.base import BackboneError  # here: it imports torch (lcla-eval --help stays fast)
-
-    from .tables import robustness_table
+    from models.backbones.base import BackboneError  # lazy: torch
 
     per_protocol: dict[str, dict[str, Any]] = {}
     skipped = [p for p in policy_paths(cfg) if p not in checked]
@@ -498,13 +499,8 @@ def run_noise(
 ) -> dict[str, Any]:
     """The expert with N(0, sigma^2 I) added to its d_z = 256 latent before the frozen head, per room. One noise
     generator per (room, protocol, sigma) block, drawn call by call: an interrupted block is played again whole."""
-    from lcla_data import schema
-    from recorders.expert import load_expert
-    from recorders.expert.analysis import noisy_latent_policy
-    from recorders.expert.checkpoint import check_observation_env
-    from recorders.expert.spec import PAPER_NOISE_SUCCESS_RATE
-
-    from .tables import noise_table
+    from recorders.expert import load_expert  # lazy: torch
+    from recorders.expert.checkpoint import check_observation_env  # lazy: torch
 
     (path,) = checked
     expert = load_expert(path.split(":", 1)[1] if ":" in path else None)
@@ -567,8 +563,6 @@ def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
     out.open()
     recorder = None
     if cfg.rerun or cfg.web:
-        from .rerun_log import EvalRecorder
-
         recorder = EvalRecorder(out.directory / "eval.rrd")
     try:
         results = SUITES[cfg.suite](cfg, out, checked, recorder)
@@ -591,14 +585,10 @@ def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
 def _eval_command(cfg: LclaEvalConfig) -> None:
     results = run_eval(cfg)
     if cfg.web and results.get("recordings"):
-        from lcla_data.browse import serve_web
-
         serve_web([Path(p) for p in results["recordings"]], cfg.web_host, cfg.web_port)
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("eval", LclaEvalConfig, _eval_command, argv)
 
 

@@ -16,7 +16,18 @@ from typing import Any
 import numpy as np
 
 from lcla_data import schema
+from lcla_data.browse import (
+    BrowseConfig,
+    blueprint,
+    log_camera,
+    log_goal_and_prompt,
+    log_room,
+    log_trajectory,
+    set_time,
+)
 from recorders.episodes import outcome_name
+from recorders.sim import make_env
+from recorders.sim.layout import room_layout
 
 logger = logging.getLogger(__name__)
 
@@ -64,10 +75,6 @@ class EvalRecorder:
     def _stream(self, env_config: Any) -> tuple[_Stream, dict[str, Any]]:
         import rerun as rr
 
-        from lcla_data.browse import blueprint, log_room
-        from recorders.sim import make_env
-        from recorders.sim.layout import room_layout
-
         room = env_config.room
         if room not in self._streams:
             layout = room_layout(make_env(env_config.with_overrides(image_size=(16, 16))))
@@ -85,8 +92,6 @@ class EvalRecorder:
         return self._streams[room]
 
     def log_rollouts(self, policy: str, env_config: Any, records: list[dict[str, Any]]) -> None:
-        from lcla_data.browse import BrowseConfig, log_camera, log_goal_and_prompt, log_trajectory, set_time
-
         if not records:
             return
         rr, layout = self._stream(env_config)

@@ -33,6 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from recorders.prompts import ATTRIBUTE_TEMPLATES, PLAIN_TEMPLATES
+from recorders.sim.procedural import procedural_room
+
 from .views import Pose, RoomViewer, Visible
 
 logger = logging.getLogger(__name__)
@@ -78,8 +81,6 @@ def _article(noun: str) -> str:
 
 
 def _pick_prompt(rng: np.random.Generator, noun: str, category: str, has_color: bool) -> str:
-    from recorders.prompts import ATTRIBUTE_TEMPLATES, PLAIN_TEMPLATES
-
     if has_color and rng.random() < 0.6:
         color = noun[: -len(category) - 1]
         return ATTRIBUTE_TEMPLATES[int(rng.integers(len(ATTRIBUTE_TEMPLATES)))].format(color=color, category=category)
@@ -121,8 +122,6 @@ def _draw_light(rng: np.random.Generator, cfg: CorpusConfig) -> float:
 def render_room(seed: int, cfg: CorpusConfig) -> tuple[np.ndarray, list[dict[str, Any]]]:
     """The frames (uint8 (N, S, S, 3)) and per-frame records of ``procedural:<seed>``."""
     from PIL import Image
-
-    from recorders.sim.procedural import procedural_room
 
     spec = procedural_room(seed)
     rng = np.random.default_rng([seed, 0xC0495])

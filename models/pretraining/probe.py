@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from lcla_data.cli import check_choices, run_cli
+
 logger = logging.getLogger(__name__)
 
 
@@ -57,10 +59,10 @@ class ProbeRow:
 
 def probe_frames(room: str, light: str, cfg: ProbeConfig) -> tuple[np.ndarray, list[str], list[str]]:
     """Frames (uint8 (N, S, S, 3)) of ``room`` at ``light`` with their goal labels, and the room's labels."""
-    from recorders.sim.config import LIGHT_LEVELS
-    from recorders.sim.rooms import load_room
+    from recorders.sim.config import LIGHT_LEVELS  # lazy: mujoco
+    from recorders.sim.rooms import load_room  # lazy: mujoco
 
-    from .views import Pose, RoomViewer
+    from .views import Pose, RoomViewer  # lazy: mujoco
 
     spec = load_room(room)
     labels = list(dict.fromkeys(o.label for o in spec.objects))
@@ -116,7 +118,7 @@ def untrained_like(backbone: Any, seed: int = 0) -> Any:
     import torch
     from transformers import AutoModel
 
-    from models.backbones.families import FAMILIES
+    from models.backbones.families import FAMILIES  # lazy: torch
 
     torch.manual_seed(seed)
     model = AutoModel.from_config(backbone.model.config)
@@ -129,9 +131,8 @@ def probe(cfg: ProbeConfig) -> list[ProbeRow]:
     """Top-1 label accuracy of ``cfg.backbone`` (and its untrained twin) per room and light level."""
     import torch
 
-    from lcla_data.cli import check_choices
-    from models.backbones.loading import load_backbone
-    from recorders.sim.config import LIGHT_LEVELS
+    from models.backbones.loading import load_backbone  # lazy: torch
+    from recorders.sim.config import LIGHT_LEVELS  # lazy: mujoco
 
     check_choices(cfg)
     unknown = [level for level in cfg.light_levels if level not in LIGHT_LEVELS]
@@ -199,8 +200,6 @@ def probe_and_print(cfg: ProbeConfig) -> list[ProbeRow]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("backbone-probe", ProbeConfig, probe_and_print, argv)
 
 

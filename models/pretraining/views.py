@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from recorders.sim.config import EnvConfig
+from recorders.sim.geodesic import obstacle_footprints
 from recorders.sim.room_spec import RoomObject, RoomSpec
 from recorders.sim.scene import Scene
 
@@ -92,8 +93,6 @@ class RoomViewer:
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """Distance (m) from each (x, y) in ``points`` to the nearest obstacle footprint (the geodesic's)."""
         import shapely
-
-        from recorders.sim.geodesic import obstacle_footprints
 
         if self._footprints is None:
             self._footprints = shapely.union_all(

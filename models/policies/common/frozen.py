@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 import torch
 from torch import nn
 
+from models.backbones import load_backbone
+from recorders.expert import load_expert
 from recorders.expert.network import tensors_hash  # one implementation (modeling_common imports it from here)
 
 if TYPE_CHECKING:
@@ -71,14 +73,11 @@ class ExpertHead(nn.Module):
 def load_frozen_expert(path: str | Path | None, latent_dim: int) -> ExpertHead:
     """The expert checkpoint at ``path`` (``None``: the shipped default expert; a shipped name such as ``room_a``) as a
     frozen head."""
-    from recorders.expert import load_expert
 
     return ExpertHead(load_expert(path), latent_dim)
 
 
 def load_frozen_backbone(name_or_path: str) -> Backbone:
-    from models.backbones import load_backbone
-
     return freeze(load_backbone(name_or_path))
 
 

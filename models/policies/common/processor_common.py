@@ -18,6 +18,8 @@ from lerobot.configs import PreTrainedConfig
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline, TokenizerProcessorStep
 from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
 
+from models.backbones import tokenizer_step_settings
+
 # (pre-processor, post-processor), as every lerobot ``make_<type>_pre_post_processors`` returns them.
 Processors = tuple[
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]], PolicyProcessorPipeline[PolicyAction, PolicyAction]
@@ -45,8 +47,6 @@ class BackboneTokenizerStep(TokenizerProcessorStep):
 def make_lcla_pre_post_processors(
     config: PreTrainedConfig, dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None
 ) -> Processors:
-    from models.backbones import tokenizer_step_settings
-
     s = make_default_policy_processor_steps(config, dataset_stats, normalizer_device=config.device)
     tokenize = BackboneTokenizerStep(**tokenizer_step_settings(config.backbone))
     return make_policy_processor_pipelines(
