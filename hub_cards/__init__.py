@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .cli import BackboneCardConfig, DatasetCardConfig, ExpertCardConfig, PolicyCardConfig, write_card
 from .dataset import dataset_card
 from .expert import expert_card
 from .models import backbone_card, policy_card
@@ -22,7 +23,6 @@ def write_cards(
 ) -> list[Path]:
     """Write ``README.md`` beside every artefact given (policies with their rows of ``eval_json``); returns the
     card paths."""
-    from .cli import BackboneCardConfig, DatasetCardConfig, ExpertCardConfig, PolicyCardConfig, write_card
 
     configs = [
         *(DatasetCardConfig(root=Path(p)) for p in datasets),

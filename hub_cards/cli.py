@@ -15,6 +15,14 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from lcla_data.cli import check_choices, run_cli
+from lcla_data.hub import check_can_push, push_folder
+from recorders.expert import checkpoint_dir
+
+from .dataset import dataset_card
+from .expert import expert_card
+from .models import backbone_card, policy_card, pretrained_dir
+
 logger = logging.getLogger(__name__)
 
 
@@ -72,29 +80,18 @@ CLI_REFERENCE_ARGS = [[kind] for kind in CONFIGS]  # docs/cli.md renders each ki
 def card_for(cfg: HubConfig):
     """(the ``huggingface_hub`` card, its default directory, the Hub repo type) for a card config."""
     if isinstance(cfg, DatasetCardConfig):
-        from .dataset import dataset_card
-
         return dataset_card(cfg.root, cfg.repo_id), Path(cfg.root), "dataset"
     if isinstance(cfg, ExpertCardConfig):
-        from recorders.expert import checkpoint_dir
-
-        from .expert import expert_card
-
         path = checkpoint_dir(cfg.path)
         return expert_card(path), path, "model"
     if isinstance(cfg, BackboneCardConfig):
-        from .models import backbone_card
-
         return backbone_card(cfg.path), Path(cfg.path), "model"
-    from .models import policy_card, pretrained_dir
 
     return policy_card(cfg.path, cfg.eval_json), pretrained_dir(cfg.path), "model"
 
 
 def write_card(cfg: HubConfig) -> Path:
     """Write the card ``cfg`` asks for (checking a push is possible first); returns its path."""
-    from lcla_data.cli import check_choices
-    from lcla_data.hub import check_can_push, push_folder
 
     check_choices(cfg)
     if cfg.push_to_hub:
@@ -110,8 +107,6 @@ def write_card(cfg: HubConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] not in CONFIGS:
         found = args[0] if args else "nothing"

@@ -22,7 +22,7 @@ def expert_hash(source: str | None, random_seed: int | None = None) -> str:
     made before datasets stored it: loads the expert named in the recording's settings."""
     from types import SimpleNamespace
 
-    from recorders.rollout import load_expert_for
+    from recorders.rollout import load_expert_for  # lazy: mujoco
 
     return load_expert_for(SimpleNamespace(random_expert_seed=random_seed, expert=source)).weights_hash()
 

@@ -14,6 +14,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from lcla_data import schema
+from lcla_data.dataset import check_files, read_episodes, read_info, read_meta
 from lcla_data.files import read_json
 
 from .common import HOMEPAGE, LICENSE, PAPER, expert_hash, flags, fmt, table, template
@@ -51,7 +53,7 @@ def _changed(found: dict[str, Any], default: dict[str, Any]) -> dict[str, Any]:
 def record_command(root: Path, recording: dict[str, Any]) -> str:
     """The ``lcla-record`` command that reproduces a recording: its stored settings that differ from today's
     defaults (``recording`` is ``meta/lcla_room.json``'s ``recording``)."""
-    from recorders.record_config import RecordConfig
+    from recorders.record_config import RecordConfig  # lazy: mujoco
 
     top = {k: recording[k] for k in RECORD_FLAGS if k in recording}
     if top.get("random_expert_seed") is None:
@@ -98,9 +100,6 @@ def _stats_rows(stats: dict[str, Any], features: dict[str, Any]) -> list[list[An
 def dataset_card(root: str | Path, repo_id: str | None = None):
     """The ``DatasetCard`` of the lcla dataset at ``root`` (validated against the Hub's metadata schema)."""
     from huggingface_hub import DatasetCard, DatasetCardData
-
-    from lcla_data import schema
-    from lcla_data.dataset import check_files, read_episodes, read_info, read_meta
 
     root = Path(root)
     info = read_info(root)

@@ -117,7 +117,7 @@ def _warm_start(hp: dict[str, Any]) -> str:
 
 
 def _body(directory: Path, config: dict[str, Any]) -> str:
-    from recorders.expert.checkpoint import config_env_flags
+    from recorders.expert.checkpoint import config_env_flags  # lazy: torch
 
     arch, training = config["architecture"], config.get("training", {})
     evaluation = config.get("evaluation", {})

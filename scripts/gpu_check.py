@@ -34,6 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # run as a file: the repository's packages first
 
 from lcla_data import schema  # noqa: E402
+from lcla_data.cli import run_cli  # noqa: E402
 from recorders.expert.spec import PAPER_MAIN_TABLE  # noqa: E402
 
 logger = logging.getLogger(__name__)  # __main__ when run as a file: lcla_data.cli configures it
@@ -92,7 +93,7 @@ def step_latency(policy: Any, batch: int, device: Any, precision: str, repeats: 
     import numpy as np
     import torch
 
-    from models.eval.inference import encode_images
+    from models.eval.inference import encode_images  # lazy: torch
 
     size = policy.backbone.image_processor.size
     height, width = (size["height"], size["width"]) if "height" in size else (size["shortest_edge"],) * 2
@@ -118,7 +119,7 @@ def training_rate(policy: Any, frames: int, device: Any, precision: str, steps: 
     import numpy as np
     import torch
 
-    from models.policies.common.views import TEXT_KEY, TEXT_POOLED_KEY, patches_key, pooled_key
+    from models.policies.common.views import TEXT_KEY, TEXT_POOLED_KEY, patches_key, pooled_key  # lazy: lerobot
 
     views, dims, config = list(policy.config.train_views), policy.backbone.dims, policy.config
     rng = np.random.default_rng(0)
@@ -291,9 +292,9 @@ def gpu_check(cfg: GpuCheckConfig) -> dict[str, Any]:
     from lerobot.configs import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class
 
-    import models.policies  # noqa: F401  (registers the policy types)
-    from models.backbones import load_backbone, save_tiny_backbone
-    from models.backbones.tiny import save_siglip2_base_sized
+    import models.policies  # noqa: F401  # lazy: lerobot (registers the policy types)
+    from models.backbones import load_backbone, save_tiny_backbone  # lazy: torch
+    from models.backbones.tiny import save_siglip2_base_sized  # lazy: torch
 
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
     device = torch.device(cfg.device)
@@ -378,8 +379,6 @@ def gpu_check(cfg: GpuCheckConfig) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lcla_data.cli import run_cli
-
     run_cli("gpu-check", GpuCheckConfig, gpu_check, argv)
 
 
