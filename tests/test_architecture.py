@@ -9,11 +9,17 @@ runs on the way (``recorders/__init__.py`` for ``recorders.sim.env``) are not ed
 The layering (docs/architecture.md): ``hub_cards -> models -> recorders -> lcla_data``; nothing in
 ``lcla_data`` imports the others. Inside ``recorders/sim`` the layers are ``SIM_LAYERS`` below; inside ``models``
 the backbone interface and the packages that use it import what ``MODELS_MAY_IMPORT`` allows.
+
+First-party imports sit at the top of their module. One inside a function carries ``# lazy: <library>``, naming the
+``HEAVY`` library it keeps out of its module's import (read from the source as well: the library must be one that
+the imported module, its packages or what they import in turn import at their top, and one the importing module
+does not import already), or ``# lazy: upward`` for an ``UPWARD_EXCEPTIONS`` arrow.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Iterator
 from functools import cache
 from pathlib import Path
@@ -37,6 +43,16 @@ UPWARD_EXCEPTIONS = {
     ("models.results", "hub_cards"): "make results ships its policies with their cards (write_cards)",
     ("models.online", "hub_cards"): "lcla-align-online --ship ships its last round with its card (write_cards)",
 }
+# Function-level first-party imports not yet hoisted or marked ``# lazy: <library>``, in modules that were being
+# edited elsewhere when the rest were (issue 23): module -> how many. Only ever shrinks.
+UNMARKED_LAZY_IMPORTS = {
+    "models.embeddings.cache": 5,
+    "models.pretraining.pretrain": 7,
+    "recorders.episodes": 2,
+    "recorders.expert.analysis": 4,
+    "recorders.expert.planner": 2,
+    "recorders.expert.room_pool": 1,
+}
 # Import cycles not cut yet: each a set of modules (a strongly connected component). Only ever shrinks.
 ALLOWED_CYCLES: list[frozenset[str]] = []
 # models: the backbone interface and what uses it, each its own package (docs/architecture.md, "Inside models").
@@ -55,6 +71,13 @@ SIM_LAYERS = (
     ("procedural", "rooms"),  # rooms: load_room, generation, validated through geometry
     ("env", "layout", "lerobot_env", "__init__", "room_cli"),  # the env, what reads it, the package and its CLI
 )
+
+
+# Third-party libraries slow to import (0.1-10 s each): a module imports them inside the function that needs them,
+# and a first-party module that imports one at its top is itself imported inside functions, its line marked
+# ``# lazy: <library>`` (docs/conventions.md). Every other first-party import sits at the top of its module.
+HEAVY = ("torch", "transformers", "lerobot", "mujoco", "rerun", "stable_baselines3", "datatrove")
+LAZY_MARK = re.compile(r"#\s*lazy:\s*([\w.]+)")  # ``# lazy: torch``; ``# lazy: upward`` for an UPWARD_EXCEPTIONS arrow
 
 
 def _module_name(path: Path) -> str:
@@ -180,6 +203,102 @@ def _models_package(module: str) -> str | None:
     return next((package for package in MODELS_MAY_IMPORT if _within(module, package)), None)
 
 
+@cache
+def _tree(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(), str(path))
+
+
+def _runs_at_import(tree: ast.Module) -> Iterator[ast.Import | ast.ImportFrom]:
+    """The import statements a module runs when it is imported: its body's, its classes' and those of its ``if``,
+    ``try`` and ``with`` blocks; not its functions' nor an ``if TYPE_CHECKING:`` block's."""
+    work: list[ast.AST] = list(tree.body)
+    while work:
+        node = work.pop()
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            yield node
+        elif isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            work.extend(node.orelse)
+        elif not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            work.extend(
+                child for child in ast.iter_child_nodes(node) if isinstance(child, ast.stmt | ast.excepthandler)
+            )
+
+
+def _inside_functions(tree: ast.Module) -> list[ast.Import | ast.ImportFrom]:
+    """The import statements inside a function (or a method), each once, in the file's order."""
+    found = {
+        id(node): node
+        for function in ast.walk(tree)
+        if isinstance(function, ast.FunctionDef | ast.AsyncFunctionDef)
+        for node in ast.walk(function)
+        if isinstance(node, ast.Import | ast.ImportFrom)
+    }
+    return sorted(found.values(), key=lambda node: node.lineno)
+
+
+@cache
+def _lazy_exports(package: str) -> dict[str, str]:
+    """name -> module, for a package whose ``__getattr__`` imports a name's module on first use (``models.backbones``,
+    ``recorders.expert``: a table of ``{"load_backbone": "loading", ...}``)."""
+    path = modules()[package]
+    tree = _tree(path)
+    if path.name != "__init__.py" or not any(
+        isinstance(node, ast.FunctionDef) and node.name == "__getattr__" for node in tree.body
+    ):
+        return {}
+    return {
+        key.value: f"{package}.{value.value}"
+        for node in tree.body
+        if isinstance(node, ast.Assign | ast.AnnAssign) and isinstance(node.value, ast.Dict)
+        for key, value in zip(node.value.keys, node.value.values, strict=True)
+        if isinstance(key, ast.Constant) and isinstance(value, ast.Constant) and f"{package}.{value.value}" in modules()
+    }
+
+
+def _loads(module: str, node: ast.Import | ast.ImportFrom) -> set[str]:
+    """The first-party modules an import statement runs: its targets, a lazy package's modules of the names it takes,
+    and the packages above each (Python runs ``recorders/sim/__init__.py`` for ``recorders.sim.config``)."""
+    loaded = set(_targets(module, node))
+    if isinstance(node, ast.ImportFrom):
+        for package in set(loaded):
+            loaded |= {_lazy_exports(package)[a.name] for a in node.names if a.name in _lazy_exports(package)}
+    return _with_packages(loaded)
+
+
+def _with_packages(names: set[str]) -> set[str]:
+    """The modules and the first-party packages above each (``recorders`` and ``recorders.sim`` for ``.sim.env``)."""
+    return {".".join(m.split(".")[:i]) for m in names for i in range(1, m.count(".") + 2)} & modules().keys()
+
+
+def _heavy_names(node: ast.Import | ast.ImportFrom) -> set[str]:
+    names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] * (not node.level)
+    return {name.split(".")[0] for name in names} & set(HEAVY)
+
+
+@cache
+def heavy_at_import(module: str) -> frozenset[str]:
+    """The ``HEAVY`` libraries that importing ``module`` (or running a script of ``_scripts()``) imports: at its top,
+    its packages' tops and those of every first-party module these import in turn."""
+    seen: set[str] = set()
+    work = [module]
+    heavy: set[str] = set()
+    while work:
+        current = work.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        work.extend(_with_packages({current}))
+        for node in _runs_at_import(_tree({**modules(), **_scripts()}[current])):
+            heavy |= _heavy_names(node)
+            work.extend(_loads(current, node))
+    return frozenset(heavy)
+
+
+def _scripts() -> dict[str, Path]:
+    """``scripts/*.py`` by module name: they import the packages, nothing imports them."""
+    return {f"scripts.{path.stem}": path for path in sorted((REPO / "scripts").glob("*.py"))}
+
+
 # ------------------------------------------------------------------------------------------------ the graph
 def test_the_graph_resolves_relative_and_function_level_imports():
     graph = import_graph()
@@ -271,3 +390,50 @@ def test_the_backbone_packages_import_only_what_their_table_allows():
 def test_every_models_package_in_the_table_exists():
     missing = [package for package in MODELS_MAY_IMPORT if package not in modules()]
     assert not missing, f"MODELS_MAY_IMPORT names modules that are gone: {missing}"
+
+
+# ------------------------------------------------------------------------------------------------ lazy imports
+def test_lazy_marks_see_through_lazy_packages_and_package_inits():
+    assert "torch" in heavy_at_import("models.backbones.base")
+    assert "torch" not in heavy_at_import("models.backbones")  # its names load on first use
+    assert _lazy_exports("models.backbones")["load_backbone"] == "models.backbones.loading"
+    assert "mujoco" in heavy_at_import("recorders.sim.config")  # recorders/sim/__init__.py imports mujoco
+    assert heavy_at_import("lcla_data.cli") == frozenset()
+
+
+def test_function_level_first_party_imports_name_the_heavy_library_they_defer():
+    """A first-party import inside a function is one that would make its module import a ``HEAVY`` library it does
+    not import already (``# lazy: torch``) or an ``UPWARD_EXCEPTIONS`` arrow (``# lazy: upward``); every other one
+    belongs at the top of the module (docs/conventions.md)."""
+    wrong: list[str] = []
+    unmarked: dict[str, int] = {}
+    for module, path in {**modules(), **_scripts()}.items():
+        lines = path.read_text().splitlines()
+        own = heavy_at_import(module)
+        for node in _inside_functions(_tree(path)):
+            targets = set(_targets(module, node)) - {module}
+            if not targets:
+                continue
+            where = f"  {path.relative_to(REPO)}:{node.lineno}: {lines[node.lineno - 1].strip()}"
+            marks = [m.group(1) for line in lines[node.lineno - 1 : node.end_lineno] if (m := LAZY_MARK.search(line))]
+            deferred = set().union(*(heavy_at_import(m) for m in _loads(module, node))) - own
+            upward = any((module, target) in UPWARD_EXCEPTIONS for target in targets)
+            if not marks:
+                unmarked[module] = unmarked.get(module, 0) + 1
+                if module not in UNMARKED_LAZY_IMPORTS:
+                    deferred |= {"upward"} if upward else set()
+                    wrong.append(
+                        f"{where}\n    move it to the top, or mark the heavy library it defers: "
+                        f"# lazy: {' / '.join(sorted(deferred)) or '<none: it defers none, move it up>'}"
+                    )
+            elif marks[0] == "upward":
+                if not upward:
+                    wrong.append(f"{where}\n    not an UPWARD_EXCEPTIONS arrow")
+            elif marks[0] not in deferred:
+                imports = ", ".join(sorted(deferred)) or f"none of {', '.join(HEAVY)}"
+                wrong.append(f"{where}\n    defers {imports} (not {marks[0]}, or it is imported at the top already)")
+    assert not wrong, "function-level first-party imports (docs/conventions.md, Imports):\n" + "\n".join(wrong)
+    grown = {m: n for m, n in unmarked.items() if m in UNMARKED_LAZY_IMPORTS and n > UNMARKED_LAZY_IMPORTS[m]}
+    assert not grown, f"more unmarked function-level imports than UNMARKED_LAZY_IMPORTS allows: {grown}"
+    shrunk = {m: unmarked.get(m, 0) for m, n in UNMARKED_LAZY_IMPORTS.items() if unmarked.get(m, 0) < n}
+    assert not shrunk, f"fewer unmarked imports now; lower UNMARKED_LAZY_IMPORTS to: {shrunk}"
