@@ -6,7 +6,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .cli import BackboneCardConfig, DatasetCardConfig, ExpertCardConfig, PolicyCardConfig, write_card
 from .dataset import dataset_card
 from .expert import expert_card
 from .models import backbone_card, policy_card
@@ -23,6 +22,13 @@ def write_cards(
 ) -> list[Path]:
     """Write ``README.md`` beside every artefact given (policies with their rows of ``eval_json``); returns the
     card paths."""
+    from .cli import (  # lazy: __main__ (python -m hub_cards.cli must find it not imported yet)
+        BackboneCardConfig,
+        DatasetCardConfig,
+        ExpertCardConfig,
+        PolicyCardConfig,
+        write_card,
+    )
 
     configs = [
         *(DatasetCardConfig(root=Path(p)) for p in datasets),

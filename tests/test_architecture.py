@@ -13,13 +13,15 @@ the backbone interface and the packages that use it import what ``MODELS_MAY_IMP
 First-party imports sit at the top of their module. One inside a function carries ``# lazy: <library>``, naming the
 ``HEAVY`` library it keeps out of its module's import (read from the source as well: the library must be one that
 the imported module, its packages or what they import in turn import at their top, and one the importing module
-does not import already), or ``# lazy: upward`` for an ``UPWARD_EXCEPTIONS`` arrow.
+does not import already), ``# lazy: upward`` for an ``UPWARD_EXCEPTIONS`` arrow, or ``# lazy: __main__`` for a
+package importing its own console script's module (``python -m`` would find it imported already).
 """
 
 from __future__ import annotations
 
 import ast
 import re
+import tomllib
 from collections.abc import Iterator
 from functools import cache
 from pathlib import Path
@@ -77,7 +79,12 @@ SIM_LAYERS = (
 # and a first-party module that imports one at its top is itself imported inside functions, its line marked
 # ``# lazy: <library>`` (docs/conventions.md). Every other first-party import sits at the top of its module.
 HEAVY = ("torch", "transformers", "lerobot", "mujoco", "rerun", "stable_baselines3", "datatrove")
-LAZY_MARK = re.compile(r"#\s*lazy:\s*([\w.]+)")  # ``# lazy: torch``; ``# lazy: upward`` for an UPWARD_EXCEPTIONS arrow
+LAZY_MARK = re.compile(r"#\s*lazy:\s*([\w.]+)")  # ``# lazy: torch``; ``# lazy: upward``; ``# lazy: __main__``
+# The console scripts' modules (pyproject.toml). A package's __init__ imports one only inside a function, marked
+# ``# lazy: __main__``: ``python -m hub_cards.cli`` runs the package first, and would find the module imported already.
+SCRIPT_MODULES = {
+    entry.split(":")[0] for entry in tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"].values()
+}
 
 
 def _module_name(path: Path) -> str:
@@ -429,6 +436,9 @@ def test_function_level_first_party_imports_name_the_heavy_library_they_defer():
             elif marks[0] == "upward":
                 if not upward:
                     wrong.append(f"{where}\n    not an UPWARD_EXCEPTIONS arrow")
+            elif marks[0] == "__main__":
+                if path.name != "__init__.py" or not targets <= set(SCRIPT_MODULES):
+                    wrong.append(f"{where}\n    not a package importing one of its console-script modules")
             elif marks[0] not in deferred:
                 imports = ", ".join(sorted(deferred)) or f"none of {', '.join(HEAVY)}"
                 wrong.append(f"{where}\n    defers {imports} (not {marks[0]}, or it is imported at the top already)")
