@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from lcla_data.files import read_json
+from recorders.expert.checkpoint_config import config_env_flags
 from recorders.expert.hyperparameters import nested_training_config
 from recorders.expert.spec import CONFIG_NAME, PAPER_LIPSCHITZ_MEAN, PAPER_NOISE_SUCCESS_RATE, PAPER_ROOM_A
 
@@ -117,8 +118,6 @@ def _warm_start(hp: dict[str, Any]) -> str:
 
 
 def _body(directory: Path, config: dict[str, Any]) -> str:
-    from recorders.expert.checkpoint import config_env_flags  # lazy: torch
-
     arch, training = config["architecture"], config.get("training", {})
     evaluation = config.get("evaluation", {})
     hp = nested_training_config(training.get("config", {}))  # the shipped experts store the flat form

@@ -29,6 +29,7 @@ import numpy as np
 
 from lcla_data import schema
 from recorders.episodes import EpisodeRun, outcome_name
+from recorders.expert.checkpoint_config import check_observation_env
 from recorders.prompts import room_prompt_set, sample_prompt
 from recorders.sim import make_env
 
@@ -59,7 +60,6 @@ def load_expert_for(cfg: Any):
     """``cfg.expert`` (or a random expert), checked against ``cfg.env`` when it has one: an ``ExpertCheckpointError``
     naming the observation field (``checkpoint.OBSERVATION_FIELDS``) the env sets otherwise than the expert's."""
     from recorders.expert import FrozenExpert, load_expert  # lazy: torch
-    from recorders.expert.checkpoint import check_observation_env  # lazy: torch
 
     if cfg.random_expert_seed is not None:
         return FrozenExpert.random(seed=cfg.random_expert_seed)

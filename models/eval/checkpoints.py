@@ -25,6 +25,7 @@ from typing import Any, Literal
 from lcla_data.files import check_safetensors, read_json
 from models.policy_types import POLICY_TYPES
 from models.shipped import policy_dir
+from recorders.expert.checkpoint_config import check_observation_env
 from recorders.expert.spec import WEIGHTS_NAME, checkpoint_dir
 
 logger = logging.getLogger(__name__)
@@ -113,7 +114,6 @@ def check_expert_world(checked: CheckedPolicy, env: Any) -> None:
     """The expert of ``checked`` acts only in the world it was trained in: ``env`` must match its physics and
     observation flags (``recorders.expert.checkpoint.check_observation_env``, one line naming the flags)."""
     from recorders.expert import load_expert  # lazy: torch
-    from recorders.expert.checkpoint import check_observation_env  # lazy: torch
 
     check_observation_env(load_expert(checked.path.split(":", 1)[1] if ":" in checked.path else None), env)
 

@@ -36,6 +36,7 @@ from lcla_data.cli import run_cli
 from lcla_data.engine import ExecutorConfig
 from recorders.episodes import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent, run_episodes
 from recorders.expert.analysis import noisy_latent_policy
+from recorders.expert.checkpoint_config import check_observation_env
 from recorders.expert.spec import PAPER_NOISE_SUCCESS_RATE
 from recorders.metrics import summarise
 from recorders.sim.config import LIGHT_LEVELS, EnvConfig
@@ -185,7 +186,6 @@ def evaluate_agent(
     record)`` is called as each episode played ends (position in the jobs played). Seconds and episodes/s are
     those of the episodes played (``episodes_per_s`` None when none was). ``share`` (a task of a distributed run,
     ``models.eval.distributed.JobShare``): play only its jobs; ``records`` then holds those only."""
-    from recorders.expert.checkpoint import check_observation_env  # lazy: torch
     from recorders.expert.network import FrozenExpert  # lazy: torch
 
     if isinstance(getattr(agent, "model", None), FrozenExpert):  # StateAgent.expert: only in the world it knows
@@ -500,7 +500,6 @@ def run_noise(
     """The expert with N(0, sigma^2 I) added to its d_z = 256 latent before the frozen head, per room. One noise
     generator per (room, protocol, sigma) block, drawn call by call: an interrupted block is played again whole."""
     from recorders.expert import load_expert  # lazy: torch
-    from recorders.expert.checkpoint import check_observation_env  # lazy: torch
 
     (path,) = checked
     expert = load_expert(path.split(":", 1)[1] if ":" in path else None)

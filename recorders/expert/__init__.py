@@ -32,7 +32,7 @@ from .spec import (
 _LAZY = {
     "ExpertActor": "network",
     "FrozenExpert": "network",
-    "ExpertCheckpointError": "checkpoint",
+    "ExpertCheckpointError": "checkpoint_config",
     "load_expert": "checkpoint",
     "save_expert": "checkpoint",
 }

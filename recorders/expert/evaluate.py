@@ -26,6 +26,8 @@ from recorders.sim import load_room
 from recorders.sim.config import EnvConfig
 from recorders.sim.controllers import goal_seeking_policy
 
+from .checkpoint_config import check_observation_env
+
 logger = logging.getLogger(__name__)
 
 PolicyFn = Callable[[np.ndarray], np.ndarray]
@@ -157,7 +159,7 @@ def run_eval(cfg: EvalConfig) -> EvalResult | dict[str, Any]:
     """Evaluate the expert (or the scripted baseline) per ``cfg``, log the table, write the JSON."""
     import torch
 
-    from .checkpoint import check_observation_env, load_expert  # lazy: torch
+    from .checkpoint import load_expert  # lazy: torch
 
     torch.set_num_threads(1)
     if cfg.scripted:

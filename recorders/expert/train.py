@@ -26,11 +26,13 @@ from lcla_data.cli import check_choices, run_cli
 from lcla_data.files import read_json
 from recorders.sim import make_env
 
+from .checkpoint_config import ExpertCheckpointError, check_observation_env
 from .dagger import build_labelling_envs, run_dagger, validate_dagger
 from .evaluate import evaluate_policy
 from .hyperparameters import renamed_flags
 from .objective import wrap_training_reward
 from .room_pool import RoomPoolEnv, split_rooms, training_rooms
+from .spec import CONFIG_NAME, WEIGHTS_NAME
 from .train_config import TrainConfig, command_line, expert_config, run_commit
 
 logger = logging.getLogger(__name__)
@@ -184,13 +186,7 @@ def export(cfg: TrainConfig, source: Path, target: Path) -> None:
     (``cfg.env``'s physics and observation fields, no colour randomisation)."""
     from hub_cards.expert import write_card  # lazy: upward (UPWARD_EXCEPTIONS)
 
-    from .checkpoint import (  # lazy: torch
-        CONFIG_NAME,
-        WEIGHTS_NAME,
-        ExpertCheckpointError,
-        check_observation_env,
-        load_expert,
-    )
+    from .checkpoint import load_expert  # lazy: torch
 
     expert = load_expert(source)
     evaluation: dict[str, Any] = {}

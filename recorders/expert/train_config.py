@@ -15,6 +15,7 @@ from typing import Any, Literal
 
 from recorders.sim.config import EnvConfig
 
+from .checkpoint_config import git_commit
 from .hyperparameters import DaggerConfig, PPOConfig, WarmStartConfig
 
 VecEnv = Literal["dummy", "subproc"]
@@ -91,8 +92,6 @@ def algorithm(cfg: TrainConfig) -> str:
 def run_commit() -> str:
     """The code's git commit when this process first asks (``train`` asks at its start, so edits made while a long
     run trains do not count as the code it ran)."""
-    from .checkpoint import git_commit  # lazy: torch
-
     return git_commit()
 
 
