@@ -33,6 +33,7 @@ from typing import Any
 from lcla_data.augment import AugmentConfig, augment_dataset
 from models import results_analysis as gap
 from models.eval.evaluate import LclaEvalConfig, run_eval
+from models.policy_types import DEFAULT_BACKBONE
 from models.results_report import commit, machine, write_report
 from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
 from models.train import TrainConfig, TrainDatasetConfig, train
@@ -273,7 +274,6 @@ def resolve_backbone(cfg: Any, out: Path) -> tuple[str, str]:
     """(backbone id or directory, a one-line description) per the module docstring."""
     from models.backbones.base import BackboneError  # lazy: torch
     from models.backbones.loading import resolve_snapshot  # lazy: torch
-    from models.policies.common.configuration_common import DEFAULT_BACKBONE  # lazy: lerobot
 
     if cfg.backbone:
         return cfg.backbone, f"backbone {cfg.backbone}"
@@ -556,7 +556,6 @@ def run_ablations(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
 
 def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
     """The results preset under ``cfg.output_dir`` (``models.demo.PipelineConfig``); returns the summary."""
-    from models.policies.common.configuration_common import DEFAULT_BACKBONE  # lazy: lerobot
 
     preset = PRESETS["results"]
     if cfg.image_size:

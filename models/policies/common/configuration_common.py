@@ -12,10 +12,9 @@ from lerobot.optim import AdamWConfig
 from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 
 from lcla_data import schema
+from models.policy_types import DEFAULT_BACKBONE
 
 from .loss import LAMBDA_ACTION, LAMBDA_CONTRAST
-
-DEFAULT_BACKBONE = "lcla-tiny"  # the embedded backbone pretrained on procedural rooms (DESIGN.md)
 
 
 def default_train_views() -> list[str]:
