@@ -36,7 +36,6 @@ from lcla_data.dataset import check_dataset_expert, open_dataset
 from lcla_data.files import check_safetensors, read_json
 from lcla_data.hub import check_can_push, push_folder
 from lcla_data.info import read_info
-from models.embeddings.cache import EmbeddingCache, default_directory, plan_caches
 from models.policy_types import PolicyType
 from models.run_log import Curve, RunLog, write_checkpoint
 
@@ -208,6 +207,7 @@ class Features:
 def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, Any]:
     """One embedding cache per cached view (``plan_caches``: all views, the camera view only, or none, logged in one
     line with what it needs and what is free); the views without one are encoded on the fly every step."""
+    from models.embeddings.cache import EmbeddingCache, default_directory, plan_caches  # lazy: numpy
 
     backbone = policy.backbone
     if not cfg.cache or cfg.cache_views == "on_the_fly":

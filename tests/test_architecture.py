@@ -11,10 +11,10 @@ The layering (docs/architecture.md): ``hub_cards -> models -> recorders -> lcla_
 the backbone interface and the packages that use it import what ``MODELS_MAY_IMPORT`` allows.
 
 First-party imports sit at the top of their module. One inside a function carries ``# lazy: <library>``, naming the
-``HEAVY`` library it keeps out of its module's import (read from the source as well: the library must be one that
-the imported module, its packages or what they import in turn import at their top, and one the importing module
-does not import already), ``# lazy: upward`` for an ``UPWARD_EXCEPTIONS`` arrow, or ``# lazy: __main__`` for a
-package importing its own console script's module (``python -m`` would find it imported already).
+``HEAVY`` library (or numpy: ``DEFERRABLE``) it keeps out of its module's import, checked from the source: one that
+the imported module, its packages or what they import in turn import at their top, and the importing module does
+not import already. Or ``# lazy: upward`` for an ``UPWARD_EXCEPTIONS`` arrow, or ``# lazy: __main__`` for a package
+importing its own console script's module (``python -m`` would find it imported already).
 """
 
 from __future__ import annotations
@@ -79,6 +79,9 @@ SIM_LAYERS = (
 # and a first-party module that imports one at its top is itself imported inside functions, its line marked
 # ``# lazy: <library>`` (docs/conventions.md). Every other first-party import sits at the top of its module.
 HEAVY = ("torch", "transformers", "lerobot", "mujoco", "rerun", "stable_baselines3", "datatrove")
+# numpy is not one (most modules import it at their top), but lcla-train imports it for nothing before its command
+# runs: its --help answers in 0.3 s without it, 0.5 s with it (two busy cores), so an import may defer it, marked.
+DEFERRABLE = (*HEAVY, "numpy")
 LAZY_MARK = re.compile(r"#\s*lazy:\s*([\w.]+)")  # ``# lazy: torch``; ``# lazy: upward``; ``# lazy: __main__``
 # The console scripts' modules (pyproject.toml). A package's __init__ imports one only inside a function, marked
 # ``# lazy: __main__``: ``python -m hub_cards.cli`` runs the package first, and would find the module imported already.
@@ -279,13 +282,13 @@ def _with_packages(names: set[str]) -> set[str]:
 
 def _heavy_names(node: ast.Import | ast.ImportFrom) -> set[str]:
     names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] * (not node.level)
-    return {name.split(".")[0] for name in names} & set(HEAVY)
+    return {name.split(".")[0] for name in names} & set(DEFERRABLE)
 
 
 @cache
 def heavy_at_import(module: str) -> frozenset[str]:
-    """The ``HEAVY`` libraries that importing ``module`` (or running a script of ``_scripts()``) imports: at its top,
-    its packages' tops and those of every first-party module these import in turn."""
+    """The ``DEFERRABLE`` libraries that importing ``module`` (or running a script of ``_scripts()``) imports: at its
+    top, its packages' tops and those of every first-party module these import in turn."""
     seen: set[str] = set()
     work = [module]
     heavy: set[str] = set()
@@ -408,6 +411,11 @@ def test_lazy_marks_see_through_lazy_packages_and_package_inits():
     assert heavy_at_import("lcla_data.cli") == frozenset()
 
 
+def test_lcla_train_and_lcla_dataset_import_no_numpy_before_their_command():
+    assert "numpy" not in heavy_at_import("models.train")  # --help in 0.3 s, not 0.5 s (DEFERRABLE)
+    assert "numpy" not in heavy_at_import("lcla_data.dataset_cli")
+
+
 def test_function_level_first_party_imports_name_the_heavy_library_they_defer():
     """A first-party import inside a function is one that would make its module import a ``HEAVY`` library it does
     not import already (``# lazy: torch``) or an ``UPWARD_EXCEPTIONS`` arrow (``# lazy: upward``); every other one
@@ -440,7 +448,7 @@ def test_function_level_first_party_imports_name_the_heavy_library_they_defer():
                 if path.name != "__init__.py" or not targets <= set(SCRIPT_MODULES):
                     wrong.append(f"{where}\n    not a package importing one of its console-script modules")
             elif marks[0] not in deferred:
-                imports = ", ".join(sorted(deferred)) or f"none of {', '.join(HEAVY)}"
+                imports = ", ".join(sorted(deferred)) or f"none of {', '.join(DEFERRABLE)}"
                 wrong.append(f"{where}\n    defers {imports} (not {marks[0]}, or it is imported at the top already)")
     assert not wrong, "function-level first-party imports (docs/conventions.md, Imports):\n" + "\n".join(wrong)
     grown = {m: n for m, n in unmarked.items() if m in UNMARKED_LAZY_IMPORTS and n > UNMARKED_LAZY_IMPORTS[m]}
