@@ -111,10 +111,17 @@ def _check_expert(path: str) -> CheckedPolicy:
 
 def check_expert_world(checked: CheckedPolicy, env: Any) -> None:
     """The expert of ``checked`` acts only in the world it was trained in: ``env`` must match its physics and
-    observation flags (``recorders.expert.checkpoint.check_observation_env``, one line naming the flags)."""
+    observation flags (``recorders.expert.checkpoint.check_observation_env``, one line naming the flags). An lcla
+    checkpoint's expert (``expert_path``) likewise: its latents and actions were that expert's, in its world."""
     from recorders.expert import load_expert
-    from recorders.expert.checkpoint import check_observation_env
+    from recorders.expert.checkpoint import ExpertCheckpointError, check_observation_env
 
+    if checked.kind == "lcla":  # aligned to (or cloned from) its expert's actions in that expert's world
+        try:
+            check_observation_env(load_expert(checked.config.expert_path), env)
+        except ExpertCheckpointError as exc:
+            raise ExpertCheckpointError(f"{checked.path}: its expert {exc}") from None
+        return
     check_observation_env(load_expert(checked.path.split(":", 1)[1] if ":" in checked.path else None), env)
 
 

@@ -100,7 +100,7 @@ def check_run(cfg: Any) -> dict[str, CheckedPolicy]:
     if not checked:
         raise FileNotFoundError(f"policies: none of {policy_paths(cfg)} is on disk; expected at least one checkpoint")
     for c in checked.values():
-        if c.kind == "expert":  # only in the world it was trained in (physics, observation flags)
+        if c.kind in ("expert", "lcla"):  # only in the (lcla: its expert's) world: physics, observation flags
             check_expert_world(c, cfg.env)
         if cfg.policy.backbone and c.kind != "lcla":
             raise ValueError(

@@ -115,6 +115,20 @@ def test_an_expert_is_evaluated_only_in_its_own_world(tmp_path):
     assert results["protocols"]["paper"]["expert"]["room_a"]["episodes"] == 1
 
 
+def test_an_lcla_checkpoint_is_evaluated_only_in_its_experts_world(tmp_path, policy_checkpoints):
+    """A policy aligned to expert v1 (the results preset's control) acts in v1's world: lcla-eval refuses the
+    default world in one line naming the checkpoint and v1's flags, before any episode (it ran silently before)."""
+    import shutil
+
+    checkpoint = tmp_path / "lclaa_v1"
+    shutil.copytree(policy_checkpoints["lclaa"], checkpoint)
+    config = json.loads((checkpoint / "config.json").read_text())
+    (checkpoint / "config.json").write_text(json.dumps({**config, "expert_path": "v1"}))
+    with pytest.raises(ValueError, match=rf"^{checkpoint}: its expert .*room_a/config.json: .*--env.physics v0"):
+        _eval(tmp_path / "out", [str(checkpoint)], goals=GOALS[:1])
+    assert not list(tmp_path.rglob("episodes.jsonl"))
+
+
 def test_lcla_eval_plays_identical_episodes_for_every_num_envs(tmp_path, policy_checkpoints):
     """``lcla-eval --exact_batching=true`` runs every policy call on exactly 8 rows, so it writes the same
     episodes, every field bit for bit, with 1 env, with 4 envs stepping together and with 4 envs in two threads

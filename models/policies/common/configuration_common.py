@@ -31,8 +31,9 @@ class LCLACommonConfig(PreTrainedConfig):
 
     Args:
         backbone: Id or local path of the frozen vision-language backbone (``models.backbones``).
-        expert_path: Directory of the frozen expert checkpoint, or a shipped expert's name (``v5``, or ``v1`` = ``room_a``,
-            which acts in ``recorders.sim.config.V0_WORLD``); ``None`` is the shipped default expert (``recorders.expert.DEFAULT_CHECKPOINT``, the newest).
+        expert_path: Directory of the frozen expert checkpoint, or a shipped expert's name (``v5``, or ``v1`` =
+            ``room_a``, which acts in ``recorders.sim.config.V0_WORLD``); ``None`` is the shipped default expert
+            (``recorders.expert.DEFAULT_CHECKPOINT``, the newest).
         latent_dim: d_z, the expert latent tap the policy predicts (must be one of the expert's taps).
         camera: The image key read at deployment (``select_action``).
         train_views: Image keys folded into the training batch as independent samples with the same
