@@ -213,7 +213,32 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
         *val_rows,
         "",
     ]
-    return "\n".join(lines)
+    return "\n".join(lines + backbone_probe_section(summary))
+
+
+def backbone_probe_section(summary: dict[str, Any]) -> list[str]:
+    """The backbone's own goal probe (``probe.json`` beside its weights, ``lcla-pretrain-tiny``'s probe): top-1 of
+    the room's goal prompts against camera frames, per room and light, next to chance and the untrained backbone."""
+    probe = Path(str(summary.get("backbone", ""))) / "probe.json"
+    if not probe.is_file():
+        return []
+    found = json.loads(probe.read_text())
+    rows = [
+        f"| {ROOM_LABEL.get(r['room'], r['room'])} | {r['light']} | {r['labels']} | {r['frames']} | "
+        f"{_pct(r['chance'])} | {_pct(r['baseline_top1'])} | {_pct(r['top1'])} |"
+        for r in found["rows"]
+    ]
+    return [
+        "",
+        f"**4. The backbone.** Its goal probe ({probe.name} beside the weights): which of the room's goal prompts "
+        f'("{found["template"]}") a camera frame matches best, top-1. The policies read goals through these '
+        "embeddings; a goal the backbone confuses is a goal the policy has to find by wandering.",
+        "",
+        "| Room | light | goals | frames | chance (%) | untrained backbone (%) | backbone (%) |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
 
 
 def plot_curves(summary: dict[str, Any], path: Path) -> Path | None:

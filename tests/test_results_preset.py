@@ -116,3 +116,19 @@ def test_the_expert_v1_control_evaluates_in_v1s_world_which_lcla_evals_expert_ch
     check_expert_world(v1, control.env)
     with pytest.raises(ExpertCheckpointError, match="path_hint"):
         check_expert_world(v1, eval_config(tmp_path, "main", ["expert:v1"], PRESETS["results"], cfg).env)
+
+
+def test_the_report_shows_the_backbones_goal_probe_from_its_probe_json(tmp_path):
+    """docs/results.md sets the backbone's own probe (top-1 of the goal prompts per room and light) beside the
+    policies; a backbone without probe.json adds no section."""
+    from models.backbones.loading import resolve_snapshot
+    from models.results_report import backbone_probe_section
+
+    backbone = resolve_snapshot("lcla-tiny")
+    probe = json.loads((backbone / "probe.json").read_text())
+    lines = backbone_probe_section({"backbone": str(backbone)})
+    rows = [line for line in lines if line.startswith("| Room")][1:]
+    assert len(rows) == len(probe["rows"]) > 0
+    first = probe["rows"][0]
+    assert f"| {100 * first['top1']:.1f} |" in rows[0] and f"| {100 * first['chance']:.1f} |" in rows[0]
+    assert backbone_probe_section({"backbone": str(tmp_path)}) == []
