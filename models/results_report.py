@@ -213,7 +213,66 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
         *val_rows,
         "",
     ]
-    return "\n".join(lines + backbone_probe_section(summary))
+    return "\n".join(lines + backbone_probe_section(summary) + reading_section(summary, protocols))
+
+
+def _sr(by_protocol: dict[str, dict[str, Any]], room: str) -> float:
+    """One room's SR over the protocols of ``{protocol: {room: summary}}`` (episode-weighted)."""
+    return pooled(room, {p: {"x": rooms} for p, rooms in by_protocol.items()}, "x")["success_rate"]
+
+
+def _both(by_protocol: dict[str, dict[str, Any]]) -> str:
+    return f"{_pct(_sr(by_protocol, 'room_a'))} / {_pct(_sr(by_protocol, 'room_b'))} %"
+
+
+def _policy_rows(results: str, key: str) -> dict[str, dict[str, Any]]:
+    return {p: rows[key] for p, rows in json.loads(Path(results).read_text())["protocols"].items() if key in rows}
+
+
+def reading_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]]) -> list[str]:
+    """What the measurements above say, as sentences built from their numbers (SR Room A / B, both protocols
+    pooled); each claim is printed only where its numbers hold."""
+    found, out = summary["analysis"], []
+    main = {p: rows["lclaa"] for p, rows in protocols.items() if "lclaa" in rows}
+    if not main:
+        return []
+    lcla = _both(main)
+    hint, oracle = found.get("hint"), found.get("oracle")
+    if hint:
+        out.append(f"- The expert without the pursuit-hint slot reaches {_both(hint['sr_without_hint'])}.")
+    for name, item in (found.get("latent_noise") or {}).items():
+        line = (
+            f"- Independent per-step latent error of {LABEL.get(name, name)}'s validation size leaves the expert at "
+            f"{_both(item['sr'])}"
+        )
+        noise_ok = min(_sr(item["sr"], r) for r in ROOMS) >= 0.9
+        policy = {p: rows[name] for p, rows in protocols.items() if name in rows}
+        if noise_ok and policy and max(pooled(r, protocols, name)["success_rate"] for r in ROOMS) < 0.8:
+            line += (
+                f", where {LABEL.get(name, name)} itself reaches {_both(policy)}: the size of its error is not what "
+                "fails, its structure is (errors that persist along a trajectory and grow off the recorded states)"
+            )
+        out.append(line + ".")
+    rounds = (found.get("oracle_online") or {}).get("rounds", [])
+    if oracle:
+        line = f"- On the privileged state the same recipe reaches {_both(oracle['sr'])} offline"
+        if len(rounds) > 1:
+            line += f", and {_both(rounds[-1]['sr'])} after {rounds[-1]['round']} on-policy rounds"
+        out.append(line + f"; on lcla-tiny's frames LCLA reaches {lcla} (main evaluation).")
+    scale = found.get("scale") or {}
+    if scale:
+        points = [f"{float(f):g}: {_both(_policy_rows(item['results'], 'lclaa'))}" for f, item in scale.items()]
+        out.append(f"- Data: LCLA on a fraction of the training episodes, {'; '.join(points)}; all of them: {lcla}.")
+    control = found.get("expert_v1")
+    if control:
+        v1 = _policy_rows(control["results"], "expert")
+        aligned = _policy_rows(control["results"], "lclaa")
+        v5 = {p: rows["expert"] for p, rows in protocols.items() if "expert" in rows}
+        out.append(
+            f"- Control without the hint: expert v1 reaches {_both(v1)} in its world, LCLA aligned to it "
+            f"{_both(aligned)} (LCLA aligned to v5: {lcla}; v5 itself {_both(v5)})."
+        )
+    return ["", "**5. Reading the measurements** (SR Room A / Room B, both protocols pooled)", "", *out, ""]
 
 
 def backbone_probe_section(summary: dict[str, Any]) -> list[str]:

@@ -132,3 +132,21 @@ def test_the_report_shows_the_backbones_goal_probe_from_its_probe_json(tmp_path)
     first = probe["rows"][0]
     assert f"| {100 * first['top1']:.1f} |" in rows[0] and f"| {100 * first['chance']:.1f} |" in rows[0]
     assert backbone_probe_section({"backbone": str(tmp_path)}) == []
+
+
+def test_the_reading_of_the_measurements_prints_a_claim_only_where_its_numbers_hold():
+    """docs/results.md's sentences come from the run: 'the size of the error is not what fails' appears only when the
+    expert with the policy's latent error still succeeds (>= 90 %) while the policy does not (< 80 %)."""
+    from models.results_report import reading_section
+
+    def rows(sr: float) -> dict:
+        return {room: {"success_rate": sr, "episodes": 10} for room in ("room_a", "room_b")}
+
+    protocols = {"paper": {"lclaa": rows(0.3), "expert": rows(1.0)}}
+
+    def text(noise_sr: float) -> str:
+        summary = {"analysis": {"latent_noise": {"lclaa": {"sigma": 0.5, "sr": {"paper": rows(noise_sr)}}}}}
+        return "\n".join(reading_section(summary, protocols))
+
+    assert "leaves the expert at 95.0 / 95.0 %, where LCLA (LCLAA) itself reaches 30.0 / 30.0 %" in text(0.95)
+    assert "is not what fails" in text(0.95) and "is not what fails" not in text(0.5)
