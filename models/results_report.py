@@ -229,6 +229,20 @@ def _policy_rows(results: str, key: str) -> dict[str, dict[str, Any]]:
     return {p: rows[key] for p, rows in json.loads(Path(results).read_text())["protocols"].items() if key in rows}
 
 
+def _first_episodes(episodes: str, n: int) -> dict[str, dict[str, Any]]:
+    """``{protocol: {room: {success_rate, episodes}}}`` of an ``episodes.jsonl`` over its first ``n`` episodes per goal
+    (the seeds the diagnostics ran: a like-for-like row for them)."""
+    found: dict[str, dict[str, list[float]]] = {}
+    for line in Path(episodes).read_text().splitlines():
+        row = json.loads(line)
+        if row["index"] < n:
+            found.setdefault(row["protocol"], {}).setdefault(row["room"], []).append(row["is_success"])
+    return {
+        p: {r: {"success_rate": sum(x) / len(x), "episodes": len(x)} for r, x in rooms.items()}
+        for p, rooms in found.items()
+    }
+
+
 def reading_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]]) -> list[str]:
     """What the measurements above say, as sentences built from their numbers (SR Room A / B, both protocols
     pooled); each claim is printed only where its numbers hold."""
@@ -237,6 +251,10 @@ def reading_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]
     if not main:
         return []
     lcla = _both(main)
+    n = summary.get("analysis_episodes_per_goal")
+    episodes = (summary.get("evaluated", {}).get("lclaa") or {}).get("episodes")
+    if n and episodes and Path(episodes).is_file():  # the main evaluation on the diagnostics' own seeds
+        lcla += f" (on the diagnostics' {n} seeds per goal: {_both(_first_episodes(episodes, n))})"
     hint, oracle = found.get("hint"), found.get("oracle")
     if hint:
         out.append(f"- The expert without the pursuit-hint slot reaches {_both(hint['sr_without_hint'])}.")
@@ -258,7 +276,7 @@ def reading_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]
         line = f"- On the privileged state the same recipe reaches {_both(oracle['sr'])} offline"
         if len(rounds) > 1:
             line += f", and {_both(rounds[-1]['sr'])} after {rounds[-1]['round']} on-policy rounds"
-        out.append(line + f"; on lcla-tiny's frames LCLA reaches {lcla} (main evaluation).")
+        out.append(line + f"; on lcla-tiny's frames LCLA (main evaluation) reaches {lcla}.")
     scale = found.get("scale") or {}
     if scale:
         points = [f"{float(f):g}: {_both(_policy_rows(item['results'], 'lclaa'))}" for f, item in scale.items()]
