@@ -201,7 +201,7 @@ def _train(
         steps=cfg.steps,
         batch_size=cfg.batch_size,
         num_workers=0,
-        cache_dir=out / "cache",
+        cache_dir=out / ("cache" if expert is None else f"cache_{expert}"),  # one cache directory per dataset
         seed=cfg.seed,
         progress=cfg.progress,
         save_every=cfg.save_every,
