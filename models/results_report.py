@@ -253,8 +253,10 @@ def reading_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]
     lcla = _both(main)
     n = summary.get("analysis_episodes_per_goal")
     episodes = (summary.get("evaluated", {}).get("lclaa") or {}).get("episodes")
-    if n and episodes and Path(episodes).is_file():  # the main evaluation on the diagnostics' own seeds
-        lcla += f" (on the diagnostics' {n} seeds per goal: {_both(_first_episodes(episodes, n))})"
+    same = _first_episodes(episodes, n) if n and episodes and Path(episodes).is_file() else None
+    if same:  # the main evaluation on the diagnostics' own seeds
+        lcla += f" (on the diagnostics' {n} seeds per goal: {_both(same)})"
+    same = same or main
     hint, oracle = found.get("hint"), found.get("oracle")
     if hint:
         out.append(f"- The expert without the pursuit-hint slot reaches {_both(hint['sr_without_hint'])}.")
@@ -272,23 +274,50 @@ def reading_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]
             )
         out.append(line + ".")
     rounds = (found.get("oracle_online") or {}).get("rounds", [])
+    recipe_ok = len(rounds) > 1 and min(_sr(rounds[-1]["sr"], r) for r in ROOMS) >= 0.95
     if oracle:
         line = f"- On the privileged state the same recipe reaches {_both(oracle['sr'])} offline"
         if len(rounds) > 1:
             line += f", and {_both(rounds[-1]['sr'])} after {rounds[-1]['round']} on-policy rounds"
         out.append(line + f"; on lcla-tiny's frames LCLA (main evaluation) reaches {lcla}.")
-    scale = found.get("scale") or {}
+    scale, data_flat = found.get("scale") or {}, False
     if scale:
-        points = [f"{float(f):g}: {_both(_policy_rows(item['results'], 'lclaa'))}" for f, item in scale.items()]
-        out.append(f"- Data: LCLA on a fraction of the training episodes, {'; '.join(points)}; all of them: {lcla}.")
-    control = found.get("expert_v1")
+        curve = {float(f): _policy_rows(item["results"], "lclaa") for f, item in scale.items()} | {1.0: same}
+        points = "; ".join(f"{f:g}: {_both(rows)}" for f, rows in sorted(curve.items()))
+        spread = max(
+            max(_sr(r, room) for r in curve.values()) - min(_sr(r, room) for r in curve.values()) for room in ROOMS
+        )
+        data_flat = spread < 0.10
+        out.append(
+            f"- Data: LCLA on a fraction of the training episodes (the diagnostics' seeds), {points}"
+            + (
+                f": flat within {100 * spread:.0f} points, more data of this kind is not the lever here."
+                if data_flat
+                else "."
+            )
+        )
+    control, hint_not_it = found.get("expert_v1"), False
     if control:
         v1 = _policy_rows(control["results"], "expert")
         aligned = _policy_rows(control["results"], "lclaa")
         v5 = {p: rows["expert"] for p, rows in protocols.items() if "expert" in rows}
+        share = {
+            k: sum(_sr(a, r) for r in ROOMS) / max(sum(_sr(e, r) for r in ROOMS), 1e-9)
+            for k, (a, e) in {"v1": (aligned, v1), "v5": (same, v5)}.items()
+        }
+        hint_not_it = share["v1"] <= share["v5"]
         out.append(
             f"- Control without the hint: expert v1 reaches {_both(v1)} in its world, LCLA aligned to it "
-            f"{_both(aligned)} (LCLA aligned to v5: {lcla}; v5 itself {_both(v5)})."
+            f"{_both(aligned)}, {100 * share['v1']:.0f} % of its expert's SR (aligned to v5, on the same seeds: "
+            f"{100 * share['v5']:.0f} %)"
+            + (": removing the hint does not bring LCLA closer to its expert." if hint_not_it else ".")
+        )
+    if recipe_ok and data_flat and hint_not_it and max(_sr(main, r) for r in ROOMS) < 0.8:
+        out.append(
+            "- So what limits LCLA here is neither the recipe (on the state, with on-policy rounds, it reaches the "
+            "expert), nor the hint, nor the amount of data: it is what the backbone's frame embeddings tell about "
+            "the robot's state. What is left to change is the backbone (the paper's SigLIP2: docs/reproducing.md; "
+            "or a better lcla-tiny); image on-policy rounds on these embeddings are measured in docs/online.md."
         )
     return ["", "**5. Reading the measurements** (SR Room A / Room B, both protocols pooled)", "", *out, ""]
 

@@ -150,3 +150,30 @@ def test_the_reading_of_the_measurements_prints_a_claim_only_where_its_numbers_h
 
     assert "leaves the expert at 95.0 / 95.0 %, where LCLA (LCLAA) itself reaches 30.0 / 30.0 %" in text(0.95)
     assert "is not what fails" in text(0.95) and "is not what fails" not in text(0.5)
+
+
+def test_the_reading_calls_the_data_curve_flat_and_the_control_no_closer_only_from_their_numbers(tmp_path):
+    """The data-scale and expert-v1 sentences compare like for like and conclude only where the numbers say so."""
+    from models.results_report import reading_section
+
+    def rows(a: float, b: float) -> dict:
+        return {"room_a": {"success_rate": a, "episodes": 10}, "room_b": {"success_rate": b, "episodes": 10}}
+
+    def results(name: str, **policies) -> str:
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps({"protocols": {"paper": policies}}))
+        return str(path)
+
+    protocols = {"paper": {"lclaa": rows(0.3, 0.3), "expert": rows(1.0, 1.0)}}
+
+    def text(quarter: float, aligned_v1: float) -> str:
+        analysis = {
+            "scale": {"0.25": {"results": results(f"q{quarter}", lclaa=rows(quarter, 0.3))}},
+            "expert_v1": {"results": results(f"c{aligned_v1}", expert=rows(0.5, 0.5), lclaa=rows(aligned_v1, 0.1))},
+        }
+        return "\n".join(reading_section({"analysis": analysis}, protocols))
+
+    assert "0.25: 25.0 / 30.0 %; 1: 30.0 / 30.0 %: flat within 5 points" in text(0.25, 0.05)
+    assert "flat within" not in text(0.05, 0.05)
+    assert "20 % of its expert's SR (aligned to v5, on the same seeds: 30 %): removing the hint" in text(0.25, 0.1)
+    assert "removing the hint" not in text(0.25, 0.4)
