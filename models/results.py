@@ -630,6 +630,7 @@ def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
         "policy_args": {k: list(v) for k, v in preset.policy_args.items()},
         "backbone": backbone,
         "backbone_note": backbone_note,
+        "device": cfg.device,
         "dataset": recorded["dataset"],
         "augmented": augmented,
         "trained": trained,

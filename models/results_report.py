@@ -413,6 +413,12 @@ def commit() -> str:
         return "unknown"
 
 
+def _rows_device(rows: dict[str, Any]) -> str | None:
+    """The device the rows record (None if a row predates the field: the run's ``--device`` then names it)."""
+    devices = {str(r["device"]) for r in rows.values() if r.get("device")}
+    return ", ".join(sorted(devices)) if devices and all(r.get("device") for r in rows.values()) else None
+
+
 def write_report(out: Path, summary: dict[str, Any], docs: bool = False, argv: list[str] | None = None) -> Path:
     """``out/results.md`` (and ``docs/results.md`` with ``docs``) from ``summary`` and the files it names."""
     protocols = load_rows(summary)
@@ -448,7 +454,7 @@ def write_report(out: Path, summary: dict[str, Any], docs: bool = False, argv: l
         "",
     ]
     for protocol, rows in protocols.items():
-        parts += [main_table(rows, protocol), ""]
+        parts += [main_table(rows, protocol, _rows_device(rows) or summary.get("device")), ""]
     parts += ["## Every metric", ""]
     for protocol, rows in protocols.items():
         parts += [field_table(rows, protocol), ""]
