@@ -116,24 +116,27 @@ class EpisodeRun:
     """One episode of one env, stepped by whoever holds it: the episode loop ``run_episodes`` and the recorder share.
 
     Built, it resets ``env`` with the episode's ``seed`` and ``goal`` (``mj_resetData`` and a reseeded generator, so
-    the episode depends on them only); ``state`` is then the latest observation and ``image`` its camera frame
-    (``render()``, when given: ``env.render`` or a shared ``EgoRenderer``'s draw of ``env``). ``step(action)``
-    steps the env and returns whether the episode ended; a step that does not end it renders the next frame, and
-    the one that does leaves ``info``, the final step's (``is_success``, ``collision``, ``timeout``,
-    ``path_length``, ...: ``outcome_name``, ``recorders.metrics.episode_record``). ``timings``, when given, gains
-    the seconds of each step under ``"step"`` and of each frame after a step under ``"render"`` (``PHASES``)."""
+    the episode depends on them only; ``goal=None``: the env draws one from its generator); ``state`` is then the
+    latest observation and ``image`` its camera frame (``render()``, when given: ``env.render`` or a shared
+    ``EgoRenderer``'s draw of ``env``). ``step(action)`` steps the env, keeps the step's ``reward`` (the env's, or
+    its wrapper's: the planner's demonstrations discount the training objective's) and returns whether the episode
+    ended; a step that does not end it renders the next frame, and the one that does leaves ``info``, the final
+    step's (``is_success``, ``collision``, ``timeout``, ``path_length``, ...: ``outcome_name``,
+    ``recorders.metrics.episode_record``). ``timings``, when given, gains the seconds of each step under ``"step"``
+    and of each frame after a step under ``"render"`` (``PHASES``)."""
 
     def __init__(
         self,
         env: Any,
         seed: int,
-        goal: str,
+        goal: str | None,
         render: Callable[[], np.ndarray] | None = None,
         timings: dict[str, float] | None = None,
     ):
         self.env, self._render, self._timings = env, render, timings
         self.state, self.reset_info = env.reset(seed=seed, options={"goal": goal})
         self.image = render() if render is not None else None
+        self.reward = 0.0  # the latest step's
         self.info: dict[str, Any] | None = None  # the final step's, once the episode has ended
 
     @property
@@ -144,7 +147,7 @@ class EpisodeRun:
         """Step with ``action``; True when this step ended the episode (success, collision or timeout)."""
         clock, timings = time.perf_counter, self._timings
         t0 = clock()
-        self.state, _, terminated, truncated, info = self.env.step(action)
+        self.state, self.reward, terminated, truncated, info = self.env.step(action)
         t1 = clock()
         if timings is not None:
             timings["step"] += t1 - t0

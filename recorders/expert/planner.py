@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from recorders.episodes import EpisodeRun, outcome_name
 from recorders.sim.config import EnvConfig
 from recorders.sim.controllers import steer, wrap_angle
 
@@ -99,28 +100,29 @@ def labelled_episodes(
 
     Each step executes, with probability ``beta``, the planner's action + N(0, noise), else ``student(obs)``
     (DAgger's mixture; ``student=None`` is ``beta = 1``). The planner is stateless: it replans the exact
-    geodesic from the current pose every call, so its label depends only on pose, goal and map. Returns
+    geodesic from the current pose every call, so its label depends only on pose, goal and map. Each episode is a
+    ``recorders.episodes.EpisodeRun`` (the one episode loop), its success its ``outcome_name``. Returns
     obs, actions (labels), discounted ``gamma`` returns of the env's reward, success rate, episodes and the
     fraction of steps the student drove."""
     obs_list, act_list, ret_list = [], [], []
     successes = student_steps = 0
     for goal, seed, noise in tqdm(jobs, desc="labelled episodes", unit="ep", mininterval=10.0):
-        obs, _ = env.reset(seed=seed, options={"goal": goal})
+        run = EpisodeRun(env, seed, goal)
         rewards = []
         while True:
             label = planner.action()
-            obs_list.append(obs)
+            obs_list.append(run.state)
             act_list.append(np.clip(label, -label_clip, label_clip))
             if student is not None and rng.random() >= beta:
-                action = np.asarray(student(obs), np.float32)
+                action = np.asarray(student(run.state), np.float32)
                 student_steps += 1
             else:
                 action = np.clip(label + rng.normal(0, noise, 2), -1, 1)
-            obs, reward, term, trunc, info = env.step(action)
-            rewards.append(reward)
-            if term or trunc:
+            ended = run.step(action)
+            rewards.append(run.reward)
+            if ended:
                 break
-        successes += int(info["is_success"])
+        successes += int(outcome_name(run.info) == "success")
         ret, returns = 0.0, []
         for rwd in reversed(rewards):
             ret = rwd + gamma * ret
