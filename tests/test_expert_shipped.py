@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pytest
 
+from recorders.episodes import EpisodeRun, outcome_name
 from recorders.expert import CONFIG_NAME, DEFAULT_CHECKPOINT, WEIGHTS_NAME, load_expert
 from recorders.expert.checkpoint import check_observation_env
 from recorders.sim import V0_WORLD, EnvConfig, make_env
@@ -20,14 +21,19 @@ def expert():
     return load_expert()
 
 
+def play(expert, env, goal: str, seed: int) -> dict:
+    """One episode of ``expert`` in ``env`` (``EpisodeRun``, the one episode loop); its final ``info``."""
+    run = EpisodeRun(env, seed, goal)
+    while not run.step(expert.act(run.state)):
+        pass
+    return run.info
+
+
 def run_episode(expert, goal: str, seed: int, room: str = "room_a", **world) -> dict:
     env = make_env(room, **world)
-    obs, _ = env.reset(seed=seed, options={"goal": goal})
-    while True:
-        obs, _, term, trunc, info = env.step(expert.act(obs))
-        if term or trunc:
-            env.close()
-            return info
+    info = play(expert, env, goal, seed)
+    env.close()
+    return info
 
 
 def test_shipped_checkpoint_files_exist():
@@ -92,12 +98,8 @@ def test_no_successful_episode_is_shorter_than_the_exact_geodesic(expert, room):
     gaps = []
     goals = env.spec_room.goal_names[::3]  # a third of the goals keeps this fast (the full measure: docs/world.md)
     for goal in goals:
-        obs, _ = env.reset(seed=7, options={"goal": goal})
-        while True:
-            obs, _, term, trunc, info = env.step(expert.act(obs))
-            if term or trunc:
-                break
-        if info["is_success"]:
+        info = play(expert, env, goal, seed=7)
+        if outcome_name(info) == "success":
             gaps.append(info["path_length"] - info["shortest_path_length"])
     assert len(gaps) >= len(goals) // 2
     assert min(gaps) >= -0.01, min(gaps)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 
+from recorders.episodes import EpisodeRun
 from recorders.expert import load_expert
 from recorders.expert.evaluate import evaluate_policy, scripted_policy
 from recorders.expert.hyperparameters import PPOConfig, WarmStartConfig
@@ -125,9 +126,10 @@ def _drive(goal: str, waypoints=(), hover_inside: float | None = None, wrap: boo
     if wrap:
         cfg = TrainConfig()
         env = TrainingReward(env, max_facing_reward(env.config.reward, env.config.reward_scale), cfg.collision_penalty)
-    obs, _ = env.reset(seed=0, options={"goal": goal})
+    run = EpisodeRun(env, 0, goal)
     rewards, switch, todo = [], None, list(waypoints)
     while True:
+        obs = run.state
         x, y, yaw = env.unwrapped.robot_pose()
         if todo and np.hypot(todo[0][0] - x, todo[0][1] - y) < 0.3:
             todo.pop(0)
@@ -139,10 +141,10 @@ def _drive(goal: str, waypoints=(), hover_inside: float | None = None, wrap: boo
             action = steer(wrap_angle(np.arctan2(todo[0][1] - y, todo[0][0] - x) - yaw))
         else:
             action = scripted_policy(obs[None])[0]
-        obs, reward, term, trunc, info = env.step(action)
-        rewards.append(reward)
-        if term or trunc:
-            return rewards, switch, info
+        ended = run.step(action)
+        rewards.append(run.reward)
+        if ended:
+            return rewards, switch, run.info
 
 
 def test_paper_reward_at_gamma_099_pays_more_for_hovering_near_the_goal_than_succeeding():
@@ -195,17 +197,21 @@ def test_training_reward_wrapper_charges_the_offset_every_step_and_the_penalty_o
     assert r_wrapped == pytest.approx(r_raw - offset - 50.0)
 
 
+def _planner_episode(env, planner, goal: str, seed: int) -> dict:
+    """One episode driven by ``planner`` (``EpisodeRun``, the one episode loop); its final ``info``."""
+    run = EpisodeRun(env, seed, goal)
+    while not run.step(planner.action()):
+        pass
+    return run.info
+
+
 def test_geodesic_planner_detours_around_the_coffee_table():
     from recorders.expert.planner import GeodesicPlanner
     from recorders.sim import make_env
 
     env = make_env("room_a")
     planner = GeodesicPlanner(env)
-    env.reset(seed=0, options={"goal": "brown_shelf"})
-    while True:
-        *_, term, trunc, info = env.step(planner.action())
-        if term or trunc:
-            break
+    info = _planner_episode(env, planner, "brown_shelf", seed=0)
     assert info["is_success"] and not info["collision"] and info["spl"] > 0.9
     assert info["path_length"] >= info["shortest_path_length"] - 0.01  # L is exact: never beaten
 
@@ -217,11 +223,7 @@ def test_geodesic_planner_succeeds_from_random_starts_in_room_b():
     env = make_env("room_b", start="random")
     planner = GeodesicPlanner(env)
     for goal in ("white_fridge", "silver_sink", "black_piano"):
-        env.reset(seed=5, options={"goal": goal})
-        while True:
-            *_, term, trunc, info = env.step(planner.action())
-            if term or trunc:
-                break
+        info = _planner_episode(env, planner, goal, seed=5)
         assert info["is_success"] and not info["collision"], goal
         assert info["path_length"] >= info["shortest_path_length"] - 0.01
 
