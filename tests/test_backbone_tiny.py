@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from models.pretraining.architecture import TinyModelConfig, build_tokenizer, tokenizer_texts
 from models.pretraining.corpus import CorpusConfig, build_corpus, load_corpus
-from models.pretraining.pretrain import PretrainConfig, TinyModelConfig, build_tokenizer, pretrain, tokenizer_texts
+from models.pretraining.pretrain import PretrainConfig, pretrain
 from models.pretraining.views import VISIBLE_FRACTION, RoomViewer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -200,7 +201,7 @@ def test_pretraining_lowers_the_loss_resumes_and_writes_a_loadable_backbone(corp
 
 
 def test_the_steps_schedule_records_a_resume_only_when_steps_change():
-    from models.pretraining.pretrain import extend_schedule
+    from models.pretraining.schedule import extend_schedule
 
     assert extend_schedule({"step": 0}, 2400) == [{"from_step": 0, "steps": 2400}]
     interrupted = {"step": 1000, "schedule": [{"from_step": 0, "steps": 2400}]}
@@ -215,7 +216,7 @@ def test_the_steps_schedule_records_a_resume_only_when_steps_change():
 def test_batches_hold_few_rooms_and_every_caption_naming_a_label_is_its_positive(corpus, tmp_path):
     from transformers import AutoTokenizer
 
-    from models.pretraining.pretrain import LABEL_TEMPLATES, CaptionBank, draw_frames, frame_label
+    from models.pretraining.objective import LABEL_TEMPLATES, CaptionBank, draw_frames, frame_label
 
     _, records = load_corpus(corpus.root)
     build_tokenizer(tokenizer_texts(records, [10_000, 10_001]), TINY_MODEL).save_pretrained(tmp_path)

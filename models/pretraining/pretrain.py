@@ -27,40 +27,26 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from models.run_log import Curve, RunLog, write_checkpoint
+from models.run_log import Curve, RunLog
 
-from .corpus import CorpusConfig, build_corpus, corpus_texts, load_corpus
+from .architecture import TinyModelConfig, build_tokenizer, image_processor, new_model, tokenizer_texts
+from .checkpoint import load_checkpoint, save_checkpoint
+from .corpus import CorpusConfig, build_corpus, load_corpus
+from .objective import CaptionBank, draw_frames, sigmoid_loss, to_pixels
+from .schedule import extend_schedule, learning_rate
+from .validation import label_ranking_set, label_top1, validation_loss
 
 logger = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint"
 LOG_CSV = "train_log.csv"  # a row every log_every steps; val_loss and val_top1 filled on a checkpoint step's row
 LOSS_CURVES = (Curve(LOG_CSV, "loss", "train"), Curve(LOG_CSV, "val_loss", "validation (held-out rooms)"))
-LABELLED = (0.02, 0.15)  # a frame is labelled when its main object covers >= 2 % and its centre is +- 0.15 of middle
-CENTRAL = (0.02, 0.12)  # validation top-1 frames: as the probe's (>= 2 %, +- 0.12 of the middle)
-
-
-@dataclass
-class TinyModelConfig:
-    """The SigLIP architecture of ``lcla-tiny`` (``transformers.SiglipConfig``): both towers one width."""
-
-    image_size: int = 112  # px, model input side (the corpus's image_size)
-    patch_size: int = 16  # px: (112 / 16)^2 = 49 patch tokens
-    hidden_size: int = 128  # width of both towers and of the pooled embeddings
-    intermediate_size: int = 512  # MLP width
-    num_heads: int = 2  # attention heads per layer
-    vision_layers: int = 4  # vision transformer layers
-    text_layers: int = 3  # text transformer layers
-    max_length: int = 32  # text tokens (SigLIP pads every text to this; its pooled token is the last)
-    vocab_size: int = 1024  # BPE vocabulary of the trained tokenizer
 
 
 @dataclass
@@ -85,292 +71,6 @@ class PretrainConfig:
     save_every: int = 200  # steps between checkpoints
     threads: int = 1  # torch CPU threads (1: on a loaded machine more threads only contend)
     seed: int = 0  # initial weights and batch order
-
-
-def build_tokenizer(texts: list[str], cfg: TinyModelConfig) -> Any:
-    """The BPE tokenizer (SigLIP's special tokens) trained on ``texts`` as a ``PreTrainedTokenizerFast``."""
-    from models.backbones.tiny import SPECIAL_TOKENS, train_tokenizer
-
-    return train_tokenizer(SPECIAL_TOKENS["siglip"], texts, vocab_size=cfg.vocab_size, max_length=cfg.max_length)
-
-
-def tokenizer_texts(records: list[dict[str, Any]], seeds: list[int]) -> list[str]:
-    """Captions, the prompt set of every corpus room, and the catalogue's category and colour words."""
-    from recorders.prompts import room_prompt_set
-    from recorders.sim.catalogue import load_catalogue
-    from recorders.sim.procedural import procedural_room
-
-    texts = corpus_texts(records)
-    for seed in seeds:
-        for goal in room_prompt_set(procedural_room(seed))["goals"].values():
-            texts += [p["text"] for p in goal["prompts"]]
-    catalogue = load_catalogue()
-    words = [c.name.replace("_", " ") for c in catalogue.categories + catalogue.clutter]
-    colors = sorted({color for c in catalogue.categories for color in c.colors})
-    texts += words + colors + [f"{color} {word}" for color in colors for word in words]
-    return texts
-
-
-def tiny_siglip_config(cfg: TinyModelConfig, tokenizer: Any) -> Any:
-    from transformers import SiglipConfig
-
-    tower = {
-        "hidden_size": cfg.hidden_size,
-        "intermediate_size": cfg.intermediate_size,
-        "num_attention_heads": cfg.num_heads,
-    }
-    pad = tokenizer.convert_tokens_to_ids(tokenizer.pad_token)
-    eos = tokenizer.convert_tokens_to_ids(tokenizer.eos_token)
-    text = {
-        **tower,
-        "num_hidden_layers": cfg.text_layers,
-        "vocab_size": len(tokenizer),
-        "max_position_embeddings": cfg.max_length,
-        "pad_token_id": pad,
-        "eos_token_id": eos,
-        "bos_token_id": None,
-        "projection_size": cfg.hidden_size,
-    }
-    vision = {
-        **tower,
-        "num_hidden_layers": cfg.vision_layers,
-        "image_size": cfg.image_size,
-        "patch_size": cfg.patch_size,
-    }
-    return SiglipConfig(text_config=text, vision_config=vision)
-
-
-def new_model(cfg: TinyModelConfig, tokenizer: Any, seed: int) -> Any:
-    """A freshly initialised ``SiglipModel`` with SigLIP's initial temperature and bias."""
-    import torch
-    from transformers import SiglipModel
-
-    torch.manual_seed(seed)
-    model = SiglipModel(tiny_siglip_config(cfg, tokenizer))
-    with torch.no_grad():
-        model.logit_scale.fill_(math.log(10.0))
-        model.logit_bias.fill_(-10.0)
-    return model
-
-
-def image_processor(cfg: TinyModelConfig) -> Any:
-    from transformers import SiglipImageProcessor
-
-    return SiglipImageProcessor(size={"height": cfg.image_size, "width": cfg.image_size})
-
-
-def sigmoid_loss(model: Any, pixel_values: Any, input_ids: Any, attention_mask: Any, same: Any) -> Any:
-    """SigLIP's pairwise sigmoid loss; ``same[i, j]``: caption j is a positive for image i."""
-    import torch.nn.functional as F
-
-    out = model(input_ids=input_ids, attention_mask=attention_mask, pixel_values=pixel_values)
-    logits = out.logits_per_image  # (B images, B texts): t x.y + b
-    signs = same.float() * 2 - 1
-    return -F.logsigmoid(signs * logits).sum() / logits.shape[0]
-
-
-def to_pixels(images: Any) -> Any:
-    """uint8 (B, H, W, 3) frames of the corpus as SigLIP's input: (B, 3, H, W), (x / 255 - 0.5) / 0.5."""
-    return images.permute(0, 3, 1, 2).float().div(127.5).sub(1.0)
-
-
-LABEL_TEMPLATES = ("{noun}", "Go to the {noun}", "Navigate to the {noun}", "Find the {noun}")
-
-
-def _main_within(record: dict[str, Any], bounds: tuple[float, float]) -> bool:
-    main = next((v for v in record["visible"] if v["name"] == record["main"]), None)
-    return main is not None and main["fraction"] >= bounds[0] and abs(main["column"] - 0.5) <= bounds[1]
-
-
-def frame_label(record: dict[str, Any]) -> str | None:
-    """The label of a frame's main object ("red armchair", the second of its captions: ``corpus.captions_for``)
-    when that object is central and not tiny (``LABELLED``), else None: a label is what the frame shows."""
-    captions = record["captions"]
-    return captions[1] if len(captions) == 4 and _main_within(record, LABELLED) else None
-
-
-class CaptionBank:
-    """Every caption tokenised once; per frame the ids of its captions and of the prompts naming its label.
-
-    A caption's meaning is its text, except that the label and the prompts naming it ("Go to the red chair")
-    share one meaning: caption j is a positive for frame i when its meaning is one of frame i's (SigLIP's
-    sigmoid loss with several positives), so two frames of the red chair are never each other's negatives."""
-
-    def __init__(self, records: list[dict[str, Any]], tokenizer: Any, max_length: int, label_fraction: float = 0.0):
-        import torch
-
-        labels = [frame_label(r) for r in records]
-        named = {t.format(noun=label): label for label in set(labels) - {None} for t in LABEL_TEMPLATES}
-        texts = sorted({c for r in records for c in r["captions"]} | set(named))
-        index = {t: i for i, t in enumerate(texts)}
-        meanings = sorted({named.get(t, "text:" + t) for t in texts})
-        meaning_index = {m: i for i, m in enumerate(meanings)}
-        tokens = tokenizer(texts, padding="max_length", truncation=True, max_length=max_length, return_tensors="pt")
-        self.input_ids, self.attention_mask = tokens["input_ids"], tokens["attention_mask"]
-        self.meaning = torch.tensor([meaning_index[named.get(t, "text:" + t)] for t in texts])
-        self.sided = torch.tensor([("left" in t or "right" in t) for t in texts])
-        self.label_fraction = label_fraction
-        self.per_frame, self.per_label, self.frame_meanings = [], [], []
-        for r, label in zip(records, labels, strict=True):
-            captions = r["captions"]
-            if label is None and len(captions) == 4:  # an off-centre or tiny object: its description and place only
-                captions = [captions[0], captions[3]]
-            own = [index[c] for c in captions if label is None or c != label]
-            nouns = [index[t.format(noun=label)] for t in LABEL_TEMPLATES] if label is not None else []
-            self.per_frame.append(own)
-            self.per_label.append(nouns)
-            self.frame_meanings.append({int(self.meaning[i]) for i in own + nouns})
-
-    def draw(self, frames: np.ndarray, rng: np.random.Generator) -> Any:
-        """One caption per frame: (caption ids, input_ids, attention_mask)."""
-        import torch
-
-        ids = []
-        for f in frames:
-            pool = self.per_label[f] if self.per_label[f] and rng.random() < self.label_fraction else self.per_frame[f]
-            ids.append(pool[int(rng.integers(len(pool)))])
-        ids = torch.tensor(ids)
-        return ids, self.input_ids[ids], self.attention_mask[ids]
-
-    def positives(self, frames: np.ndarray, ids: Any) -> Any:
-        """(B, B) bool: caption ``ids[j]`` is a positive for frame ``frames[i]``."""
-        import torch
-
-        meaning = self.meaning[ids].tolist()
-        return torch.tensor([[m in self.frame_meanings[f] for m in meaning] for f in frames])
-
-
-def draw_frames(
-    rng: np.random.Generator, by_room: list[np.ndarray], batch_size: int, rooms_per_batch: int
-) -> np.ndarray:
-    """A batch of frame indices: ``rooms_per_batch`` rooms with an equal share each (the negatives of a frame are
-    then mostly other objects of its own room, as in the probe), or any frames when ``rooms_per_batch`` is 0."""
-    if rooms_per_batch <= 0:
-        everything = np.concatenate(by_room)
-        return rng.choice(everything, size=batch_size, replace=len(everything) < batch_size)
-    rooms = rng.choice(len(by_room), size=min(rooms_per_batch, len(by_room)), replace=False)
-    shares = np.full(len(rooms), batch_size // len(rooms))
-    shares[: batch_size - shares.sum()] += 1
-    return np.concatenate(
-        [rng.choice(by_room[r], size=n, replace=len(by_room[r]) < n) for r, n in zip(rooms, shares, strict=True)]
-    )
-
-
-def label_ranking_set(
-    records: list[dict[str, Any]], frames: np.ndarray, tokenizer: Any, max_length: int
-) -> tuple[np.ndarray, Any, Any, list[np.ndarray]] | None:
-    """The held-out frames whose main object is visible and central (``CENTRAL``), with "Go to the {label}" for
-    every target label of their room, tokenised: what ``label_top1`` ranks (the probe's task on corpus rooms)."""
-    from recorders.sim.procedural import procedural_room
-
-    chosen, truth, room_labels = [], [], {}
-    for f in frames:
-        r = records[f]
-        if frame_label(r) is None or not _main_within(r, CENTRAL):
-            continue
-        if r["room"] not in room_labels:
-            room_labels[r["room"]] = list(
-                dict.fromkeys(o.label for o in procedural_room(int(r["room"].split(":")[1])).objects)
-            )
-        chosen.append(f)
-        truth.append((r["room"], frame_label(r)))
-    if not chosen:
-        return None
-    texts = [f"Go to the {label}" for labels in room_labels.values() for label in labels]
-    offsets, start = {}, 0
-    for room, labels in room_labels.items():
-        offsets[room] = (start, labels)
-        start += len(labels)
-    tokens = tokenizer(texts, padding="max_length", truncation=True, max_length=max_length, return_tensors="pt")
-    candidates = [np.arange(offsets[room][0], offsets[room][0] + len(offsets[room][1])) for room, _ in truth]
-    answers = np.array([offsets[room][0] + offsets[room][1].index(label) for room, label in truth])
-    return np.array(chosen), tokens, answers, candidates
-
-
-def label_top1(
-    model: Any,
-    pixels_all: Any,
-    frames: np.ndarray,
-    tokens: Any,
-    answers: np.ndarray,
-    candidates: list[np.ndarray],
-    batch: int = 64,
-) -> float:
-    """Share of ``frames`` whose own room's label ranked first (cosine of the pooled embeddings) is the true one."""
-    import torch
-    import torch.nn.functional as F
-
-    with torch.no_grad():
-        text = F.normalize(
-            model.text_model(input_ids=tokens["input_ids"], attention_mask=tokens["attention_mask"]).pooler_output,
-            dim=-1,
-        )
-        hits = 0
-        for start in range(0, len(frames), batch):
-            sl = slice(start, start + batch)
-            image = F.normalize(
-                model.vision_model(pixel_values=to_pixels(pixels_all[frames[sl]])).pooler_output, dim=-1
-            )
-            scores = image @ text.T
-            for row, cands, answer in zip(scores, candidates[sl], answers[sl], strict=True):
-                hits += int(cands[int(row[torch.from_numpy(cands)].argmax())] == answer)
-    return hits / len(frames)
-
-
-def _lr(step: int, cfg: PretrainConfig) -> float:
-    if step < cfg.warmup_steps:
-        return cfg.lr * (step + 1) / cfg.warmup_steps
-    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
-    return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
-
-
-def extend_schedule(state: dict[str, Any], steps: int) -> list[dict[str, int]]:
-    """The run's ``--steps`` history: one ``{"from_step", "steps"}`` per ``steps`` it ran under, this one appended
-    when it differs from the last (a resume with a larger ``--steps`` re-stretches the cosine over the new total: a
-    warm restart at ``from_step``). A checkpoint older than the history is taken to have finished its own steps."""
-    schedule = [
-        dict(s) for s in state.get("schedule") or ([{"from_step": 0, "steps": state["step"]}] if state["step"] else [])
-    ]
-    if not schedule or schedule[-1]["steps"] != steps:
-        schedule.append({"from_step": state["step"], "steps": steps})
-    return schedule
-
-
-# --- checkpoint: safetensors for tensors, JSON for the rest
-def save_checkpoint(directory: Path, model: Any, optimizer: Any, state: dict[str, Any]) -> None:
-    from safetensors.torch import save_file
-
-    tensors, scalars = {}, {}
-    for pid, entry in optimizer.state_dict()["state"].items():
-        for key, value in entry.items():
-            if hasattr(value, "shape") and value.ndim > 0:
-                tensors[f"{pid}.{key}"] = value.contiguous()
-            else:
-                scalars[f"{pid}.{key}"] = float(value)
-    with write_checkpoint(directory) as tmp:  # complete or absent: written aside, then renamed
-        save_file({k: v.contiguous() for k, v in model.state_dict().items()}, tmp / "model.safetensors")
-        save_file(tensors, tmp / "optimizer.safetensors")
-        (tmp / "state.json").write_text(json.dumps({**state, "optimizer_scalars": scalars}))
-
-
-def load_checkpoint(directory: Path, model: Any, optimizer: Any) -> dict[str, Any]:
-    import torch
-    from safetensors.torch import load_file
-
-    model.load_state_dict(load_file(directory / "model.safetensors"))
-    state = json.loads((directory / "state.json").read_text())
-    tensors = load_file(directory / "optimizer.safetensors")
-    saved = optimizer.state_dict()
-    entries: dict[int, dict[str, Any]] = {}
-    for key, value in tensors.items():
-        pid, name = key.split(".", 1)
-        entries.setdefault(int(pid), {})[name] = value
-    for key, value in state.pop("optimizer_scalars").items():
-        pid, name = key.split(".", 1)
-        entries.setdefault(int(pid), {})[name] = torch.tensor(value)
-    saved["state"] = entries
-    optimizer.load_state_dict(saved)
-    return state
 
 
 def pretrain(cfg: PretrainConfig) -> Path:
@@ -455,23 +155,9 @@ def pretrain(cfg: PretrainConfig) -> Path:
         if val_caps is None:
             return float("nan")
         model.eval()
-        losses = []
-        with torch.no_grad():
-            for start in range(0, len(val_frames), cfg.batch_size):
-                sl = slice(start, start + cfg.batch_size)
-                losses.append(
-                    float(
-                        sigmoid_loss(
-                            model,
-                            to_pixels(pixels_all[val_frames[sl]]),
-                            val_caps[1][sl],
-                            val_caps[2][sl],
-                            bank.positives(val_frames[sl], val_caps[0][sl]),
-                        )
-                    )
-                )
+        loss = validation_loss(model, pixels_all, val_frames, val_caps, bank, cfg.batch_size)
         model.train()
-        return float(np.mean(losses))
+        return loss
 
     def val_top1() -> float | None:
         if ranking is None:
@@ -490,7 +176,7 @@ def pretrain(cfg: PretrainConfig) -> Path:
         while state["step"] < cfg.steps:
             step = state["step"]
             for group in optimizer.param_groups:
-                group["lr"] = _lr(step, cfg) * group["lr_scale"]
+                group["lr"] = learning_rate(step, cfg.lr, cfg.warmup_steps, cfg.steps) * group["lr_scale"]
             frames = draw_frames(rng, by_room, cfg.batch_size, cfg.rooms_per_batch)
             ids, input_ids, attention_mask = bank.draw(frames, rng)
             batch = pixels_all[frames]
@@ -521,7 +207,7 @@ def pretrain(cfg: PretrainConfig) -> Path:
                     "loss": round(float(np.mean(window)), 5),
                     "val_loss": "" if validation is None else round(validation, 5),
                     "val_top1": "" if ranked is None else round(ranked, 4),
-                    "lr": f"{_lr(step, cfg):.3g}",
+                    "lr": f"{learning_rate(step, cfg.lr, cfg.warmup_steps, cfg.steps):.3g}",
                     "samples_per_s": round(tick_samples / (now - tick), 1),
                     "elapsed_s": round(state["elapsed_s"]),
                 }
