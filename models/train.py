@@ -52,7 +52,7 @@ class TrainDatasetConfig:
 
 
 MixedPrecision = Literal["auto", "no", "fp16", "bf16"]  # named: draccus reads no help beside a quoted annotation
-CacheViews = Literal["auto", "all", "camera", "on_the_fly"]  # models.embeddings.cache.plan_caches
+CacheViews = Literal["auto", "all", "camera", "on_the_fly"]  # models.embeddings.plan.plan_caches
 
 
 @dataclass
@@ -206,7 +206,8 @@ def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, A
     """One embedding cache per cached view (``plan_caches``: all views, the camera view only, or none, logged in one
     line with what it needs and what is free); the views without one are encoded on the fly every step."""
     from lcla_data.dataset import read_info
-    from models.embeddings.cache import EmbeddingCache, default_directory, plan_caches
+    from models.embeddings.cache import EmbeddingCache
+    from models.embeddings.plan import default_directory, plan_caches
 
     backbone = policy.backbone
     if not cfg.cache or cfg.cache_views == "on_the_fly":

@@ -12,8 +12,10 @@ import torch
 from lcla_data import schema
 from lcla_data.dataset import DatasetError, open_dataset
 from models.backbones import load_backbone, save_tiny_backbone
+from models.embeddings import build as build_module
 from models.embeddings import cache as cache_module
 from models.embeddings.cache import CacheError, EmbeddingCache, dataset_prompts
+from models.embeddings.cache_format import dataset_fingerprint
 
 CAMERA = schema.image_key()
 
@@ -175,7 +177,7 @@ def test_a_stale_cache_is_rebuilt(dataset_root, backbone, monkeypatch, tmp_path,
         rebuilt = EmbeddingCache.build_or_open(root, CAMERA, backbone, directory=directory, progress=False)
     assert "stale embedding cache" in caplog.text
     assert spy.items == len(rebuilt)
-    assert rebuilt.header["dataset"]["fingerprint"] == cache_module.dataset_fingerprint(root)
+    assert rebuilt.header["dataset"]["fingerprint"] == dataset_fingerprint(root)
 
 
 def test_a_cache_of_another_dataset_is_refused_and_left_unchanged(built, dataset_root, backbone, tmp_path):
@@ -303,7 +305,7 @@ def _free(monkeypatch, free):
 def test_plan_caches_takes_the_first_choice_that_fits_and_says_what_it_needs(
     backbone, tmp_path, monkeypatch, views_that_fit, choice, cached
 ):
-    from models.embeddings.cache import DISK_HEADROOM, plan_caches, view_bytes
+    from models.embeddings.plan import DISK_HEADROOM, plan_caches, view_bytes
 
     per_view = view_bytes(100, backbone)
     _free(monkeypatch, int(views_that_fit * per_view / DISK_HEADROOM))
@@ -318,7 +320,7 @@ def test_plan_caches_takes_the_first_choice_that_fits_and_says_what_it_needs(
 
 
 def test_plan_caches_refuses_an_asked_for_choice_that_does_not_fit(backbone, tmp_path, monkeypatch):
-    from models.embeddings.cache import plan_caches, view_bytes
+    from models.embeddings.plan import plan_caches, view_bytes
 
     _free(monkeypatch, int(1.5 * view_bytes(100, backbone)))
     with pytest.raises(
@@ -330,7 +332,7 @@ def test_plan_caches_refuses_an_asked_for_choice_that_does_not_fit(backbone, tmp
 
 
 def test_plan_caches_counts_a_cache_already_on_disk_as_no_new_space(built, backbone, monkeypatch):
-    from models.embeddings.cache import plan_caches
+    from models.embeddings.plan import plan_caches
 
     _free(monkeypatch, 0)
     plan = plan_caches(len(built), [CAMERA], CAMERA, backbone, {CAMERA: built.directory})
@@ -371,7 +373,7 @@ def test_a_prefix_cache_whose_rows_differ_is_not_used(built, doubled, backbone, 
     patches.flush()
     del patches
     spy = Spy(monkeypatch, backbone, "encode_images")
-    with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
+    with caplog.at_level(logging.WARNING, logger=build_module.__name__):
         cache = EmbeddingCache.build_or_open(
             doubled, CAMERA, backbone, directory=tmp_path / "c", batch_size=16, prefix=wrong, progress=False
         )
@@ -392,7 +394,7 @@ def test_a_prefix_cache_of_another_camera_or_an_unfinished_one_is_not_used(built
         (tmp_path / "missing", "no cache there"),
     ):
         caplog.clear()
-        with caplog.at_level(logging.WARNING, logger=cache_module.__name__):
+        with caplog.at_level(logging.WARNING, logger=build_module.__name__):
             cache = EmbeddingCache.build_or_open(
                 doubled,
                 CAMERA,

@@ -20,7 +20,7 @@ disk instead of running the vision tower again::
 * ``text_features(prompts)``: each distinct prompt is encoded once per backbone and kept (the dataset's
   tasks and prompt set are encoded when the cache is opened and stored next to the image features).
 
-On disk, one directory per (dataset, camera key, backbone), by default
+On disk, one directory per (dataset, camera key, backbone: ``plan.default_directory``), by default
 ``$LCLA_CACHE`` (else ``~/.cache/lcla/embeddings``) ``/<dataset name>-<path hash>/<camera key>/<family>-<backbone
 fingerprint>``: ``header.json`` (what the cache was built from, array shapes, frames done), ``patches.f16``
 and ``pooled.f16`` (raw float16 arrays, ``numpy.memmap``; no pickle) and ``text.safetensors``.
@@ -36,44 +36,42 @@ Opening checks the header against the dataset, camera and backbone asked for:
   disk is changed.
 
 Before building, the size is logged; where it would not fit on disk (or exceeds ``max_bytes``) that is
-logged too and the returned cache computes features on the fly.
+logged too and the returned cache computes features on the fly. The arrays are written by ``build.py``
+(``encode_frames``, ``seed_from_prefix``).
 
 Several views (a frame and its augmented copies) at paper scale need more than a disk holds: 52k frames x 5 views x
-196 patches x 768 x fp16 is about 79 GB. ``plan_caches`` decides, before anything is built, which views are cached
-and which the backbone computes every step, and says it in one log line (what the cache needs, what is free):
-``all`` (every view cached), ``camera`` (the policy's camera view cached, the augmented views on the fly: a fifth
-of the disk) or ``on_the_fly`` (nothing cached); ``lcla-train --cache_views`` picks one or lets ``auto`` take the
-first that fits.
+196 patches x 768 x fp16 is about 79 GB. ``plan.plan_caches`` decides, before anything is built, which views are
+cached and which the backbone computes every step, and says it in one log line (what the cache needs, what is
+free): ``all`` (every view cached), ``camera`` (the policy's camera view cached, the augmented views on the fly: a
+fifth of the disk) or ``on_the_fly`` (nothing cached); ``lcla-train --cache_views`` picks one or lets ``auto`` take
+the first that fits.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .build import encode_frames, seed_from_prefix
 from .cache_format import (
     ARRAYS,
-    HEADER,
     TEXT_FILE,
     CacheError,
     build_lock,
     check_header,
     dataset_fingerprint,
-    default_cache_root,
     free_bytes,
     human,
     make_header,
     open_array,
     read_header,
-    write_json,
 )
+from .plan import DISK_HEADROOM, default_directory
 
 if TYPE_CHECKING:
     import torch
@@ -82,7 +80,6 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-DISK_HEADROOM = 0.95  # use at most this fraction of the free space
 TEXT_BATCH = 256
 
 
@@ -237,8 +234,7 @@ class EmbeddingCache:
         text = getattr(self.backbone, "text", None)
         return json.dumps(text.as_dict() if text is not None else None, sort_keys=True)
 
-    # --- files
-    # --- building
+    # --- building (the arrays are written by ``build.py``)
     @classmethod
     def build_or_open(
         cls,
@@ -358,7 +354,7 @@ class EmbeddingCache:
         if opened is None:
             opened = open_dataset(root, require=[camera_key])
         if existing is None and prefix is not None:
-            _seed_from_prefix(opened, directory, header, prefix, backbone)
+            seed_from_prefix(opened, directory, header, prefix, backbone)
         return cls._build(opened, root, directory, header, backbone, batch_size, progress)
 
     @classmethod
@@ -372,232 +368,11 @@ class EmbeddingCache:
         batch_size: int,
         progress: bool,
     ) -> EmbeddingCache:
-        from concurrent.futures import ThreadPoolExecutor
-
-        import torch
-        from tqdm import tqdm
-
-        directory.mkdir(parents=True, exist_ok=True)
-        fresh = header["frames_done"] == 0
-        if fresh:  # the header comes last: files without a header are never taken for a cache
-            (directory / HEADER).unlink(missing_ok=True)
-        patches, pooled = (open_array(directory, header, name, "w+" if fresh else "r+") for name in ARRAYS)
-        write_json(directory / HEADER, header)
-        total = header["dataset"]["total_frames"]
-        spans = _frame_spans(dataset, header["frames_done"])
-        bar = tqdm(
-            total=total,
-            initial=header["frames_done"],
-            unit="frame",
-            desc="embedding cache",
-            disable=not progress,
-            dynamic_ncols=True,
-        )
-        # One thread decodes the next span while the backbone encodes this one (both release the GIL).
-        # Spans are contiguous global frame ranges, so batches run across episode boundaries.
-        with ThreadPoolExecutor(max_workers=1) as decoder:
-            pending = decoder.submit(_decode_span, dataset, header["camera_key"], spans[0]) if spans else None
-            queued, first = None, header["frames_done"]  # decoded frames not yet encoded, from global row first
-            try:
-                for k in range(len(spans)):
-                    frames = pending.result()
-                    pending = (
-                        decoder.submit(_decode_span, dataset, header["camera_key"], spans[k + 1])
-                        if k + 1 < len(spans)
-                        else None
-                    )
-                    queued = frames if queued is None else torch.cat([queued, frames])
-                    while len(queued) >= batch_size or (pending is None and len(queued)):
-                        batch, queued = queued[:batch_size], queued[batch_size:]
-                        image_patches, image_pooled = backbone.encode_images(batch)
-                        rows = slice(first, first + len(batch))
-                        patches[rows] = image_patches.float().cpu().numpy()
-                        pooled[rows] = image_pooled.float().cpu().numpy()
-                        patches.flush()
-                        pooled.flush()
-                        header["frames_done"] = first = rows.stop  # only once the rows are on disk: resume here
-                        write_json(directory / HEADER, header)
-                        bar.update(len(batch))
-            finally:
-                if pending is not None:
-                    pending.cancel()
-                bar.close()
-                del patches, pooled
+        encode_frames(dataset, directory, header, backbone, batch_size, progress)
         cache = cls(backbone, directory, header)
         cache._ensure_text(root)
-        logger.info("%s: embedding cache of %d frames built", directory, total)
+        logger.info("%s: embedding cache of %d frames built", directory, header["dataset"]["total_frames"])
         return cache
-
-
-def default_directory(root: str | Path, camera_key: str, backbone: Backbone) -> Path:
-    """Where ``build_or_open`` keeps the cache of ``camera_key`` of the dataset at ``root`` under ``backbone``."""
-    root = Path(root).resolve()
-    return (
-        default_cache_root()
-        / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:8]}"
-        / camera_key
-        / f"{backbone.family}-{backbone.fingerprint()[:16]}"
-    )
-
-
-def view_bytes(frames: int, backbone: Backbone) -> int:
-    """Bytes of one view's cache: ``frames`` x (N x D_img patch tokens + D pooled) float16."""
-    dims = backbone.dims
-    return int(frames) * (dims.num_patches * dims.image_dim + dims.embed_dim) * 2
-
-
-CACHE_CHOICES = ("all", "camera", "on_the_fly")  # what plan_caches may choose, most cached first
-
-
-@dataclass(frozen=True)
-class CachePlan:
-    """Which training views are read from the embedding cache and which the backbone computes every step."""
-
-    choice: str  # "all", "camera" or "on_the_fly" (CACHE_CHOICES)
-    cached: tuple[str, ...]  # views read from their cache
-    on_the_fly: tuple[str, ...]  # views the backbone encodes in every training step
-    needed: int  # bytes the whole cache of every view takes
-    usable: int  # bytes the cache may take at its root (free space x DISK_HEADROOM, or max_bytes)
-    summary: str  # the one log line
-
-
-def plan_caches(
-    frames: int,
-    views: list[str],
-    camera: str,
-    backbone: Backbone,
-    directories: dict[str, Path],
-    cache_views: str = "auto",
-    max_bytes: int | None = None,
-) -> CachePlan:
-    """Which of ``views`` (``camera`` is the policy's own) to cache for a dataset of ``frames`` frames.
-
-    ``cache_views``: ``all``, ``camera``, ``on_the_fly`` or ``auto`` (the first of those that fits on disk).
-    ``directories``: view -> its cache directory; a view whose cache already exists there takes no more
-    space. Raises ``CacheError`` (one line: needed, free, what fits) when the asked-for choice does not fit."""
-    if cache_views not in ("auto", *CACHE_CHOICES):
-        raise CacheError(f"cache_views: expected auto or one of {list(CACHE_CHOICES)}, found {cache_views!r}")
-    per_view = view_bytes(frames, backbone)
-    root = next(iter(directories.values())).parent if directories else default_cache_root()
-    usable = int(min(free_bytes(root) * DISK_HEADROOM, max_bytes if max_bytes is not None else float("inf")))
-
-    def new_bytes(keys: list[str]) -> int:  # a cache already on disk (complete or partial) holds its full files
-        return (
-            sum(per_view for k in keys if read_header(directories[k]) is None) if directories else per_view * len(keys)
-        )
-
-    options = {"all": list(views), "camera": [camera] if camera in views else list(views[:1]), "on_the_fly": []}
-    fits = {choice: new_bytes(keys) <= usable for choice, keys in options.items()}
-    choice = next(c for c in CACHE_CHOICES if fits[c]) if cache_views == "auto" else cache_views
-    cached = tuple(options[choice])
-    on_the_fly = tuple(v for v in views if v not in cached)
-    dims = backbone.dims
-    needs = (
-        f"embedding cache: {len(views)} view(s) x {frames:,} frames x ({dims.num_patches} x {dims.image_dim} + "
-        f"{dims.embed_dim}) float16 = {human(per_view * len(views))} ({human(per_view)} per view, "
-        f"{human(new_bytes(list(views)))} not yet on disk), {human(usable)} usable at "
-        f"{root if directories else default_cache_root()}"
-    )
-    if not fits[choice]:
-        raise CacheError(
-            f"cache_views={choice}: {needs}: does not fit; pass --cache_views="
-            f"{next(c for c in CACHE_CHOICES if fits[c])}, or --cache_dir on a disk with room"
-        )
-    summary = (
-        f"{needs}; cache_views={choice}"
-        + (" (auto: the first that fits of all, camera, on_the_fly)" if cache_views == "auto" else "")
-        + f": {len(cached)} view(s) cached"
-        + (f" ({', '.join(cached)})" if cached and on_the_fly else "")
-        + (f", {len(on_the_fly)} view(s) encoded by the backbone every step" if on_the_fly else "")
-    )
-    return CachePlan(choice, cached, on_the_fly, per_view * len(views), usable, summary)
-
-
-PREFIX_TOLERANCE = 2e-2  # |cached - recomputed| allowed on the checked rows of a prefix (fp16 storage: ~1e-3)
-
-
-def _seed_from_prefix(dataset: Any, directory: Path, header: dict[str, Any], prefix: Path, backbone: Any) -> None:
-    """Copy a prefix cache's rows into a new cache's files and mark them done (``header["frames_done"]``), when
-    the prefix is complete, of the same camera and backbone, ends on one of ``dataset``'s episode boundaries and
-    its first and last rows equal the backbone's features of ``dataset``'s frames there; else log why and leave
-    the build to encode every frame."""
-    import torch
-
-    source = read_header(prefix)
-    total = header["dataset"]["total_frames"]
-    boundaries = {int(dataset.meta.episodes[e]["dataset_to_index"]) for e in range(dataset.meta.total_episodes)}
-    reason = None
-    if source is None:
-        reason = "no cache there"
-    elif source["frames_done"] < source["dataset"]["total_frames"]:
-        reason = f"incomplete ({source['frames_done']} of {source['dataset']['total_frames']} frames)"
-    elif source["camera_key"] != header["camera_key"] or source["backbone"] != header["backbone"]:
-        reason = f"built for camera {source['camera_key']!r} and backbone {source['backbone']['fingerprint'][:12]}"
-    elif source["frames_done"] > total or source["frames_done"] not in boundaries:
-        reason = f"its {source['frames_done']} frames do not end on an episode boundary of this dataset"
-    if reason is None:
-        rows = source["frames_done"]
-        patches, pooled = (open_array(prefix, source, name, "r") for name in ARRAYS)
-        with torch.inference_mode():
-            for row in (0, rows - 1):
-                fresh_patches, fresh_pooled = backbone.encode_images(
-                    _decode_span(dataset, header["camera_key"], (row, row + 1))
-                )
-                error = max(
-                    float(np.abs(fresh_patches.float().cpu().numpy()[0] - patches[row]).max()),
-                    float(np.abs(fresh_pooled.float().cpu().numpy()[0] - pooled[row]).max()),
-                )
-                if error > PREFIX_TOLERANCE:
-                    reason = f"frame {row} differs from this dataset's by {error:.3g} (> {PREFIX_TOLERANCE})"
-                    break
-    if reason is not None:
-        logger.warning("%s: prefix cache %s not used (%s); encoding every frame", directory, prefix, reason)
-        return
-    directory.mkdir(parents=True, exist_ok=True)
-    (directory / HEADER).unlink(missing_ok=True)  # the header comes last
-    out_patches, out_pooled = (open_array(directory, header, name, "w+") for name in ARRAYS)
-    for first in range(0, rows, 4096):
-        stop = min(first + 4096, rows)
-        out_patches[first:stop], out_pooled[first:stop] = patches[first:stop], pooled[first:stop]
-    out_patches.flush()
-    out_pooled.flush()
-    del out_patches, out_pooled
-    header["frames_done"] = rows
-    write_json(directory / HEADER, header)
-    logger.info("%s: %d of %d frames copied from the prefix cache %s", directory, rows, total, prefix)
-
-
-SPAN = 256  # frames decoded at once (one episode, or a piece of a long one)
-
-
-def _frame_spans(dataset: Any, done: int) -> list[tuple[int, int]]:
-    """[first, stop) global frame ranges from ``done`` on, within one episode and at most ``SPAN`` long."""
-    spans = []
-    for ep in range(dataset.meta.total_episodes):
-        meta = dataset.meta.episodes[ep]
-        start, stop = max(int(meta["dataset_from_index"]), done), int(meta["dataset_to_index"])
-        spans += [(first, min(first + SPAN, stop)) for first in range(start, stop, SPAN)]
-    return spans
-
-
-def _decode_span(dataset: Any, camera_key: str, span: tuple[int, int]) -> Any:
-    """uint8 (B, 3, H, W) frames ``span`` of ``camera_key``, decoded by LeRobot's video decoder."""
-    from lerobot.datasets.video_utils import decode_video_frames
-
-    from lcla_data.dataset import DatasetError
-
-    first, stop = span
-    rows = dataset.hf_dataset.with_format("numpy")[first:stop]
-    ep = int(rows["episode_index"][0])
-    video = Path(dataset.root) / dataset.meta.get_video_file_path(ep, camera_key)
-    offset = float(dataset.meta.episodes[ep][f"videos/{camera_key}/from_timestamp"])
-    stamps = [offset + float(t) for t in rows["timestamp"]]
-    try:
-        return decode_video_frames(video, stamps, dataset.tolerance_s, backend="pyav", return_uint8=True)
-    except Exception as exc:
-        raise DatasetError(
-            f"{video}: could not decode frames {first}..{stop - 1} of episode {ep} ({type(exc).__name__}: {exc})"
-        ) from exc
 
 
 def dataset_prompts(root: str | Path) -> list[str]:

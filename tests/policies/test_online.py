@@ -98,7 +98,7 @@ def test_a_round_records_the_visited_states_with_the_experts_labels_and_retrains
     # One more round extends the finished run: round 1 is not redone, round 2's caches start from round 1's.
     stages = {p.name: p.read_bytes() for p in (tmp_path / "online" / "stages").iterdir()}
     cfg.online.rounds = 2
-    with caplog.at_level("INFO", logger="models.embeddings.cache"):
+    with caplog.at_level("INFO", logger="models.embeddings.build"):  # seed_from_prefix logs the copy
         extended = run_online(cfg)
     assert [r["round"] for r in extended["rounds"]] == [0, 1, 2] and extended["rounds"][2]["beta"] == 0.25
     assert extended["rounds"][1]["checkpoint"] == rounds[1]["checkpoint"]
