@@ -95,7 +95,7 @@ class MixedDriver:
         self.executed = {"expert": 0, "policy": 0}
 
     def __call__(self, image: np.ndarray, task: str, state: np.ndarray, expert_action: np.ndarray) -> np.ndarray:
-        from recorders.episodes import Observation
+        from recorders.agents import Observation
 
         if self.rng.random() < self.beta:
             self.executed["expert"] += 1

@@ -1,5 +1,5 @@
 """What ``lcla-eval`` drives the envs with: a trained lcla policy (lclaa, pela, lcbc), or the privileged expert
-(``recorders.episodes.StateAgent``).
+(``recorders.agents.StateAgent``).
 
 ``PolicyAgent`` runs a policy's own deployment path (its frozen backbone's slow CPU layers rewritten to equal
 faster forms by ``models.eval.inference.speed_up_backbone``, unless ``fast_backbone=False``, ``lcla-eval
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from recorders.episodes import Observation, StageTimer, StateAgent
+from recorders.agents import Observation, StageTimer, StateAgent
 
 from .checkpoints import CheckedPolicy, check_policy, resolve_checkpoint
 

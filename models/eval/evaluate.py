@@ -31,8 +31,8 @@ from typing import Any, Literal
 import numpy as np
 
 from lcla_data.engine import ExecutorConfig
-from recorders.episodes import run_episodes
 from recorders.metrics import summarise
+from recorders.runner import run_episodes
 from recorders.sim.config import LIGHT_LEVELS, EnvConfig
 
 from .agents import PolicyAgent, StateAgent
@@ -130,7 +130,7 @@ def exact_agent(agent: Any, env: EnvConfig, seed: int = 0) -> Any:
     checking on its whole forward, with this machine's kernels, that a row's action then depends on nothing but
     the row; raises ``ValueError`` (one line) where it does not. Stock LeRobot agents play one episode at a
     time, so their episodes never depend on ``num_envs``: returned as they are."""
-    from recorders.episodes import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
+    from recorders.agents import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
 
     if getattr(agent, "one_episode_at_a_time", False):
         return agent
@@ -173,8 +173,8 @@ def evaluate_agent(
     share: Any = None,
 ) -> dict[str, Any]:
     """Play ``agent`` in ``env.room``; ``{"summary", "per_goal", "records", "seconds", "episodes_per_s", "played",
-    "timings"}`` (``timings``: seconds per runner phase, ``recorders.episodes.PHASES``; ``renderers``: see
-    ``recorders.episodes.run_episodes``). ``done``: records of jobs finished by an interrupted run, by (goal,
+    "timings"}`` (``timings``: seconds per runner phase, ``recorders.runner.PHASES``; ``renderers``: see
+    ``recorders.runner.run_episodes``). ``done``: records of jobs finished by an interrupted run, by (goal,
     index): not played again, but summarised with the rest (``records`` in job order). ``on_record(position,
     record)`` is called as each episode played ends (position in the jobs played). Seconds and episodes/s are
     those of the episodes played (``episodes_per_s`` None when none was). ``share`` (a task of a distributed run,

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from lcla_data import schema
-from recorders.episodes import Observation, StageTimer
+from recorders.agents import Observation, StageTimer
 
 from .checkpoints import LCLA_TYPES, STOCK_PREFIX, CheckedPolicy, check_policy
 
@@ -169,7 +169,7 @@ def run_one_at_a_time(
     generator is seeded with the job's seed before each episode, so a policy that samples (diffusion's noise) plays
     every job the same way however many ran before it (what ``lcla-eval --resume`` relies on).
     ``on_record(position, record)`` as ``run_episodes`` calls it."""
-    from recorders.episodes import run_episodes
+    from recorders.runner import run_episodes
 
     torch = agent._torch
     agent.check_image_size(env_config.image_size)

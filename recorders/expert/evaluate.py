@@ -1,7 +1,7 @@
 """Evaluate a state-based policy (the expert, or any ``(N, 159) -> (N, 2)`` function) in a room.
 
 SR, SPL and collision rate per goal and overall, N deterministic episodes per goal. Episodes of all
-goals run in lockstep over a list of envs (``recorders.episodes.run_episodes``, the runner lcla-eval uses
+goals run in lockstep over a list of envs (``recorders.runner.run_episodes``, the runner lcla-eval uses
 too) so the policy is called once per step on a batch.
 
     lcla-expert-eval --checkpoint recorders/expert/checkpoints/room_a --env.room room_b
@@ -79,7 +79,9 @@ def evaluate_policy(
     ``policy`` maps a float32 batch ``(N, obs_dim)`` to actions ``(N, 2)``. Seeds only move the start
     yaw noise (the start pose and goal point are fixed by the room spec), so results are reproducible.
     """
-    from recorders.episodes import EpisodeJob, StateAgent, run_episodes
+    from recorders.agents import StateAgent
+    from recorders.episodes import EpisodeJob
+    from recorders.runner import run_episodes
     from recorders.sim import load_room
 
     env_config = eval_env_config(env)

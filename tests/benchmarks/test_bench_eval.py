@@ -62,7 +62,7 @@ def _agent_ms_per_row(agent, batches: tuple[int, ...], calls: int = 10) -> tuple
     """``agent.act`` alone on fixed random frames: median ms per row at each batch size (one thread, no env), the
     batch sizes interleaved call by call so that they see the same load; as wall time and as the calling thread's
     CPU time (which other processes on the machine inflate far less)."""
-    from recorders.episodes import Observation
+    from recorders.agents import Observation
 
     rng = np.random.default_rng(0)
     observations = {
@@ -93,7 +93,7 @@ def _gemm_floor_ms_per_row(agent, batch: int = 8) -> tuple[float, float]:
     convolution, attention; ms per row those FLOPs take at the GFLOP/s of one thread's 512^3 GEMM, measured now)."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    from recorders.episodes import Observation
+    from recorders.agents import Observation
 
     rng = np.random.default_rng(1)
     obs = Observation(

@@ -142,7 +142,7 @@ def test_a_row_gets_the_same_action_at_every_position_of_a_fixed_size_call(polic
     import numpy as np
 
     from models.eval.evaluate import exact_agent, load_agent
-    from recorders.episodes import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
+    from recorders.agents import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
 
     agent = load_agent("expert" if policy_type == "expert" else str(policy_checkpoints[policy_type]))
     rng = np.random.default_rng(1)
@@ -167,7 +167,7 @@ def test_exact_batching_refuses_an_agent_whose_rows_mix():
     """An agent whose action for a row reads the other rows (here: the batch mean) cannot give num_envs-independent
     episodes: ``--exact_batching`` says so in one line instead of playing them."""
     from models.eval.evaluate import exact_agent
-    from recorders.episodes import StateAgent
+    from recorders.agents import StateAgent
 
     agent = StateAgent(lambda states: (states - states.mean(0))[:, :2], "mixer")
     with pytest.raises(ValueError, match=r"^exact_batching: on this machine mixer's action for a row changes"):

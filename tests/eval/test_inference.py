@@ -16,7 +16,7 @@ from models.backbones import load_backbone, save_tiny_backbone
 from models.eval.agents import PolicyAgent
 from models.eval.evaluate import load_agent
 from models.eval.inference import encode_images, fast_forms, pixel_values, speed_up_backbone
-from recorders.episodes import Observation
+from recorders.agents import Observation
 
 FORM_NAMES = ["gelu_tanh", "patch_conv", "fused_qkv"]  # the registry's entries, in its order
 # The registry's forms each family's tiny backbone holds (SigLIP2 NaFlex embeds patches with a Linear, CLIP's

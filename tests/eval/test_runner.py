@@ -1,5 +1,6 @@
-"""The lockstep runner's own parts (``recorders.episodes``): env copies, the one shared ego renderer, the phase
-timings, and that a batched run reproduces the one-env loop's episodes."""
+"""The lockstep runner's own parts (``recorders.runner``, ``recorders.ego_renderer``, ``recorders.episodes``): env
+copies, the one shared ego renderer, the phase timings, and that a batched run reproduces the one-env loop's
+episodes."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from eval_helpers import short_env
 
 
 def test_env_copies_play_like_freshly_built_envs():
-    from recorders.episodes import make_envs
+    from recorders.runner import make_envs
     from recorders.sim import make_env
 
     config = short_env(20, domain_randomization=True)
@@ -40,7 +41,8 @@ def test_env_copies_play_like_freshly_built_envs():
 def test_one_shared_renderer_draws_each_env_as_its_own_render():
     """One ``EgoRenderer`` over envs in different light levels, camera heights and random colours gives every
     env exactly the pixels of that env's ``render()``."""
-    from recorders.episodes import EgoRenderer, make_envs
+    from recorders.ego_renderer import EgoRenderer
+    from recorders.runner import make_envs
 
     envs = make_envs(short_env(20, domain_randomization=True), 3)
     options = [
@@ -67,7 +69,9 @@ def test_one_shared_renderer_draws_each_env_as_its_own_render():
 
 
 def test_timings_cover_the_run():
-    from recorders.episodes import PHASES, EpisodeJob, StateAgent, run_episodes
+    from recorders.agents import StateAgent
+    from recorders.episodes import EpisodeJob
+    from recorders.runner import PHASES, run_episodes
 
     agent = StateAgent(lambda states: np.tile([0.6, 0.5], (len(states), 1)), "straight")
     jobs = [EpisodeJob("black_tv", seed, "") for seed in range(3)]
@@ -81,7 +85,9 @@ def test_two_worker_threads_play_the_one_loops_episodes():
     """``workers=2``: two threads, each stepping its own group of envs with its own renderer, give every job the
     record the one lockstep loop gives it (a state agent: no batch rounding), in job order; an agent that is not
     thread safe runs in one loop whatever ``workers`` says."""
-    from recorders.episodes import EpisodeJob, StateAgent, run_episodes
+    from recorders.agents import StateAgent
+    from recorders.episodes import EpisodeJob
+    from recorders.runner import run_episodes
 
     def policy(states):
         return np.stack([np.tanh(states[:, 0] + 0.5), np.tanh(0.6 - states[:, 1])], axis=1)
