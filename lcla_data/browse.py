@@ -1,7 +1,7 @@
 """``lcla-browse``: log an lcla dataset to Rerun.
 
 For each selected episode: the egocentric camera and its augmented views (the stored
-``_aug<k>`` cameras of an augmented dataset, or views computed on the fly with ``lcla_data.augment``
+``_aug<k>`` cameras of an augmented dataset, or views computed on the fly with ``lcla_data.augmentations``
 for a recorded one), a top-down map of the room (walls, objects with names, obstacle cluster
 centres, the goal and its success radius, the trajectory so far, the robot's heading), the prompt,
 the action and latent time series, and the episode's outcome. Timelines: ``frame`` (the dataset's
@@ -39,7 +39,7 @@ from typing import Any, Literal
 import numpy as np
 
 from . import schema
-from .augment import augment_views
+from .augmentations import augment_views
 from .cli import CommandError, check_choices, run_cli
 from .video import VideoConfig, decode_frames
 

@@ -38,7 +38,7 @@ def test_views_have_the_original_shape_and_differ_from_it_and_each_other(augment
 
 
 def test_augment_views_are_reproducible_for_a_seed():
-    from lcla_data.augment import augment_views
+    from lcla_data.augmentations import augment_views
 
     frames = torch.from_numpy(np.random.default_rng(0).integers(0, 255, (3, 3, 48, 48), dtype=np.uint8))
     first = augment_views(frames, 4, [0, 5])
@@ -78,7 +78,7 @@ def test_a_subset_gets_the_same_views_and_renumbered_rows(shared_dataset, augmen
 
 
 def test_the_batched_views_follow_the_recipe():
-    from lcla_data.augment import augmented_view
+    from lcla_data.augmentations import augmented_view
 
     flat = torch.full((64, 3, 48, 48), 128, dtype=torch.uint8)  # a grey image: only colour, noise, erasing show
     view = augmented_view(flat, [0, 0], 0).float()

@@ -82,7 +82,8 @@ def test_record_augment_browse_throughput(tmp_path, bench):
     from augment_v1 import augment_dataset_v1, augment_views_v1
 
     from lcla_data import schema
-    from lcla_data.augment import AugmentConfig, augment_dataset, augment_views
+    from lcla_data.augment import AugmentConfig, augment_dataset
+    from lcla_data.augmentations import augment_views
     from lcla_data.browse import BrowseConfig, browse
     from recorders.record import RecordConfig, record_dataset
     from recorders.sim import EnvConfig
