@@ -77,8 +77,8 @@ def test_a_stock_policy_fed_the_privileged_state_is_marked(policy_checkpoints):
     import torch
     from lerobot.configs import FeatureType, PolicyFeature
 
-    from models.eval.evaluate import _main_row
     from models.eval.stock import StockPolicyAgent
+    from models.eval.suites import _main_row
     from models.eval.tables import main_table
 
     class Config:
@@ -133,7 +133,7 @@ def test_robustness_skips_a_checkpoint_whose_backbone_is_missing(tmp_path, polic
     ],
 )
 def test_a_checkpoint_label_is_its_run_directory(path, label):
-    from models.eval.evaluate import _checkpoint_label
+    from models.eval.suites import _checkpoint_label
 
     assert _checkpoint_label(path) == label
 
