@@ -105,7 +105,7 @@ def run_eval(cfg: LclaEvalConfig) -> dict[str, Any]:
 def _eval_command(cfg: LclaEvalConfig) -> None:
     results = run_eval(cfg)
     if cfg.web and results.get("recordings"):
-        from lcla_data.browse import serve_web
+        from lcla_data.web_viewer import serve_web
 
         serve_web([Path(p) for p in results["recordings"]], cfg.web_host, cfg.web_port)
 
