@@ -251,7 +251,8 @@ def run_pipeline(cfg: PipelineConfig) -> dict:
 
     import torch
 
-    from models.train import TrainConfig, TrainDatasetConfig, train
+    from models.train import train
+    from models.train_config import TrainConfig, TrainDatasetConfig
 
     torch.set_num_threads(os.cpu_count() or 1)  # the in-process augmentation left torch at one thread
     checkpoints: dict[str, str] = {}

@@ -199,7 +199,8 @@ def _train_round(cfg: AlignOnlineConfig, k: int, dataset: str, start: str) -> di
 
     import torch
 
-    from models.train import TrainConfig, TrainDatasetConfig, train
+    from models.train import train
+    from models.train_config import TrainConfig, TrainDatasetConfig
 
     torch.set_num_threads(os.cpu_count() or 1)
     out = Path(cfg.output_dir) / f"round{k}" / "train"

@@ -19,6 +19,8 @@ newest; each is written to a temp directory and renamed, so a checkpoint is comp
 ``--resume=true`` continues from ``checkpoints/last``, mid-epoch too: epoch e visits the frames in the order of
 a permutation seeded by (seed, e), so the resumed run skips the batches already taken and ends with the same
 weights as an uninterrupted one (the logs are cut back to the checkpoint's step first).
+
+The settings are ``models.train_config``; the data, batches and validation ``models.train_data``.
 """
 
 from __future__ import annotations
@@ -26,70 +28,31 @@ from __future__ import annotations
 import logging
 import math
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from lcla_data import schema
 from lcla_data.files import check_safetensors, read_json
 from lcla_data.hub import check_can_push, push_folder
 from lcla_data.info import read_info
-from models.policy_types import PolicyType
 from models.run_log import Curve, RunLog, write_checkpoint
+from models.train_config import TrainConfig, TrainDatasetConfig, TrainError  # noqa: F401 (models/results.py's import)
+from models.train_data import (
+    CachedFrames,
+    Features,
+    build_caches,
+    check_views,
+    epoch_order,
+    make_loader,
+    prepare_batch,
+    split_episodes,
+    validate,
+)
 
 logger = logging.getLogger("models.train")  # not __name__: `python -m models.train` runs it as __main__
 
 TRAIN_LOG, VAL_LOG = "train_log.csv", "val_log.csv"  # in output_dir; cut back to the checkpoint's step on resume
 LOSS_CURVES = (Curve(TRAIN_LOG, "loss", "train loss"), Curve(VAL_LOG, "loss", "validation loss", "o-"))
-
-
-@dataclass
-class TrainDatasetConfig:
-    root: Path = Path("outputs/datasets/room_a_expert_aug")  # an lcla dataset (lcla-record, then lcla-augment)
-    val_fraction: float = 0.1  # share of episodes held out for validation (at least one episode)
-    split_seed: int = 0  # seed of the episode shuffle that picks the validation episodes
-    train_fraction: float = 1.0  # train on the first share of the training episodes (data-scale curves)
-
-
-MixedPrecision = Literal["auto", "no", "fp16", "bf16"]  # named: draccus reads no help beside a quoted annotation
-CacheViews = Literal["auto", "all", "camera", "on_the_fly"]  # models.embeddings.plan.plan_caches
-
-
-@dataclass
-class PolicyChoice:
-    # Which policy; every other --policy.<field> is a field of that policy's config (see its docstring).
-    type: PolicyType = "lclaa"
-
-
-@dataclass
-class TrainConfig:
-    dataset: TrainDatasetConfig = field(default_factory=TrainDatasetConfig)
-    policy: PolicyChoice = field(default_factory=PolicyChoice)
-    output_dir: Path = Path("outputs/train/lclaa")  # checkpoints, logs and the loss curve (must be new unless resume)
-    epochs: int = 10  # passes over the training episodes (paper: 10)
-    steps: int | None = None  # stop after this many optimizer steps (smoke runs); default: all epochs
-    batch_size: int = 64  # frames per step (each brings its views: 5 samples per frame on augmented data)
-    num_workers: int = 2  # DataLoader worker processes
-    cache: bool = True  # read backbone features from the embedding cache (built on first use) when it fits
-    cache_views: CacheViews = "auto"  # cache all views, the camera view (others on the fly) or none; auto: what fits
-    cache_dir: Path | None = None  # where caches live; default $LCLA_CACHE or ~/.cache/lcla/embeddings
-    # cache_dir of a dataset whose episodes are this one's first (an aggregate that appended episodes to it, as
-    # lcla-align-online's rounds do): a new cache copies its rows (checked) and encodes only the frames after them
-    cache_prefix_dir: Path | None = None
-    mixed_precision: MixedPrecision = "auto"  # auto: bf16 on a CUDA GPU, none on CPU
-    log_every: int = 10  # steps between train_log.csv rows (and TensorBoard points)
-    save_every: int | None = None  # steps between checkpoints besides each epoch's end (None: epoch ends only)
-    seed: int = 0  # torch, numpy and Python seeds (and the DataLoader shuffle)
-    resume: bool = False  # continue from output_dir/checkpoints/last
-    init_from: Path | None = None  # warm start: this checkpoint's config and weights, a fresh optimizer at step 0
-    progress: bool = True  # tqdm progress bar
-    push_to_hub: bool = False  # upload the last checkpoint's pretrained_model (and its card) to hub_repo_id
-    hub_repo_id: str | None = None  # the Hub model repo for --push_to_hub, <user>/<name>
-    allow_single_view: bool = False  # train on a dataset without augmented views (one view) instead of refusing it
-
-
-class TrainError(ValueError):
-    """An expected failure of lcla-train (bad dataset split, existing output, nothing to resume)."""
 
 
 # ---------------------------------------------------------------------------------------------- argv
@@ -135,171 +98,7 @@ def make_policy_config(policy_type: str, policy_args: list[str], device: str) ->
     return config
 
 
-# ---------------------------------------------------------------------------------------------- data
-def check_views(cfg: TrainConfig, train_views: list[str], info: dict[str, Any]) -> None:
-    """Refuse a dataset holding just one of several ``train_views`` (a raw recording: ``lcla-augment`` adds
-    the others) unless ``cfg.allow_single_view``; the paper trains on the frame and four augmented views."""
-    present = [k for k in train_views if k in info["features"]]
-    if len(train_views) < 2 or len(present) != 1:  # none present: open_dataset names the missing camera
-        return
-    if not cfg.allow_single_view:
-        raise TrainError(
-            f"{cfg.dataset.root}: 1 of the {len(train_views)} policy.train_views ({present[0]}), no "
-            f"augmented camera views; expected an augmented dataset: run lcla-augment "
-            f"--src={cfg.dataset.root} first, or pass --allow_single_view=true"
-        )
-    logger.warning(
-        "%s has no augmented camera views: training on %s alone (--allow_single_view=true)",
-        cfg.dataset.root,
-        present[0],
-    )
-
-
-def split_episodes(total: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
-    """(train, validation) episode indices; validation is at least one episode, training at least one."""
-    import numpy as np
-
-    if total < 2:
-        raise TrainError(f"dataset.root: {total} episode(s); training needs at least 2 (one held out for validation)")
-    if not 0.0 < val_fraction < 1.0:
-        raise TrainError(f"dataset.val_fraction: expected a value in (0, 1), found {val_fraction}")
-    order = np.random.default_rng(seed).permutation(total)
-    num_val = min(total - 1, max(1, round(val_fraction * total)))
-    return sorted(int(e) for e in order[num_val:]), sorted(int(e) for e in order[:num_val])
-
-
-class CachedFrames:
-    """A map-style dataset of a LeRobotDataset's non-video columns, for training on cached features."""
-
-    def __init__(self, dataset: Any, keys: list[str]):
-        self.columns = dataset.hf_dataset.select_columns(["index", "task_index", *keys]).with_format("torch")
-        self.tasks = {
-            int(i): str(t) for t, i in zip(dataset.meta.tasks.index, dataset.meta.tasks["task_index"], strict=True)
-        }
-
-    def __len__(self) -> int:
-        return len(self.columns)
-
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        item = dict(self.columns[i])
-        item["task"] = self.tasks[int(item["task_index"])]
-        return item
-
-
-class Features:
-    """Adds the cached features of each view to a preprocessed batch (``models.policies.common.views`` keys)."""
-
-    def __init__(self, caches: dict[str, Any]):
-        self.caches = caches
-
-    def __call__(self, batch: dict[str, Any], index: Any) -> dict[str, Any]:
-        from models.policies.common.views import TEXT_KEY, TEXT_POOLED_KEY, patches_key, pooled_key
-
-        for key, cache in self.caches.items():
-            batch[patches_key(key)], batch[pooled_key(key)] = cache.image_features(index)
-        if self.caches:
-            batch[TEXT_KEY], batch[TEXT_POOLED_KEY] = next(iter(self.caches.values())).text_features(batch["task"])
-        return batch
-
-
-def build_caches(cfg: TrainConfig, policy: Any, views: list[str]) -> dict[str, Any]:
-    """One embedding cache per cached view (``plan_caches``: all views, the camera view only, or none, logged in one
-    line with what it needs and what is free); the views without one are encoded on the fly every step."""
-    from lcla_data.dataset import read_info
-    from models.embeddings.cache import EmbeddingCache
-    from models.embeddings.plan import default_directory, plan_caches
-
-    backbone = policy.backbone
-    if not cfg.cache or cfg.cache_views == "on_the_fly":
-        logger.info(
-            "embedding cache off (%s): the backbone encodes every view of every batch (on_the_fly)",
-            "--cache=false" if not cfg.cache else "--cache_views=on_the_fly",
-        )
-        return {}
-    directories = {
-        key: cfg.cache_dir / key / backbone.fingerprint()[:16]
-        if cfg.cache_dir is not None
-        else default_directory(cfg.dataset.root, key, backbone)
-        for key in views
-    }
-    frames = int(read_info(cfg.dataset.root)["total_frames"])
-    plan = plan_caches(frames, views, policy.config.camera, backbone, directories, cfg.cache_views)
-    logger.info("%s", plan.summary)
-    caches = {}
-    for key in plan.cached:
-        prefix = None if cfg.cache_prefix_dir is None else cfg.cache_prefix_dir / key / backbone.fingerprint()[:16]
-        cache = EmbeddingCache.build_or_open(
-            cfg.dataset.root, key, backbone, directory=directories[key], progress=cfg.progress, prefix=prefix
-        )
-        if not cache.cached:  # the disk filled up meanwhile: the build said so
-            logger.warning("embedding cache of %s could not be built: every view on the fly (on_the_fly)", key)
-            return {}
-        caches[key] = cache
-    return caches
-
-
-def make_loader(dataset: Any, cfg: TrainConfig, order: list[int] | None = None) -> Any:
-    """A DataLoader over ``dataset`` in ``order`` (indices; None: dataset order)."""
-    import torch
-
-    if cfg.num_workers > 0:  # torchcodec decoders opened in this process must not be inherited (DESIGN.md)
-        from lerobot.datasets import video_utils
-
-        getattr(video_utils, "_default_decoder_cache", {}).clear()
-    return torch.utils.data.DataLoader(
-        dataset, batch_size=cfg.batch_size, sampler=order, drop_last=False, num_workers=cfg.num_workers
-    )
-
-
-def epoch_order(size: int, seed: int, epoch: int) -> list[int]:
-    """The frames' order in ``epoch``: a permutation seeded by (seed, epoch) alone, so a resumed run replays it."""
-    import numpy as np
-
-    return np.random.default_rng([seed, epoch]).permutation(size).tolist()
-
-
-# ---------------------------------------------------------------------------------------------- loop
-def prepare_batch(raw: dict[str, Any], preprocessor: Any, features: Features, keep: list[str]) -> dict[str, Any]:
-    """lerobot's preprocessor, then the recorded targets it drops (``expert.latent_*``) and cached features."""
-    batch = preprocessor(dict(raw))
-    device = next((v.device for v in batch.values() if hasattr(v, "device")), None)
-    for key in keep:
-        if key in raw:
-            batch[key] = raw[key].to(device)
-    return features(batch, raw.get("index"))
-
-
-def validate(policy: Any, loader: Any, preprocessor: Any, features: Features, keep: list[str]) -> dict[str, float]:
-    """Means over the held-out frames (the camera view only): the policy's loss; latent MSE and cosine and
-    the action MSE through the frozen head (LCLAA, PELA) or the action MSE (LCBC)."""
-    import torch
-    import torch.nn.functional as F
-
-    camera = policy.config.camera
-    sums: dict[str, float] = {}
-    count = 0
-    was_training = policy.training
-    policy.eval()
-    with torch.no_grad():
-        for raw in loader:
-            batch = policy.with_targets(prepare_batch(raw, preprocessor, features, keep))
-            outputs = policy.predict(policy.batch_features(batch, camera))
-            n = batch[schema.ACTION].shape[0]
-            targets = {k: batch[k] for k in policy.target_keys()}
-            loss, _ = policy.compute_loss(outputs, targets, torch.arange(n, device=batch[schema.ACTION].device))
-            metrics = {"loss": float(loss)}
-            if "z_hat" in outputs:
-                z_hat, z = outputs["z_hat"], batch[policy.config.latent_key]
-                metrics["latent_mse"] = float(F.mse_loss(z_hat, z))
-                metrics["latent_cosine"] = float(F.cosine_similarity(z_hat, z, dim=-1).mean())
-            metrics["action_mse"] = float(F.mse_loss(policy.action_from_outputs(outputs), batch[schema.ACTION]))
-            for k, v in metrics.items():
-                sums[k] = sums.get(k, 0.0) + v * n
-            count += n
-    policy.train(was_training)
-    return {k: v / max(count, 1) for k, v in sums.items()}
-
-
+# ---------------------------------------------------------------------------------------------- checkpoints
 def newest_checkpoint(output_dir: Path) -> Path | None:
     """The checkpoint a resume continues from: the highest-numbered one under ``output_dir/checkpoints`` (each is
     complete, written aside and then renamed). ``last`` links to it, except after a kill between the rename and

@@ -7,5 +7,5 @@
   disk).
 * ``cache_format.py``: its files (header, fp16 arrays, fingerprints, lock) and ``CacheError``.
 
-``lcla-train --cache=true`` reads the backbone's features from here (``models.train.build_caches``).
+``lcla-train --cache=true`` reads the backbone's features from here (``models.train_data.build_caches``).
 """

@@ -112,7 +112,8 @@ def test_training_throughput_with_and_without_the_cache(bench, tmp_path, record_
     from lcla_data.dataset import open_dataset
     from models.backbones import save_tiny_backbone
     from models.policies.lclaa.configuration_lclaa import LCLAAConfig
-    from models.train import CachedFrames, Features, TrainConfig, build_caches, make_loader, prepare_batch
+    from models.train_config import TrainConfig
+    from models.train_data import CachedFrames, Features, build_caches, make_loader, prepare_batch
 
     torch.set_num_threads(2)
     src = record_tiny(tmp_path / "rec", random_expert_seed=None, num_frames=120)

@@ -166,5 +166,5 @@ def test_a_dataset_without_augmented_views_is_refused_in_one_line(backbone_dir, 
 def test_allow_single_view_trains_on_the_one_view_and_says_so(backbone_dir, shared_dataset, tmp_path, capsys):
     out = tmp_path / "out"
     run(train_args("lcbc", backbone_dir, shared_dataset, out, "--steps=1", "--allow_single_view=true"))
-    assert f"WARNING models.train: {shared_dataset} has no augmented camera views" in capsys.readouterr().err
+    assert f"WARNING models.train_data: {shared_dataset} has no augmented camera views" in capsys.readouterr().err
     assert (out / "checkpoints" / "last" / "pretrained_model" / "config.json").exists()
