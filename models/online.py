@@ -95,7 +95,7 @@ class MixedDriver:
         self.executed = {"expert": 0, "policy": 0}
 
     def __call__(self, image: np.ndarray, task: str, state: np.ndarray, expert_action: np.ndarray) -> np.ndarray:
-        from recorders.episodes import Observation
+        from recorders.agents import Observation
 
         if self.rng.random() < self.beta:
             self.executed["expert"] += 1
@@ -199,7 +199,8 @@ def _train_round(cfg: AlignOnlineConfig, k: int, dataset: str, start: str) -> di
 
     import torch
 
-    from models.train import TrainConfig, TrainDatasetConfig, train
+    from models.train import train
+    from models.train_config import TrainConfig, TrainDatasetConfig
 
     torch.set_num_threads(os.cpu_count() or 1)
     out = Path(cfg.output_dir) / f"round{k}" / "train"
