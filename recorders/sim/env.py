@@ -172,9 +172,7 @@ class ObjectNavEnv(gym.Env):
                 f"(inflated by the robot radius {config.robot_radius} m); expected free floor"
             )
         self._clusters = np.asarray(self.map.clusters, dtype=np.float64)
-        self._cluster_x, self._cluster_y = (np.ascontiguousarray(column) for column in self._clusters.T)
-        self._feature_work = np.zeros((OBSTACLE_FEATURES, len(self._clusters)))  # the features before slot order
-        self._work_column = np.zeros(len(self._clusters))
+        self._cluster_features = _ClusterFeatures(self._clusters, config)
         # The planner's pursuit point, the optional path hint of the last obstacle slot (pursuit.py)
         self.path_guide: PathGuide | None = None
         if config.path_hint == "pursuit":
@@ -355,8 +353,8 @@ class ObjectNavEnv(gym.Env):
         return self._obs_buffer[self._proprioception_index]  # a new array (fancy indexing copies)
 
     def _observation(self) -> np.ndarray:
-        # Every step pays for this: plain floats for the scalars, one numpy pass per column for the clusters
-        # (the same operations in the same order as the formulas above, so the same bits).
+        # Every step pays for this: plain floats for the scalars, a few numpy calls over all clusters at once
+        # (_ClusterFeatures: the same operations per element as the formulas above, so the same bits).
         cfg = self.config
         x, y, yaw = self._pose()
         c, s = math.cos(yaw), math.sin(yaw)
@@ -379,27 +377,9 @@ class ObjectNavEnv(gym.Env):
             qvel[left],
             qvel[right],
         )
-        # Cluster k relative to the robot, in the world frame (rx, ry) and the body frame (columns of ``work``).
-        rx, ry, tmp, work = self._cluster_x - x, self._cluster_y - y, self._work_column, self._feature_work
-        dist = np.multiply(rx, rx)
-        dist += np.multiply(ry, ry, out=tmp)
-        np.sqrt(dist, out=dist)
-        inv = 1.0 / cfg.obstacle_max_distance
-        body_x, body_y, scaled = work
-        np.multiply(rx, c, out=body_x)
-        body_x += np.multiply(ry, s, out=tmp)
-        body_x *= inv
-        np.multiply(ry, c, out=body_y)
-        body_y -= np.multiply(rx, s, out=tmp)
-        body_y *= inv
-        np.multiply(dist, inv, out=scaled)
-        if cfg.clip_obstacle_features:  # beyond d_max every feature saturates (the paper is silent; issue 8)
-            np.minimum(np.maximum(work, -1.0, out=work), 1.0, out=work)
         feats = obs[BASE_DIM:].reshape(-1, OBSTACLE_FEATURES)
-        if cfg.obstacle_order == "nearest":  # slot k = the k-th nearest cluster (stable: ties keep the xy order)
-            feats[:] = work.T[dist.argsort(kind="stable")]
-        else:
-            feats[:] = work.T
+        dist = self._cluster_features.fill(feats, x, y, c, s)
+        inv = 1.0 / cfg.obstacle_max_distance
         if self.path_guide is not None:  # the last slot: the pursuit point's direction and the path's length
             target, length = self.path_guide.target(np.array([x, y]), self.goal_position)
             target_x, target_y = target.tolist()
@@ -484,3 +464,53 @@ class ObjectNavEnv(gym.Env):
             scale *= float(rng.uniform(*cfg.light_scale_range))
         scene.set_light_scale(scale)
         scene.set_camera_height_offset(offset)
+
+
+class _ClusterFeatures:
+    """The obstacle slots of the observation: for cluster k at (x_k, y_k) and the robot at (x, y) with heading
+    (cos, sin) = (c, s), ``[(r_x c + r_y s) / d_max, (r_y c - r_x s) / d_max, |r| / d_max]`` with r = cluster - robot,
+    clipped to [-1, 1] when ``clip_obstacle_features``, in ``obstacle_order``. The same float operations per element
+    as those formulas written out column by column (so the same bits: a + b and a + (-b) round alike), in a few numpy
+    calls on preallocated (4, K) and (3, K) buffers, which live as long as the env (the cluster map is fixed)."""
+
+    def __init__(self, clusters: np.ndarray, config: EnvConfig):
+        self.positions = np.ascontiguousarray(np.tile(clusters.T, (2, 1)))  # (4, K): x_k, y_k, x_k, y_k
+        self.inv = 1.0 / config.obstacle_max_distance
+        self.clip, self.nearest = config.clip_obstacle_features, config.obstacle_order == "nearest"
+        k = len(clusters)
+        self._robot = np.zeros((4, 1))  # x, y, x, y
+        self._weights = np.zeros((4, 1))  # c, s, -s, c
+        self._relative = np.zeros((4, k))  # r_x, r_y, r_x, r_y
+        self._products = np.zeros((4, k))  # r_x c, r_y s, r_x (-s), r_y c
+        self._squares = np.zeros((2, k))  # r_x^2, r_y^2
+        self._sums = np.zeros((3, k))  # body x, body y, |r|^2 -> |r|
+        self._scaled = np.zeros((3, k))  # the features in the clusters' (x, y) order
+
+    def fill(self, feats: np.ndarray, x: float, y: float, c: float, s: float) -> np.ndarray:
+        """Write the (K, 3) slots ``feats``; returns the distances |r| in the clusters' order (a buffer view, valid
+        until the next call)."""
+        robot, weights, relative, products, sums, scaled = (
+            self._robot,
+            self._weights,
+            self._relative,
+            self._products,
+            self._sums,
+            self._scaled,
+        )
+        robot[0, 0] = robot[2, 0] = x
+        robot[1, 0] = robot[3, 0] = y
+        weights[0, 0], weights[1, 0], weights[2, 0], weights[3, 0] = c, s, -s, c
+        np.subtract(self.positions, robot, out=relative)
+        np.multiply(relative, weights, out=products)
+        np.multiply(relative[:2], relative[:2], out=self._squares)
+        np.add(products[0::2], products[1::2], out=sums[:2])
+        dist = np.add(self._squares[0], self._squares[1], out=sums[2])
+        np.sqrt(dist, out=dist)
+        np.multiply(sums, self.inv, out=scaled)
+        if self.clip:  # beyond d_max every feature saturates (the paper is silent; issue 8)
+            np.minimum(np.maximum(scaled, -1.0, out=scaled), 1.0, out=scaled)
+        if self.nearest:  # slot k = the k-th nearest cluster (stable: ties keep the xy order)
+            feats[:] = scaled.T[dist.argsort(kind="stable")]
+        else:
+            feats[:] = scaled.T
+        return dist
