@@ -19,7 +19,8 @@ reachability, procedural-room validation and the warm-start planner all use it.
 * Query cost: the path hint runs one or more queries every env step, so each answers as shapely would
   (``covers``, ``shortest_line``) from cheaper exact tests (``visibility.py``), and a query near the last one of
   its goal scans only the nodes that can still come first (``_via_node``). Equality with the former
-  all-shapely query: ``tests/test_sim_geodesic_reference.py``.
+  all-shapely query: ``tests/test_sim_geodesic_reference.py``. ``route`` also says how an answer was found, so
+  that ``route_certificate.py`` can reuse it from nearby starts (the pursuit's per-step queries).
 
 Built graphs are cached in memory per room fingerprint (``RoomSpec.digest``), inflation and obstacle
 height; per-goal distance fields per goal and radius.
