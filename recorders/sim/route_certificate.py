@@ -203,12 +203,14 @@ class RouteCertificate:
 
     def _step_is_clear(self, x: float, y: float) -> bool:
         """Whether the last answered start and (x, y) lie in one ball clear of the boundary (the one
-        ``FreeSpace.component`` just used for (x, y)), so the step between them is free."""
+        ``FreeSpace.component`` just used for (x, y); both are tested, as envs in other threads share it), so the
+        step between them is free."""
         ball = self.space._ball
         if ball is None:
             return False
+        bx, by, clear2, _ = ball
         px, py = self._last
-        return (px - ball[0]) ** 2 + (py - ball[1]) ** 2 < ball[2]
+        return (px - bx) ** 2 + (py - by) ** 2 < clear2 and (x - bx) ** 2 + (y - by) ** 2 < clear2
 
     def _triangle_holds_a_vertex(self, x: float, y: float) -> bool:
         """Whether a boundary vertex (but v and its neighbours) may lie in the closed triangle (p, s, v), p the last
