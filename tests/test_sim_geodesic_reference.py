@@ -8,7 +8,7 @@ from geodesic_reference import reference_path
 
 from recorders.expert import load_expert
 from recorders.sim import EnvConfig, make_env
-from recorders.sim.geodesic import Route, VisibilityGraph
+from recorders.sim.geodesic import VisibilityGraph
 
 ROOMS = ("room_a", "room_b", "procedural:3", "procedural:7")
 # Room A and Room B from fixed and random starts and two procedural rooms, driven by the default expert.
@@ -71,8 +71,6 @@ def test_expert_episode_observations_equal_the_reference_implementations(expert,
     assert config.path_hint == "pursuit"
     fast, actions, info = _play(make_env(config), seed, act=expert.act)
     monkeypatch.setattr(VisibilityGraph, "path", reference_path)
-    # the pursuit's first level asks for the route (to certify it): the reference's, marked so that none is certified
-    monkeypatch.setattr(VisibilityGraph, "route", lambda *query: Route(*reference_path(*query), -1, -1, None, True))
     reference, _, reference_info = _play(make_env(config), seed, actions=actions)
     assert fast.shape == reference.shape and len(fast) > 20
     np.testing.assert_allclose(fast, reference, rtol=0, atol=1e-6)  # every slot, the hint's three included

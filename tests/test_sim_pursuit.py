@@ -8,8 +8,7 @@ import pytest
 from recorders.expert.planner import GeodesicPlanner
 from recorders.sim import EnvConfig, make_env
 from recorders.sim.controllers import steer
-from recorders.sim.pursuit import PathGuide, clearance_levels, point_along
-from recorders.sim.route_certificate import RouteCertificate
+from recorders.sim.pursuit import clearance_levels, point_along
 
 HINTED = dict(physics="v1", clip_obstacle_features=True, obstacle_order="nearest", domain_randomization=False)
 
@@ -123,39 +122,3 @@ def test_path_hint_config_errors_name_the_field():
         EnvConfig(path_hint="pursuit", path_clearance=-0.1).validate()
     with pytest.raises(ValueError, match="EnvConfig.path_lookahead"):
         EnvConfig(path_hint="pursuit", path_lookahead=0.0).validate()
-
-
-class _FullSearch(PathGuide):
-    """The guide without certificates: every level's query is a full ``VisibilityGraph.route``."""
-
-    def _path(self, level, start, key, radius):
-        route = self.levels[level][1].route(start, np.array(key[2:]), radius)
-        return route.points, route.length
-
-
-@pytest.mark.parametrize("room", ["room_a", "room_b", "procedural:3", "procedural:7"])
-def test_certified_targets_equal_full_searches_on_walks_and_jumps(room, monkeypatch):
-    env = make_env(EnvConfig(room=room, start="random"))
-    u = env.unwrapped
-    guide = u.path_guide
-    full = _FullSearch(u.spec_room, u.model, u.config, guide.clearance, guide.lookahead, u.geodesic)
-    answered = []
-    answer = RouteCertificate.answer
-    monkeypatch.setattr(RouteCertificate, "answer", lambda *a: answered.append(answer(*a)) or answered[-1])
-    x0, y0, x1, y1 = u.spec_room.bounds
-    rng = np.random.default_rng(1)
-    for seed in range(3):
-        env.reset(seed=seed)
-        goal = u.goal_position.copy()
-        point = np.zeros(2)
-        for i in range(150):  # drives of 2 cm steps (a robot's) with turns, from random jumps
-            if i % 50 == 0:
-                point, heading = rng.uniform((x0, y0), (x1, y1)), rng.uniform(-np.pi, np.pi)
-            heading += rng.normal(0.0, 0.3)
-            point = point + 0.02 * np.array([np.cos(heading), np.sin(heading)])
-            target, length = guide.target(point, goal)
-            expected, expected_length = full.target(point, goal)
-            np.testing.assert_array_equal(target, expected, err_msg=f"{room} {seed} {point}")
-            assert length == expected_length or (math.isinf(length) and math.isinf(expected_length))
-    hits = sum(a is not None for a in answered)
-    assert hits > len(answered) / 2  # the certificates answered most queries of the walks

@@ -19,8 +19,7 @@ reachability, procedural-room validation and the warm-start planner all use it.
 * Query cost: the path hint runs one or more queries every env step, so each answers as shapely would
   (``covers``, ``shortest_line``) from cheaper exact tests (``visibility.py``), and a query near the last one of
   its goal scans only the nodes that can still come first (``_via_node``). Equality with the former
-  all-shapely query: ``tests/test_sim_geodesic_reference.py``. ``route`` also says how an answer was found, so
-  that ``route_certificate.py`` can reuse it from nearby starts (the pursuit's per-step queries).
+  all-shapely query: ``tests/test_sim_geodesic_reference.py``.
 
 Built graphs are cached in memory per room fingerprint (``RoomSpec.digest``), inflation and obstacle
 height; per-goal distance fields per goal and radius.
@@ -257,12 +256,6 @@ class VisibilityGraph:
         A start inside the inflated obstacles is first moved to its nearest free point. Then the path is the
         straight leg to the nearest point of a region piece if that is free (``_direct_leg``), else through the
         visible node v with the least |start - v| + D(v) (``_via_node``)."""
-        route = self.route(start, goal, radius)
-        return route.points, route.length
-
-    def route(self, start: np.ndarray, goal: np.ndarray, radius: float) -> Route:
-        """``path``'s answer and how it was found (its first node, the start's component, the goal field): what
-        ``route_certificate`` needs to reuse it from nearby starts."""
         start = np.asarray(start, dtype=np.float64)
         goal = np.asarray(goal, dtype=np.float64)
         field = self._goal_field(goal, radius)
@@ -270,16 +263,15 @@ class VisibilityGraph:
         prefix = [start]
         extra = 0.0
         component = space.component(start)
-        snapped = component < 0
-        if snapped:  # inside the inflated obstacles: first to the nearest free point
+        if component < 0:  # inside the inflated obstacles: first to the nearest free point
             import shapely
 
             boundary = shapely.shortest_line(shapely.points(start), self.free)
             if boundary is None or shapely.is_empty(boundary):
-                return Route(np.asarray(prefix), math.inf, -1, component, field, snapped)
-            snapped_to = shapely.get_coordinates(boundary)[-1]
-            extra = float(np.linalg.norm(snapped_to - start))
-            start = snapped_to
+                return np.asarray(prefix), math.inf
+            snapped = shapely.get_coordinates(boundary)[-1]
+            extra = float(np.linalg.norm(snapped - start))
+            start = snapped
             prefix.append(start)
             component = space.component(start)  # -1: rounding left it just outside, and nothing is reached
         best, direct_end = self._direct_leg(start, field, component)
@@ -287,14 +279,14 @@ class VisibilityGraph:
         if len(self.nodes) and component >= 0:
             best, via = self._via_node(start, field, component, best)
         if not math.isfinite(best):
-            return Route(np.asarray(prefix), math.inf, -1, component, field, snapped)
+            return np.asarray(prefix), math.inf
         if via < 0:
-            return Route(np.array([*prefix, direct_end]), best + extra, via, component, field, snapped)
+            return np.array([*prefix, direct_end]), best + extra
         chain = field.chain(via, self.nodes)
         points = np.empty((len(prefix) + len(chain), 2))
         points[: len(prefix)] = prefix
         points[len(prefix) :] = chain
-        return Route(points, best + extra, via, component, field, snapped)
+        return points, best + extra
 
     def _direct_leg(self, start: np.ndarray, field: GoalField, component: int) -> tuple[float, np.ndarray | None]:
         """The shortest free straight leg to a region piece's nearest point: its length (inf if none) and end.
@@ -429,17 +421,6 @@ class _Nodes(NamedTuple):
         """|start - v| + D(v)."""
         dx, dy = self.x - start[0], self.y - start[1]
         return np.sqrt(dx * dx + dy * dy) + self.dist
-
-
-class Route(NamedTuple):
-    """A path query's answer (``VisibilityGraph.route``) and how it was found."""
-
-    points: np.ndarray  # (M, 2) from the start to the region
-    length: float  # inf: no path
-    via: int  # the path's first node (-1: the straight leg to the region, or no path)
-    component: int  # the free-space component the path starts in (-1: none)
-    field: GoalField  # the goal's distance field the query read
-    snapped: bool  # the start lay inside the inflated obstacles and was first moved to free space
 
 
 class _Anchor(NamedTuple):

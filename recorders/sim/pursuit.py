@@ -9,10 +9,6 @@ larger ones) and at last the robot-radius geodesic (SPL's own); the point ``look
 the target. A smaller clearance gets a shorter lookahead, ``clip(2 c, min_lookahead, lookahead)``: pure pursuit
 cuts a corner by up to half its lookahead, which must stay inside the margin. Within ``success_distance - 0.3``
 of the goal the target is the goal itself.
-
-Every env step asks again from a start about 2 cm on, so each level keeps a certificate of its last full query
-(``route_certificate.py``) that answers from nearby starts, bit for bit as the full query would, while it can prove
-the answer unchanged; otherwise the full query runs and leaves the next certificate.
 """
 
 from __future__ import annotations
@@ -23,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from .geodesic import VisibilityGraph, visibility_graph
-from .route_certificate import RouteCertificate, certify
 
 FALLBACK_CLEARANCES: tuple[float, ...] = (0.15, 0.08, 0.03)  # m, tried below the first clearance, largest first
 MIN_LOOKAHEAD = 0.15  # m, the lookahead at the robot-radius geodesic (clearance 0)
@@ -37,7 +32,7 @@ def clearance_levels(clearance: float) -> tuple[float, ...]:
 
 def point_along(path: np.ndarray, distance: float) -> np.ndarray:
     """The point ``distance`` metres along the polyline ``path`` (its end if it is shorter)."""
-    points = path if isinstance(path, list) else np.asarray(path, dtype=np.float64).tolist()  # plain floats: faster
+    points = np.asarray(path, dtype=np.float64).tolist()  # a few points: plain floats beat numpy here
     travelled = 0.0
     for (ax, ay), (bx, by) in zip(points[:-1], points[1:], strict=True):
         dx, dy = bx - ax, by - ay
@@ -74,8 +69,6 @@ class PathGuide:
             geodesic = visibility_graph(spec, model, config.robot_radius, config.obstacle_height)
         self.levels.append((0.0, geodesic))
         self._last: tuple[tuple[float, ...], tuple[np.ndarray, float]] | None = None
-        # per level, its last full query's certificate (reusable from nearby starts) and the goal it is for
-        self._certificates: list[tuple[tuple[float, float], RouteCertificate] | None] = [None] * len(self.levels)
 
     def matches(self, clearance: float, lookahead: float) -> bool:
         return math.isclose(self.clearance, clearance) and math.isclose(self.lookahead, lookahead)
@@ -91,45 +84,25 @@ class PathGuide:
         if math.hypot(goal[0] - start[0], goal[1] - start[1]) <= cfg.success_distance - 0.3:
             result = (goal, 0.0)
         else:
-            result = self._search(start, goal, key, cfg.success_distance - 0.35)
+            radius = cfg.success_distance - 0.35
+            # The robot-radius path is the shortest (free space shrinks as the inflation grows); the target lies on
+            # the largest clearance's path that is about as short: the shortest route, with as much margin as that
+            # route allows. (The first level with any path would do in open space, but where a gap closes the
+            # larger clearances' free space it sends the robot the long way round, and flips with the next level
+            # as the robot moves.)
+            geodesic = self.levels[-1][1]  # clearance 0, the robot-radius geodesic
+            straight = max(math.hypot(goal[0] - start[0], goal[1] - start[1]) - radius, 0.0)  # no path is shorter
+            base = None
+            for clearance, graph in self.levels:
+                path, length = base if base is not None and graph is geodesic else graph.path(start, goal, radius)
+                if not math.isfinite(length) or len(path) < 2:
+                    continue
+                if length > straight * ROUTE_SLACK + ROUTE_MARGIN:  # maybe the long way: compare with the geodesic
+                    base = base if base is not None else geodesic.path(start, goal, radius)
+                    if math.isfinite(base[1]) and length > base[1] * ROUTE_SLACK + ROUTE_MARGIN:
+                        continue
+                ahead = min(self.lookahead, max(MIN_LOOKAHEAD, 2.0 * clearance))
+                result = (point_along(path, ahead), float(length))
+                break
         self._last = (key, result)
         return result
-
-    def _search(self, start: np.ndarray, goal: np.ndarray, key: tuple, radius: float) -> tuple[np.ndarray, float]:
-        """The target on the first level's path that passes the route check.
-
-        The robot-radius path is the shortest (free space shrinks as the inflation grows); the target lies on the
-        largest clearance's path that is about as short: the shortest route, with as much margin as that route
-        allows. (The first level with any path would do in open space, but where a gap closes the larger
-        clearances' free space it sends the robot the long way round, and flips with the next level as the robot
-        moves.)"""
-        straight = max(math.hypot(goal[0] - start[0], goal[1] - start[1]) - radius, 0.0)  # no path is shorter
-        geodesic = len(self.levels) - 1  # clearance 0, the robot-radius geodesic
-        base = None
-        for level, (clearance, _) in enumerate(self.levels):
-            path, length = base if base is not None and level == geodesic else self._path(level, start, key, radius)
-            if not math.isfinite(length) or len(path) < 2:
-                continue
-            if length > straight * ROUTE_SLACK + ROUTE_MARGIN:  # maybe the long way: compare with the geodesic
-                base = base if base is not None else self._path(geodesic, start, key, radius)
-                if math.isfinite(base[1]) and length > base[1] * ROUTE_SLACK + ROUTE_MARGIN:
-                    continue
-            ahead = min(self.lookahead, max(MIN_LOOKAHEAD, 2.0 * clearance))
-            return point_along(path, ahead), float(length)
-        return goal, math.inf
-
-    def _path(self, level: int, start: np.ndarray, key: tuple, radius: float) -> tuple[np.ndarray | list, float]:
-        """``levels[level]``'s shortest path from ``start`` to the goal region (``VisibilityGraph.path``'s answer):
-        from that level's certificate of its last full query where it proves the answer (``route_certificate.py``),
-        else from a full query, which leaves the next certificate. The points are a list when certified."""
-        goal = key[2:]
-        certified = self._certificates[level]
-        if certified is not None and certified[0] == goal:
-            answer = certified[1].answer(key[0], key[1], goal, radius)
-            if answer is not None:
-                return answer
-        graph = self.levels[level][1]
-        route = graph.route(start, np.array(goal), radius)
-        certificate = certify(graph, route, start)
-        self._certificates[level] = None if certificate is None else (goal, certificate)
-        return route.points, route.length
