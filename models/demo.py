@@ -39,7 +39,8 @@ from models.policy_types import POLICY_TYPES
 from models.results import PRESETS, resolve_backbone, run_ablations, run_results
 from models.shipped import shipped_rows
 from models.stock_train import POLICY_FLAGS, train_stock
-from models.train import TrainConfig, TrainDatasetConfig, train
+from models.train import train
+from models.train_config import TrainConfig, TrainDatasetConfig
 from recorders.expert.spec import DEFAULT_CHECKPOINT
 from recorders.record import RecordConfig, record_dataset
 from recorders.sim import make_env

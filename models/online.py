@@ -42,8 +42,9 @@ from models.eval.agents import PolicyAgent
 from models.eval.evaluate import LclaEvalConfig, run_eval
 from models.results import Stages
 from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
-from models.train import TrainConfig, TrainDatasetConfig, train
-from recorders.episodes import Observation
+from models.train import train
+from models.train_config import TrainConfig, TrainDatasetConfig
+from recorders.agents import Observation
 from recorders.record import RecordConfig, record_dataset
 from recorders.sim.config import EnvConfig
 

@@ -203,7 +203,7 @@ def _train(
         steps=cfg.steps,
         batch_size=cfg.batch_size,
         num_workers=0,
-        cache_dir=out / "cache",
+        cache_dir=out / ("cache" if expert is None else f"cache_{expert}"),  # one cache directory per dataset
         seed=cfg.seed,
         progress=cfg.progress,
         save_every=cfg.save_every,
@@ -623,6 +623,7 @@ def run_results(cfg: Any, argv: list[str] | None = None) -> dict[str, Any]:
         "policy_args": {k: list(v) for k, v in preset.policy_args.items()},
         "backbone": backbone,
         "backbone_note": backbone_note,
+        "device": cfg.device,
         "dataset": recorded["dataset"],
         "augmented": augmented,
         "trained": trained,

@@ -213,7 +213,138 @@ def analysis_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any
         *val_rows,
         "",
     ]
-    return "\n".join(lines)
+    return "\n".join(lines + backbone_probe_section(summary) + reading_section(summary, protocols))
+
+
+def _sr(by_protocol: dict[str, dict[str, Any]], room: str) -> float:
+    """One room's SR over the protocols of ``{protocol: {room: summary}}`` (episode-weighted)."""
+    return pooled(room, {p: {"x": rooms} for p, rooms in by_protocol.items()}, "x")["success_rate"]
+
+
+def _both(by_protocol: dict[str, dict[str, Any]]) -> str:
+    return f"{_pct(_sr(by_protocol, 'room_a'))} / {_pct(_sr(by_protocol, 'room_b'))} %"
+
+
+def _policy_rows(results: str, key: str) -> dict[str, dict[str, Any]]:
+    return {p: rows[key] for p, rows in json.loads(Path(results).read_text())["protocols"].items() if key in rows}
+
+
+def _first_episodes(episodes: str, n: int) -> dict[str, dict[str, Any]]:
+    """``{protocol: {room: {success_rate, episodes}}}`` of an ``episodes.jsonl`` over its first ``n`` episodes per goal
+    (the seeds the diagnostics ran: a like-for-like row for them)."""
+    found: dict[str, dict[str, list[float]]] = {}
+    for line in Path(episodes).read_text().splitlines():
+        row = json.loads(line)
+        if row["index"] < n:
+            found.setdefault(row["protocol"], {}).setdefault(row["room"], []).append(row["is_success"])
+    return {
+        p: {r: {"success_rate": sum(x) / len(x), "episodes": len(x)} for r, x in rooms.items()}
+        for p, rooms in found.items()
+    }
+
+
+def reading_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]]) -> list[str]:
+    """What the measurements above say, as sentences built from their numbers (SR Room A / B, both protocols
+    pooled); each claim is printed only where its numbers hold."""
+    found, out = summary["analysis"], []
+    main = {p: rows["lclaa"] for p, rows in protocols.items() if "lclaa" in rows}
+    if not main:
+        return []
+    lcla = _both(main)
+    n = summary.get("analysis_episodes_per_goal")
+    episodes = (summary.get("evaluated", {}).get("lclaa") or {}).get("episodes")
+    same = _first_episodes(episodes, n) if n and episodes and Path(episodes).is_file() else None
+    if same:  # the main evaluation on the diagnostics' own seeds
+        lcla += f" (on the diagnostics' {n} seeds per goal: {_both(same)})"
+    same = same or main
+    hint, oracle = found.get("hint"), found.get("oracle")
+    if hint:
+        out.append(f"- The expert without the pursuit-hint slot reaches {_both(hint['sr_without_hint'])}.")
+    for name, item in (found.get("latent_noise") or {}).items():
+        line = (
+            f"- Independent per-step latent error of {LABEL.get(name, name)}'s validation size leaves the expert at "
+            f"{_both(item['sr'])}"
+        )
+        noise_ok = min(_sr(item["sr"], r) for r in ROOMS) >= 0.9
+        policy = {p: rows[name] for p, rows in protocols.items() if name in rows}
+        if noise_ok and policy and max(pooled(r, protocols, name)["success_rate"] for r in ROOMS) < 0.8:
+            line += (
+                f", where {LABEL.get(name, name)} itself reaches {_both(policy)}: the size of its error is not what "
+                "fails, its structure is (errors that persist along a trajectory and grow off the recorded states)"
+            )
+        out.append(line + ".")
+    rounds = (found.get("oracle_online") or {}).get("rounds", [])
+    recipe_ok = len(rounds) > 1 and min(_sr(rounds[-1]["sr"], r) for r in ROOMS) >= 0.95
+    if oracle:
+        line = f"- On the privileged state the same recipe reaches {_both(oracle['sr'])} offline"
+        if len(rounds) > 1:
+            line += f", and {_both(rounds[-1]['sr'])} after {rounds[-1]['round']} on-policy rounds"
+        out.append(line + f"; on lcla-tiny's frames LCLA (main evaluation) reaches {lcla}.")
+    scale, data_flat = found.get("scale") or {}, False
+    if scale:
+        curve = {float(f): _policy_rows(item["results"], "lclaa") for f, item in scale.items()} | {1.0: same}
+        points = "; ".join(f"{f:g}: {_both(rows)}" for f, rows in sorted(curve.items()))
+        spread = max(
+            max(_sr(r, room) for r in curve.values()) - min(_sr(r, room) for r in curve.values()) for room in ROOMS
+        )
+        data_flat = spread < 0.10
+        out.append(
+            f"- Data: LCLA on a fraction of the training episodes (the diagnostics' seeds), {points}"
+            + (
+                f": flat within {100 * spread:.0f} points, more data of this kind is not the lever here."
+                if data_flat
+                else "."
+            )
+        )
+    control, hint_not_it = found.get("expert_v1"), False
+    if control:
+        v1 = _policy_rows(control["results"], "expert")
+        aligned = _policy_rows(control["results"], "lclaa")
+        v5 = {p: rows["expert"] for p, rows in protocols.items() if "expert" in rows}
+        share = {
+            k: sum(_sr(a, r) for r in ROOMS) / max(sum(_sr(e, r) for r in ROOMS), 1e-9)
+            for k, (a, e) in {"v1": (aligned, v1), "v5": (same, v5)}.items()
+        }
+        hint_not_it = share["v1"] <= share["v5"]
+        out.append(
+            f"- Control without the hint: expert v1 reaches {_both(v1)} in its world, LCLA aligned to it "
+            f"{_both(aligned)}, {100 * share['v1']:.0f} % of its expert's SR (aligned to v5, on the same seeds: "
+            f"{100 * share['v5']:.0f} %)"
+            + (": removing the hint does not bring LCLA closer to its expert." if hint_not_it else ".")
+        )
+    if recipe_ok and data_flat and hint_not_it and max(_sr(main, r) for r in ROOMS) < 0.8:
+        out.append(
+            "- So what limits LCLA here is neither the recipe (on the state, with on-policy rounds, it reaches the "
+            "expert), nor the hint, nor the amount of data: it is what the backbone's frame embeddings tell about "
+            "the robot's state. What is left to change is the backbone (the paper's SigLIP2: docs/reproducing.md; "
+            "or a better lcla-tiny); image on-policy rounds on these embeddings are measured in docs/online.md."
+        )
+    return ["", "**5. Reading the measurements** (SR Room A / Room B, both protocols pooled)", "", *out, ""]
+
+
+def backbone_probe_section(summary: dict[str, Any]) -> list[str]:
+    """The backbone's own goal probe (``probe.json`` beside its weights, ``lcla-pretrain-tiny``'s probe): top-1 of
+    the room's goal prompts against camera frames, per room and light, next to chance and the untrained backbone."""
+    probe = Path(str(summary.get("backbone", ""))) / "probe.json"
+    if not probe.is_file():
+        return []
+    found = json.loads(probe.read_text())
+    rows = [
+        f"| {ROOM_LABEL.get(r['room'], r['room'])} | {r['light']} | {r['labels']} | {r['frames']} | "
+        f"{_pct(r['chance'])} | {_pct(r['baseline_top1'])} | {_pct(r['top1'])} |"
+        for r in found["rows"]
+    ]
+    return [
+        "",
+        f"**4. The backbone.** Its goal probe ({probe.name} beside the weights): which of the room's goal prompts "
+        f'("{found["template"]}") a camera frame matches best, top-1. The policies read goals through these '
+        "embeddings; a goal the backbone confuses is a goal the policy has to find by wandering.",
+        "",
+        "| Room | light | goals | frames | chance (%) | untrained backbone (%) | backbone (%) |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
 
 
 def plot_curves(summary: dict[str, Any], path: Path) -> Path | None:
@@ -282,6 +413,12 @@ def commit() -> str:
         return "unknown"
 
 
+def _rows_device(rows: dict[str, Any]) -> str | None:
+    """The device the rows record (None if a row predates the field: the run's ``--device`` then names it)."""
+    devices = {str(r["device"]) for r in rows.values() if r.get("device")}
+    return ", ".join(sorted(devices)) if devices and all(r.get("device") for r in rows.values()) else None
+
+
 def write_report(out: Path, summary: dict[str, Any], docs: bool = False, argv: list[str] | None = None) -> Path:
     """``out/results.md`` (and ``docs/results.md`` with ``docs``) from ``summary`` and the files it names."""
     protocols = load_rows(summary)
@@ -317,7 +454,7 @@ def write_report(out: Path, summary: dict[str, Any], docs: bool = False, argv: l
         "",
     ]
     for protocol, rows in protocols.items():
-        parts += [main_table(rows, protocol), ""]
+        parts += [main_table(rows, protocol, _rows_device(rows) or summary.get("device")), ""]
     parts += ["## Every metric", ""]
     for protocol, rows in protocols.items():
         parts += [field_table(rows, protocol), ""]

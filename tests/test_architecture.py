@@ -46,14 +46,19 @@ UPWARD_EXCEPTIONS = {
     ("models.online", "hub_cards"): "lcla-align-online --ship ships its last round with its card (write_cards)",
 }
 # Function-level first-party imports not yet hoisted or marked ``# lazy: <library>``, in modules that were being
-# edited elsewhere when the rest were (issue 23): module -> how many. Only ever shrinks.
+# edited elsewhere when the rest were (issue 23; with the modules split off them since): module -> how many. Only
+# ever shrinks.
 UNMARKED_LAZY_IMPORTS = {
-    "models.embeddings.cache": 5,
-    "models.pretraining.pretrain": 7,
-    "recorders.episodes": 2,
+    "models.embeddings.build": 1,
+    "models.embeddings.cache": 4,
+    "models.pretraining.architecture": 4,
+    "models.pretraining.pretrain": 2,
+    "models.pretraining.validation": 1,
+    "recorders.agents": 1,
     "recorders.expert.analysis": 4,
     "recorders.expert.planner": 2,
     "recorders.expert.room_pool": 1,
+    "recorders.runner": 1,
 }
 # Import cycles not cut yet: each a set of modules (a strongly connected component). Only ever shrinks.
 ALLOWED_CYCLES: list[frozenset[str]] = []

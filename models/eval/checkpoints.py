@@ -25,7 +25,7 @@ from typing import Any, Literal
 from lcla_data.files import check_safetensors, read_json
 from models.policy_types import POLICY_TYPES
 from models.shipped import policy_dir
-from recorders.expert.checkpoint_config import check_observation_env
+from recorders.expert.checkpoint_config import ExpertCheckpointError, check_observation_env
 from recorders.expert.spec import WEIGHTS_NAME, checkpoint_dir
 
 logger = logging.getLogger(__name__)
@@ -112,9 +112,16 @@ def _check_expert(path: str) -> CheckedPolicy:
 
 def check_expert_world(checked: CheckedPolicy, env: Any) -> None:
     """The expert of ``checked`` acts only in the world it was trained in: ``env`` must match its physics and
-    observation flags (``recorders.expert.checkpoint.check_observation_env``, one line naming the flags)."""
+    observation flags (``recorders.expert.checkpoint.check_observation_env``, one line naming the flags). An lcla
+    checkpoint's expert (``expert_path``) likewise: its latents and actions were that expert's, in its world."""
     from recorders.expert import load_expert  # lazy: torch
 
+    if checked.kind == "lcla":  # aligned to (or cloned from) its expert's actions in that expert's world
+        try:
+            check_observation_env(load_expert(checked.config.expert_path), env)
+        except ExpertCheckpointError as exc:
+            raise ExpertCheckpointError(f"{checked.path}: its expert {exc}") from None
+        return
     check_observation_env(load_expert(checked.path.split(":", 1)[1] if ":" in checked.path else None), env)
 
 

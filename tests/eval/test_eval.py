@@ -115,6 +115,20 @@ def test_an_expert_is_evaluated_only_in_its_own_world(tmp_path):
     assert results["protocols"]["paper"]["expert"]["room_a"]["episodes"] == 1
 
 
+def test_an_lcla_checkpoint_is_evaluated_only_in_its_experts_world(tmp_path, policy_checkpoints):
+    """A policy aligned to expert v1 (the results preset's control) acts in v1's world: lcla-eval refuses the
+    default world in one line naming the checkpoint and v1's flags, before any episode (it ran silently before)."""
+    import shutil
+
+    checkpoint = tmp_path / "lclaa_v1"
+    shutil.copytree(policy_checkpoints["lclaa"], checkpoint)
+    config = json.loads((checkpoint / "config.json").read_text())
+    (checkpoint / "config.json").write_text(json.dumps({**config, "expert_path": "v1"}))
+    with pytest.raises(ValueError, match=rf"^{checkpoint}: its expert .*room_a/config.json: .*--env.physics v0"):
+        _eval(tmp_path / "out", [str(checkpoint)], goals=GOALS[:1])
+    assert not list(tmp_path.rglob("episodes.jsonl"))
+
+
 def test_lcla_eval_plays_identical_episodes_for_every_num_envs(tmp_path, policy_checkpoints):
     """``lcla-eval --exact_batching=true`` runs every policy call on exactly 8 rows, so it writes the same
     episodes, every field bit for bit, with 1 env, with 4 envs stepping together and with 4 envs in two threads
@@ -142,7 +156,7 @@ def test_a_row_gets_the_same_action_at_every_position_of_a_fixed_size_call(polic
     import numpy as np
 
     from models.eval.evaluate import exact_agent, load_agent
-    from recorders.episodes import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
+    from recorders.agents import EXACT_BATCH_ROWS, FixedRowsAgent, Observation, rows_are_independent
 
     agent = load_agent("expert" if policy_type == "expert" else str(policy_checkpoints[policy_type]))
     rng = np.random.default_rng(1)
@@ -167,7 +181,7 @@ def test_exact_batching_refuses_an_agent_whose_rows_mix():
     """An agent whose action for a row reads the other rows (here: the batch mean) cannot give num_envs-independent
     episodes: ``--exact_batching`` says so in one line instead of playing them."""
     from models.eval.evaluate import exact_agent
-    from recorders.episodes import StateAgent
+    from recorders.agents import StateAgent
 
     agent = StateAgent(lambda states: (states - states.mean(0))[:, :2], "mixer")
     with pytest.raises(ValueError, match=r"^exact_batching: on this machine mixer's action for a row changes"):
