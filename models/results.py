@@ -36,7 +36,8 @@ from models.eval.evaluate import LclaEvalConfig, run_eval
 from models.policy_types import DEFAULT_BACKBONE
 from models.results_report import commit, machine, write_report
 from models.shipped import EVAL_RESULTS, SHIPPED_POLICIES
-from models.train import TrainConfig, TrainDatasetConfig, train
+from models.train import train
+from models.train_config import TrainConfig, TrainDatasetConfig
 from recorders.record import RecordConfig, record_dataset
 from recorders.sim.config import V0_WORLD, EnvConfig
 

@@ -26,7 +26,8 @@ import numpy as np
 from lcla_data import schema
 from lcla_data.dataset import read_frames
 from models.eval.evaluate import evaluate_agent, protocol_env
-from recorders.episodes import StateAgent
+from recorders.agents import StateAgent
+from recorders.episodes import EpisodeRun, outcome_name
 from recorders.expert.analysis import noisy_latent_policy
 from recorders.sim.config import EnvConfig
 from recorders.sim.env import ObjectNavEnv
@@ -229,14 +230,12 @@ def drive_mixed(
     outcomes = []
     try:
         while len(states) < frames:
-            obs, _ = env.reset(seed=seed + len(outcomes))
-            done, info = False, {}
-            while not done:
+            run = EpisodeRun(env, seed + len(outcomes), None)  # the env draws the goal
+            while not run.done:
+                obs = run.state
                 states.append(np.asarray(obs, np.float32))
-                action = (expert.act(obs[None]) if rng.random() < beta else act(obs[None]))[0]
-                obs, _, terminated, truncated, info = env.step(action)
-                done = terminated or truncated
-            outcomes.append(bool(info.get("is_success")))
+                run.step((expert.act(obs[None]) if rng.random() < beta else act(obs[None]))[0])
+            outcomes.append(outcome_name(run.info) == "success")
     finally:
         env.close()
     return {"states": np.stack(states), "episodes": len(outcomes), "success_rate": float(np.mean(outcomes))}

@@ -38,7 +38,7 @@ from lcla_data.files import check_safetensors, read_json
 from lcla_data.hub import check_can_push, push_folder
 from lcla_data.info import read_info
 from models.run_log import Curve, RunLog, write_checkpoint
-from models.train_config import TrainConfig, TrainDatasetConfig, TrainError  # noqa: F401 (models/results.py's import)
+from models.train_config import TrainConfig, TrainError
 from models.train_data import (
     CachedFrames,
     Features,

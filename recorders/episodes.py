@@ -18,9 +18,6 @@ from typing import Any
 
 import numpy as np
 
-# models/results_analysis.py imports StateAgent from here; until its import names recorders.agents, this keeps it.
-from recorders.agents import StateAgent  # noqa: F401
-
 
 @dataclass(frozen=True)
 class EpisodeJob:
