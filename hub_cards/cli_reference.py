@@ -1,6 +1,6 @@
 """``docs/cli.md``, the CLI reference, rendered from the draccus configs of every console script in
 ``pyproject.toml`` (their ``--help``). Regenerate with ``python -m hub_cards.cli_reference``;
-``tests/test_docs.py`` fails when the file is stale.
+``tests/docs/test_docs.py`` fails when the file is stale.
 
 A module whose command takes a leading word (``lcla-card dataset ...``) lists its variants in
 ``CLI_REFERENCE_ARGS``; each is rendered as its own section."""
@@ -26,7 +26,7 @@ HEADER = """# CLI reference
 
 Every `lcla-*` console script, its flags, their defaults and their one-line help, as `--help` prints them.
 Generated from the draccus configs by `python -m hub_cards.cli_reference`; do not edit by hand
-(`tests/test_docs.py` fails when it is stale). Conventions: [conventions.md](conventions.md).
+(`tests/docs/test_docs.py` fails when it is stale). Conventions: [conventions.md](conventions.md).
 """
 
 

@@ -14,7 +14,7 @@ snapshot, then:
 
 Writes ``gpu_check.json`` and ``gpu_check.md`` (``measure | value | baseline | ratio | target | verdict``) under
 ``--output_dir``; exits 1 if a check with a target fails. ``--device=cpu --size=tiny`` runs the same on a CPU in a
-minute or two (``tests/test_gpu_check.py``). The weights are random: times mean something, actions do not.
+minute or two (``tests/scripts/test_gpu_check.py``). The weights are random: times mean something, actions do not.
 """
 
 from __future__ import annotations

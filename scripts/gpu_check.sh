@@ -3,7 +3,7 @@
 #   scripts/gpu_check.sh                                   # CUDA, SigLIP2-base-sized model, outputs/gpu_check/
 #   scripts/gpu_check.sh --output_dir=/data/gpu_check      # elsewhere
 #   scripts/gpu_check.sh --device=cpu --size=tiny --record_frames=60 --batch_sizes='[1,4]' --train_frames=4
-#                                                          # the same steps on a CPU, tiny (tests/test_gpu_check.py)
+#                                                          # the same steps on a CPU, tiny (tests/scripts/test_gpu_check.py)
 # Every flag is a field of GpuCheckConfig in scripts/gpu_check.py; it writes gpu_check.json and gpu_check.md.
 # PYTHON picks the interpreter (default: python3 on PATH, e.g. the project's activated venv).
 set -euo pipefail

@@ -25,7 +25,7 @@ cache's fingerprint are unchanged) and fall back to the original computation whe
 computes exactly as before. ``PolicyAgent`` applies them (every ``num_envs``, the one-env loop too) unless
 ``lcla-eval --fast_backbone=false`` (then the backbone runs transformers' own modules and ``encode_images``);
 tests compare each form with its stock module, and every family's rewritten backbone, and a policy's actions, with
-the original's (``tests/eval/test_inference.py``).
+the original's (``tests/models/eval/test_inference.py``).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ reachability, procedural-room validation and the warm-start planner all use it.
 * Query cost: the path hint runs one or more queries every env step, so each answers as shapely would
   (``covers``, ``shortest_line``) from cheaper exact tests (``visibility.py``), and a query near the last one of
   its goal scans only the nodes that can still come first (``_via_node``). Equality with the former
-  all-shapely query: ``tests/test_sim_geodesic_reference.py``.
+  all-shapely query: ``tests/recorders/sim/test_sim_geodesic_reference.py``.
 
 Built graphs are cached in memory per room fingerprint (``RoomSpec.digest``), inflation and obstacle
 height; per-goal distance fields per goal and radius.

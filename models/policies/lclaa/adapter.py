@@ -26,7 +26,7 @@ class PatchContext(nn.Module):
     the output projection (``fused_self_attention``): what nn.MultiheadAttention itself computes in training with
     ``need_weights=False``, without the separate bias-and-reshape pass of its inference kernel (9.7-12.1 -> 9.2 ms
     at batch 8 of 64 patches x 512, one thread). Equal to ``self.mhsa(X0, X0, X0)``, values and gradients, to
-    float rounding (tests/policies/test_lclaa_attention.py)."""
+    float rounding (tests/models/policies/test_lclaa_attention.py)."""
 
     def __init__(self, image_dim: int, hidden_dim: int, num_heads: int, dropout: float):
         super().__init__()

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def test_lerobot_eval_runs_a_policy_on_lcla_nav(tmp_path, policy_checkpoints):

@@ -17,7 +17,7 @@ from policy_helpers import POLICY_TYPES, tiny_policy_config, tiny_policy_flags
 
 from lcla_data import schema
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def lerobot_train() -> str:

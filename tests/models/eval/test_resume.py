@@ -18,7 +18,7 @@ from eval_helpers import short_env
 
 from lcla_data import schema
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 TIMINGS = ("episodes_per_s", "inference_ms", "inference_rows_per_call")  # measured, so never equal between runs
 
 

@@ -16,7 +16,7 @@ import pytest
 from lcla_data.browse import BrowseConfig, browse
 from lcla_data.dataset import DatasetError
 
-REPO = Path(__file__).resolve().parents[1]  # subprocesses run the checkout's code
+REPO = Path(__file__).resolve().parents[2]  # subprocesses run the checkout's code
 
 EXPECTED = {
     "/camera/ego",

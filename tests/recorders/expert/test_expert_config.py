@@ -15,7 +15,7 @@ from recorders.expert.hyperparameters import flat_field_names, nested_training_c
 from recorders.expert.train import TrainConfig, main
 from recorders.expert.train_config import config_dict
 
-CHECKPOINTS = Path(__file__).resolve().parents[1] / "recorders" / "expert" / "checkpoints"
+CHECKPOINTS = Path(__file__).resolve().parents[3] / "recorders" / "expert" / "checkpoints"
 
 
 def test_nested_flags_set_their_sub_config_and_leave_the_rest_at_the_defaults():

@@ -107,7 +107,7 @@ def test_record_refuses_an_existing_root_and_leaves_it_untouched(tmp_path, recor
     assert not (tmp_path / "taken.partial").exists()
 
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _record_cli(root: Path, *extra: str) -> list[str]:

@@ -18,7 +18,7 @@ import pytest
 from lcla_data.cli import CommandError
 from lcla_data.engine import ExecutorConfig, Stage, engine_dir, local_workers, run_stage
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @dataclass

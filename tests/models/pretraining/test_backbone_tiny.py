@@ -16,7 +16,7 @@ from models.pretraining.corpus import CorpusConfig, build_corpus, load_corpus
 from models.pretraining.pretrain import PretrainConfig, TinyModelConfig, build_tokenizer, pretrain, tokenizer_texts
 from models.pretraining.views import VISIBLE_FRACTION, RoomViewer
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[3]
 SHIPPED = REPO / "models" / "backbones" / "checkpoints" / "lcla-tiny"
 TINY_MODEL = TinyModelConfig(
     image_size=32,

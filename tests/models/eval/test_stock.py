@@ -13,7 +13,7 @@ from stock_helpers import run_tool
 
 from lcla_data import schema
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def test_lcla_eval_writes_a_stock_act_row(tmp_path, tiny_act):

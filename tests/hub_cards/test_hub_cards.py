@@ -13,7 +13,7 @@ import pytest
 
 from lcla_data import schema
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SHIPPED_BACKBONES = REPO / "models" / "backbones" / "checkpoints"
 
 

@@ -112,7 +112,7 @@ def test_room_b_is_never_opened_by_the_generator():
     from pathlib import Path
 
     # A fresh interpreter with an audit hook on every file open (no memoised room, no leaked hook).
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[3]
     out = subprocess.run(
         [sys.executable, "-c", GENERATE_AND_LIST_OPENED_FILES], capture_output=True, text=True, cwd=repo, timeout=300
     )

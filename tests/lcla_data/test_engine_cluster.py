@@ -16,7 +16,7 @@ import pytest
 
 from lcla_data.engine import ExecutorConfig, RayConfig, SlurmConfig
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _slurm_dry_run(tmp_path: Path, tiny_record_config, shards: int = 3) -> tuple[Path, Path]:

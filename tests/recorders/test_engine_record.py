@@ -18,7 +18,7 @@ import pytest
 
 from lcla_data import schema
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 EPISODE_FRAMES = 20
 FRAMES = 200  # two shards of five 20-frame episodes
 ENV = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
