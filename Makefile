@@ -6,9 +6,11 @@ export PYOPENGL_PLATFORM ?= egl
 export HF_HUB_OFFLINE ?= 1
 
 # Tests run on TEST_WORKERS pytest-xdist workers (make test TEST_WORKERS=auto: one per core; 0: no workers, in one process);
-# whole files go to one worker (--dist loadfile: module fixtures are built once, docs blocks keep their order).
+# --dist loadgroup: each test is a unit of its own, except a module with a module-scoped fixture (built once) and a
+# docs page (its blocks run in order), each one xdist_group (tests/conftest.py); units go out slow first, in
+# collection order (--no-loadscope-reorder), so the long tests start early and the short ones balance the workers.
 TEST_WORKERS ?= 2
-PYTEST := $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=15 --ignore=tests/benchmarks
+PYTEST := $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder --durations=15 --ignore=tests/benchmarks
 
 .PHONY: install demo demo-stock paper results results-ablations test test-fast bench lint clean
 

@@ -27,6 +27,44 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import pytest  # noqa: E402
 
+# Module-scoped fixtures, in the scopes pytest builds once per worker for the tests that share them.
+_SHARED_SCOPES = ("module", "package", "class")
+
+
+def _needs_one_worker(item: pytest.Item) -> bool:
+    """True when ``item`` takes a fixture built once per module (or class): the module's tests that take one then
+    run on one worker, so the fixture is still built once."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    return any(defs[-1].scope in _SHARED_SCOPES for defs in info.name2fixturedefs.values() if defs)
+
+
+def _weight(item: pytest.Item) -> int:
+    """Scheduling weight from the marks: 2 slow, 1 end to end, 0 neither."""
+    return 2 if item.get_closest_marker("slow") else 1 if item.get_closest_marker("e2e") else 0
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Work units for ``make test``'s ``--dist loadgroup``, heaviest first.
+
+    A test carrying an ``xdist_group`` mark keeps it (``tests/docs/test_docs.py``: one group per page, whose blocks
+    run in order in one scratch directory); a test that takes a module-scoped fixture joins its module's group;
+    every other test is a unit of its own, so a heavy file no longer pins one worker. Units are then ordered
+    by their heaviest test (slow, then end to end, then the rest; collection order within a rank, and within a
+    unit): xdist hands units out in this order (``--no-loadscope-reorder``), so the long ones start first and the
+    many short ones fill both workers to the end."""
+    units: dict[str, list[pytest.Item]] = {}
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None and _needs_one_worker(item):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+        group = item.get_closest_marker("xdist_group")
+        key = (group.args[0] if group.args else group.kwargs.get("name", "default")) if group else item.nodeid
+        units.setdefault(str(key), []).append(item)
+    ranked = sorted(units.values(), key=lambda unit: -max(_weight(item) for item in unit))
+    items[:] = [item for unit in ranked for item in unit]
+
+
 TINY_EXPERT_SEED = 0
 TINY_FRAMES = 60  # three 20-step episodes
 

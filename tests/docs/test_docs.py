@@ -99,13 +99,15 @@ def scratch(tmp_path_factory):
     return get
 
 
-RUN = [b for b in BLOCKS if b[2] == "run"]
+RUN = [
+    pytest.param(*b, id=f"{b[0].relative_to(REPO)}:{b[1]}", marks=pytest.mark.xdist_group(f"docs:{b[0].name}"))
+    for b in BLOCKS
+    if b[2] == "run"
+]  # a page's blocks share one worker (make test: --dist loadgroup) and run in order in its scratch directory
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    ("path", "line", "kind", "payload", "commands"), RUN, ids=[f"{p.relative_to(REPO)}:{line}" for p, line, *_ in RUN]
-)
+@pytest.mark.parametrize(("path", "line", "kind", "payload", "commands"), RUN)
 def test_shell_block_runs_offline(path, line, kind, payload, commands, scratch):
     extra = json.loads(payload) if payload else {}
     missing = [n for n in extra.get("needs", []) if not (REPO / n).exists()]
