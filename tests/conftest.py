@@ -149,6 +149,39 @@ def shared_dataset(build_once) -> Path:
 
 
 @pytest.fixture(scope="session")
+def tiny_shard(build_once) -> Path:
+    """``shared_dataset``'s three episodes as one crash-safe shard leaves them, not published (one episodes, data
+    and video file per episode), recorded once per session (read-only: copy it to publish or spoil it)."""
+    from recorders.record import record_shard
+
+    def build(directory: Path) -> None:
+        cfg = _tiny_record_config(directory / "unused").resolved()
+        record_shard(cfg, 0, directory / "shard-00", cfg.num_frames)
+
+    return build_once("lcla-shard", build) / "shard-00"
+
+
+@pytest.fixture(scope="session")
+def two_worker_dataset(build_once) -> Path:
+    """Four 20-frame episodes recorded by two workers (shard 0: seeds 0, 2; shard 1: seeds 1, 3) and published by
+    renaming the shards' files into place, once per session (read-only). LeRobot's aggregation
+    (``lcla_data.shards.merge_shards``) must not run while it records: the build fails if it does."""
+    import lcla_data.shards
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a two-worker recording merged its shards instead of renaming them into place")
+
+    def build(directory: Path) -> None:
+        merge, lcla_data.shards.merge_shards = lcla_data.shards.merge_shards, refuse
+        try:
+            _record_tiny(directory / "two", num_workers=2, num_frames=80)
+        finally:
+            lcla_data.shards.merge_shards = merge
+
+    return build_once("lcla-two-workers", build) / "two"
+
+
+@pytest.fixture(scope="session")
 def augmented(shared_dataset: Path, build_once) -> Path:
     """``shared_dataset`` with four augmented views per frame, made once per session (read-only)."""
     from lcla_data.augment import AugmentConfig, augment_dataset

@@ -145,15 +145,10 @@ def test_lerobot_edit_dataset_cli_on_a_recording(shared_dataset, tmp_path):
     _assert_consistent(tmp_path / "restats", [0, 2])
 
 
-@pytest.fixture(scope="module")
-def shard(tmp_path_factory, tiny_record_config) -> Path:
-    """Three 20-frame episodes recorded by one shard writer, not merged."""
-    from recorders.record import record_shard
-
-    tmp = tmp_path_factory.mktemp("shard")
-    cfg = tiny_record_config(tmp / "unused").resolved()
-    record_shard(cfg, 0, tmp / "shard-00", cfg.num_frames)
-    return tmp / "shard-00"
+@pytest.fixture
+def shard(tiny_shard) -> Path:
+    """Three 20-frame episodes recorded by one shard writer, not merged (the session's, read-only)."""
+    return tiny_shard
 
 
 def test_a_shard_has_one_episodes_file_per_episode_and_resolves(shard):
@@ -205,10 +200,10 @@ def test_a_failed_shard_merge_leaves_no_output(shard, tmp_path):
     assert not (tmp_path / "merged").exists()
 
 
-def test_lerobot_edit_dataset_cli_on_a_two_worker_recording(tmp_path, record_tiny):
+def test_lerobot_edit_dataset_cli_on_a_two_worker_recording(tmp_path, two_worker_dataset):
     """Two shards renamed into one dataset (``publish_shards``): delete an episode of each shard, split off
     one episode of the second shard, and the results stay consistent."""
-    src = record_tiny(tmp_path / "two", num_workers=2, num_frames=80)  # seeds 0, 2 (shard 0), 1, 3 (shard 1)
+    src = two_worker_dataset  # seeds 0, 2 (shard 0), 1, 3 (shard 1)
     _assert_consistent(src, [0, 2, 1, 3])
     _edit(
         tmp_path,

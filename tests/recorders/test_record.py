@@ -250,16 +250,13 @@ def test_a_run_stopped_after_the_last_frame_resumes_without_recording_again(tmp_
     assert not work.exists()
 
 
-def test_publishing_a_shard_finishes_an_episodes_swap_stopped_between_its_renames(tmp_path, tiny_record_config):
+def test_publishing_a_shard_finishes_an_episodes_swap_stopped_between_its_renames(tmp_path, tiny_shard):
     import shutil
 
     from lcla_data.integrity import episodes_files, pointer_problems
     from lcla_data.shards import publish_one_shard
-    from recorders.record import record_shard
 
-    cfg = tiny_record_config(tmp_path / "unused").resolved()
-    shard = tmp_path / "shard"
-    record_shard(cfg, 0, shard, cfg.num_frames)
+    shard = tiny_shard  # read-only: every case below publishes a copy
     packed = publish_one_shard(Path(shutil.copytree(shard, tmp_path / "packed")))
     assert [(c, f) for _, c, f in episodes_files(packed)] == [(0, 0)] and pointer_problems(packed) == []
 

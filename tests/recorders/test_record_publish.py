@@ -145,16 +145,12 @@ def test_a_publish_stopped_between_moves_is_finished_by_the_next_call(shards, tm
     assert data.equals(ref_data) and episodes.equals(ref_episodes)
 
 
-def test_a_two_worker_recording_is_published_by_renaming_not_merging(
-    tmp_path, record_tiny, tiny_record_config, monkeypatch
-):
-    import lcla_data.shards
+def test_a_two_worker_recording_is_published_by_renaming_not_merging(tmp_path, two_worker_dataset, tiny_record_config):
     from lcla_data.dataset import open_dataset
     from recorders.expert import FrozenExpert
     from recorders.rollout import Roller
 
-    monkeypatch.setattr(lcla_data.shards, "merge_shards", lambda *a, **k: pytest.fail("shards were merged"))
-    root = record_tiny(tmp_path / "two", num_workers=2, num_frames=80)
+    root = two_worker_dataset  # recorded with merge_shards refusing to run (tests/conftest.py)
     ds = open_dataset(root)
     assert ds.num_episodes == 4 and len(ds) == 80
     info = json.loads((root / "meta" / "info.json").read_text())

@@ -38,16 +38,25 @@ TINY = {
 }
 
 
-@pytest.fixture(scope="module")
-def recording(tmp_path_factory, record_tiny):
-    """Three 20-frame episodes of Room A by the shipped expert (its latents are what the policies align to)."""
-    return record_tiny(tmp_path_factory.mktemp("siglip2-path") / "rec", random_expert_seed=None, num_frames=60)
+@pytest.fixture(scope="session")
+def recording(build_once, record_tiny):
+    """Three 20-frame episodes of Room A by the shipped expert (its latents are what the policies align to), recorded
+    once for every worker (read-only)."""
+
+    def build(directory):
+        record_tiny(directory / "rec", random_expert_seed=None, num_frames=60)
+
+    return build_once("siglip2-path", build) / "rec"
 
 
-@pytest.fixture(scope="module")
-def short_recording(tmp_path_factory, record_tiny):
-    """Two 20-frame episodes of Room A (the base-sized model's: see the module docstring)."""
-    return record_tiny(tmp_path_factory.mktemp("siglip2-base") / "rec", random_expert_seed=None, num_frames=40)
+@pytest.fixture(scope="session")
+def short_recording(build_once, record_tiny):
+    """Two 20-frame episodes of Room A (the base-sized model's: see the module docstring), once (read-only)."""
+
+    def build(directory):
+        record_tiny(directory / "rec", random_expert_seed=None, num_frames=40)
+
+    return build_once("siglip2-base", build) / "rec"
 
 
 def _snapshot(kind, directory):
