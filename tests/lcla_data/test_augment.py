@@ -54,6 +54,7 @@ def test_augment_refuses_an_existing_destination(shared_dataset, augmented):
         augment_dataset(AugmentConfig(src=shared_dataset, dst=augmented, progress=False))
 
 
+@pytest.mark.slow
 def test_a_subset_gets_the_same_views_and_renumbered_rows(shared_dataset, augmented, tmp_path):
     import json
 

@@ -126,6 +126,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("stop", ["SIGTERM", "SIGINT"])
 def test_web_serves_without_a_terminal_until_a_signal_then_leaves_nothing_behind(tmp_path, shared_dataset, stop):
     port, temp = _free_port_pair(), tmp_path / "tmp"

@@ -89,6 +89,7 @@ sys.stdin.read()  # hold the core until the test closes stdin
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
 def test_pinned_tasks_each_hold_a_core_of_their_own(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO), "LCLA_CORE_LOCKS": str(tmp_path / "locks")}

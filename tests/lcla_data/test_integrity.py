@@ -113,6 +113,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_cli_check_fails_in_one_line_and_repair_fixes(copy):
     _with_lerobots_merge_defect(copy)
     out = _cli("check", "--root", str(copy))

@@ -29,6 +29,8 @@ def test_lerobot_train_act_two_steps_on_ego_and_observation_state(tiny_act):
     assert (model / "model.safetensors").stat().st_size > 0
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_lerobot_dataset_viz_shows_observation_state(augmented, tmp_path):
     import pyarrow.parquet as pq
     import rerun.experimental as rrx

@@ -58,6 +58,8 @@ def _state_mean(root: Path) -> np.ndarray:
     return np.stack(table.column(schema.ROBOT_STATE).to_numpy(zero_copy_only=False)).mean(0)
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_lerobot_edit_dataset_cli_on_a_recording(shared_dataset, tmp_path):
     src = shared_dataset
     seeds = [0, 1, 2]
@@ -156,6 +158,7 @@ def test_a_shard_has_one_episodes_file_per_episode_and_resolves(shard):
     _assert_consistent(shard, [0, 1, 2])
 
 
+@pytest.mark.slow
 def test_lerobot_dataset_tools_on_a_shard_with_several_episodes_files(shard, tmp_path):
     from lerobot.datasets.dataset_tools import (
         delete_episodes,
@@ -200,6 +203,8 @@ def test_a_failed_shard_merge_leaves_no_output(shard, tmp_path):
     assert not (tmp_path / "merged").exists()
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_lerobot_edit_dataset_cli_on_a_two_worker_recording(tmp_path, two_worker_dataset):
     """Two shards renamed into one dataset (``publish_shards``): delete an episode of each shard, split off
     one episode of the second shard, and the results stay consistent."""

@@ -3,12 +3,16 @@ run replaces its own outputs."""
 
 import json
 
+import pytest
+
 from lcla_data import schema
 from lcla_data.integrity import pointer_problems
 from models.demo import AUGMENTED, DATASET, RECORDING, record_demo
 from recorders.sim import EnvConfig
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_demo_recording_runs_end_to_end_and_reruns_in_place(tmp_path):
     out = tmp_path / "demo"
     env = EnvConfig(start="random", image_size=(64, 64))

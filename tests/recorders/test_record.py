@@ -137,6 +137,8 @@ def _processes_of(root: Path) -> list[int]:
     return found
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
     from lcla_data.dataset import open_dataset
     from lcla_data.shards import read_progress
@@ -182,6 +184,7 @@ def test_resume_after_sigkill_keeps_completed_episodes_and_finishes(tmp_path):
     assert all((cols["episode_index"] == e).sum() == 20 for e in range(10))
 
 
+@pytest.mark.slow
 def test_pipelined_rollouts_write_the_same_data_as_in_process_ones(tmp_path, shared_dataset, record_tiny):
     root = record_tiny(tmp_path / "pipelined", num_frames=40, pipeline=True)
     piped, inline = _columns(root), _columns(shared_dataset)
@@ -189,6 +192,7 @@ def test_pipelined_rollouts_write_the_same_data_as_in_process_ones(tmp_path, sha
         np.testing.assert_array_equal(piped[key], inline[key][:40])
 
 
+@pytest.mark.slow
 def test_two_shards_record_seed_disjoint_and_merge(tmp_path, record_tiny):
     from lcla_data.dataset import open_dataset
 
@@ -216,6 +220,7 @@ def test_an_expert_that_never_succeeds_stops_with_a_clear_error_and_resumes_its_
     assert not root.exists()
 
 
+@pytest.mark.slow
 def test_one_shard_is_moved_into_place_not_copied(tmp_path, record_tiny, monkeypatch):
     import lcla_data.shards
 
@@ -274,6 +279,7 @@ def test_publishing_a_shard_finishes_an_episodes_swap_stopped_between_its_rename
     assert [(c, f) for _, c, f in episodes_files(writing)] == [(0, 0)] and pointer_problems(writing) == []
 
 
+@pytest.mark.slow
 def test_a_kept_episode_rendered_by_its_replay_equals_one_rendered_pass(tmp_path, tiny_record_config):
     """keep=success plays an episode without the camera and renders only a successful one, by replaying its
     executed actions (exploration noise included): every array equals what one rendered pass records."""

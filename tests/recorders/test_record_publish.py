@@ -54,6 +54,7 @@ def _frames(root: Path, episode: int) -> np.ndarray:
     )
 
 
+@pytest.mark.slow
 def test_renamed_shards_hold_what_lerobot_s_aggregation_of_them_holds(shards, tmp_path):
     from lerobot.datasets import LeRobotDataset
 
@@ -145,6 +146,7 @@ def test_a_publish_stopped_between_moves_is_finished_by_the_next_call(shards, tm
     assert data.equals(ref_data) and episodes.equals(ref_episodes)
 
 
+@pytest.mark.slow
 def test_a_two_worker_recording_is_published_by_renaming_not_merging(tmp_path, two_worker_dataset, tiny_record_config):
     from lcla_data.dataset import open_dataset
     from recorders.expert import FrozenExpert

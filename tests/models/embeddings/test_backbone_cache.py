@@ -380,6 +380,7 @@ def test_a_prefix_cache_whose_rows_differ_is_not_used(built, doubled, backbone, 
     np.testing.assert_allclose(cache.patches[: len(built)], built.patches, atol=2e-3)
 
 
+@pytest.mark.slow
 def test_a_prefix_cache_of_another_camera_or_an_unfinished_one_is_not_used(built, doubled, backbone, tmp_path, caplog):
     partial = shutil.copytree(built.directory, tmp_path / "partial")
     header = json.loads((partial / "header.json").read_text())

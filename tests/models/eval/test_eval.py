@@ -49,6 +49,7 @@ def test_two_episode_evaluation_writes_valid_files(tmp_path, policy_checkpoints,
     assert "**Ours" in table and "**Paper" in table and "| LCLA | 90.4 | 0.903 | 9.6 | 80.5 |" in table
 
 
+@pytest.mark.slow
 def test_batched_and_one_env_outcomes_agree(tmp_path, policy_checkpoints):
     from models.eval.agents import PolicyAgent
     from models.eval.evaluate import evaluate_agent
@@ -129,6 +130,7 @@ def test_an_lcla_checkpoint_is_evaluated_only_in_its_experts_world(tmp_path, pol
     assert not list(tmp_path.rglob("episodes.jsonl"))
 
 
+@pytest.mark.slow
 def test_lcla_eval_plays_identical_episodes_for_every_num_envs(tmp_path, policy_checkpoints):
     """``lcla-eval --exact_batching=true`` runs every policy call on exactly 8 rows, so it writes the same
     episodes, every field bit for bit, with 1 env, with 4 envs stepping together and with 4 envs in two threads

@@ -13,6 +13,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[3]
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_lerobot_eval_runs_a_policy_on_lcla_nav(tmp_path, policy_checkpoints):
     out = tmp_path / "lerobot_eval"
     env = {**os.environ, "PYTHONPATH": str(REPO), "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}

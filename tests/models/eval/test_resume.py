@@ -50,6 +50,8 @@ def _metrics(results: dict) -> dict:
     return {**{k: v for k, v in results.items() if k not in ("protocols", "resumed_episodes")}, "protocols": rows}
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_a_killed_run_resumed_writes_the_episodes_of_an_uninterrupted_run(tmp_path, policy_checkpoints):
     from models.eval.evaluate import main
 

@@ -16,6 +16,8 @@ from lcla_data import schema
 REPO = Path(__file__).resolve().parents[3]
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_lcla_eval_writes_a_stock_act_row(tmp_path, tiny_act):
     from models.eval.evaluate import LclaEvalConfig, run_eval
 

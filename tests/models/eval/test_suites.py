@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from eval_helpers import short_env
 
 
@@ -17,6 +18,7 @@ def _run(tmp_path, suite, **fields):
     return results, (tmp_path / suite / "table.md").read_text()
 
 
+@pytest.mark.slow
 def test_robustness_covers_the_light_levels_and_camera_heights_and_skips_absent_checkpoints(
     tmp_path, policy_checkpoints, caplog
 ):

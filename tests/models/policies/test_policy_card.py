@@ -8,6 +8,8 @@ import json
 import pytest
 from policy_helpers import tiny_policy_flags
 
+pytestmark = pytest.mark.slow  # the module fixture trains a policy (lcla-train, in process)
+
 
 @pytest.fixture(scope="module")
 def trained(backbone_dir, policy_dataset, tmp_path_factory):

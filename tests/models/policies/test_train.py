@@ -114,6 +114,7 @@ def test_cache_views_camera_caches_the_camera_view_and_encodes_the_augmented_one
     assert (tmp_path / "out" / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
 
 
+@pytest.mark.slow
 def test_cache_false_is_logged_as_the_on_the_fly_choice(backbone_dir, policy_dataset, tmp_path, capsys):
     run([*train_args("pela", backbone_dir, policy_dataset, tmp_path / "out"), "--steps=1"])
     assert (

@@ -241,6 +241,7 @@ def test_batches_hold_few_rooms_and_every_caption_naming_a_label_is_its_positive
     assert (same.numpy() == expected).all()
 
 
+@pytest.mark.e2e
 def test_pretrain_cli_rejects_a_size_mismatch_in_one_line(tmp_path):
     out = subprocess.run(
         [
@@ -274,6 +275,8 @@ def test_the_shipped_lcla_tiny_loads_by_name_and_by_path():
     assert "not a general" in card.lower() and "lcla-pretrain-backbone" in card
 
 
+@pytest.mark.slow
+@pytest.mark.e2e
 def test_probe_prints_its_table_for_a_tiny_model(tmp_path):
     from models.backbones import save_tiny_backbone
 

@@ -42,6 +42,7 @@ def tiny_config(out=None, warm_start=None, dagger=None, **kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
+@pytest.mark.slow
 def test_a_dagger_round_labels_the_states_the_student_visited_with_the_planners_action_there():
     cfg = tiny_config()
     built = build_labelling_envs(cfg)
@@ -76,6 +77,7 @@ def test_beta_mixes_planner_steps_in_and_decays_per_round():
         env.close()
 
 
+@pytest.mark.slow
 def test_dagger_training_aggregates_rounds_and_exports_the_selected_round(tmp_path):
     out = tmp_path / "run"
     chosen = train(tiny_config(out))
