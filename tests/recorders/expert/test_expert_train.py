@@ -12,11 +12,17 @@ from recorders.expert import load_expert
 from recorders.expert.evaluate import evaluate_policy, scripted_policy
 from recorders.expert.hyperparameters import PPOConfig, WarmStartConfig
 from recorders.expert.train import TrainConfig, train
+from recorders.sim import EnvConfig
 from recorders.sim.controllers import steer, wrap_angle
 
 
 def small_config(out, n_epochs: int = 2, **kw) -> TrainConfig:
+    """A short run. Its episodes last 2 s (no cap on how far a random start lies): the run's evaluations (every
+    Room A goal, twice during training and once at export) play the barely trained actor to its time limit, 60
+    steps here where the default 15 s played 450 (half the run's time). No test here asserts an episode's length
+    or outcome."""
     base = dict(
+        env=EnvConfig(start="random", episode_seconds=2.0, start_max_path_fraction=None),
         total_timesteps=2048,
         num_envs=4,
         ppo=PPOConfig(n_steps=256, batch_size=256, n_epochs=n_epochs),
