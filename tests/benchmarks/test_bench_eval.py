@@ -161,8 +161,8 @@ def test_batched_evaluation_speed_and_inference_ms(bench, tmp_path):
     for key in ("loop8", "two8", "own8"):
         for result in results[key]:
             # The same episodes: job, steps, success, collision, timeout. Path lengths drift by the BLAS's batch-1 vs
-            # batch-8 rounding only (bit-identical with lcla-eval --exact_batching, tests/eval/test_eval.py; not used
-            # here because its 8-row calls slow the one-env baseline down 2.3x).
+            # batch-8 rounding only (bit-identical with lcla-eval --exact_batching, tests/models/eval/test_eval.py; not
+            # used here because its 8-row calls slow the one-env baseline down 2.3x).
             assert [outcome(r) for r in one["records"]] == [outcome(r) for r in result["records"]]
     pairs = [
         (a["path_length"], b["path_length"])
