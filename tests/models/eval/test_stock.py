@@ -57,12 +57,12 @@ def test_lcla_eval_writes_a_stock_act_row(tmp_path, tiny_act):
     assert "stock LeRobot baselines" in table
 
 
-def test_a_stock_policy_needs_the_image_size_it_was_trained_on(tmp_path, tiny_act):
+def test_a_stock_policy_needs_the_image_size_it_was_trained_on(tmp_path, stock_checkpoint):
     from dataclasses import replace
 
     from models.eval.evaluate import evaluate_agent, load_agent
 
-    agent = load_agent(str(tiny_act[0]))
+    agent = load_agent(str(stock_checkpoint))  # the image size is in its saved config: no training step needed
     with pytest.raises(
         ValueError,
         match=r"env.image_size: stock_act was trained on observation.images.ego at "
