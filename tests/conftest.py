@@ -24,8 +24,52 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    # One compute thread per worker (and per subprocess it starts): N workers share N cores, and a second
+    # OpenMP/BLAS thread per worker only spins against the other worker (docs/eval.md: ACT 1.6 s a step on one
+    # thread, 10 s on two threads of 2 busy cores). Set before anything imports torch; an explicit value wins.
+    for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_name, "1")
 
 import pytest  # noqa: E402
+
+# Module-scoped fixtures, in the scopes pytest builds once per worker for the tests that share them.
+_SHARED_SCOPES = ("module", "package", "class")
+
+
+def _needs_one_worker(item: pytest.Item) -> bool:
+    """True when ``item`` takes a fixture built once per module (or class): the module's tests that take one then
+    run on one worker, so the fixture is still built once."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    return any(defs[-1].scope in _SHARED_SCOPES for defs in info.name2fixturedefs.values() if defs)
+
+
+def _weight(item: pytest.Item) -> int:
+    """Scheduling weight from the marks: 2 slow, 1 end to end, 0 neither."""
+    return 2 if item.get_closest_marker("slow") else 1 if item.get_closest_marker("e2e") else 0
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Work units for ``make test``'s ``--dist loadgroup``, heaviest first.
+
+    A test carrying an ``xdist_group`` mark keeps it (``tests/docs/test_docs.py``: one group per page, whose blocks
+    run in order in one scratch directory); a test that takes a module-scoped fixture joins its module's group;
+    every other test is a unit of its own, so a heavy file no longer pins one worker. Units are then ordered
+    by their heaviest test (slow, then end to end, then the rest; collection order within a rank, and within a
+    unit): xdist hands units out in this order (``--no-loadscope-reorder``), so the long ones start first and the
+    many short ones fill both workers to the end."""
+    units: dict[str, list[pytest.Item]] = {}
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None and _needs_one_worker(item):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+        group = item.get_closest_marker("xdist_group")
+        key = (group.args[0] if group.args else group.kwargs.get("name", "default")) if group else item.nodeid
+        units.setdefault(str(key), []).append(item)
+    ranked = sorted(units.values(), key=lambda unit: -max(_weight(item) for item in unit))
+    items[:] = [item for unit in ranked for item in unit]
+
 
 TINY_EXPERT_SEED = 0
 TINY_FRAMES = 60  # three 20-step episodes
@@ -102,6 +146,39 @@ def record_tiny() -> Callable[..., Path]:
 def shared_dataset(build_once) -> Path:
     """Three 20-frame episodes of Room A, recorded once per session (read-only)."""
     return build_once("lcla-shared", lambda directory: _record_tiny(directory / "tiny")) / "tiny"
+
+
+@pytest.fixture(scope="session")
+def tiny_shard(build_once) -> Path:
+    """``shared_dataset``'s three episodes as one crash-safe shard leaves them, not published (one episodes, data
+    and video file per episode), recorded once per session (read-only: copy it to publish or spoil it)."""
+    from recorders.record import record_shard
+
+    def build(directory: Path) -> None:
+        cfg = _tiny_record_config(directory / "unused").resolved()
+        record_shard(cfg, 0, directory / "shard-00", cfg.num_frames)
+
+    return build_once("lcla-shard", build) / "shard-00"
+
+
+@pytest.fixture(scope="session")
+def two_worker_dataset(build_once) -> Path:
+    """Four 20-frame episodes recorded by two workers (shard 0: seeds 0, 2; shard 1: seeds 1, 3) and published by
+    renaming the shards' files into place, once per session (read-only). LeRobot's aggregation
+    (``lcla_data.shards.merge_shards``) must not run while it records: the build fails if it does."""
+    import lcla_data.shards
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a two-worker recording merged its shards instead of renaming them into place")
+
+    def build(directory: Path) -> None:
+        merge, lcla_data.shards.merge_shards = lcla_data.shards.merge_shards, refuse
+        try:
+            _record_tiny(directory / "two", num_workers=2, num_frames=80)
+        finally:
+            lcla_data.shards.merge_shards = merge
+
+    return build_once("lcla-two-workers", build) / "two"
 
 
 @pytest.fixture(scope="session")
