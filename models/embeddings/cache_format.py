@@ -148,7 +148,8 @@ def check_header(directory: Path, found: dict[str, Any], wanted: dict[str, Any])
         return "stale"
     raise CacheError(
         f"{path}: built for dataset {fd.get('root')} (fingerprint {str(fd.get('fingerprint'))[:12]}), "
-        f"expected {wd['root']} (fingerprint {wd['fingerprint'][:12]})"
+        f"expected {wd['root']} (fingerprint {wd['fingerprint'][:12]}); a cache directory (--cache_dir) holds one "
+        "dataset's caches: give this dataset its own, or leave --cache_dir unset (one directory per dataset)"
     )
 
 

@@ -189,6 +189,7 @@ def test_a_cache_of_another_dataset_is_refused_and_left_unchanged(built, dataset
     assert "\n" not in message
     assert message.startswith(f"{built.directory / 'header.json'}: built for dataset {dataset_root.resolve()}")
     assert f"expected {other.resolve()}" in message
+    assert message.endswith("leave --cache_dir unset (one directory per dataset)")  # says what to do
     assert snapshot(built.directory) == before
 
 
