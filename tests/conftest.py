@@ -24,12 +24,6 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
-if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
-    # One compute thread per worker (and per subprocess it starts): N workers share N cores, and a second
-    # OpenMP/BLAS thread per worker only spins against the other worker (docs/eval.md: ACT 1.6 s a step on one
-    # thread, 10 s on two threads of 2 busy cores). Set before anything imports torch; an explicit value wins.
-    for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ.setdefault(_name, "1")
 
 import pytest  # noqa: E402
 
