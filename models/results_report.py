@@ -225,6 +225,11 @@ def _both(by_protocol: dict[str, dict[str, Any]]) -> str:
     return f"{_pct(_sr(by_protocol, 'room_a'))} / {_pct(_sr(by_protocol, 'room_b'))} %"
 
 
+def _share(policy: dict[str, dict[str, Any]], expert: dict[str, dict[str, Any]]) -> float:
+    """The policy's SR as a fraction of its expert's, both rooms summed (rows as ``_sr`` takes them)."""
+    return sum(_sr(policy, r) for r in ROOMS) / max(sum(_sr(expert, r) for r in ROOMS), 1e-9)
+
+
 def _policy_rows(results: str, key: str) -> dict[str, dict[str, Any]]:
     return {p: rows[key] for p, rows in json.loads(Path(results).read_text())["protocols"].items() if key in rows}
 
@@ -301,10 +306,7 @@ def reading_section(summary: dict[str, Any], protocols: dict[str, dict[str, Any]
         v1 = _policy_rows(control["results"], "expert")
         aligned = _policy_rows(control["results"], "lclaa")
         v5 = {p: rows["expert"] for p, rows in protocols.items() if "expert" in rows}
-        share = {
-            k: sum(_sr(a, r) for r in ROOMS) / max(sum(_sr(e, r) for r in ROOMS), 1e-9)
-            for k, (a, e) in {"v1": (aligned, v1), "v5": (same, v5)}.items()
-        }
+        share = {"v1": _share(aligned, v1), "v5": _share(same, v5)}
         hint_not_it = share["v1"] <= share["v5"]
         out.append(
             f"- Control without the hint: expert v1 reaches {_both(v1)} in its world, LCLA aligned to it "
